@@ -1,0 +1,219 @@
+"""pythonfmu adapter of the LumbarExtensor FMU (FMI 2.0 co-simulation).
+
+A thin layer: it registers the variables of :mod:`nrm_lumbar_model`,
+forwards calls to :class:`LumbarExtensorModel` and turns every problem into
+a logged message with status fmi2Error. No exception ever leaves a method
+that the FMU's native wrapper calls: the wrapper would report it as
+fmi2Fatal, lose the message and leave the instance unusable.
+
+The module name is unique on purpose: two FMUs whose scripts share a module
+name in one process would run the first one's code.
+"""
+
+import json
+import math
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
+from pythonfmu import Boolean, Integer, Real
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Status
+
+from nrm_lumbar_model import (
+    VARIABLES, LumbarExtensorModel, ModelError,
+)
+
+# Base-unit exponents of every unit used, FMI 2.0 UnitDefinitions.
+UNITS = {
+    "1": {},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "m": {"m": 1},
+    "s": {"s": 1},
+    "kg": {"kg": 1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+}
+DISPLAY_UNITS = {"rad": ("deg", 180.0 / math.pi),
+                 "rad/s": ("deg/s", 180.0 / math.pi)}
+
+_CAUSALITY = {"parameter": Fmi2Causality.parameter,
+              "input": Fmi2Causality.input,
+              "output": Fmi2Causality.output}
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
+
+
+class LumbarExtensor(Fmi2Slave):
+
+    author = "nrm project"
+    description = ("Lumbar-extensor musculoskeletal model with muscle fatigue "
+                   "for N-repetition-maximum prediction: dynamic, isometric "
+                   "MVC and inverse modes (SI units)")
+    version = "1.0.0"
+    license = "MIT"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=40.0,
+                                           step_size=0.01)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.model = LumbarExtensorModel()
+        for var in VARIABLES:
+            self.register_variable(self._fmi_variable(var), nested=False)
+
+    def _fmi_variable(self, var):
+        model = self.model
+        name = var.name
+        kwargs = dict(causality=_CAUSALITY[var.kind],
+                      description=var.description,
+                      getter=lambda: model.v[name])
+        if var.kind == "parameter":
+            kwargs["variability"] = Fmi2Variability.fixed
+        elif var.type != "Real":
+            kwargs["variability"] = Fmi2Variability.discrete
+        if var.kind != "output":
+            kwargs["setter"] = lambda value: self._set(name, value)
+        return _TYPES[var.type](name, **kwargs)
+
+    # --- error reporting -------------------------------------------------
+
+    def _error(self, message):
+        self.log(message, Fmi2Status.error, "logStatusError")
+
+    def _guard(self, what, call, failed=None):
+        try:
+            return call()
+        except ModelError as e:
+            self._error(f"{what}: {e}")
+        except Exception as e:  # never let an exception reach the wrapper
+            self._error(f"{what}: internal error {type(e).__name__}: {e}")
+        return failed
+
+    def _set(self, name, value):
+        try:
+            self.model.set(name, value)
+        except ModelError as e:
+            self._error(f"invalid value: {e}")
+
+    # --- FMI calls -------------------------------------------------------
+
+    def setup_experiment(self, *args, **kwargs):
+        self._guard("fmi2SetupExperiment", lambda: None)
+
+    def enter_initialization_mode(self, *args, **kwargs):
+        self._guard("fmi2EnterInitializationMode", lambda: None)
+
+    def exit_initialization_mode(self, *args, **kwargs):
+        self._guard("fmi2ExitInitializationMode", self.model.initialize)
+
+    def do_step(self, current_time, step_size, *args):
+        def step():
+            if not self.model.initialized:
+                raise ModelError("the FMU is not initialized "
+                                 "(fmi2ExitInitializationMode failed or was not called)")
+            self.model.step(current_time, step_size)
+            return True
+        return bool(self._guard(f"fmi2DoStep at t = {current_time:.6g} s",
+                                step, failed=False))
+
+    def terminate(self, *args, **kwargs):
+        self._guard("fmi2Terminate", lambda: None)
+
+    def _get(self, what, base, vrs, zero):
+        result = self._guard(what, lambda: base(vrs))
+        return result if result is not None else [zero] * len(vrs)
+
+    def get_real(self, vrs):
+        return self._get("fmi2GetReal", super().get_real, vrs, 0.0)
+
+    def get_integer(self, vrs):
+        return self._get("fmi2GetInteger", super().get_integer, vrs, 0)
+
+    def get_boolean(self, vrs):
+        return self._get("fmi2GetBoolean", super().get_boolean, vrs, False)
+
+    def get_string(self, vrs):
+        return self._get("fmi2GetString", super().get_string, vrs, "")
+
+    def _put(self, what, base, vrs, values):
+        def put():
+            for vr in vrs:
+                var = self.vars.get(vr)
+                if var is None or var.setter is None:
+                    name = var.name if var is not None else f"valueReference {vr}"
+                    raise ModelError(f"{name} cannot be set (not a parameter or input)")
+            base(vrs, values)
+        self._guard(what, put)
+
+    def set_real(self, vrs, values):
+        self._put("fmi2SetReal", super().set_real, vrs, values)
+
+    def set_integer(self, vrs, values):
+        self._put("fmi2SetInteger", super().set_integer, vrs, values)
+
+    def set_boolean(self, vrs, values):
+        self._put("fmi2SetBoolean", super().set_boolean, vrs, values)
+
+    def set_string(self, vrs, values):
+        self._put("fmi2SetString", super().set_string, vrs, values)
+
+    # --- FMU state -------------------------------------------------------
+
+    def _get_fmu_state(self):
+        return self._guard("fmi2GetFMUstate", self.model.get_state, failed={})
+
+    def _set_fmu_state(self, state):
+        def restore():
+            if not isinstance(state, dict) or "v" not in state:
+                raise ModelError("not an FMU state of this model")
+            self.model.set_state(state)
+        self._guard("fmi2SetFMUstate", restore)
+
+    @staticmethod
+    def _fmu_state_to_bytes(state):
+        return json.dumps(state).encode("utf-8")
+
+    @staticmethod
+    def _fmu_state_from_bytes(data):
+        try:
+            return json.loads(data.decode("utf-8"))
+        except Exception:
+            return None  # rejected, with a logged message, by _set_fmu_state
+
+    # --- model description -----------------------------------------------
+
+    def to_xml(self, model_options=None):
+        """pythonfmu's description plus units, bounds and InitialUnknowns."""
+        root = super().to_xml(model_options or {})
+        units = Element("UnitDefinitions")
+        for name, exponents in UNITS.items():
+            unit = SubElement(units, "Unit", name=name)
+            SubElement(unit, "BaseUnit", {k: str(e) for k, e in exponents.items()})
+            if name in DISPLAY_UNITS:
+                display, factor = DISPLAY_UNITS[name]
+                SubElement(unit, "DisplayUnit", name=display, factor=repr(factor))
+        root.insert(list(root).index(root.find("CoSimulation")) + 1, units)
+
+        by_name = {var.name: var for var in VARIABLES}
+        for sv in root.find("ModelVariables"):
+            var = by_name[sv.get("name")]
+            typed = sv[0]
+            if var.type == "Real":
+                typed.set("unit", var.unit)
+                if var.unit in DISPLAY_UNITS:
+                    typed.set("displayUnit", DISPLAY_UNITS[var.unit][0])
+            if var.type in ("Real", "Integer"):
+                if math.isfinite(var.lo):
+                    typed.set("min", repr(var.lo) if var.type == "Real" else str(var.lo))
+                if math.isfinite(var.hi):
+                    typed.set("max", repr(var.hi) if var.type == "Real" else str(var.hi))
+            if var.kind == "parameter":
+                sv.set("initial", "exact")
+
+        structure = root.find("ModelStructure")
+        outputs = structure.find("Outputs")
+        initial = SubElement(structure, "InitialUnknowns")
+        for unknown in outputs:
+            SubElement(initial, "Unknown", index=unknown.get("index"))
+        return root

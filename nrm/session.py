@@ -1,0 +1,248 @@
+"""One FMU session per process: extract once, instantiate once, reset between runs.
+
+:class:`FmuSession` wraps fmpy's low-level ``FMU2Slave`` for the
+LumbarExtensor FMU (or any FMI 2.0 co-simulation FMU with Real, Integer and
+Boolean variables). The FMU archive is unzipped once, its library loaded
+once and its instance reused through ``fmi2Reset``; messages the FMU logs
+are collected, and a call that fails raises with the FMU's own message.
+
+Loading and unloading a pythonfmu FMU repeatedly in one process can corrupt
+the heap, so a session is meant to live as long as the process; it frees
+its instance at interpreter exit (the native library stays loaded).
+"""
+
+import atexit
+import ctypes
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+_fmpy_lock = threading.Lock()
+
+
+class FmuError(RuntimeError):
+    """An FMI call failed; ``status`` is the FMI status, ``messages`` the log."""
+
+    def __init__(self, message, status=None, messages=()):
+        super().__init__(message)
+        self.status = status
+        self.messages = list(messages)
+
+
+class FmuValueError(FmuError, ValueError):
+    """The FMU rejected a parameter or input value (fmi2Error on a set call)."""
+
+
+@dataclass
+class Trajectory:
+    """Sampled outputs of one run: ``time`` [s] and one array per variable.
+
+    Index it by variable name: ``traj["a_req"]``.
+    """
+
+    time: np.ndarray
+    values: dict = field(default_factory=dict)
+
+    def __getitem__(self, name):
+        return self.values[name]
+
+    def __contains__(self, name):
+        return name in self.values
+
+
+class FmuSession:
+    """An extracted FMU with one instance, reused for many runs.
+
+    Parameters
+    ----------
+    fmu_path : str or Path
+        The ``.fmu`` file.
+    instance_name : str
+        Name given to ``fmi2Instantiate``.
+    debug_logging : bool
+        Ask the FMU for all its messages, not just errors.
+    """
+
+    def __init__(self, fmu_path, instance_name="nrm", debug_logging=False):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+
+        self.path = Path(fmu_path)
+        self.model_description = read_model_description(str(self.path))
+        self.unzip_dir = extract(str(self.path))
+        self.variables = {v.name: v for v in self.model_description.modelVariables}
+        self.messages = []
+        self._callbacks = self._make_callbacks()
+        with _fmpy_lock:
+            self._fmu = FMU2Slave(
+                guid=self.model_description.guid, unzipDirectory=self.unzip_dir,
+                modelIdentifier=self.model_description.coSimulation.modelIdentifier,
+                instanceName=instance_name)
+            self._fmu.instantiate(callbacks=self._callbacks, loggingOn=debug_logging)
+        self._fresh = True
+        self._closed = False
+        self.time = 0.0
+        atexit.register(self.close)
+
+    # --- plumbing --------------------------------------------------------
+
+    def _make_callbacks(self):
+        from fmpy import fmi2
+        from fmpy.logging import addLoggerProxy
+
+        def logger(env, instance, status, category, message):
+            self.messages.append((int(status), (category or b"").decode(errors="replace"),
+                                  (message or b"").decode(errors="replace")))
+
+        callbacks = fmi2.fmi2CallbackFunctions()
+        callbacks.logger = fmi2.fmi2CallbackLoggerTYPE(logger)
+        callbacks.allocateMemory = fmi2.fmi2CallbackAllocateMemoryTYPE(fmi2.calloc)
+        callbacks.freeMemory = fmi2.fmi2CallbackFreeMemoryTYPE(fmi2.free)
+        addLoggerProxy(ctypes.byref(callbacks))
+        return callbacks
+
+    def _call(self, what, function, *args, value_error=False):
+        from fmpy.fmi1 import FMICallException
+
+        first = len(self.messages)
+        try:
+            return function(*args)
+        except FMICallException as e:
+            logged = [m for _, _, m in self.messages[first:]]
+            text = logged[-1] if logged else f"{what} failed with status {e.status}"
+            cls = FmuValueError if value_error else FmuError
+            raise cls(text, status=e.status, messages=logged) from None
+
+    def _by_type(self, names):
+        groups = {}
+        for name in names:
+            var = self.variables.get(name)
+            if var is None:
+                raise KeyError(f"the FMU has no variable {name!r}")
+            groups.setdefault(var.type, []).append(var)
+        return groups
+
+    # --- values ----------------------------------------------------------
+
+    def set(self, values):
+        """Set parameters or inputs from a ``{name: value}`` mapping (SI units).
+
+        Raises
+        ------
+        FmuValueError
+            (a ValueError) naming the variable and its allowed range, if the
+            FMU rejects a value.
+        """
+        groups = self._by_type(values)
+        setters = {"Real": self._fmu.setReal, "Integer": self._fmu.setInteger,
+                   "Boolean": self._fmu.setBoolean}
+        for vtype, variables in groups.items():
+            vrs = [v.valueReference for v in variables]
+            vals = [values[v.name] for v in variables]
+            if vtype == "Real":
+                vals = [float(x) for x in vals]
+            elif vtype == "Integer":
+                vals = [int(x) for x in vals]
+            else:
+                vals = [bool(x) for x in vals]
+            self._call("set", setters[vtype], vrs, vals, value_error=True)
+
+    def get(self, names):
+        """Read variables; returns ``{name: value}``."""
+        groups = self._by_type(names)
+        getters = {"Real": self._fmu.getReal, "Integer": self._fmu.getInteger,
+                   "Boolean": self._fmu.getBoolean}
+        out = {}
+        for vtype, variables in groups.items():
+            vals = self._call("get", getters[vtype], [v.valueReference for v in variables])
+            for v, x in zip(variables, vals):
+                out[v.name] = bool(x) if vtype == "Boolean" else x
+        return {n: out[n] for n in names}
+
+    # --- runs ------------------------------------------------------------
+
+    def start(self, parameters=None, inputs=None, start_time=0.0):
+        """Reset the instance and initialize it with the given values."""
+        if not self._fresh:
+            self._call("fmi2Reset", self._fmu.reset)
+        self._fresh = False
+        self.messages.clear()
+        self._call("fmi2SetupExperiment", self._fmu.setupExperiment, None, start_time)
+        self._call("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
+        values = dict(parameters or {})
+        values.update(inputs or {})
+        if values:
+            self.set(values)
+        self._call("fmi2ExitInitializationMode", self._fmu.exitInitializationMode,
+                   value_error=True)
+        self.time = start_time
+
+    def step(self, step_size):
+        """Advance by ``step_size`` seconds."""
+        self._call("fmi2DoStep", self._fmu.doStep, self.time, step_size)
+        self.time += step_size
+
+    def simulate(self, parameters, stop_time, output_interval, outputs,
+                 inputs=None, input_function=None):
+        """Run from 0 to ``stop_time`` [s], sampling ``outputs`` every
+        ``output_interval`` [s].
+
+        ``input_function(t)``, if given, returns a ``{name: value}`` mapping
+        of inputs to hold over the step that starts at ``t``.
+        """
+        n = int(round(stop_time / output_interval))
+        if n < 1 or abs(n * output_interval - stop_time) > 1e-9 * max(1.0, stop_time):
+            raise ValueError(f"stop_time = {stop_time} s must be a positive multiple "
+                             f"of output_interval = {output_interval} s")
+        self.start(parameters, inputs)
+        times = np.arange(n + 1) * output_interval
+        columns = {name: np.empty(n + 1) for name in outputs}
+        row = self.get(outputs)
+        for name in outputs:
+            columns[name][0] = row[name]
+        for i in range(n):
+            if input_function is not None:
+                self.set(input_function(times[i]))
+            self._call("fmi2DoStep", self._fmu.doStep, times[i], output_interval)
+            row = self.get(outputs)
+            for name in outputs:
+                columns[name][i + 1] = row[name]
+        self.time = times[-1]
+        return Trajectory(times, columns)
+
+    def final(self, parameters, stop_time, outputs, inputs=None):
+        """Run to ``stop_time`` [s] in one communication step; return outputs."""
+        self.start(parameters, inputs)
+        self.step(stop_time)
+        return self.get(outputs)
+
+    # --- FMU state -------------------------------------------------------
+
+    def get_state(self):
+        """Opaque FMU state (fmi2GetFMUstate); free it with :meth:`free_state`."""
+        return self._call("fmi2GetFMUstate", self._fmu.getFMUstate)
+
+    def set_state(self, state):
+        self._call("fmi2SetFMUstate", self._fmu.setFMUstate, state)
+
+    def free_state(self, state):
+        self._call("fmi2FreeFMUstate", self._fmu.freeFMUstate, state)
+
+    def serialize_state(self, state):
+        return bytes(self._call("fmi2SerializeFMUstate", self._fmu.serializeFMUstate, state))
+
+    def deserialize_state(self, data):
+        return self._call("fmi2DeSerializeFMUstate", self._fmu.deSerializeFMUstate,
+                          bytes(data))
+
+    def close(self):
+        """Free the instance (idempotent). The library stays loaded."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._fmu.fmi2FreeInstance(self._fmu.component)
+        except Exception:
+            pass

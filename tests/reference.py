@@ -1,0 +1,58 @@
+"""Independent reference computations for the tests (scipy, not fmu_src).
+
+Everything here is written from the paper's equations again, on purpose
+without importing the model code under test.
+"""
+
+import math
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+# Person 2 of the paper (Table 1, MVC fit of Fig. 3) and Table 2.
+PERSON2 = dict(M_max=119.82, T_s=0.11, fit_min=0.58, T_fat=6.99)
+H_S, M_P = 0.68, 60.0
+TABLE2 = dict(Theta=0.26 * M_P * H_S ** 2, r_load=0.22 * H_S, T_rec=10 * 6.99,
+              A1=20 * math.pi / 180, Omega=math.pi / 2, r_L=0.065,
+              fl_bar=1.0, fv_bar=0.9, g=9.81)
+
+
+def mvc_eq13(t, M_max, T_s, fit_min, T_fat):
+    """Eq. (13): the measured MVC moment in product form [N.m]."""
+    t = np.asarray(t, dtype=float)
+    return M_max * (1 - np.exp(-t / T_s)) * (fit_min + (1 - fit_min) * np.exp(-t / T_fat))
+
+
+def inverse_reference(m, t_end, M_max=119.82, fit_min=0.58, T_fat=6.99,
+                      T_rec=69.9, Theta=TABLE2["Theta"], r_load=TABLE2["r_load"],
+                      g=9.81, A1=TABLE2["A1"], Omega=TABLE2["Omega"], fl=1.0, fv=0.9):
+    """Integrate eq. (17) with solve_ivp (rtol 1e-11); find where a = 1.
+
+    Returns a dict with the dense solution, ``t_exh`` (first time the
+    required activation reaches 1, or None) and ``fit_end``.
+    """
+    lam = r_load * m * g / (M_max * fl * fv)
+    eta = -Theta * A1 * Omega ** 2 / (M_max * fl * fv)
+
+    def F(t):
+        return lam + eta * np.sin(Omega * t)
+
+    def rhs(t, y):
+        fit = y[0]
+        a = F(t) / fit
+        return [(fit_min - fit) * a / T_fat + (1 - fit) * (1 - a) / T_rec]
+
+    def reach_one(t, y):
+        return F(t) / y[0] - 1.0
+    reach_one.terminal = False
+    reach_one.direction = 1
+
+    sol = solve_ivp(rhs, (0, t_end), [1.0], method="DOP853", rtol=1e-11,
+                    atol=1e-13, dense_output=True, events=reach_one,
+                    max_step=0.02)
+    events = sol.t_events[0]
+    t_exh = float(events[0]) if len(events) else None
+    grid = np.linspace(0, t_end, int(t_end * 200) + 1)
+    a = F(grid) / sol.sol(grid)[0]
+    return {"sol": sol, "t_exh": t_exh, "fit_end": float(sol.y[0, -1]),
+            "a_peak_sampled": float(a.max()), "F": F}

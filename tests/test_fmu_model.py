@@ -1,0 +1,199 @@
+"""The LumbarExtensor FMU's physics, checked through fmpy against references.
+
+Reference numbers come from the paper (eq. 13, person 2) or from an
+independent scipy integration in ``reference.py``, never from the model
+code under test.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize_scalar
+
+from reference import PERSON2, TABLE2, inverse_reference, mvc_eq13
+
+MVC = dict(mode=2, M_max=PERSON2["M_max"], T_s=PERSON2["T_s"],
+           fit_min=PERSON2["fit_min"], T_fat=PERSON2["T_fat"],
+           T_rec=10 * PERSON2["T_fat"])
+INVERSE = dict(mode=3, M_max=PERSON2["M_max"], fit_min=PERSON2["fit_min"],
+               T_fat=PERSON2["T_fat"], T_rec=TABLE2["T_rec"],
+               Theta=TABLE2["Theta"], r_load=TABLE2["r_load"], r_L=TABLE2["r_L"],
+               A0=0.0, A1=TABLE2["A1"], Omega=TABLE2["Omega"],
+               fl_bar=1.0, fv_bar=0.9, g=9.81)
+
+
+def test_isometric_mvc_matches_eq13_after_first_second(session):
+    traj = session.simulate(MVC, 20.0, 0.01, ["M_meas", "fit", "phi", "omega"],
+                            inputs={"a": 1.0})
+    t = traj.time
+    expected = mvc_eq13(t, **PERSON2)
+    late = t >= 1.0
+    rel = np.abs(traj["M_meas"][late] - expected[late]) / expected[late]
+    # Eq. (13) writes the sensor lag as a product; the exact lag runs above
+    # it (about 0.6 % at 1 s for person 2) and the gap closes with time.
+    assert rel.max() < 0.01
+    assert rel[0] == pytest.approx(0.006, abs=0.002)
+    assert rel[-1] < 1e-3
+    # The trunk is locked at phi0; the fitness follows eq. (6) with a = 1.
+    assert np.all(traj["phi"] == 0.0) and np.all(traj["omega"] == 0.0)
+    fit_exact = PERSON2["fit_min"] + (1 - PERSON2["fit_min"]) * np.exp(-t / PERSON2["T_fat"])
+    np.testing.assert_allclose(traj["fit"], fit_exact, rtol=1e-12)
+
+
+def test_isometric_steady_state_tends_to_fit_min_times_m_max(session):
+    out = session.final(MVC, 200.0, ["M_meas", "fit"], inputs={"a": 1.0})
+    assert out["fit"] == pytest.approx(PERSON2["fit_min"], rel=1e-9)
+    assert out["M_meas"] == pytest.approx(PERSON2["M_max"] * PERSON2["fit_min"], rel=1e-9)
+
+
+def test_recovery_at_rest_has_time_constant_t_rec(session):
+    fatigue_end = 10.0
+    traj = session.simulate(MVC, 110.0, 0.5, ["fit", "M_meas"],
+                            input_function=lambda t: {"a": 1.0 if t < fatigue_end else 0.0})
+    t, fit = traj.time, traj["fit"]
+    i0 = int(np.searchsorted(t, fatigue_end))
+    fit0 = fit[i0]
+    assert fit0 == pytest.approx(0.58 + 0.42 * math.exp(-10 / 6.99), rel=1e-12)
+    # With a = 0 eq. (6) reduces to dfit/dt = (1 - fit) / T_rec.
+    expected = 1 - (1 - fit0) * np.exp(-(t[i0:] - fatigue_end) / MVC["T_rec"])
+    np.testing.assert_allclose(fit[i0:], expected, rtol=1e-12)
+    assert fit[-1] > 0.9 and np.all(np.diff(fit[i0:]) > 0)
+    # No activation, no moment: the sensor reading decays to zero.
+    assert abs(traj["M_meas"][-1]) < 1e-6
+
+
+@pytest.mark.parametrize("load, completed, t_hit", [(39.0, 10, 43.0), (40.0, 7, 30.8)])
+def test_inverse_person2_exhaustion(session, load, completed, t_hit):
+    out = session.final(dict(INVERSE, dt_max=0.0625), 48.0,
+                        ["reps", "exhausted", "t_exhausted", "a_peak", "fit"],
+                        inputs={"m": load})
+    ref = inverse_reference(load, 48.0)
+    assert out["exhausted"] is True
+    assert out["reps"] == completed
+    assert out["t_exhausted"] == pytest.approx(t_hit, abs=0.05)
+    assert out["t_exhausted"] == pytest.approx(ref["t_exh"], abs=1e-4)
+    assert out["fit"] == pytest.approx(ref["fit_end"], rel=1e-7)
+
+
+def _true_peak(ref, t_end):
+    F, sol = ref["F"], ref["sol"]
+    grid = np.linspace(0, t_end, int(t_end * 200) + 1)
+    a = F(grid) / sol.sol(grid)[0]
+    i = int(np.argmax(a))
+    lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+    res = minimize_scalar(lambda t: -F(t) / sol.sol(t)[0], bounds=(lo, hi),
+                          method="bounded", options={"xatol": 1e-10})
+    return max(-res.fun, a.max())
+
+
+def test_inverse_peak_matches_independent_integration(session):
+    out = session.final(INVERSE, 40.0, ["a_peak", "fit", "reps", "exhausted"],
+                        inputs={"m": 39.0})
+    ref = inverse_reference(39.0, 40.0)
+    assert out["a_peak"] == pytest.approx(_true_peak(ref, 40.0), rel=1e-7)
+    assert out["fit"] == pytest.approx(ref["fit_end"], rel=1e-7)
+    assert out["exhausted"] is False and out["reps"] == 10
+
+
+def test_communication_step_does_not_change_inverse_results(session):
+    names = ["fit", "a_peak", "reps", "exhausted"]
+    fine = session.simulate(INVERSE, 40.0, 0.001, names, inputs={"m": 39.5})
+    coarse = session.simulate(INVERSE, 40.0, 0.5, names, inputs={"m": 39.5})
+    one = session.final(INVERSE, 40.0, names, inputs={"m": 39.5})
+    for name in ("fit", "a_peak"):
+        assert coarse[name][-1] == pytest.approx(fine[name][-1], rel=1e-6)
+        assert one[name] == pytest.approx(fine[name][-1], rel=1e-6)
+    # Intermediate values agree too (coarse points are a subset of fine ones).
+    np.testing.assert_allclose(coarse["fit"], fine["fit"][::500], rtol=1e-6)
+    assert coarse["reps"][-1] == fine["reps"][-1] == one["reps"]
+
+
+def test_peak_between_communication_points_is_caught(session):
+    # Communication points at whole repetitions (every 4 s) never sample the
+    # peak, which lies three quarters into each repetition.
+    traj = session.simulate(INVERSE, 40.0, 4.0, ["a_req", "a_peak", "exhausted"],
+                            inputs={"m": 39.5})
+    ref = inverse_reference(39.5, 40.0)
+    assert traj["a_req"].max() < 0.98
+    assert traj["a_peak"][-1] == pytest.approx(_true_peak(ref, 40.0), rel=1e-6)
+    assert traj["a_peak"][-1] > 1.0 and bool(traj["exhausted"][-1])
+
+
+def test_forward_simulation_reproduces_reference_motion(session):
+    """Mode 1 driven by mode 3's activation follows phi_ref.
+
+    The bound: mode 1 is an open-loop double integrator (with the constant
+    f_fv there is no velocity feedback), so any moment error e integrates
+    to an angle error e t^2 / (2 Theta). The activation reaches mode 1
+    sampled every 1 ms and held over each step, and feeding the mean of the
+    two end samples leaves a moment error of order
+    M_max |d2a/dt2| h^2 / 12, about 1e-6 N.m; the FMU's own RK4 error is far
+    smaller. Over three repetitions (12 s, Theta = 7.2 kg.m2) that bounds
+    the drift well below 1e-3 rad (about 1e-6 rad seen); feeding the held
+    start sample instead lags by half a step and drifts by about 7e-3 rad.
+    0.01 rad leaves a margin while still catching any inconsistency between
+    the modes (a 1 % moment error would drift by about 1 rad).
+    """
+    h, t_end = 0.001, 12.0
+    inv = session.simulate(INVERSE, t_end, h, ["a_req", "phi", "omega"], inputs={"m": 38.0})
+    a = inv["a_req"]
+    assert a.max() < 1.0
+    drive = 0.5 * (a[:-1] + a[1:])
+    forward = dict(INVERSE, mode=1, phi0=0.0, omega0=TABLE2["A1"] * TABLE2["Omega"],
+                   dt_max=h)
+    fwd = session.simulate(forward, t_end, h, ["phi", "omega"], inputs={"m": 38.0, "a": drive[0]},
+                           input_function=lambda t: {"a": drive[int(round(t / h))]})
+    phi_ref = TABLE2["A1"] * np.sin(TABLE2["Omega"] * fwd.time)
+    np.testing.assert_allclose(inv["phi"], phi_ref, atol=1e-12)
+    assert np.max(np.abs(fwd["phi"] - phi_ref)) < 0.01
+
+
+def test_dynamic_mode_respects_end_stops(session):
+    # Full activation with no load: the trunk extends to the end stop and stays.
+    params = dict(INVERSE, mode=1, phi_min=-0.3, phi_max=0.4)
+    traj = session.simulate(params, 5.0, 0.01, ["phi", "omega", "M_m", "fit"],
+                            inputs={"a": 1.0, "m": 0.0})
+    assert traj["phi"].max() <= 0.4 + 1e-12
+    assert traj["phi"][-1] == pytest.approx(0.4)
+    assert traj["omega"][-1] == 0.0
+    # A heavy load and no activation: it drops to the flexion stop.
+    traj = session.simulate(params, 5.0, 0.01, ["phi", "omega"], inputs={"a": 0.0, "m": 50.0})
+    assert traj["phi"].min() >= -0.3 - 1e-12
+    assert traj["phi"][-1] == pytest.approx(-0.3)
+
+
+def test_dynamic_mode_static_equilibrium_and_external_moment(session):
+    # a fit M_max fv = r_load m g holds the trunk still at phi0 = 0.
+    load = 20.0
+    a = TABLE2["r_load"] * load * 9.81 / (PERSON2["M_max"] * 0.9)
+    params = dict(INVERSE, mode=1, fit_min=0.999999, T_fat=1e9, T_rec=1e9)
+    out = session.final(params, 2.0, ["phi", "omega"], inputs={"a": a, "m": load})
+    assert abs(out["phi"]) < 1e-6
+    # The same moment from the coupled device instead of the weight.
+    out = session.final(params, 2.0, ["phi", "omega"],
+                        inputs={"a": a, "m": 0.0, "M_ext": TABLE2["r_load"] * load * 9.81})
+    assert abs(out["phi"]) < 1e-6
+    # A positive M_ext flexes the trunk.
+    out = session.final(params, 1.0, ["phi"], inputs={"a": a, "m": load, "M_ext": 5.0})
+    assert out["phi"] < -0.01
+
+
+def test_force_length_and_velocity_curves(session):
+    # With both curves on, f_fl(0) = f_fv(0) = 1: the isometric MVC is unchanged.
+    curves = dict(MVC, fl_curve=True, fv_curve=True)
+    a = session.final(curves, 5.0, ["M_meas"], inputs={"a": 1.0})["M_meas"]
+    b = session.final(MVC, 5.0, ["M_meas"], inputs={"a": 1.0})["M_meas"]
+    assert a == pytest.approx(b, rel=1e-12)
+    # Away from the optimum eq. (7) lowers the isometric moment.
+    phi0 = 0.5
+    c = session.final(dict(curves, phi0=phi0), 5.0, ["M_meas"], inputs={"a": 1.0})["M_meas"]
+    x = ((0.12 + 0.065 * phi0) / 0.12 - 1) / 0.5
+    assert c == pytest.approx(b * math.exp(-x * x), rel=1e-12)
+    # Inverse mode with the curves needs more activation while extending.
+    base = session.final(INVERSE, 2.0, ["f_fat"], inputs={"m": 30.0})
+    with_fv = session.final(dict(INVERSE, fv_curve=True, fv_bar=1.0), 2.0, ["f_fat"],
+                            inputs={"m": 30.0})
+    omega = TABLE2["A1"] * TABLE2["Omega"] * math.cos(TABLE2["Omega"] * 2.0)
+    fv = 0.5 + 2 / math.pi * math.atan(-2 * 0.065 * omega / 0.6 + 1)
+    assert with_fv["f_fat"] / base["f_fat"] == pytest.approx(0.9 / fv, rel=1e-12)
