@@ -176,7 +176,7 @@ VARIABLES = [
     Var("v_m", P, "Real", 0.6, "m/s",
         "Maximum contraction velocity in eq. (8) (assumed)", lo=0.0,
         hi=100.0, open_lo=True),
-    Var("dt_max", P, "Real", 0.0625, "s",
+    Var("dt_max", P, "Real", 0.125, "s",
         "Largest internal integration step (modes 1 and 3)", lo=1e-6,
         hi=1.0),
     Var("a", I, "Real", 1.0, "1",
@@ -313,7 +313,7 @@ class LumbarExtensorModel:
         s = {"t": t0, "mode": mode}
         self.s = s
         if mode == INVERSE:
-            s["h"] = min(v["dt_max"], TWO_PI / v["Omega"] / 64.0)
+            s["h"] = min(v["dt_max"], TWO_PI / v["Omega"] / 32.0)
             self._start_segment(t0, 1.0, 0.0)
             s["peak"] = s["Fc"]
             s["exh"] = False
@@ -411,7 +411,11 @@ class LumbarExtensorModel:
 
     def _F(self, t, with_slope=True):
         """Required f_fat (eq. 16) and its time derivative at ``t``."""
-        v, s = self.v, self.s
+        s = self.s
+        if s["const"]:  # constant f_fl, f_fv: F = c0 + c1 sin(Omega t)
+            c1, w = s["c1"], s["w"]
+            return s["c0"] + c1 * math.sin(w * t), c1 * w * math.cos(w * t)
+        v = self.v
         phi, omega, alpha, jerk = reference_motion(t, v["A0"], v["A1"], v["Omega"])
         N = v["Theta"] * alpha + s["M_resist"]
         fl, fv = self._fl(phi), self._fv(omega)
@@ -438,6 +442,12 @@ class LumbarExtensorModel:
         v, s = self.v, self.s
         s["m_in"], s["Mext_in"] = v["m"], v["M_ext"]
         s["M_resist"] = load_moment(v["m"], v["r_load"], v["g"]) + v["M_ext"]
+        s["const"] = not (v["fl_curve"] or v["fv_curve"])
+        if s["const"]:
+            D = v["M_max"] * v["fl_bar"] * v["fv_bar"]
+            s["c0"] = s["M_resist"] / D
+            s["c1"] = -v["Theta"] * v["A1"] * v["Omega"] ** 2 / D
+            s["w"] = v["Omega"]
         s["tg"], s["k"] = t0, 0
         s["tc"], s["fitc"] = t0, fit0
         F, dF = self._F(t0)
@@ -471,7 +481,7 @@ class LumbarExtensorModel:
         g1 = dF1 * fit1 - F1 * d1          # sign of da/dt at t1
         lo, hi = 0.0, 1.0
         if g0 > 0.0 and g1 < 0.0:          # interior maximum: bisect da/dt
-            for _ in range(40):
+            for _ in range(32):
                 mid = 0.5 * (lo + hi)
                 fit, dfit = hermite(mid, dt, fit0, fit1, d0, d1)
                 F, dF = self._F(t0 + mid * dt)
@@ -489,7 +499,7 @@ class LumbarExtensorModel:
         if a0 >= 1.0:
             return peak, t0
         lo, hi = 0.0, (t_peak - t0) / dt   # a < 1 at lo, a >= 1 at hi
-        for _ in range(50):
+        for _ in range(40):
             mid = 0.5 * (lo + hi)
             fit = hermite(mid, dt, fit0, fit1, d0, d1)[0]
             if self._F(t0 + mid * dt, with_slope=False)[0] >= fit:

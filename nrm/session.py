@@ -246,3 +246,21 @@ class FmuSession:
             self._fmu.fmi2FreeInstance(self._fmu.component)
         except Exception:
             pass
+
+
+_shared = {}
+
+
+def shared_session(fmu_path=None):
+    """The process-wide session for an FMU (default: the cached LumbarExtensor).
+
+    Created on first use and reused afterwards: one unzip, one library load
+    and one instance per process.
+    """
+    if fmu_path is None:
+        from nrm.fmu_cache import fmu_path as locate
+        fmu_path = locate()
+    key = str(Path(fmu_path).resolve())
+    if key not in _shared:
+        _shared[key] = FmuSession(fmu_path)
+    return _shared[key]

@@ -1,0 +1,200 @@
+"""Closed-form formulas of the seed paper: eqs. (13), (21) and (22).
+
+These are analysis formulas on top of the FMU, used to fit MVC recordings
+and to predict the N-RM without simulation. Units are SI: moments in N.m,
+times in s, loads in kg.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import lambertw
+
+FIT_TILDE_CHOICES = ("fit_min", "stationary")
+
+
+def mvc_moment(t, M_max, T_s, fit_min, T_fat):
+    """Measured isometric MVC moment, eq. (13) [N.m].
+
+    ``M_max (1 - exp(-t/T_s)) (fit_min + (1 - fit_min) exp(-t/T_fat))``:
+    the sensor lag (time constant ``T_s`` [s]) written as a product with
+    the fatigue curve (``fit_min``, ``T_fat`` [s]).
+
+    Parameters
+    ----------
+    t : array_like
+        Time since the start of the contraction [s].
+    M_max : float
+        Maximum isometric moment [N.m].
+    T_s, fit_min, T_fat : float
+        Sensor time constant [s], minimal fitness, fatigue time constant [s].
+    """
+    t = np.asarray(t, dtype=float)
+    return M_max * -np.expm1(-t / T_s) * (fit_min + (1.0 - fit_min) * np.exp(-t / T_fat))
+
+
+def mvc_moment_jacobian(t, M_max, T_s, fit_min, T_fat):
+    """Partial derivatives of eq. (13) w.r.t. (M_max, T_s, fit_min, T_fat).
+
+    Returns an array of shape ``(len(t), 4)``.
+    """
+    t = np.asarray(t, dtype=float)
+    lag = -np.expm1(-t / T_s)
+    decay = np.exp(-t / T_fat)
+    fat = fit_min + (1.0 - fit_min) * decay
+    jac = np.empty((t.size, 4))
+    jac[:, 0] = lag * fat
+    jac[:, 1] = M_max * fat * (-t / T_s ** 2) * np.exp(-t / T_s)
+    jac[:, 2] = M_max * lag * (1.0 - decay)
+    jac[:, 3] = M_max * lag * (1.0 - fit_min) * decay * t / T_fat ** 2
+    return jac
+
+
+def mvc_moment_exact_lag(t, M_max, T_s, fit_min, T_fat):
+    """Measured MVC moment with the exact sensor lag, eq. (12) solved [N.m].
+
+    Eq. (13) multiplies the lag and the fatigue curve, which holds for
+    ``T_s << T_fat``. Solving eq. (12) driven by the fatigue curve instead
+    gives ``M_max [fit_min (1 - e^(-t/T_s)) + (1 - fit_min)
+    (e^(-t/T_fat) - e^(-t/T_s)) / (1 - T_s/T_fat)]``, what the FMU's
+    isometric mode produces. Fitting eq. (13) to it biases M_max up and
+    fit_min down by about ``(1 - fit_min) (T_s/T_fat) / (1 - T_s/T_fat)``.
+    """
+    t = np.asarray(t, dtype=float)
+    ratio = T_s / T_fat
+    if abs(1.0 - ratio) < 1e-9:
+        transfer = t / T_s * np.exp(-t / T_s)
+    else:
+        transfer = (np.exp(-t / T_fat) - np.exp(-t / T_s)) / (1.0 - ratio)
+    return M_max * (fit_min * -np.expm1(-t / T_s) + (1.0 - fit_min) * transfer)
+
+
+@dataclass(frozen=True)
+class ClosedFormNRM:
+    """Result of eq. (21).
+
+    Attributes
+    ----------
+    reps : int
+        N, the number of repetitions.
+    load_kg : float
+        The predicted N-RM m~ [kg].
+    t_m : float
+        Duration of N repetitions, N 2 pi / Omega [s].
+    fit_tilde : float
+        The corrected minimal fitness used.
+    lam, eta_abs : float
+        lambda and |eta| of the paper at that load (dimensionless).
+    """
+
+    reps: int
+    load_kg: float
+    t_m: float
+    fit_tilde: float
+    lam: float
+    eta_abs: float
+
+
+def _eq21(reps, M_max, T_fat, fit_tilde, Theta, r_load, A1, Omega, fl, fv, g):
+    t_m = reps * 2.0 * math.pi / Omega
+    scale = M_max * fl * fv
+    eta = Theta * A1 * Omega ** 2 / scale
+    tau = T_fat * fit_tilde
+    K = (1.0 - fit_tilde) * math.exp(1.0 / fit_tilde - 1.0)
+    # Evaluate W(z) with z = exp(log z) to survive large arguments.
+    log_z = (math.log((T_fat + t_m) / tau) + math.log(K)
+             - (fit_tilde - eta) * t_m / tau)
+    f_w = _lambertw_of_exp(log_z)
+    lam = tau / (T_fat + t_m) * f_w + (fit_tilde - eta)
+    return t_m, lam * scale / (r_load * g), lam, eta
+
+
+def _lambertw_of_exp(log_z):
+    """W(exp(log_z)) on the principal branch, for any real log_z."""
+    if log_z < 700.0:
+        return float(lambertw(math.exp(log_z)).real)
+    # W(x) for huge x: solve w + ln w = log_z by Newton.
+    w = log_z - math.log(log_z)
+    for _ in range(50):
+        step = (w + math.log(w) - log_z) / (1.0 + 1.0 / w)
+        w -= step
+        if abs(step) < 1e-15 * w:
+            break
+    return w
+
+
+def stationary_fitness(lam, fit_min, T_fat, T_rec):
+    """Stationary fitness of eq. (17) for a constant f_fat = ``lam``.
+
+    The root in (fit_min, 1] of
+    ``(fit_min - fit) lam / T_fat + (1 - fit)(fit - lam) / T_rec = 0``.
+    """
+    # -fit^2/T_rec + fit (1 + lam)/T_rec - lam/T_fat ... as a quadratic:
+    a = -1.0 / T_rec
+    b = (1.0 + lam) / T_rec - lam / T_fat
+    c = fit_min * lam / T_fat - lam / T_rec
+    disc = b * b - 4.0 * a * c
+    roots = [(-b + sgn * math.sqrt(max(disc, 0.0))) / (2.0 * a) for sgn in (1.0, -1.0)]
+    inside = [r for r in roots if fit_min - 1e-12 <= r <= 1.0 + 1e-12]
+    return max(inside) if inside else fit_min
+
+
+def closed_form_nrm(subject, reps, fit_tilde="fit_min"):
+    """N-RM from eq. (21) with the principal branch of Lambert W.
+
+    Parameters
+    ----------
+    subject : nrm.subject.Subject
+        MVC parameters, anthropometrics and Table 2 constants.
+    reps : int
+        Number of repetitions N (>= 1).
+    fit_tilde : {"fit_min", "stationary"} or float
+        The corrected minimal fitness fit~_min of eq. (19). The paper does
+        not say how it computed it; ``"fit_min"`` (default) uses fit_min
+        itself and reproduces Table 1 and Figure 6. ``"stationary"`` makes
+        the stationary fitness of eq. (19) equal that of eq. (17) with
+        recovery (T_rec) at the predicted load, solved by fixed-point
+        iteration. A number is used as given.
+
+    Returns
+    -------
+    ClosedFormNRM
+        ``load_kg`` is the N-RM [kg]; it can be <= 0 for a subject too weak
+        to move the device for N repetitions.
+    """
+    reps = _check_reps(reps)
+    p = subject.fmu_parameters()
+    args = dict(M_max=p["M_max"], T_fat=p["T_fat"], Theta=p["Theta"],
+                r_load=p["r_load"], A1=p["A1"], Omega=p["Omega"],
+                fl=p["fl_bar"], fv=p["fv_bar"], g=p["g"])
+    if isinstance(fit_tilde, str):
+        if fit_tilde not in FIT_TILDE_CHOICES:
+            raise ValueError(f"fit_tilde = {fit_tilde!r} is unknown; allowed: "
+                             f"{', '.join(FIT_TILDE_CHOICES)} or a number in (0, 1)")
+        value = p["fit_min"]
+        if fit_tilde == "stationary":
+            for _ in range(100):
+                _, _, lam, _ = _eq21(reps, fit_tilde=value, **args)
+                new = stationary_fitness(max(lam, 0.0), p["fit_min"], p["T_fat"], p["T_rec"])
+                if abs(new - value) < 1e-13:
+                    break
+                value = new
+    else:
+        value = float(fit_tilde)
+        if not 0.0 < value < 1.0:
+            raise ValueError(f"fit_tilde = {fit_tilde!r} is out of range; allowed: (0, 1)")
+    t_m, load, lam, eta = _eq21(reps, fit_tilde=value, **args)
+    return ClosedFormNRM(reps=reps, load_kg=load, t_m=t_m, fit_tilde=value,
+                         lam=lam, eta_abs=eta)
+
+
+def _check_reps(reps):
+    if isinstance(reps, bool) or not isinstance(reps, (int, np.integer)) or reps < 1:
+        raise ValueError(f"reps = {reps!r} is out of range; allowed: whole numbers >= 1")
+    return int(reps)
+
+
+def load_repetition_relation(n, b0, b1, b2):
+    """Eq. (22): m(N)/m1 = b0 + b1 exp(-b2 N) (fractions of the 1-RM)."""
+    return b0 + b1 * np.exp(-b2 * np.asarray(n, dtype=float))

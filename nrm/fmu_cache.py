@@ -1,0 +1,47 @@
+"""Find the LumbarExtensor FMU, building it into a cache when missing.
+
+The cache is keyed by the hash of the FMU sources and the pythonfmu
+version, so an edited source tree or a new pythonfmu gives a new FMU and
+``pip install`` followed by ``nrm demo`` needs no separate build step.
+
+Environment variables
+---------------------
+NRM_FMU
+    Path of an FMU to use instead (e.g. ``dist/LumbarExtensor.fmu``).
+NRM_CACHE_DIR
+    Cache folder (default: ``$XDG_CACHE_HOME/nrm`` or ``~/.cache/nrm``).
+"""
+
+import os
+import uuid
+from pathlib import Path
+
+from nrm.fmu_build import MODEL_IDENTIFIER, build_in_subprocess, source_hash
+
+
+def cache_dir():
+    """The folder that holds built FMUs."""
+    if os.environ.get("NRM_CACHE_DIR"):
+        return Path(os.environ["NRM_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "nrm"
+
+
+def fmu_path():
+    """Path of a LumbarExtensor FMU built from the installed sources."""
+    override = os.environ.get("NRM_FMU")
+    if override:
+        path = Path(override)
+        if not path.is_file():
+            raise FileNotFoundError(f"NRM_FMU = {override} is not a file")
+        return path
+    folder = cache_dir()
+    path = folder / f"{MODEL_IDENTIFIER}-{source_hash()}.fmu"
+    if not path.is_file():
+        folder.mkdir(parents=True, exist_ok=True)
+        # Build under a unique name, then rename: concurrent builders never
+        # see a half-written FMU.
+        partial = folder / f".{path.name}.{uuid.uuid4().hex}.part"
+        build_in_subprocess(partial)
+        os.replace(partial, path)
+    return path

@@ -1,0 +1,243 @@
+"""Isometric MVC: emulation through the FMU and the fit of eq. (13).
+
+:func:`emulate_mvc` runs the LumbarExtensor FMU in its isometric mode
+(``mode = 2``, trunk locked, activation 1) and samples the measured moment,
+optionally with Gaussian sensor noise. :func:`fit_mvc` estimates the
+fatigue parameters theta = (M_max, T_s, fit_min, T_fat) from a recording by
+bounded least squares (eq. 14) with scipy's trust-region-reflective
+Levenberg-Marquardt-type solver.
+"""
+
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+from scipy.optimize import least_squares
+
+from nrm.analytic import mvc_moment, mvc_moment_exact_lag, mvc_moment_jacobian
+from nrm.session import shared_session
+
+PARAMETERS = ("M_max", "T_s", "fit_min", "T_fat")
+UNITS = {"M_max": "N.m", "T_s": "s", "fit_min": "1", "T_fat": "s"}
+#: Physiologically meaningful bounds of theta (the paper's fit_min floor is 0.05).
+BOUNDS = {"M_max": (1.0, 2000.0), "T_s": (0.005, 2.0),
+          "fit_min": (0.05, 0.999), "T_fat": (0.2, 500.0)}
+#: Models that can be fitted: the paper's eq. (13), or eq. (12) solved exactly.
+MODELS = ("eq13", "exact-lag")
+
+
+@dataclass(frozen=True)
+class MvcRecording:
+    """A sampled MVC moment curve: ``time`` [s] and ``moment`` [N.m]."""
+
+    time: np.ndarray
+    moment: np.ndarray
+
+    def __post_init__(self):
+        t = np.asarray(self.time, dtype=float)
+        m = np.asarray(self.moment, dtype=float)
+        object.__setattr__(self, "time", t)
+        object.__setattr__(self, "moment", m)
+        if t.ndim != 1 or t.shape != m.shape:
+            raise ValueError("time and moment must be 1-D arrays of the same length")
+        if t.size < 8:
+            raise ValueError(f"an MVC recording needs at least 8 samples; got {t.size}")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(m))):
+            raise ValueError("the MVC recording contains non-finite values")
+        if np.any(np.diff(t) <= 0):
+            raise ValueError("MVC time stamps must increase strictly")
+
+    def to_csv(self, path):
+        """Write ``time_s,moment_Nm`` with a header line."""
+        with open(path, "w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(["time_s", "moment_Nm"])
+            for t, m in zip(self.time, self.moment):
+                writer.writerow([repr(float(t)), repr(float(m))])
+
+    @classmethod
+    def from_csv(cls, path):
+        """Read a ``time_s,moment_Nm`` CSV (header required)."""
+        path = Path(path)
+        with open(path, newline="") as f:
+            rows = list(csv.reader(f))
+        if not rows or [c.strip() for c in rows[0]][:2] != ["time_s", "moment_Nm"]:
+            raise ValueError(f"{path}: the first line must be the header time_s,moment_Nm")
+        try:
+            data = np.array([[float(r[0]), float(r[1])] for r in rows[1:] if r], dtype=float)
+        except (ValueError, IndexError):
+            raise ValueError(f"{path}: every row must hold two numbers (time_s, moment_Nm)") from None
+        if data.size == 0:
+            raise ValueError(f"{path}: no samples")
+        return cls(data[:, 0], data[:, 1])
+
+
+def emulate_mvc(subject, duration=20.0, rate=100.0, noise=0.0, seed=None, session=None):
+    """Emulate an isometric MVC of ``subject`` with the FMU (mode 2).
+
+    Parameters
+    ----------
+    subject : nrm.subject.Subject
+        The person; its theta and T_rec are used.
+    duration : float
+        Length of the recording [s] (the paper: 20 s).
+    rate : float
+        Sampling rate [Hz]; ``duration * rate`` must be a whole number.
+    noise : float
+        Standard deviation of additive Gaussian sensor noise [N.m].
+    seed : int, optional
+        Seed of the noise generator.
+
+    Returns
+    -------
+    MvcRecording
+        Samples from t = 1/rate to ``duration`` (the sample at t = 0 is the
+        sensor's zero and carries no information).
+    """
+    _positive("duration", duration, "s")
+    _positive("rate", rate, "Hz")
+    if not (isinstance(noise, (int, float)) and math.isfinite(noise) and noise >= 0):
+        raise ValueError(f"noise = {noise!r} is out of range; allowed: [0, inf) N.m")
+    n = duration * rate
+    if abs(n - round(n)) > 1e-6 or round(n) < 8:
+        raise ValueError(f"duration * rate = {n:g} must be a whole number of samples >= 8")
+    session = session or shared_session()
+    params = dict(subject.fmu_parameters(), mode=2)
+    traj = session.simulate(params, duration, 1.0 / rate, ["M_meas"], inputs={"a": 1.0})
+    t, moment = traj.time[1:], traj["M_meas"][1:]
+    if noise > 0:
+        moment = moment + np.random.default_rng(seed).normal(0.0, noise, moment.size)
+    return MvcRecording(t, moment)
+
+
+@dataclass(frozen=True)
+class MvcFit:
+    """Result of the eq. (13) fit.
+
+    Attributes
+    ----------
+    M_max, T_s, fit_min, T_fat : float
+        Estimates [N.m, s, 1, s].
+    stderr : dict
+        Standard errors from the Jacobian at the solution, same keys.
+    ci95 : dict
+        95 % confidence intervals ``(low, high)``, same keys.
+    residual_rms : float
+        Root-mean-square residual [N.m].
+    model : str
+        The fitted curve, ``"eq13"`` or ``"exact-lag"``.
+    warnings : list of str
+        One message per parameter that ended at a bound, and others.
+    """
+
+    M_max: float
+    T_s: float
+    fit_min: float
+    T_fat: float
+    stderr: dict
+    ci95: dict
+    residual_rms: float
+    n_samples: int
+    model: str = "eq13"
+    warnings: list = field(default_factory=list)
+
+    @property
+    def theta(self):
+        """``(M_max, T_s, fit_min, T_fat)``."""
+        return (self.M_max, self.T_s, self.fit_min, self.T_fat)
+
+    def as_dict(self):
+        return {"M_max": self.M_max, "T_s": self.T_s, "fit_min": self.fit_min,
+                "T_fat": self.T_fat, "stderr": dict(self.stderr),
+                "ci95": {k: list(v) for k, v in self.ci95.items()},
+                "residual_rms": self.residual_rms, "n_samples": self.n_samples,
+                "model": self.model, "warnings": list(self.warnings)}
+
+
+def _initial_guess(t, m):
+    peak = float(np.max(m))
+    i_peak = int(np.argmax(m))
+    # Sensor: time to 63 % of the peak.
+    above = np.nonzero(m >= 0.632 * peak)[0]
+    T_s = float(t[above[0]]) if above.size else 0.1
+    tail = m[i_peak:]
+    end = float(np.mean(m[-max(3, m.size // 20):]))
+    fit_min = min(max(end / peak, 0.1), 0.95)
+    # Fatigue: time to fall 63 % of the way from the peak to the end level.
+    target = end + 0.368 * (peak - end)
+    below = np.nonzero(tail <= target)[0]
+    T_fat = float(t[i_peak + below[0]] - t[i_peak]) if below.size else float(t[-1])
+    lo, hi = zip(*BOUNDS.values())
+    x0 = np.clip([peak, T_s, fit_min, max(T_fat, 0.5)], lo, hi)
+    return x0
+
+
+def fit_mvc(recording, model="eq13"):
+    """Fit eq. (13) to an MVC recording (eq. 14), with bounds.
+
+    Parameters
+    ----------
+    recording : MvcRecording
+        Time [s] from the start of the contraction and moment [N.m].
+    model : {"eq13", "exact-lag"}
+        ``"eq13"`` (default) is the paper's product form; ``"exact-lag"``
+        solves the sensor lag exactly and removes the product form's bias
+        (about 0.7 % in M_max and fit_min for the paper's person 2).
+
+    Returns
+    -------
+    MvcFit
+    """
+    if model not in MODELS:
+        raise ValueError(f"model = {model!r} is unknown; allowed: {', '.join(MODELS)}")
+    t, m = recording.time, recording.moment
+    if np.max(m) <= 0:
+        raise ValueError("the MVC recording has no positive moment")
+    lo, hi = (np.array(b, dtype=float) for b in zip(*BOUNDS.values()))
+    x0 = _initial_guess(t, m)
+
+    curve = mvc_moment if model == "eq13" else mvc_moment_exact_lag
+    jacobian = (lambda x: mvc_moment_jacobian(t, *x)) if model == "eq13" else "2-point"
+    result = least_squares(
+        lambda x: curve(t, *x) - m, x0, jac=jacobian,
+        bounds=(lo, hi), method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    x = result.x
+    n, p = t.size, 4
+    resid = result.fun
+    dof = max(n - p, 1)
+    s2 = float(resid @ resid) / dof
+    jac = mvc_moment_jacobian(t, *x) if model == "eq13" else result.jac
+    try:
+        cov = s2 * np.linalg.inv(jac.T @ jac)
+        se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    except np.linalg.LinAlgError:
+        se = np.full(p, np.inf)
+    q = stats.t.ppf(0.975, dof)
+    warnings = []
+    for i, name in enumerate(PARAMETERS):
+        span = hi[i] - lo[i]
+        for bound, side in ((lo[i], "lower"), (hi[i], "upper")):
+            if abs(x[i] - bound) <= 1e-6 * span:
+                extra = ""
+                if name == "fit_min" and side == "lower":
+                    extra = (": the moment declines almost linearly, which the fatigue "
+                             "model (13) does not describe; N-RM predictions from this "
+                             "fit are unreliable")
+                unit = "" if UNITS[name] == "1" else f" {UNITS[name]}"
+                warnings.append(f"{name} ended at its {side} bound {bound:g}{unit}{extra}")
+    if not result.success:
+        warnings.append(f"the fit did not converge: {result.message}")
+    return MvcFit(M_max=float(x[0]), T_s=float(x[1]), fit_min=float(x[2]), T_fat=float(x[3]),
+                  stderr={k: float(v) for k, v in zip(PARAMETERS, se)},
+                  ci95={k: (float(v - q * s), float(v + q * s))
+                        for k, v, s in zip(PARAMETERS, x, se)},
+                  residual_rms=float(np.sqrt(np.mean(resid ** 2))),
+                  n_samples=int(n), model=model, warnings=warnings)
+
+
+def _positive(name, value, unit):
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} = {value!r} is out of range; allowed: (0, inf) {unit}")

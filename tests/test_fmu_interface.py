@@ -1,0 +1,305 @@
+"""The LumbarExtensor FMU as an FMI 2.0 component, through fmpy.
+
+Model description, error statuses with logged messages, reset, FMU state
+round trips, independent instances and clean process exit.
+"""
+
+import subprocess
+import sys
+import textwrap
+import zipfile
+from xml.etree import ElementTree
+
+import numpy as np
+import pytest
+from fmpy.fmi2 import fmi2Error
+from fmpy.validation import validate_fmu
+
+from nrm.session import FmuError, FmuSession, FmuValueError
+
+INVERSE = dict(mode=3, m=39.5)
+
+
+# --- model description --------------------------------------------------------
+
+def test_fmpy_validate_reports_no_problems(fmu_path):
+    assert validate_fmu(str(fmu_path)) == []
+
+
+def test_fmpy_validate_command_line(fmu_path):
+    out = subprocess.run([sys.executable, "-m", "fmpy", "validate", str(fmu_path)],
+                         capture_output=True, text=True)
+    assert out.returncode == 0
+    assert "No problems found" in out.stdout
+
+
+def _model_description(fmu_path):
+    with zipfile.ZipFile(fmu_path) as z:
+        return ElementTree.fromstring(z.read("modelDescription.xml")), z.namelist()
+
+
+def test_every_variable_has_description_and_unit(fmu_path):
+    root, _ = _model_description(fmu_path)
+    units = {u.get("name") for u in root.find("UnitDefinitions")}
+    assert {"N.m", "kg", "s", "rad", "rad/s", "m", "kg.m2", "m/s2", "1"} <= units
+    for sv in root.find("ModelVariables"):
+        assert sv.get("description"), sv.get("name")
+        typed = sv[0]
+        if typed.tag == "Real":
+            assert typed.get("unit") in units, sv.get("name")
+        else:  # FMI 2.0 has no unit attribute on Integer/Boolean: named in the text
+            assert "[1]" in sv.get("description"), sv.get("name")
+
+
+def test_contract_variables_present_with_units(fmu_path):
+    root, _ = _model_description(fmu_path)
+    by_name = {sv.get("name"): sv for sv in root.find("ModelVariables")}
+    expected = {
+        "parameter": {"mode": None, "M_max": "N.m", "r_L": "m", "fit_min": "1",
+                      "T_fat": "s", "T_rec": "s", "T_s": "s", "Theta": "kg.m2",
+                      "r_load": "m", "g": "m/s2", "phi0": "rad", "phi_min": "rad",
+                      "phi_max": "rad", "A0": "rad", "A1": "rad", "Omega": "rad/s",
+                      "l0": "m", "l_opt": "m", "epsilon": "1", "fv_a0": "1",
+                      "fv_a1": "1", "fv_a2": "1", "fv_a3": "1", "v_m": "m/s"},
+        "input": {"a": "1", "m": "kg", "M_ext": "N.m"},
+        "output": {"phi": "rad", "omega": "rad/s", "fit": "1", "M_m": "N.m",
+                   "M_meas": "N.m", "a_req": "1", "a_peak": "1", "exhausted": None,
+                   "reps": None},
+    }
+    for causality, variables in expected.items():
+        for name, unit in variables.items():
+            sv = by_name[name]
+            assert sv.get("causality") == causality, name
+            if unit is not None:
+                assert sv[0].get("unit") == unit, name
+    assert by_name["mode"][0].tag == "Integer"
+    assert by_name["exhausted"][0].tag == "Boolean"
+    assert by_name["reps"][0].tag == "Integer"
+    fit_min = by_name["fit_min"][0]
+    assert (fit_min.get("min"), fit_min.get("max")) == ("0.0", "1.0")
+
+
+def test_capabilities_structure_and_documentation(fmu_path):
+    root, names = _model_description(fmu_path)
+    cs = root.find("CoSimulation")
+    assert cs.get("needsExecutionTool") == "false"
+    assert cs.get("canGetAndSetFMUstate") == "true"
+    assert cs.get("canSerializeFMUstate") == "true"
+    experiment = root.find("DefaultExperiment")
+    assert float(experiment.get("stopTime")) > 0
+    structure = root.find("ModelStructure")
+    outputs = [u.get("index") for u in structure.find("Outputs")]
+    initial = [u.get("index") for u in structure.find("InitialUnknowns")]
+    assert outputs and outputs == initial
+    assert "documentation/index.html" in names
+    assert "documentation/README.md" in names
+    text = zipfile.ZipFile(fmu_path).read("documentation/README.md").decode()
+    for topic in ("## Equations", "## Modes", "## Sign conventions", "LD_PRELOAD"):
+        assert topic in text
+    # The model's Python sources are inside the FMU: a partner needs no nrm code.
+    for module in ("nrm_lumbar_extensor.py", "nrm_lumbar_model.py", "nrm_lumbar_physics.py"):
+        assert f"resources/{module}" in names
+
+
+def test_fmu_sources_use_only_the_standard_library(fmu_path):
+    allowed = {"math", "json", "xml", "pythonfmu", "nrm_lumbar_model", "nrm_lumbar_physics"}
+    with zipfile.ZipFile(fmu_path) as z:
+        for module in ("nrm_lumbar_extensor.py", "nrm_lumbar_model.py", "nrm_lumbar_physics.py"):
+            source = z.read(f"resources/{module}").decode()
+            for line in source.splitlines():
+                words = line.split()
+                if words[:1] in (["import"], ["from"]):
+                    assert words[1].split(".")[0] in allowed, line
+
+
+# --- invalid values: fmi2Error with a message naming the variable --------------
+
+@pytest.mark.parametrize("name, value, allowed", [
+    ("fit_min", 0.0, "(0, 1)"),
+    ("fit_min", 1.0, "(0, 1)"),
+    ("fit_min", 1.5, "(0, 1)"),
+    ("fit_min", -0.2, "(0, 1)"),
+    ("T_fat", 0.0, "(0, inf)"),
+    ("T_fat", -3.0, "(0, inf)"),
+    ("T_rec", 0.0, "(0, inf)"),
+    ("M_max", float("nan"), "(0, 5000]"),
+    ("mode", 0, "1 (dynamic), 2 (isometric MVC) or 3 (inverse)"),
+    ("mode", 4, "1 (dynamic), 2 (isometric MVC) or 3 (inverse)"),
+    ("a", 1.2, "[0, 1]"),
+    ("a", -0.1, "[0, 1]"),
+    ("m", -1.0, "[0, 1000]"),
+    ("M_ext", float("inf"), "[-100000, 100000]"),
+])
+def test_invalid_value_gets_fmi2error_and_message(session, name, value, allowed):
+    with pytest.raises(FmuValueError) as err:
+        session.start({name: value})
+    assert err.value.status == fmi2Error
+    message = str(err.value)
+    assert name in message and allowed in message
+    # The rejected value is not stored: the instance is still usable after reset.
+    out = session.final({"mode": 2}, 1.0, ["M_meas"])
+    assert np.isfinite(out["M_meas"]) and out["M_meas"] > 0
+
+
+def test_invalid_input_during_simulation(session):
+    session.start(INVERSE)
+    session.step(1.0)
+    for name, value in (("a", 2.0), ("m", -5.0), ("a", float("nan"))):
+        with pytest.raises(FmuValueError) as err:
+            session.set({name: value})
+        assert err.value.status == fmi2Error and name in str(err.value)
+    # Rejected values were not taken: the run goes on unchanged.
+    session.step(1.0)
+    assert session.get(["M_load"])["M_load"] == pytest.approx(0.22 * 0.68 * 39.5 * 9.81)
+
+
+def test_parameters_are_fixed_after_initialization(session):
+    session.start(INVERSE)
+    with pytest.raises(FmuValueError, match="M_max is fixed after initialization"):
+        session.set({"M_max": 100.0})
+
+
+@pytest.mark.parametrize("values, text", [
+    ({"phi_min": 0.5, "phi_max": 0.4}, "phi_min = 0.5 rad must be below phi_max"),
+    ({"phi0": 0.9}, "phi0 = 0.9 rad is outside the end stops"),
+    ({"mode": 3, "A0": 0.5}, "leaves the end stops"),
+])
+def test_inconsistent_parameters_rejected_at_initialization(session, values, text):
+    with pytest.raises(FmuError) as err:
+        session.start(values)
+    assert err.value.status == fmi2Error
+    assert text in str(err.value)
+    with pytest.raises(FmuError, match="not initialized"):
+        session.step(0.1)
+
+
+def test_error_messages_are_logged_without_debug_logging(session):
+    session.start({})
+    first = len(session.messages)
+    with pytest.raises(FmuValueError):
+        session.set({"m": -1.0})
+    status, category, message = session.messages[first]
+    assert status == fmi2Error and category == "logStatusError"
+    assert message == "invalid value: m = -1 kg is out of range; allowed: [0, 1000] kg"
+
+
+def test_step_time_mismatch_is_an_error(session):
+    session.start(INVERSE)
+    with pytest.raises(FmuError, match="does not match the FMU time"):
+        session._call("fmi2DoStep", session._fmu.doStep, 5.0, 0.1)
+
+
+# --- reset, state, instances ----------------------------------------------------
+
+NAMES = ["fit", "a_req", "a_peak", "M_meas", "phi", "reps"]
+
+
+def _run(session, params, steps, h=0.25):
+    session.start(params)
+    rows = []
+    for _ in range(steps):
+        session.step(h)
+        rows.append(session.get(NAMES))
+    return rows
+
+
+@pytest.mark.parametrize("mode", [1, 2, 3])
+def test_reset_reproduces_a_run_exactly(session, mode):
+    params = {"mode": mode, "m": 20.0, "a": 0.6}
+    first = _run(session, params, 40)
+    second = _run(session, params, 40)
+    assert first == second
+
+
+@pytest.mark.parametrize("mode", [1, 2, 3])
+def test_get_set_state_round_trip(session, mode):
+    params = {"mode": mode, "m": 20.0, "a": 0.6}
+    session.start(params)
+    for _ in range(20):
+        session.step(0.25)
+    state = session.get_state()
+    t_saved = session.time
+    later = []
+    for _ in range(20):
+        session.step(0.25)
+        later.append(session.get(NAMES))
+    session.set_state(state)
+    session.time = t_saved
+    again = []
+    for _ in range(20):
+        session.step(0.25)
+        again.append(session.get(NAMES))
+    assert later == again
+    # Serialized and restored through bytes, the same.
+    data = session.serialize_state(state)
+    assert isinstance(data, bytes) and len(data) > 100
+    restored = session.deserialize_state(data)
+    session.set_state(restored)
+    session.time = t_saved
+    session.step(5.0)  # one step where the original run took 20
+    restored_row = session.get(NAMES)
+    for name in NAMES:
+        assert restored_row[name] == pytest.approx(later[-1][name], rel=1e-12), name
+    session.free_state(state)
+
+
+def test_state_restored_after_an_error(session):
+    session.start(INVERSE)
+    session.step(2.0)
+    state = session.get_state()
+    expected = session.get(NAMES)
+    with pytest.raises(FmuValueError):
+        session.set({"m": -1.0})
+    session.set_state(state)
+    assert session.get(NAMES) == expected
+    session.free_state(state)
+
+
+def test_corrupt_serialized_state_is_an_error(session):
+    session.start(INVERSE)
+    state = session.deserialize_state(b"not a state")
+    with pytest.raises(FmuError, match="not an FMU state"):
+        session.set_state(state)
+
+
+def test_two_instances_are_independent(fmu_path, session):
+    other = FmuSession(fmu_path, instance_name="second")
+    try:
+        session.start({"mode": 3, "m": 39.0})
+        other.start({"mode": 3, "m": 40.0})
+        for _ in range(10):
+            session.step(4.8)
+            other.step(4.8)
+        mine = session.get(["reps", "t_exhausted"])
+        theirs = other.get(["reps", "t_exhausted"])
+        assert mine["reps"] == 10 and theirs["reps"] == 7
+        # Interleaving did not disturb either: compare with lone runs.
+        assert session.final({"mode": 3, "m": 40.0}, 48.0, ["t_exhausted"])["t_exhausted"] \
+            == theirs["t_exhausted"]
+    finally:
+        other.close()
+
+
+# --- process exit ------------------------------------------------------------------
+
+def test_exit_codes_stay_right_over_many_runs(fmu_path, tmp_path):
+    """Load the FMU once, use it, exit: every run must exit 0 (or the code asked)."""
+    script = tmp_path / "use_fmu.py"
+    script.write_text(textwrap.dedent(f"""
+        import sys
+        from nrm.session import FmuSession
+        s = FmuSession({str(fmu_path)!r})
+        out = s.final({{"mode": 3, "m": 39.0}}, 48.0, ["reps"])
+        assert out["reps"] == 10
+        s2 = FmuSession({str(fmu_path)!r}, instance_name="held")
+        s2.start({{"mode": 2}})
+        s2.step(1.0)
+        sys.exit(int(sys.argv[1]))
+    """))
+    codes = []
+    for i in range(16):
+        wanted = 3 if i % 4 == 3 else 0
+        run = subprocess.run([sys.executable, str(script), str(wanted)],
+                             capture_output=True, text=True, timeout=120)
+        codes.append((run.returncode, wanted, run.stderr[-300:]))
+    assert all(code == wanted for code, wanted, _ in codes), codes
