@@ -29,6 +29,9 @@ from nrm_lumbar_physics import (
 )
 
 DYNAMIC, ISOMETRIC, INVERSE = 1, 2, 3
+#: Mode 3 integrates eq. (17) with RK4 on this many grid steps per repetition
+#: (peak error about 2e-9 relative for Table 1's subjects).
+GRID_PER_REPETITION = 16
 MODES = {DYNAMIC: "dynamic", ISOMETRIC: "isometric MVC", INVERSE: "inverse"}
 
 # Person 2 of the seed paper (Table 1) with h_S = 0.68 m, m_P = 60 kg and the
@@ -176,9 +179,9 @@ VARIABLES = [
     Var("v_m", P, "Real", 0.6, "m/s",
         "Maximum contraction velocity in eq. (8) (assumed)", lo=0.0,
         hi=100.0, open_lo=True),
-    Var("dt_max", P, "Real", 0.125, "s",
-        "Largest internal integration step (modes 1 and 3)", lo=1e-6,
-        hi=1.0),
+    Var("dt_max", P, "Real", 0.01, "s",
+        "Largest internal RK4 step in mode 1 (mode 3 uses 1/16 repetition; "
+        "mode 2 is exact)", lo=1e-6, hi=1.0),
     Var("a", I, "Real", 1.0, "1",
         "Muscle activation (modes 1 and 2; 1 for an MVC)", lo=0.0, hi=1.0),
     Var("m", I, "Real", 39.5, "kg", "Training load on the device",
@@ -313,7 +316,9 @@ class LumbarExtensorModel:
         s = {"t": t0, "mode": mode}
         self.s = s
         if mode == INVERSE:
-            s["h"] = min(v["dt_max"], TWO_PI / v["Omega"] / 32.0)
+            s["h"] = TWO_PI / v["Omega"] / GRID_PER_REPETITION
+            s["fit_min"], s["T_fat"], s["T_rec"] = v["fit_min"], v["T_fat"], v["T_rec"]
+            s["t0"] = t0
             self._start_segment(t0, 1.0, 0.0)
             s["peak"] = s["Fc"]
             s["exh"] = False
@@ -434,8 +439,8 @@ class LumbarExtensorModel:
         return F, (v["Theta"] * jerk * D - N * dD) / (D * D)
 
     def _rate(self, fit, F):
-        v = self.v
-        return inverse_fitness_rate(fit, F, v["fit_min"], v["T_fat"], v["T_rec"])
+        s = self.s
+        return inverse_fitness_rate(fit, F, s["fit_min"], s["T_fat"], s["T_rec"])
 
     def _start_segment(self, t0, fit0, M_meas0):
         """Begin a grid segment at ``t0`` with the current inputs."""
@@ -456,17 +461,19 @@ class LumbarExtensorModel:
 
     def _rk4(self, t0, fit0, F0, dfit0, dt):
         """One RK4 step of eq. (17); returns fit, F, dF and dfit at t0+dt."""
+        s = self.s
+        fm, Tf, Tr = s["fit_min"], s["T_fat"], s["T_rec"]
+        rate = inverse_fitness_rate
         Fm = self._F(t0 + 0.5 * dt, with_slope=False)[0]
         F1, dF1 = self._F(t0 + dt)
-        rate = self._rate
-        k2 = rate(fit0 + 0.5 * dt * dfit0, Fm)
-        k3 = rate(fit0 + 0.5 * dt * k2, Fm)
-        k4 = rate(fit0 + dt * k3, F1)
+        k2 = rate(fit0 + 0.5 * dt * dfit0, Fm, fm, Tf, Tr)
+        k3 = rate(fit0 + 0.5 * dt * k2, Fm, fm, Tf, Tr)
+        k4 = rate(fit0 + dt * k3, F1, fm, Tf, Tr)
         fit1 = fit0 + dt / 6.0 * (dfit0 + 2.0 * k2 + 2.0 * k3 + k4)
-        if not (math.isfinite(fit1) and fit1 > 0.0):
+        if not (fit1 > 0.0 and math.isfinite(fit1)):
             raise ModelError(f"numerical failure in mode 3 near t = {t0 + dt:.6g} s: "
                              f"fitness {fit1}")
-        return fit1, F1, dF1, rate(fit1, F1)
+        return fit1, F1, dF1, rate(fit1, F1, fm, Tf, Tr)
 
     def _scan(self, t0, dt, fit0, fit1, F0, F1, dF0, dF1, d0, d1):
         """Peak of a = F/fit on the step and the first time a reaches 1.
@@ -476,37 +483,32 @@ class LumbarExtensorModel:
         Returns ``(peak, t_cross or None)``.
         """
         a0, a1 = F0 / fit0, F1 / fit1
-        peak, t_peak = (a0, t0) if a0 >= a1 else (a1, t0 + dt)
+        peak, s_peak = (a0, 0.0) if a0 >= a1 else (a1, 1.0)
         g0 = dF0 * fit0 - F0 * d0          # sign of da/dt at t0
         g1 = dF1 * fit1 - F1 * d1          # sign of da/dt at t1
-        lo, hi = 0.0, 1.0
-        if g0 > 0.0 and g1 < 0.0:          # interior maximum: bisect da/dt
-            for _ in range(32):
-                mid = 0.5 * (lo + hi)
-                fit, dfit = hermite(mid, dt, fit0, fit1, d0, d1)
-                F, dF = self._F(t0 + mid * dt)
-                if dF * fit - F * dfit > 0.0:
-                    lo = mid
-                else:
-                    hi = mid
-            mid = 0.5 * (lo + hi)
-            fit = hermite(mid, dt, fit0, fit1, d0, d1)[0]
-            a_mid = self._F(t0 + mid * dt, with_slope=False)[0] / fit
-            if a_mid > peak:
-                peak, t_peak = a_mid, t0 + mid * dt
+        if g0 > 0.0 and g1 < 0.0:          # interior maximum: root of da/dt
+
+            def slope(s):
+                fit, dfit = hermite(s, dt, fit0, fit1, d0, d1)
+                F, dF = self._F(t0 + s * dt)
+                return dF * fit - F * dfit
+
+            s_max = _root(slope, 0.0, 1.0, g0, g1)
+            fit = hermite(s_max, dt, fit0, fit1, d0, d1)[0]
+            a_max = self._F(t0 + s_max * dt, with_slope=False)[0] / fit
+            if a_max > peak:
+                peak, s_peak = a_max, s_max
         if peak < 1.0 or self.s["exh"]:
             return peak, None
         if a0 >= 1.0:
             return peak, t0
-        lo, hi = 0.0, (t_peak - t0) / dt   # a < 1 at lo, a >= 1 at hi
-        for _ in range(40):
-            mid = 0.5 * (lo + hi)
-            fit = hermite(mid, dt, fit0, fit1, d0, d1)[0]
-            if self._F(t0 + mid * dt, with_slope=False)[0] >= fit:
-                hi = mid
-            else:
-                lo = mid
-        return peak, t0 + hi * dt
+
+        def excess(s):                      # a - 1, times fit (> 0)
+            return self._F(t0 + s * dt, with_slope=False)[0] - hermite(
+                s, dt, fit0, fit1, d0, d1)[0]
+
+        s_cross = _root(excess, 0.0, s_peak, F0 - fit0, excess(s_peak))
+        return peak, t0 + s_cross * dt
 
     def _commit_to(self, t1):
         """Integrate the committed state from tc to t1 and record peaks."""
@@ -528,11 +530,44 @@ class LumbarExtensorModel:
                 self._commit_to(t)
             M_t = self._lag_at(t)
             self._start_segment(t, s["fitc"], M_t)
-        tol = 1e-9 * max(1.0, abs(t_end))
-        h = s["h"]
-        while s["tg"] + (s["k"] + 1) * h <= t_end + tol:
-            s["k"] += 1
-            self._commit_to(s["tg"] + s["k"] * h)
+            if t == s["t0"]:
+                # Inputs set before the first step count as initial values.
+                s["peak"] = s["Fc"] / s["fitc"]
+        self._advance_grid(t_end)
+
+    def _advance_grid(self, t_end):
+        """Commit every grid step that ends at or before ``t_end``.
+
+        The same arithmetic as repeated :meth:`_commit_to`, with the state
+        in local variables; the full peak scan runs only on steps where
+        a(t) has an interior maximum or may reach 1.
+        """
+        s = self.s
+        h, tg, k = s["h"], s["tg"], s["k"]
+        n = int(math.floor((t_end + 1e-9 * max(1.0, abs(t_end)) - tg) / h)) - k
+        if n <= 0:
+            return
+        tc, fit0, F0, dF0, d0 = s["tc"], s["fitc"], s["Fc"], s["dFc"], s["dfitc"]
+        peak, exh = s["peak"], s["exh"]
+        rk4, scan = self._rk4, self._scan
+        for _ in range(n):
+            k += 1
+            t1 = tg + k * h
+            fit1, F1, dF1, d1 = rk4(tc, fit0, F0, d0, t1 - tc)
+            a1 = F1 / fit1
+            if a1 > peak:
+                peak = a1
+            if ((dF0 * fit0 - F0 * d0 > 0.0 and dF1 * fit1 - F1 * d1 < 0.0)
+                    or (a1 >= 1.0 and not exh)):
+                p, t_cross = scan(tc, t1 - tc, fit0, fit1, F0, F1, dF0, dF1, d0, d1)
+                if p > peak:
+                    peak = p
+                if t_cross is not None:
+                    exh = s["exh"] = True
+                    s["t_exh"] = t_cross
+            tc, fit0, F0, dF0, d0 = t1, fit1, F1, dF1, d1
+        s["k"], s["peak"] = k, peak
+        s["tc"], s["fitc"], s["Fc"], s["dFc"], s["dfitc"] = tc, fit0, F0, dF0, d0
 
     def _lag_at(self, t):
         v, s = self.v, self.s
@@ -600,6 +635,35 @@ class LumbarExtensorModel:
         self.s = _copy(state["s"])
         self.initialized = bool(state["initialized"])
         self.failed = state["failed"]
+
+
+def _root(fun, lo, hi, f_lo, f_hi, tol=1e-13):
+    """Root of ``fun`` in [lo, hi] (f_lo < 0 < f_hi or the reverse), by the
+    Illinois variant of regula falsi; to ``tol`` in the argument."""
+    if f_lo == 0.0:
+        return lo
+    if f_hi == 0.0:
+        return hi
+    side = 0
+    x = hi
+    for _ in range(100):
+        x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+        f = fun(x)
+        if f == 0.0 or hi - lo < tol:
+            return x
+        if (f > 0.0) == (f_hi > 0.0):
+            hi, f_hi = x, f
+            if side == 1:
+                f_lo *= 0.5
+            side = 1
+        else:
+            lo, f_lo = x, f
+            if side == -1:
+                f_hi *= 0.5
+            side = -1
+        if abs(hi - lo) < tol:
+            break
+    return x
 
 
 def _copy(d):

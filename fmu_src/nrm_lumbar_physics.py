@@ -132,9 +132,20 @@ def fitness_rate(fit, a, fit_min, T_fat, T_rec):
 def inverse_fitness_rate(fit, f_fat, fit_min, T_fat, T_rec):
     """Fitness rate along a prescribed motion, eq. (17) [1/s].
 
-    Eq. (6) with the activation replaced by ``a = f_fat / fit`` (eq. 18).
+    Eq. (6) with the activation replaced by ``a = f_fat / fit`` (eq. 18),
+    limited to what a muscle can deliver, [0, 1]. Until the required
+    activation first reaches 1 (exhaustion) this is eq. (17) exactly. After
+    it the muscle works at full activation while the motion would need
+    more; eq. (17) taken literally there drives fit to zero in finite time
+    whenever fit_min < T_fat / T_rec (persons 3 and 5 of Table 1). A
+    negative requirement (a load too light to need the extensors) means
+    no activation, not a negative one.
     """
     a = f_fat / fit
+    if a > 1.0:
+        a = 1.0
+    elif a < 0.0:
+        a = 0.0
     return (fit_min - fit) * a / T_fat + (1.0 - fit) * (1.0 - a) / T_rec
 
 

@@ -198,3 +198,22 @@ def _check_reps(reps):
 def load_repetition_relation(n, b0, b1, b2):
     """Eq. (22): m(N)/m1 = b0 + b1 exp(-b2 N) (fractions of the 1-RM)."""
     return b0 + b1 * np.exp(-b2 * np.asarray(n, dtype=float))
+
+
+def top_envelope(subject, load_kg, t, fit_tilde=None):
+    """Approximate top envelope a_top(t) of the activation, eq. (20).
+
+    ``(lambda + |eta|) / fit~_ref(t)`` with the mean fitness of eq. (19)
+    in closed form (Lambert W). ``t`` in s (array), ``load_kg`` in kg;
+    ``fit_tilde`` defaults to fit_min.
+    """
+    p = subject.fmu_parameters()
+    f = p["fit_min"] if fit_tilde is None else float(fit_tilde)
+    scale = p["M_max"] * p["fl_bar"] * p["fv_bar"]
+    lam = p["r_load"] * load_kg * p["g"] / scale
+    eta = p["Theta"] * p["A1"] * p["Omega"] ** 2 / scale
+    tau = p["T_fat"] * f
+    K = (1.0 - f) * math.exp(1.0 / f - 1.0)
+    decay = K * np.exp(-lam * np.asarray(t, dtype=float) / tau)
+    fit_mean = decay * np.exp(-lambertw(decay / f).real) + f
+    return (lam + eta) / fit_mean

@@ -6,7 +6,9 @@ repetitions, t in [0, N 2 pi / Omega]. Each trial load is one run of the
 FMU's inverse mode over exactly that interval in a single communication
 step (the FMU finds the peak between communication points); a bracketing
 search on the load, started from the closed form (eq. 21), narrows the
-answer to a tolerance (default 0.01 kg).
+answer to a tolerance (default 0.01 kg). The FMU is initialized once per
+subject and its state saved (fmi2GetFMUstate); every trial restores that
+state, sets the load input and steps over the N repetitions.
 """
 
 import math
@@ -80,16 +82,27 @@ def simulated_nrm(subject, reps, tolerance=0.01, start_kg=None, session=None,
     t_end = reps * subject.repetition_time
     count = [0]
 
+    if start_kg is None:
+        start_kg = closed_form_nrm(subject, reps).load_kg
+    m0 = min(max(float(start_kg), 0.0), MAX_LOAD)
+    # Initialized without load; the load set before the first step is
+    # taken as the initial input value.
+    initial = session.initial_state(params, {"m": 0.0})
+
     def excess(m):
         """a_peak - 1 over N repetitions at load m."""
         if count[0] >= max_evaluations:
             raise RuntimeError(f"the N-RM search did not converge in {max_evaluations} runs")
         count[0] += 1
-        return session.final(params, t_end, ["a_peak"], inputs={"m": m})["a_peak"] - 1.0
+        session.restore(initial, 0.0)
+        session.set({"m": m})
+        session.step(t_end)
+        return session.get(["a_peak"])["a_peak"] - 1.0
 
-    if start_kg is None:
-        start_kg = closed_form_nrm(subject, reps).load_kg
-    m0 = min(max(float(start_kg), 0.0), MAX_LOAD)
+    return _search(reps, m0, excess, tolerance, count)
+
+
+def _search(reps, m0, excess, tolerance, count):
     g0 = excess(m0)
     if m0 == 0.0 and g0 > 0:
         return _too_weak(reps, g0, count[0])

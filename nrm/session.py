@@ -83,6 +83,7 @@ class FmuSession:
             self._fmu.instantiate(callbacks=self._callbacks, loggingOn=debug_logging)
         self._fresh = True
         self._closed = False
+        self._initial = None       # (key, FMU state) of initial_state()
         self.time = 0.0
         atexit.register(self.close)
 
@@ -226,6 +227,29 @@ class FmuSession:
 
     def set_state(self, state):
         self._call("fmi2SetFMUstate", self._fmu.setFMUstate, state)
+
+    def initial_state(self, parameters, inputs=None, start_time=0.0):
+        """FMU state right after initialization with these values.
+
+        Cached for the last set of values asked for, so repeated runs of
+        one subject skip reset and initialization; the session owns (and
+        frees) the state.
+        """
+        key = (repr(sorted(parameters.items())), repr(sorted((inputs or {}).items())),
+               start_time)
+        if self._initial is not None and self._initial[0] == key:
+            return self._initial[1]
+        if self._initial is not None:
+            self.free_state(self._initial[1])
+            self._initial = None
+        self.start(parameters, inputs, start_time)
+        self._initial = (key, self.get_state())
+        return self._initial[1]
+
+    def restore(self, state, time):
+        """Continue from a saved state taken at ``time`` [s]."""
+        self.set_state(state)
+        self.time = time
 
     def free_state(self, state):
         self._call("fmi2FreeFMUstate", self._fmu.freeFMUstate, state)

@@ -18,3 +18,16 @@ def session(fmu_path):
     s = FmuSession(fmu_path, instance_name="tests")
     yield s
     s.close()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def use_test_fmu(fmu_path):
+    """Make nrm's own FMU lookup (CLI, shared session) use the test build."""
+    import os
+    old = os.environ.get("NRM_FMU")
+    os.environ["NRM_FMU"] = str(fmu_path)
+    yield
+    if old is None:
+        os.environ.pop("NRM_FMU", None)
+    else:
+        os.environ["NRM_FMU"] = old

@@ -39,7 +39,9 @@ def inverse_reference(m, t_end, M_max=119.82, fit_min=0.58, T_fat=6.99,
 
     def rhs(t, y):
         fit = y[0]
-        a = F(t) / fit
+        # The FMU's documented reading: eq. (17) with the activation the
+        # muscle can deliver, in [0, 1] (the same as eq. 17 until a = 1).
+        a = min(max(F(t) / fit, 0.0), 1.0)
         return [(fit_min - fit) * a / T_fat + (1 - fit) * (1 - a) / T_rec]
 
     def reach_one(t, y):
@@ -56,3 +58,47 @@ def inverse_reference(m, t_end, M_max=119.82, fit_min=0.58, T_fat=6.99,
     a = F(grid) / sol.sol(grid)[0]
     return {"sol": sol, "t_exh": t_exh, "fit_end": float(sol.y[0, -1]),
             "a_peak_sampled": float(a.max()), "F": F}
+
+
+def closed_form_by_integration(reps, M_max, T_fat, fit_tilde, Theta, r_load,
+                               A1=TABLE2["A1"], Omega=TABLE2["Omega"], fl=1.0, fv=0.9,
+                               g=9.81):
+    """The N-RM of eq. (21) computed numerically from eq. (19).
+
+    Integrate eq. (19) with the constant mean part lambda of f_fat and
+    find, by brentq on the load, the load whose fitness at t_m = N 2 pi /
+    Omega equals lambda + |eta| (where the top envelope reaches 1).
+    """
+    from scipy.optimize import brentq
+    t_m = reps * 2 * math.pi / Omega
+    scale = M_max * fl * fv
+    eta = Theta * A1 * Omega ** 2 / scale
+
+    def fit_at_tm(lam):
+        sol = solve_ivp(lambda t, y: [(fit_tilde - y[0]) * lam / (y[0] * T_fat)],
+                        (0, t_m), [1.0], method="DOP853", rtol=1e-13, atol=1e-14)
+        return sol.y[0, -1]
+
+    lam = brentq(lambda lam: fit_at_tm(lam) - (lam + eta), 1e-9, 1.0 - eta, xtol=1e-15,
+                 rtol=1e-14)
+    return lam * scale / (r_load * g)
+
+
+def iterative_nrm_reference(reps, m_lo, m_hi, **kwargs):
+    """Largest load with a(t) <= 1 on [0, N T] by solve_ivp + brentq."""
+    from scipy.optimize import brentq
+    t_end = reps * 2 * math.pi / TABLE2["Omega"]
+
+    def peak_excess(m):
+        ref = inverse_reference(m, t_end, **kwargs)
+        F, sol = ref["F"], ref["sol"]
+        grid = np.linspace(0, t_end, int(t_end * 400) + 1)
+        a = F(grid) / sol.sol(grid)[0]
+        i = int(np.argmax(a))
+        from scipy.optimize import minimize_scalar
+        lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+        res = minimize_scalar(lambda t: -F(t) / sol.sol(t)[0], bounds=(lo, hi),
+                              method="bounded", options={"xatol": 1e-10})
+        return max(-res.fun, a.max()) - 1.0
+
+    return brentq(peak_excess, m_lo, m_hi, xtol=1e-6)

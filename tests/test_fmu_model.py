@@ -73,7 +73,10 @@ def test_inverse_person2_exhaustion(session, load, completed, t_hit):
     assert out["reps"] == completed
     assert out["t_exhausted"] == pytest.approx(t_hit, abs=0.05)
     assert out["t_exhausted"] == pytest.approx(ref["t_exh"], abs=1e-4)
-    assert out["fit"] == pytest.approx(ref["fit_end"], rel=1e-7)
+    # Past exhaustion the activation limit puts kinks into eq. (17) (twice a
+    # repetition) that the fixed-step RK4 crosses at low order: 5e-6 there
+    # (1.3e-6 seen), against 1e-7 before exhaustion (next test).
+    assert out["fit"] == pytest.approx(ref["fit_end"], rel=5e-6)
 
 
 def _true_peak(ref, t_end):
@@ -197,3 +200,54 @@ def test_force_length_and_velocity_curves(session):
     omega = TABLE2["A1"] * TABLE2["Omega"] * math.cos(TABLE2["Omega"] * 2.0)
     fv = 0.5 + 2 / math.pi * math.atan(-2 * 0.065 * omega / 0.6 + 1)
     assert with_fv["f_fat"] / base["f_fat"] == pytest.approx(0.9 / fv, rel=1e-12)
+
+
+def test_heavy_loads_and_long_runs_stay_finite(session):
+    # Persons 3 and 5 (fit_min 0.05 < T_fat/T_rec): eq. (17) taken literally
+    # past exhaustion drives fit to zero; the FMU limits the activation to 1.
+    params = dict(INVERSE, fit_min=0.05, T_fat=37.4, T_rec=374.0, M_max=96.46)
+    for load in (31.0, 60.0, 300.0):
+        out = session.final(params, 400.0, ["fit", "a_req", "a_peak", "exhausted", "reps"],
+                            inputs={"m": load})
+        assert all(np.isfinite([out["fit"], out["a_req"], out["a_peak"]]))
+        assert out["exhausted"] is True
+        assert 0.05 <= out["fit"] < 1.0
+    # A load too light to need the extensors: no activation, fitness stays 1.
+    out = session.final(dict(INVERSE, Theta=50.0), 20.0, ["fit", "a_peak", "exhausted"],
+                        inputs={"m": 0.0})
+    assert out["exhausted"] is False and out["fit"] <= 1.0
+
+
+def test_reference_result_with_plain_fmpy_simulate(fmu_path, tmp_path):
+    """A partner's route: fmpy.simulate_fmu on the FMU's defaults (mode 3,
+    0-40 s), against documentation/reference.csv shipped inside the FMU
+    (an independent scipy integration). In a subprocess: simulate_fmu loads
+    and unloads the FMU, which must not share a process with our session."""
+    import subprocess
+    import sys
+    import textwrap
+    script = tmp_path / "partner.py"
+    script.write_text(textwrap.dedent(f"""
+        import zipfile, io, sys
+        import numpy as np
+        from fmpy import simulate_fmu
+        res = simulate_fmu({str(fmu_path)!r}, output_interval=0.5,
+                           output=["fit", "a_req", "a_peak", "phi"])
+        ref = np.genfromtxt(io.BytesIO(zipfile.ZipFile({str(fmu_path)!r}).read(
+            "documentation/reference.csv")), delimiter=",", names=True)
+        assert len(res) == len(ref), (len(res), len(ref))
+        np.testing.assert_allclose(res["time"], ref["time"], atol=1e-9)
+        # 1e-7 until exhaustion (34.88 s); 5e-6 after it, where the
+        # activation limit's kinks cost the fixed-step RK4 its order.
+        early = ref["time"] < 34.8
+        for name in ("fit", "a_req", "a_peak"):
+            np.testing.assert_allclose(res[name][early], ref[name][early], rtol=1e-7,
+                                       err_msg=name)
+            np.testing.assert_allclose(res[name], ref[name], rtol=5e-6, err_msg=name)
+        np.testing.assert_allclose(res["phi"], ref["phi"], atol=1e-10)
+        print("ok")
+    """))
+    run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stdout.strip().endswith("ok")

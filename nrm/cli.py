@@ -1,0 +1,366 @@
+"""The ``nrm`` command line: N-RM prediction from an isometric MVC.
+
+Every quantity is in SI units (N.m, kg, s, rad, m). Any error prints one
+short message on stderr and exits with code 2; nothing prints a traceback.
+"""
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from nrm import __version__
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        # One line: which command, what is wrong and what is allowed.
+        raise CliError(f"{self.prog}: {message} (see '{self.prog} --help')")
+
+
+def _number(lo, hi, open_lo=True, open_hi=False, unit="", integer=False):
+    left = "(" if open_lo else "["
+    right = ")" if open_hi or hi == math.inf else "]"
+    hi_txt = "inf" if hi == math.inf else f"{hi:g}"
+    allowed = (f"whole numbers {'>' if open_lo else '>='} {lo:g}" if integer and hi == math.inf
+               else f"{left}{lo:g}, {hi_txt}{right}{(' ' + unit) if unit else ''}")
+
+    def parse(text):
+        try:
+            value = int(text) if integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number; allowed: {allowed}")
+        ok = math.isfinite(value) and (value > lo if open_lo else value >= lo) \
+            and (value < hi if open_hi else value <= hi)
+        if not ok:
+            raise argparse.ArgumentTypeError(f"{text} is out of range; allowed: {allowed}")
+        return value
+    return parse
+
+
+POSITIVE_REPS = _number(1, math.inf, open_lo=False, integer=True)
+
+
+def _add_theta(p, required=True):
+    g = p.add_argument_group("MVC parameters (theta of eq. 13)")
+    g.add_argument("--m-max", type=_number(0, 5000, unit="N.m"), required=required,
+                   help="maximum isometric moment M_max [N.m]")
+    g.add_argument("--t-fat", type=_number(0, math.inf, unit="s"), required=required,
+                   help="fatigue time constant T_fat [s]")
+    g.add_argument("--fit-min", type=_number(0, 1, open_hi=True), required=required,
+                   help="minimal fitness fit_min, in (0, 1)")
+    g.add_argument("--t-s", type=_number(0, math.inf, unit="s"), default=0.11,
+                   help="sensor time constant T_s [s] (default 0.11)")
+
+
+def _add_body(p):
+    g = p.add_argument_group("anthropometrics (Table 2)")
+    g.add_argument("--shoulder-height", type=_number(0, 3, unit="m"), required=True,
+                   help="sitting shoulder height h_S, seat to shoulder [m]")
+    g.add_argument("--body-mass", type=_number(0, 500, unit="kg"), required=True,
+                   help="body mass m_P [kg]")
+
+
+def _subject(args, theta=None):
+    from nrm.subject import Subject
+    if theta is None:
+        theta = (args.m_max, args.t_s, args.fit_min, args.t_fat)
+    M_max, T_s, fit_min, T_fat = theta
+    return Subject(M_max=M_max, T_fat=T_fat, fit_min=fit_min, T_s=T_s,
+                   shoulder_height=args.shoulder_height, body_mass=args.body_mass)
+
+
+def _print_json(obj):
+    print(json.dumps(obj, indent=2, default=_jsonable))
+
+
+def _jsonable(x):
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, tuple):
+        return list(x)
+    raise TypeError(f"not JSON serializable: {type(x).__name__}")
+
+
+def _kg(x):
+    return "-" if x is None else f"{x:.2f} kg"
+
+
+# --- commands -----------------------------------------------------------------
+
+def cmd_predict(args):
+    from nrm.mvc import MvcRecording, fit_mvc
+    from nrm.prediction import predict
+
+    fit = None
+    mvc_duration = 20.0
+    if args.mvc:
+        recording = MvcRecording.from_csv(args.mvc)
+        fit = fit_mvc(recording, model=args.model)
+        mvc_duration = float(recording.time[-1])
+        subject = _subject(args, fit.theta)
+    else:
+        missing = [o for o, v in (("--m-max", args.m_max), ("--t-fat", args.t_fat),
+                                  ("--fit-min", args.fit_min)) if v is None]
+        if missing:
+            raise CliError(f"nrm predict: give {', '.join(missing)} or --mvc FILE.csv")
+        subject = _subject(args)
+    result = predict(subject, args.reps, method=args.method, mvc_duration=mvc_duration,
+                     fit_tilde=args.fit_tilde)
+    out = result.as_dict()
+    out["method"] = args.method
+    out["subject"] = {"M_max": subject.M_max, "T_s": subject.T_s,
+                      "fit_min": subject.fit_min, "T_fat": subject.T_fat,
+                      "shoulder_height": subject.shoulder_height,
+                      "body_mass": subject.body_mass}
+    if fit is not None:
+        out["fit"] = fit.as_dict()
+        out["warnings"] = list(fit.warnings) + out["warnings"]
+    if args.json:
+        _print_json(out)
+        return
+    if fit is not None:
+        print(f"MVC fit ({fit.n_samples} samples): M_max = {fit.M_max:.2f} N.m, "
+              f"T_s = {fit.T_s:.3f} s, fit_min = {fit.fit_min:.3f}, T_fat = {fit.T_fat:.2f} s")
+    print(f"{'repetitions N':<28}{result.reps}")
+    print(f"{'set duration':<28}{result.set_duration:.1f} s")
+    print(f"{'N-RM, closed form (eq. 21)':<28}{_kg(result.closed_form_kg)}")
+    print(f"{'N-RM, iterative simulation':<28}{_kg(result.simulated_kg)}")
+    for w in out["warnings"]:
+        print(f"warning: {w}")
+
+
+def cmd_mvc_emulate(args):
+    from nrm.mvc import emulate_mvc
+    from nrm.subject import Subject
+
+    subject = Subject(M_max=args.m_max, T_fat=args.t_fat, fit_min=args.fit_min, T_s=args.t_s)
+    recording = emulate_mvc(subject, duration=args.duration, rate=args.rate,
+                            noise=args.noise, seed=args.seed)
+    recording.to_csv(args.output)
+    print(f"wrote {args.output}: {recording.time.size} samples of time_s,moment_Nm "
+          f"({args.duration:g} s at {args.rate:g} Hz, noise SD {args.noise:g} N.m)")
+
+
+def cmd_mvc_fit(args):
+    from nrm.mvc import MvcRecording, fit_mvc
+
+    recording = MvcRecording.from_csv(args.file)
+    fit = fit_mvc(recording, model=args.model)
+    if args.plot:
+        from nrm.plots import plot_mvc
+        plot_mvc(recording, fit, args.plot)
+    if args.json:
+        _print_json(fit.as_dict())
+        return
+    print(f"MVC fit of {args.file} ({fit.n_samples} samples, model {fit.model}):")
+    units = {"M_max": "N.m", "T_s": "s", "fit_min": "", "T_fat": "s"}
+    for name in ("M_max", "T_s", "fit_min", "T_fat"):
+        lo, hi = fit.ci95[name]
+        print(f"  {name:<8} {getattr(fit, name):10.4f} +/- {fit.stderr[name]:.4f} {units[name]:<4}"
+              f" 95% CI [{lo:.4f}, {hi:.4f}]")
+    print(f"  residual RMS {fit.residual_rms:.3f} N.m")
+    for w in fit.warnings:
+        print(f"warning: {w}")
+
+
+def cmd_invert(args):
+    from nrm.inversion import invert
+
+    subject = _subject(args)
+    inv = invert(subject, args.load, reps=args.reps, sample_interval=args.interval)
+    with open(args.output, "w") as f:
+        f.write("time_s,activation,fitness,phi_ref_rad\n")
+        for row in zip(inv.time, inv.activation, inv.fitness, inv.phi_ref):
+            f.write(",".join(repr(float(x)) for x in row) + "\n")
+    if args.plot:
+        from nrm.analytic import top_envelope
+        from nrm.plots import plot_inversion
+        plot_inversion(inv, args.plot, envelope=lambda t: top_envelope(subject, args.load, t),
+                       repetition_time=subject.repetition_time)
+    summary = {"load_kg": inv.load_kg, "reps_simulated": args.reps, "a_peak": inv.a_peak,
+               "exhausted": inv.exhausted, "t_exhausted_s": inv.t_exhausted,
+               "reps_completed": inv.reps_completed, "output": str(args.output)}
+    if args.json:
+        _print_json(summary)
+        return
+    state = (f"a(t) first reaches 1 at {inv.t_exhausted:.2f} s, after {inv.reps_completed} "
+             "complete repetitions" if inv.exhausted else
+             f"a(t) stays below 1 (peak {inv.a_peak:.3f})")
+    print(f"wrote {args.output}: {inv.time.size} samples of time_s,activation,fitness,phi_ref_rad")
+    print(f"load {inv.load_kg:.2f} kg, {args.reps} repetitions: {state}")
+
+
+def cmd_curve(args):
+    from nrm.relation import load_repetition_curve
+
+    subject = _subject(args)
+    curve = load_repetition_curve(subject, args.max_reps, simulate=not args.closed_form_only)
+    if args.plot:
+        from nrm.plots import plot_relation
+        plot_relation(curve, args.plot)
+    out = {"points": [{"reps": p.reps, "closed_form_kg": p.closed_form_kg,
+                       "simulated_kg": p.simulated_kg} for p in curve.points],
+           "relation": curve.relation.as_dict(),
+           "relation_simulated": curve.relation_simulated.as_dict()
+           if curve.relation_simulated else None}
+    if args.json:
+        _print_json(out)
+        return
+    table = curve.percent_table()
+    print(f"{'N':>3}  {'closed form':>12}  {'% 1-RM':>7}  {'simulated':>12}  {'% 1-RM':>7}")
+    for p, (_, pc, ps) in zip(curve.points, table):
+        print(f"{p.reps:>3}  {_kg(p.closed_form_kg):>12}  {pc:7.1f}  {_kg(p.simulated_kg):>12}  "
+              f"{'-' if ps is None else f'{ps:.1f}':>7}")
+    r = curve.relation
+    print(f"eq. (22): m(N)/m1 = {100 * r.b0:.1f} % + {100 * r.b1:.1f} % exp(-{r.b2:.3f} N)")
+
+
+def cmd_demo(args):
+    from nrm.demo import run_demo
+    summary = run_demo(Path(args.out))
+    print(summary)
+
+
+def cmd_paper(args):
+    from nrm.paper import PAPER_CORRELATION, PAPER_RELATION, reproduce
+
+    rep = reproduce()
+    if args.json:
+        _print_json(rep.as_dict())
+        return
+    print(f"Table 1 (10-RM); assumed m_P = {rep.body_mass:g} kg for everyone, h_S chosen per "
+          "person so that eq. (21) gives the published m~; T_s = 0.11 s")
+    print(f"{'#':>2} {'h_S [m]':>8} {'m~ paper':>9} {'m~ ours':>8} {'m_sim paper':>12} "
+          f"{'m_sim ours':>11} {'dev':>7} {'m exp':>6}")
+    for r in rep.rows:
+        dev = 100 * (r.simulated_kg / r.paper_simulated_kg - 1)
+        print(f"{r.person:>2} {r.shoulder_height:8.3f} {r.paper_closed_form_kg:9.1f} "
+              f"{r.closed_form_kg:8.2f} {r.paper_simulated_kg:12.1f} {r.simulated_kg:11.2f} "
+              f"{dev:+6.2f}% {r.experimental_kg:6.1f}")
+    print(f"correlation of predicted with experimental 10-RM: paper r = {PAPER_CORRELATION:.2f}, "
+          f"ours r = {rep.correlation:.3f} (m~), {rep.correlation_simulated:.3f} (m_sim)")
+    o, p = rep.relation, PAPER_RELATION
+    print(f"person 2 relation: paper {p['b0']:.1f} % + {p['b1']:.1f} % exp(-{p['b2']:.2f} N); "
+          f"ours {o['b0']:.1f} % + {o['b1']:.1f} % exp(-{o['b2']:.3f} N)")
+
+
+# --- parser -------------------------------------------------------------------
+
+def build_parser():
+    parser = _Parser(prog="nrm", description=(
+        "Predict a patient's individual N-repetition maximum (N-RM) for lumbar-extensor "
+        "training from an isometric MVC, with the LumbarExtensor FMU. SI units throughout."))
+    parser.add_argument("--version", action="version", version=f"nrm {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    p = sub.add_parser("predict", help="predict the N-RM [kg] from theta or an MVC recording")
+    _add_theta(p, required=False)
+    _add_body(p)
+    p.add_argument("--mvc", metavar="FILE.csv",
+                   help="fit this MVC recording (time_s,moment_Nm) instead of giving theta")
+    p.add_argument("--model", choices=("eq13", "exact-lag"), default="eq13",
+                   help="MVC model to fit with --mvc (default eq13, the paper's)")
+    p.add_argument("--reps", type=POSITIVE_REPS, required=True, help="repetitions N")
+    p.add_argument("--method", choices=("both", "closed-form", "simulate"), default="both",
+                   help="closed form eq. (21), iterative simulation, or both (default)")
+    p.add_argument("--fit-tilde", choices=("fit_min", "stationary"), default="fit_min",
+                   help="corrected minimal fitness of eq. (21) (default fit_min, as the paper)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_predict)
+
+    mvc = sub.add_parser("mvc", help="emulate or fit an isometric MVC recording")
+    mvc_sub = mvc.add_subparsers(dest="mvc_command", metavar="ACTION", parser_class=_Parser)
+    mvc_sub.required = True
+    e = mvc_sub.add_parser("emulate", help="emulate an MVC with the FMU (isometric mode)")
+    _add_theta(e)
+    e.add_argument("--duration", type=_number(0, 3600, unit="s"), default=20.0,
+                   help="recording length [s] (default 20)")
+    e.add_argument("--rate", type=_number(0, 100000, unit="Hz"), default=100.0,
+                   help="sampling rate [Hz] (default 100)")
+    e.add_argument("--noise", type=_number(0, 1e4, open_lo=False, unit="N.m"), default=0.0,
+                   help="Gaussian noise SD [N.m] (default 0)")
+    e.add_argument("--seed", type=_number(0, 2 ** 32 - 1, open_lo=False, integer=True),
+                   default=None, help="noise seed")
+    e.add_argument("-o", "--output", required=True, metavar="FILE.csv",
+                   help="CSV to write, header time_s,moment_Nm")
+    e.set_defaults(func=cmd_mvc_emulate)
+    f = mvc_sub.add_parser("fit", help="fit eq. (13) to a recording")
+    f.add_argument("file", metavar="FILE.csv", help="recording, header time_s,moment_Nm")
+    f.add_argument("--model", choices=("eq13", "exact-lag"), default="eq13",
+                   help="eq13 (the paper's product form, default) or exact-lag")
+    f.add_argument("--json", action="store_true", help="print one JSON object")
+    f.add_argument("--plot", metavar="FILE.png", help="write a figure like the paper's Fig. 3")
+    f.set_defaults(func=cmd_mvc_fit)
+
+    i = sub.add_parser("invert", help="required activation a(t) for a load (model inversion)")
+    _add_theta(i)
+    _add_body(i)
+    i.add_argument("--load", type=_number(0, 1000, open_lo=False, unit="kg"), required=True,
+                   help="training load [kg]")
+    i.add_argument("--reps", type=_number(1, 10000, open_lo=False, integer=True), default=12,
+                   help="repetitions to simulate (default 12)")
+    i.add_argument("--interval", type=_number(0, 10, unit="s"), default=0.02,
+                   help="output sampling interval [s] (default 0.02)")
+    i.add_argument("-o", "--output", required=True, metavar="FILE.csv",
+                   help="CSV to write: time_s,activation,fitness,phi_ref_rad")
+    i.add_argument("--plot", metavar="FILE.png", help="write a figure like the paper's Fig. 4")
+    i.add_argument("--json", action="store_true", help="print a JSON summary")
+    i.set_defaults(func=cmd_invert)
+
+    c = sub.add_parser("curve", help="N-RM for N = 1..max and the relation of eq. (22)")
+    _add_theta(c)
+    _add_body(c)
+    c.add_argument("--max-reps", type=_number(3, 200, open_lo=False, integer=True), default=12,
+                   help="largest N (default 12)")
+    c.add_argument("--closed-form-only", action="store_true",
+                   help="skip the iterative simulation")
+    c.add_argument("--json", action="store_true", help="print one JSON object")
+    c.add_argument("--plot", metavar="FILE.png", help="write a figure like the paper's Fig. 6")
+    c.set_defaults(func=cmd_curve)
+
+    d = sub.add_parser("demo", help="the whole method on the paper's person 2, with figures")
+    d.add_argument("--out", default="nrm-demo", metavar="DIR",
+                   help="folder for figures and summary (default ./nrm-demo)")
+    d.set_defaults(func=cmd_demo)
+
+    q = sub.add_parser("paper", help="reproduce Table 1, Fig. 5's r and Fig. 6's relation")
+    q.add_argument("--json", action="store_true", help="print one JSON object")
+    q.set_defaults(func=cmd_paper)
+    return parser
+
+
+def main(argv=None):
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        args.func(args)
+    except CliError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except (ValueError, OSError, RuntimeError) as e:
+        text = " ".join(str(e).split()) or type(e).__name__
+        print(f"nrm: error: {text}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("nrm: interrupted", file=sys.stderr)
+        return 2
+    except Exception as e:  # a bug, but still no traceback for the user
+        print(f"nrm: internal error: {type(e).__name__}: {' '.join(str(e).split())}",
+              file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

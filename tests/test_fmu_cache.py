@@ -1,0 +1,37 @@
+"""nrm finds its FMU by itself: built into a cache keyed by the sources' hash."""
+
+import subprocess
+import sys
+
+from nrm import fmu_cache
+from nrm.fmu_build import source_files, source_hash
+
+
+def test_cache_builds_once_and_reuses(tmp_path, monkeypatch):
+    monkeypatch.delenv("NRM_FMU", raising=False)
+    monkeypatch.setenv("NRM_CACHE_DIR", str(tmp_path / "cache"))
+    path = fmu_cache.fmu_path()
+    assert path.is_file() and source_hash() in path.name
+    stamp = path.stat().st_mtime_ns
+    assert fmu_cache.fmu_path() == path and path.stat().st_mtime_ns == stamp
+    assert [p.name for p in (tmp_path / "cache").iterdir()] == [path.name]
+    # The cached FMU validates and runs in a fresh process.
+    out = subprocess.run([sys.executable, "-m", "fmpy", "validate", str(path)],
+                         capture_output=True, text=True)
+    assert "No problems found" in out.stdout
+
+
+def test_hash_covers_the_sources():
+    names = {f.name for f in source_files()}
+    assert {"nrm_lumbar_extensor.py", "nrm_lumbar_model.py", "nrm_lumbar_physics.py",
+            "fmi2_status_shim.c", "README.md"} <= names
+
+
+def test_nrm_fmu_override_must_exist(tmp_path, monkeypatch):
+    monkeypatch.setenv("NRM_FMU", str(tmp_path / "missing.fmu"))
+    try:
+        fmu_cache.fmu_path()
+    except FileNotFoundError as e:
+        assert "NRM_FMU" in str(e)
+    else:
+        raise AssertionError("a missing NRM_FMU must be an error")
