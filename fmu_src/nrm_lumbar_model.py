@@ -419,6 +419,8 @@ class LumbarExtensorModel:
         s = self.s
         if s["const"]:  # constant f_fl, f_fv: F = c0 + c1 sin(Omega t)
             c1, w = s["c1"], s["w"]
+            if not with_slope:
+                return s["c0"] + c1 * math.sin(w * t), 0.0
             return s["c0"] + c1 * math.sin(w * t), c1 * w * math.cos(w * t)
         v = self.v
         phi, omega, alpha, jerk = reference_motion(t, v["A0"], v["A1"], v["Omega"])
@@ -464,8 +466,14 @@ class LumbarExtensorModel:
         s = self.s
         fm, Tf, Tr = s["fit_min"], s["T_fat"], s["T_rec"]
         rate = inverse_fitness_rate
-        Fm = self._F(t0 + 0.5 * dt, with_slope=False)[0]
-        F1, dF1 = self._F(t0 + dt)
+        if s["const"]:  # _F's constant-factor branch, inlined for speed
+            c0, c1, w = s["c0"], s["c1"], s["w"]
+            Fm = c0 + c1 * math.sin(w * (t0 + 0.5 * dt))
+            x = w * (t0 + dt)
+            F1, dF1 = c0 + c1 * math.sin(x), c1 * w * math.cos(x)
+        else:
+            Fm = self._F(t0 + 0.5 * dt, with_slope=False)[0]
+            F1, dF1 = self._F(t0 + dt)
         k2 = rate(fit0 + 0.5 * dt * dfit0, Fm, fm, Tf, Tr)
         k3 = rate(fit0 + 0.5 * dt * k2, Fm, fm, Tf, Tr)
         k4 = rate(fit0 + dt * k3, F1, fm, Tf, Tr)
