@@ -54,10 +54,7 @@ def inverse_reference(m, t_end, M_max=119.82, fit_min=0.58, T_fat=6.99,
                     max_step=0.02)
     events = sol.t_events[0]
     t_exh = float(events[0]) if len(events) else None
-    grid = np.linspace(0, t_end, int(t_end * 200) + 1)
-    a = F(grid) / sol.sol(grid)[0]
-    return {"sol": sol, "t_exh": t_exh, "fit_end": float(sol.y[0, -1]),
-            "a_peak_sampled": float(a.max()), "F": F}
+    return {"sol": sol, "t_exh": t_exh, "fit_end": float(sol.y[0, -1]), "F": F}
 
 
 def closed_form_by_integration(reps, M_max, T_fat, fit_tilde, Theta, r_load,
@@ -90,15 +87,20 @@ def iterative_nrm_reference(reps, m_lo, m_hi, **kwargs):
     t_end = reps * 2 * math.pi / TABLE2["Omega"]
 
     def peak_excess(m):
-        ref = inverse_reference(m, t_end, **kwargs)
-        F, sol = ref["F"], ref["sol"]
-        grid = np.linspace(0, t_end, int(t_end * 400) + 1)
-        a = F(grid) / sol.sol(grid)[0]
-        i = int(np.argmax(a))
-        from scipy.optimize import minimize_scalar
-        lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
-        res = minimize_scalar(lambda t: -F(t) / sol.sol(t)[0], bounds=(lo, hi),
-                              method="bounded", options={"xatol": 1e-10})
-        return max(-res.fun, a.max()) - 1.0
+        return true_peak(inverse_reference(m, t_end, **kwargs), t_end) - 1.0
 
     return brentq(peak_excess, m_lo, m_hi, xtol=1e-6)
+
+
+def true_peak(ref, t_end):
+    """Peak of a(t) on [0, t_end] of an :func:`inverse_reference` solution:
+    the largest of 400 samples per second, refined by a bounded search."""
+    from scipy.optimize import minimize_scalar
+    F, sol = ref["F"], ref["sol"]
+    grid = np.linspace(0, t_end, int(t_end * 400) + 1)
+    a = F(grid) / sol.sol(grid)[0]
+    i = int(np.argmax(a))
+    lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+    res = minimize_scalar(lambda t: -F(t) / sol.sol(t)[0], bounds=(lo, hi),
+                          method="bounded", options={"xatol": 1e-10})
+    return max(-res.fun, a.max())

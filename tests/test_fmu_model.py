@@ -9,9 +9,8 @@ import math
 
 import numpy as np
 import pytest
-from scipy.optimize import minimize_scalar
 
-from reference import PERSON2, TABLE2, inverse_reference, mvc_eq13
+from reference import PERSON2, TABLE2, inverse_reference, mvc_eq13, true_peak
 
 MVC = dict(mode=2, M_max=PERSON2["M_max"], T_s=PERSON2["T_s"],
            fit_min=PERSON2["fit_min"], T_fat=PERSON2["T_fat"],
@@ -79,22 +78,11 @@ def test_inverse_person2_exhaustion(session, load, completed, t_hit):
     assert out["fit"] == pytest.approx(ref["fit_end"], rel=5e-6)
 
 
-def _true_peak(ref, t_end):
-    F, sol = ref["F"], ref["sol"]
-    grid = np.linspace(0, t_end, int(t_end * 200) + 1)
-    a = F(grid) / sol.sol(grid)[0]
-    i = int(np.argmax(a))
-    lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
-    res = minimize_scalar(lambda t: -F(t) / sol.sol(t)[0], bounds=(lo, hi),
-                          method="bounded", options={"xatol": 1e-10})
-    return max(-res.fun, a.max())
-
-
 def test_inverse_peak_matches_independent_integration(session):
     out = session.final(INVERSE, 40.0, ["a_peak", "fit", "reps", "exhausted"],
                         inputs={"m": 39.0})
     ref = inverse_reference(39.0, 40.0)
-    assert out["a_peak"] == pytest.approx(_true_peak(ref, 40.0), rel=1e-7)
+    assert out["a_peak"] == pytest.approx(true_peak(ref, 40.0), rel=1e-7)
     assert out["fit"] == pytest.approx(ref["fit_end"], rel=1e-7)
     assert out["exhausted"] is False and out["reps"] == 10
 
@@ -119,7 +107,7 @@ def test_peak_between_communication_points_is_caught(session):
                             inputs={"m": 39.5})
     ref = inverse_reference(39.5, 40.0)
     assert traj["a_req"].max() < 0.98
-    assert traj["a_peak"][-1] == pytest.approx(_true_peak(ref, 40.0), rel=1e-6)
+    assert traj["a_peak"][-1] == pytest.approx(true_peak(ref, 40.0), rel=1e-6)
     assert traj["a_peak"][-1] > 1.0 and bool(traj["exhausted"][-1])
 
 
