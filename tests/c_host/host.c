@@ -1,0 +1,91 @@
+/*
+ * A minimal non-Python FMI 2.0 co-simulation host, to show that the
+ * LumbarExtensor FMU runs outside Python (with libpython preloaded) and
+ * that a C host sees fmi2Error with a formatted, logged message.
+ *
+ * usage: host <extracted FMU dir>
+ */
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+
+static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
+                   fmi2String category, fmi2String message, ...) {
+    char buf[2048];
+    va_list args;
+    (void)env;
+    va_start(args, message);
+    vsnprintf(buf, sizeof buf, message, args);
+    va_end(args);
+    printf("LOG status=%d category=%s instance=%s: %s\n", (int)status,
+           category ? category : "", name ? name : "", buf);
+}
+
+#define GET(f) f##TYPE *f = (f##TYPE *)dlsym(lib, #f); \
+    if (!f) { printf("missing %s\n", #f); return 1; }
+
+static int vr_of(const char *dir, const char *name) {
+    /* Find valueReference of a variable in modelDescription.xml (crude). */
+    char path[4096], line[4096], key[256];
+    FILE *f;
+    int vr = -1;
+    snprintf(path, sizeof path, "%s/modelDescription.xml", dir);
+    snprintf(key, sizeof key, "<ScalarVariable name=\"%s\"", name);
+    f = fopen(path, "r");
+    if (!f) return -1;
+    while (fgets(line, sizeof line, f)) {
+        char *p = strstr(line, key);
+        if (p) {
+            char *q = strstr(line, "valueReference=\"");
+            if (q) vr = atoi(q + 16);
+            break;
+        }
+    }
+    fclose(f);
+    return vr;
+}
+
+int main(int argc, char **argv) {
+    char lib_path[4096], resources[4096];
+    void *lib;
+    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    fmi2Component c;
+    fmi2ValueReference vr_m, vr_reps, vr_t, vr_fit_min;
+    fmi2Real m = 39.0, t_exh = 0, bad = 1.5;
+    fmi2Integer reps = -1;
+    fmi2Status st;
+    if (argc < 2) return 2;
+    snprintf(lib_path, sizeof lib_path, "%s/binaries/linux64/LumbarExtensor.so", argv[1]);
+    snprintf(resources, sizeof resources, "file://%s/resources", argv[1]);
+    lib = dlopen(lib_path, RTLD_NOW | RTLD_LOCAL);
+    if (!lib) { printf("dlopen failed: %s\n", dlerror()); return 1; }
+    GET(fmi2Instantiate) GET(fmi2SetupExperiment) GET(fmi2EnterInitializationMode)
+    GET(fmi2ExitInitializationMode) GET(fmi2DoStep) GET(fmi2SetReal) GET(fmi2GetReal)
+    GET(fmi2GetInteger) GET(fmi2Reset) GET(fmi2Terminate) GET(fmi2FreeInstance)
+    vr_m = vr_of(argv[1], "m");
+    vr_reps = vr_of(argv[1], "reps");
+    vr_t = vr_of(argv[1], "t_exhausted");
+    vr_fit_min = vr_of(argv[1], "fit_min");
+    c = fmi2Instantiate("c_host", fmi2CoSimulation, "", resources, &cb, fmi2False, fmi2False);
+    if (!c) { printf("instantiate failed\n"); return 1; }
+    fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
+    fmi2EnterInitializationMode(c);
+    fmi2SetReal(c, &vr_m, 1, &m);
+    fmi2ExitInitializationMode(c);
+    st = fmi2DoStep(c, 0.0, 48.0, fmi2True);
+    fmi2GetInteger(c, &vr_reps, 1, &reps);
+    fmi2GetReal(c, &vr_t, 1, &t_exh);
+    printf("RUN status=%d reps=%d t_exhausted=%.6f\n", (int)st, (int)reps, t_exh);
+    fmi2Reset(c);
+    fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
+    fmi2EnterInitializationMode(c);
+    st = fmi2SetReal(c, &vr_fit_min, 1, &bad);
+    printf("BAD status=%d\n", (int)st);
+    fmi2Terminate(c);
+    fmi2FreeInstance(c);
+    return 0;
+}
