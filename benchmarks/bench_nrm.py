@@ -23,7 +23,7 @@ from scipy.optimize import brentq, curve_fit, minimize_scalar
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nrm.analytic import closed_form_nrm, mvc_moment  # noqa: E402
-from nrm.mvc import _initial_guess, emulate_mvc, fit_mvc  # noqa: E402
+from nrm.mvc import initial_guess, emulate_mvc, fit_mvc  # noqa: E402
 from nrm.repetition_maximum import simulated_nrm  # noqa: E402
 from nrm.session import shared_session  # noqa: E402
 from nrm.subject import PERSON2  # noqa: E402
@@ -109,7 +109,7 @@ def reference_closed_form(subject, reps):
 
 def reference_fit(recording):
     """Plain scipy curve_fit (unbounded Levenberg-Marquardt) of eq. (13)."""
-    p0 = _initial_guess(recording.time, recording.moment)
+    p0 = initial_guess(recording.time, recording.moment)
     popt, _ = curve_fit(mvc_moment, recording.time, recording.moment, p0=p0)
     return popt
 

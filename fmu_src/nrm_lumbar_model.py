@@ -25,7 +25,7 @@ from nrm_lumbar_physics import (
     TWO_PI, force_length, force_length_slope, force_velocity,
     force_velocity_slope, fitness_rate, hermite, inverse_fitness_rate,
     isometric_step, load_moment, muscle_moment, reference_motion,
-    sinusoid_lag, trunk_acceleration,
+    sensor_rate, sinusoid_lag, trunk_acceleration,
 )
 
 DYNAMIC, ISOMETRIC, INVERSE = 1, 2, 3
@@ -379,7 +379,7 @@ class LumbarExtensorModel:
         M_m = muscle_moment(v["M_max"], a, fit, self._fl(phi), self._fv(omega))
         return (omega, trunk_acceleration(M_m, M_load, M_ext, v["Theta"]),
                 fitness_rate(fit, a, v["fit_min"], v["T_fat"], v["T_rec"]),
-                (M_m - M_meas) / v["T_s"])
+                sensor_rate(M_m, M_meas, v["T_s"]))
 
     def _step_dynamic(self, H):
         v, s = self.v, self.s

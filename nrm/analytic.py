@@ -163,7 +163,7 @@ def closed_form_nrm(subject, reps, fit_tilde="fit_min"):
         ``load_kg`` is the N-RM [kg]; it can be <= 0 for a subject too weak
         to move the device for N repetitions.
     """
-    reps = _check_reps(reps)
+    reps = check_reps(reps)
     p = subject.fmu_parameters()
     args = dict(M_max=p["M_max"], T_fat=p["T_fat"], Theta=p["Theta"],
                 r_load=p["r_load"], A1=p["A1"], Omega=p["Omega"],
@@ -189,7 +189,8 @@ def closed_form_nrm(subject, reps, fit_tilde="fit_min"):
                          lam=lam, eta_abs=eta)
 
 
-def _check_reps(reps):
+def check_reps(reps):
+    """Validate a number of repetitions N (a whole number >= 1)."""
     if isinstance(reps, bool) or not isinstance(reps, (int, np.integer)) or reps < 1:
         raise ValueError(f"reps = {reps!r} is out of range; allowed: whole numbers >= 1")
     return int(reps)

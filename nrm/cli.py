@@ -36,7 +36,8 @@ def _number(lo, hi, open_lo=True, open_hi=False, unit="", integer=False):
         try:
             value = int(text) if integer else float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a number; allowed: {allowed}")
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not a number; allowed: {allowed}") from None
         ok = math.isfinite(value) and (value > lo if open_lo else value >= lo) \
             and (value < hi if open_hi else value <= hi)
         if not ok:

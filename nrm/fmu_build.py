@@ -61,12 +61,12 @@ def _compile_shim(out_path):
     """Compile the status shim; return False (with a warning) if impossible."""
     if not sys.platform.startswith("linux"):
         warnings.warn("the fmi2Error status shim is built on Linux only; "
-                      "this FMU reports invalid input as fmi2Discard")
+                      "this FMU reports invalid input as fmi2Discard", stacklevel=2)
         return False
     cc = _compiler()
     if cc is None:
         warnings.warn("no C compiler found (set CC): the FMU is built without "
-                      "its status shim and reports invalid input as fmi2Discard")
+                      "its status shim and reports invalid input as fmi2Discard", stacklevel=2)
         return False
     import fmpy
     headers = Path(fmpy.__file__).parent / "c-code"

@@ -157,7 +157,8 @@ class MvcFit:
                 "model": self.model, "warnings": list(self.warnings)}
 
 
-def _initial_guess(t, m):
+def initial_guess(t, m):
+    """Starting point of the fit from the curve itself: peak, 63 % times."""
     peak = float(np.max(m))
     i_peak = int(np.argmax(m))
     # Sensor: time to 63 % of the peak.
@@ -197,7 +198,7 @@ def fit_mvc(recording, model="eq13"):
     if np.max(m) <= 0:
         raise ValueError("the MVC recording has no positive moment")
     lo, hi = (np.array(b, dtype=float) for b in zip(*BOUNDS.values()))
-    x0 = _initial_guess(t, m)
+    x0 = initial_guess(t, m)
 
     curve = mvc_moment if model == "eq13" else mvc_moment_exact_lag
     jacobian = (lambda x: mvc_moment_jacobian(t, *x)) if model == "eq13" else "2-point"

@@ -7,7 +7,7 @@ with warnings when the answer rests on shaky ground.
 
 from dataclasses import dataclass, field
 
-from nrm.analytic import _check_reps, closed_form_nrm
+from nrm.analytic import check_reps, closed_form_nrm
 from nrm.repetition_maximum import simulated_nrm
 
 METHODS = ("both", "closed-form", "simulate")
@@ -50,7 +50,7 @@ def predict(subject, reps, method="both", mvc_duration=20.0, fit_tilde="fit_min"
     -------
     Prediction
     """
-    reps = _check_reps(reps)
+    reps = check_reps(reps)
     if method not in METHODS:
         raise ValueError(f"method = {method!r} is unknown; allowed: {', '.join(METHODS)}")
     warnings = []

@@ -14,7 +14,7 @@ state, sets the load input and steps over the N repetitions.
 import math
 from dataclasses import dataclass
 
-from nrm.analytic import _check_reps, closed_form_nrm
+from nrm.analytic import check_reps, closed_form_nrm
 from nrm.session import shared_session
 
 MAX_LOAD = 1000.0
@@ -74,7 +74,7 @@ def simulated_nrm(subject, reps, tolerance=0.01, start_kg=None, session=None,
     -------
     SimulatedNRM
     """
-    reps = _check_reps(reps)
+    reps = check_reps(reps)
     if not (isinstance(tolerance, (int, float)) and 1e-6 <= tolerance <= 10.0):
         raise ValueError(f"tolerance = {tolerance!r} is out of range; allowed: [1e-06, 10] kg")
     session = session or shared_session()
