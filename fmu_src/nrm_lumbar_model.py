@@ -502,8 +502,10 @@ class LumbarExtensorModel:
                 return dF * fit - F * dfit
 
             s_max = _root(slope, 0.0, 1.0, g0, g1)
-            fit = hermite(s_max, dt, fit0, fit1, d0, d1)[0]
-            a_max = self._F(t0 + s_max * dt, with_slope=False)[0] / fit
+            # The peak's time comes from the interpolant; its value from an
+            # RK4 step to that time, as accurate as the grid points.
+            fit, F_max = self._rk4(t0, fit0, F0, d0, s_max * dt)[:2]
+            a_max = F_max / fit
             if a_max > peak:
                 peak, s_peak = a_max, s_max
         if peak < 1.0 or self.s["exh"]:

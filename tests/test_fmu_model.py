@@ -239,3 +239,58 @@ def test_reference_result_with_plain_fmpy_simulate(fmu_path, tmp_path):
                          timeout=300)
     assert run.returncode == 0, run.stderr[-2000:]
     assert run.stdout.strip().endswith("ok")
+
+
+def test_inverse_mode_sensor_reading_and_load_change(session):
+    """M_meas in mode 3 is the lagged required moment, and a load changed in
+    mid-run restarts the FMU's grid there: both against solve_ivp."""
+    from scipy.integrate import solve_ivp
+    Theta, r_load, A1, Om = TABLE2["Theta"], TABLE2["r_load"], TABLE2["A1"], TABLE2["Omega"]
+    T_s, g = 0.11, 9.81
+
+    def load(t):
+        return 30.0 if t < 20.25 else 39.0
+
+    def rhs(t, y):
+        fit, M = y
+        u = Theta * (-A1 * Om ** 2 * np.sin(Om * t)) + r_load * load(t) * g
+        a = min(max(u / (PERSON2["M_max"] * 0.9) / fit, 0.0), 1.0)
+        return [(0.58 - fit) * a / 6.99 + (1 - fit) * (1 - a) / 69.9, (u - M) / T_s]
+
+    sol = solve_ivp(rhs, (0, 20.25), [1.0, 0.0], method="DOP853", rtol=1e-12, atol=1e-12,
+                    max_step=0.01, dense_output=True)
+    sol2 = solve_ivp(rhs, (20.25, 40.0), sol.y[:, -1], method="DOP853", rtol=1e-12,
+                     atol=1e-12, max_step=0.01, dense_output=True)
+    traj = session.simulate(dict(INVERSE, T_s=T_s), 40.0, 0.25, ["fit", "M_meas"],
+                            input_function=lambda t: {"m": load(t)})
+    for t in (5.0, 20.0, 20.25, 30.0, 40.0):
+        i = int(round(t / 0.25))
+        ref = sol.sol(t) if t <= 20.25 else sol2.sol(t)
+        assert traj["fit"][i] == pytest.approx(ref[0], rel=1e-7), t
+        assert traj["M_meas"][i] == pytest.approx(ref[1], rel=1e-7, abs=1e-6), t
+
+
+def test_curves_forward_consistency_and_peak(session):
+    """With the force-length and force-velocity curves on, modes 1 and 3
+    still agree, and mode 3's peak (found with the analytic d f_fat/dt)
+    matches a 1 ms sampling of a_req.
+
+    The curves make mode 1 a feedback system: where f_fl rises with phi a
+    position error grows like exp(t/0.9 s), so the comparison covers one
+    repetition (4 s) with a 1e-3 rad bound (8e-6 rad seen) and two (8 s)
+    with 0.01 rad (5e-4 rad seen).
+    """
+    h, t_end = 0.001, 8.0
+    curves = dict(INVERSE, fl_curve=True, fv_curve=True, fl_bar=1.0, fv_bar=1.0,
+                  A0=0.1, phi0=0.1, omega0=TABLE2["A1"] * TABLE2["Omega"], l0=0.11)
+    inv = session.simulate(curves, t_end, h, ["a_req", "a_peak", "phi"], inputs={"m": 33.0})
+    a = inv["a_req"]
+    assert inv["a_peak"][-1] >= a.max() - 1e-9
+    assert inv["a_peak"][-1] == pytest.approx(a.max(), abs=2e-7)
+    drive = 0.5 * (a[:-1] + a[1:])
+    fwd = session.simulate(dict(curves, mode=1, dt_max=h), t_end, h, ["phi"],
+                           inputs={"m": 33.0, "a": drive[0]},
+                           input_function=lambda t: {"a": drive[int(round(t / h))]})
+    error = np.abs(fwd["phi"] - inv["phi"])
+    assert error[: int(4.0 / h) + 1].max() < 1e-3
+    assert error.max() < 0.01
