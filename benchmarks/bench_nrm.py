@@ -126,6 +126,14 @@ def main():
         lambda: simulated_nrm(PERSON2, 10, session=session).load_kg,
         lambda: reference_iterative(PERSON2, 10), args.repeat),
         "kg", "solve_ivp(eq. 17, rtol 1e-9) + brentq"))
+    # The session keeps the initialized FMU state of the last subject; a new
+    # subject each call pays reset and initialization as well.
+    fresh = iter(range(10 ** 6))
+    rows.append(("  same, new subject each call", *compare(
+        lambda: simulated_nrm(PERSON2.with_theta(119.82 + 1e-6 * next(fresh), 0.11, 0.58, 6.99),
+                              10, session=session).load_kg,
+        lambda: reference_iterative(PERSON2, 10), args.repeat),
+        "kg", "solve_ivp(eq. 17, rtol 1e-9) + brentq"))
     rows.append(("closed-form 10-RM, eq. (21)", *compare(
         lambda: closed_form_nrm(PERSON2, 10).load_kg,
         lambda: reference_closed_form(PERSON2, 10), args.repeat, inner=50),
