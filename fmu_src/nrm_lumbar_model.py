@@ -25,7 +25,7 @@ from nrm_lumbar_physics import (
     TWO_PI, force_length, force_length_slope, force_velocity,
     force_velocity_slope, fitness_rate, hermite, inverse_fitness_rate,
     isometric_step, load_moment, muscle_moment, reference_motion,
-    sensor_rate, sinusoid_lag, trunk_acceleration,
+    required_f_fat, sensor_rate, sinusoid_lag, trunk_acceleration,
 )
 
 DYNAMIC, ISOMETRIC, INVERSE = 1, 2, 3
@@ -424,12 +424,12 @@ class LumbarExtensorModel:
             return s["c0"] + c1 * math.sin(w * t), c1 * w * math.cos(w * t)
         v = self.v
         phi, omega, alpha, jerk = reference_motion(t, v["A0"], v["A1"], v["Omega"])
-        N = v["Theta"] * alpha + s["M_resist"]
         fl, fv = self._fl(phi), self._fv(omega)
-        D = v["M_max"] * fl * fv
-        F = N / D
+        F = required_f_fat(alpha, s["M_resist"], v["Theta"], v["M_max"], fl, fv)
         if not with_slope:
             return F, 0.0
+        N = v["Theta"] * alpha + s["M_resist"]    # F = N / D, eq. (16)
+        D = v["M_max"] * fl * fv
         dD = 0.0
         if v["fl_curve"]:
             dD += (v["M_max"] * fv * omega
@@ -450,10 +450,10 @@ class LumbarExtensorModel:
         s["m_in"], s["Mext_in"] = v["m"], v["M_ext"]
         s["M_resist"] = load_moment(v["m"], v["r_load"], v["g"]) + v["M_ext"]
         s["const"] = not (v["fl_curve"] or v["fv_curve"])
-        if s["const"]:
-            D = v["M_max"] * v["fl_bar"] * v["fv_bar"]
-            s["c0"] = s["M_resist"] / D
-            s["c1"] = -v["Theta"] * v["A1"] * v["Omega"] ** 2 / D
+        if s["const"]:  # eq. (16) = c0 + c1 sin(Omega t)
+            args = (v["Theta"], v["M_max"], v["fl_bar"], v["fv_bar"])
+            s["c0"] = required_f_fat(0.0, s["M_resist"], *args)
+            s["c1"] = required_f_fat(-v["A1"] * v["Omega"] ** 2, 0.0, *args)
             s["w"] = v["Omega"]
         s["tg"], s["k"] = t0, 0
         s["tc"], s["fitc"] = t0, fit0

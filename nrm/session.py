@@ -48,9 +48,6 @@ class Trajectory:
     def __getitem__(self, name):
         return self.values[name]
 
-    def __contains__(self, name):
-        return name in self.values
-
 
 class FmuSession:
     """An extracted FMU with one instance, reused for many runs.
