@@ -483,7 +483,7 @@ class LumbarExtensorModel:
                              f"fitness {fit1}")
         return fit1, F1, dF1, rate(fit1, F1, fm, Tf, Tr)
 
-    def _scan(self, t0, dt, fit0, fit1, F0, F1, dF0, dF1, d0, d1):
+    def _scan(self, t0, dt, fit0, fit1, F0, F1, dF0, dF1, d0, d1, exhausted):
         """Peak of a = F/fit on the step and the first time a reaches 1.
 
         Uses the exact F(t) and the cubic Hermite interpolant of fit, so a
@@ -508,7 +508,7 @@ class LumbarExtensorModel:
             a_max = F_max / fit
             if a_max > peak:
                 peak, s_peak = a_max, s_max
-        if peak < 1.0 or self.s["exh"]:
+        if peak < 1.0 or exhausted:
             return peak, None
         if a0 >= 1.0:
             return peak, t0
@@ -520,64 +520,54 @@ class LumbarExtensorModel:
         s_cross = _root(excess, 0.0, s_peak, F0 - fit0, excess(s_peak))
         return peak, t0 + s_cross * dt
 
-    def _commit_to(self, t1):
-        """Integrate the committed state from tc to t1 and record peaks."""
+    def _integrate(self, times, commit=True):
+        """RK4 steps of eq. (17) from the committed point through ``times``.
+
+        Tracks the peak of a(t) and the first time it reaches 1 on every
+        step; the full scan (interior maximum, crossing) runs only on steps
+        that can have one. With ``commit`` the end state becomes the new
+        committed point. Returns ``(fit, F, peak, exhausted, t_exhausted)``
+        at the last time.
+        """
         s = self.s
-        t0, dt = s["tc"], t1 - s["tc"]
-        fit1, F1, dF1, d1 = self._rk4(t0, s["fitc"], s["Fc"], s["dfitc"], dt)
-        peak, t_cross = self._scan(t0, dt, s["fitc"], fit1, s["Fc"], F1,
-                                   s["dFc"], dF1, s["dfitc"], d1)
-        s["peak"] = max(s["peak"], peak)
-        if t_cross is not None:
-            s["exh"], s["t_exh"] = True, t_cross
-        s["tc"], s["fitc"], s["Fc"], s["dFc"], s["dfitc"] = t1, fit1, F1, dF1, d1
+        tc, fit0, F0, dF0, d0 = s["tc"], s["fitc"], s["Fc"], s["dFc"], s["dfitc"]
+        peak, exh, t_exh = s["peak"], s["exh"], s["t_exh"]
+        rk4, scan = self._rk4, self._scan
+        for t1 in times:
+            fit1, F1, dF1, d1 = rk4(tc, fit0, F0, d0, t1 - tc)
+            a1 = F1 / fit1
+            if a1 > peak:
+                peak = a1
+            if ((dF0 * fit0 - F0 * d0 > 0.0 and dF1 * fit1 - F1 * d1 < 0.0)
+                    or (not exh and (a1 >= 1.0 or F0 >= fit0))):
+                p, t_cross = scan(tc, t1 - tc, fit0, fit1, F0, F1, dF0, dF1, d0, d1, exh)
+                if p > peak:
+                    peak = p
+                if t_cross is not None:
+                    exh, t_exh = True, t_cross
+            tc, fit0, F0, dF0, d0 = t1, fit1, F1, dF1, d1
+        if commit:
+            s["tc"], s["fitc"], s["Fc"], s["dFc"], s["dfitc"] = tc, fit0, F0, dF0, d0
+            s["peak"], s["exh"], s["t_exh"] = peak, exh, t_exh
+        return fit0, F0, peak, exh, t_exh
 
     def _step_inverse(self, t, t_end):
         v, s = self.v, self.s
         if (v["m"], v["M_ext"]) != (s["m_in"], s["Mext_in"]):
             # Inputs changed at t: finish the old segment exactly at t.
             if t > s["tc"]:
-                self._commit_to(t)
+                self._integrate([t])
             M_t = self._lag_at(t)
             self._start_segment(t, s["fitc"], M_t)
             if t == s["t0"]:
                 # Inputs set before the first step count as initial values.
                 s["peak"] = s["Fc"] / s["fitc"]
-        self._advance_grid(t_end)
-
-    def _advance_grid(self, t_end):
-        """Commit every grid step that ends at or before ``t_end``.
-
-        The same arithmetic as repeated :meth:`_commit_to`, with the state
-        in local variables; the full peak scan runs only on steps where
-        a(t) has an interior maximum or may reach 1.
-        """
-        s = self.s
+        # Commit every grid step that ends at or before t_end.
         h, tg, k = s["h"], s["tg"], s["k"]
         n = int(math.floor((t_end + 1e-9 * max(1.0, abs(t_end)) - tg) / h)) - k
-        if n <= 0:
-            return
-        tc, fit0, F0, dF0, d0 = s["tc"], s["fitc"], s["Fc"], s["dFc"], s["dfitc"]
-        peak, exh = s["peak"], s["exh"]
-        rk4, scan = self._rk4, self._scan
-        for _ in range(n):
-            k += 1
-            t1 = tg + k * h
-            fit1, F1, dF1, d1 = rk4(tc, fit0, F0, d0, t1 - tc)
-            a1 = F1 / fit1
-            if a1 > peak:
-                peak = a1
-            if ((dF0 * fit0 - F0 * d0 > 0.0 and dF1 * fit1 - F1 * d1 < 0.0)
-                    or (a1 >= 1.0 and not exh)):
-                p, t_cross = scan(tc, t1 - tc, fit0, fit1, F0, F1, dF0, dF1, d0, d1)
-                if p > peak:
-                    peak = p
-                if t_cross is not None:
-                    exh = s["exh"] = True
-                    s["t_exh"] = t_cross
-            tc, fit0, F0, dF0, d0 = t1, fit1, F1, dF1, d1
-        s["k"], s["peak"] = k, peak
-        s["tc"], s["fitc"], s["Fc"], s["dFc"], s["dfitc"] = tc, fit0, F0, dF0, d0
+        if n > 0:
+            self._integrate(tg + (k + i) * h for i in range(1, n + 1))
+            s["k"] = k + n
 
     def _lag_at(self, t):
         v, s = self.v, self.s
@@ -588,18 +578,9 @@ class LumbarExtensorModel:
     def _inverse_outputs(self, t):
         """Outputs at ``t``, from the committed state plus a partial step."""
         s = self.s
-        peak, exh, t_exh = s["peak"], s["exh"], s["t_exh"]
-        dt = t - s["tc"]
-        if dt > 1e-12 * max(1.0, abs(t)):
-            fit, F, dF, d1 = self._rk4(s["tc"], s["fitc"], s["Fc"], s["dfitc"], dt)
-            p, t_cross = self._scan(s["tc"], dt, s["fitc"], fit, s["Fc"], F,
-                                    s["dFc"], dF, s["dfitc"], d1)
-            peak = max(peak, p)
-            if t_cross is not None:
-                exh, t_exh = True, t_cross
-        else:
-            fit, F = s["fitc"], s["Fc"]
-        return fit, F, peak, exh, t_exh
+        if t - s["tc"] > 1e-12 * max(1.0, abs(t)):
+            return self._integrate([t], commit=False)
+        return s["fitc"], s["Fc"], s["peak"], s["exh"], s["t_exh"]
 
     # --- outputs ---------------------------------------------------------
 

@@ -294,3 +294,14 @@ def test_curves_forward_consistency_and_peak(session):
     error = np.abs(fwd["phi"] - inv["phi"])
     assert error[: int(4.0 / h) + 1].max() < 1e-3
     assert error.max() < 0.01
+
+
+def test_exhaustion_at_the_start_is_caught(session):
+    # lambda = 1.005: a(0) = 1.005, but a falls below 1 within the first grid
+    # step (the trunk starts by extending, sin > 0), so only the step's start
+    # shows the exhaustion.
+    load = 1.005 * PERSON2["M_max"] * 0.9 / (TABLE2["r_load"] * 9.81)
+    out = session.final(INVERSE, 0.25, ["a_req", "exhausted", "t_exhausted", "reps"],
+                        inputs={"m": load})
+    assert out["a_req"] < 1.0
+    assert out["exhausted"] is True and out["t_exhausted"] == 0.0 and out["reps"] == 0
