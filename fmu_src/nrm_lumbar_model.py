@@ -6,88 +6,65 @@ adapter around :class:`LumbarExtensorModel`.
 
 Modes (Integer parameter ``mode``)
 ----------------------------------
-1. dynamic: inputs ``a`` and ``m`` (and ``M_ext``); integrates ``phi``,
-   ``omega``, ``fit`` and ``M_meas`` with fixed-step RK4 sub-steps; the
-   device's end stops ``phi_min`` / ``phi_max`` bound the motion.
+1. dynamic: inputs ``a``, ``m`` and ``M_ext``; integrates ``phi`` and
+   ``omega`` with RK4 sub-steps; the fitness (eq. 6, ``a`` held over the
+   communication step) and the sensor lag (eq. 12, quadratic input over a
+   sub-step) are solved exactly. The device's end stops ``phi_min`` /
+   ``phi_max`` bound the motion. Counts repetitions and flags failure.
 2. isometric MVC: the trunk is locked at ``phi0``; input ``a``; output
    ``M_meas``, the measured moment through the sensor lag (eq. 12). Solved
    exactly for piecewise-constant ``a``.
 3. inverse: for the load and the reference motion
-   ``phi_ref = A0 + A1 sin(Omega t)`` computes the required activation
-   (eqs. 16-18), its running peak, exhaustion and completed repetitions.
-   Integrated on the FMU's own time grid, so results do not depend on the
-   communication step.
+   ``phi_ref = A0 + A1 sin(Omega (t - t_start))`` computes the required
+   activation (eqs. 16-18), its running peak, exhaustion and completed
+   repetitions. Integrated on the FMU's own time grid, so results do not
+   depend on the communication step.
+
+Times: the FMU starts at fmi2SetupExperiment's ``startTime`` (``t_start``);
+the reference motion, repetitions and the mode 3 grid count from there, and
+``t_exhausted`` is reported on the host's clock.
 """
 
 import math
 
 from nrm_lumbar_physics import (
     TWO_PI, force_length, force_length_slope, force_velocity,
-    force_velocity_slope, fitness_rate, hermite, inverse_fitness_rate,
-    isometric_step, load_moment, muscle_moment, reference_motion,
-    required_f_fat, sensor_rate, sinusoid_lag, trunk_acceleration,
+    force_velocity_slope, hermite, inverse_fitness_rate, isometric_fitness,
+    isometric_step, load_moment, muscle_moment, quadratic_lag_step,
+    reference_motion, required_f_fat, sinusoid_lag,
 )
 
 DYNAMIC, ISOMETRIC, INVERSE = 1, 2, 3
-#: Mode 3 integrates eq. (17) with RK4 on this many grid steps per repetition
-#: (peak error about 2e-9 relative for Table 1's subjects).
-GRID_PER_REPETITION = 16
 MODES = {DYNAMIC: "dynamic", ISOMETRIC: "isometric MVC", INVERSE: "inverse"}
+#: Mode 3 integrates eq. (17) with RK4 on at least this many grid steps per
+#: repetition (peak error about 2e-9 relative for Table 1's subjects) ...
+GRID_PER_REPETITION = 16
+#: ... and at least this many per fatigue or recovery time constant, so that
+#: the accuracy holds for fast fatigue and slow exercise alike.
+GRID_PER_TIME_CONSTANT = 20
+#: Mode 1 keeps h times the fastest mechanical rate (force-velocity damping,
+#: force-length stiffness) at or below this.
+MECHANICAL_STEP_FACTOR = 0.1
+#: Mode 1 refuses parameter sets that would need sub-steps below this [s].
+MIN_SUBSTEP = 1e-4
+#: Values within this many ulps of a closed bound are taken as the bound.
+CLAMP_ULPS = 4
+#: t_exhausted until exhaustion (or failure) [s].
+NOT_EXHAUSTED = -1.0
 
 # Person 2 of the seed paper (Table 1) with h_S = 0.68 m, m_P = 60 kg and the
 # constants of Table 2.
 _H_S, _M_P = 0.68, 60.0
 INF = math.inf
+DEG = math.pi / 180.0
 
 
-class Var:
-    """One FMU variable: name, kind, type, default, unit, bounds, text.
-
-    ``lo``/``hi`` are the physical bounds; ``open_lo``/``open_hi`` say
-    whether the bound itself is excluded.
-    """
-
-    __slots__ = ("name", "kind", "type", "default", "unit", "lo", "hi",
-                 "open_lo", "open_hi", "description")
-
-    def __init__(self, name, kind, vtype, default, unit, description,
-                 lo=-INF, hi=INF, open_lo=False, open_hi=False):
-        self.name = name
-        self.kind = kind          # "parameter", "input" or "output"
-        self.type = vtype         # "Real", "Integer" or "Boolean"
-        self.default = default
-        self.unit = unit
-        self.lo, self.hi = lo, hi
-        self.open_lo, self.open_hi = open_lo, open_hi
-        self.description = description
-
-    def allowed(self):
-        """Human-readable allowed range, e.g. ``(0, 1)`` or ``[0, inf)``."""
-        if self.type == "Integer" and self.name == "mode":
-            return "1 (dynamic), 2 (isometric MVC) or 3 (inverse)"
-        left = "(" if self.open_lo or self.lo == -INF else "["
-        right = ")" if self.open_hi or self.hi == INF else "]"
-        return f"{left}{_fmt(self.lo)}, {_fmt(self.hi)}{right}"
-
-    def check(self, value):
-        """Return an error message if ``value`` is outside the bounds."""
-        if self.type == "Boolean":
-            return None
-        if isinstance(value, float) and not math.isfinite(value):
-            return (f"{self.name} = {value} is not a finite number; "
-                    f"allowed: {self.allowed()} {self.unit}".rstrip())
-        if self.name == "mode" and value not in MODES:
-            return f"mode = {value} is unknown; allowed: {self.allowed()}"
-        too_low = value < self.lo or (self.open_lo and value == self.lo)
-        too_high = value > self.hi or (self.open_hi and value == self.hi)
-        if too_low or too_high:
-            unit = "" if self.unit == "1" else f" {self.unit}"
-            return (f"{self.name} = {_fmt(value)}{unit} is out of range; "
-                    f"allowed: {self.allowed()}{unit}")
-        return None
+class ModelError(Exception):
+    """An invalid setting or a numerical failure; the message names it."""
 
 
 def _fmt(x):
+    """A bound for a message: short, exact for the usual round numbers."""
     if x == INF:
         return "inf"
     if x == -INF:
@@ -95,7 +72,84 @@ def _fmt(x):
     return f"{x:.6g}"
 
 
-P, I, O = "parameter", "input", "output"
+class Var:
+    """One FMU variable: name, kind, type, default, unit, bounds, text.
+
+    ``lo``/``hi`` are the allowed bounds; ``open_lo``/``open_hi`` say
+    whether the bound itself is excluded; ``zero_ok`` allows the value 0
+    besides ``[lo, hi]`` (0 selects a value derived from other parameters).
+    """
+
+    __slots__ = ("name", "kind", "type", "default", "unit", "lo", "hi",
+                 "open_lo", "open_hi", "zero_ok", "description")
+
+    def __init__(self, name, kind, vtype, default, unit, description,
+                 lo=-INF, hi=INF, open_lo=False, open_hi=False, zero_ok=False):
+        self.name = name
+        self.kind = kind          # "parameter", "calculated", "input" or "output"
+        self.type = vtype         # "Real", "Integer" or "Boolean"
+        self.default = default
+        self.unit = unit
+        self.lo, self.hi = lo, hi
+        self.open_lo, self.open_hi = open_lo, open_hi
+        self.zero_ok = zero_ok
+        self.description = description
+
+    @property
+    def bounded(self):
+        return self.type != "Boolean" and (math.isfinite(self.lo) or math.isfinite(self.hi))
+
+    def allowed(self):
+        """Human-readable allowed values, e.g. ``(0, 1)`` or ``0 or [0.01, 500]``."""
+        if self.type == "Boolean":
+            return "true or false"
+        if self.name == "mode":
+            return "1 (dynamic), 2 (isometric MVC) or 3 (inverse)"
+        left = "(" if self.open_lo or self.lo == -INF else "["
+        right = ")" if self.open_hi or self.hi == INF else "]"
+        text = f"{left}{_fmt(self.lo)}, {_fmt(self.hi)}{right}"
+        return f"0 or {text}" if self.zero_ok else text
+
+    def _unit_text(self):
+        return "" if self.unit == "1" else f" {self.unit}"
+
+    def validate(self, value):
+        """The value to store for ``value``; raise ModelError if not allowed.
+
+        Values within ``CLAMP_ULPS`` ulps of a closed bound (relative to
+        max(1, |bound|)) are taken as the bound: a controller's 1 + 2e-16
+        is an activation of 1.
+        """
+        if self.type == "Boolean":
+            return bool(value)
+        unit = self._unit_text()
+        if self.type == "Integer":
+            value = int(value)
+            if self.name == "mode" and value not in MODES:
+                raise ModelError(f"mode = {value!r} is unknown; allowed: {self.allowed()}")
+        else:
+            value = float(value)
+            if not math.isfinite(value):
+                raise ModelError(f"{self.name} = {value!r} is not a finite number; "
+                                 f"allowed: {self.allowed()}{unit}")
+            if self.zero_ok and value == 0.0:
+                return 0.0
+            lo, hi = self.lo, self.hi
+            if not self.open_lo and math.isfinite(lo) and value < lo:
+                if lo - value <= CLAMP_ULPS * math.ulp(max(1.0, abs(lo))):
+                    value = lo
+            if not self.open_hi and math.isfinite(hi) and value > hi:
+                if value - hi <= CLAMP_ULPS * math.ulp(max(1.0, abs(hi))):
+                    value = hi
+        too_low = value < self.lo or (self.open_lo and value == self.lo)
+        too_high = value > self.hi or (self.open_hi and value == self.hi)
+        if too_low or too_high:
+            raise ModelError(f"{self.name} = {value!r}{unit} is out of range; "
+                             f"allowed: {self.allowed()}{unit}")
+        return value
+
+
+P, C, I, O = "parameter", "calculated", "input", "output"
 VARIABLES = [
     Var("mode", P, "Integer", INVERSE, "1",
         "Operating mode: 1 dynamic (input a), 2 isometric MVC, "
@@ -105,29 +159,41 @@ VARIABLES = [
         "Maximum isometric moment of the lumbar extensors, M_max = r_L F_max",
         lo=0.0, hi=5000.0, open_lo=True),
     Var("r_L", P, "Real", 0.065, "m",
-        "Moment arm of the lumbar extensor muscles", lo=0.0, hi=1.0,
-        open_lo=True),
+        "Moment arm of the lumbar extensor muscles (Table 2: 0.065 m)",
+        lo=0.005, hi=0.5),
     Var("fit_min", P, "Real", 0.58, "1",
         "Minimal fitness reached under sustained full activation, eq. (6)",
         lo=0.0, hi=1.0, open_lo=True, open_hi=True),
     Var("T_fat", P, "Real", 6.99, "s", "Fatigue time constant, eq. (6)",
-        lo=0.0, open_lo=True),
+        lo=0.01, hi=1e5),
     Var("T_rec", P, "Real", 69.9, "s",
         "Recovery time constant, eq. (6) (Table 2: 10 T_fat)",
-        lo=0.0, open_lo=True),
+        lo=0.01, hi=1e6),
     Var("T_s", P, "Real", 0.11, "s",
         "Time constant of the moment measurement system, eq. (12)",
-        lo=0.0, open_lo=True),
-    Var("Theta", P, "Real", 0.26 * _M_P * _H_S ** 2, "kg.m2",
-        "Inertia of trunk and device about the joint (Table 2: 0.26 m_P h_S^2)",
-        lo=0.0, open_lo=True),
-    Var("r_load", P, "Real", 0.22 * _H_S, "m",
-        "Effective moment arm of the load (Table 2: 0.22 h_S)",
-        lo=0.0, hi=5.0, open_lo=True),
+        lo=1e-6, hi=100.0),
+    Var("h_S", P, "Real", _H_S, "m",
+        "Sitting shoulder height of the subject, seat to shoulder; gives "
+        "Theta and r_load by Table 2 where those are 0", lo=0.3, hi=1.5),
+    Var("m_P", P, "Real", _M_P, "kg",
+        "Body mass of the subject; gives Theta by Table 2 where Theta is 0",
+        lo=10.0, hi=400.0),
+    Var("Theta", P, "Real", 0.0, "kg.m2",
+        "Inertia of the trunk (body only) about the joint; 0: Table 2's "
+        "0.26 m_P h_S^2. The device's own inertia goes into Theta_device",
+        lo=0.01, hi=500.0, zero_ok=True),
+    Var("Theta_device", P, "Real", 0.0, "kg.m2",
+        "Inertia of the device reflected to the joint (lever, cam, weight "
+        "stack), added to the trunk's; 0 if a coupled trainer FMU models it "
+        "or for the paper's Table 2", lo=0.0, hi=500.0),
+    Var("r_load", P, "Real", 0.0, "m",
+        "Effective moment arm of the own load m; 0: Table 2's 0.22 h_S",
+        lo=0.01, hi=5.0, zero_ok=True),
     Var("g", P, "Real", 9.81, "m/s2", "Gravitational acceleration",
         lo=0.0, hi=100.0, open_lo=True),
     Var("phi0", P, "Real", 0.0, "rad",
-        "Initial extension angle; the locked angle in mode 2",
+        "Initial extension angle (mode 1); the locked angle in mode 2. "
+        "phi = 0 is the middle of the exercise, A0 = 0 by default",
         lo=-math.pi, hi=math.pi),
     Var("omega0", P, "Real", 0.0, "rad/s",
         "Initial angular velocity in mode 1", lo=-100.0, hi=100.0),
@@ -138,14 +204,20 @@ VARIABLES = [
         "End stop of the device in extension (mode 1 cannot go above)",
         lo=-math.pi, hi=math.pi),
     Var("A0", P, "Real", 0.0, "rad",
-        "Offset of the reference motion phi_ref = A0 + A1 sin(Omega t)",
+        "Offset of the reference motion phi_ref = A0 + A1 sin(Omega (t - t_start))",
         lo=-math.pi, hi=math.pi),
-    Var("A1", P, "Real", 20.0 * math.pi / 180.0, "rad",
+    Var("A1", P, "Real", 20.0 * DEG, "rad",
         "Amplitude of the reference motion (Table 2: 20 deg)",
         lo=0.0, hi=math.pi),
     Var("Omega", P, "Real", math.pi / 2.0, "rad/s",
         "Angular frequency of the reference motion (Table 2: pi/2, "
-        "a 4 s repetition)", lo=0.0, hi=100.0, open_lo=True),
+        "a 4 s repetition)", lo=0.01, hi=50.0),
+    Var("rep_tolerance", P, "Real", 5.0 * DEG, "rad",
+        "Mode 1: a repetition counts when phi has come within this of "
+        "A0 + A1 and of A0 - A1 and rises through A0", lo=0.0, hi=math.pi),
+    Var("fail_time", P, "Real", 0.5, "s",
+        "Mode 1: failure when a = 1 is held this long while the trunk is "
+        "below A0 + A1 - rep_tolerance and not rising", lo=0.01, hi=100.0),
     Var("fl_curve", P, "Boolean", False, "1",
         "true: force-length factor from eq. (7); false: the constant fl_bar [1]"),
     Var("fl_bar", P, "Real", 1.0, "1",
@@ -158,47 +230,58 @@ VARIABLES = [
         "Constant force-velocity factor used when fv_curve = false (Table 2)",
         lo=0.0, hi=1.0, open_lo=True),
     Var("l0", P, "Real", 0.12, "m",
-        "Muscle length at phi = 0 in eq. (7) (assumed)", lo=0.0, hi=2.0,
-        open_lo=True),
+        "Muscle length at phi = 0 in eq. (7), l = l0 - r_L phi (assumed)",
+        lo=0.01, hi=2.0),
     Var("l_opt", P, "Real", 0.12, "m",
-        "Optimal muscle length in eq. (7) (assumed)", lo=0.0, hi=2.0,
-        open_lo=True),
+        "Optimal muscle length in eq. (7) (assumed)", lo=0.01, hi=2.0),
     Var("epsilon", P, "Real", 0.5, "1",
         "Shape factor of the force-length relation, eq. (7) (assumed)",
-        lo=0.0, hi=10.0, open_lo=True),
+        lo=0.01, hi=10.0),
     Var("fv_a0", P, "Real", 0.5, "1",
         "Coefficient a0 of eq. (8) (assumed; with a1..a3: f_fv(0) = 1)",
         lo=-10.0, hi=10.0),
     Var("fv_a1", P, "Real", 2.0 / math.pi, "1",
         "Coefficient a1 of eq. (8) (assumed)", lo=-10.0, hi=10.0),
     Var("fv_a2", P, "Real", -2.0, "1",
-        "Coefficient a2 of eq. (8) (assumed; negative: extension shortens "
-        "the extensors and lowers their force)", lo=-100.0, hi=100.0),
+        "Coefficient a2 of eq. (8) (assumed; negative: extension, which "
+        "shortens the extensors, lowers their force)", lo=-100.0, hi=100.0),
     Var("fv_a3", P, "Real", 1.0, "1",
         "Coefficient a3 of eq. (8) (assumed)", lo=-100.0, hi=100.0),
     Var("v_m", P, "Real", 0.6, "m/s",
-        "Maximum contraction velocity in eq. (8) (assumed)", lo=0.0,
-        hi=100.0, open_lo=True),
+        "Maximum contraction velocity in eq. (8) (assumed)", lo=0.01, hi=100.0),
     Var("dt_max", P, "Real", 0.01, "s",
-        "Largest internal RK4 step in mode 1 (mode 3 uses 1/16 repetition; "
-        "mode 2 is exact)", lo=1e-6, hi=1.0),
+        "Largest internal RK4 step in mode 1 (smaller where the force-"
+        "velocity or force-length curve needs it; mode 2 is exact, mode 3 "
+        "has its own grid)", lo=1e-4, hi=1.0),
+    Var("Theta_total", C, "Real", 0.26 * _M_P * _H_S ** 2, "kg.m2",
+        "Inertia used by the model: Theta (or 0.26 m_P h_S^2) + Theta_device"),
+    Var("r_load_eff", C, "Real", 0.22 * _H_S, "m",
+        "Moment arm used for the own load m: r_load, or 0.22 h_S"),
     Var("a", I, "Real", 1.0, "1",
         "Muscle activation (modes 1 and 2; 1 for an MVC)", lo=0.0, hi=1.0),
-    Var("m", I, "Real", 39.5, "kg", "Training load on the device",
+    Var("m", I, "Real", 0.0, "kg",
+        "Own training load of the FMU, acting through r_load_eff. ADDS to "
+        "M_ext: leave it 0 when a coupled trainer delivers the load through M_ext",
         lo=0.0, hi=1000.0),
     Var("M_ext", I, "Real", 0.0, "N.m",
-        "Extra external moment from a coupled device; positive flexes the "
-        "trunk (acts like the load), negative assists extension",
-        lo=-1e5, hi=1e5),
+        "External moment from a coupled device, added to the own load's; "
+        "positive flexes the trunk (acts like the load), negative assists "
+        "extension", lo=-1e5, hi=1e5),
     Var("phi", O, "Real", 0.0, "rad",
         "Extension angle (mode 3: phi_ref; mode 2: phi0)"),
     Var("omega", O, "Real", 0.0, "rad/s", "Angular velocity of the trunk"),
+    Var("alpha", O, "Real", 0.0, "rad/s2",
+        "Angular acceleration of the trunk (0 while held by an end stop)"),
     Var("fit", O, "Real", 1.0, "1", "Muscle fitness, eq. (6) / (17)",
         lo=0.0, hi=1.0),
     Var("M_m", O, "Real", 0.0, "N.m", "Moment of the lumbar extensors, eq. (2)"),
+    Var("F_m", O, "Real", 0.0, "N", "Force of the lumbar extensors, M_m / r_L"),
     Var("M_meas", O, "Real", 0.0, "N.m",
         "Measured moment: M_m through the sensor lag, eq. (12)"),
-    Var("M_load", O, "Real", 0.0, "N.m", "Load moment r_load m g, eq. (3)"),
+    Var("M_load", O, "Real", 0.0, "N.m", "Own load moment r_load_eff m g, eq. (3)"),
+    Var("M_stop", O, "Real", 0.0, "N.m",
+        "Reaction moment of the end stops (mode 1) or of the lock (mode 2) on "
+        "the trunk; positive extends"),
     Var("f_fat", O, "Real", 0.0, "1", "Fatigue factor a fit, eq. (5) / (16)"),
     Var("a_req", O, "Real", 0.0, "1",
         "Activation: required activation in mode 3 (eq. 18), the input a "
@@ -207,20 +290,31 @@ VARIABLES = [
         "Running peak of a_req since the start, including peaks between "
         "communication points"),
     Var("exhausted", O, "Boolean", False, "1",
-        "Mode 3: the required activation has reached 1 [1]"),
+        "Mode 3: the required activation has reached 1; mode 1: failure "
+        "(a = 1 held fail_time s without rising, below the top) [1]"),
     Var("reps", O, "Integer", 0, "1",
-        "Mode 3: repetitions completed (before exhaustion, if exhausted) [1]"),
-    Var("t_exhausted", O, "Real", 0.0, "s",
-        "Mode 3: time the required activation first reached 1 (0 until then)"),
+        "Repetitions completed (before exhaustion or failure): mode 3 whole "
+        "periods 2 pi/Omega, mode 1 counted from the motion [1]"),
+    Var("t_exhausted", O, "Real", NOT_EXHAUSTED, "s",
+        "Time of exhaustion (mode 3) or start of the failed effort (mode 1); "
+        "-1 while not exhausted"),
+    Var("valid", O, "Boolean", True, "1",
+        "false from any rejected call until fmi2Reset; the Real outputs are "
+        "then NaN [1]"),
 ]
 VARIABLE_BY_NAME = {v.name: v for v in VARIABLES}
 PARAMETERS = [v.name for v in VARIABLES if v.kind == P]
+CALCULATED = [v.name for v in VARIABLES if v.kind == C]
 INPUTS = [v.name for v in VARIABLES if v.kind == I]
 OUTPUTS = [v.name for v in VARIABLES if v.kind == O]
+_REAL_OUTPUTS = frozenset(v.name for v in VARIABLES if v.kind == O and v.type == "Real")
 
 
-class ModelError(Exception):
-    """An invalid setting or a numerical failure; the message names it."""
+def derived_parameters(v):
+    """Theta_total [kg.m2] and r_load_eff [m] from the parameter values ``v``."""
+    theta = v["Theta"] if v["Theta"] > 0.0 else 0.26 * v["m_P"] * v["h_S"] ** 2
+    r_load = v["r_load"] if v["r_load"] > 0.0 else 0.22 * v["h_S"]
+    return theta + v["Theta_device"], r_load
 
 
 class LumbarExtensorModel:
@@ -232,45 +326,58 @@ class LumbarExtensorModel:
     """
 
     def __init__(self):
+        self.reset()
+
+    def reset(self):
+        """Every variable back to its default, uninitialized (fmi2Reset)."""
         self.v = {var.name: var.default for var in VARIABLES}
         self.s = {}
         self.initialized = False
         self.failed = None
+
+    # --- validity ----------------------------------------------------------
+
+    @property
+    def valid(self):
+        return self.failed is None
+
+    def invalidate(self, why):
+        """A call was rejected: outputs are NaN and steps fail until reset."""
+        if self.failed is None:
+            self.failed = why
+        self.v["valid"] = False
+
+    def value(self, name):
+        """The value the FMU reports for ``name`` (NaN outputs when invalid)."""
+        if self.failed is not None and name in _REAL_OUTPUTS:
+            return math.nan
+        return self.v[name]
 
     # --- setting values --------------------------------------------------
 
     def set(self, name, value):
         """Set variable ``name``; raise ModelError naming it if invalid."""
         var = VARIABLE_BY_NAME.get(name)
-        if var is None or var.kind == O:
+        if var is None or var.kind in (O, C):
             raise ModelError(f"{name} is not a parameter or input")
         if var.kind == P and self.initialized:
             raise ModelError(f"parameter {name} is fixed after initialization; "
                              "set it before fmi2ExitInitializationMode or "
                              "after fmi2Reset")
-        if var.type == "Real":
-            value = float(value)
-        elif var.type == "Integer":
-            value = int(value)
-        else:
-            value = bool(value)
-        problem = var.check(value)
-        if problem:
-            raise ModelError(problem)
-        self.v[name] = value
+        self.v[name] = var.validate(value)
+        if var.kind == P:
+            self.v["Theta_total"], self.v["r_load_eff"] = derived_parameters(self.v)
 
     def _check_all(self):
         v = self.v
         for var in VARIABLES:
-            if var.kind != O:
-                problem = var.check(v[var.name])
-                if problem:
-                    raise ModelError(problem)
+            if var.kind in (P, I):
+                v[var.name] = var.validate(v[var.name])
         if not v["phi_min"] < v["phi_max"]:
-            raise ModelError(f"phi_min = {_fmt(v['phi_min'])} rad must be below "
-                             f"phi_max = {_fmt(v['phi_max'])} rad")
+            raise ModelError(f"phi_min = {v['phi_min']!r} rad must be below "
+                             f"phi_max = {v['phi_max']!r} rad")
         if not v["phi_min"] <= v["phi0"] <= v["phi_max"]:
-            raise ModelError(f"phi0 = {_fmt(v['phi0'])} rad is outside the end "
+            raise ModelError(f"phi0 = {v['phi0']!r} rad is outside the end "
                              f"stops; allowed: [phi_min, phi_max] = "
                              f"[{_fmt(v['phi_min'])}, {_fmt(v['phi_max'])}] rad")
         if v["mode"] == INVERSE and not (
@@ -284,7 +391,25 @@ class LumbarExtensorModel:
             fv = self._fv(v["omega0"])
             if fv <= 0.0:
                 raise ModelError(f"the force-velocity factor of eq. (8) is "
-                                 f"{_fmt(fv)} at omega0; check fv_a0..fv_a3")
+                                 f"{fv!r} at omega0; check fv_a0..fv_a3")
+
+    def _mechanical_rate(self):
+        """Fastest rate [1/s] of mode 1's mechanics: the force-velocity
+        curve's damping and the force-length curve's stiffness, at full
+        activation and fitness."""
+        v = self.v
+        theta = v["Theta_total"]
+        fl_max = 1.0 if v["fl_curve"] else v["fl_bar"]
+        if v["fv_curve"]:
+            fv_max = abs(v["fv_a0"]) + abs(v["fv_a1"]) * math.pi / 2.0
+            damping = v["M_max"] * fl_max * abs(v["fv_a1"] * v["fv_a2"]) * v["r_L"] / v["v_m"]
+        else:
+            fv_max, damping = v["fv_bar"], 0.0
+        stiffness = 0.0
+        if v["fl_curve"]:
+            slope = math.sqrt(2.0 / math.e) * v["r_L"] / (v["l_opt"] * v["epsilon"])
+            stiffness = math.sqrt(v["M_max"] * fv_max * slope / theta)
+        return max(damping / theta, stiffness)
 
     # --- muscle factors --------------------------------------------------
 
@@ -308,53 +433,73 @@ class LumbarExtensorModel:
 
     # --- initialization --------------------------------------------------
 
-    def initialize(self, t0=0.0):
-        """Check all settings and set the initial state at time ``t0`` [s]."""
+    def initialize(self, t_start=0.0):
+        """Check all settings and set the initial state at ``t_start`` [s]."""
+        if self.failed is not None:
+            raise ModelError(f"an earlier call was rejected ({self.failed}); "
+                             "call fmi2Reset and set valid values")
+        if not math.isfinite(t_start):
+            raise ModelError(f"startTime = {t_start!r} s is not a finite number")
         self._check_all()
         v = self.v
+        v["Theta_total"], v["r_load_eff"] = derived_parameters(v)
         mode = v["mode"]
-        s = {"t": t0, "mode": mode}
+        s = {"t": t_start, "t_start": t_start, "mode": mode,
+             "exh": False, "t_exh": 0.0, "reps": 0}
         self.s = s
         if mode == INVERSE:
-            s["h"] = TWO_PI / v["Omega"] / GRID_PER_REPETITION
+            period = TWO_PI / v["Omega"]
+            n = max(GRID_PER_REPETITION, math.ceil(
+                period * GRID_PER_TIME_CONSTANT / min(v["T_fat"], v["T_rec"])))
+            s["h"] = period / n
             s["fit_min"], s["T_fat"], s["T_rec"] = v["fit_min"], v["T_fat"], v["T_rec"]
-            s["t0"] = t0
-            self._start_segment(t0, 1.0, 0.0)
+            s["t0"] = 0.0
+            self._start_segment(0.0, 1.0, 0.0)
             s["peak"] = s["Fc"]
-            s["exh"] = False
-            s["t_exh"] = 0.0
         else:
+            if mode == DYNAMIC:
+                rate = self._mechanical_rate()
+                h1 = v["dt_max"]
+                if rate > 0.0:
+                    h1 = min(h1, MECHANICAL_STEP_FACTOR / rate)
+                if h1 < MIN_SUBSTEP:
+                    raise ModelError(
+                        f"mode 1 would need RK4 sub-steps of {h1:.3g} s (below "
+                        f"{MIN_SUBSTEP:g} s) for these force-velocity/force-length "
+                        f"curve parameters and Theta_total = {v['Theta_total']!r} kg.m2; "
+                        "raise Theta, v_m or epsilon, or lower M_max, |fv_a1 fv_a2| or r_L")
+                s["h1"] = h1
             s["x"] = [v["phi0"], v["omega0"] if mode == DYNAMIC else 0.0, 1.0, 0.0]
             s["peak"] = v["a"]
+            s["stop"] = 0.0
+            s["alpha"] = 0.0
+            s["top"] = s["bottom"] = False
+            s["sat_since"] = None
         self.initialized = True
-        self.failed = None
         self._publish()
 
     # --- stepping --------------------------------------------------------
 
     def step(self, t, h):
-        """Advance from communication point ``t`` by ``h`` seconds."""
-        if self.failed:
-            raise ModelError(f"the FMU is in error state ({self.failed}); "
-                             "call fmi2Reset")
+        """Advance from communication point ``t`` [s] by ``h`` seconds."""
+        if self.failed is not None:
+            raise ModelError(f"the FMU is in error state since an earlier call "
+                             f"was rejected ({self.failed}); call fmi2Reset")
         s = self.s
-        if abs(t - s["t"]) > 1e-9 * max(1.0, abs(t)):
-            raise ModelError(f"communication point t = {t:.9g} s does not "
-                             f"match the FMU time {s['t']:.9g} s")
+        if not (math.isfinite(t) and abs(t - s["t"]) <= 1e-9 * max(1.0, abs(t))):
+            raise ModelError(f"communication point t = {t!r} s does not "
+                             f"match the FMU time {s['t']!r} s")
         if not (h >= 0.0 and math.isfinite(h)):
-            raise ModelError(f"communication step {h} s must be >= 0")
-        try:
-            if s["mode"] == INVERSE:
-                self._step_inverse(t, t + h)
-            elif s["mode"] == ISOMETRIC:
-                self._step_isometric(h)
-            else:
-                self._step_dynamic(h)
-            s["t"] = t + h
-            self._publish()
-        except ModelError as e:
-            self.failed = str(e)
-            raise
+            raise ModelError(f"communication step {h!r} s must be >= 0 and finite")
+        tl = s["t"] - s["t_start"]         # local time, from the start
+        if s["mode"] == INVERSE:
+            self._step_inverse(tl, tl + h)
+        elif s["mode"] == ISOMETRIC:
+            self._step_isometric(h)
+        else:
+            self._step_dynamic(tl, h)
+        s["t"] = s["t"] + h
+        self._publish()
 
     # isometric (mode 2) ---------------------------------------------------
 
@@ -373,49 +518,94 @@ class LumbarExtensorModel:
 
     # dynamic (mode 1) -----------------------------------------------------
 
-    def _dynamic_rates(self, x, a, M_load, M_ext):
-        v = self.v
-        phi, omega, fit, M_meas = x
-        M_m = muscle_moment(v["M_max"], a, fit, self._fl(phi), self._fv(omega))
-        return (omega, trunk_acceleration(M_m, M_load, M_ext, v["Theta"]),
-                fitness_rate(fit, a, v["fit_min"], v["T_fat"], v["T_rec"]),
-                sensor_rate(M_m, M_meas, v["T_s"]))
-
-    def _step_dynamic(self, H):
+    def _step_dynamic(self, t0, H):
+        """Mode 1 over ``H`` s from local time ``t0``: RK4 for phi and omega
+        with the exact fitness of eq. (6) at every stage (``a`` is held over
+        the communication step), the exact sensor lag for the quadratic
+        through the sub-step's muscle moments, rigid inelastic end stops,
+        repetition counting and the failure criterion."""
         v, s = self.v, self.s
         if H <= 0.0:
             return
-        n = max(1, math.ceil(H / v["dt_max"] - 1e-9))
+        a, M_max, theta, T_s = v["a"], v["M_max"], v["Theta_total"], v["T_s"]
+        M_resist = load_moment(v["m"], v["r_load_eff"], v["g"]) + v["M_ext"]
+        k, fit_inf = isometric_fitness(a, v["fit_min"], v["T_fat"], v["T_rec"])
+        # The fitness is exact, but the muscle moment it drives changes at
+        # the rate k: the RK4 of the mechanics resolves that too.
+        n = max(1, math.ceil(H / min(s["h1"], MECHANICAL_STEP_FACTOR / k) - 1e-9))
         h = H / n
-        a, M_ext = v["a"], v["M_ext"]
-        M_load = load_moment(v["m"], v["r_load"], v["g"])
+        E_half = math.exp(-0.5 * k * h)
         lo, hi = v["phi_min"], v["phi_max"]
-        x = s["x"]
-        rates = self._dynamic_rates
-        for _ in range(n):
-            k1 = rates(x, a, M_load, M_ext)
-            k2 = rates([x[i] + 0.5 * h * k1[i] for i in range(4)], a, M_load, M_ext)
-            k3 = rates([x[i] + 0.5 * h * k2[i] for i in range(4)], a, M_load, M_ext)
-            k4 = rates([x[i] + h * k3[i] for i in range(4)], a, M_load, M_ext)
-            x = [x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-                 for i in range(4)]
+        top = v["A0"] + v["A1"] - v["rep_tolerance"]
+        bottom = v["A0"] - v["A1"] + v["rep_tolerance"]
+        mid = v["A0"]
+        fl, fv = self._fl, self._fv
+
+        def moment(phi, omega, fit):
+            return muscle_moment(M_max, a, fit, fl(phi), fv(omega))
+
+        phi, omega, fit, M_meas = s["x"]
+        Mm0 = moment(phi, omega, fit)
+        acc0 = (Mm0 - M_resist) / theta
+        stop = s["stop"]
+        for i in range(n):
+            fit_m = fit_inf + (fit - fit_inf) * E_half
+            fit1 = fit_inf + (fit_m - fit_inf) * E_half
+            om2 = omega + 0.5 * h * acc0
+            acc2 = (moment(phi + 0.5 * h * omega, om2, fit_m) - M_resist) / theta
+            om3 = omega + 0.5 * h * acc2
+            acc3 = (moment(phi + 0.5 * h * om2, om3, fit_m) - M_resist) / theta
+            om4 = omega + h * acc3
+            acc4 = (moment(phi + h * om3, om4, fit1) - M_resist) / theta
+            phi1 = phi + h / 6.0 * (omega + 2.0 * om2 + 2.0 * om3 + om4)
+            omega1 = omega + h / 6.0 * (acc0 + 2.0 * acc2 + 2.0 * acc3 + acc4)
             # The end stops are rigid and inelastic: the trunk stops there.
-            if x[0] >= hi:
-                x[0] = hi
-                x[1] = min(x[1], 0.0)
-            elif x[0] <= lo:
-                x[0] = lo
-                x[1] = max(x[1], 0.0)
-        if not all(math.isfinite(xi) for xi in x) or x[2] <= 0.0:
+            at_stop = 0
+            if phi1 >= hi:
+                phi1, omega1, at_stop = hi, min(omega1, 0.0), 1
+            elif phi1 <= lo:
+                phi1, omega1, at_stop = lo, max(omega1, 0.0), -1
+            Mm1 = moment(phi1, omega1, fit1)
+            acc1 = (Mm1 - M_resist) / theta
+            stop = 0.0
+            if (at_stop == 1 and acc1 > 0.0) or (at_stop == -1 and acc1 < 0.0):
+                stop = -(Mm1 - M_resist)     # the stop holds the trunk
+            # Sensor lag: exact for the parabola through the muscle moments
+            # at the start, the Hermite midpoint and the end of the sub-step.
+            phi_m = 0.5 * (phi + phi1) + 0.125 * h * (omega - omega1)
+            om_m = 0.5 * (omega + omega1) + 0.125 * h * (acc0 - acc1)
+            M_meas = quadratic_lag_step(M_meas, Mm0, moment(phi_m, om_m, fit_m), Mm1, h, T_s)
+            t1 = t0 + (i + 1) * h
+            if not s["exh"]:
+                # Repetitions: top and bottom of the range reached, then up through A0.
+                if phi1 >= top:
+                    s["top"] = True
+                if phi1 <= bottom:
+                    s["bottom"] = True
+                if s["top"] and s["bottom"] and phi < mid <= phi1:
+                    s["reps"] += 1
+                    s["top"] = s["bottom"] = False
+                # Failure: full activation that does not lift the trunk.
+                if a >= 1.0 and omega1 <= 0.0 and phi1 < top:
+                    if s["sat_since"] is None:
+                        s["sat_since"] = t1
+                    elif t1 - s["sat_since"] >= v["fail_time"] - 1e-12:
+                        s["exh"], s["t_exh"] = True, s["sat_since"]
+                else:
+                    s["sat_since"] = None
+            phi, omega, fit, Mm0, acc0 = phi1, omega1, fit1, Mm1, acc1
+        if not all(math.isfinite(xi) for xi in (phi, omega, fit, M_meas)):
             raise ModelError(f"numerical failure in mode 1 near t = "
-                             f"{s['t'] + H:.6g} s (state {x})")
-        s["x"] = x
+                             f"{s['t'] + H!r} s (phi {phi!r}, omega {omega!r})")
+        s["x"] = [phi, omega, fit, M_meas]
+        s["stop"] = stop
+        s["alpha"] = 0.0 if stop != 0.0 else acc0
         s["peak"] = max(s["peak"], a)
 
     # inverse (mode 3) -----------------------------------------------------
 
     def _F(self, t, with_slope=True):
-        """Required f_fat (eq. 16) and its time derivative at ``t``."""
+        """Required f_fat (eq. 16) and its time derivative at local ``t``."""
         s = self.s
         if s["const"]:  # constant f_fl, f_fv: F = c0 + c1 sin(Omega t)
             c1, w = s["c1"], s["w"]
@@ -423,12 +613,13 @@ class LumbarExtensorModel:
                 return s["c0"] + c1 * math.sin(w * t), 0.0
             return s["c0"] + c1 * math.sin(w * t), c1 * w * math.cos(w * t)
         v = self.v
+        theta = v["Theta_total"]
         phi, omega, alpha, jerk = reference_motion(t, v["A0"], v["A1"], v["Omega"])
         fl, fv = self._fl(phi), self._fv(omega)
-        F = required_f_fat(alpha, s["M_resist"], v["Theta"], v["M_max"], fl, fv)
+        F = required_f_fat(alpha, s["M_resist"], theta, v["M_max"], fl, fv)
         if not with_slope:
             return F, 0.0
-        N = v["Theta"] * alpha + s["M_resist"]    # F = N / D, eq. (16)
+        N = theta * alpha + s["M_resist"]    # F = N / D, eq. (16)
         D = v["M_max"] * fl * fv
         dD = 0.0
         if v["fl_curve"]:
@@ -438,20 +629,20 @@ class LumbarExtensorModel:
             dD += (v["M_max"] * fl * alpha
                    * force_velocity_slope(omega, v["r_L"], v["v_m"], v["fv_a0"],
                                           v["fv_a1"], v["fv_a2"], v["fv_a3"]))
-        return F, (v["Theta"] * jerk * D - N * dD) / (D * D)
+        return F, (theta * jerk * D - N * dD) / (D * D)
 
     def _rate(self, fit, F):
         s = self.s
         return inverse_fitness_rate(fit, F, s["fit_min"], s["T_fat"], s["T_rec"])
 
     def _start_segment(self, t0, fit0, M_meas0):
-        """Begin a grid segment at ``t0`` with the current inputs."""
+        """Begin a grid segment at local time ``t0`` with the current inputs."""
         v, s = self.v, self.s
         s["m_in"], s["Mext_in"] = v["m"], v["M_ext"]
-        s["M_resist"] = load_moment(v["m"], v["r_load"], v["g"]) + v["M_ext"]
+        s["M_resist"] = load_moment(v["m"], v["r_load_eff"], v["g"]) + v["M_ext"]
         s["const"] = not (v["fl_curve"] or v["fv_curve"])
         if s["const"]:  # eq. (16) = c0 + c1 sin(Omega t)
-            args = (v["Theta"], v["M_max"], v["fl_bar"], v["fv_bar"])
+            args = (v["Theta_total"], v["M_max"], v["fl_bar"], v["fv_bar"])
             s["c0"] = required_f_fat(0.0, s["M_resist"], *args)
             s["c1"] = required_f_fat(-v["A1"] * v["Omega"] ** 2, 0.0, *args)
             s["w"] = v["Omega"]
@@ -572,7 +763,7 @@ class LumbarExtensorModel:
     def _lag_at(self, t):
         v, s = self.v, self.s
         c = s["M_resist"]
-        b = -v["Theta"] * v["A1"] * v["Omega"] ** 2
+        b = -v["Theta_total"] * v["A1"] * v["Omega"] ** 2
         return sinusoid_lag(t, s["t_M"], s["M0"], c, b, v["Omega"], v["T_s"])
 
     def _inverse_outputs(self, t):
@@ -586,19 +777,19 @@ class LumbarExtensorModel:
 
     def _publish(self):
         v, s = self.v, self.s
-        t = s["t"]
+        t = s["t"] - s["t_start"]                # local time
         mode = s["mode"]
-        v["M_load"] = load_moment(v["m"], v["r_load"], v["g"])
+        M_resist = load_moment(v["m"], v["r_load_eff"], v["g"]) + v["M_ext"]
+        v["M_load"] = M_resist - v["M_ext"]
         if mode == INVERSE:
             fit, F, peak, exh, t_exh = self._inverse_outputs(t)
-            phi, omega, _, _ = reference_motion(t, v["A0"], v["A1"], v["Omega"])
+            phi, omega, alpha, _ = reference_motion(t, v["A0"], v["A1"], v["Omega"])
             a = F / fit
-            v["phi"], v["omega"], v["fit"] = phi, omega, fit
+            v["phi"], v["omega"], v["alpha"], v["fit"] = phi, omega, alpha, fit
             v["f_fat"], v["a_req"], v["a_peak"] = F, a, max(peak, a)
             v["M_m"] = muscle_moment(v["M_max"], a, fit, self._fl(phi), self._fv(omega))
             v["M_meas"] = self._lag_at(t)
-            v["exhausted"] = bool(exh)
-            v["t_exhausted"] = t_exh if exh else 0.0
+            v["M_stop"] = 0.0
             t_count = t_exh if exh else t
             v["reps"] = int(math.floor(t_count * v["Omega"] / TWO_PI + 1e-9))
         else:
@@ -606,12 +797,19 @@ class LumbarExtensorModel:
             a = v["a"]
             if mode == ISOMETRIC:
                 M_m = self._isometric_gain() * a * fit
+                v["M_stop"], v["alpha"] = -(M_m - M_resist), 0.0   # the lock holds
             else:
                 M_m = muscle_moment(v["M_max"], a, fit, self._fl(phi), self._fv(omega))
+                v["M_stop"], v["alpha"] = s["stop"], s["alpha"]
             v["phi"], v["omega"], v["fit"], v["M_meas"] = phi, omega, fit, M_meas
             v["M_m"], v["f_fat"], v["a_req"] = M_m, a * fit, a
             v["a_peak"] = s["peak"]
-            v["exhausted"], v["reps"], v["t_exhausted"] = False, 0, 0.0
+            exh, t_exh = s["exh"], s["t_exh"]
+            v["reps"] = s["reps"]
+        v["F_m"] = v["M_m"] / v["r_L"]
+        v["exhausted"] = bool(exh)
+        v["t_exhausted"] = s["t_start"] + t_exh if exh else NOT_EXHAUSTED
+        v["valid"] = self.failed is None
 
     # --- state handling --------------------------------------------------
 
@@ -621,11 +819,14 @@ class LumbarExtensorModel:
                 "initialized": self.initialized, "failed": self.failed}
 
     def set_state(self, state):
-        """Restore a state returned by :meth:`get_state`."""
-        self.v = dict(state["v"])
-        self.s = _copy(state["s"])
+        """Restore a state returned by :meth:`get_state` (its validity too)."""
+        v, s = dict(state["v"]), _copy(state["s"])
+        if set(v) != set(VARIABLE_BY_NAME):
+            raise ModelError("not an FMU state of this model (other variables)")
+        self.v, self.s = v, s
         self.initialized = bool(state["initialized"])
         self.failed = state["failed"]
+        self.v["valid"] = self.failed is None
 
 
 def _root(fun, lo, hi, f_lo, f_hi, tol=1e-13):

@@ -79,20 +79,32 @@ def reference_motion(t, A0, A1, Omega):
 
 # --- muscle ------------------------------------------------------------------
 
+def muscle_length(phi, r_L, l0):
+    """Length of the lumbar extensors at the extension angle ``phi`` [m].
+
+    ``l = l0 - r_L phi``: the extensors lie behind the joint, so extension
+    (larger ``phi``) shortens them. The paper prints ``l0 + r_L phi`` in
+    eq. (7), which would lengthen them on extension and contradict eq. (8),
+    where extension (``omega > 0``, shortening) must lower the force.
+    """
+    return l0 - r_L * phi
+
+
 def force_length(phi, r_L, l0, l_opt, epsilon):
     """Force-length factor ``f_fl``, eq. (7) (dimensionless, in (0, 1]).
 
-    The muscle length is ``l0 + r_L phi`` [m]; ``l_opt`` [m] is the optimal
-    length and ``epsilon`` the dimensionless shape factor.
+    The muscle length is ``l0 - r_L phi`` [m] (:func:`muscle_length`);
+    ``l_opt`` [m] is the optimal length and ``epsilon`` the dimensionless
+    shape factor.
     """
-    x = ((l0 + r_L * phi) / l_opt - 1.0) / epsilon
+    x = (muscle_length(phi, r_L, l0) / l_opt - 1.0) / epsilon
     return math.exp(-x * x)
 
 
 def force_length_slope(phi, r_L, l0, l_opt, epsilon):
     """Derivative ``d f_fl / d phi`` of eq. (7) [1/rad]."""
-    x = ((l0 + r_L * phi) / l_opt - 1.0) / epsilon
-    return -2.0 * x * math.exp(-x * x) * r_L / (l_opt * epsilon)
+    x = (muscle_length(phi, r_L, l0) / l_opt - 1.0) / epsilon
+    return 2.0 * x * math.exp(-x * x) * r_L / (l_opt * epsilon)
 
 
 def force_velocity(omega, r_L, v_m, a0, a1, a2, a3):
@@ -100,7 +112,9 @@ def force_velocity(omega, r_L, v_m, a0, a1, a2, a3):
 
     ``f_fv = a0 + a1 atan(a2 r_L omega / v_m + a3)`` with the angular
     velocity ``omega`` [rad/s], moment arm ``r_L`` [m] and maximum
-    contraction velocity ``v_m`` [m/s].
+    contraction velocity ``v_m`` [m/s]. ``r_L omega`` is the extensors'
+    shortening velocity [m/s] (see :func:`muscle_length`): with ``a2 < 0``
+    extension lowers the force, flexion (lengthening) raises it.
     """
     return a0 + a1 * math.atan(a2 * r_L * omega / v_m + a3)
 
@@ -208,14 +222,44 @@ def isometric_step(fit0, M0, a, h, fit_min, T_fat, T_rec, gain, T_s):
     tuple of float
         ``(fit, M_meas [N.m])`` at the end of the step.
     """
-    k = a / T_fat + (1.0 - a) / T_rec
-    fit_inf = (a * fit_min / T_fat + (1.0 - a) / T_rec) / k
+    k, fit_inf = isometric_fitness(a, fit_min, T_fat, T_rec)
     d = fit0 - fit_inf
     fit1 = fit_inf + d * math.exp(-k * h)
     G = gain * a
     M1 = (M0 * math.exp(-h / T_s) + G * fit_inf * (-math.expm1(-h / T_s))
           + G * d / T_s * _exp_difference(k, T_s, h))
     return fit1, M1
+
+
+def quadratic_lag_step(M0, u0, u_mid, u1, h, T_s):
+    """Exact step of the sensor lag, eq. (12), for a quadratic input.
+
+    The true moment is taken as the parabola through ``u0``, ``u_mid`` and
+    ``u1`` [N.m] at the start, middle and end of the step of ``h`` s; the
+    lag ``dM/dt = (u - M) / T_s`` is then solved exactly, so the step is
+    stable and accurate for any ``T_s`` > 0 (a fixed-step RK4 of eq. (12)
+    blows up once ``h`` exceeds about 2.8 ``T_s``).
+
+    Returns the measured moment [N.m] at the end of the step.
+    """
+    c = 2.0 * (u0 - 2.0 * u_mid + u1) / (h * h)       # u = u0 + b t + c t^2
+    b = (u1 - u0) / h - c * h
+    E = math.exp(-h / T_s)
+    # particular solution p(t) = u(t) - T_s u'(t) + 2 T_s^2 c
+    p0 = u0 - T_s * b + 2.0 * T_s * T_s * c
+    p1 = u1 - T_s * (b + 2.0 * c * h) + 2.0 * T_s * T_s * c
+    return p1 + (M0 - p0) * E
+
+
+def isometric_fitness(a, fit_min, T_fat, T_rec):
+    """Rate constant [1/s] and limit of eq. (6) at a constant activation.
+
+    With ``a`` held constant eq. (6) is linear in ``fit``:
+    ``fit(t) = fit_inf + (fit(0) - fit_inf) exp(-k t)``. Returns
+    ``(k, fit_inf)``.
+    """
+    k = a / T_fat + (1.0 - a) / T_rec
+    return k, (a * fit_min / T_fat + (1.0 - a) / T_rec) / k
 
 
 def sinusoid_lag(t, t0, M0, c, b, Omega, T_s):

@@ -104,3 +104,36 @@ def true_peak(ref, t_end):
     res = minimize_scalar(lambda t: -F(t) / sol.sol(t)[0], bounds=(lo, hi),
                           method="bounded", options={"xatol": 1e-10})
     return max(-res.fun, a.max())
+
+
+def dynamic_reference(t_end, a, m=0.0, M_ext=0.0, M_max=119.82, fit_min=0.58,
+                      T_fat=6.99, T_rec=69.9, T_s=0.11, Theta=TABLE2["Theta"],
+                      r_load=TABLE2["r_load"], g=9.81, phi0=0.0, omega0=0.0,
+                      fl_curve=False, fv_curve=False, fl_bar=1.0, fv_bar=0.9,
+                      r_L=0.065, l0=0.12, l_opt=0.12, epsilon=0.5,
+                      fv_a=(0.5, 2 / math.pi, -2.0, 1.0), v_m=0.6):
+    """Mode 1 without end stops, written again from eqs. (1)-(12) with
+    ``l = l0 - r_L phi`` in eq. (7): solve_ivp (Radau, rtol 1e-10), constant
+    activation ``a``. Returns the state (phi, omega, fit, M_meas) at t_end."""
+    def f_fl(phi):
+        if not fl_curve:
+            return fl_bar
+        x = ((l0 - r_L * phi) / l_opt - 1) / epsilon
+        return math.exp(-x * x)
+
+    def f_fv(omega):
+        if not fv_curve:
+            return fv_bar
+        a0, a1, a2, a3 = fv_a
+        return a0 + a1 * math.atan(a2 * r_L * omega / v_m + a3)
+
+    def rhs(t, y):
+        phi, omega, fit, M = y
+        M_m = M_max * a * fit * f_fl(phi) * f_fv(omega)
+        return [omega, (M_m - r_load * m * g - M_ext) / Theta,
+                (fit_min - fit) * a / T_fat + (1 - fit) * (1 - a) / T_rec,
+                (M_m - M) / T_s]
+
+    sol = solve_ivp(rhs, (0, t_end), [phi0, omega0, 1.0, 0.0], method="Radau",
+                    rtol=1e-10, atol=1e-12)
+    return sol.y[:, -1]

@@ -4,6 +4,7 @@ Model description, error statuses with logged messages, reset, FMU state
 round trips, independent instances and clean process exit.
 """
 
+import math
 import subprocess
 import sys
 import textwrap
@@ -88,13 +89,20 @@ def test_capabilities_structure_and_documentation(fmu_path):
     experiment = root.find("DefaultExperiment")
     assert float(experiment.get("stopTime")) > 0
     structure = root.find("ModelStructure")
+    variables = list(root.find("ModelVariables"))
+    causality = {str(i): sv.get("causality") for i, sv in enumerate(variables, start=1)}
     outputs = [u.get("index") for u in structure.find("Outputs")]
     initial = [u.get("index") for u in structure.find("InitialUnknowns")]
-    assert outputs and outputs == initial
+    assert outputs == [i for i, c in causality.items() if c == "output"]
+    # Outputs change only in fmi2DoStep: no direct feedthrough from any input,
+    # so a master sees no algebraic loop with a trainer FMU (M_ext in, phi out).
+    assert all(u.get("dependencies") == "" for u in structure.find("Outputs"))
+    assert initial == [i for i, c in causality.items()
+                       if c in ("output", "calculatedParameter")]
     assert "documentation/index.html" in names
     assert "documentation/README.md" in names
     text = zipfile.ZipFile(fmu_path).read("documentation/README.md").decode()
-    for topic in ("## Equations", "## Modes", "## Sign conventions", "LD_PRELOAD"):
+    for topic in ("## Equations", "## Modes", "## Sign conventions", "libpython"):
         assert topic in text
     # The model's Python sources are inside the FMU: a partner needs no nrm code.
     for module in ("nrm_lumbar_extensor.py", "nrm_lumbar_model.py", "nrm_lumbar_physics.py"):
@@ -102,7 +110,8 @@ def test_capabilities_structure_and_documentation(fmu_path):
 
 
 def test_fmu_sources_use_only_the_standard_library(fmu_path):
-    allowed = {"math", "json", "xml", "pythonfmu", "nrm_lumbar_model", "nrm_lumbar_physics"}
+    allowed = {"hashlib", "math", "json", "os", "uuid", "xml", "pythonfmu",
+               "nrm_lumbar_model", "nrm_lumbar_physics"}
     with zipfile.ZipFile(fmu_path) as z:
         for module in ("nrm_lumbar_extensor.py", "nrm_lumbar_model.py", "nrm_lumbar_physics.py"):
             source = z.read(f"resources/{module}").decode()
@@ -119,9 +128,12 @@ def test_fmu_sources_use_only_the_standard_library(fmu_path):
     ("fit_min", 1.0, "(0, 1)"),
     ("fit_min", 1.5, "(0, 1)"),
     ("fit_min", -0.2, "(0, 1)"),
-    ("T_fat", 0.0, "(0, inf)"),
-    ("T_fat", -3.0, "(0, inf)"),
-    ("T_rec", 0.0, "(0, inf)"),
+    ("T_fat", 0.0, "[0.01, 100000] s"),
+    ("T_fat", -3.0, "[0.01, 100000] s"),
+    ("T_fat", 1e-300, "T_fat = 1e-300 s"),
+    ("T_rec", 0.0, "[0.01, 1e+06] s"),
+    ("Theta", 1e-3, "0 or [0.01, 500] kg.m2"),
+    ("a", 1.0 + 1e-9, "a = 1.000000001 is out of range"),
     ("M_max", float("nan"), "(0, 5000]"),
     ("mode", 0, "1 (dynamic), 2 (isometric MVC) or 3 (inverse)"),
     ("mode", 4, "1 (dynamic), 2 (isometric MVC) or 3 (inverse)"),
@@ -141,16 +153,53 @@ def test_invalid_value_gets_fmi2error_and_message(session, name, value, allowed)
     assert np.isfinite(out["M_meas"]) and out["M_meas"] > 0
 
 
-def test_invalid_input_during_simulation(session):
+def test_invalid_input_during_simulation_poisons_the_run(session):
+    """A rejected input is an error no engine can swallow: valid turns false,
+    the Real outputs turn NaN and every later step fails, until reset."""
     session.start(INVERSE)
     session.step(1.0)
+    assert session.get(["valid"])["valid"] is True
     for name, value in (("a", 2.0), ("m", -5.0), ("a", float("nan"))):
         with pytest.raises(FmuValueError) as err:
             session.set({name: value})
         assert err.value.status == fmi2Error and name in str(err.value)
-    # Rejected values were not taken: the run goes on unchanged.
+    out = session.get(["valid", "fit", "a_req", "phi", "reps"])
+    assert out["valid"] is False
+    assert all(math.isnan(out[n]) for n in ("fit", "a_req", "phi"))
+    with pytest.raises(FmuError, match="error state since an earlier call was rejected"):
+        session.step(1.0)
+    # Still in error: the first message is kept and steps keep failing.
+    with pytest.raises(FmuError, match="a = 2.0 is out of range"):
+        session._call("fmi2DoStep", session._fmu.doStep, session.time, 1.0)
+    # fmi2Reset (start() resets) makes it valid again.
+    session.start(INVERSE)
     session.step(1.0)
-    assert session.get(["M_load"])["M_load"] == pytest.approx(0.22 * 0.68 * 39.5 * 9.81)
+    assert session.get(["valid"])["valid"] is True and math.isfinite(session.get(["fit"])["fit"])
+
+
+def test_rejected_parameter_makes_initialization_fail(session):
+    """An engine that ignores the fmi2Error of a set call must not get a run
+    with the default value instead: fmi2ExitInitializationMode fails too."""
+    session.start({})           # reset; fresh instance
+    session._call("fmi2Reset", session._fmu.reset)
+    session._call("fmi2SetupExperiment", session._fmu.setupExperiment, None, 0.0)
+    session._call("fmi2EnterInitializationMode", session._fmu.enterInitializationMode)
+    with pytest.raises(FmuValueError):
+        session.set({"fit_min": 1.5})
+    with pytest.raises(FmuError, match="an earlier call was rejected.*fit_min = 1.5"):
+        session._call("fmi2ExitInitializationMode", session._fmu.exitInitializationMode)
+    assert session.get(["valid"])["valid"] is False
+
+
+def test_values_within_a_few_ulps_of_a_bound_are_clamped(session):
+    """A controller's 1 + 1 ulp is an activation of 1, not an error."""
+    one_up = math.nextafter(1.0, 2.0)
+    session.start({"mode": 1}, {"a": one_up, "m": 0.0})
+    assert session.get(["a"])["a"] == 1.0
+    session.set({"a": -1e-16})          # 0.3 - 3 * 0.1 and the like
+    assert session.get(["a"])["a"] == 0.0
+    session.step(0.1)
+    assert session.get(["valid"])["valid"] is True
 
 
 def test_parameters_are_fixed_after_initialization(session):
@@ -180,7 +229,7 @@ def test_error_messages_are_logged_without_debug_logging(session):
         session.set({"m": -1.0})
     status, category, message = session.messages[first]
     assert status == fmi2Error and category == "logStatusError"
-    assert message == "invalid value: m = -1 kg is out of range; allowed: [0, 1000] kg"
+    assert message == "invalid value: m = -1.0 kg is out of range; allowed: [0, 1000] kg"
 
 
 def test_step_time_mismatch_is_an_error(session):

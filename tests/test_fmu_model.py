@@ -158,7 +158,7 @@ def test_dynamic_mode_static_equilibrium_and_external_moment(session):
     # a fit M_max fv = r_load m g holds the trunk still at phi0 = 0.
     load = 20.0
     a = TABLE2["r_load"] * load * 9.81 / (PERSON2["M_max"] * 0.9)
-    params = dict(INVERSE, mode=1, fit_min=0.999999, T_fat=1e9, T_rec=1e9)
+    params = dict(INVERSE, mode=1, fit_min=0.999999, T_fat=1e5, T_rec=1e6)
     out = session.final(params, 2.0, ["phi", "omega"], inputs={"a": a, "m": load})
     assert abs(out["phi"]) < 1e-6
     # The same moment from the coupled device instead of the weight.
@@ -208,7 +208,7 @@ def test_heavy_loads_and_long_runs_stay_finite(session):
 
 def test_reference_result_with_plain_fmpy_simulate(fmu_path, tmp_path):
     """A partner's route: fmpy.simulate_fmu on the FMU's defaults (mode 3,
-    0-40 s), against documentation/reference.csv shipped inside the FMU
+    0-40 s) with the documented load m = 39.5 kg, against documentation/reference.csv shipped inside the FMU
     (an independent scipy integration). In a subprocess: simulate_fmu loads
     and unloads the FMU, which must not share a process with our session."""
     import subprocess
@@ -220,6 +220,7 @@ def test_reference_result_with_plain_fmpy_simulate(fmu_path, tmp_path):
         import numpy as np
         from fmpy import simulate_fmu
         res = simulate_fmu({str(fmu_path)!r}, output_interval=0.5,
+                           start_values={{"m": 39.5}},
                            output=["fit", "a_req", "a_peak", "phi"])
         ref = np.genfromtxt(io.BytesIO(zipfile.ZipFile({str(fmu_path)!r}).read(
             "documentation/reference.csv")), delimiter=",", names=True)
