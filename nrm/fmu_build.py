@@ -1,15 +1,26 @@
 """Build the LumbarExtensor FMU from ``fmu_src/`` with pythonfmu.
 
 The build runs pythonfmu (FMI 2.0 co-simulation, no external tool, state
-handling and serialization enabled), replaces pythonfmu's Linux binary by a
-small status shim compiled from ``fmu_src/shim`` (so that invalid input
-yields fmi2Error instead of fmi2Discard or fmi2Fatal), and adds a
-``documentation/`` folder with the equations and the variable table.
+handling and serialization enabled), replaces pythonfmu's Linux binary by
+our own native bridge compiled from ``fmu_src/native`` (it embeds Python
+and drives the slave class directly; see ``fmu_src/native/README.md``), and
+adds a ``documentation/`` folder with the equations and the variable table.
 
 Use ``python build_fmu.py`` (or ``python -m nrm.fmu_build``); Python code
 should call :func:`build_in_subprocess`, which keeps the FMU's modules out
 of the calling process (a process that imported them would run those
 instead of the ones inside the FMU).
+
+The build is reproducible and atomic. The archive's entries are sorted by
+name, all carry one time stamp (``SOURCE_DATE_EPOCH`` in UTC if set, else
+1980-01-01 00:00:00, the earliest a zip entry can hold), mode 0755 under
+``binaries/`` and 0644 elsewhere, and are deflated at level 9; there is no
+``__pycache__`` or byte code. Two builds of the same sources with the same
+pythonfmu, compiler and zlib give the same bytes. The FMU is written to a
+temporary file in the destination folder and moved into place with
+:func:`os.replace` only once it is complete and reads back intact: a failed
+build leaves the destination as it was (no partial file, an existing FMU
+untouched).
 """
 
 import argparse
@@ -17,9 +28,12 @@ import hashlib
 import html
 import os
 import shutil
+import stat
 import subprocess
 import sys
 import tempfile
+import time
+import uuid
 import warnings
 import zipfile
 from pathlib import Path
@@ -29,14 +43,18 @@ import fmu_src
 MODEL_IDENTIFIER = "LumbarExtensor"
 SCRIPT = "nrm_lumbar_extensor.py"
 PROJECT_FILES = ("nrm_lumbar_model.py", "nrm_lumbar_physics.py")
-INNER_LINUX_BINARY = f"{MODEL_IDENTIFIER}_pythonfmu.so"
+LINUX_BINARY = f"binaries/linux64/{MODEL_IDENTIFIER}.so"
+BRIDGE_SOURCE = "native/fmi2_python_bridge.c"   # relative to SOURCE_DIR
+LIBPYTHON_RECORD = "resources/libpython.txt"     # read by the bridge
 SOURCE_DIR = Path(fmu_src.__file__).resolve().parent
+ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)      # earliest time stamp a zip entry can hold
+ZIP_LAST = (2107, 12, 31, 23, 59, 58)  # latest one
 
 
 def source_files():
     """Every file the FMU is built from, in a fixed order."""
     files = [SOURCE_DIR / SCRIPT] + [SOURCE_DIR / f for f in PROJECT_FILES]
-    files += sorted((SOURCE_DIR / "shim").glob("*.c"))
+    files += sorted((SOURCE_DIR / "native").glob("*.c"))
     files += sorted((SOURCE_DIR / "documentation").glob("*"))
     return [f for f in files if f.is_file()]
 
@@ -57,26 +75,54 @@ def _compiler():
     return None
 
 
-def _compile_shim(out_path):
-    """Compile the status shim; return False (with a warning) if impossible."""
+def _compile_bridge(out_path):
+    """Compile the native bridge; return False (with a warning) if impossible.
+
+    The flags keep the binary loadable on older glibc (no fortify, the dl*
+    functions bound to their old symbol versions in the source, libdl
+    recorded as needed) and export only the fmi2 functions.
+    """
     if not sys.platform.startswith("linux"):
-        warnings.warn("the fmi2Error status shim is built on Linux only; "
-                      "this FMU reports invalid input as fmi2Discard", stacklevel=2)
+        warnings.warn("the native bridge is built on Linux only; this FMU uses "
+                      "pythonfmu's own binary and reports invalid input as "
+                      "fmi2Discard", stacklevel=2)
         return False
     cc = _compiler()
     if cc is None:
-        warnings.warn("no C compiler found (set CC): the FMU is built without "
-                      "its status shim and reports invalid input as fmi2Discard", stacklevel=2)
+        warnings.warn("no C compiler found (set CC): the FMU is built with "
+                      "pythonfmu's own Linux binary and reports invalid input as "
+                      "fmi2Discard", stacklevel=2)
         return False
     import fmpy
     headers = Path(fmpy.__file__).parent / "c-code"
-    cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", f"-I{headers}",
-           f'-DINNER_NAME="{INNER_LINUX_BINARY}"',
-           str(SOURCE_DIR / "shim" / "fmi2_status_shim.c"), "-o", str(out_path), "-ldl"]
-    result = subprocess.run(cmd, capture_output=True, text=True)
+    multiarch = subprocess.run([cc, "-print-multiarch"], capture_output=True,
+                               text=True).stdout.strip()
+    cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", "-std=c99", "-fvisibility=hidden",
+           "-U_FORTIFY_SOURCE", f"-I{headers}"]
+    if multiarch:
+        cmd.append(f'-DBRIDGE_MULTIARCH="{multiarch}"')
+    cmd += [str(SOURCE_DIR / BRIDGE_SOURCE), "-o", str(out_path), "-Wl,--no-as-needed"]
+    # glibc >= 2.34 ships only an empty libdl.a: name libdl.so.2 itself so
+    # that older glibc, where dlopen lives there, finds it.
+    result = subprocess.run(cmd + ["-l:libdl.so.2"], capture_output=True, text=True)
     if result.returncode != 0:
-        raise RuntimeError(f"compiling the status shim failed:\n{result.stderr}")
+        result = subprocess.run(cmd + ["-ldl"], capture_output=True, text=True)
+    if result.returncode != 0:
+        raise RuntimeError(f"compiling the native bridge failed:\n{result.stderr}")
     return True
+
+
+def _libpython_record():
+    """Absolute path of this interpreter's shared libpython, or None."""
+    import sysconfig
+    libdir = sysconfig.get_config_var("LIBDIR")
+    for name in (sysconfig.get_config_var("INSTSONAME"),
+                 sysconfig.get_config_var("LDLIBRARY")):
+        if libdir and name and ".so" in name:  # not a static libpython.a
+            path = Path(os.path.abspath(os.path.join(libdir, name)))
+            if path.is_file():
+                return str(path)
+    return None
 
 
 def _documentation(folder):
@@ -87,10 +133,14 @@ def _documentation(folder):
             shutil.copy2(f, folder / f.name)
     rows = []
     for v in VARIABLES:
-        rng = v.allowed() if v.kind != "output" else ""
+        settable = v.kind in ("parameter", "input")
+        rng = v.allowed() if settable else ""
+        unit = "" if v.type != "Real" else v.unit
+        default = v.default if settable else ""
+        if v.type == "Boolean" and settable:
+            default = "true" if v.default else "false"
         rows.append("<tr>" + "".join(f"<td>{html.escape(str(x))}</td>" for x in (
-            v.name, v.kind, v.type, v.unit, v.default if v.kind != "output" else "",
-            rng, v.description)) + "</tr>")
+            v.name, v.kind, v.type, unit, default, rng, v.description)) + "</tr>")
     readme = (SOURCE_DIR / "documentation" / "README.md").read_text(encoding="utf-8")
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{MODEL_IDENTIFIER} FMU</title>
@@ -108,7 +158,73 @@ table{{border-collapse:collapse}}</style></head><body>
     (folder / "index.html").write_text(page, encoding="utf-8")
 
 
-def build(output, shim=True):
+def archive_date_time():
+    """Time stamp of every archive entry, as a zip ``date_time`` tuple.
+
+    ``SOURCE_DATE_EPOCH`` (seconds since 1970, UTC; see
+    reproducible-builds.org) if set, clamped to what a zip entry can hold;
+    otherwise 1980-01-01 00:00:00.
+    """
+    value = os.environ.get("SOURCE_DATE_EPOCH", "").strip()
+    if not value:
+        return ZIP_EPOCH
+    if not value.isdigit():
+        raise ValueError(f"SOURCE_DATE_EPOCH = {value!r} must be a non-negative "
+                         "integer number of seconds since 1970-01-01 UTC")
+    return min(max(tuple(time.gmtime(int(value))[:6]), ZIP_EPOCH), ZIP_LAST)
+
+
+def _is_bytecode(name):
+    return "__pycache__" in name.split("/") or name.endswith((".pyc", ".pyo"))
+
+
+def _archive_entries(raw):
+    """``(name, data)`` of the files of the zip ``raw`` to ship, sorted by name."""
+    with zipfile.ZipFile(raw) as z:
+        names = [n for n in z.namelist() if not n.endswith("/") and not _is_bytecode(n)]
+        if len(set(names)) != len(names):
+            raise RuntimeError(f"duplicate entries in the FMU: "
+                               f"{sorted({n for n in names if names.count(n) > 1})}")
+        return [(n, z.read(n)) for n in sorted(names)]
+
+
+def _zip_info(name, date_time):
+    """The fixed metadata of one archive entry."""
+    info = zipfile.ZipInfo(name, date_time)
+    info.compress_type = zipfile.ZIP_DEFLATED
+    info.create_system = 3  # Unix, on any build machine: external_attr holds the mode
+    mode = 0o755 if name.startswith("binaries/") else 0o644
+    info.external_attr = (stat.S_IFREG | mode) << 16
+    return info
+
+
+def _write_archive(entries, output):
+    """Write ``entries`` as the zip ``output``, atomically.
+
+    The archive goes to a temporary file beside ``output`` and replaces it
+    only once complete and read back intact; on any error the temporary is
+    removed and ``output`` (if it existed) is untouched.
+    """
+    date_time = archive_date_time()
+    output.parent.mkdir(parents=True, exist_ok=True)
+    partial = output.parent / f".{output.name}.{uuid.uuid4().hex}.tmp"
+    try:
+        with open(partial, "xb") as f:
+            with zipfile.ZipFile(f, "w") as z:
+                for name, data in entries:
+                    z.writestr(_zip_info(name, date_time), data, compresslevel=9)
+            f.flush()
+            os.fsync(f.fileno())
+        with zipfile.ZipFile(partial) as z:
+            if z.testzip() is not None or z.namelist() != [n for n, _ in entries]:
+                raise RuntimeError(f"the FMU written to {partial} does not read back")
+        os.replace(partial, output)
+    except BaseException:
+        partial.unlink(missing_ok=True)
+        raise
+
+
+def build(output, pythonfmu_binary=False):
     """Build the FMU into the file ``output``; return its path.
 
     Imports the FMU's modules into this process: call it in a process of
@@ -117,7 +233,7 @@ def build(output, shim=True):
     from pythonfmu.builder import FmuBuilder
 
     output = Path(output).resolve()
-    output.parent.mkdir(parents=True, exist_ok=True)
+    archive_date_time()  # a malformed SOURCE_DATE_EPOCH fails before any work
     with tempfile.TemporaryDirectory(prefix="nrm_fmu_") as tmp:
         tmp = Path(tmp)
         docs = tmp / "documentation"
@@ -130,28 +246,29 @@ def build(output, shim=True):
             documentation_folder=docs,
             needsExecutionTool=False, canGetAndSetFMUstate=True,
             canSerializeFMUstate=True)
-        shim_path = tmp / "shim.so"
-        with_shim = shim and _compile_shim(shim_path)
-        linux = f"binaries/linux64/{MODEL_IDENTIFIER}.so"
+        bridge_path = tmp / "bridge.so"
+        with_bridge = not pythonfmu_binary and _compile_bridge(bridge_path)
+        libpython = _libpython_record() if with_bridge else None
         partial = tmp / "out.fmu"
         with zipfile.ZipFile(raw) as src, zipfile.ZipFile(
                 partial, "w", zipfile.ZIP_DEFLATED) as dst:
             for item in src.infolist():
                 data = src.read(item.filename)
-                if with_shim and item.filename == linux:
-                    dst.writestr(f"binaries/linux64/{INNER_LINUX_BINARY}", data)
-                    dst.write(shim_path, linux)
+                if with_bridge and item.filename == LINUX_BINARY:
+                    dst.write(bridge_path, LINUX_BINARY)
                 elif "__pycache__" not in item.filename:
                     dst.writestr(item, data)
-        shutil.move(str(partial), str(output))
+            if libpython:
+                dst.writestr(LIBPYTHON_RECORD, libpython + "\n")
+        _write_archive(_archive_entries(partial), output)
     return output
 
 
-def build_in_subprocess(output, shim=True):
+def build_in_subprocess(output, pythonfmu_binary=False):
     """Build the FMU in a fresh Python process; return its path."""
     cmd = [sys.executable, "-m", "nrm.fmu_build", "--output", str(output)]
-    if not shim:
-        cmd.append("--no-shim")
+    if pythonfmu_binary:
+        cmd.append("--pythonfmu-binary")
     root = str(SOURCE_DIR.parent)
     env = dict(os.environ)
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
@@ -167,11 +284,13 @@ def main(argv=None):
         description="Build the LumbarExtensor FMI 2.0 co-simulation FMU.")
     parser.add_argument("--output", "-o", default=f"dist/{MODEL_IDENTIFIER}.fmu",
                         help="FMU file to write (default: dist/LumbarExtensor.fmu)")
-    parser.add_argument("--no-shim", action="store_true",
-                        help="keep pythonfmu's own binary (invalid input then "
-                             "gives fmi2Discard, not fmi2Error)")
+    parser.add_argument("--pythonfmu-binary", "--no-shim", action="store_true",
+                        dest="pythonfmu_binary",
+                        help="keep pythonfmu's own Linux binary instead of the "
+                             "native bridge (invalid input then gives "
+                             "fmi2Discard, not fmi2Error)")
     args = parser.parse_args(argv)
-    path = build(args.output, shim=not args.no_shim)
+    path = build(args.output, pythonfmu_binary=args.pythonfmu_binary)
     print(path)
     return 0
 

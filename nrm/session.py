@@ -6,13 +6,15 @@ Boolean variables). The FMU archive is unzipped once, its library loaded
 once and its instance reused through ``fmi2Reset``; messages the FMU logs
 are collected, and a call that fails raises with the FMU's own message.
 
-Loading and unloading a pythonfmu FMU repeatedly in one process can corrupt
-the heap, so a session is meant to live as long as the process; it frees
-its instance at interpreter exit (the native library stays loaded).
+:meth:`FmuSession.close` frees the instance, unloads the FMU's library and
+deletes the extraction folder; a session still open at interpreter exit is
+closed then.
 """
 
 import atexit
 import ctypes
+import shutil
+import sys
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -68,37 +70,63 @@ class FmuSession:
 
         self.path = Path(fmu_path)
         self.model_description = read_model_description(str(self.path))
-        self.unzip_dir = extract(str(self.path))
         self.variables = {v.name: v for v in self.model_description.modelVariables}
         self.messages = []
         self._callbacks = self._make_callbacks()
-        with _fmpy_lock:
-            self._fmu = FMU2Slave(
-                guid=self.model_description.guid, unzipDirectory=self.unzip_dir,
-                modelIdentifier=self.model_description.coSimulation.modelIdentifier,
-                instanceName=instance_name)
-            self._fmu.instantiate(callbacks=self._callbacks, loggingOn=debug_logging)
-        self._fresh = True
+        self._fmu = None
+        self._instantiated = False
         self._closed = False
+        self._fresh = True
         self._initial = None       # (key, FMU state) of initial_state()
         self.time = 0.0
-        atexit.register(self.close)
+        self.unzip_dir = extract(str(self.path))
+        try:
+            with _fmpy_lock:
+                self._fmu = FMU2Slave(
+                    guid=self.model_description.guid, unzipDirectory=self.unzip_dir,
+                    modelIdentifier=self.model_description.coSimulation.modelIdentifier,
+                    instanceName=instance_name)
+                try:
+                    self._fmu.instantiate(callbacks=self._callbacks,
+                                          loggingOn=debug_logging)
+                except Exception:
+                    logged = [m for _, _, m in self.messages]
+                    raise FmuError(logged[-1] if logged else "fmi2Instantiate failed",
+                                   messages=logged) from None
+                self._instantiated = True
+        except BaseException:
+            self.close()
+            raise
+        # Closed at exit if still open; close() takes this off again (not
+        # while atexit runs it, which older Python 3.10 releases mishandle).
+        self._at_exit = lambda: self.close(_at_exit=True)
+        atexit.register(self._at_exit)
 
     # --- plumbing --------------------------------------------------------
 
     def _make_callbacks(self):
+        # Not fmpy.logging.addLoggerProxy: it keeps one process-wide logger,
+        # so every session (or simulate_fmu call) redirects all messages to
+        # its own, and a closed session's freed callback would be called.
+        # The FMU's native bridge calls logger(..., "%s", text): a callback
+        # with one fixed argument more reads the text (the first variadic
+        # argument travels like a fixed one on x86-64, aarch64 Linux and
+        # Win64); pythonfmu's own binaries pass the text as the format.
         from fmpy import fmi2
-        from fmpy.logging import addLoggerProxy
 
-        def logger(env, instance, status, category, message):
+        def logger(env, instance, status, category, message, argument):
+            if message == b"%s" and argument:
+                message = ctypes.string_at(argument)
             self.messages.append((int(status), (category or b"").decode(errors="replace"),
                                   (message or b"").decode(errors="replace")))
 
+        self._logger = ctypes.CFUNCTYPE(
+            None, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p,
+            ctypes.c_char_p, ctypes.c_void_p)(logger)  # kept alive with the session
         callbacks = fmi2.fmi2CallbackFunctions()
-        callbacks.logger = fmi2.fmi2CallbackLoggerTYPE(logger)
+        callbacks.logger = ctypes.cast(self._logger, fmi2.fmi2CallbackLoggerTYPE)
         callbacks.allocateMemory = fmi2.fmi2CallbackAllocateMemoryTYPE(fmi2.calloc)
         callbacks.freeMemory = fmi2.fmi2CallbackFreeMemoryTYPE(fmi2.free)
-        addLoggerProxy(ctypes.byref(callbacks))
         return callbacks
 
     def _call(self, what, function, *args, value_error=False):
@@ -258,15 +286,37 @@ class FmuSession:
         return self._call("fmi2DeSerializeFMUstate", self._fmu.deSerializeFMUstate,
                           bytes(data))
 
-    def close(self):
-        """Free the instance (idempotent). The library stays loaded."""
+    def close(self, _at_exit=False):
+        """Free the instance, unload the library, delete the extraction folder.
+
+        Idempotent; FMU states of this session become invalid. Also run at
+        interpreter exit for a session still open.
+        """
         if self._closed:
             return
         self._closed = True
-        try:
-            self._fmu.fmi2FreeInstance(self._fmu.component)
-        except Exception:
-            pass
+        at_exit = getattr(self, "_at_exit", None)
+        if at_exit is not None and not _at_exit:
+            atexit.unregister(at_exit)
+        self._at_exit = None
+        self._initial = None
+        fmu, self._fmu = self._fmu, None
+        if fmu is not None:
+            with _fmpy_lock:
+                if self._instantiated:
+                    try:
+                        fmu.fmi2FreeInstance(fmu.component)
+                    except Exception:
+                        pass
+                # Linux: our native bridge, safe to unload. Elsewhere the binary
+                # is pythonfmu's, whose unloading would finalize this Python.
+                if sys.platform.startswith("linux"):
+                    try:
+                        fmu.freeLibrary()
+                    except Exception:
+                        pass
+        if self.unzip_dir:
+            shutil.rmtree(self.unzip_dir, ignore_errors=True)
 
 
 _shared = {}

@@ -24,7 +24,7 @@ def test_cache_builds_once_and_reuses(tmp_path, monkeypatch):
 def test_hash_covers_the_sources():
     names = {f.name for f in source_files()}
     assert {"nrm_lumbar_extensor.py", "nrm_lumbar_model.py", "nrm_lumbar_physics.py",
-            "fmi2_status_shim.c", "README.md"} <= names
+            "fmi2_python_bridge.c", "README.md"} <= names
 
 
 def test_nrm_fmu_override_must_exist(tmp_path, monkeypatch):

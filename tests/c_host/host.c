@@ -1,9 +1,10 @@
 /*
  * A minimal non-Python FMI 2.0 co-simulation host, to show that the
- * LumbarExtensor FMU runs outside Python (with libpython preloaded) and
- * that a C host sees fmi2Error with a formatted, logged message.
+ * LumbarExtensor FMU runs outside Python (no LD_PRELOAD: the FMU's binary
+ * finds libpython itself) and that a C host sees fmi2Error with a
+ * formatted, logged message. It unloads the FMU's binary at the end.
  *
- * usage: host <extracted FMU dir>
+ * usage: host <extracted FMU dir> [GUID to pass instead of the model's]
  */
 #include <dlfcn.h>
 #include <stdarg.h>
@@ -49,8 +50,43 @@ static int vr_of(const char *dir, const char *name) {
     return vr;
 }
 
+static int guid_of(const char *dir, char *guid, size_t size) {
+    /* The fmiModelDescription's guid attribute (crude). */
+    char path[4096], line[4096];
+    FILE *f;
+    int found = 0;
+    snprintf(path, sizeof path, "%s/modelDescription.xml", dir);
+    f = fopen(path, "r");
+    if (!f) return 0;
+    while (!found && fgets(line, sizeof line, f)) {
+        char *p = strstr(line, " guid=\"");
+        if (p) {
+            char *q = strchr(p + 7, '"');
+            if (q && (size_t)(q - (p + 7)) < size) {
+                memcpy(guid, p + 7, (size_t)(q - (p + 7)));
+                guid[q - (p + 7)] = '\0';
+                found = 1;
+            }
+        }
+    }
+    fclose(f);
+    return found;
+}
+
+static int mappings_of(const char *path) {
+    /* Lines of /proc/self/maps that map `path`. */
+    char line[8192];
+    int n = 0;
+    FILE *f = fopen("/proc/self/maps", "r");
+    if (!f) return -1;
+    while (fgets(line, sizeof line, f))
+        if (strstr(line, path)) n++;
+    fclose(f);
+    return n;
+}
+
 int main(int argc, char **argv) {
-    char lib_path[4096], resources[4096];
+    char lib_path[4096], resources[4096], guid[256] = "";
     void *lib;
     fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
     fmi2Component c;
@@ -70,7 +106,9 @@ int main(int argc, char **argv) {
     vr_reps = vr_of(argv[1], "reps");
     vr_t = vr_of(argv[1], "t_exhausted");
     vr_fit_min = vr_of(argv[1], "fit_min");
-    c = fmi2Instantiate("c_host", fmi2CoSimulation, "", resources, &cb, fmi2False, fmi2False);
+    if (argc > 2) snprintf(guid, sizeof guid, "%s", argv[2]);
+    else if (!guid_of(argv[1], guid, sizeof guid)) { printf("no guid\n"); return 1; }
+    c = fmi2Instantiate("c_host", fmi2CoSimulation, guid, resources, &cb, fmi2False, fmi2False);
     if (!c) { printf("instantiate failed\n"); return 1; }
     fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
     fmi2EnterInitializationMode(c);
@@ -87,5 +125,7 @@ int main(int argc, char **argv) {
     printf("BAD status=%d\n", (int)st);
     fmi2Terminate(c);
     fmi2FreeInstance(c);
+    if (dlclose(lib) != 0) { printf("dlclose failed: %s\n", dlerror()); return 1; }
+    printf("UNLOADED mappings=%d\n", mappings_of("/binaries/linux64/LumbarExtensor.so"));
     return 0;
 }

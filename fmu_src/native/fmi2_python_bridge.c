@@ -1,0 +1,1535 @@
+/*
+ * fmi2_python_bridge.c - a generic FMI 2.0 co-simulation binary that embeds
+ * CPython and drives a pythonfmu-style slave class (Linux).
+ *
+ * The FMU's Python code lives in its resources folder; resources/slavemodule.txt
+ * names the module, whose attribute `slave_class` names the class (else its
+ * one Fmi2Slave subclass is used). This file knows nothing about any
+ * particular model. See README.md beside it for the design, the slave
+ * protocol and how libpython is found.
+ *
+ * Built without Python.h and without linking libpython: the few C-API
+ * functions used are all part of CPython's stable ABI, declared here as
+ * function pointers on an opaque PyObject and resolved at run time with
+ * dlsym, so one binary serves CPython 3.10 and newer.
+ *
+ * Build (see nrm/fmu_build.py):
+ *   cc -shared -fPIC -O2 -std=c99 -fvisibility=hidden -U_FORTIFY_SOURCE
+ *      -I<FMI 2.0 headers> [-DBRIDGE_MULTIARCH='"x86_64-linux-gnu"']
+ *      fmi2_python_bridge.c -o <modelIdentifier>.so
+ *      -Wl,--no-as-needed -l:libdl.so.2     (or -ldl with a shared libdl)
+ *
+ * Rules kept throughout, so that the library can be dlclose'd at any time and
+ * the process exits cleanly: no static constructors or destructors, no atexit
+ * handlers, no threads, no thread-local storage, never Py_Finalize, never
+ * dlclose of libpython, no Python object that points into this library.
+ */
+#define _GNU_SOURCE /* RTLD_DEFAULT, dladdr; no scanf/strtol used (glibc 2.38
+                        versions them anew under _GNU_SOURCE) */
+
+#include <dlfcn.h>
+#include <errno.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/types.h>
+#include <unistd.h>
+#include <wchar.h>
+
+#include "fmi2Functions.h"
+
+/* glibc 2.34 moved the dl* functions into libc under the new version
+   GLIBC_2.34. Bind to the old versions (still provided by every newer glibc,
+   found in libdl on older ones) so the binary loads on older distributions. */
+#if defined(__GLIBC__) && !defined(BRIDGE_NO_SYMVER)
+#if defined(__x86_64__)
+#define BRIDGE_DL_VERSION "GLIBC_2.2.5"
+#elif defined(__aarch64__)
+#define BRIDGE_DL_VERSION "GLIBC_2.17"
+#endif
+#ifdef BRIDGE_DL_VERSION
+__asm__(".symver dlopen,dlopen@" BRIDGE_DL_VERSION);
+__asm__(".symver dlsym,dlsym@" BRIDGE_DL_VERSION);
+__asm__(".symver dlerror,dlerror@" BRIDGE_DL_VERSION);
+__asm__(".symver dladdr,dladdr@" BRIDGE_DL_VERSION);
+#endif
+#endif
+
+/* Debian-style multiarch directory searched for libpython, e.g.
+   "x86_64-linux-gnu"; the build passes the compiler's -print-multiarch. */
+#ifndef BRIDGE_MULTIARCH
+#if defined(__x86_64__)
+#define BRIDGE_MULTIARCH "x86_64-linux-gnu"
+#elif defined(__aarch64__)
+#define BRIDGE_MULTIARCH "aarch64-linux-gnu"
+#else
+#define BRIDGE_MULTIARCH ""
+#endif
+#endif
+
+#define ENV_LIBPYTHON "NRM_FMU_LIBPYTHON"
+#define ENV_SEARCH "NRM_FMU_LIBPYTHON_SEARCH"
+#define PY_MINOR_MIN 10
+#define PY_MINOR_MAX 13 /* newest soname searched; newer ones work if given */
+
+/* ------------------------------------------------------------------------ */
+/* The Python C-API, resolved at run time                                   */
+/* ------------------------------------------------------------------------ */
+
+typedef struct PyObjectOpaque PyObject; /* never dereferenced here */
+typedef ssize_t Py_ssize_t;
+typedef int PyGILState_STATE;
+#define BRIDGE_PY_EQ 2 /* Py_EQ */
+
+static struct {
+    int (*IsInitialized)(void);
+    void (*InitializeEx)(int);
+    void *(*EvalSaveThread)(void);
+    PyGILState_STATE (*GILStateEnsure)(void);
+    void (*GILStateRelease)(PyGILState_STATE);
+    const char *(*GetVersion)(void);
+    void (*IncRef)(PyObject *);
+    void (*DecRef)(PyObject *);
+    PyObject *(*ImportModule)(const char *);
+    PyObject *(*SysGetObject)(const char *);
+    PyObject *(*ListNew)(Py_ssize_t);
+    int (*ListSetItem)(PyObject *, Py_ssize_t, PyObject *);
+    int (*ListInsert)(PyObject *, Py_ssize_t, PyObject *);
+    int (*ListAppend)(PyObject *, PyObject *);
+    int (*SequenceCheck)(PyObject *);
+    Py_ssize_t (*SequenceSize)(PyObject *);
+    PyObject *(*SequenceGetItem)(PyObject *, Py_ssize_t);
+    PyObject *(*SequenceList)(PyObject *);
+    int (*SequenceDelItem)(PyObject *, Py_ssize_t);
+    int (*RichCompareBool)(PyObject *, PyObject *, int);
+    PyObject *(*GetAttrString)(PyObject *, const char *);
+    PyObject *(*GetAttr)(PyObject *, PyObject *);
+    PyObject *(*Call)(PyObject *, PyObject *, PyObject *);
+    PyObject *(*CallObject)(PyObject *, PyObject *);
+    PyObject *(*Str)(PyObject *);
+    PyObject *(*Type)(PyObject *);
+    int (*IsTrue)(PyObject *);
+    PyObject *(*TupleNew)(Py_ssize_t);
+    int (*TupleSetItem)(PyObject *, Py_ssize_t, PyObject *);
+    PyObject *(*DictNew)(void);
+    int (*DictSetItemString)(PyObject *, const char *, PyObject *);
+    PyObject *(*UnicodeFromString)(const char *);
+    PyObject *(*UnicodeDecodeFSDefault)(const char *);
+    const char *(*UnicodeAsUTF8AndSize)(PyObject *, Py_ssize_t *);
+    PyObject *(*FloatFromDouble)(double);
+    double (*FloatAsDouble)(PyObject *);
+    PyObject *(*LongFromLong)(long);
+    PyObject *(*LongFromUnsignedLong)(unsigned long);
+    long (*LongAsLong)(PyObject *);
+    PyObject *(*BoolFromLong)(long);
+    PyObject *(*BytesFromStringAndSize)(const char *, Py_ssize_t);
+    int (*BytesAsStringAndSize)(PyObject *, char **, Py_ssize_t *);
+    PyObject *(*ErrOccurred)(void);
+    void (*ErrFetch)(PyObject **, PyObject **, PyObject **);
+    void (*ErrRestore)(PyObject *, PyObject *, PyObject *);
+    void (*ErrNormalizeException)(PyObject **, PyObject **, PyObject **);
+    void (*ErrClear)(void);
+    PyObject *None; /* the data symbol _Py_NoneStruct */
+    /* optional: deprecated since 3.11, used only if present */
+    void (*SetPythonHome)(const wchar_t *);
+    wchar_t *(*DecodeLocale)(const char *, size_t *);
+    void (*RawFree)(void *);
+} py;
+
+#define SYM(field, name) { (void **)&py.field, name }
+static const struct { void **slot; const char *name; } py_symbols[] = {
+    SYM(IsInitialized, "Py_IsInitialized"),
+    SYM(InitializeEx, "Py_InitializeEx"),
+    SYM(EvalSaveThread, "PyEval_SaveThread"),
+    SYM(GILStateEnsure, "PyGILState_Ensure"),
+    SYM(GILStateRelease, "PyGILState_Release"),
+    SYM(GetVersion, "Py_GetVersion"),
+    SYM(IncRef, "Py_IncRef"),
+    SYM(DecRef, "Py_DecRef"),
+    SYM(ImportModule, "PyImport_ImportModule"),
+    SYM(SysGetObject, "PySys_GetObject"),
+    SYM(ListNew, "PyList_New"),
+    SYM(ListSetItem, "PyList_SetItem"),
+    SYM(ListInsert, "PyList_Insert"),
+    SYM(ListAppend, "PyList_Append"),
+    SYM(SequenceCheck, "PySequence_Check"),
+    SYM(SequenceSize, "PySequence_Size"),
+    SYM(SequenceGetItem, "PySequence_GetItem"),
+    SYM(SequenceList, "PySequence_List"),
+    SYM(SequenceDelItem, "PySequence_DelItem"),
+    SYM(RichCompareBool, "PyObject_RichCompareBool"),
+    SYM(GetAttrString, "PyObject_GetAttrString"),
+    SYM(GetAttr, "PyObject_GetAttr"),
+    SYM(Call, "PyObject_Call"),
+    SYM(CallObject, "PyObject_CallObject"),
+    SYM(Str, "PyObject_Str"),
+    SYM(Type, "PyObject_Type"),
+    SYM(IsTrue, "PyObject_IsTrue"),
+    SYM(TupleNew, "PyTuple_New"),
+    SYM(TupleSetItem, "PyTuple_SetItem"),
+    SYM(DictNew, "PyDict_New"),
+    SYM(DictSetItemString, "PyDict_SetItemString"),
+    SYM(UnicodeFromString, "PyUnicode_FromString"),
+    SYM(UnicodeDecodeFSDefault, "PyUnicode_DecodeFSDefault"),
+    SYM(UnicodeAsUTF8AndSize, "PyUnicode_AsUTF8AndSize"),
+    SYM(FloatFromDouble, "PyFloat_FromDouble"),
+    SYM(FloatAsDouble, "PyFloat_AsDouble"),
+    SYM(LongFromLong, "PyLong_FromLong"),
+    SYM(LongFromUnsignedLong, "PyLong_FromUnsignedLong"),
+    SYM(LongAsLong, "PyLong_AsLong"),
+    SYM(BoolFromLong, "PyBool_FromLong"),
+    SYM(BytesFromStringAndSize, "PyBytes_FromStringAndSize"),
+    SYM(BytesAsStringAndSize, "PyBytes_AsStringAndSize"),
+    SYM(ErrOccurred, "PyErr_Occurred"),
+    SYM(ErrFetch, "PyErr_Fetch"),
+    SYM(ErrRestore, "PyErr_Restore"),
+    SYM(ErrNormalizeException, "PyErr_NormalizeException"),
+    SYM(ErrClear, "PyErr_Clear"),
+    SYM(None, "_Py_NoneStruct"),
+};
+#undef SYM
+
+static pthread_mutex_t python_lock = PTHREAD_MUTEX_INITIALIZER;
+static int python_ready = 0; /* API resolved, interpreter initialized */
+
+/* ------------------------------------------------------------------------ */
+/* Small C helpers                                                          */
+/* ------------------------------------------------------------------------ */
+
+static char *dup_string(const char *s) {
+    size_t n = strlen(s) + 1;
+    char *d = (char *)malloc(n);
+    if (d) memcpy(d, s, n);
+    return d;
+}
+
+static char *join_path(const char *dir, const char *name) {
+    size_t n = strlen(dir) + 1 + strlen(name) + 1;
+    char *p = (char *)malloc(n);
+    if (p) snprintf(p, n, "%s/%s", dir, name);
+    return p;
+}
+
+/* First line of a text file, without surrounding white space; NULL with
+   errno set if the file cannot be read (ENOENT: absent, ENOMEM). */
+static char *read_first_line(const char *path) {
+    char buf[4096];
+    char *start, *end, *line;
+    FILE *f = fopen(path, "r");
+    if (!f) return NULL;
+    if (!fgets(buf, sizeof buf, f)) buf[0] = '\0';
+    fclose(f);
+    start = buf;
+    while (*start == ' ' || *start == '\t' || *start == '\r' || *start == '\n') start++;
+    end = start + strlen(start);
+    while (end > start && (end[-1] == ' ' || end[-1] == '\t' || end[-1] == '\r' ||
+                           end[-1] == '\n'))
+        *--end = '\0';
+    line = dup_string(start);
+    if (!line) errno = ENOMEM;
+    return line;
+}
+
+static int hex_digit(char c) {
+    if (c >= '0' && c <= '9') return c - '0';
+    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+    return -1;
+}
+
+/* fmuResourceLocation -> local folder path: "file:///a/b%20c/" -> "/a/b c".
+   Accepts file:///path, file://localhost/path, file:/path and a plain path.
+   Returns NULL for anything else (or on allocation failure, *oom set). */
+static char *resource_folder(const char *uri, int *oom) {
+    const char *p = uri;
+    char *out, *q;
+    size_t n;
+    *oom = 0;
+    if (!p || !*p) return NULL;
+    if (strncmp(p, "file:", 5) == 0) {
+        p += 5;
+        if (strncmp(p, "//", 2) == 0) {
+            p += 2;
+            if (strncmp(p, "localhost/", 10) == 0) p += 9;
+            else if (*p != '/') return NULL; /* a remote host */
+        }
+        if (*p != '/') return NULL;
+    }
+    out = (char *)malloc(strlen(p) + 1);
+    if (!out) { *oom = 1; return NULL; }
+    for (q = out; *p; p++) {
+        int hi, lo;
+        if (*p == '%' && (hi = hex_digit(p[1])) >= 0 && (lo = hex_digit(p[2])) >= 0) {
+            if (hi == 0 && lo == 0) { free(out); return NULL; } /* %00 */
+            *q++ = (char)(hi * 16 + lo);
+            p += 2;
+        } else {
+            *q++ = *p;
+        }
+    }
+    *q = '\0';
+    n = strlen(out);
+    while (n > 1 && out[n - 1] == '/') out[--n] = '\0';
+    return out;
+}
+
+/* "3.11.7 (main, ...)" -> 3, 11; parsed by hand (no strtol: newer glibc
+   versions its family). */
+static void parse_version(const char *v, int *major, int *minor) {
+    *major = *minor = 0;
+    while (v && *v >= '0' && *v <= '9') *major = *major * 10 + (*v++ - '0');
+    if (v && *v == '.') {
+        v++;
+        while (*v >= '0' && *v <= '9') *minor = *minor * 10 + (*v++ - '0');
+    }
+}
+
+/* ------------------------------------------------------------------------ */
+/* Finding and starting Python                                              */
+/* ------------------------------------------------------------------------ */
+
+static int bind_python(void *lib, const char *origin, char *why, size_t why_size) {
+    size_t i;
+    int major, minor;
+    for (i = 0; i < sizeof py_symbols / sizeof py_symbols[0]; i++) {
+        void *f = dlsym(lib, py_symbols[i].name);
+        if (!f) {
+            snprintf(why, why_size, "the Python library from %s lacks %s: it is not "
+                     "CPython 3.%d or newer", origin, py_symbols[i].name, PY_MINOR_MIN);
+            return 0;
+        }
+        *py_symbols[i].slot = f;
+    }
+    *(void **)&py.SetPythonHome = dlsym(lib, "Py_SetPythonHome");
+    *(void **)&py.DecodeLocale = dlsym(lib, "Py_DecodeLocale");
+    *(void **)&py.RawFree = dlsym(lib, "PyMem_RawFree");
+    parse_version(py.GetVersion(), &major, &minor);
+    if (major != 3 || minor < PY_MINOR_MIN) {
+        snprintf(why, why_size, "the Python library from %s is version %d.%d; "
+                 "this FMU needs Python 3.%d or newer", origin, major, minor, PY_MINOR_MIN);
+        return 0;
+    }
+    return 1;
+}
+
+/* An embedded interpreter looks for its standard library from `python3` on
+   PATH, which need not belong to the libpython loaded. Point it at the
+   installation the library belongs to: the first parent folder P of the
+   library's folder with P/lib/python3.X/os.py (or lib64). Left to Python if
+   PYTHONHOME is set or nothing is found. */
+static void set_python_home(void) {
+    static const char *const libdirs[] = {"lib", "lib64"};
+    char dir[1024], landmark[1200];
+    Dl_info info;
+    int major, minor, level;
+    size_t k;
+    const char *home = getenv("PYTHONHOME");
+    if ((home && *home) || !py.SetPythonHome || !py.DecodeLocale || !py.RawFree) return;
+    if (!dladdr(*(void **)&py.IsInitialized, &info) || !info.dli_fname ||
+        info.dli_fname[0] != '/' || strlen(info.dli_fname) >= sizeof dir)
+        return;
+    parse_version(py.GetVersion(), &major, &minor);
+    snprintf(dir, sizeof dir, "%s", info.dli_fname);
+    for (level = 0; level < 4; level++) {
+        char *slash = strrchr(dir, '/');
+        if (!slash || slash == dir) return; /* never the root folder */
+        *slash = '\0';
+        if (level == 0) continue;           /* the library's own folder */
+        for (k = 0; k < sizeof libdirs / sizeof libdirs[0]; k++) {
+            snprintf(landmark, sizeof landmark, "%s/%s/python3.%d/os.py", dir,
+                     libdirs[k], minor);
+            if (access(landmark, R_OK) == 0) {
+                wchar_t *w = py.DecodeLocale(dir, NULL);
+                if (w) {
+                    py.SetPythonHome(w); /* CPython >= 3.8 keeps a copy */
+                    py.RawFree(w);
+                }
+                return;
+            }
+        }
+    }
+}
+
+static void *open_global(const char *path) {
+    /* RTLD_GLOBAL: extension modules in lib-dynload need libpython's
+       symbols. Never closed: the interpreter lives as long as the process. */
+    return dlopen(path, RTLD_NOW | RTLD_GLOBAL);
+}
+
+static void *search_usual_places(char *tried, size_t tried_size) {
+    static const char *const dirs[] = {
+        "/usr/local/lib", "/usr/lib64", "/usr/lib/" BRIDGE_MULTIARCH, "/usr/lib",
+    };
+    char path[512];
+    size_t d;
+    int minor;
+    void *lib;
+    for (minor = PY_MINOR_MAX; minor >= PY_MINOR_MIN; minor--) {
+        snprintf(path, sizeof path, "libpython3.%d.so.1.0", minor);
+        if ((lib = open_global(path)) != NULL) return lib;
+    }
+    for (d = 0; d < sizeof dirs / sizeof dirs[0]; d++) {
+        if (strcmp(dirs[d], "/usr/lib/") == 0) continue; /* no multiarch dir */
+        for (minor = PY_MINOR_MAX; minor >= PY_MINOR_MIN; minor--) {
+            snprintf(path, sizeof path, "%s/libpython3.%d.so.1.0", dirs[d], minor);
+            if ((lib = open_global(path)) != NULL) return lib;
+        }
+    }
+    snprintf(tried, tried_size, "; searched libpython3.%d..3.%d.so.1.0 on the loader "
+             "path and in /usr/local/lib, /usr/lib64, /usr/lib/%s, /usr/lib",
+             PY_MINOR_MIN, PY_MINOR_MAX, BRIDGE_MULTIARCH);
+    return NULL;
+}
+
+/* Resolve the C-API (order: host process, $NRM_FMU_LIBPYTHON, the build's
+   resources/libpython.txt, the usual places); start the interpreter if
+   nobody has. Returns 1, or 0 with a message in `why`. */
+static int load_python(const char *resources, char *why, size_t why_size) {
+    char notes[1200] = "";
+    char origin[1100];
+    void *lib = NULL;
+    const char *env;
+    int ok;
+
+    pthread_mutex_lock(&python_lock);
+    if (python_ready) {
+        pthread_mutex_unlock(&python_lock);
+        return 1;
+    }
+    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {
+        lib = RTLD_DEFAULT;
+        snprintf(origin, sizeof origin, "the host process");
+    } else if ((env = getenv(ENV_LIBPYTHON)) != NULL && *env) {
+        lib = open_global(env);
+        if (!lib) {
+            const char *err = dlerror();
+            snprintf(why, why_size, "cannot load the Python library named by %s=%s: %s",
+                     ENV_LIBPYTHON, env, err ? err : "unknown error");
+            pthread_mutex_unlock(&python_lock);
+            return 0;
+        }
+        snprintf(origin, sizeof origin, "%s=%s", ENV_LIBPYTHON, env);
+    } else {
+        char *record = join_path(resources, "libpython.txt");
+        char *path = record ? read_first_line(record) : NULL;
+        free(record);
+        if (path && *path) {
+            lib = open_global(path);
+            if (lib) {
+                snprintf(origin, sizeof origin, "resources/libpython.txt (%s)", path);
+            } else {
+                const char *err = dlerror();
+                snprintf(notes, sizeof notes, "; the library the FMU was built with "
+                         "(resources/libpython.txt) cannot be loaded: %s",
+                         err ? err : "unknown error");
+            }
+        }
+        free(path);
+        if (!lib) {
+            env = getenv(ENV_SEARCH);
+            if (env && strcmp(env, "0") == 0) {
+                size_t used = strlen(notes);
+                snprintf(notes + used, sizeof notes - used,
+                         "; the search of the usual places is off (%s=0)", ENV_SEARCH);
+            } else {
+                size_t used = strlen(notes);
+                lib = search_usual_places(notes + used, sizeof notes - used);
+                if (lib) snprintf(origin, sizeof origin, "the usual places");
+            }
+        }
+        if (!lib) {
+            snprintf(why, why_size, "no Python shared library (libpython3.x.so.1.0, "
+                     "Python 3.%d or newer) found%s. Set %s=/path/to/libpython3.x.so.1.0, "
+                     "or install the python3 shared library package (Debian/Ubuntu: "
+                     "libpython3.x, Fedora/RHEL: python3-libs)",
+                     PY_MINOR_MIN, notes, ENV_LIBPYTHON);
+            pthread_mutex_unlock(&python_lock);
+            return 0;
+        }
+    }
+    ok = bind_python(lib, origin, why, why_size);
+    if (ok && !py.IsInitialized()) {
+        set_python_home();
+        py.InitializeEx(0);        /* no signal handlers: the host owns them */
+        py.EvalSaveThread();       /* release the GIL for every host thread */
+    }
+    python_ready = ok;
+    pthread_mutex_unlock(&python_lock);
+    return ok;
+}
+
+/* ------------------------------------------------------------------------ */
+/* Instances                                                                */
+/* ------------------------------------------------------------------------ */
+
+typedef struct State {
+    struct State *next;
+    PyObject *object; /* what _get_fmu_state returned */
+    PyObject *bytes;  /* cached _fmu_state_to_bytes result, or NULL */
+} State;
+
+typedef struct {
+    char *name;
+    fmi2CallbackLogger logger;
+    fmi2ComponentEnvironment environment;
+    int logging_on;
+    size_t n_categories;
+    char **categories;
+    PyObject *slave;
+    State *states;
+    char **strings; /* fmi2GetString results, valid until the next call */
+    size_t n_strings;
+    int status;     /* highest status of the call under way */
+    PyGILState_STATE gil;
+} Bridge;
+
+static const char *status_category(int status) {
+    switch (status) {
+    case fmi2Warning: return "logStatusWarning";
+    case fmi2Discard: return "logStatusDiscard";
+    case fmi2Error: return "logStatusError";
+    case fmi2Fatal: return "logStatusFatal";
+    default: return "logAll";
+    }
+}
+
+static int category_enabled(const Bridge *b, const char *category) {
+    size_t i;
+    if (!b->logging_on) return 0;
+    if (b->n_categories == 0) return 1;
+    for (i = 0; i < b->n_categories; i++)
+        if (strcmp(b->categories[i], category) == 0 || strcmp(b->categories[i], "logAll") == 0)
+            return 1;
+    return 0;
+}
+
+/* Every message goes through here: it raises the call's status, and reaches
+   the host if it is an error or logging is on for its category. */
+static void emit(Bridge *b, int status, const char *category, const char *message) {
+    if (status < fmi2OK) status = fmi2OK;
+    if (status > fmi2Fatal) status = fmi2Fatal;
+    if (status > b->status) b->status = status;
+    if (!category) category = status_category(status);
+    if (!b->logger) return;
+    if (status < fmi2Error && !category_enabled(b, category)) return;
+    b->logger(b->environment, b->name, (fmi2Status)status, category, "%s",
+              message ? message : "");
+}
+
+static void emitf(Bridge *b, int status, const char *format, ...) {
+    char message[2048];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(message, sizeof message, format, args);
+    va_end(args);
+    emit(b, status, status_category(status), message);
+}
+
+static void out_of_memory(Bridge *b, const char *function) {
+    emitf(b, fmi2Error, "%s: out of memory", function);
+}
+
+/* --- Python helpers (GIL held) -------------------------------------------- */
+
+static void decref(PyObject *o) {
+    if (o) py.DecRef(o);
+}
+
+static PyObject *none(void) {
+    py.IncRef(py.None);
+    return py.None;
+}
+
+/* `o`, clearing the error if it is NULL (for optional lookups). */
+static PyObject *checked(PyObject *o) {
+    if (!o) py.ErrClear();
+    return o;
+}
+
+/* UTF-8 text of str(o) into buf; never fails (clears errors). */
+static void text_of(PyObject *o, char *buf, size_t size) {
+    PyObject *s = o ? py.Str(o) : NULL;
+    const char *u = s ? py.UnicodeAsUTF8AndSize(s, NULL) : NULL;
+    if (u) snprintf(buf, size, "%s", u);
+    else snprintf(buf, size, "?");
+    if (!u) py.ErrClear();
+    decref(s);
+}
+
+static void type_name(PyObject *o, char *buf, size_t size) {
+    PyObject *t = o ? checked(py.Type(o)) : NULL;
+    PyObject *n = t ? checked(py.GetAttrString(t, "__name__")) : NULL;
+    text_of(n, buf, size);
+    decref(n);
+    decref(t);
+}
+
+/* The pending Python exception as "Type: message (file.py:line)"; clears it. */
+static void exception_text(char *buf, size_t size) {
+    PyObject *type = NULL, *value = NULL, *tb = NULL;
+    char name[128], message[1536], where[256] = "";
+    py.ErrFetch(&type, &value, &tb);
+    if (!type) {
+        snprintf(buf, size, "unknown error");
+        return;
+    }
+    py.ErrNormalizeException(&type, &value, &tb);
+    {
+        PyObject *n = py.GetAttrString(type, "__name__");
+        text_of(n, name, sizeof name);
+        decref(n);
+        py.ErrClear();
+    }
+    if (value) text_of(value, message, sizeof message);
+    else message[0] = '\0';
+    if (tb) { /* innermost frame */
+        PyObject *cur = tb, *next, *line, *frame, *code, *file;
+        py.IncRef(cur);
+        while ((next = checked(py.GetAttrString(cur, "tb_next"))) != NULL &&
+               next != py.None) {
+            py.DecRef(cur);
+            cur = next;
+        }
+        decref(next);
+        line = checked(py.GetAttrString(cur, "tb_lineno"));
+        frame = checked(py.GetAttrString(cur, "tb_frame"));
+        code = frame ? checked(py.GetAttrString(frame, "f_code")) : NULL;
+        file = code ? checked(py.GetAttrString(code, "co_filename")) : NULL;
+        if (line && file) {
+            const char *f = py.UnicodeAsUTF8AndSize(file, NULL);
+            long l = py.LongAsLong(line);
+            if (f) {
+                const char *slash = strrchr(f, '/');
+                snprintf(where, sizeof where, " (%s:%ld)", slash ? slash + 1 : f, l);
+            }
+        }
+        decref(file); decref(code); decref(frame); decref(line); decref(cur);
+        py.ErrClear();
+    }
+    if (message[0]) snprintf(buf, size, "%s: %s%s", name, message, where);
+    else snprintf(buf, size, "%s%s", name, where);
+    decref(type); decref(value); decref(tb);
+}
+
+/* Tuple from `n` new references (stolen, also on failure); NULL if any is
+   NULL or on failure. */
+static PyObject *tuple_of(int n, PyObject *items[]) {
+    PyObject *t = NULL;
+    int i, ok = 1;
+    for (i = 0; i < n; i++) if (!items[i]) ok = 0;
+    if (ok) t = py.TupleNew(n);
+    if (!t) {
+        for (i = 0; i < n; i++) decref(items[i]);
+        return NULL;
+    }
+    for (i = 0; i < n; i++) py.TupleSetItem(t, i, items[i]);
+    return t;
+}
+
+static PyObject *call_method(PyObject *obj, const char *name, int n, PyObject *items[]) {
+    PyObject *method, *args, *result;
+    args = tuple_of(n, items);
+    if (!args) return NULL;
+    method = py.GetAttrString(obj, name);
+    result = method ? py.CallObject(method, args) : NULL;
+    decref(method);
+    py.DecRef(args);
+    return result;
+}
+
+/* Pass the slave's queued messages to the host and clear the queue. */
+static void drain_log(Bridge *b) {
+    PyObject *queue;
+    Py_ssize_t i, n;
+    if (!b->slave) return;
+    queue = call_method(b->slave, "_get_log_queue", 0, NULL);
+    if (!queue) {
+        char text[1800];
+        exception_text(text, sizeof text);
+        emitf(b, fmi2Error, "cannot read the slave's log queue: %s", text);
+        return;
+    }
+    n = py.SequenceSize(queue);
+    if (n < 0) {
+        py.ErrClear();
+        emitf(b, fmi2Error, "the slave's log queue is not a list");
+        py.DecRef(queue);
+        return;
+    }
+    for (i = 0; i < n; i++) {
+        PyObject *item = checked(py.SequenceGetItem(queue, i));
+        PyObject *st = item ? checked(py.GetAttrString(item, "status")) : NULL;
+        PyObject *cat = item ? checked(py.GetAttrString(item, "category")) : NULL;
+        PyObject *msg = item ? checked(py.GetAttrString(item, "msg")) : NULL;
+        PyObject *text = msg ? checked(py.Str(msg)) : NULL;
+        const char *message = text ? py.UnicodeAsUTF8AndSize(text, NULL) : NULL;
+        long status;
+        char category[128];
+        py.ErrClear();
+        status = st ? py.LongAsLong(st) : fmi2Error;
+        if (st && status == -1 && py.ErrOccurred()) status = fmi2Error;
+        py.ErrClear();
+        if (status < fmi2OK) status = fmi2OK;
+        if (status > fmi2Fatal) status = fmi2Fatal;
+        if (cat && cat != py.None) text_of(cat, category, sizeof category);
+        else snprintf(category, sizeof category, "%s", status_category((int)status));
+        py.ErrClear();
+        emit(b, (int)status, category, message ? message : "(a log message without text)");
+        decref(text); decref(msg); decref(cat); decref(st); decref(item);
+    }
+    if (n > 0) {
+        PyObject *clear = py.GetAttrString(queue, "clear");
+        PyObject *r = clear ? py.CallObject(clear, NULL) : NULL;
+        if (!r) py.ErrClear();
+        decref(r);
+        decref(clear);
+    }
+    py.DecRef(queue);
+}
+
+/* The pending exception becomes the call's fmi2Error message. */
+static void report_exception(Bridge *b, const char *function) {
+    char text[2000];
+    exception_text(text, sizeof text);
+    drain_log(b); /* what the slave logged came first */
+    emitf(b, fmi2Error, "%s: %s", function, text);
+}
+
+/* --- entering and leaving a call -------------------------------------------- */
+
+#define BRIDGE(c) Bridge *b = (Bridge *)(c); if (!b) return fmi2Error
+#define ENTER(function) if (!enter(b, function)) return fmi2Error
+
+static int enter(Bridge *b, const char *function) {
+    b->status = fmi2OK;
+    if (!b->slave || !py.IsInitialized()) {
+        emitf(b, fmi2Error, "%s: the Python interpreter is no longer running", function);
+        return 0;
+    }
+    b->gil = py.GILStateEnsure();
+    return 1;
+}
+
+static fmi2Status leave(Bridge *b) {
+    drain_log(b);
+    py.GILStateRelease(b->gil);
+    return (fmi2Status)b->status;
+}
+
+/* A method whose result only matters as "no exception". */
+static fmi2Status simple_call(Bridge *b, const char *function, const char *method,
+                              int n, PyObject *items[]) {
+    PyObject *r;
+    r = call_method(b->slave, method, n, items);
+    if (!r) report_exception(b, function);
+    decref(r);
+    return leave(b);
+}
+
+/* ------------------------------------------------------------------------ */
+/* FMI 2.0 functions                                                        */
+/* ------------------------------------------------------------------------ */
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+static void free_strings(Bridge *b) {
+    size_t i;
+    for (i = 0; i < b->n_strings; i++) free(b->strings[i]);
+    free(b->strings);
+    b->strings = NULL;
+    b->n_strings = 0;
+}
+
+static void free_categories(Bridge *b) {
+    size_t i;
+    for (i = 0; i < b->n_categories; i++) free(b->categories[i]);
+    free(b->categories);
+    b->categories = NULL;
+    b->n_categories = 0;
+}
+
+/* Frees the C side; Python references must already be dropped. */
+static void free_bridge(Bridge *b) {
+    State *s = b->states;
+    while (s) {
+        State *next = s->next;
+        free(s);
+        s = next;
+    }
+    free_strings(b);
+    free_categories(b);
+    free(b->name);
+    free(b);
+}
+
+/* Import the slave module with the resources folder on sys.path, then take
+   the folder off again. An already imported module is reused. */
+static PyObject *import_slave_module(const char *resources, const char *name) {
+    PyObject *path = py.SysGetObject("path"); /* borrowed */
+    PyObject *entry = py.UnicodeDecodeFSDefault(resources);
+    PyObject *module, *type = NULL, *value = NULL, *tb = NULL;
+    int added = 0;
+    if (!entry) return NULL;
+    if (path && py.ListAppend(path, entry) == 0) added = 1;
+    else py.ErrClear();
+    module = py.ImportModule(name);
+    if (added) {
+        Py_ssize_t i, n;
+        py.ErrFetch(&type, &value, &tb); /* keep an import error */
+        n = py.SequenceSize(path);
+        for (i = n - 1; i >= 0; i--) { /* ours is the last equal entry */
+            PyObject *item = py.SequenceGetItem(path, i);
+            int equal = item ? py.RichCompareBool(item, entry, BRIDGE_PY_EQ) : 0;
+            decref(item);
+            if (equal == 1) {
+                py.SequenceDelItem(path, i);
+                break;
+            }
+        }
+        py.ErrClear();
+        py.ErrRestore(type, value, tb);
+    }
+    py.DecRef(entry);
+    return module;
+}
+
+/* 1 if the class `cls` derives from a class named Fmi2Slave and is defined
+   in the module `module_name`; 0 otherwise (also for non-classes). */
+static int is_slave_class(PyObject *cls, const char *module_name) {
+    PyObject *mro = checked(py.GetAttrString(cls, "__mro__"));
+    PyObject *home = mro ? checked(py.GetAttrString(cls, "__module__")) : NULL;
+    const char *u = home ? py.UnicodeAsUTF8AndSize(home, NULL) : NULL;
+    int found = 0;
+    if (u && strcmp(u, module_name) == 0) {
+        Py_ssize_t i, n = py.SequenceSize(mro);
+        for (i = 1; i < n && !found; i++) { /* [0] is the class itself */
+            PyObject *base = checked(py.SequenceGetItem(mro, i));
+            PyObject *name = base ? checked(py.GetAttrString(base, "__name__")) : NULL;
+            const char *bn = name ? py.UnicodeAsUTF8AndSize(name, NULL) : NULL;
+            found = bn && strcmp(bn, "Fmi2Slave") == 0;
+            decref(name);
+            decref(base);
+        }
+    }
+    py.ErrClear();
+    decref(home);
+    decref(mro);
+    return found;
+}
+
+/* The slave class (new reference): the one the module's attribute
+   slave_class names (a str, or the class itself); without that attribute
+   the one class defined in the module that derives from Fmi2Slave, as
+   pythonfmu's own wrapper looks for it. NULL with a logged message. */
+static PyObject *find_slave_class(Bridge *b, PyObject *module, const char *module_name) {
+    PyObject *named = py.GetAttrString(module, "slave_class");
+    PyObject *dict, *values, *list = NULL, *found = NULL;
+    Py_ssize_t i, n;
+    int several = 0;
+    if (named) {
+        PyObject *cls;
+        if (py.UnicodeAsUTF8AndSize(named, NULL)) {
+            cls = py.GetAttr(module, named);
+            py.DecRef(named);
+        } else {
+            py.ErrClear();
+            cls = named;
+        }
+        if (!cls) {
+            char text[1800];
+            exception_text(text, sizeof text);
+            emitf(b, fmi2Error, "fmi2Instantiate: the slave_class of module %s: %s",
+                  module_name, text);
+        }
+        return cls;
+    }
+    py.ErrClear();
+    dict = py.GetAttrString(module, "__dict__");
+    values = dict ? call_method(dict, "values", 0, NULL) : NULL;
+    list = values ? py.SequenceList(values) : NULL;
+    n = list ? py.SequenceSize(list) : 0;
+    for (i = 0; i < n; i++) {
+        PyObject *v = py.SequenceGetItem(list, i);
+        if (v && is_slave_class(v, module_name)) {
+            if (found) several = 1;
+            else { found = v; continue; }
+        }
+        decref(v);
+    }
+    py.ErrClear();
+    decref(list); decref(values); decref(dict);
+    if (!found || several) {
+        emitf(b, fmi2Error, "fmi2Instantiate: module %s defines %s Fmi2Slave subclass; "
+              "name the slave class in its attribute slave_class", module_name,
+              found ? "more than one" : "no");
+        decref(found);
+        return NULL;
+    }
+    return found;
+}
+
+static PyObject *create_slave(Bridge *b, const char *resources, const char *guid,
+                              fmi2Boolean visible, fmi2Boolean loggingOn) {
+    char *file, *module_name;
+    PyObject *module = NULL, *cls = NULL, *kwargs = NULL;
+    PyObject *args = NULL, *slave = NULL, *v;
+    int ok;
+
+    file = join_path(resources, "slavemodule.txt");
+    if (!file) { out_of_memory(b, "fmi2Instantiate"); return NULL; }
+    module_name = read_first_line(file);
+    free(file);
+    if (!module_name || !*module_name) {
+        if (module_name || errno != ENOMEM)
+            emitf(b, fmi2Error, "fmi2Instantiate: cannot read the slave module's name "
+                  "from resources/slavemodule.txt: %s",
+                  module_name ? "the file is empty" : strerror(errno));
+        else
+            out_of_memory(b, "fmi2Instantiate");
+        free(module_name);
+        return NULL;
+    }
+    module = import_slave_module(resources, module_name);
+    if (!module) {
+        char text[1800];
+        exception_text(text, sizeof text);
+        emitf(b, fmi2Error, "fmi2Instantiate: cannot import the slave module %s: %s",
+              module_name, text);
+        free(module_name);
+        return NULL;
+    }
+    cls = find_slave_class(b, module, module_name);
+    if (!cls) goto done;
+    kwargs = py.DictNew();
+    args = py.TupleNew(0);
+    ok = kwargs && args;
+#define KW(key, make) \
+    if (ok) { v = (make); ok = v && py.DictSetItemString(kwargs, key, v) == 0; decref(v); }
+    KW("instance_name", py.UnicodeFromString(b->name))
+    KW("resources", py.UnicodeDecodeFSDefault(resources))
+    KW("visible", py.BoolFromLong(visible != fmi2False))
+    KW("logging_on", py.BoolFromLong(loggingOn != fmi2False))
+    KW("guid", py.UnicodeFromString(guid ? guid : ""))
+#undef KW
+    if (ok) slave = py.Call(cls, args, kwargs);
+    if (!slave) {
+        char text[1800];
+        exception_text(text, sizeof text);
+        emitf(b, fmi2Error, "fmi2Instantiate: %s", text);
+    }
+done:
+    decref(args); decref(kwargs); decref(cls); decref(module);
+    free(module_name);
+    return slave;
+}
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
+                              fmi2String fmuGUID, fmi2String fmuResourceLocation,
+                              const fmi2CallbackFunctions *functions,
+                              fmi2Boolean visible, fmi2Boolean loggingOn) {
+    char why[2400];
+    char *resources;
+    int oom;
+    PyGILState_STATE gil;
+    Bridge *b = (Bridge *)calloc(1, sizeof(Bridge));
+    if (!b) {
+        if (functions && functions->logger)
+            functions->logger(functions->componentEnvironment,
+                              instanceName ? instanceName : "", fmi2Error,
+                              "logStatusError", "%s", "fmi2Instantiate: out of memory");
+        return NULL;
+    }
+    if (functions) {
+        b->logger = functions->logger;
+        b->environment = functions->componentEnvironment;
+    }
+    b->name = dup_string(instanceName ? instanceName : "");
+    if (!b->name) {
+        b->name = (char *)"";
+        out_of_memory(b, "fmi2Instantiate");
+        free(b);
+        return NULL;
+    }
+    b->logging_on = loggingOn != fmi2False;
+    if (fmuType != fmi2CoSimulation) {
+        emitf(b, fmi2Error, "fmi2Instantiate: this FMU supports co-simulation only");
+        free_bridge(b);
+        return NULL;
+    }
+    resources = resource_folder(fmuResourceLocation, &oom);
+    if (!resources) {
+        if (oom) out_of_memory(b, "fmi2Instantiate");
+        else emitf(b, fmi2Error, "fmi2Instantiate: fmuResourceLocation \"%s\" is not a "
+                   "local file URI or path", fmuResourceLocation ? fmuResourceLocation : "");
+        free_bridge(b);
+        return NULL;
+    }
+    if (!load_python(resources, why, sizeof why)) {
+        emitf(b, fmi2Error, "fmi2Instantiate: %s", why);
+        free(resources);
+        free_bridge(b);
+        return NULL;
+    }
+    gil = py.GILStateEnsure();
+    b->slave = create_slave(b, resources, fmuGUID, visible, loggingOn);
+    if (b->slave) {
+        drain_log(b);
+        if (b->status >= fmi2Error) { /* the constructor logged an error */
+            py.DecRef(b->slave);
+            b->slave = NULL;
+        }
+    }
+    py.GILStateRelease(gil);
+    free(resources);
+    if (!b->slave) {
+        free_bridge(b);
+        return NULL;
+    }
+    return b;
+}
+
+void fmi2FreeInstance(fmi2Component c) {
+    Bridge *b = (Bridge *)c;
+    State *s;
+    if (!b) return;
+    if (b->slave && py.IsInitialized()) {
+        PyGILState_STATE gil = py.GILStateEnsure();
+        for (s = b->states; s; s = s->next) {
+            decref(s->object);
+            decref(s->bytes);
+        }
+        py.DecRef(b->slave);
+        py.GILStateRelease(gil);
+    } /* else the interpreter is gone, and the objects with it */
+    free_bridge(b);
+}
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn,
+                               size_t nCategories, const fmi2String categories[]) {
+    size_t i;
+    char **copy = NULL;
+    BRIDGE(c);
+    b->status = fmi2OK;
+    if (nCategories > 0 && !categories) {
+        emitf(b, fmi2Error, "fmi2SetDebugLogging: %zu categories but no array", nCategories);
+        return fmi2Error;
+    }
+    if (nCategories > 0) {
+        copy = (char **)calloc(nCategories, sizeof(char *));
+        if (!copy) { out_of_memory(b, "fmi2SetDebugLogging"); return fmi2Error; }
+        for (i = 0; i < nCategories; i++) {
+            copy[i] = dup_string(categories[i] ? categories[i] : "");
+            if (!copy[i]) {
+                while (i > 0) free(copy[--i]);
+                free(copy);
+                out_of_memory(b, "fmi2SetDebugLogging");
+                return fmi2Error;
+            }
+        }
+    }
+    free_categories(b);
+    b->categories = copy;
+    b->n_categories = nCategories;
+    b->logging_on = loggingOn != fmi2False;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
+                               fmi2Real tolerance, fmi2Real startTime,
+                               fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
+    PyObject *a[3];
+    BRIDGE(c);
+    ENTER("fmi2SetupExperiment");
+    a[0] = py.FloatFromDouble(startTime);
+    a[1] = stopTimeDefined ? py.FloatFromDouble(stopTime) : none();
+    a[2] = toleranceDefined ? py.FloatFromDouble(tolerance) : none();
+    return simple_call(b, "fmi2SetupExperiment", "setup_experiment", 3, a);
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    BRIDGE(c);
+    ENTER("fmi2EnterInitializationMode");
+    return simple_call(b, "fmi2EnterInitializationMode", "enter_initialization_mode", 0, NULL);
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    BRIDGE(c);
+    ENTER("fmi2ExitInitializationMode");
+    return simple_call(b, "fmi2ExitInitializationMode", "exit_initialization_mode", 0, NULL);
+}
+
+fmi2Status fmi2Terminate(fmi2Component c) {
+    BRIDGE(c);
+    ENTER("fmi2Terminate");
+    return simple_call(b, "fmi2Terminate", "terminate", 0, NULL);
+}
+
+fmi2Status fmi2Reset(fmi2Component c) {
+    BRIDGE(c);
+    ENTER("fmi2Reset");
+    return simple_call(b, "fmi2Reset", "reset", 0, NULL);
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
+                      fmi2Real communicationStepSize,
+                      fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
+    PyObject *a[3], *r;
+    BRIDGE(c);
+    ENTER("fmi2DoStep");
+    a[0] = py.FloatFromDouble(currentCommunicationPoint);
+    a[1] = py.FloatFromDouble(communicationStepSize);
+    a[2] = py.BoolFromLong(noSetFMUStatePriorToCurrentPoint != fmi2False);
+    r = call_method(b->slave, "do_step", 3, a);
+    if (!r) {
+        report_exception(b, "fmi2DoStep");
+    } else {
+        int done = py.IsTrue(r);
+        if (done < 0) report_exception(b, "fmi2DoStep");
+        else if (!done && b->status < fmi2Discard) b->status = fmi2Discard;
+        py.DecRef(r);
+    }
+    return leave(b);
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c) {
+    BRIDGE(c);
+    b->status = fmi2OK;
+    emitf(b, fmi2Error, "fmi2CancelStep: asynchronous stepping not supported");
+    return fmi2Error;
+}
+
+/* --- values ------------------------------------------------------------------ */
+
+enum { REAL, INTEGER, BOOLEAN, STRING };
+static const char *const kind_name[] = {"Real", "Integer", "Boolean", "String"};
+static const char *const getter[] = {"get_real", "get_integer", "get_boolean", "get_string"};
+static const char *const setter[] = {"set_real", "set_integer", "set_boolean", "set_string"};
+
+static PyObject *vr_list(const fmi2ValueReference vr[], size_t nvr) {
+    size_t i;
+    PyObject *list = py.ListNew((Py_ssize_t)nvr);
+    if (!list) return NULL;
+    for (i = 0; i < nvr; i++) {
+        PyObject *v = py.LongFromUnsignedLong((unsigned long)vr[i]);
+        if (!v) { py.DecRef(list); return NULL; }
+        py.ListSetItem(list, (Py_ssize_t)i, v);
+    }
+    return list;
+}
+
+static fmi2Status get_values(fmi2Component c, int kind, const fmi2ValueReference vr[],
+                             size_t nvr, void *values) {
+    char function[32];
+    PyObject *a[1], *r;
+    char **strings = NULL;
+    size_t i;
+    BRIDGE(c);
+    snprintf(function, sizeof function, "fmi2Get%s", kind_name[kind]);
+    if (nvr == 0) { b->status = fmi2OK; return fmi2OK; }
+    if (!vr || !values) {
+        b->status = fmi2OK;
+        emitf(b, fmi2Error, "%s: NULL array for %zu values", function, nvr);
+        return fmi2Error;
+    }
+    ENTER(function);
+    a[0] = vr_list(vr, nvr);
+    r = call_method(b->slave, getter[kind], 1, a);
+    if (!r) {
+        report_exception(b, function);
+        return leave(b);
+    }
+    if (!py.SequenceCheck(r) || py.SequenceSize(r) != (Py_ssize_t)nvr) {
+        char type[64];
+        Py_ssize_t n = py.SequenceCheck(r) ? py.SequenceSize(r) : -1;
+        py.ErrClear();
+        type_name(r, type, sizeof type);
+        if (n >= 0)
+            emitf(b, fmi2Error, "%s: %s returned %zd values for %zu value references",
+                  function, getter[kind], n, nvr);
+        else
+            emitf(b, fmi2Error, "%s: %s returned a %s, not a list of %zu values",
+                  function, getter[kind], type, nvr);
+        py.DecRef(r);
+        return leave(b);
+    }
+    if (kind == STRING) {
+        strings = (char **)calloc(nvr, sizeof(char *));
+        if (!strings) {
+            out_of_memory(b, function);
+            py.DecRef(r);
+            return leave(b);
+        }
+    }
+    for (i = 0; i < nvr; i++) {
+        PyObject *item = py.SequenceGetItem(r, (Py_ssize_t)i);
+        int bad = item == NULL;
+        if (!bad && kind == REAL) {
+            double x = py.FloatAsDouble(item);
+            bad = x == -1.0 && py.ErrOccurred();
+            if (!bad) ((fmi2Real *)values)[i] = x;
+        } else if (!bad && (kind == INTEGER || kind == BOOLEAN)) {
+            long x = py.LongAsLong(item);
+            bad = x == -1 && py.ErrOccurred();
+            if (!bad && kind == INTEGER && (x < -2147483647L - 1 || x > 2147483647L)) {
+                emitf(b, fmi2Error, "%s: value %ld for valueReference %u does not fit "
+                      "an fmi2Integer", function, x, (unsigned)vr[i]);
+                decref(item);
+                break;
+            }
+            if (!bad && kind == INTEGER) ((fmi2Integer *)values)[i] = (fmi2Integer)x;
+            if (!bad && kind == BOOLEAN) ((fmi2Boolean *)values)[i] = x ? fmi2True : fmi2False;
+        } else if (!bad) {
+            Py_ssize_t len;
+            const char *u = py.UnicodeAsUTF8AndSize(item, &len);
+            bad = u == NULL;
+            if (!bad) {
+                strings[i] = (char *)malloc((size_t)len + 1);
+                if (!strings[i]) {
+                    out_of_memory(b, function);
+                    decref(item);
+                    break;
+                }
+                memcpy(strings[i], u, (size_t)len + 1);
+            }
+        }
+        if (bad) {
+            char type[64];
+            py.ErrClear();
+            type_name(item, type, sizeof type);
+            emitf(b, fmi2Error, "%s: %s returned a %s for valueReference %u, not a%s %s",
+                  function, getter[kind], type, (unsigned)vr[i],
+                  kind == INTEGER ? "n" : "", kind_name[kind]);
+            decref(item);
+            break;
+        }
+        py.DecRef(item);
+    }
+    py.DecRef(r);
+    if (kind == STRING) {
+        if (i == nvr) {
+            free_strings(b);
+            b->strings = strings;
+            b->n_strings = nvr;
+            for (i = 0; i < nvr; i++) ((fmi2String *)values)[i] = strings[i];
+        } else {
+            size_t j;
+            for (j = 0; j < nvr; j++) free(strings[j]);
+            free(strings);
+        }
+    }
+    return leave(b);
+}
+
+static fmi2Status set_values(fmi2Component c, int kind, const fmi2ValueReference vr[],
+                             size_t nvr, const void *values) {
+    char function[32];
+    PyObject *a[2], *list;
+    size_t i;
+    BRIDGE(c);
+    snprintf(function, sizeof function, "fmi2Set%s", kind_name[kind]);
+    if (nvr == 0) { b->status = fmi2OK; return fmi2OK; }
+    if (!vr || !values) {
+        b->status = fmi2OK;
+        emitf(b, fmi2Error, "%s: NULL array for %zu values", function, nvr);
+        return fmi2Error;
+    }
+    if (kind == STRING)
+        for (i = 0; i < nvr; i++)
+            if (!((const fmi2String *)values)[i]) {
+                b->status = fmi2OK;
+                emitf(b, fmi2Error, "%s: NULL string for valueReference %u", function,
+                      (unsigned)vr[i]);
+                return fmi2Error;
+            }
+    ENTER(function);
+    list = py.ListNew((Py_ssize_t)nvr);
+    for (i = 0; list && i < nvr; i++) {
+        PyObject *v;
+        switch (kind) {
+        case REAL: v = py.FloatFromDouble(((const fmi2Real *)values)[i]); break;
+        case INTEGER: v = py.LongFromLong(((const fmi2Integer *)values)[i]); break;
+        case BOOLEAN: v = py.BoolFromLong(((const fmi2Boolean *)values)[i] != fmi2False); break;
+        default: v = py.UnicodeFromString(((const fmi2String *)values)[i]); break;
+        }
+        if (!v) { py.DecRef(list); list = NULL; break; }
+        py.ListSetItem(list, (Py_ssize_t)i, v);
+    }
+    a[0] = vr_list(vr, nvr);
+    a[1] = list;
+    return simple_call(b, function, setter[kind], 2, a);
+}
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                       fmi2Real value[]) {
+    return get_values(c, REAL, vr, nvr, value);
+}
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                          fmi2Integer value[]) {
+    return get_values(c, INTEGER, vr, nvr, value);
+}
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                          fmi2Boolean value[]) {
+    return get_values(c, BOOLEAN, vr, nvr, value);
+}
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                         fmi2String value[]) {
+    return get_values(c, STRING, vr, nvr, (void *)value);
+}
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                       const fmi2Real value[]) {
+    return set_values(c, REAL, vr, nvr, value);
+}
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                          const fmi2Integer value[]) {
+    return set_values(c, INTEGER, vr, nvr, value);
+}
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                          const fmi2Boolean value[]) {
+    return set_values(c, BOOLEAN, vr, nvr, value);
+}
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                         const fmi2String value[]) {
+    return set_values(c, STRING, vr, nvr, (const void *)value);
+}
+
+/* --- FMU state ------------------------------------------------------------------ */
+
+static State *find_state(Bridge *b, fmi2FMUstate state, State ***link) {
+    State **p;
+    for (p = &b->states; *p; p = &(*p)->next)
+        if ((void *)*p == (void *)state) {
+            if (link) *link = p;
+            return *p;
+        }
+    return NULL;
+}
+
+/* Store `object` (a new reference, stolen) in *state: into the state it
+   already points to, or a new one. Unknown non-NULL *state: fmi2Error,
+   unless `lenient` (then a new state). */
+static void store_state(Bridge *b, const char *function, fmi2FMUstate *state,
+                        PyObject *object, int lenient) {
+    State *s = *state ? find_state(b, *state, NULL) : NULL;
+    if (*state && !s && !lenient) {
+        emitf(b, fmi2Error, "%s: *FMUstate is not an FMU state of this instance "
+              "(set it to NULL for a new one)", function);
+        py.DecRef(object);
+        return;
+    }
+    if (!s) {
+        s = (State *)calloc(1, sizeof(State));
+        if (!s) {
+            out_of_memory(b, function);
+            py.DecRef(object);
+            return;
+        }
+        s->next = b->states;
+        b->states = s;
+    }
+    decref(s->object);
+    decref(s->bytes);
+    s->object = object;
+    s->bytes = NULL;
+    *state = (fmi2FMUstate)s;
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    PyObject *r;
+    BRIDGE(c);
+    if (!state) {
+        b->status = fmi2OK;
+        emitf(b, fmi2Error, "fmi2GetFMUstate: FMUstate is NULL");
+        return fmi2Error;
+    }
+    ENTER("fmi2GetFMUstate");
+    r = call_method(b->slave, "_get_fmu_state", 0, NULL);
+    if (!r) report_exception(b, "fmi2GetFMUstate");
+    else store_state(b, "fmi2GetFMUstate", state, r, 0);
+    return leave(b);
+}
+
+static State *known_state(Bridge *b, const char *function, fmi2FMUstate state) {
+    State *s = state ? find_state(b, state, NULL) : NULL;
+    if (!s) emitf(b, fmi2Error, "%s: not an FMU state of this instance", function);
+    return s;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
+    State *s;
+    PyObject *a[1];
+    BRIDGE(c);
+    b->status = fmi2OK;
+    if (!(s = known_state(b, "fmi2SetFMUstate", state))) return fmi2Error;
+    ENTER("fmi2SetFMUstate");
+    py.IncRef(s->object);
+    a[0] = s->object;
+    return simple_call(b, "fmi2SetFMUstate", "_set_fmu_state", 1, a);
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    State *s, **link = NULL;
+    BRIDGE(c);
+    b->status = fmi2OK;
+    if (!state || !*state) return fmi2OK; /* nothing to free */
+    s = find_state(b, *state, &link);
+    if (!s) {
+        emitf(b, fmi2Error, "fmi2FreeFMUstate: not an FMU state of this instance");
+        return fmi2Error;
+    }
+    *link = s->next;
+    *state = NULL;
+    if (py.IsInitialized()) {
+        PyGILState_STATE gil = py.GILStateEnsure();
+        decref(s->object);
+        decref(s->bytes);
+        py.GILStateRelease(gil);
+    }
+    free(s);
+    return fmi2OK;
+}
+
+/* s->bytes := _fmu_state_to_bytes(s->object); 0 with a message on failure. */
+static int state_bytes(Bridge *b, const char *function, State *s, int refresh) {
+    PyObject *a[1], *r;
+    char *data;
+    Py_ssize_t n;
+    if (s->bytes && !refresh) return 1;
+    py.IncRef(s->object);
+    a[0] = s->object;
+    r = call_method(b->slave, "_fmu_state_to_bytes", 1, a);
+    if (!r) { report_exception(b, function); return 0; }
+    if (py.BytesAsStringAndSize(r, &data, &n) != 0) {
+        char type[64];
+        py.ErrClear();
+        type_name(r, type, sizeof type);
+        emitf(b, fmi2Error, "%s: _fmu_state_to_bytes returned a %s, not bytes",
+              function, type);
+        py.DecRef(r);
+        return 0;
+    }
+    decref(s->bytes);
+    s->bytes = r;
+    return 1;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
+    State *s;
+    char *data;
+    Py_ssize_t n;
+    BRIDGE(c);
+    b->status = fmi2OK;
+    if (!(s = known_state(b, "fmi2SerializedFMUstateSize", state))) return fmi2Error;
+    if (!size) {
+        emitf(b, fmi2Error, "fmi2SerializedFMUstateSize: size is NULL");
+        return fmi2Error;
+    }
+    ENTER("fmi2SerializedFMUstateSize");
+    if (state_bytes(b, "fmi2SerializedFMUstateSize", s, 1) &&
+        py.BytesAsStringAndSize(s->bytes, &data, &n) == 0)
+        *size = (size_t)n;
+    return leave(b);
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[],
+                                 size_t size) {
+    State *s;
+    char *data;
+    Py_ssize_t n;
+    BRIDGE(c);
+    b->status = fmi2OK;
+    if (!(s = known_state(b, "fmi2SerializeFMUstate", state))) return fmi2Error;
+    ENTER("fmi2SerializeFMUstate");
+    if (state_bytes(b, "fmi2SerializeFMUstate", s, 0) &&
+        py.BytesAsStringAndSize(s->bytes, &data, &n) == 0) {
+        if ((size_t)n > size || (n > 0 && !bytes))
+            emitf(b, fmi2Error, "fmi2SerializeFMUstate: the state needs %zd bytes, the "
+                  "buffer has %zu (ask fmi2SerializedFMUstateSize)", n, size);
+        else if (n > 0)
+            memcpy(bytes, data, (size_t)n);
+    }
+    return leave(b);
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
+                                   size_t size, fmi2FMUstate *state) {
+    PyObject *a[1], *r;
+    BRIDGE(c);
+    b->status = fmi2OK;
+    if (!state || (size > 0 && !serializedState)) {
+        emitf(b, fmi2Error, "fmi2DeSerializeFMUstate: NULL argument");
+        return fmi2Error;
+    }
+    ENTER("fmi2DeSerializeFMUstate");
+    a[0] = py.BytesFromStringAndSize(size ? serializedState : "", (Py_ssize_t)size);
+    r = call_method(b->slave, "_fmu_state_from_bytes", 1, a);
+    if (!r) report_exception(b, "fmi2DeSerializeFMUstate");
+    else store_state(b, "fmi2DeSerializeFMUstate", state, r, 1);
+    return leave(b);
+}
+
+/* --- not supported ---------------------------------------------------------------- */
+
+static fmi2Status not_supported(fmi2Component c, const char *function) {
+    BRIDGE(c);
+    b->status = fmi2OK;
+    emitf(b, fmi2Error, "%s: not supported by this FMU", function);
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown[],
+                                        size_t nUnknown, const fmi2ValueReference vKnown[],
+                                        size_t nKnown, const fmi2Real dvKnown[],
+                                        fmi2Real dvUnknown[]) {
+    (void)vUnknown; (void)nUnknown; (void)vKnown; (void)nKnown; (void)dvKnown;
+    (void)dvUnknown;
+    return not_supported(c, "fmi2GetDirectionalDerivative");
+}
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
+                                       size_t nvr, const fmi2Integer order[],
+                                       const fmi2Real value[]) {
+    (void)vr; (void)nvr; (void)order; (void)value;
+    return not_supported(c, "fmi2SetRealInputDerivatives");
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
+                                        size_t nvr, const fmi2Integer order[],
+                                        fmi2Real value[]) {
+    (void)vr; (void)nvr; (void)order; (void)value;
+    return not_supported(c, "fmi2GetRealOutputDerivatives");
+}
+
+/* --- status of asynchronous steps (there are none) ------------------------------ */
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
+    (void)s; (void)value;
+    return c ? fmi2Discard : fmi2Error;
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
+    (void)s; (void)value;
+    return c ? fmi2Discard : fmi2Error;
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
+    (void)s; (void)value;
+    return c ? fmi2Discard : fmi2Error;
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
+    if (!c) return fmi2Error;
+    if (s == fmi2Terminated && value) {
+        *value = fmi2False; /* the FMU never asks to end the simulation */
+        return fmi2OK;
+    }
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
+    (void)s; (void)value;
+    return c ? fmi2Discard : fmi2Error;
+}

@@ -1,0 +1,667 @@
+"""The FMU's Linux binary, our native bridge (``fmu_src/native``), as a host sees it.
+
+Clean process exit, repeated instantiation and loading without growth,
+unloading that really unmaps, the symbol versions it needs, and the slave
+protocol: statuses, messages, log categories, reset, setup arguments and
+FMU states, also with a probe slave that misbehaves on purpose.
+"""
+
+import ctypes
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import textwrap
+import threading
+import zipfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+from fmpy import extract, fmi2, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+
+from nrm.session import FmuSession
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"),
+                                reason="the native bridge is the Linux binary")
+
+BINARY = "binaries/linux64/LumbarExtensor.so"
+OK, WARNING, DISCARD, ERROR = 0, 1, 2, 3
+LOGGER = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int,
+                          ctypes.c_char_p, ctypes.c_char_p, ctypes.c_void_p)
+
+
+def _subprocess_env():
+    root = str(Path(__file__).resolve().parent.parent)
+    env = dict(os.environ)
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env
+
+
+# --- process exit ------------------------------------------------------------------
+
+EXIT_SCRIPT = """
+    import shutil, sys
+    from fmpy import extract, read_model_description, simulate_fmu
+    from fmpy.fmi2 import FMU2Slave
+    from nrm.session import FmuSession
+
+    path, wanted = sys.argv[1], int(sys.argv[2])
+    md = read_model_description(path)
+    for i in range(40):                             # load, use, free, unload
+        folder = extract(path)
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder,
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName="c")
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        fmu.doStep(0.0, 1.0)
+        fmu.freeInstance()
+        shutil.rmtree(folder)
+    result = simulate_fmu(path, stop_time=2.0, output_interval=0.5)
+    assert len(result) == 5
+    session = FmuSession(path)                      # left open at exit
+    assert session.final({"mode": 3, "m": 39.0}, 48.0, ["reps"])["reps"] == 10
+    folder = extract(path)
+    held = FMU2Slave(guid=md.guid, unzipDirectory=folder,
+                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName="held")
+    held.instantiate()                              # never freed, library never unloaded
+    held.setupExperiment(startTime=0.0)
+    held.enterInitializationMode()
+    held.exitInitializationMode()
+    held.doStep(0.0, 1.0)
+    print(session.unzip_dir)
+    print(folder)
+    sys.exit(wanted)
+"""
+
+
+def test_exit_code_is_the_one_asked_for(fmu_path, tmp_path):
+    """30 processes that loaded and unloaded the FMU 40 times, ran it through
+    simulate_fmu, left an FmuSession open and an instance never freed: each
+    exits with the code it asked for. (pythonfmu's wrapper aborted at exit
+    with heap corruption, the more often the more loads: 8 runs in 10 after
+    100 loads; its finalizer decrements a count in memory already freed.)"""
+    script = tmp_path / "use_fmu.py"
+    script.write_text(textwrap.dedent(EXIT_SCRIPT))
+    env = _subprocess_env()
+
+    def run(i):
+        wanted = (0, 3, 7)[i % 3]
+        done = subprocess.run([sys.executable, str(script), str(fmu_path), str(wanted)],
+                              capture_output=True, text=True, timeout=300, env=env)
+        return wanted, done
+
+    with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
+        runs = list(pool.map(run, range(30)))
+    bad = [(wanted, done.returncode, done.stderr[-500:]) for wanted, done in runs
+           if done.returncode != wanted]
+    assert not bad, bad
+    for _, done in runs:
+        session_dir, held_dir = done.stdout.split()[-2:]
+        assert not Path(session_dir).exists()       # the open session was closed at exit
+        shutil.rmtree(held_dir, ignore_errors=True)  # the script's own extraction
+
+
+# --- many instances, many loads -------------------------------------------------------
+
+CYCLES_SCRIPT = """
+    import json, shutil, sys
+    from pathlib import Path
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    from nrm.session import FmuSession
+
+    path = sys.argv[1]
+    md = read_model_description(path)
+    mi = md.coSimulation.modelIdentifier
+
+    def rss_mb():
+        with open("/proc/self/status") as f:
+            return next(int(l.split()[1]) for l in f if l.startswith("VmRSS:")) / 1024
+
+    def mappings():                         # of any library of an extracted FMU
+        with open("/proc/self/maps") as f:
+            return sum(1 for l in f if "/binaries/linux64/" in l)
+
+    def use(fmu):
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        fmu.doStep(0.0, 1.0)
+
+    def load_cycle():
+        folder = extract(path)
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=mi,
+                        instanceName="cycle")
+        fmu.instantiate()
+        use(fmu)
+        fmu.terminate()
+        fmu.freeInstance()                  # fmi2FreeInstance and freeLibrary
+        shutil.rmtree(folder)
+
+    out = {}
+    folder = extract(path)
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=mi,
+                    instanceName="instances")
+    for i in range(20):                     # warm up: imports, caches
+        fmu.instantiate(); use(fmu); fmu.fmi2FreeInstance(fmu.component)
+    before = rss_mb()
+    for i in range(500):
+        fmu.instantiate()
+        if i % 10 == 0:
+            use(fmu)
+        fmu.fmi2FreeInstance(fmu.component)
+    out["instances_rss_growth_mb"] = rss_mb() - before
+    out["mappings_while_loaded"] = mappings()
+    fmu.freeLibrary()
+    shutil.rmtree(folder)
+
+    for i in range(5):
+        load_cycle()
+    before = rss_mb()
+    for i in range(100):
+        load_cycle()
+    out["loads_rss_growth_mb"] = rss_mb() - before
+    out["mappings_after_unloading"] = mappings()
+
+    leftovers = []
+    for i in range(20):
+        s = FmuSession(path, instance_name=f"s{i}")
+        s.final({"mode": 2}, 1.0, ["M_meas"])
+        s.close()
+        s.close()                           # idempotent
+        if Path(s.unzip_dir).exists():
+            leftovers.append(s.unzip_dir)
+    out["session_leftovers"] = leftovers
+    out["mappings_after_sessions"] = mappings()
+    out["rss_mb"] = rss_mb()
+    print(json.dumps(out))
+"""
+
+
+def test_many_instances_and_loads_leave_nothing_behind(fmu_path, tmp_path):
+    script = tmp_path / "cycles.py"
+    script.write_text(textwrap.dedent(CYCLES_SCRIPT))
+    run = subprocess.run([sys.executable, str(script), str(fmu_path)], capture_output=True,
+                         text=True, timeout=600, env=_subprocess_env())
+    assert run.returncode == 0, run.stderr[-2000:]
+    out = json.loads(run.stdout.strip().splitlines()[-1])
+    print(out)
+    assert out["mappings_while_loaded"] >= 1
+    assert out["instances_rss_growth_mb"] < 20, out
+    assert out["loads_rss_growth_mb"] < 20, out
+    assert out["mappings_after_unloading"] <= 2, out
+    assert out["mappings_after_sessions"] <= 2, out
+    assert out["session_leftovers"] == [], out
+
+
+# --- the binary itself -----------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def binary(fmu_path, tmp_path_factory):
+    path = tmp_path_factory.mktemp("binary") / "LumbarExtensor.so"
+    path.write_bytes(zipfile.ZipFile(fmu_path).read(BINARY))
+    return path
+
+
+def test_binary_needs_glibc_2_32_at_most_and_no_libpython(binary):
+    """No newer GLIBC symbol version than pythonfmu's own Linux binary needs
+    (2.32), so it loads on the same distributions; libpython is found at run
+    time, not linked."""
+    objdump = shutil.which("objdump")
+    if objdump is None:
+        pytest.skip("needs objdump")
+    table = subprocess.run([objdump, "-T", str(binary)], capture_output=True, text=True,
+                           check=True).stdout
+    versions = {tuple(int(x) for x in v)
+                for v in re.findall(r"\bGLIBC_(\d+)\.(\d+)(?:\.\d+)?\b", table)}
+    assert versions and max(versions) <= (2, 32), sorted(versions)
+    undefined = [line.split()[-1] for line in table.splitlines() if "*UND*" in line]
+    assert not [s for s in undefined if s.startswith(("Py", "_Py"))], undefined
+    dynamic = subprocess.run([objdump, "-p", str(binary)], capture_output=True, text=True,
+                             check=True).stdout
+    needed = re.findall(r"NEEDED\s+(\S+)", dynamic)
+    assert not [n for n in needed if "python" in n], needed
+
+
+def test_guid_mismatch_refuses_to_instantiate(fmu_path, tmp_path):
+    """Needs the adapter's GUID check (fmu_src/nrm_lumbar_extensor.py compares
+    the ``guid`` keyword argument the bridge passes); fails until it does."""
+    md = read_model_description(str(fmu_path))
+    folder = extract(str(fmu_path), unzipdir=str(tmp_path / "fmu"))
+    host = Host(folder, guid="{00000000-0000-0000-0000-000000000000}",
+                model_identifier=md.coSimulation.modelIdentifier)
+    assert host.component is None
+    assert host.fmu is not None
+    errors = [m for m in host.messages if m[0] == ERROR]
+    assert len(errors) == 1, host.messages
+    assert "fmi2Instantiate" in errors[0][2] and "GUID" in errors[0][2]
+    assert "00000000-0000-0000-0000-000000000000" in errors[0][2]
+    host.unload()
+
+
+def test_session_close_frees_unloads_and_deletes(fmu_path):
+    s = FmuSession(fmu_path, instance_name="closing")
+    folder = Path(s.unzip_dir)
+    with open("/proc/self/maps") as f:
+        assert str(folder / BINARY) in f.read()
+    s.close()
+    with open("/proc/self/maps") as f:
+        assert str(folder) not in f.read()  # no library of the FMU stays mapped
+    assert not folder.exists()
+    s.close()
+
+
+# --- the slave protocol, with a probe slave -----------------------------------------------
+
+PROBE = '''
+"""A slave that exercises the native bridge's protocol (not a model)."""
+import json
+
+slave_class = "Probe"
+constructed = []
+
+
+class Msg:
+    def __init__(self, status, category, msg):
+        self.status, self.category, self.msg = status, category, msg
+
+
+class Probe:
+    def __init__(self, **kwargs):
+        if kwargs["guid"] == "raise":
+            raise RuntimeError("refusing GUID raise")
+        constructed.append(kwargs["instance_name"])
+        self.kwargs = kwargs
+        self.queue = [Msg(0, "logA", "constructed")]
+        if kwargs["guid"] == "log-error":
+            self.queue.append(Msg(3, "logStatusError", "constructor logged an error"))
+        self.setup = (None, None, None)
+        self.resets = 0
+        self.mode = 0
+        self.x = 0.0
+        self.no_prior = None
+
+    def _get_log_queue(self):
+        return self.queue
+
+    def setup_experiment(self, start, stop, tol):
+        self.setup = (start, stop, tol)
+
+    def enter_initialization_mode(self):
+        self.queue.append(Msg(0, "logB", "entering"))
+
+    def exit_initialization_mode(self):
+        pass
+
+    def do_step(self, t, h, no_prior):
+        self.no_prior = no_prior
+        if self.mode == 1:
+            return False
+        if self.mode == 2:
+            return 1 / 0
+        if self.mode == 3:
+            self.queue.append(Msg(1, "logStatusWarning", "a warning"))
+        if self.mode == 4:
+            self.queue.append(Msg(3, None, "an error, no category"))
+        if self.mode == 5:
+            self.queue.append(Msg(0, "logA", "A %s %d 100%"))
+            self.queue.append(Msg(0, "logB", "B"))
+            self.queue.append(Msg(0, None, "no category"))
+        self.x += h
+        return True
+
+    def terminate(self):
+        pass
+
+    def reset(self):
+        self.resets += 1
+        self.x = 0.0
+
+    def get_real(self, vrs):
+        if 99 in vrs:
+            return [0.0] * (len(vrs) + 1)
+        table = {0: self.x, 1: self.setup[0],
+                 2: -1.0 if self.setup[1] is None else self.setup[1],
+                 3: -1.0 if self.setup[2] is None else self.setup[2]}
+        return [table[vr] for vr in vrs]
+
+    def get_integer(self, vrs):
+        table = {0: self.mode, 1: len(constructed), 2: self.resets, 98: "seven"}
+        return [table[vr] for vr in vrs]
+
+    def get_boolean(self, vrs):
+        table = {0: self.kwargs["logging_on"], 1: self.kwargs["visible"],
+                 2: bool(self.no_prior)}
+        return [table[vr] for vr in vrs]
+
+    def get_string(self, vrs):
+        table = {0: self.kwargs["instance_name"], 1: self.kwargs["guid"],
+                 2: self.kwargs["resources"], 3: "grüße", 97: b"bytes"}
+        return [table[vr] for vr in vrs]
+
+    def set_real(self, vrs, values):
+        for vr, v in zip(vrs, values):
+            if vr != 0:
+                raise KeyError(vr)
+            self.x = v
+
+    def set_integer(self, vrs, values):
+        self.mode = values[0]
+
+    def set_boolean(self, vrs, values):
+        pass
+
+    def set_string(self, vrs, values):
+        self.queue.append(Msg(0, "logA", "strings " + "|".join(values)))
+
+    def _get_fmu_state(self):
+        return {"x": self.x}
+
+    def _set_fmu_state(self, state):
+        self.x = state["x"]
+
+    @staticmethod
+    def _fmu_state_to_bytes(state):
+        return json.dumps(state).encode()
+
+    @staticmethod
+    def _fmu_state_from_bytes(data):
+        return json.loads(data.decode())
+'''
+
+
+class Host:
+    """An fmpy-loaded FMU folder with a logger that keeps every message and
+    raw calls that return the FMI status."""
+
+    def __init__(self, folder, guid="probe", name="probe", logging_on=False,
+                 model_identifier="LumbarExtensor"):
+        self.messages = []
+        self._logger = LOGGER(self._log)
+        self.callbacks = fmi2.fmi2CallbackFunctions()
+        self.callbacks.logger = ctypes.cast(self._logger, fmi2.fmi2CallbackLoggerTYPE)
+        self.callbacks.allocateMemory = fmi2.fmi2CallbackAllocateMemoryTYPE(fmi2.calloc)
+        self.callbacks.freeMemory = fmi2.fmi2CallbackFreeMemoryTYPE(fmi2.free)
+        self.fmu = FMU2Slave(guid=guid, unzipDirectory=str(folder),
+                             modelIdentifier=model_identifier, instanceName=name)
+        try:
+            self.fmu.instantiate(callbacks=self.callbacks, loggingOn=logging_on)
+        except Exception:
+            pass
+        self.component = self.fmu.component
+
+    def _log(self, env, name, status, category, fmt, arg):
+        text = ctypes.string_at(arg) if fmt == b"%s" and arg else fmt
+        self.messages.append((status, (category or b"").decode(), text.decode(),
+                              (name or b"").decode()))
+
+    def raw(self, function, argtypes, *args):
+        f = getattr(self.fmu.dll, function)
+        f.argtypes, f.restype = [ctypes.c_void_p] + argtypes, ctypes.c_int
+        return f(self.component, *args)
+
+    def step(self, t=0.0, h=1.0):
+        return self.raw("fmi2DoStep", [ctypes.c_double, ctypes.c_double, ctypes.c_int], t, h, 1)
+
+    def values(self, kind, vrs):
+        ctype = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int,
+                 "String": ctypes.c_char_p}[kind]
+        refs = (ctypes.c_uint * len(vrs))(*vrs)
+        out = (ctype * len(vrs))()
+        status = self.raw(f"fmi2Get{kind}", [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p],
+                          refs, len(vrs), out)
+        return status, list(out)
+
+    def set_integer(self, vr, value):
+        refs, vals = (ctypes.c_uint * 1)(vr), (ctypes.c_int * 1)(value)
+        return self.raw("fmi2SetInteger", [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p],
+                        refs, 1, vals)
+
+    def start(self, **setup):
+        self.fmu.setupExperiment(**setup)
+        self.fmu.enterInitializationMode()
+        self.fmu.exitInitializationMode()
+
+    def unload(self):
+        if self.component is not None:
+            self.fmu.fmi2FreeInstance(self.component)
+            self.component = None
+        self.fmu.freeLibrary()
+
+
+@pytest.fixture(scope="module")
+def probe_folder(fmu_path, tmp_path_factory):
+    """An FMU folder with the LumbarExtensor binary and the probe slave."""
+    folder = tmp_path_factory.mktemp("probe fmu %41")  # a space and a % to escape
+    with zipfile.ZipFile(fmu_path) as z:
+        for name in z.namelist():
+            if name.startswith("binaries/linux64/") or name == "resources/libpython.txt":
+                z.extract(name, folder)
+    resources = folder / "resources"
+    resources.mkdir(exist_ok=True)
+    (resources / "nrm_bridge_probe_slave.py").write_text(PROBE)
+    (resources / "slavemodule.txt").write_text("nrm_bridge_probe_slave\n")
+    return folder
+
+
+@pytest.fixture
+def probe(probe_folder):
+    host = Host(probe_folder)
+    assert host.component is not None, host.messages
+    yield host
+    host.unload()
+
+
+def test_probe_gets_its_keyword_arguments(probe_folder):
+    host = Host(probe_folder, guid="g-1", name="named", logging_on=True)
+    try:
+        assert host.values("String", [0, 1, 2, 3]) == (
+            OK, [b"named", b"g-1", str(probe_folder / "resources").encode(),
+                 "grüße".encode()])
+        assert host.values("Boolean", [0, 1]) == (OK, [1, 0])
+        # The resources folder went onto sys.path for the import only.
+        assert str(probe_folder / "resources") not in sys.path
+        # Logging on: the constructor's message arrived, with the instance name.
+        assert (OK, "logA", "constructed", "named") in host.messages
+    finally:
+        host.unload()
+
+
+def test_constructor_exception_fails_instantiate_with_its_message(probe_folder):
+    host = Host(probe_folder, guid="raise")
+    assert host.component is None
+    assert [(s, c) for s, c, _, _ in host.messages] == [(ERROR, "logStatusError")]
+    assert "RuntimeError: refusing GUID raise" in host.messages[0][2]
+    host.unload()
+    host = Host(probe_folder, guid="log-error")
+    assert host.component is None
+    assert any("constructor logged an error" in m[2] for m in host.messages)
+    host.unload()
+
+
+def test_step_statuses(probe):
+    probe.start()
+    assert probe.step() == OK
+    assert probe.set_integer(0, 1) == OK
+    assert probe.step() == DISCARD and not [m for m in probe.messages if m[0] >= ERROR]
+    probe.set_integer(0, 3)
+    assert probe.step() == WARNING
+    probe.set_integer(0, 4)
+    assert probe.step() == ERROR
+    assert probe.messages[-1][:3] == (ERROR, "logStatusError", "an error, no category")
+    probe.set_integer(0, 2)
+    assert probe.step() == ERROR
+    status, category, text, name = probe.messages[-1]
+    assert (status, category, name) == (ERROR, "logStatusError", "probe")
+    assert text.startswith("fmi2DoStep: ZeroDivisionError: division by zero")
+    # An exception is fmi2Error, not fmi2Fatal: the instance goes on.
+    probe.set_integer(0, 0)
+    assert probe.step() == OK
+    assert probe.values("Real", [0]) == (OK, [4.0])
+    assert probe.values("Boolean", [2]) == (OK, [1])  # noSetFMUStatePriorToCurrentPoint
+
+
+def test_calls_from_other_threads(probe):
+    """fmpy calls with the GIL released; any thread may drive the FMU, the
+    GIL is taken in every call."""
+    probe.start()
+    statuses = []
+    workers = [threading.Thread(target=lambda: statuses.append(probe.step()))
+               for _ in range(4)]
+    for w in workers:
+        w.start()
+        w.join(60)
+    assert statuses == [OK] * 4
+    assert probe.values("Real", [0]) == (OK, [4.0])
+
+
+def test_getter_results_are_checked(probe):
+    status, _ = probe.values("Real", [0, 99])
+    assert status == ERROR and "get_real returned 3 values for 2" in probe.messages[-1][2]
+    status, _ = probe.values("Integer", [98])
+    assert status == ERROR and "get_integer returned a str" in probe.messages[-1][2]
+    status, _ = probe.values("String", [97])
+    assert status == ERROR and "get_string returned a bytes" in probe.messages[-1][2]
+    refs, vals = (ctypes.c_uint * 1)(5), (ctypes.c_double * 1)(1.0)
+    assert probe.raw("fmi2SetReal", [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p],
+                     refs, 1, vals) == ERROR
+    assert re.fullmatch(r"fmi2SetReal: KeyError: 5 \(nrm_bridge_probe_slave\.py:\d+\)",
+                        probe.messages[-1][2]), probe.messages[-1]
+    assert probe.values("Real", [0]) == (OK, [0.0])
+
+
+def test_setup_experiment_arguments_and_reset_keeps_the_object(probe):
+    probe.start(startTime=2.5, stopTime=9.0, tolerance=1e-6)
+    assert probe.values("Real", [1, 2, 3]) == (OK, [2.5, 9.0, 1e-6])
+    _, (built,) = probe.values("Integer", [1])
+    probe.step(2.5, 1.0)
+    assert probe.raw("fmi2Reset", []) == OK
+    assert probe.values("Integer", [1, 2]) == (OK, [built, 1])  # reset(), not a new slave
+    probe.start(startTime=0.0)
+    assert probe.values("Real", [0, 1, 2, 3]) == (OK, [0.0, 0.0, -1.0, -1.0])
+
+
+def test_log_categories(probe):
+    probe.start()
+    probe.set_integer(0, 5)
+    probe.messages.clear()
+    probe.step()
+    assert probe.messages == []  # logging off: only errors reach the host
+    cats = (ctypes.c_char_p * 1)(b"logA")
+    assert probe.raw("fmi2SetDebugLogging", [ctypes.c_int, ctypes.c_size_t, ctypes.c_void_p],
+                     1, 1, cats) == OK
+    probe.step()
+    assert [m[2] for m in probe.messages] == ["A %s %d 100%"]  # passed through "%s"
+    probe.messages.clear()
+    assert probe.raw("fmi2SetDebugLogging", [ctypes.c_int, ctypes.c_size_t, ctypes.c_void_p],
+                     1, 0, None) == OK
+    probe.step()
+    assert [(m[1], m[2]) for m in probe.messages] == [
+        ("logA", "A %s %d 100%"), ("logB", "B"), ("logAll", "no category")]
+    probe.messages.clear()
+    probe.set_integer(0, 4)
+    assert probe.raw("fmi2SetDebugLogging", [ctypes.c_int, ctypes.c_size_t, ctypes.c_void_p],
+                     0, 1, cats) == OK
+    assert probe.step() == ERROR and len(probe.messages) == 1  # errors always
+
+
+def test_fmu_states(probe):
+    probe.start()
+    probe.step(0.0, 1.0)
+    state = ctypes.c_void_p()
+    get = [ctypes.c_void_p]
+    assert probe.raw("fmi2GetFMUstate", get, ctypes.byref(state)) == OK and state.value
+    first = state.value
+    probe.step(1.0, 1.0)
+    # *state set: the state is replaced, in place.
+    assert probe.raw("fmi2GetFMUstate", get, ctypes.byref(state)) == OK
+    assert state.value == first
+    probe.step(2.0, 1.0)
+    assert probe.raw("fmi2SetFMUstate", [ctypes.c_void_p], state) == OK
+    assert probe.values("Real", [0]) == (OK, [2.0])
+    size = ctypes.c_size_t()
+    assert probe.raw("fmi2SerializedFMUstateSize", [ctypes.c_void_p, ctypes.c_void_p],
+                     state, ctypes.byref(size)) == OK
+    buf = ctypes.create_string_buffer(size.value)
+    assert probe.raw("fmi2SerializeFMUstate", [ctypes.c_void_p, ctypes.c_void_p,
+                                               ctypes.c_size_t], state, buf, size) == OK
+    assert json.loads(buf.raw) == {"x": 2.0}
+    small = ctypes.create_string_buffer(2)
+    assert probe.raw("fmi2SerializeFMUstate", [ctypes.c_void_p, ctypes.c_void_p,
+                                               ctypes.c_size_t], state, small, 2) == ERROR
+    other = ctypes.c_void_p()
+    data = json.dumps({"x": 7.0}).encode()
+    assert probe.raw("fmi2DeSerializeFMUstate", [ctypes.c_char_p, ctypes.c_size_t,
+                                                 ctypes.c_void_p],
+                     data, len(data), ctypes.byref(other)) == OK
+    assert probe.raw("fmi2SetFMUstate", [ctypes.c_void_p], other) == OK
+    assert probe.values("Real", [0]) == (OK, [7.0])
+    for s in (state, other):
+        assert probe.raw("fmi2FreeFMUstate", [ctypes.c_void_p], ctypes.byref(s)) == OK
+        assert s.value is None
+    # A freed (or foreign) state is refused, not dereferenced.
+    assert probe.raw("fmi2SetFMUstate", [ctypes.c_void_p], first) == ERROR
+    assert "not an FMU state of this instance" in probe.messages[-1][2]
+    # States still held at fmi2FreeInstance are freed with the instance.
+    assert probe.raw("fmi2GetFMUstate", get, ctypes.byref(ctypes.c_void_p())) == OK
+
+
+def test_unsupported_and_status_functions(probe):
+    value = ctypes.c_int(7)
+    assert probe.raw("fmi2GetBooleanStatus", [ctypes.c_int, ctypes.c_void_p],
+                     3, ctypes.byref(value)) == OK and value.value == 0  # fmi2Terminated
+    assert probe.raw("fmi2GetStatus", [ctypes.c_int, ctypes.c_void_p],
+                     0, ctypes.byref(value)) == DISCARD
+    real = ctypes.c_double()
+    assert probe.raw("fmi2GetRealStatus", [ctypes.c_int, ctypes.c_void_p],
+                     2, ctypes.byref(real)) == DISCARD
+    assert probe.raw("fmi2CancelStep", []) == ERROR
+    assert "asynchronous stepping not supported" in probe.messages[-1][2]
+    assert probe.raw("fmi2GetDirectionalDerivative",
+                     [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p, ctypes.c_size_t,
+                      ctypes.c_void_p, ctypes.c_void_p], None, 0, None, 0, None, None) == ERROR
+    assert "not supported" in probe.messages[-1][2]
+    for f in ("fmi2SetRealInputDerivatives", "fmi2GetRealOutputDerivatives"):
+        assert probe.raw(f, [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p,
+                             ctypes.c_void_p], None, 0, None, None) == ERROR
+    # A NULL component is an error, not a crash.
+    step = probe.fmu.dll.fmi2DoStep
+    step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
+    step.restype = ctypes.c_int
+    assert step(None, 0.0, 1.0, 1) == ERROR
+    for f, expected in (("fmi2GetVersion", b"2.0"), ("fmi2GetTypesPlatform", b"default")):
+        function = getattr(probe.fmu.dll, f)
+        function.argtypes, function.restype = [], ctypes.c_char_p
+        assert function() == expected
+
+
+def test_set_string_reaches_the_slave(probe):
+    refs = (ctypes.c_uint * 2)(0, 1)
+    vals = (ctypes.c_char_p * 2)("ä".encode(), b"b")
+    ctypes_args = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p]
+    probe.raw("fmi2SetDebugLogging", [ctypes.c_int, ctypes.c_size_t, ctypes.c_void_p], 1, 0, None)
+    assert probe.raw("fmi2SetString", ctypes_args, refs, 2, vals) == OK
+    assert probe.messages[-1][2] == "strings ä|b"
+    vals = (ctypes.c_char_p * 2)(b"a", None)
+    assert probe.raw("fmi2SetString", ctypes_args, refs, 2, vals) == ERROR
+
+
+def test_model_exchange_is_refused(probe_folder):
+    host = Host(probe_folder)
+    try:
+        inst = host.fmu.dll.fmi2Instantiate
+        inst.argtypes = [ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p,
+                         ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
+        inst.restype = ctypes.c_void_p
+        uri = (Path(probe_folder) / "resources").as_uri().encode()
+        assert inst(b"me", 0, b"probe", uri, ctypes.byref(host.callbacks), 0, 0) is None
+        assert "co-simulation only" in host.messages[-1][2]
+    finally:
+        host.unload()
