@@ -75,6 +75,10 @@ _CAUSALITY = {"parameter": Fmi2Causality.parameter,
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 
 
+#: The class the FMU's native bridge instantiates.
+slave_class = "LumbarExtensor"
+
+
 class LumbarExtensor(Fmi2Slave):
 
     author = "nrm project"

@@ -257,8 +257,9 @@ VARIABLES = [
         "Inertia used by the model: Theta (or 0.26 m_P h_S^2) + Theta_device"),
     Var("r_load_eff", C, "Real", 0.22 * _H_S, "m",
         "Moment arm used for the own load m: r_load, or 0.22 h_S"),
-    Var("a", I, "Real", 1.0, "1",
-        "Muscle activation (modes 1 and 2; 1 for an MVC)", lo=0.0, hi=1.0),
+    Var("a", I, "Real", 0.0, "1",
+        "Muscle activation (modes 1 and 2; set 1 for an MVC); 0, rest, until set",
+        lo=0.0, hi=1.0),
     Var("m", I, "Real", 0.0, "kg",
         "Own training load of the FMU, acting through r_load_eff. ADDS to "
         "M_ext: leave it 0 when a coupled trainer delivers the load through M_ext",
@@ -300,7 +301,7 @@ VARIABLES = [
         "-1 while not exhausted"),
     Var("valid", O, "Boolean", True, "1",
         "false from any rejected call until fmi2Reset; the Real outputs are "
-        "then NaN [1]"),
+        "then NaN and reps -1 [1]"),
 ]
 VARIABLE_BY_NAME = {v.name: v for v in VARIABLES}
 PARAMETERS = [v.name for v in VARIABLES if v.kind == P]
@@ -308,6 +309,7 @@ CALCULATED = [v.name for v in VARIABLES if v.kind == C]
 INPUTS = [v.name for v in VARIABLES if v.kind == I]
 OUTPUTS = [v.name for v in VARIABLES if v.kind == O]
 _REAL_OUTPUTS = frozenset(v.name for v in VARIABLES if v.kind == O and v.type == "Real")
+_INTEGER_OUTPUTS = frozenset(v.name for v in VARIABLES if v.kind == O and v.type == "Integer")
 
 
 def derived_parameters(v):
@@ -348,9 +350,13 @@ class LumbarExtensorModel:
         self.v["valid"] = False
 
     def value(self, name):
-        """The value the FMU reports for ``name`` (NaN outputs when invalid)."""
-        if self.failed is not None and name in _REAL_OUTPUTS:
-            return math.nan
+        """The value the FMU reports for ``name``; while invalid the Real
+        outputs are NaN and the Integer ones (reps) -1."""
+        if self.failed is not None:
+            if name in _REAL_OUTPUTS:
+                return math.nan
+            if name in _INTEGER_OUTPUTS:
+                return -1
         return self.v[name]
 
     # --- setting values --------------------------------------------------

@@ -149,7 +149,7 @@ def test_invalid_value_gets_fmi2error_and_message(session, name, value, allowed)
     message = str(err.value)
     assert name in message and allowed in message
     # The rejected value is not stored: the instance is still usable after reset.
-    out = session.final({"mode": 2}, 1.0, ["M_meas"])
+    out = session.final({"mode": 2}, 1.0, ["M_meas"], inputs={"a": 1.0})
     assert np.isfinite(out["M_meas"]) and out["M_meas"] > 0
 
 
@@ -166,6 +166,7 @@ def test_invalid_input_during_simulation_poisons_the_run(session):
     out = session.get(["valid", "fit", "a_req", "phi", "reps"])
     assert out["valid"] is False
     assert all(math.isnan(out[n]) for n in ("fit", "a_req", "phi"))
+    assert out["reps"] == -1
     with pytest.raises(FmuError, match="error state since an earlier call was rejected"):
         session.step(1.0)
     # Still in error: the first message is kept and steps keep failing.
@@ -236,6 +237,10 @@ def test_step_time_mismatch_is_an_error(session):
     session.start(INVERSE)
     with pytest.raises(FmuError, match="does not match the FMU time"):
         session._call("fmi2DoStep", session._fmu.doStep, 5.0, 0.1)
+    # The error sticks, as documented: the right time does not revive it.
+    with pytest.raises(FmuError, match="error state since an earlier call was rejected"):
+        session._call("fmi2DoStep", session._fmu.doStep, 0.0, 0.1)
+    assert session.get(["valid"])["valid"] is False
 
 
 # --- reset, state, instances ----------------------------------------------------

@@ -1,7 +1,8 @@
 """Write fmu_src/documentation/reference.csv, the FMU's reference result.
 
 Mode 3 (inverse) with the FMU's defaults (person 2, h_S = 0.68 m,
-m_P = 60 kg, Table 2, load 39.5 kg) over the default experiment (0-40 s),
+m_P = 60 kg, Table 2) and the input m = 39.5 kg (the default own load is
+0) over the default experiment (0-40 s),
 computed independently of the FMU: scipy's DOP853 on eq. (17) (rtol 1e-12),
 with the activation limited to [0, 1] as the FMU documents. Columns:
 time [s], fit [1], a_req [1], a_peak [1], phi [rad].
