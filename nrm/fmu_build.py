@@ -24,6 +24,7 @@ untouched).
 """
 
 import argparse
+from dataclasses import dataclass
 import hashlib
 import html
 import os
@@ -40,10 +41,35 @@ from pathlib import Path
 
 import fmu_src
 
+@dataclass(frozen=True)
+class FmuSpec:
+    """One FMU of the project: its folder under ``fmu_src/``, its slave
+    script, the further Python files it ships (relative to ``fmu_src/``)
+    and the module holding its ``VARIABLES`` table."""
+
+    name: str                 # modelIdentifier and file name
+    folder: str
+    script: str
+    project_files: tuple
+    table_module: str
+
+    @property
+    def folder_path(self):
+        return SOURCE_DIR / self.folder
+
+    @property
+    def linux_binary(self):
+        return f"binaries/linux64/{self.name}.so"
+
+
+COMMON = "common/nrm_fmi_common.py"
+LUMBAR_PHYSICS = "lumbar_extensor/nrm_lumbar_physics.py"
 MODEL_IDENTIFIER = "LumbarExtensor"
-SCRIPT = "nrm_lumbar_extensor.py"
-PROJECT_FILES = ("nrm_lumbar_model.py", "nrm_lumbar_physics.py")
-LINUX_BINARY = f"binaries/linux64/{MODEL_IDENTIFIER}.so"
+FMUS = {spec.name: spec for spec in (
+    FmuSpec("LumbarExtensor", "lumbar_extensor", "nrm_lumbar_extensor.py",
+            (COMMON, "lumbar_extensor/nrm_lumbar_model.py", LUMBAR_PHYSICS),
+            "nrm_lumbar_model"),
+)}
 BRIDGE_SOURCE = "native/fmi2_python_bridge.c"   # relative to SOURCE_DIR
 LIBPYTHON_RECORD = "resources/libpython.txt"     # read by the bridge
 SOURCE_DIR = Path(fmu_src.__file__).resolve().parent
@@ -51,19 +77,28 @@ ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)      # earliest time stamp a zip entry can hol
 ZIP_LAST = (2107, 12, 31, 23, 59, 58)  # latest one
 
 
-def source_files():
-    """Every file the FMU is built from, in a fixed order."""
-    files = [SOURCE_DIR / SCRIPT] + [SOURCE_DIR / f for f in PROJECT_FILES]
+def spec_of(name):
+    """The :class:`FmuSpec` of FMU ``name``; ValueError naming the choices."""
+    try:
+        return FMUS[name]
+    except KeyError:
+        raise ValueError(f"unknown FMU {name!r}; allowed: {', '.join(FMUS)}") from None
+
+
+def source_files(name=MODEL_IDENTIFIER):
+    """Every file FMU ``name`` is built from, in a fixed order."""
+    spec = spec_of(name)
+    files = [spec.folder_path / spec.script] + [SOURCE_DIR / f for f in spec.project_files]
     files += sorted((SOURCE_DIR / "native").glob("*.c"))
-    files += sorted((SOURCE_DIR / "documentation").glob("*"))
+    files += sorted((spec.folder_path / "documentation").glob("*"))
     return [f for f in files if f.is_file()]
 
 
-def source_hash():
-    """Hash of the FMU sources and of the pythonfmu version (hex, 16 chars)."""
+def source_hash(name=MODEL_IDENTIFIER):
+    """Hash of FMU ``name``'s sources and the pythonfmu version (hex, 16 chars)."""
     import pythonfmu
     digest = hashlib.sha256(f"pythonfmu {pythonfmu.__version__}\n".encode())
-    for f in source_files():
+    for f in source_files(name):
         digest.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
     return digest.hexdigest()[:16]
 
@@ -125,10 +160,13 @@ def _libpython_record():
     return None
 
 
-def _documentation(folder):
+def _documentation(folder, spec):
     """Copy the FMU documentation and generate its variable table."""
-    from nrm_lumbar_model import VARIABLES  # imported in the build process only
-    for f in (SOURCE_DIR / "documentation").glob("*"):
+    import importlib
+    # Imported in the build process only.
+    VARIABLES = importlib.import_module(spec.table_module).VARIABLES
+    MODEL_IDENTIFIER = spec.name
+    for f in (spec.folder_path / "documentation").glob("*"):
         if f.is_file():
             shutil.copy2(f, folder / f.name)
     rows = []
@@ -141,7 +179,7 @@ def _documentation(folder):
             default = "true" if v.default else "false"
         rows.append("<tr>" + "".join(f"<td>{html.escape(str(x))}</td>" for x in (
             v.name, v.kind, v.type, unit, default, rng, v.description)) + "</tr>")
-    readme = (SOURCE_DIR / "documentation" / "README.md").read_text(encoding="utf-8")
+    readme = (spec.folder_path / "documentation" / "README.md").read_text(encoding="utf-8")
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{MODEL_IDENTIFIER} FMU</title>
 <style>body{{font-family:sans-serif;max-width:70em;margin:auto}}
@@ -224,25 +262,30 @@ def _write_archive(entries, output):
         raise
 
 
-def build(output, pythonfmu_binary=False):
-    """Build the FMU into the file ``output``; return its path.
+def build(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
+    """Build FMU ``name`` into the file ``output``; return its path.
 
     Imports the FMU's modules into this process: call it in a process of
     its own (see :func:`build_in_subprocess`).
     """
     from pythonfmu.builder import FmuBuilder
 
+    spec = spec_of(name)
     output = Path(output).resolve()
     archive_date_time()  # a malformed SOURCE_DATE_EPOCH fails before any work
     with tempfile.TemporaryDirectory(prefix="nrm_fmu_") as tmp:
         tmp = Path(tmp)
         docs = tmp / "documentation"
         docs.mkdir()
-        sys.path.insert(0, str(SOURCE_DIR))
-        _documentation(docs)
+        for f in spec.project_files:
+            folder = str((SOURCE_DIR / f).parent)
+            if folder not in sys.path:
+                sys.path.insert(0, folder)
+        sys.path.insert(0, str(spec.folder_path))
+        _documentation(docs, spec)
         raw = FmuBuilder.build_FMU(
-            SOURCE_DIR / SCRIPT, dest=tmp / f"{MODEL_IDENTIFIER}.fmu",
-            project_files=[SOURCE_DIR / f for f in PROJECT_FILES],
+            spec.folder_path / spec.script, dest=tmp / f"{spec.name}.fmu",
+            project_files=[SOURCE_DIR / f for f in spec.project_files],
             documentation_folder=docs,
             needsExecutionTool=False, canGetAndSetFMUstate=True,
             canSerializeFMUstate=True)
@@ -254,8 +297,8 @@ def build(output, pythonfmu_binary=False):
                 partial, "w", zipfile.ZIP_DEFLATED) as dst:
             for item in src.infolist():
                 data = src.read(item.filename)
-                if with_bridge and item.filename == LINUX_BINARY:
-                    dst.write(bridge_path, LINUX_BINARY)
+                if with_bridge and item.filename == spec.linux_binary:
+                    dst.write(bridge_path, spec.linux_binary)
                 elif "__pycache__" not in item.filename:
                     dst.writestr(item, data)
             if libpython:
@@ -264,9 +307,10 @@ def build(output, pythonfmu_binary=False):
     return output
 
 
-def build_in_subprocess(output, pythonfmu_binary=False):
-    """Build the FMU in a fresh Python process; return its path."""
-    cmd = [sys.executable, "-m", "nrm.fmu_build", "--output", str(output)]
+def build_in_subprocess(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
+    """Build FMU ``name`` in a fresh Python process; return its path."""
+    spec_of(name)
+    cmd = [sys.executable, "-m", "nrm.fmu_build", "--fmu", name, "--output", str(output)]
     if pythonfmu_binary:
         cmd.append("--pythonfmu-binary")
     root = str(SOURCE_DIR.parent)
@@ -281,17 +325,30 @@ def build_in_subprocess(output, pythonfmu_binary=False):
 def main(argv=None):
     parser = argparse.ArgumentParser(
         prog="build_fmu.py",
-        description="Build the LumbarExtensor FMI 2.0 co-simulation FMU.")
-    parser.add_argument("--output", "-o", default=f"dist/{MODEL_IDENTIFIER}.fmu",
-                        help="FMU file to write (default: dist/LumbarExtensor.fmu)")
+        description="Build the project's FMI 2.0 co-simulation FMUs "
+                    f"({', '.join(FMUS)}) into dist/, or one of them with --fmu.")
+    parser.add_argument("--fmu", choices=list(FMUS), default=None,
+                        help="build only this FMU (default: all)")
+    parser.add_argument("--output", "-o", default=None,
+                        help="FMU file to write (with --fmu, or for LumbarExtensor "
+                             "alone; default: dist/NAME.fmu)")
+    parser.add_argument("--dist", default="dist",
+                        help="folder for the FMUs when building all (default: dist)")
     parser.add_argument("--pythonfmu-binary", "--no-shim", action="store_true",
                         dest="pythonfmu_binary",
                         help="keep pythonfmu's own Linux binary instead of the "
                              "native bridge (invalid input then gives "
                              "fmi2Discard, not fmi2Error)")
     args = parser.parse_args(argv)
-    path = build(args.output, pythonfmu_binary=args.pythonfmu_binary)
-    print(path)
+    if args.output is not None or args.fmu is not None:
+        name = args.fmu or MODEL_IDENTIFIER
+        output = args.output or f"{args.dist}/{name}.fmu"
+        names = [(name, output)]
+    else:
+        names = [(name, f"{args.dist}/{name}.fmu") for name in FMUS]
+    for name, output in names:
+        path = build(output, pythonfmu_binary=args.pythonfmu_binary, name=name)
+        print(path)
     return 0
 
 

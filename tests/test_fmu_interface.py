@@ -110,10 +110,11 @@ def test_capabilities_structure_and_documentation(fmu_path):
 
 
 def test_fmu_sources_use_only_the_standard_library(fmu_path):
-    allowed = {"hashlib", "math", "json", "os", "uuid", "xml", "pythonfmu",
-               "nrm_lumbar_model", "nrm_lumbar_physics"}
+    allowed = {"hashlib", "math", "json", "os", "sys", "uuid", "xml", "pythonfmu",
+               "nrm_fmi_common", "nrm_lumbar_model", "nrm_lumbar_physics"}
     with zipfile.ZipFile(fmu_path) as z:
-        for module in ("nrm_lumbar_extensor.py", "nrm_lumbar_model.py", "nrm_lumbar_physics.py"):
+        for module in ("nrm_lumbar_extensor.py", "nrm_lumbar_model.py", "nrm_lumbar_physics.py",
+                       "nrm_fmi_common.py"):
             source = z.read(f"resources/{module}").decode()
             for line in source.splitlines():
                 words = line.split()

@@ -231,7 +231,7 @@ def test_binary_needs_glibc_2_32_at_most_and_no_libpython(binary):
 
 
 def test_guid_mismatch_refuses_to_instantiate(fmu_path, tmp_path):
-    """Needs the adapter's GUID check (fmu_src/nrm_lumbar_extensor.py compares
+    """Needs the adapter's GUID check (the FMUs' shared slave in fmu_src/common compares
     the ``guid`` keyword argument the bridge passes); fails until it does."""
     md = read_model_description(str(fmu_path))
     folder = extract(str(fmu_path), unzipdir=str(tmp_path / "fmu"))

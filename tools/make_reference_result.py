@@ -1,4 +1,4 @@
-"""Write fmu_src/documentation/reference.csv, the FMU's reference result.
+"""Write fmu_src/lumbar_extensor/documentation/reference.csv, the FMU's reference result.
 
 Mode 3 (inverse) with the FMU's defaults (person 2, h_S = 0.68 m,
 m_P = 60 kg, Table 2) and the input m = 39.5 kg (the default own load is
@@ -51,7 +51,8 @@ def main():
                                   method="bounded", options={"xatol": 1e-12})
             peak = max(peak, -res.fun)
         rows.append((t, fit, F(t) / fit, peak, A1 * math.sin(Omega * t)))
-    out = Path(__file__).resolve().parents[1] / "fmu_src" / "documentation" / "reference.csv"
+    out = (Path(__file__).resolve().parents[1] / "fmu_src" / "lumbar_extensor"
+           / "documentation" / "reference.csv")
     with open(out, "w") as f:
         f.write('"time","fit","a_req","a_peak","phi"\n')
         for row in rows:

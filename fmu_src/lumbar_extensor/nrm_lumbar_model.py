@@ -27,6 +27,7 @@ the reference motion, repetitions and the mode 3 grid count from there, and
 
 import math
 
+from nrm_fmi_common import Var, ModelError, fmt_bound as _fmt
 from nrm_lumbar_physics import (
     TWO_PI, force_length, force_length_slope, force_velocity,
     force_velocity_slope, hermite, inverse_fitness_rate, isometric_fitness,
@@ -47,106 +48,13 @@ GRID_PER_TIME_CONSTANT = 20
 MECHANICAL_STEP_FACTOR = 0.1
 #: Mode 1 refuses parameter sets that would need sub-steps below this [s].
 MIN_SUBSTEP = 1e-4
-#: Values within this many ulps of a closed bound are taken as the bound.
-CLAMP_ULPS = 4
 #: t_exhausted until exhaustion (or failure) [s].
 NOT_EXHAUSTED = -1.0
 
 # Person 2 of the seed paper (Table 1) with h_S = 0.68 m, m_P = 60 kg and the
 # constants of Table 2.
 _H_S, _M_P = 0.68, 60.0
-INF = math.inf
 DEG = math.pi / 180.0
-
-
-class ModelError(Exception):
-    """An invalid setting or a numerical failure; the message names it."""
-
-
-def _fmt(x):
-    """A bound for a message: short, exact for the usual round numbers."""
-    if x == INF:
-        return "inf"
-    if x == -INF:
-        return "-inf"
-    return f"{x:.6g}"
-
-
-class Var:
-    """One FMU variable: name, kind, type, default, unit, bounds, text.
-
-    ``lo``/``hi`` are the allowed bounds; ``open_lo``/``open_hi`` say
-    whether the bound itself is excluded; ``zero_ok`` allows the value 0
-    besides ``[lo, hi]`` (0 selects a value derived from other parameters).
-    """
-
-    __slots__ = ("name", "kind", "type", "default", "unit", "lo", "hi",
-                 "open_lo", "open_hi", "zero_ok", "description")
-
-    def __init__(self, name, kind, vtype, default, unit, description,
-                 lo=-INF, hi=INF, open_lo=False, open_hi=False, zero_ok=False):
-        self.name = name
-        self.kind = kind          # "parameter", "calculated", "input" or "output"
-        self.type = vtype         # "Real", "Integer" or "Boolean"
-        self.default = default
-        self.unit = unit
-        self.lo, self.hi = lo, hi
-        self.open_lo, self.open_hi = open_lo, open_hi
-        self.zero_ok = zero_ok
-        self.description = description
-
-    @property
-    def bounded(self):
-        return self.type != "Boolean" and (math.isfinite(self.lo) or math.isfinite(self.hi))
-
-    def allowed(self):
-        """Human-readable allowed values, e.g. ``(0, 1)`` or ``0 or [0.01, 500]``."""
-        if self.type == "Boolean":
-            return "true or false"
-        if self.name == "mode":
-            return "1 (dynamic), 2 (isometric MVC) or 3 (inverse)"
-        left = "(" if self.open_lo or self.lo == -INF else "["
-        right = ")" if self.open_hi or self.hi == INF else "]"
-        text = f"{left}{_fmt(self.lo)}, {_fmt(self.hi)}{right}"
-        return f"0 or {text}" if self.zero_ok else text
-
-    def _unit_text(self):
-        return "" if self.unit == "1" else f" {self.unit}"
-
-    def validate(self, value):
-        """The value to store for ``value``; raise ModelError if not allowed.
-
-        Values within ``CLAMP_ULPS`` ulps of a closed bound (relative to
-        max(1, |bound|)) are taken as the bound: a controller's 1 + 2e-16
-        is an activation of 1.
-        """
-        if self.type == "Boolean":
-            return bool(value)
-        unit = self._unit_text()
-        if self.type == "Integer":
-            value = int(value)
-            if self.name == "mode" and value not in MODES:
-                raise ModelError(f"mode = {value!r} is unknown; allowed: {self.allowed()}")
-        else:
-            value = float(value)
-            if not math.isfinite(value):
-                raise ModelError(f"{self.name} = {value!r} is not a finite number; "
-                                 f"allowed: {self.allowed()}{unit}")
-            if self.zero_ok and value == 0.0:
-                return 0.0
-            lo, hi = self.lo, self.hi
-            if not self.open_lo and math.isfinite(lo) and value < lo:
-                if lo - value <= CLAMP_ULPS * math.ulp(max(1.0, abs(lo))):
-                    value = lo
-            if not self.open_hi and math.isfinite(hi) and value > hi:
-                if value - hi <= CLAMP_ULPS * math.ulp(max(1.0, abs(hi))):
-                    value = hi
-        too_low = value < self.lo or (self.open_lo and value == self.lo)
-        too_high = value > self.hi or (self.open_hi and value == self.hi)
-        if too_low or too_high:
-            raise ModelError(f"{self.name} = {value!r}{unit} is out of range; "
-                             f"allowed: {self.allowed()}{unit}")
-        return value
 
 
 P, C, I, O = "parameter", "calculated", "input", "output"
@@ -154,7 +62,7 @@ VARIABLES = [
     Var("mode", P, "Integer", INVERSE, "1",
         "Operating mode: 1 dynamic (input a), 2 isometric MVC, "
         "3 inverse (required activation for the reference motion) [1]",
-        lo=1, hi=3),
+        lo=1, hi=3, choices=MODES),
     Var("M_max", P, "Real", 119.82, "N.m",
         "Maximum isometric moment of the lumbar extensors, M_max = r_L F_max",
         lo=0.0, hi=5000.0, open_lo=True),

@@ -1,13 +1,24 @@
-"""pythonfmu adapter of the LumbarExtensor FMU (FMI 2.0 co-simulation).
+"""FMI plumbing shared by every nrm FMU: variables, validation, the slave.
 
-A thin layer: it registers the variables of :mod:`nrm_lumbar_model`,
-forwards calls to :class:`LumbarExtensorModel` and turns every problem into
-a logged message with status fmi2Error. No exception ever leaves a method
-that the FMU's native wrapper calls: the wrapper would report it as
-fmi2Fatal, lose the message and leave the instance unusable.
+Each FMU of the project (LumbarExtensor, TrainerDevice,
+ActivationController) is a plain-Python model class plus a thin
+pythonfmu slave. What they have in common lives here, once, using only the
+standard library and pythonfmu (which every FMU ships in its resources):
 
-The module name is unique on purpose: two FMUs whose scripts share a module
-name in one process would run the first one's code.
+* :class:`Var`, one row of an FMU's table of allowed values (name, kind,
+  type, default, SI unit, bounds, description) with its validation;
+* :class:`ModelError`, the error every model raises for a rejected value;
+* :class:`ModelSlave`, the pythonfmu adapter: registers the variables of a
+  model's table, turns every problem into a logged fmi2Error (never an
+  exception out of a call), makes the instance invalid until reset after a
+  rejected call (the model's Real outputs are NaN then), passes the start
+  time, handles FMU state, checks the GUID and writes a model description
+  with units, bounds, output dependencies and InitialUnknowns.
+
+A model used with :class:`ModelSlave` provides ``reset()``,
+``set(name, value)``, ``value(name)``, ``invalidate(why)``,
+``initialize(t_start)``, ``step(t, h)``, ``get_state()``,
+``set_state(state)`` and the attribute ``initialized``.
 """
 
 import hashlib
@@ -17,43 +28,133 @@ import os
 import uuid
 from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability
-from pythonfmu import Boolean, Integer, Real
-from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
-from nrm_lumbar_model import (
-    VARIABLES, LumbarExtensorModel, ModelError,
-)
-
-#: The files whose contents define this FMU's GUID (beside this script, in
-#: the source tree at build time and in the FMU's resources at run time).
-GUID_FILES = ("nrm_lumbar_extensor.py", "nrm_lumbar_model.py", "nrm_lumbar_physics.py")
-_guid_cache = []
+INF = math.inf
+#: Values within this many ulps of a closed bound are taken as the bound.
+CLAMP_ULPS = 4
 
 
-def fmu_guid():
-    """GUID of this FMU: a UUID (version 5) of the hash of its Python files.
+class ModelError(Exception):
+    """An invalid setting or a numerical failure; the message names it."""
+
+
+def fmt_bound(x):
+    """A bound for a message: short, exact for the usual round numbers."""
+    if x == INF:
+        return "inf"
+    if x == -INF:
+        return "-inf"
+    return f"{x:.6g}"
+
+
+class Var:
+    """One FMU variable: name, kind, type, default, unit, bounds, text.
+
+    ``kind`` is ``"parameter"``, ``"calculated"`` (a calculated parameter),
+    ``"input"`` or ``"output"``; ``type`` is ``"Real"``, ``"Integer"`` or
+    ``"Boolean"``. ``lo``/``hi`` are the allowed bounds; ``open_lo`` /
+    ``open_hi`` say whether the bound itself is excluded; ``zero_ok``
+    allows the value 0 besides ``[lo, hi]`` (0 selects a value derived from
+    other parameters); ``choices`` maps the allowed Integer values to their
+    names. ``dependencies`` (outputs only) names the inputs the output
+    depends on directly at a communication point (default: none).
+    """
+
+    __slots__ = ("name", "kind", "type", "default", "unit", "lo", "hi",
+                 "open_lo", "open_hi", "zero_ok", "choices", "description",
+                 "dependencies")
+
+    def __init__(self, name, kind, vtype, default, unit, description,
+                 lo=-INF, hi=INF, open_lo=False, open_hi=False, zero_ok=False,
+                 choices=None, dependencies=()):
+        self.name = name
+        self.kind = kind
+        self.type = vtype
+        self.default = default
+        self.unit = unit
+        self.lo, self.hi = lo, hi
+        self.open_lo, self.open_hi = open_lo, open_hi
+        self.zero_ok = zero_ok
+        self.choices = choices
+        self.description = description
+        self.dependencies = tuple(dependencies)
+
+    def allowed(self):
+        """Human-readable allowed values, e.g. ``(0, 1)`` or ``0 or [0.01, 500]``."""
+        if self.type == "Boolean":
+            return "true or false"
+        if self.choices:
+            names = [f"{k} ({v})" for k, v in sorted(self.choices.items())]
+            return ", ".join(names[:-1]) + " or " + names[-1] if len(names) > 1 else names[0]
+        left = "(" if self.open_lo or self.lo == -INF else "["
+        right = ")" if self.open_hi or self.hi == INF else "]"
+        text = f"{left}{fmt_bound(self.lo)}, {fmt_bound(self.hi)}{right}"
+        return f"0 or {text}" if self.zero_ok else text
+
+    def unit_text(self):
+        return "" if self.unit == "1" else f" {self.unit}"
+
+    def validate(self, value):
+        """The value to store for ``value``; raise ModelError if not allowed.
+
+        Values within ``CLAMP_ULPS`` ulps of a closed bound (relative to
+        max(1, |bound|)) are taken as the bound: a controller's 1 + 2e-16
+        is an activation of 1.
+        """
+        if self.type == "Boolean":
+            return bool(value)
+        unit = self.unit_text()
+        if self.type == "Integer":
+            value = int(value)
+            if self.choices and value not in self.choices:
+                raise ModelError(f"{self.name} = {value!r} is unknown; "
+                                 f"allowed: {self.allowed()}")
+        else:
+            value = float(value)
+            if not math.isfinite(value):
+                raise ModelError(f"{self.name} = {value!r} is not a finite number; "
+                                 f"allowed: {self.allowed()}{unit}")
+            if self.zero_ok and value == 0.0:
+                return 0.0
+            lo, hi = self.lo, self.hi
+            if not self.open_lo and math.isfinite(lo) and value < lo:
+                if lo - value <= CLAMP_ULPS * math.ulp(max(1.0, abs(lo))):
+                    value = lo
+            if not self.open_hi and math.isfinite(hi) and value > hi:
+                if value - hi <= CLAMP_ULPS * math.ulp(max(1.0, abs(hi))):
+                    value = hi
+        too_low = value < self.lo or (self.open_lo and value == self.lo)
+        too_high = value > self.hi or (self.open_hi and value == self.hi)
+        if too_low or too_high:
+            raise ModelError(f"{self.name} = {value!r}{unit} is out of range; "
+                             f"allowed: {self.allowed()}{unit}")
+        return value
+
+
+def module_guid(name, module_files):
+    """GUID of an FMU: a UUID (version 5) of ``name`` and the hash of the
+    Python files ``module_files`` (absolute paths, in a fixed order).
 
     The same sources always give the same GUID, so two builds give the same
     modelDescription.xml; a host that passes the GUID of another build to
     fmi2Instantiate is refused.
     """
-    if not _guid_cache:
-        digest = hashlib.sha256()
-        folder = os.path.dirname(os.path.abspath(__file__))
-        for name in GUID_FILES:
-            with open(os.path.join(folder, name), "rb") as f:
-                digest.update(name.encode() + b"\0" + f.read() + b"\0")
-        _guid_cache.append(str(uuid.uuid5(uuid.NAMESPACE_URL,
-                                          "nrm:LumbarExtensor:" + digest.hexdigest())))
-    return _guid_cache[0]
+    digest = hashlib.sha256()
+    for path in module_files:
+        with open(path, "rb") as f:
+            digest.update(os.path.basename(path).encode() + b"\0" + f.read() + b"\0")
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, f"nrm:{name}:" + digest.hexdigest()))
 
-# Base-unit exponents of every unit used, FMI 2.0 UnitDefinitions.
+
+# Base-unit exponents of every unit the FMUs use, FMI 2.0 UnitDefinitions.
 UNITS = {
     "1": {},
     "N": {"kg": 1, "m": 1, "s": -2},
     "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N.s/m": {"kg": 1, "s": -1},
+    "N/m": {"kg": 1, "s": -2},
     "m": {"m": 1},
     "s": {"s": 1},
     "kg": {"kg": 1},
@@ -63,6 +164,9 @@ UNITS = {
     "rad": {"rad": 1},
     "rad/s": {"rad": 1, "s": -1},
     "rad/s2": {"rad": 1, "s": -2},
+    "1/rad": {"rad": -1},
+    "1/rad2": {"rad": -2},
+    "1/s2": {"s": -2},
 }
 DISPLAY_UNITS = {"rad": ("deg", 180.0 / math.pi),
                  "rad/s": ("deg/s", 180.0 / math.pi),
@@ -75,32 +179,44 @@ _CAUSALITY = {"parameter": Fmi2Causality.parameter,
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 
 
-#: The class the FMU's native bridge instantiates.
-slave_class = "LumbarExtensor"
+class ModelSlave(Fmi2Slave):
+    """pythonfmu adapter around a model with a :class:`Var` table.
 
+    Subclasses set ``variables`` (the model's table), ``guid_modules``
+    (the model's modules: their source files, this module's and the
+    subclass's own define the GUID) and implement :meth:`make_model`. No exception ever leaves a method that the FMU's
+    native bridge calls: it is logged as fmi2Error instead.
+    """
 
-class LumbarExtensor(Fmi2Slave):
+    variables = ()
+    guid_modules = ()
 
-    author = "nrm project"
-    description = ("Lumbar-extensor musculoskeletal model with muscle fatigue "
-                   "for N-repetition-maximum prediction: dynamic, isometric "
-                   "MVC and inverse modes (SI units)")
-    version = "1.0.0"
-    license = "MIT"
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=40.0,
-                                           step_size=0.01)
+    @classmethod
+    def fmu_guid(cls):
+        cached = cls.__dict__.get("_guid")
+        if cached is None:
+            import sys
+            modules = [sys.modules[__name__], sys.modules[cls.__module__]]
+            modules += [m for m in cls.guid_modules if m not in modules]
+            files = [os.path.abspath(m.__file__) for m in modules]
+            cached = module_guid(cls.__name__, files)
+            cls._guid = cached
+        return cached
+
+    def make_model(self):
+        raise NotImplementedError
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.guid = fmu_guid()
+        self.guid = self.fmu_guid()
         given = kwargs.get("guid")
         if given is not None and given != self.guid:
             raise ValueError(
                 f"fmuGUID {given!r} does not match this FMU's GUID {self.guid}: "
                 "the host read the modelDescription.xml of another build")
-        self.model = LumbarExtensorModel()
+        self.model = self.make_model()
         self._t_start = 0.0
-        for var in VARIABLES:
+        for var in self.variables:
             self.register_variable(self._fmi_variable(var), nested=False)
 
     def _fmi_variable(self, var):
@@ -129,7 +245,7 @@ class LumbarExtensor(Fmi2Slave):
             return call()
         except ModelError as e:
             self._error(f"{what}: {e}")
-        except Exception as e:  # never let an exception reach the wrapper
+        except Exception as e:  # never let an exception reach the bridge
             self._error(f"{what}: internal error {type(e).__name__}: {e}")
         return failed
 
@@ -180,7 +296,7 @@ class LumbarExtensor(Fmi2Slave):
         return result if result is not None else [zero] * len(vrs)
 
     def get_real(self, vrs):
-        return self._get("fmi2GetReal", super().get_real, vrs, 0.0)
+        return self._get("fmi2GetReal", super().get_real, vrs, math.nan)
 
     def get_integer(self, vrs):
         return self._get("fmi2GetInteger", super().get_integer, vrs, 0)
@@ -247,11 +363,14 @@ class LumbarExtensor(Fmi2Slave):
         """pythonfmu's description plus units, bounds, the deterministic GUID,
         output dependencies and InitialUnknowns."""
         root = super().to_xml(model_options or {})
-        root.set("guid", fmu_guid())
+        root.set("guid", self.fmu_guid())
         # No time stamp: two builds of the same sources give the same file.
         root.attrib.pop("generationDateAndTime", None)
+        used = {v.unit for v in self.variables if v.type == "Real"} | {"1"}
         units = Element("UnitDefinitions")
         for name, exponents in UNITS.items():
+            if name not in used:
+                continue
             unit = SubElement(units, "Unit", name=name)
             SubElement(unit, "BaseUnit", {k: str(e) for k, e in exponents.items()})
             if name in DISPLAY_UNITS:
@@ -259,7 +378,7 @@ class LumbarExtensor(Fmi2Slave):
                 SubElement(unit, "DisplayUnit", name=display, factor=repr(factor))
         root.insert(list(root).index(root.find("CoSimulation")) + 1, units)
 
-        by_name = {var.name: var for var in VARIABLES}
+        by_name = {var.name: var for var in self.variables}
         indices = {}
         for index, sv in enumerate(root.find("ModelVariables"), start=1):
             var = by_name[sv.get("name")]
@@ -283,14 +402,17 @@ class LumbarExtensor(Fmi2Slave):
 
         structure = root.find("ModelStructure")
         outputs = structure.find("Outputs")
-        # Outputs change only in fmi2DoStep (and at initialization): none
-        # depends directly on an input at the same communication point.
+        # An output depends directly (at a communication point) only on the
+        # inputs its Var names; the rest change in fmi2DoStep alone.
         for unknown in outputs:
-            unknown.set("dependencies", "")
+            var = self.variables[int(unknown.get("index")) - 1]
+            deps = sorted(indices[name] for name in var.dependencies)
+            unknown.set("dependencies", " ".join(str(i) for i in deps))
         initial = SubElement(structure, "InitialUnknowns")
         # At initialization the outputs and calculated parameters depend on
         # the parameters and the inputs' start values: no list, all knowns.
-        unknowns = [indices[v.name] for v in VARIABLES if v.kind in ("output", "calculated")]
+        unknowns = [indices[v.name] for v in self.variables
+                    if v.kind in ("output", "calculated")]
         for index in sorted(unknowns):
             SubElement(initial, "Unknown", index=str(index))
         return root
