@@ -22,10 +22,10 @@ from scipy.optimize import brentq, curve_fit, minimize_scalar
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from nrm.analytic import closed_form_nrm, mvc_moment  # noqa: E402
-from nrm.mvc import initial_guess, emulate_mvc, fit_mvc  # noqa: E402
-from nrm.repetition_maximum import simulated_nrm  # noqa: E402
-from nrm.session import shared_session  # noqa: E402
+from nrm.formulas.analytic import closed_form_nrm, mvc_moment  # noqa: E402
+from nrm.experiments.mvc import initial_guess, emulate_mvc, fit_mvc  # noqa: E402
+from nrm.experiments.repetition_maximum import simulated_nrm  # noqa: E402
+from nrm.fmi.session import shared_session  # noqa: E402
 from nrm.subject import PERSON2  # noqa: E402
 
 

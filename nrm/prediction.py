@@ -7,8 +7,8 @@ with warnings when the answer rests on shaky ground.
 
 from dataclasses import dataclass, field
 
-from nrm.analytic import check_reps, closed_form_nrm
-from nrm.repetition_maximum import simulated_nrm
+from nrm.formulas.analytic import check_reps, closed_form_nrm
+from nrm.experiments.repetition_maximum import simulated_nrm
 
 METHODS = ("both", "closed-form", "simulate")
 #: The paper's MVC lasted 20 s and it trusted sets up to about 45 s.
@@ -44,7 +44,7 @@ def predict(subject, reps, method="both", mvc_duration=20.0, fit_tilde="fit_min"
     mvc_duration : float
         Length of the MVC the parameters came from [s]; sets much longer
         than it (more than 2.5 times) are flagged as extrapolation.
-    fit_tilde : see :func:`nrm.analytic.closed_form_nrm`.
+    fit_tilde : see :func:`nrm.formulas.analytic.closed_form_nrm`.
 
     Returns
     -------

@@ -2,8 +2,8 @@
 
 import pytest
 
-from nrm.fmu_build import build_in_subprocess
-from nrm.session import FmuSession
+from nrm.fmi.build import build_in_subprocess
+from nrm.fmi.session import FmuSession
 
 
 @pytest.fixture(scope="session")

@@ -2,7 +2,7 @@
 
 The build writes the FMU to a temporary file beside the destination and
 ``os.replace``s it into place only when complete. Each test here makes a
-build fail (a failure injected by monkeypatching nrm.fmu_build in the build
+build fail (a failure injected by monkeypatching nrm.fmi.build in the build
 process: ``python -c DRIVER``) and checks the folder afterwards, once when
 it held no FMU and once when it held a good one.
 """
@@ -15,8 +15,8 @@ import textwrap
 import zipfile
 import pytest
 
-from nrm import fmu_build
-from nrm.fmu_build import MODEL_IDENTIFIER, build_in_subprocess
+from nrm.fmi import build as fmu_build
+from nrm.fmi.build import MODEL_IDENTIFIER, build_in_subprocess
 
 # Runs the build's command line with one step made to fail. argv: failure,
 # output. "writing" fails after 5 entries have gone into the temporary file
@@ -25,7 +25,7 @@ from nrm.fmu_build import MODEL_IDENTIFIER, build_in_subprocess
 DRIVER = textwrap.dedent("""
     import os, sys
     from pathlib import Path
-    import nrm.fmu_build as b
+    import nrm.fmi.build as b
 
     failure, output = sys.argv[1], Path(sys.argv[2])
 

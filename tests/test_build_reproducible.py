@@ -1,6 +1,6 @@
 """Two builds of the same sources give the same FMU.
 
-Built twice (nrm.fmu_build.build_in_subprocess) into two temporary
+Built twice (nrm.fmi.build.build_in_subprocess) into two temporary
 folders: the same modelDescription.xml byte for byte, the same entries in
 the same (sorted) order with fixed time stamps and permissions, every
 non-binary entry byte for byte the same, and the same results. The compiled
@@ -17,8 +17,8 @@ import zipfile
 
 import pytest
 
-from nrm import fmu_build
-from nrm.fmu_build import MODEL_IDENTIFIER, archive_date_time, build_in_subprocess
+from nrm.fmi import build as fmu_build
+from nrm.fmi.build import MODEL_IDENTIFIER, archive_date_time, build_in_subprocess
 
 BINARY_SUFFIXES = (".so", ".dll", ".dylib")
 
@@ -104,13 +104,13 @@ def test_whole_archive_is_byte_identical(two_builds):
         pytest.fail(f"the two FMUs differ; entries that differ: {differ}")
 
 
-# One 48 s step of mode 3 (m = 39 kg, person 2) through nrm.session.FmuSession,
+# One 48 s step of mode 3 (m = 39 kg, person 2) through nrm.fmi.session.FmuSession,
 # in a process of its own per FMU: one process would import the FMU's model
 # modules once and run the first FMU's code for both.
 RUN = textwrap.dedent("""
     import json, sys
     from pathlib import Path
-    from nrm.session import FmuSession
+    from nrm.fmi.session import FmuSession
     s = FmuSession(sys.argv[1], instance_name="reproducible")
     outputs = [v.name for v in s.model_description.modelVariables if v.causality == "output"]
     out = s.final({"mode": 3}, 48.0, outputs, inputs={"m": 39.0})

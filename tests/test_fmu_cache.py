@@ -3,8 +3,8 @@
 import subprocess
 import sys
 
-from nrm import fmu_cache
-from nrm.fmu_build import source_files, source_hash
+from nrm.fmi import cache as fmu_cache
+from nrm.fmi.build import source_files, source_hash
 
 
 def test_cache_builds_once_and_reuses(tmp_path, monkeypatch):

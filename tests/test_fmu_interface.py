@@ -16,7 +16,7 @@ import pytest
 from fmpy.fmi2 import fmi2Error
 from fmpy.validation import validate_fmu
 
-from nrm.session import FmuError, FmuSession, FmuValueError
+from nrm.fmi.session import FmuError, FmuSession, FmuValueError
 
 INVERSE = dict(mode=3, m=39.5)
 
@@ -342,7 +342,7 @@ def test_exit_codes_stay_right_over_many_runs(fmu_path, tmp_path):
     script = tmp_path / "use_fmu.py"
     script.write_text(textwrap.dedent(f"""
         import sys
-        from nrm.session import FmuSession
+        from nrm.fmi.session import FmuSession
         s = FmuSession({str(fmu_path)!r})
         out = s.final({{"mode": 3, "m": 39.0}}, 48.0, ["reps"])
         assert out["reps"] == 10

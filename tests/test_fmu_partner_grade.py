@@ -15,7 +15,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from nrm.session import FmuError, FmuValueError
+from nrm.fmi.session import FmuError, FmuValueError
 from reference import PERSON2, TABLE2, dynamic_reference, inverse_reference, true_peak
 
 INVERSE = dict(mode=3, M_max=PERSON2["M_max"], fit_min=PERSON2["fit_min"],

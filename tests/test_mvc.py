@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from nrm.mvc import MvcRecording, emulate_mvc, fit_mvc
+from nrm.experiments.mvc import MvcRecording, emulate_mvc, fit_mvc
 from nrm.subject import PERSON2
 from reference import PERSON2 as THETA, mvc_eq13
 

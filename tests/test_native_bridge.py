@@ -24,7 +24,7 @@ from fmpy import extract, fmi2, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
-from nrm.session import FmuSession
+from nrm.fmi.session import FmuSession
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"),
                                 reason="the native bridge is the Linux binary")
@@ -48,7 +48,7 @@ EXIT_SCRIPT = """
     import shutil, sys
     from fmpy import extract, read_model_description, simulate_fmu
     from fmpy.fmi2 import FMU2Slave
-    from nrm.session import FmuSession
+    from nrm.fmi.session import FmuSession
 
     path, wanted = sys.argv[1], int(sys.argv[2])
     md = read_model_description(path)
@@ -115,7 +115,7 @@ CYCLES_SCRIPT = """
     from pathlib import Path
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
-    from nrm.session import FmuSession
+    from nrm.fmi.session import FmuSession
 
     path = sys.argv[1]
     md = read_model_description(path)

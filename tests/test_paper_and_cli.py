@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from nrm.cli import main
-from nrm.paper import PAPER_CORRELATION, PAPER_RELATION, TABLE1, reproduce
+from nrm.frontends.cli import main
+from nrm.frontends.paper import PAPER_CORRELATION, PAPER_RELATION, TABLE1, reproduce
 
 SUBJECT = ["--m-max", "119.82", "--t-fat", "6.99", "--fit-min", "0.58",
            "--shoulder-height", "0.68", "--body-mass", "60"]
@@ -183,7 +183,7 @@ def test_cli_error_in_a_real_process(tmp_path):
     bad = tmp_path / "bad.csv"
     bad.write_text("time,force\n1,2\n")
     env = dict(os.environ)
-    proc = subprocess.run([sys.executable, "-m", "nrm.cli", "mvc", "fit", str(bad)],
+    proc = subprocess.run([sys.executable, "-m", "nrm.frontends.cli", "mvc", "fit", str(bad)],
                           capture_output=True, text=True, env=env, timeout=120)
     assert proc.returncode == 2
     assert proc.stdout == ""

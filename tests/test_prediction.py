@@ -10,12 +10,12 @@ import math
 import numpy as np
 import pytest
 
-from nrm.analytic import closed_form_nrm, stationary_fitness, top_envelope
-from nrm.inversion import invert
-from nrm.paper import TABLE1, subject_for_row
+from nrm.formulas.analytic import closed_form_nrm, stationary_fitness, top_envelope
+from nrm.experiments.inversion import invert
+from nrm.frontends.paper import TABLE1, subject_for_row
 from nrm.prediction import predict
-from nrm.relation import fit_relation, load_repetition_curve
-from nrm.repetition_maximum import simulated_nrm
+from nrm.formulas.relation import fit_relation, load_repetition_curve
+from nrm.experiments.repetition_maximum import simulated_nrm
 from nrm.subject import PERSON2, Subject
 from reference import closed_form_by_integration, iterative_nrm_reference
 

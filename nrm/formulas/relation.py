@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import curve_fit
 
-from nrm.analytic import closed_form_nrm, load_repetition_relation
-from nrm.repetition_maximum import simulated_nrm
+from nrm.formulas.analytic import closed_form_nrm, load_repetition_relation
+from nrm.experiments.repetition_maximum import simulated_nrm
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ our own native bridge compiled from ``fmu_src/native`` (it embeds Python
 and drives the slave class directly; see ``fmu_src/native/README.md``), and
 adds a ``documentation/`` folder with the equations and the variable table.
 
-Use ``python build_fmu.py`` (or ``python -m nrm.fmu_build``); Python code
+Use ``python build_fmu.py`` (or ``python -m nrm.fmi.build``); Python code
 should call :func:`build_in_subprocess`, which keeps the FMU's modules out
 of the calling process (a process that imported them would run those
 instead of the ones inside the FMU).
@@ -310,7 +310,7 @@ def build(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
 def build_in_subprocess(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
     """Build FMU ``name`` in a fresh Python process; return its path."""
     spec_of(name)
-    cmd = [sys.executable, "-m", "nrm.fmu_build", "--fmu", name, "--output", str(output)]
+    cmd = [sys.executable, "-m", "nrm.fmi.build", "--fmu", name, "--output", str(output)]
     if pythonfmu_binary:
         cmd.append("--pythonfmu-binary")
     root = str(SOURCE_DIR.parent)

@@ -8,12 +8,12 @@ Figures 3, 4 and 6 plus a text summary.
 
 from pathlib import Path
 
-from nrm.analytic import top_envelope
-from nrm.inversion import invert
-from nrm.mvc import emulate_mvc, fit_mvc
-from nrm.plots import plot_inversion, plot_mvc, plot_relation
+from nrm.formulas.analytic import top_envelope
+from nrm.experiments.inversion import invert
+from nrm.experiments.mvc import emulate_mvc, fit_mvc
+from nrm.frontends.plots import plot_inversion, plot_mvc, plot_relation
 from nrm.prediction import predict
-from nrm.relation import load_repetition_curve
+from nrm.formulas.relation import load_repetition_curve
 from nrm.subject import PERSON2
 
 NOISE_SD = 2.0   # N.m, about 2 % of M_max

@@ -99,7 +99,7 @@ def _kg(x):
 # --- commands -----------------------------------------------------------------
 
 def cmd_predict(args):
-    from nrm.mvc import MvcRecording, fit_mvc
+    from nrm.experiments.mvc import MvcRecording, fit_mvc
     from nrm.prediction import predict
 
     fit = None
@@ -141,7 +141,7 @@ def cmd_predict(args):
 
 
 def cmd_mvc_emulate(args):
-    from nrm.mvc import emulate_mvc
+    from nrm.experiments.mvc import emulate_mvc
     from nrm.subject import Subject
 
     subject = Subject(M_max=args.m_max, T_fat=args.t_fat, fit_min=args.fit_min, T_s=args.t_s)
@@ -153,12 +153,12 @@ def cmd_mvc_emulate(args):
 
 
 def cmd_mvc_fit(args):
-    from nrm.mvc import MvcRecording, fit_mvc
+    from nrm.experiments.mvc import MvcRecording, fit_mvc
 
     recording = MvcRecording.from_csv(args.file)
     fit = fit_mvc(recording, model=args.model)
     if args.plot:
-        from nrm.plots import plot_mvc
+        from nrm.frontends.plots import plot_mvc
         plot_mvc(recording, fit, args.plot)
     if args.json:
         _print_json(fit.as_dict())
@@ -175,7 +175,7 @@ def cmd_mvc_fit(args):
 
 
 def cmd_invert(args):
-    from nrm.inversion import invert
+    from nrm.experiments.inversion import invert
 
     subject = _subject(args)
     inv = invert(subject, args.load, reps=args.reps, sample_interval=args.interval)
@@ -184,8 +184,8 @@ def cmd_invert(args):
         for row in zip(inv.time, inv.activation, inv.fitness, inv.phi_ref):
             f.write(",".join(repr(float(x)) for x in row) + "\n")
     if args.plot:
-        from nrm.analytic import top_envelope
-        from nrm.plots import plot_inversion
+        from nrm.formulas.analytic import top_envelope
+        from nrm.frontends.plots import plot_inversion
         plot_inversion(inv, args.plot, envelope=lambda t: top_envelope(subject, args.load, t),
                        repetition_time=subject.repetition_time)
     summary = {"load_kg": inv.load_kg, "reps_simulated": args.reps, "a_peak": inv.a_peak,
@@ -202,12 +202,12 @@ def cmd_invert(args):
 
 
 def cmd_curve(args):
-    from nrm.relation import load_repetition_curve
+    from nrm.formulas.relation import load_repetition_curve
 
     subject = _subject(args)
     curve = load_repetition_curve(subject, args.max_reps, simulate=not args.closed_form_only)
     if args.plot:
-        from nrm.plots import plot_relation
+        from nrm.frontends.plots import plot_relation
         plot_relation(curve, args.plot)
     out = {"points": [{"reps": p.reps, "closed_form_kg": p.closed_form_kg,
                        "simulated_kg": p.simulated_kg} for p in curve.points],
@@ -227,13 +227,13 @@ def cmd_curve(args):
 
 
 def cmd_demo(args):
-    from nrm.demo import run_demo
+    from nrm.frontends.demo import run_demo
     summary = run_demo(Path(args.out))
     print(summary)
 
 
 def cmd_paper(args):
-    from nrm.paper import PAPER_CORRELATION, PAPER_RELATION, reproduce
+    from nrm.frontends.paper import PAPER_CORRELATION, PAPER_RELATION, reproduce
 
     rep = reproduce()
     if args.json:

@@ -14,8 +14,8 @@ state, sets the load input and steps over the N repetitions.
 import math
 from dataclasses import dataclass
 
-from nrm.analytic import check_reps, closed_form_nrm
-from nrm.session import shared_session
+from nrm.formulas.analytic import check_reps, closed_form_nrm
+from nrm.fmi.session import shared_session
 
 MAX_LOAD = 1000.0
 

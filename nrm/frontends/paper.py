@@ -18,9 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from nrm.analytic import closed_form_nrm
-from nrm.relation import load_repetition_curve
-from nrm.repetition_maximum import simulated_nrm
+from nrm.formulas.analytic import closed_form_nrm
+from nrm.formulas.relation import load_repetition_curve
+from nrm.experiments.repetition_maximum import simulated_nrm
 from nrm.subject import Subject
 
 #: Table 1: (person, M_max [N.m], T_fat [s], fit_min, m~ [kg], m_sim [kg], m [kg]).

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from nrm.analytic import mvc_moment
+from nrm.formulas.analytic import mvc_moment
 
 
 def _pyplot():

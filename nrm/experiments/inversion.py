@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nrm.session import shared_session
+from nrm.fmi.session import shared_session
 
 
 @dataclass(frozen=True)

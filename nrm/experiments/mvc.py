@@ -17,8 +17,8 @@ import numpy as np
 from scipy import stats
 from scipy.optimize import least_squares
 
-from nrm.analytic import mvc_moment, mvc_moment_exact_lag, mvc_moment_jacobian
-from nrm.session import shared_session
+from nrm.formulas.analytic import mvc_moment, mvc_moment_exact_lag, mvc_moment_jacobian
+from nrm.fmi.session import shared_session
 
 PARAMETERS = ("M_max", "T_s", "fit_min", "T_fat")
 UNITS = {"M_max": "N.m", "T_s": "s", "fit_min": "1", "T_fat": "s"}

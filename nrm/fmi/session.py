@@ -329,7 +329,7 @@ def shared_session(fmu_path=None):
     and one instance per process.
     """
     if fmu_path is None:
-        from nrm.fmu_cache import fmu_path as locate
+        from nrm.fmi.cache import fmu_path as locate
         fmu_path = locate()
     key = str(Path(fmu_path).resolve())
     if key not in _shared:

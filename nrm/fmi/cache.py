@@ -19,7 +19,7 @@ import os
 import uuid
 from pathlib import Path
 
-from nrm.fmu_build import MODEL_IDENTIFIER, build_in_subprocess, source_hash, spec_of
+from nrm.fmi.build import MODEL_IDENTIFIER, build_in_subprocess, source_hash, spec_of
 
 
 def cache_dir():

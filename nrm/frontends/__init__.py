@@ -1,0 +1,2 @@
+"""Front ends: the ``nrm`` command line, figures, the demo and the paper
+reproduction."""
