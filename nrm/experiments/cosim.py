@@ -1,0 +1,208 @@
+"""A fixed-step co-simulation master over fmpy FMU instances.
+
+:class:`System` couples FMI 2.0 co-simulation FMUs (one
+:class:`nrm.fmi.session.FmuSession` each) through output-to-input
+connections, optionally with a linear transformation ``factor * x +
+offset`` (as SSP's LinearTransformation). At every communication point it
+propagates the connections in an order that respects each FMU's declared
+direct feedthrough (``ModelStructure/Outputs/@dependencies``; an output
+without the attribute depends on every input), so an FMU whose outputs
+depend on its inputs at the same instant (a trainer device's load moment
+from the trunk's angle) is read only after its inputs are set; a cycle of
+such dependencies (an algebraic loop) is an error. Then every FMU takes
+the same step (all inputs held over it). Time in s, values in the FMUs'
+own (SI) units.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from nrm.fmi.session import FmuSession
+
+
+class AlgebraicLoopError(ValueError):
+    """The connections form a loop of direct feedthrough."""
+
+
+@dataclass(frozen=True)
+class Connection:
+    """``dst = factor * src + offset``; ends are ``(component, variable)``."""
+
+    src: tuple
+    dst: tuple
+    factor: float = 1.0
+    offset: float = 0.0
+
+
+@dataclass
+class CosimResult:
+    """Sampled outputs of a run: ``time`` [s] and ``values[(component, variable)]``."""
+
+    time: np.ndarray
+    values: dict = field(default_factory=dict)
+    stopped_early: bool = False
+
+    def __getitem__(self, key):
+        return self.values[tuple(key)]
+
+
+class System:
+    """FMUs coupled by connections, run with a fixed communication step.
+
+    Parameters
+    ----------
+    components : dict
+        ``{name: fmu_path}``; each gets its own instance.
+    connections : list of Connection
+    parameters : dict, optional
+        ``{name: {variable: value}}`` set before initialization.
+    """
+
+    def __init__(self, components, connections, parameters=None):
+        self.sessions = {}
+        try:
+            for name, path in components.items():
+                self.sessions[name] = FmuSession(path, instance_name=name)
+        except Exception:
+            self.close()
+            raise
+        self.parameters = {name: dict(values) for name, values in (parameters or {}).items()}
+        for name in self.parameters:
+            if name not in self.sessions:
+                raise ValueError(f"parameters for unknown component {name!r}; "
+                                 f"components: {', '.join(self.sessions)}")
+        self.connections = list(connections)
+        for c in self.connections:
+            for end, causality in ((c.src, ("output",)), (c.dst, ("input",))):
+                comp, var = end
+                if comp not in self.sessions:
+                    raise ValueError(f"connection {c.src} -> {c.dst}: unknown component {comp!r}")
+                v = self.sessions[comp].variables.get(var)
+                if v is None:
+                    raise ValueError(f"connection {c.src} -> {c.dst}: {comp} has no variable {var!r}")
+                if v.causality not in causality:
+                    raise ValueError(f"connection {c.src} -> {c.dst}: {comp}.{var} is "
+                                     f"{v.causality}, not {causality[0]}")
+        self.order = self._propagation_order()
+
+    # --- structure -------------------------------------------------------
+
+    def _feedthrough(self, comp):
+        """``{output: set of inputs it depends on directly}`` for ``comp``."""
+        md = self.sessions[comp].model_description
+        inputs = {v.name for v in md.modelVariables if v.causality == "input"}
+        deps = {}
+        for unknown in md.outputs:
+            if unknown.dependencies is None:
+                deps[unknown.variable.name] = set(inputs)
+            else:
+                deps[unknown.variable.name] = {d.name for d in unknown.dependencies} & inputs
+        return deps
+
+    def _propagation_order(self):
+        """Connections sorted so that a feedthrough output is read after the
+        inputs it depends on are set (Kahn's algorithm)."""
+        feed = {comp: self._feedthrough(comp) for comp in self.sessions}
+        pending = list(self.connections)
+        done_inputs = set()
+        into = {}
+        for c in self.connections:
+            into.setdefault(c.dst, []).append(c)
+        order = []
+        while pending:
+            ready = []
+            for c in pending:
+                comp, out = c.src
+                needed = {(comp, i) for i in feed[comp].get(out, ())}
+                if all(n in done_inputs or n not in into for n in needed):
+                    ready.append(c)
+            if not ready:
+                loop = ", ".join(f"{c.src[0]}.{c.src[1]} -> {c.dst[0]}.{c.dst[1]}" for c in pending)
+                raise AlgebraicLoopError(f"algebraic loop through direct feedthrough: {loop}")
+            for c in ready:
+                pending.remove(c)
+                order.append(c)
+            done_inputs |= {c.dst for c in ready}
+        return order
+
+    # --- running ---------------------------------------------------------
+
+    def _propagate(self):
+        for c in self.order:
+            comp, var = c.src
+            value = self.sessions[comp].get([var])[var]
+            dcomp, dvar = c.dst
+            self.sessions[dcomp].set({dvar: c.factor * value + c.offset})
+
+    def start(self, start_time=0.0):
+        for name, session in self.sessions.items():
+            session.start(self.parameters.get(name, {}), start_time=start_time)
+        self._propagate()
+        self.time = start_time
+
+    def step(self, h):
+        for session in self.sessions.values():
+            session.step(h)
+        self.time += h
+        self._propagate()
+
+    def run(self, stop_time, step, outputs, start_time=0.0, stop_when=None):
+        """Run from ``start_time`` to ``stop_time`` [s] with communication
+        step ``step`` [s], sampling ``outputs`` (a list of ``(component,
+        variable)``) at every communication point.
+
+        ``stop_when(values)``, if given, is called with the sampled values
+        ``{(component, variable): value}`` after every step; a true result
+        ends the run there (``stopped_early``).
+        """
+        if not (step > 0.0 and np.isfinite(step)):
+            raise ValueError(f"step = {step!r} s must be > 0")
+        n = int(round((stop_time - start_time) / step))
+        if n < 1 or abs(start_time + n * step - stop_time) > 1e-9 * max(1.0, abs(stop_time)):
+            raise ValueError(f"stop_time - start_time = {stop_time - start_time!r} s must "
+                             f"be a positive multiple of step = {step!r} s")
+        outputs = [tuple(o) for o in outputs]
+        by_comp = {}
+        for comp, var in outputs:
+            if comp not in self.sessions:
+                raise ValueError(f"output {comp}.{var}: unknown component")
+            by_comp.setdefault(comp, []).append(var)
+        self.start(start_time)
+        columns = {o: np.empty(n + 1) for o in outputs}
+        times = start_time + np.arange(n + 1) * step
+
+        def sample(i):
+            row = {}
+            for comp, names in by_comp.items():
+                got = self.sessions[comp].get(names)
+                for var in names:
+                    row[(comp, var)] = got[var]
+                    columns[(comp, var)][i] = got[var]
+            return row
+
+        row = sample(0)
+        stopped = False
+        last = n
+        for i in range(n):
+            for session in self.sessions.values():
+                session._call("fmi2DoStep", session._fmu.doStep, times[i], step)
+                session.time = times[i + 1]
+            self._propagate()
+            row = sample(i + 1)
+            if stop_when is not None and stop_when(row):
+                stopped, last = True, i + 1
+                break
+        self.time = times[last]
+        return CosimResult(times[:last + 1], {o: c[:last + 1] for o, c in columns.items()},
+                           stopped)
+
+    def close(self):
+        for session in self.sessions.values():
+            session.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
