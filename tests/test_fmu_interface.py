@@ -77,7 +77,8 @@ def test_contract_variables_present_with_units(fmu_path):
     assert by_name["exhausted"][0].tag == "Boolean"
     assert by_name["reps"][0].tag == "Integer"
     fit_min = by_name["fit_min"][0]
-    assert (fit_min.get("min"), fit_min.get("max")) == ("0.0", "1.0")
+    # fit_min is in the open interval (0, 1): declared as the nearest doubles inside.
+    assert (fit_min.get("min"), fit_min.get("max")) == ("5e-324", "0.9999999999999999")
 
 
 def test_capabilities_structure_and_documentation(fmu_path):
@@ -358,3 +359,28 @@ def test_exit_codes_stay_right_over_many_runs(fmu_path, tmp_path):
                              capture_output=True, text=True, timeout=120)
         codes.append((run.returncode, wanted, run.stderr[-300:]))
     assert all(code == wanted for code, wanted, _ in codes), codes
+
+
+def test_declared_bounds_are_exactly_the_accepted_values(fmu_path, session):
+    """FMI bounds are inclusive: every declared min and max is accepted by a
+    set call, and the next double beyond it is rejected (open bounds are
+    declared as the nearest allowed double)."""
+    root, _ = _model_description(fmu_path)
+    checked = 0
+    for sv in root.find("ModelVariables"):
+        typed = sv[0]
+        if typed.tag != "Real" or sv.get("causality") not in ("parameter", "input"):
+            continue
+        for attr, outward in (("min", -math.inf), ("max", math.inf)):
+            if typed.get(attr) is None:
+                continue
+            bound = float(typed.get(attr))
+            session._call("fmi2Reset", session._fmu.reset)
+            session._call("fmi2EnterInitializationMode", session._fmu.enterInitializationMode)
+            session.set({sv.get("name"): bound})          # accepted
+            # Past the clamp of 4 ulps of max(1, |bound|) at closed bounds.
+            beyond = bound + math.copysign(8 * math.ulp(max(1.0, abs(bound))), outward)
+            with pytest.raises(FmuValueError):
+                session.set({sv.get("name"): beyond})
+            checked += 1
+    assert checked > 40

@@ -389,12 +389,20 @@ class ModelSlave(Fmi2Slave):
                 if var.unit in DISPLAY_UNITS:
                     typed.set("displayUnit", DISPLAY_UNITS[var.unit][0])
             if var.type in ("Real", "Integer"):
-                lo = 0.0 if var.zero_ok else var.lo
+                # FMI bounds are inclusive: an open bound is declared as the
+                # nearest allowed double, so a master that checks values
+                # against the description never passes one the FMU rejects.
+                lo, hi = (0.0 if var.zero_ok else var.lo), var.hi
+                if var.type == "Real":
+                    if var.open_lo and not var.zero_ok and math.isfinite(lo):
+                        lo = math.nextafter(lo, INF)
+                    if var.open_hi and math.isfinite(hi):
+                        hi = math.nextafter(hi, -INF)
                 fmt = repr if var.type == "Real" else str
                 if math.isfinite(lo):
                     typed.set("min", fmt(lo))
-                if math.isfinite(var.hi):
-                    typed.set("max", fmt(var.hi))
+                if math.isfinite(hi):
+                    typed.set("max", fmt(hi))
             if var.kind == "parameter":
                 sv.set("initial", "exact")
             elif var.kind == "calculated":

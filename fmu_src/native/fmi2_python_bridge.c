@@ -1064,6 +1064,10 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
 
 fmi2Status fmi2Terminate(fmi2Component c) {
     BRIDGE(c);
+    /* A host that cleans up at its own interpreter's exit (CPython reports
+       itself as no longer initialized while it still runs that code) has
+       nothing left to terminate: not an error. */
+    if (!b->slave || !py.IsInitialized()) return fmi2OK;
     ENTER("fmi2Terminate");
     return simple_call(b, "fmi2Terminate", "terminate", 0, NULL);
 }
