@@ -99,6 +99,7 @@ import csv
 import ctypes
 import json
 import math
+import shutil
 import sys
 
 from fmpy import extract, read_model_description
@@ -235,7 +236,11 @@ class Fmu:
         self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         addLoggerProxy(ctypes.byref(self.callbacks))   # formats the FMU's messages
-        self.slave.instantiate(callbacks=self.callbacks)
+        try:
+            self.slave.instantiate(callbacks=self.callbacks)
+        except Exception:
+            shutil.rmtree(self.unzip_dir, ignore_errors=True)
+            raise
 
     def call(self, what, function, *args):
         """Run one FMI call; on fmi2Discard/Error/Fatal stop with the FMU's message."""
@@ -277,8 +282,14 @@ class Fmu:
         return groups
 
     def close(self):
-        self.slave.terminate()
+        """Free the instance, unload the binary and delete the extraction folder."""
+        try:
+            self.slave.terminate()
+        except Exception:
+            pass                       # already in error: free it all the same
         self.slave.freeInstance()
+        self.slave.freeLibrary()
+        shutil.rmtree(self.unzip_dir, ignore_errors=True)
 
 
 # --- the master ----------------------------------------------------------------------
@@ -297,6 +308,13 @@ def run(args):
         raise SystemExit(f"error: --stop-time {args.stop_time} s must be a positive "
                          f"multiple of --step {h} s")
     fmu = Fmu(args.fmu)
+    try:
+        return _run(args, fmu, h, n_steps)
+    finally:
+        fmu.close()              # also on errors: no instance or folder left behind
+
+
+def _run(args, fmu, h, n_steps):
     fmu.call("fmi2SetupExperiment", fmu.slave.setupExperiment, None, 0.0)
     fmu.call("fmi2EnterInitializationMode", fmu.slave.enterInitializationMode)
 
@@ -381,7 +399,6 @@ def run(args):
         y = record((k + 1) * h)
     reps, exhausted, t_exhausted, fit, Theta_total = fmu.get(
         "reps", "exhausted", "t_exhausted", "fit", "Theta_total")
-    fmu.close()
     summary = dict(reps=reps, exhausted=exhausted, t_exhausted=t_exhausted, fit=fit,
                    t_saturated=t_saturated, phi_end=rows[-1]["phi"],
                    Theta_total=Theta_total, r0=r0, Theta_device=trainer.theta_device(),

@@ -258,3 +258,20 @@ def test_example_stops_with_the_fmu_message(fmu_path, tmp_path, args, message):
     assert first.startswith("error: setting ") and "failed with status 3" in first, first
     assert first.endswith(message), first
     assert run.stdout == ""
+
+
+def test_example_leaves_no_extraction_folder(fmu_path, tmp_path):
+    """The pattern partners copy must clean up after itself, also on errors."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+    example = Path(__file__).resolve().parents[1] / "examples" / "couple_trainer_fmpy.py"
+    for extra in ([], ["--param", "fit_min=1.5"]):
+        tmp = tmp_path / ("ok" if not extra else "bad")
+        tmp.mkdir()
+        env = dict(os.environ, TMPDIR=str(tmp))
+        subprocess.run([sys.executable, str(example), "--fmu", str(fmu_path),
+                        "--stop-time", "2"] + extra, env=env, capture_output=True,
+                       text=True, timeout=120)
+        assert list(tmp.iterdir()) == [], (extra, list(tmp.iterdir()))

@@ -111,16 +111,26 @@ def test_capabilities_structure_and_documentation(fmu_path):
 
 
 def test_fmu_sources_use_only_the_standard_library(fmu_path):
-    allowed = {"hashlib", "math", "json", "os", "sys", "uuid", "xml", "pythonfmu",
-               "nrm_fmi_common", "nrm_lumbar_model", "nrm_lumbar_physics"}
+    """Every import in the FMU's Python (parsed, so docstrings do not count)
+    is the standard library, pythonfmu (shipped inside) or the FMU's own."""
+    import ast
+    import sys
+    own = {"pythonfmu", "nrm_fmi_common", "nrm_lumbar_model", "nrm_lumbar_physics"}
     with zipfile.ZipFile(fmu_path) as z:
-        for module in ("nrm_lumbar_extensor.py", "nrm_lumbar_model.py", "nrm_lumbar_physics.py",
-                       "nrm_fmi_common.py"):
-            source = z.read(f"resources/{module}").decode()
-            for line in source.splitlines():
-                words = line.split()
-                if words[:1] in (["import"], ["from"]):
-                    assert words[1].split(".")[0] in allowed, line
+        modules = [n for n in z.namelist()
+                   if n.startswith("resources/") and n.count("/") == 1 and n.endswith(".py")]
+        assert len(modules) >= 4
+        for name in modules:
+            tree = ast.parse(z.read(name).decode())
+            for node in ast.walk(tree):
+                if isinstance(node, ast.Import):
+                    roots = [a.name.split(".")[0] for a in node.names]
+                elif isinstance(node, ast.ImportFrom):
+                    roots = [(node.module or "").split(".")[0]]
+                else:
+                    continue
+                for root in roots:
+                    assert root in own or root in sys.stdlib_module_names, (name, root)
 
 
 # --- invalid values: fmi2Error with a message naming the variable --------------
@@ -299,16 +309,61 @@ def test_get_set_state_round_trip(session, mode):
     session.free_state(state)
 
 
-def test_state_restored_after_an_error(session):
+def test_a_saved_state_does_not_undo_a_rejection(session):
+    """A master that rolls back after an error must not lose it: restoring a
+    state saved while valid keeps the instance invalid; only fmi2Reset
+    clears it. A state saved while invalid stays invalid too."""
     session.start(INVERSE)
     session.step(2.0)
     state = session.get_state()
     expected = session.get(NAMES)
     with pytest.raises(FmuValueError):
         session.set({"m": -1.0})
+    bad_state = session.get_state()
+    session.set_state(state)
+    out = session.get(NAMES + ["valid"])
+    assert out["valid"] is False and math.isnan(out["fit"]) and out["reps"] == -1
+    with pytest.raises(FmuError, match="error state"):
+        session.step(1.0)
+    # After a reset the good state restores the run exactly.
+    session.start(INVERSE)
     session.set_state(state)
     assert session.get(NAMES) == expected
+    session.set_state(bad_state)          # saved while invalid: invalid again
+    assert session.get(["valid"])["valid"] is False
     session.free_state(state)
+    session.free_state(bad_state)
+
+
+def test_every_real_output_is_nan_while_invalid(fmu_path, session):
+    root, _ = _model_description(fmu_path)
+    reals = [sv.get("name") for sv in root.find("ModelVariables")
+             if sv.get("causality") == "output" and sv[0].tag == "Real"]
+    session.start(INVERSE)
+    session.step(1.0)
+    with pytest.raises(FmuValueError):
+        session.set({"a": 1.5})
+    out = session.get(reals)
+    assert len(reals) >= 13 and all(math.isnan(out[n]) for n in reals), out
+
+
+def test_unknown_value_reference_is_named_and_reads_nan(session):
+    session.start(INVERSE)
+    with pytest.raises(FmuError, match="valueReference 9999 is not a variable"):
+        session._call("fmi2GetReal", session._fmu.getReal, [0, 9999])
+
+
+def test_step_after_terminate_is_an_error(session):
+    session.start(INVERSE)
+    session._call("fmi2Terminate", session._fmu.terminate)
+    with pytest.raises(FmuError, match="terminated"):
+        session.step(1.0)
+
+
+def test_negative_start_time_is_refused(session):
+    """t_exhausted = -1 means "not exhausted": a run never starts before 0."""
+    with pytest.raises(FmuError, match="startTime = -1.0 s is not allowed"):
+        session.start(INVERSE, start_time=-1.0)
 
 
 def test_corrupt_serialized_state_is_an_error(session):

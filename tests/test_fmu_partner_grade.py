@@ -182,6 +182,7 @@ def test_subject_from_shoulder_height_and_body_mass(session):
     c = session.final(dict(explicit, h_S=0.4, m_P=150.0), 40.0, ["Theta_total", "r_load_eff"],
                       inputs={"m": 35.0})
     assert c["Theta_total"] == pytest.approx(0.26 * m_P * h_S ** 2, rel=1e-15)
+    assert c["r_load_eff"] == pytest.approx(0.22 * h_S, rel=1e-15)
 
 
 def test_defaults_do_not_add_a_hidden_load(session):
@@ -263,3 +264,65 @@ def test_messages_print_the_rejected_value_exactly(session, name, value, text):
     with pytest.raises(FmuValueError) as err:
         session.start({name: value})
     assert str(err.value).endswith(text)
+
+
+def test_large_start_time_keeps_full_accuracy(session):
+    """Epoch-like clocks: local time is accumulated, not t - t_start."""
+    out0 = session.final(INVERSE, 48.0, ["phi", "a_req", "fit"], inputs={"m": 39.0})
+    t0 = 1.7e9
+    session.start(INVERSE, {"m": 39.0}, start_time=t0)
+    for _ in range(4800):
+        session.step(0.01)
+    out = session.get(["phi", "a_req", "fit", "t_exhausted"])
+    assert out["phi"] == pytest.approx(out0["phi"], abs=1e-9)
+    assert out["a_req"] == pytest.approx(out0["a_req"], rel=1e-9)
+    assert out["t_exhausted"] == pytest.approx(t0 + 42.9826, abs=1e-3)
+
+
+def test_mode1_initial_outputs_show_the_initial_acceleration(session):
+    params = dict(INVERSE, mode=1)
+    session.start(params, {"a": 0.0, "m": 39.0})
+    out = session.get(["alpha", "M_stop"])
+    assert out["alpha"] == pytest.approx(-TABLE2["r_load"] * 39.0 * 9.81 / TABLE2["Theta"],
+                                         rel=1e-12)
+    # At an end stop that the net moment pushes into, the stop holds it.
+    session.start(dict(params, phi0=-0.7), {"a": 0.0, "m": 39.0})
+    out = session.get(["alpha", "M_stop"])
+    assert out["alpha"] == 0.0
+    assert out["M_stop"] == pytest.approx(TABLE2["r_load"] * 39.0 * 9.81, rel=1e-12)
+
+
+@pytest.mark.parametrize("mode, extra", [(1, dict(omega0=9.5)), (3, dict(Omega=30.0, A1=0.35)),
+                                         (2, dict(fv_a0=-1.0))])
+def test_force_velocity_factor_never_negative(session, mode, extra):
+    """A muscle pulls, it never pushes: f_fv <= 0 where a mode meets it is refused."""
+    params = dict(INVERSE, mode=mode, fv_curve=True, fv_bar=1.0, **extra)
+    with pytest.raises(FmuError, match="force-velocity factor of eq. \\(8\\)"):
+        session.start(params, {"a": 0.5})
+
+
+def test_reference_motion_touching_the_stop_is_accepted(session):
+    """A0 + A1 = 0.15 + 0.55 rounds to 0.7000000000000001: still at the stop."""
+    session.start(dict(INVERSE, A0=0.15, A1=0.55, phi_max=0.7), {"m": 10.0})
+    session.step(1.0)
+    assert session.get(["valid"])["valid"] is True
+
+
+def test_failure_time_is_when_the_failed_effort_began(session):
+    params = dict(INVERSE, mode=1, fail_time=0.5, dt_max=0.1)
+    out = session.final(params, 2.0, ["exhausted", "t_exhausted"], inputs={"a": 1.0, "m": 80.0})
+    assert out["exhausted"] and out["t_exhausted"] == 0.0
+
+
+def test_dynamic_mode_accurate_moving_fast_through_a_narrow_force_length_curve(session):
+    """The review's corner: eps = 0.03, omega0 = 40 rad/s, Theta = 0.3, M_max = 3000."""
+    case = dict(fl_curve=True, fl_bar=1.0, epsilon=0.03, Theta=0.3, M_max=3000.0)
+    params = dict(INVERSE, mode=1, phi_min=-math.pi, phi_max=math.pi, omega0=40.0, **case)
+    t_end = 0.05
+    ref = dynamic_reference(t_end, 0.5, m=35.0, omega0=40.0, **{k: case[k] for k in case})
+    # Seen: 2e-9 rad and 6e-8 rad/s; without the sub-step limit from the pace
+    # through the curve, 7e-8 rad and 1.9e-6 rad/s.
+    for h in (t_end, 0.001):
+        traj = session.simulate(params, t_end, h, ["phi", "omega"], inputs={"a": 0.5, "m": 35.0})
+        assert traj["phi"][-1] == pytest.approx(ref[0], abs=2e-8), h
+        assert traj["omega"][-1] == pytest.approx(ref[1], abs=3e-7), h

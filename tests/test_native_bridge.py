@@ -8,6 +8,7 @@ FMU states, also with a probe slave that misbehaves on purpose.
 
 import ctypes
 import json
+import math
 import os
 import re
 import shutil
@@ -210,10 +211,10 @@ def binary(fmu_path, tmp_path_factory):
     return path
 
 
-def test_binary_needs_glibc_2_32_at_most_and_no_libpython(binary):
-    """No newer GLIBC symbol version than pythonfmu's own Linux binary needs
-    (2.32), so it loads on the same distributions; libpython is found at run
-    time, not linked."""
+def test_binary_needs_glibc_2_14_at_most_and_no_libpython(binary):
+    """No newer GLIBC symbol version than 2.14, as the FMU's documentation
+    promises (pythonfmu's own Linux binary needs 2.32); libpython is found at
+    run time, not linked."""
     objdump = shutil.which("objdump")
     if objdump is None:
         pytest.skip("needs objdump")
@@ -221,7 +222,7 @@ def test_binary_needs_glibc_2_32_at_most_and_no_libpython(binary):
                            check=True).stdout
     versions = {tuple(int(x) for x in v)
                 for v in re.findall(r"\bGLIBC_(\d+)\.(\d+)(?:\.\d+)?\b", table)}
-    assert versions and max(versions) <= (2, 32), sorted(versions)
+    assert versions and max(versions) <= (2, 14), sorted(versions)
     undefined = [line.split()[-1] for line in table.splitlines() if "*UND*" in line]
     assert not [s for s in undefined if s.startswith(("Py", "_Py"))], undefined
     dynamic = subprocess.run([objdump, "-p", str(binary)], capture_output=True, text=True,
@@ -279,6 +280,9 @@ class Probe:
             raise RuntimeError("refusing GUID raise")
         constructed.append(kwargs["instance_name"])
         self.kwargs = kwargs
+        self.invalid = []  # what the bridge passed to _invalidate, until reset
+        if kwargs["guid"] != "no-invalidate":
+            self._invalidate = self._record_invalid
         self.queue = [Msg(0, "logA", "constructed")]
         if kwargs["guid"] == "log-error":
             self.queue.append(Msg(3, "logStatusError", "constructor logged an error"))
@@ -291,6 +295,11 @@ class Probe:
     def _get_log_queue(self):
         return self.queue
 
+    def _record_invalid(self, message):  # as ModelSlave: invalid until reset
+        if self.kwargs["guid"] == "invalidate-raises":
+            raise RuntimeError("cannot invalidate")
+        self.invalid.append(message)
+
     def setup_experiment(self, start, stop, tol):
         self.setup = (start, stop, tol)
 
@@ -302,6 +311,9 @@ class Probe:
 
     def do_step(self, t, h, no_prior):
         self.no_prior = no_prior
+        if self.invalid:
+            self.queue.append(Msg(3, None, "invalid until reset"))
+            return False
         if self.mode == 1:
             return False
         if self.mode == 2:
@@ -323,27 +335,30 @@ class Probe:
     def reset(self):
         self.resets += 1
         self.x = 0.0
+        self.invalid.clear()
 
     def get_real(self, vrs):
         if 99 in vrs:
             return [0.0] * (len(vrs) + 1)
         table = {0: self.x, 1: self.setup[0],
                  2: -1.0 if self.setup[1] is None else self.setup[1],
-                 3: -1.0 if self.setup[2] is None else self.setup[2]}
+                 3: -1.0 if self.setup[2] is None else self.setup[2], 96: "x"}
         return [table[vr] for vr in vrs]
 
     def get_integer(self, vrs):
-        table = {0: self.mode, 1: len(constructed), 2: self.resets, 98: "seven"}
+        table = {0: self.mode, 1: len(constructed), 2: self.resets, 3: len(self.invalid),
+                 95: 2 ** 40, 98: "seven"}
         return [table[vr] for vr in vrs]
 
     def get_boolean(self, vrs):
         table = {0: self.kwargs["logging_on"], 1: self.kwargs["visible"],
-                 2: bool(self.no_prior)}
+                 2: bool(self.no_prior), 3: not self.invalid}
         return [table[vr] for vr in vrs]
 
     def get_string(self, vrs):
         table = {0: self.kwargs["instance_name"], 1: self.kwargs["guid"],
-                 2: self.kwargs["resources"], 3: "grüße", 97: b"bytes"}
+                 2: self.kwargs["resources"], 3: "grüße", 97: b"bytes",
+                 4: self.invalid[-1] if self.invalid else ""}
         return [table[vr] for vr in vrs]
 
     def set_real(self, vrs, values):
@@ -501,11 +516,17 @@ def test_step_statuses(probe):
     status, category, text, name = probe.messages[-1]
     assert (status, category, name) == (ERROR, "logStatusError", "probe")
     assert text.startswith("fmi2DoStep: ZeroDivisionError: division by zero")
-    # An exception is fmi2Error, not fmi2Fatal: the instance goes on.
+    # An exception is fmi2Error, not fmi2Fatal: the bridge goes on, and has
+    # told the slave (_invalidate), which refuses to step until fmi2Reset.
+    assert probe.values("Boolean", [3]) == (OK, [0])
+    assert probe.values("String", [4]) == (OK, [text.encode()])
     probe.set_integer(0, 0)
-    assert probe.step() == OK
-    assert probe.values("Real", [0]) == (OK, [4.0])
+    assert probe.step() == ERROR
+    assert probe.values("Real", [0]) == (OK, [3.0])  # three steps were taken
     assert probe.values("Boolean", [2]) == (OK, [1])  # noSetFMUStatePriorToCurrentPoint
+    assert probe.raw("fmi2Reset", []) == OK
+    probe.start()
+    assert probe.step() == OK and probe.values("Real", [0]) == (OK, [1.0])
 
 
 def test_calls_from_other_threads(probe):
@@ -665,3 +686,168 @@ def test_model_exchange_is_refused(probe_folder):
         assert "co-simulation only" in host.messages[-1][2]
     finally:
         host.unload()
+
+
+# --- rejections made in the bridge itself ----------------------------------------------
+
+_ARRAY = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p]
+_one_vr = lambda: (ctypes.c_uint * 1)(0)  # noqa: E731
+REJECTIONS = {
+    "fmi2SetReal NULL values":
+        lambda h: h.raw("fmi2SetReal", _ARRAY, _one_vr(), 1, None),
+    "fmi2GetReal NULL values":
+        lambda h: h.raw("fmi2GetReal", _ARRAY, _one_vr(), 1, None),
+    "fmi2GetInteger NULL references":
+        lambda h: h.raw("fmi2GetInteger", _ARRAY, None, 1, (ctypes.c_int * 1)()),
+    "fmi2SetBoolean NULL values":
+        lambda h: h.raw("fmi2SetBoolean", _ARRAY, _one_vr(), 1, None),
+    "fmi2SetString NULL string":
+        lambda h: h.raw("fmi2SetString", _ARRAY, _one_vr(), 1, (ctypes.c_char_p * 1)(None)),
+    "fmi2GetFMUstate NULL":
+        lambda h: h.raw("fmi2GetFMUstate", [ctypes.c_void_p], None),
+    "fmi2SetFMUstate unknown state":
+        lambda h: h.raw("fmi2SetFMUstate", [ctypes.c_void_p], 4096),
+    "fmi2FreeFMUstate unknown state":
+        lambda h: h.raw("fmi2FreeFMUstate", [ctypes.c_void_p],
+                        ctypes.byref(ctypes.c_void_p(4096))),
+    "fmi2SerializedFMUstateSize unknown state":
+        lambda h: h.raw("fmi2SerializedFMUstateSize", [ctypes.c_void_p, ctypes.c_void_p],
+                        4096, ctypes.byref(ctypes.c_size_t())),
+    "fmi2DeSerializeFMUstate NULL":
+        lambda h: h.raw("fmi2DeSerializeFMUstate",
+                        [ctypes.c_char_p, ctypes.c_size_t, ctypes.c_void_p], b"{}", 2, None),
+    "fmi2SetDebugLogging NULL categories":
+        lambda h: h.raw("fmi2SetDebugLogging", [ctypes.c_int, ctypes.c_size_t,
+                                                ctypes.c_void_p], 1, 2, None),
+    "fmi2CancelStep":
+        lambda h: h.raw("fmi2CancelStep", []),
+    "fmi2GetDirectionalDerivative":
+        lambda h: h.raw("fmi2GetDirectionalDerivative",
+                        [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p, ctypes.c_size_t,
+                         ctypes.c_void_p, ctypes.c_void_p], None, 0, None, 0, None, None),
+    "fmi2SetRealInputDerivatives":
+        lambda h: h.raw("fmi2SetRealInputDerivatives", [ctypes.c_void_p, ctypes.c_size_t,
+                                                        ctypes.c_void_p, ctypes.c_void_p],
+                        None, 0, None, None),
+    "fmi2GetReal wrong length":
+        lambda h: h.values("Real", [0, 99])[0],
+    "fmi2GetInteger out of range":
+        lambda h: h.values("Integer", [95])[0],
+    "fmi2SetReal exception":
+        lambda h: h.raw("fmi2SetReal", _ARRAY, (ctypes.c_uint * 1)(5), 1,
+                        (ctypes.c_double * 1)(1.0)),
+}
+
+
+@pytest.mark.parametrize("what", sorted(REJECTIONS))
+def test_a_rejection_in_the_bridge_invalidates_the_slave(probe, what):
+    """Every fmi2Error the bridge itself reports (NULL arrays, unknown FMU
+    states, unsupported functions, bad getter results, exceptions) reaches the
+    slave's _invalidate(message), so that the instance stays invalid (here:
+    the probe's `valid` false and its steps failing) until fmi2Reset."""
+    probe.start()
+    assert probe.step() == OK
+    probe.messages.clear()
+    assert REJECTIONS[what](probe) == ERROR
+    errors = [m[2] for m in probe.messages if m[0] >= ERROR]
+    assert len(errors) == 1, probe.messages
+    assert probe.values("Boolean", [3]) == (OK, [0])
+    assert probe.values("Integer", [3]) == (OK, [1])  # told once
+    assert probe.values("String", [4]) == (OK, [errors[0].encode()])
+    assert probe.step() == ERROR
+    assert probe.messages[-1][2] == "invalid until reset"
+    assert probe.raw("fmi2Reset", []) == OK
+    assert probe.values("Boolean", [3]) == (OK, [1])
+    probe.start()
+    assert probe.step() == OK
+
+
+def test_a_slave_without_invalidate_is_left_alone(probe_folder):
+    host = Host(probe_folder, guid="no-invalidate")
+    try:
+        host.start()
+        assert REJECTIONS["fmi2SetReal NULL values"](host) == ERROR
+        assert REJECTIONS["fmi2CancelStep"](host) == ERROR
+        assert [m[2] for m in host.messages] == [
+            "fmi2SetReal: NULL array for 1 values",
+            "fmi2CancelStep: asynchronous stepping not supported"]
+        assert host.step() == OK
+    finally:
+        host.unload()
+
+
+def test_an_invalidate_that_raises_is_reported_once(probe_folder):
+    host = Host(probe_folder, guid="invalidate-raises")
+    try:
+        host.start()
+        assert REJECTIONS["fmi2SetReal NULL values"](host) == ERROR
+        texts = [m[2] for m in host.messages]
+        assert len(texts) == 2 and texts[0] == "fmi2SetReal: NULL array for 1 values", texts
+        assert re.fullmatch(r"fmi2SetReal: NULL array for 1 values: the slave's _invalidate "
+                            r"failed: RuntimeError: cannot invalidate "
+                            r"\(nrm_bridge_probe_slave\.py:\d+\)", texts[1]), texts
+        assert all(m[0] == ERROR for m in host.messages)
+        assert host.step() == OK
+    finally:
+        host.unload()
+
+
+# --- failed gets --------------------------------------------------------------------------
+
+def _prefilled(host, kind, vrs, sentinel, n=None):
+    ctype = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int,
+             "String": ctypes.c_char_p}[kind]
+    n = len(vrs) if n is None else n
+    refs = (ctypes.c_uint * n)(*vrs) if vrs is not None else None
+    out = (ctype * n)(*[sentinel] * n)
+    status = host.raw(f"fmi2Get{kind}", _ARRAY, refs, n, out)
+    return status, list(out)
+
+
+def test_a_failed_get_leaves_defined_values(probe):
+    """Whatever went wrong (an exception, a wrong length, a wrong type, an
+    out-of-range integer, NULL references), the caller's array holds NaN for
+    Reals, 0 for Integers, false for Booleans and "" for Strings, never what
+    was there before nor part of a result."""
+    for vrs in ([0, 99], [0, 96], [96, 0], [0, 50]):
+        status, out = _prefilled(probe, "Real", vrs, 123.0)
+        assert status == ERROR and all(math.isnan(x) for x in out), (vrs, out)
+    status, out = _prefilled(probe, "Real", None, 123.0, n=2)
+    assert status == ERROR and all(math.isnan(x) for x in out), out
+    for vrs in ([98], [0, 95], [0, 98], [0, 50]):
+        assert _prefilled(probe, "Integer", vrs, 7777) == (ERROR, [0] * len(vrs)), vrs
+    assert _prefilled(probe, "Boolean", [0, 50], 5) == (ERROR, [0, 0])
+    assert _prefilled(probe, "String", [0, 97], b"junk") == (ERROR, [b"", b""])
+    assert _prefilled(probe, "String", [0, 50], b"junk") == (ERROR, [b"", b""])
+    # A good get after all that is untouched by it.
+    assert _prefilled(probe, "Real", [0], 123.0) == (OK, [0.0])
+    assert _prefilled(probe, "String", [3], b"junk") == (OK, ["grüße".encode()])
+
+
+# --- the pythonfmu inside the FMU -----------------------------------------------------------
+
+SHADOW_SCRIPT = """
+    import sys
+    from fmpy import simulate_fmu
+    assert "pythonfmu" not in sys.modules
+    result = simulate_fmu(sys.argv[1], stop_time=2.0, output_interval=1.0)
+    assert len(result) == 3, result
+    print("SIMULATED")
+"""
+
+
+def test_a_pythonfmu_on_the_hosts_path_does_not_shadow_the_fmus(fmu_path, tmp_path):
+    """A Python host whose sys.path has another pythonfmu first (here a fake
+    one that cannot be imported): the slave imports the one in the FMU's
+    resources."""
+    fake = tmp_path / "site" / "pythonfmu"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text('raise ImportError("a fake pythonfmu on the host path")\n')
+    script = tmp_path / "shadow.py"
+    script.write_text(textwrap.dedent(SHADOW_SCRIPT))
+    env = _subprocess_env()
+    env["PYTHONPATH"] = str(fake.parent) + os.pathsep + env["PYTHONPATH"]
+    run = subprocess.run([sys.executable, str(script), str(fmu_path)], capture_output=True,
+                         text=True, timeout=300, env=env)
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    assert "SIMULATED" in run.stdout

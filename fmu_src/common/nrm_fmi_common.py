@@ -133,7 +133,17 @@ class Var:
         return value
 
 
-def module_guid(name, module_files):
+#: Module name -> SHA-256 of the source file it was first loaded from, in
+#: this process (see ModelSlave._check_loaded_modules).
+_LOADED_SOURCES = {}
+
+
+def _file_digest(path):
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
+def module_guid(name, module_files, salt=""):
     """GUID of an FMU: a UUID (version 5) of ``name`` and the hash of the
     Python files ``module_files`` (absolute paths, in a fixed order).
 
@@ -141,7 +151,7 @@ def module_guid(name, module_files):
     modelDescription.xml; a host that passes the GUID of another build to
     fmi2Instantiate is refused.
     """
-    digest = hashlib.sha256()
+    digest = hashlib.sha256(salt.encode())
     for path in module_files:
         with open(path, "rb") as f:
             digest.update(os.path.basename(path).encode() + b"\0" + f.read() + b"\0")
@@ -192,30 +202,74 @@ class ModelSlave(Fmi2Slave):
     guid_modules = ()
 
     @classmethod
-    def fmu_guid(cls):
-        cached = cls.__dict__.get("_guid")
-        if cached is None:
-            import sys
-            modules = [sys.modules[__name__], sys.modules[cls.__module__]]
-            modules += [m for m in cls.guid_modules if m not in modules]
-            files = [os.path.abspath(m.__file__) for m in modules]
-            cached = module_guid(cls.__name__, files)
-            cls._guid = cached
-        return cached
+    def _modules(cls):
+        """The modules whose sources define the GUID: this one, the
+        subclass's own and ``guid_modules``."""
+        import sys
+        modules = [sys.modules[__name__], sys.modules[cls.__module__]]
+        return modules + [m for m in cls.guid_modules if m not in modules]
+
+    @classmethod
+    def fmu_guid(cls, resources=None):
+        """The GUID of the FMU whose resources folder is ``resources``.
+
+        Hashes the FMU's own copies of the modules in ``resources`` where
+        present, else the modules' files (at build time). Not the loaded
+        modules' files: a module shared by several FMUs (this one) is
+        imported once per process, from the first FMU that needed it, whose
+        extraction folder may be gone by now.
+        """
+        files = []
+        for m in cls._modules():
+            own = os.path.join(resources, os.path.basename(m.__file__)) if resources else ""
+            files.append(own if own and os.path.isfile(own) else os.path.abspath(m.__file__))
+        return module_guid(cls.__name__, files)
+
+    @classmethod
+    def _check_loaded_modules(cls, resources):
+        """Refuse to run another FMU's version of a module.
+
+        One process imports a module name once (the native bridge reuses an
+        imported module, and so does pythonfmu's wrapper): two FMUs built
+        from different versions of a shared module (this one, the lumbar
+        physics) would run the first one's code. The source each module was
+        loaded from is recorded at the first instance that uses it and
+        compared with this FMU's own copy.
+        """
+        for m in cls._modules():
+            loaded = _LOADED_SOURCES.get(m.__name__)
+            if loaded is None:
+                try:
+                    loaded = _file_digest(m.__file__)
+                except OSError:
+                    continue
+                _LOADED_SOURCES[m.__name__] = loaded
+            own = os.path.join(resources, os.path.basename(m.__file__)) if resources else ""
+            if own and os.path.isfile(own) and _file_digest(own) != loaded:
+                raise ValueError(
+                    f"module {m.__name__} is already loaded in this process from "
+                    f"another FMU with a different version of it; {cls.__name__} "
+                    "cannot run its own: use FMUs built from the same nrm sources "
+                    "in one process, or separate processes")
 
     def make_model(self):
         raise NotImplementedError
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.guid = self.fmu_guid()
+        resources = kwargs.get("resources")
+        self.guid = self.fmu_guid(resources)
+        self._check_loaded_modules(resources)
         given = kwargs.get("guid")
         if given is not None and given != self.guid:
             raise ValueError(
                 f"fmuGUID {given!r} does not match this FMU's GUID {self.guid}: "
-                "the host read the modelDescription.xml of another build")
+                "the host read the modelDescription.xml of another build, or another "
+                "build of this FMU was loaded earlier in this process (its Python "
+                "modules stay loaded: one build of an FMU per process)")
         self.model = self.make_model()
         self._t_start = 0.0
+        self._terminated = False
         for var in self.variables:
             self.register_variable(self._fmi_variable(var), nested=False)
 
@@ -239,6 +293,14 @@ class ModelSlave(Fmi2Slave):
         """Log ``message`` as fmi2Error; the instance is invalid until reset."""
         self.model.invalidate(message)
         self.log(message, Fmi2Status.error, "logStatusError")
+
+    def _invalidate(self, message):
+        """The native bridge rejected a call itself (say, a NULL array): the
+        instance is invalid until reset, as for the slave's own rejections."""
+        try:
+            self.model.invalidate(str(message))
+        except Exception:
+            pass
 
     def _guard(self, what, call, failed=None):
         try:
@@ -274,6 +336,9 @@ class ModelSlave(Fmi2Slave):
 
     def do_step(self, current_time, step_size, *args):
         def step():
+            if self._terminated:
+                raise ModelError("the FMU was terminated (fmi2Terminate); "
+                                 "call fmi2Reset to run again")
             if not self.model.initialized:
                 raise ModelError("the FMU is not initialized "
                                  "(fmi2ExitInitializationMode failed or was not called)")
@@ -283,23 +348,32 @@ class ModelSlave(Fmi2Slave):
                                 step, failed=False))
 
     def terminate(self, *args, **kwargs):
-        self._guard("fmi2Terminate", lambda: None)
+        def terminate():
+            self._terminated = True
+        self._guard("fmi2Terminate", terminate)
 
     def reset(self, *args, **kwargs):
         def reset():
             self.model.reset()
             self._t_start = 0.0
+            self._terminated = False
         self._guard("fmi2Reset", reset)
 
-    def _get(self, what, base, vrs, zero):
-        result = self._guard(what, lambda: base(vrs))
-        return result if result is not None else [zero] * len(vrs)
+    def _get(self, what, base, vrs, failed):
+        def get():
+            unknown = [vr for vr in vrs if vr not in self.vars]
+            if unknown:
+                raise ModelError(f"valueReference {unknown[0]!r} is not a variable of "
+                                 "this FMU")
+            return base(vrs)
+        result = self._guard(what, get)
+        return result if result is not None else [failed] * len(vrs)
 
     def get_real(self, vrs):
         return self._get("fmi2GetReal", super().get_real, vrs, math.nan)
 
     def get_integer(self, vrs):
-        return self._get("fmi2GetInteger", super().get_integer, vrs, 0)
+        return self._get("fmi2GetInteger", super().get_integer, vrs, -1)
 
     def get_boolean(self, vrs):
         return self._get("fmi2GetBoolean", super().get_boolean, vrs, False)
@@ -363,7 +437,7 @@ class ModelSlave(Fmi2Slave):
         """pythonfmu's description plus units, bounds, the deterministic GUID,
         output dependencies and InitialUnknowns."""
         root = super().to_xml(model_options or {})
-        root.set("guid", self.fmu_guid())
+        root.set("guid", self.guid)
         # No time stamp: two builds of the same sources give the same file.
         root.attrib.pop("generationDateAndTime", None)
         used = {v.unit for v in self.variables if v.type == "Real"} | {"1"}
@@ -386,6 +460,10 @@ class ModelSlave(Fmi2Slave):
             typed = sv[0]
             if var.type == "Real":
                 typed.set("unit", var.unit)
+                if typed.get("start") is not None:
+                    # pythonfmu writes 16 significant digits, which do not
+                    # round-trip (pi/2 came back one ulp off): the exact repr.
+                    typed.set("start", repr(float(self.model.value(var.name))))
                 if var.unit in DISPLAY_UNITS:
                     typed.set("displayUnit", DISPLAY_UNITS[var.unit][0])
             if var.type in ("Real", "Integer"):

@@ -48,6 +48,8 @@ GRID_PER_TIME_CONSTANT = 20
 MECHANICAL_STEP_FACTOR = 0.1
 #: Mode 1 refuses parameter sets that would need sub-steps below this [s].
 MIN_SUBSTEP = 1e-4
+#: Mode 1 refuses a communication step that needs more sub-steps than this.
+MAX_SUBSTEPS_PER_STEP = 1e7
 #: t_exhausted until exhaustion (or failure) [s].
 NOT_EXHAUSTED = -1.0
 
@@ -294,18 +296,39 @@ class LumbarExtensorModel:
             raise ModelError(f"phi0 = {v['phi0']!r} rad is outside the end "
                              f"stops; allowed: [phi_min, phi_max] = "
                              f"[{_fmt(v['phi_min'])}, {_fmt(v['phi_max'])}] rad")
+        tol = 4.0 * math.ulp(math.pi)       # rounding of A0 +/- A1
         if v["mode"] == INVERSE and not (
-                v["phi_min"] <= v["A0"] - v["A1"]
-                and v["A0"] + v["A1"] <= v["phi_max"]):
+                v["phi_min"] <= v["A0"] - v["A1"] + tol
+                and v["A0"] + v["A1"] - tol <= v["phi_max"]):
             raise ModelError(
-                f"the reference motion A0 +/- A1 = [{_fmt(v['A0'] - v['A1'])}, "
-                f"{_fmt(v['A0'] + v['A1'])}] rad leaves the end stops "
-                f"[{_fmt(v['phi_min'])}, {_fmt(v['phi_max'])}] rad")
-        if v["fv_curve"] and v["mode"] != ISOMETRIC:
-            fv = self._fv(v["omega0"])
-            if fv <= 0.0:
-                raise ModelError(f"the force-velocity factor of eq. (8) is "
-                                 f"{fv!r} at omega0; check fv_a0..fv_a3")
+                f"the reference motion A0 +/- A1 = [{v['A0'] - v['A1']!r}, "
+                f"{v['A0'] + v['A1']!r}] rad leaves the end stops "
+                f"[{v['phi_min']!r}, {v['phi_max']!r}] rad")
+        if v["mode"] == DYNAMIC and v["rep_tolerance"] < v["A1"] and not (
+                v["A0"] + v["A1"] - v["rep_tolerance"] <= v["phi_max"] + tol
+                and v["A0"] - v["A1"] + v["rep_tolerance"] >= v["phi_min"] - tol):
+            raise ModelError(
+                f"repetitions could never be counted: A0 +/- (A1 - rep_tolerance) = "
+                f"[{v['A0'] - v['A1'] + v['rep_tolerance']!r}, "
+                f"{v['A0'] + v['A1'] - v['rep_tolerance']!r}] rad lies beyond the end "
+                f"stops [{v['phi_min']!r}, {v['phi_max']!r}] rad")
+        if v["fv_curve"]:
+            # eq. (8) is monotonic in omega: its extremes over the velocities
+            # the mode meets lie at the ends of their range.
+            if v["mode"] == INVERSE:
+                w = v["A1"] * v["Omega"]
+                where = (f"omega = +/-A1 Omega = +/-{w!r} rad/s", (-w, w))
+            elif v["mode"] == DYNAMIC:
+                where = (f"omega0 = {v['omega0']!r} rad/s", (v["omega0"],))
+            else:
+                where = ("omega = 0 (isometric)", (0.0,))
+            for omega in where[1] + (0.0,):
+                fv = force_velocity(omega, v["r_L"], v["v_m"], v["fv_a0"],
+                                    v["fv_a1"], v["fv_a2"], v["fv_a3"])
+                if fv <= 0.0:
+                    raise ModelError(f"the force-velocity factor of eq. (8) is "
+                                     f"{fv!r} at {where[0]}; it must be > 0 there: "
+                                     "check fv_a0..fv_a3 and v_m")
 
     def _mechanical_rate(self):
         """Fastest rate [1/s] of mode 1's mechanics: the force-velocity
@@ -334,11 +357,12 @@ class LumbarExtensorModel:
         return force_length(phi, v["r_L"], v["l0"], v["l_opt"], v["epsilon"])
 
     def _fv(self, omega):
+        """f_fv of eq. (8), floored at 0: a muscle pulls, it never pushes."""
         v = self.v
         if not v["fv_curve"]:
             return v["fv_bar"]
-        return force_velocity(omega, v["r_L"], v["v_m"], v["fv_a0"],
-                              v["fv_a1"], v["fv_a2"], v["fv_a3"])
+        return max(0.0, force_velocity(omega, v["r_L"], v["v_m"], v["fv_a0"],
+                                       v["fv_a1"], v["fv_a2"], v["fv_a3"]))
 
     def _fv_isometric(self):
         # Table 2's constant describes the moving exercise; at rest the
@@ -352,13 +376,14 @@ class LumbarExtensorModel:
         if self.failed is not None:
             raise ModelError(f"an earlier call was rejected ({self.failed}); "
                              "call fmi2Reset and set valid values")
-        if not math.isfinite(t_start):
-            raise ModelError(f"startTime = {t_start!r} s is not a finite number")
+        if not (math.isfinite(t_start) and t_start >= 0.0):
+            raise ModelError(f"startTime = {t_start!r} s is not allowed; allowed: "
+                             "[0, inf) s (t_exhausted = -1 means not exhausted)")
         self._check_all()
         v = self.v
         v["Theta_total"], v["r_load_eff"] = derived_parameters(v)
         mode = v["mode"]
-        s = {"t": t_start, "t_start": t_start, "mode": mode,
+        s = {"t": t_start, "t_start": t_start, "tl": 0.0, "mode": mode,
              "exh": False, "t_exh": 0.0, "reps": 0}
         self.s = s
         if mode == INVERSE:
@@ -385,10 +410,10 @@ class LumbarExtensorModel:
                 s["h1"] = h1
             s["x"] = [v["phi0"], v["omega0"] if mode == DYNAMIC else 0.0, 1.0, 0.0]
             s["peak"] = v["a"]
-            s["stop"] = 0.0
-            s["alpha"] = 0.0
             s["top"] = s["bottom"] = False
             s["sat_since"] = None
+            s["alpha"], s["stop"] = self._acceleration_and_stop(
+                v["phi0"], s["x"][1], 1.0) if mode == DYNAMIC else (0.0, 0.0)
         self.initialized = True
         self._publish()
 
@@ -400,19 +425,29 @@ class LumbarExtensorModel:
             raise ModelError(f"the FMU is in error state since an earlier call "
                              f"was rejected ({self.failed}); call fmi2Reset")
         s = self.s
-        if not (math.isfinite(t) and abs(t - s["t"]) <= 1e-9 * max(1.0, abs(t))):
+        tl = s["tl"]                       # local time, accumulated from 0
+        # A host that adds h to its clock at every step drifts by up to
+        # half an ulp of t per step: allow for it.
+        s["n"] = s.get("n", 0) + 1
+        tolerance = (1e-9 * max(1.0, tl)
+                     + (4.0 + 0.5 * s["n"]) * math.ulp(max(1.0, abs(s["t"]))))
+        if not (math.isfinite(t) and abs(t - s["t"]) <= tolerance):
             raise ModelError(f"communication point t = {t!r} s does not "
                              f"match the FMU time {s['t']!r} s")
         if not (h >= 0.0 and math.isfinite(h)):
             raise ModelError(f"communication step {h!r} s must be >= 0 and finite")
-        tl = s["t"] - s["t_start"]         # local time, from the start
+        if s["mode"] == DYNAMIC and h / s["h1"] > MAX_SUBSTEPS_PER_STEP:
+            raise ModelError(f"communication step {h!r} s would take more than "
+                             f"{MAX_SUBSTEPS_PER_STEP:.0e} RK4 sub-steps of "
+                             f"{s['h1']:.3g} s; use shorter steps")
         if s["mode"] == INVERSE:
             self._step_inverse(tl, tl + h)
         elif s["mode"] == ISOMETRIC:
             self._step_isometric(h)
         else:
             self._step_dynamic(tl, h)
-        s["t"] = s["t"] + h
+        s["tl"] = tl + h
+        s["t"] = s["t_start"] + s["tl"]
         self._publish()
 
     # isometric (mode 2) ---------------------------------------------------
@@ -432,6 +467,18 @@ class LumbarExtensorModel:
 
     # dynamic (mode 1) -----------------------------------------------------
 
+    def _acceleration_and_stop(self, phi, omega, fit):
+        """Mode 1's angular acceleration [rad/s2] and end-stop reaction [N.m]
+        at a state: at a stop that the net moment pushes into, the stop
+        holds the trunk (acceleration 0, reaction minus the net moment)."""
+        v = self.v
+        M_m = muscle_moment(v["M_max"], v["a"], fit, self._fl(phi), self._fv(omega))
+        net = M_m - load_moment(v["m"], v["r_load_eff"], v["g"]) - v["M_ext"]
+        if (phi >= v["phi_max"] and omega >= 0.0 and net > 0.0) or (
+                phi <= v["phi_min"] and omega <= 0.0 and net < 0.0):
+            return 0.0, -net
+        return net / v["Theta_total"], 0.0
+
     def _step_dynamic(self, t0, H):
         """Mode 1 over ``H`` s from local time ``t0``: RK4 for phi and omega
         with the exact fitness of eq. (6) at every stage (``a`` is held over
@@ -446,7 +493,20 @@ class LumbarExtensorModel:
         k, fit_inf = isometric_fitness(a, v["fit_min"], v["T_fat"], v["T_rec"])
         # The fitness is exact, but the muscle moment it drives changes at
         # the rate k: the RK4 of the mechanics resolves that too.
-        n = max(1, math.ceil(H / min(s["h1"], MECHANICAL_STEP_FACTOR / k) - 1e-9))
+        h_max = min(s["h1"], MECHANICAL_STEP_FACTOR / k)
+        # The curves also change along the motion: resolve how fast the trunk
+        # moves through them (from the state at the start of the step, with
+        # a factor 2 of margin).
+        phi0_, omega0_ = s["x"][0], s["x"][1]
+        pace = 0.0
+        if v["fl_curve"]:
+            pace = 2.0 * abs(omega0_) * v["r_L"] / (v["l_opt"] * v["epsilon"])
+        if v["fv_curve"]:
+            acc_ = abs(self._acceleration_and_stop(phi0_, omega0_, s["x"][2])[0])
+            pace = max(pace, 2.0 * acc_ * abs(v["fv_a2"]) * v["r_L"] / v["v_m"])
+        if pace > 0.0:
+            h_max = min(h_max, max(MECHANICAL_STEP_FACTOR / pace, MIN_SUBSTEP))
+        n = max(1, math.ceil(H / h_max - 1e-9))
         h = H / n
         E_half = math.exp(-0.5 * k * h)
         lo, hi = v["phi_min"], v["phi_max"]
@@ -502,7 +562,7 @@ class LumbarExtensorModel:
                 # Failure: full activation that does not lift the trunk.
                 if a >= 1.0 and omega1 <= 0.0 and phi1 < top:
                     if s["sat_since"] is None:
-                        s["sat_since"] = t1
+                        s["sat_since"] = t1 - h      # the sub-step it began in
                     elif t1 - s["sat_since"] >= v["fail_time"] - 1e-12:
                         s["exh"], s["t_exh"] = True, s["sat_since"]
                 else:
@@ -584,7 +644,8 @@ class LumbarExtensorModel:
         k4 = rate(fit0 + dt * k3, F1, fm, Tf, Tr)
         fit1 = fit0 + dt / 6.0 * (dfit0 + 2.0 * k2 + 2.0 * k3 + k4)
         if not (fit1 > 0.0 and math.isfinite(fit1)):
-            raise ModelError(f"numerical failure in mode 3 near t = {t0 + dt:.6g} s: "
+            raise ModelError(f"numerical failure in mode 3 near t = "
+                             f"{self.s['t_start'] + t0 + dt!r} s: "
                              f"fitness {fit1}")
         return fit1, F1, dF1, rate(fit1, F1, fm, Tf, Tr)
 
@@ -739,7 +800,9 @@ class LumbarExtensorModel:
             raise ModelError("not an FMU state of this model (other variables)")
         self.v, self.s = v, s
         self.initialized = bool(state["initialized"])
-        self.failed = state["failed"]
+        # Only fmi2Reset clears an error: restoring a state saved before a
+        # rejected call must not make the rejection disappear.
+        self.failed = self.failed or state["failed"]
         self.v["valid"] = self.failed is None
 
 

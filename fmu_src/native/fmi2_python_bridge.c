@@ -13,7 +13,7 @@
  * function pointers on an opaque PyObject and resolved at run time with
  * dlsym, so one binary serves CPython 3.10 and newer.
  *
- * Build (see nrm/fmu_build.py):
+ * Build (see nrm/fmi/build.py):
  *   cc -shared -fPIC -O2 -std=c99 -fvisibility=hidden -U_FORTIFY_SOURCE
  *      -I<FMI 2.0 headers> [-DBRIDGE_MULTIARCH='"x86_64-linux-gnu"']
  *      fmi2_python_bridge.c -o <modelIdentifier>.so
@@ -29,6 +29,7 @@
 
 #include <dlfcn.h>
 #include <errno.h>
+#include <math.h> /* NAN only: no libm function is called */
 #include <pthread.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -98,7 +99,6 @@ static struct {
     PyObject *(*ListNew)(Py_ssize_t);
     int (*ListSetItem)(PyObject *, Py_ssize_t, PyObject *);
     int (*ListInsert)(PyObject *, Py_ssize_t, PyObject *);
-    int (*ListAppend)(PyObject *, PyObject *);
     int (*SequenceCheck)(PyObject *);
     Py_ssize_t (*SequenceSize)(PyObject *);
     PyObject *(*SequenceGetItem)(PyObject *, Py_ssize_t);
@@ -132,7 +132,9 @@ static struct {
     void (*ErrRestore)(PyObject *, PyObject *, PyObject *);
     void (*ErrNormalizeException)(PyObject **, PyObject **, PyObject **);
     void (*ErrClear)(void);
+    int (*ErrExceptionMatches)(PyObject *);
     PyObject *None; /* the data symbol _Py_NoneStruct */
+    PyObject **ExcAttributeError; /* the data symbol PyExc_AttributeError */
     /* optional: deprecated since 3.11, used only if present */
     void (*SetPythonHome)(const wchar_t *);
     wchar_t *(*DecodeLocale)(const char *, size_t *);
@@ -154,7 +156,6 @@ static const struct { void **slot; const char *name; } py_symbols[] = {
     SYM(ListNew, "PyList_New"),
     SYM(ListSetItem, "PyList_SetItem"),
     SYM(ListInsert, "PyList_Insert"),
-    SYM(ListAppend, "PyList_Append"),
     SYM(SequenceCheck, "PySequence_Check"),
     SYM(SequenceSize, "PySequence_Size"),
     SYM(SequenceGetItem, "PySequence_GetItem"),
@@ -188,7 +189,9 @@ static const struct { void **slot; const char *name; } py_symbols[] = {
     SYM(ErrRestore, "PyErr_Restore"),
     SYM(ErrNormalizeException, "PyErr_NormalizeException"),
     SYM(ErrClear, "PyErr_Clear"),
+    SYM(ErrExceptionMatches, "PyErr_ExceptionMatches"),
     SYM(None, "_Py_NoneStruct"),
+    SYM(ExcAttributeError, "PyExc_AttributeError"),
 };
 #undef SYM
 
@@ -353,6 +356,43 @@ static void set_python_home(void) {
     }
 }
 
+/* Python's own start-up exits the process ("No module named 'encodings'")
+   if PYTHONHOME names no standard library; check first. PYTHONHOME is
+   "prefix" or "prefix:exec_prefix"; the standard library is
+   prefix/lib/python3.X/os.py (or lib64), or the zip prefix/lib/python3X.zip.
+   Returns 1 if PYTHONHOME is unset, empty or usable; else 0 with a message. */
+static int python_home_usable(const char *origin, char *why, size_t why_size) {
+    static const char *const libdirs[] = {"lib", "lib64"};
+    char prefix[1024], landmark[1200];
+    const char *home = getenv("PYTHONHOME");
+    const char *colon;
+    size_t k, n;
+    int major, minor;
+    if (!home || !*home) return 1;
+    colon = strchr(home, ':');
+    n = colon ? (size_t)(colon - home) : strlen(home);
+    parse_version(py.GetVersion(), &major, &minor);
+    if (n > 0 && n < sizeof prefix) {
+        memcpy(prefix, home, n);
+        prefix[n] = '\0';
+        for (k = 0; k < sizeof libdirs / sizeof libdirs[0]; k++) {
+            snprintf(landmark, sizeof landmark, "%s/%s/python3.%d/os.py", prefix,
+                     libdirs[k], minor);
+            if (access(landmark, R_OK) == 0) return 1;
+            snprintf(landmark, sizeof landmark, "%s/%s/python3%d.zip", prefix,
+                     libdirs[k], minor);
+            if (access(landmark, R_OK) == 0) return 1;
+        }
+    } else {
+        snprintf(prefix, sizeof prefix, "%.*s", (int)(n < 200 ? n : 200), home);
+    }
+    snprintf(why, why_size, "PYTHONHOME=%s names no Python 3.%d standard library "
+             "(%s/lib/python3.%d/os.py does not exist, nor lib64/...): unset PYTHONHOME "
+             "or set it to the installation of the Python library from %s",
+             home, minor, prefix, minor, origin);
+    return 0;
+}
+
 static void *open_global(const char *path) {
     /* RTLD_GLOBAL: extension modules in lib-dynload need libpython's
        symbols. Never closed: the interpreter lives as long as the process. */
@@ -451,6 +491,7 @@ static int load_python(const char *resources, char *why, size_t why_size) {
         }
     }
     ok = bind_python(lib, origin, why, why_size);
+    if (ok && !py.IsInitialized()) ok = python_home_usable(origin, why, why_size);
     if (ok && !py.IsInitialized()) {
         set_python_home();
         py.InitializeEx(0);        /* no signal handlers: the host owns them */
@@ -471,6 +512,13 @@ typedef struct State {
     PyObject *bytes;  /* cached _fmu_state_to_bytes result, or NULL */
 } State;
 
+/* A message for the host's logger, held while the call holds the GIL. */
+typedef struct {
+    int status;
+    char *category;
+    char *message;
+} Pending;
+
 typedef struct {
     char *name;
     fmi2CallbackLogger logger;
@@ -484,6 +532,11 @@ typedef struct {
     size_t n_strings;
     int status;     /* highest status of the call under way */
     PyGILState_STATE gil;
+    int holding;    /* the call under way holds the GIL: messages wait */
+    int invalidating; /* inside the slave's _invalidate */
+    Pending *pending; /* messages for the logger once the GIL is released */
+    size_t n_pending, max_pending;
+    size_t lost;    /* messages that found no memory to wait in */
 } Bridge;
 
 static const char *status_category(int status) {
@@ -506,19 +559,70 @@ static int category_enabled(const Bridge *b, const char *category) {
     return 0;
 }
 
+/* Keep a message for the logger until the GIL is released (copies). */
+static void hold_message(Bridge *b, int status, const char *category, const char *message) {
+    Pending *p;
+    if (b->n_pending == b->max_pending) {
+        size_t max = b->max_pending ? 2 * b->max_pending : 8;
+        Pending *grown = (Pending *)realloc(b->pending, max * sizeof(Pending));
+        if (!grown) { b->lost++; return; }
+        b->pending = grown;
+        b->max_pending = max;
+    }
+    p = &b->pending[b->n_pending];
+    p->status = status;
+    p->category = dup_string(category);
+    p->message = dup_string(message);
+    if (!p->category || !p->message) {
+        free(p->category);
+        free(p->message);
+        b->lost++;
+        return;
+    }
+    b->n_pending++;
+}
+
+/* Pass the held messages to the host's logger, in order; the GIL must not be
+   held (a logger may wait for a thread that is in another instance's call).
+   The list is detached first: the logger may call into this instance. */
+static void flush_messages(Bridge *b) {
+    Pending *list = b->pending;
+    size_t i, n = b->n_pending, lost = b->lost;
+    b->pending = NULL;
+    b->n_pending = b->max_pending = 0;
+    b->lost = 0;
+    for (i = 0; i < n; i++) {
+        if (b->logger)
+            b->logger(b->environment, b->name, (fmi2Status)list[i].status,
+                      list[i].category, "%s", list[i].message);
+        free(list[i].category);
+        free(list[i].message);
+    }
+    free(list);
+    if (lost && b->logger)
+        b->logger(b->environment, b->name, fmi2Error, "logStatusError", "%s",
+                  "out of memory: messages of this call were lost");
+}
+
 /* Every message goes through here: it raises the call's status, and reaches
-   the host if it is an error or logging is on for its category. */
+   the host if it is an error or logging is on for its category; while the
+   call holds the GIL, only once it is released. */
 static void emit(Bridge *b, int status, const char *category, const char *message) {
     if (status < fmi2OK) status = fmi2OK;
     if (status > fmi2Fatal) status = fmi2Fatal;
     if (status > b->status) b->status = status;
     if (!category) category = status_category(status);
+    if (!message) message = "";
     if (!b->logger) return;
     if (status < fmi2Error && !category_enabled(b, category)) return;
-    b->logger(b->environment, b->name, (fmi2Status)status, category, "%s",
-              message ? message : "");
+    if (b->holding) hold_message(b, status, category, message);
+    else b->logger(b->environment, b->name, (fmi2Status)status, category, "%s", message);
 }
 
+static void invalidate_slave(Bridge *b, const char *message);
+
+/* A message of the bridge's own (not the slave's): an error or worse also
+   makes the slave invalid (its _invalidate), as its own rejections do. */
 static void emitf(Bridge *b, int status, const char *format, ...) {
     char message[2048];
     va_list args;
@@ -526,6 +630,7 @@ static void emitf(Bridge *b, int status, const char *format, ...) {
     vsnprintf(message, sizeof message, format, args);
     va_end(args);
     emit(b, status, status_category(status), message);
+    if (status >= fmi2Error) invalidate_slave(b, message);
 }
 
 static void out_of_memory(Bridge *b, const char *function) {
@@ -690,6 +795,59 @@ static void drain_log(Bridge *b) {
     py.DecRef(queue);
 }
 
+/* Tell the slave that the bridge rejected a call: slave._invalidate(message),
+   which keeps the instance invalid until fmi2Reset. A slave without the
+   method is left alone (AttributeError ignored); an exception from it is
+   logged. Takes the GIL if the call does not hold it yet; a pending Python
+   exception is kept. */
+static void invalidate_slave(Bridge *b, const char *message) {
+    PyObject *type = NULL, *value = NULL, *tb = NULL, *method, *args, *a[1], *r;
+    PyGILState_STATE gil = 0;
+    int own;
+    if (!b->slave || b->invalidating || !py.IsInitialized()) return;
+    own = !b->holding;
+    if (own) {
+        gil = py.GILStateEnsure();
+        b->holding = 1;
+    }
+    b->invalidating = 1;
+    py.ErrFetch(&type, &value, &tb);
+    method = py.GetAttrString(b->slave, "_invalidate");
+    if (!method) {
+        if (py.ErrExceptionMatches(*py.ExcAttributeError)) {
+            py.ErrClear();
+        } else {
+            char text[1800];
+            exception_text(text, sizeof text);
+            emitf(b, fmi2Error, "%s: the slave's _invalidate failed: %s", message, text);
+        }
+    } else {
+        a[0] = py.UnicodeFromString(message);
+        if (!a[0]) { /* not UTF-8: keep the bytes as surrogates */
+            py.ErrClear();
+            a[0] = py.UnicodeDecodeFSDefault(message);
+        }
+        args = tuple_of(1, a);
+        r = args ? py.CallObject(method, args) : NULL;
+        decref(args);
+        if (!r) {
+            char text[1800];
+            exception_text(text, sizeof text);
+            emitf(b, fmi2Error, "%s: the slave's _invalidate failed: %s", message, text);
+        }
+        decref(r);
+        py.DecRef(method);
+    }
+    if (own) drain_log(b); /* what _invalidate logged; else the call drains */
+    py.ErrRestore(type, value, tb);
+    b->invalidating = 0;
+    if (own) {
+        b->holding = 0;
+        py.GILStateRelease(gil);
+        flush_messages(b);
+    }
+}
+
 /* The pending exception becomes the call's fmi2Error message. */
 static void report_exception(Bridge *b, const char *function) {
     char text[2000];
@@ -710,12 +868,16 @@ static int enter(Bridge *b, const char *function) {
         return 0;
     }
     b->gil = py.GILStateEnsure();
+    b->holding = 1;
     return 1;
 }
 
+/* Drain the slave's log, release the GIL, then call the host's logger. */
 static fmi2Status leave(Bridge *b) {
     drain_log(b);
+    b->holding = 0;
     py.GILStateRelease(b->gil);
+    flush_messages(b);
     return (fmi2Status)b->status;
 }
 
@@ -760,28 +922,31 @@ static void free_bridge(Bridge *b) {
         free(s);
         s = next;
     }
+    flush_messages(b); /* none are left, unless a path forgot to */
     free_strings(b);
     free_categories(b);
     free(b->name);
     free(b);
 }
 
-/* Import the slave module with the resources folder on sys.path, then take
-   the folder off again. An already imported module is reused. */
+/* Import the slave module with the resources folder first on sys.path (so
+   that the FMU's own pythonfmu wins over one on the host's path), then take
+   the folder off again. An already imported module is reused, and so is a
+   pythonfmu already in sys.modules. */
 static PyObject *import_slave_module(const char *resources, const char *name) {
     PyObject *path = py.SysGetObject("path"); /* borrowed */
     PyObject *entry = py.UnicodeDecodeFSDefault(resources);
     PyObject *module, *type = NULL, *value = NULL, *tb = NULL;
     int added = 0;
     if (!entry) return NULL;
-    if (path && py.ListAppend(path, entry) == 0) added = 1;
+    if (path && py.ListInsert(path, 0, entry) == 0) added = 1;
     else py.ErrClear();
     module = py.ImportModule(name);
     if (added) {
         Py_ssize_t i, n;
         py.ErrFetch(&type, &value, &tb); /* keep an import error */
         n = py.SequenceSize(path);
-        for (i = n - 1; i >= 0; i--) { /* ours is the last equal entry */
+        for (i = 0; i < n; i++) { /* ours is the first equal entry */
             PyObject *item = py.SequenceGetItem(path, i);
             int equal = item ? py.RichCompareBool(item, entry, BRIDGE_PY_EQ) : 0;
             decref(item);
@@ -975,6 +1140,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
         return NULL;
     }
     gil = py.GILStateEnsure();
+    b->holding = 1;
     b->slave = create_slave(b, resources, fmuGUID, visible, loggingOn);
     if (b->slave) {
         drain_log(b);
@@ -983,7 +1149,9 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
             b->slave = NULL;
         }
     }
+    b->holding = 0;
     py.GILStateRelease(gil);
+    flush_messages(b);
     free(resources);
     if (!b->slave) {
         free_bridge(b);
@@ -1125,24 +1293,44 @@ static PyObject *vr_list(const fmi2ValueReference vr[], size_t nvr) {
     return list;
 }
 
+/* What a failed get leaves in the caller's array: NaN, 0, false, "". */
+static void fill_failed(int kind, void *values, size_t nvr) {
+    size_t i;
+    if (!values) return;
+    for (i = 0; i < nvr; i++) {
+        switch (kind) {
+        case REAL: ((fmi2Real *)values)[i] = (fmi2Real)NAN; break;
+        case INTEGER: ((fmi2Integer *)values)[i] = 0; break;
+        case BOOLEAN: ((fmi2Boolean *)values)[i] = fmi2False; break;
+        default: ((fmi2String *)values)[i] = ""; break; /* static: always valid */
+        }
+    }
+}
+
 static fmi2Status get_values(fmi2Component c, int kind, const fmi2ValueReference vr[],
                              size_t nvr, void *values) {
     char function[32];
     PyObject *a[1], *r;
     char **strings = NULL;
     size_t i;
+    int failed = 0;
     BRIDGE(c);
     snprintf(function, sizeof function, "fmi2Get%s", kind_name[kind]);
     if (nvr == 0) { b->status = fmi2OK; return fmi2OK; }
     if (!vr || !values) {
         b->status = fmi2OK;
+        fill_failed(kind, values, nvr);
         emitf(b, fmi2Error, "%s: NULL array for %zu values", function, nvr);
         return fmi2Error;
     }
-    ENTER(function);
+    if (!enter(b, function)) {
+        fill_failed(kind, values, nvr);
+        return fmi2Error;
+    }
     a[0] = vr_list(vr, nvr);
     r = call_method(b->slave, getter[kind], 1, a);
     if (!r) {
+        fill_failed(kind, values, nvr);
         report_exception(b, function);
         return leave(b);
     }
@@ -1158,6 +1346,7 @@ static fmi2Status get_values(fmi2Component c, int kind, const fmi2ValueReference
             emitf(b, fmi2Error, "%s: %s returned a %s, not a list of %zu values",
                   function, getter[kind], type, nvr);
         py.DecRef(r);
+        fill_failed(kind, values, nvr);
         return leave(b);
     }
     if (kind == STRING) {
@@ -1165,6 +1354,7 @@ static fmi2Status get_values(fmi2Component c, int kind, const fmi2ValueReference
         if (!strings) {
             out_of_memory(b, function);
             py.DecRef(r);
+            fill_failed(kind, values, nvr);
             return leave(b);
         }
     }
@@ -1182,6 +1372,7 @@ static fmi2Status get_values(fmi2Component c, int kind, const fmi2ValueReference
                 emitf(b, fmi2Error, "%s: value %ld for valueReference %u does not fit "
                       "an fmi2Integer", function, x, (unsigned)vr[i]);
                 decref(item);
+                failed = 1;
                 break;
             }
             if (!bad && kind == INTEGER) ((fmi2Integer *)values)[i] = (fmi2Integer)x;
@@ -1195,6 +1386,7 @@ static fmi2Status get_values(fmi2Component c, int kind, const fmi2ValueReference
                 if (!strings[i]) {
                     out_of_memory(b, function);
                     decref(item);
+                    failed = 1;
                     break;
                 }
                 memcpy(strings[i], u, (size_t)len + 1);
@@ -1208,13 +1400,14 @@ static fmi2Status get_values(fmi2Component c, int kind, const fmi2ValueReference
                   function, getter[kind], type, (unsigned)vr[i],
                   kind == INTEGER ? "n" : "", kind_name[kind]);
             decref(item);
+            failed = 1;
             break;
         }
         py.DecRef(item);
     }
     py.DecRef(r);
     if (kind == STRING) {
-        if (i == nvr) {
+        if (!failed) {
             free_strings(b);
             b->strings = strings;
             b->n_strings = nvr;
@@ -1225,6 +1418,7 @@ static fmi2Status get_values(fmi2Component c, int kind, const fmi2ValueReference
             free(strings);
         }
     }
+    if (failed) fill_failed(kind, values, nvr);
     return leave(b);
 }
 

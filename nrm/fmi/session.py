@@ -211,19 +211,20 @@ class FmuSession:
         self.time += step_size
 
     def simulate(self, parameters, stop_time, output_interval, outputs,
-                 inputs=None, input_function=None):
-        """Run from 0 to ``stop_time`` [s], sampling ``outputs`` every
-        ``output_interval`` [s].
+                 inputs=None, input_function=None, start_time=0.0):
+        """Run from ``start_time`` to ``stop_time`` [s], sampling ``outputs``
+        every ``output_interval`` [s].
 
         ``input_function(t)``, if given, returns a ``{name: value}`` mapping
         of inputs to hold over the step that starts at ``t``.
         """
-        n = int(round(stop_time / output_interval))
-        if n < 1 or abs(n * output_interval - stop_time) > 1e-9 * max(1.0, stop_time):
-            raise ValueError(f"stop_time = {stop_time} s must be a positive multiple "
-                             f"of output_interval = {output_interval} s")
-        self.start(parameters, inputs)
-        times = np.arange(n + 1) * output_interval
+        span = stop_time - start_time
+        n = int(round(span / output_interval)) if output_interval > 0 else 0
+        if n < 1 or abs(n * output_interval - span) > 1e-9 * max(1.0, abs(span)):
+            raise ValueError(f"stop_time - start_time = {span!r} s must be a positive "
+                             f"multiple of output_interval = {output_interval!r} s")
+        self.start(parameters, inputs, start_time=start_time)
+        times = start_time + np.arange(n + 1) * output_interval
         columns = {name: np.empty(n + 1) for name in outputs}
         row = self.get(outputs)
         for name in outputs:
@@ -238,10 +239,11 @@ class FmuSession:
         self.time = times[-1]
         return Trajectory(times, columns)
 
-    def final(self, parameters, stop_time, outputs, inputs=None):
-        """Run to ``stop_time`` [s] in one communication step; return outputs."""
-        self.start(parameters, inputs)
-        self.step(stop_time)
+    def final(self, parameters, stop_time, outputs, inputs=None, start_time=0.0):
+        """Run from ``start_time`` to ``stop_time`` [s] in one communication
+        step; return the outputs there."""
+        self.start(parameters, inputs, start_time=start_time)
+        self.step(stop_time - start_time)
         return self.get(outputs)
 
     # --- FMU state -------------------------------------------------------

@@ -4,15 +4,52 @@
  * finds libpython itself) and that a C host sees fmi2Error with a
  * formatted, logged message. It unloads the FMU's binary at the end.
  *
- * usage: host <extracted FMU dir> [GUID to pass instead of the model's]
+ * usage: host <extracted FMU dir> [GUID to pass instead of the model's, or -]
+ *             [scenario]
+ *
+ * Scenarios (each prints lines the tests look for, then unloads):
+ *   run          (default) instantiate, a 48 s step, reset, a rejected value
+ *   instantiate  instantiate only; exit status 0 whether it worked or not
+ *   reject       calls the bridge itself refuses (NULL arrays, an unknown
+ *                FMU state, fmi2CancelStep, ...), each after fmi2Reset: the
+ *                status, the output `valid` and the next fmi2DoStep's status
+ *   concurrent   two instances; the logger of instance A waits for a call on
+ *                instance B made by another thread (what a host whose logger
+ *                hands messages to a GUI thread does)
  */
 #include <dlfcn.h>
+#include <errno.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "fmi2Functions.h"
+
+/* --- the concurrent scenario's rendezvous --------------------------------- */
+
+static pthread_mutex_t lock = PTHREAD_MUTEX_INITIALIZER;
+static pthread_cond_t changed = PTHREAD_COND_INITIALIZER;
+static int waiting_logger = 0;   /* 1: A's logger waits for a call on B to end */
+static int logger_entered = 0;
+static int b_call_done = 0;
+static const char *logger_result = "not called";
+
+static void wait_for_b(void) {
+    struct timespec until;
+    int rc = 0;
+    clock_gettime(CLOCK_REALTIME, &until);
+    until.tv_sec += 10;
+    pthread_mutex_lock(&lock);
+    logger_entered = 1;
+    pthread_cond_broadcast(&changed);
+    while (!b_call_done && rc != ETIMEDOUT)
+        rc = pthread_cond_timedwait(&changed, &lock, &until);
+    logger_result = b_call_done ? "ok" : "timeout";
+    pthread_mutex_unlock(&lock);
+}
 
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
                    fmi2String category, fmi2String message, ...) {
@@ -24,6 +61,11 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
     va_end(args);
     printf("LOG status=%d category=%s instance=%s: %s\n", (int)status,
            category ? category : "", name ? name : "", buf);
+    fflush(stdout);
+    if (waiting_logger && name && strcmp(name, "A") == 0) {
+        waiting_logger = 0; /* only the first message */
+        wait_for_b();
+    }
 }
 
 #define GET(f) f##TYPE *f = (f##TYPE *)dlsym(lib, #f); \
@@ -85,12 +127,29 @@ static int mappings_of(const char *path) {
     return n;
 }
 
+/* The concurrent scenario's second thread: a rejected value on instance A,
+   whose error message goes to the logger above. */
+struct bad_call {
+    fmi2SetRealTYPE *set_real;
+    fmi2Component a;
+    fmi2ValueReference vr;
+    fmi2Real value;
+    fmi2Status status;
+};
+
+static void *call_a(void *arg) {
+    struct bad_call *call = (struct bad_call *)arg;
+    call->status = call->set_real(call->a, &call->vr, 1, &call->value);
+    return NULL;
+}
+
 int main(int argc, char **argv) {
     char lib_path[4096], resources[4096], guid[256] = "";
+    const char *scenario = argc > 3 ? argv[3] : "run";
     void *lib;
     fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
     fmi2Component c;
-    fmi2ValueReference vr_m, vr_reps, vr_t, vr_fit_min;
+    fmi2ValueReference vr_m, vr_reps, vr_t, vr_fit_min, vr_valid;
     fmi2Real m = 39.0, t_exh = 0, bad = 1.5;
     fmi2Integer reps = -1;
     fmi2Status st;
@@ -101,30 +160,108 @@ int main(int argc, char **argv) {
     if (!lib) { printf("dlopen failed: %s\n", dlerror()); return 1; }
     GET(fmi2Instantiate) GET(fmi2SetupExperiment) GET(fmi2EnterInitializationMode)
     GET(fmi2ExitInitializationMode) GET(fmi2DoStep) GET(fmi2SetReal) GET(fmi2GetReal)
-    GET(fmi2GetInteger) GET(fmi2Reset) GET(fmi2Terminate) GET(fmi2FreeInstance)
+    GET(fmi2GetInteger) GET(fmi2GetBoolean) GET(fmi2SetString) GET(fmi2Reset)
+    GET(fmi2Terminate) GET(fmi2FreeInstance) GET(fmi2SetFMUstate) GET(fmi2CancelStep)
+    GET(fmi2GetDirectionalDerivative)
     vr_m = vr_of(argv[1], "m");
     vr_reps = vr_of(argv[1], "reps");
     vr_t = vr_of(argv[1], "t_exhausted");
     vr_fit_min = vr_of(argv[1], "fit_min");
-    if (argc > 2) snprintf(guid, sizeof guid, "%s", argv[2]);
+    vr_valid = vr_of(argv[1], "valid");
+    if (argc > 2 && strcmp(argv[2], "-") != 0) snprintf(guid, sizeof guid, "%s", argv[2]);
     else if (!guid_of(argv[1], guid, sizeof guid)) { printf("no guid\n"); return 1; }
-    c = fmi2Instantiate("c_host", fmi2CoSimulation, guid, resources, &cb, fmi2False, fmi2False);
-    if (!c) { printf("instantiate failed\n"); return 1; }
-    fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
-    fmi2EnterInitializationMode(c);
-    fmi2SetReal(c, &vr_m, 1, &m);
-    fmi2ExitInitializationMode(c);
-    st = fmi2DoStep(c, 0.0, 48.0, fmi2True);
-    fmi2GetInteger(c, &vr_reps, 1, &reps);
-    fmi2GetReal(c, &vr_t, 1, &t_exh);
-    printf("RUN status=%d reps=%d t_exhausted=%.6f\n", (int)st, (int)reps, t_exh);
-    fmi2Reset(c);
-    fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
-    fmi2EnterInitializationMode(c);
-    st = fmi2SetReal(c, &vr_fit_min, 1, &bad);
-    printf("BAD status=%d\n", (int)st);
-    fmi2Terminate(c);
-    fmi2FreeInstance(c);
+    c = fmi2Instantiate(strcmp(scenario, "concurrent") == 0 ? "A" : "c_host",
+                        fmi2CoSimulation, guid, resources, &cb, fmi2False, fmi2False);
+    if (strcmp(scenario, "instantiate") == 0) {
+        printf("INSTANTIATE %s\n", c ? "ok" : "failed");
+        if (c) fmi2FreeInstance(c);
+    } else if (!c) {
+        printf("instantiate failed\n");
+        return 1;
+    } else if (strcmp(scenario, "run") == 0) {
+        fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
+        fmi2EnterInitializationMode(c);
+        fmi2SetReal(c, &vr_m, 1, &m);
+        fmi2ExitInitializationMode(c);
+        st = fmi2DoStep(c, 0.0, 48.0, fmi2True);
+        fmi2GetInteger(c, &vr_reps, 1, &reps);
+        fmi2GetReal(c, &vr_t, 1, &t_exh);
+        printf("RUN status=%d reps=%d t_exhausted=%.6f\n", (int)st, (int)reps, t_exh);
+        fmi2Reset(c);
+        fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
+        fmi2EnterInitializationMode(c);
+        st = fmi2SetReal(c, &vr_fit_min, 1, &bad);
+        printf("BAD status=%d\n", (int)st);
+        fmi2Terminate(c);
+        fmi2FreeInstance(c);
+    } else if (strcmp(scenario, "reject") == 0) {
+        static const char *const names[] = {
+            "SetReal-NULL-values", "GetReal-NULL-values", "SetString-NULL-string",
+            "SetFMUstate-unknown", "CancelStep", "GetDirectionalDerivative",
+        };
+        fmi2String no_string[1] = {NULL};
+        fmi2Real out[1] = {0.0};
+        int unknown_state = 0;
+        size_t k;
+        for (k = 0; k < sizeof names / sizeof names[0]; k++) {
+            fmi2Boolean valid_before = -1, valid_after = -1;
+            fmi2Reset(c);
+            fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
+            fmi2EnterInitializationMode(c);
+            fmi2ExitInitializationMode(c);
+            fmi2GetBoolean(c, &vr_valid, 1, &valid_before);
+            switch (k) {
+            case 0: st = fmi2SetReal(c, &vr_m, 1, NULL); break;
+            case 1: st = fmi2GetReal(c, &vr_t, 1, NULL); break;
+            case 2: st = fmi2SetString(c, &vr_m, 1, no_string); break;
+            case 3: st = fmi2SetFMUstate(c, (fmi2FMUstate)&unknown_state); break;
+            case 4: st = fmi2CancelStep(c); break;
+            default:
+                st = fmi2GetDirectionalDerivative(c, &vr_t, 1, &vr_m, 1, &m, out);
+                break;
+            }
+            fmi2GetBoolean(c, &vr_valid, 1, &valid_after);
+            printf("REJECT %s status=%d valid_before=%d valid=%d step=%d\n", names[k],
+                   (int)st, (int)valid_before, (int)valid_after,
+                   (int)fmi2DoStep(c, 0.0, 1.0, fmi2True));
+            fflush(stdout);
+        }
+        fmi2FreeInstance(c);
+    } else if (strcmp(scenario, "concurrent") == 0) {
+        pthread_t thread;
+        struct bad_call call;
+        fmi2Component b = fmi2Instantiate("B", fmi2CoSimulation, guid, resources, &cb,
+                                          fmi2False, fmi2False);
+        if (!b) { printf("instantiate failed\n"); return 1; }
+        fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
+        fmi2EnterInitializationMode(c);
+        call.set_real = fmi2SetReal;
+        call.a = c;
+        call.vr = vr_fit_min;
+        call.value = bad;
+        call.status = fmi2OK;
+        waiting_logger = 1;
+        if (pthread_create(&thread, NULL, call_a, &call) != 0) {
+            printf("pthread_create failed\n");
+            return 1;
+        }
+        pthread_mutex_lock(&lock);      /* until A's logger has been called */
+        while (!logger_entered) pthread_cond_wait(&changed, &lock);
+        pthread_mutex_unlock(&lock);
+        st = fmi2GetReal(b, &vr_t, 1, &t_exh);
+        pthread_mutex_lock(&lock);
+        b_call_done = 1;
+        pthread_cond_broadcast(&changed);
+        pthread_mutex_unlock(&lock);
+        pthread_join(thread, NULL);
+        printf("CONCURRENT a_status=%d b_status=%d logger=%s\n", (int)call.status, (int)st,
+               logger_result);
+        fmi2FreeInstance(b);
+        fmi2FreeInstance(c);
+    } else {
+        printf("unknown scenario %s\n", scenario);
+        return 2;
+    }
     if (dlclose(lib) != 0) { printf("dlclose failed: %s\n", dlerror()); return 1; }
     printf("UNLOADED mappings=%d\n", mappings_of("/binaries/linux64/LumbarExtensor.so"));
     return 0;
