@@ -1,4 +1,5 @@
-"""Build dist/LumbarExtensor.fmu: ``python build_fmu.py [-o FILE] [--no-shim]``."""
+"""Build the FMUs into dist/ (``python build_fmu.py [--fmu NAME] [-o FILE] [--no-shim]``),
+with ``--ssp`` also the SSP packages (ssp/make_ssp.py)."""
 
 import sys
 from pathlib import Path

@@ -1,4 +1,5 @@
-"""Shared fixtures: the FMU is built once per test session, in a subprocess."""
+"""Shared fixtures: the FMUs are built once per test session, in subprocesses,
+into one temporary folder (``NRM_FMU_DIR`` points there for the session)."""
 
 import pytest
 
@@ -13,6 +14,19 @@ def fmu_path(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def trainer_path(fmu_path):
+    """TrainerDevice.fmu built from the working tree beside ``fmu_path``."""
+    return build_in_subprocess(fmu_path.parent / "TrainerDevice.fmu", name="TrainerDevice")
+
+
+@pytest.fixture(scope="session")
+def controller_path(fmu_path):
+    """ActivationController.fmu built from the working tree beside ``fmu_path``."""
+    return build_in_subprocess(fmu_path.parent / "ActivationController.fmu",
+                               name="ActivationController")
+
+
+@pytest.fixture(scope="session")
 def session(fmu_path):
     """One extracted FMU and one instance for the whole test session."""
     s = FmuSession(fmu_path, instance_name="tests")
@@ -21,13 +35,16 @@ def session(fmu_path):
 
 
 @pytest.fixture(scope="session", autouse=True)
-def use_test_fmu(fmu_path):
-    """Make nrm's own FMU lookup (CLI, shared session) use the test build."""
+def use_test_fmu(fmu_path, trainer_path, controller_path):
+    """Make nrm's own FMU lookup (CLI, shared session, ``nrm.fmi.cache.fmu_path``
+    for every FMU) use the test builds."""
     import os
-    old = os.environ.get("NRM_FMU")
-    os.environ["NRM_FMU"] = str(fmu_path)
+    new = {"NRM_FMU": str(fmu_path), "NRM_FMU_DIR": str(fmu_path.parent)}
+    old = {name: os.environ.get(name) for name in new}
+    os.environ.update(new)
     yield
-    if old is None:
-        os.environ.pop("NRM_FMU", None)
-    else:
-        os.environ["NRM_FMU"] = old
+    for name, value in old.items():
+        if value is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = value

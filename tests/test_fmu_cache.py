@@ -9,6 +9,7 @@ from nrm.fmi.build import source_files, source_hash
 
 def test_cache_builds_once_and_reuses(tmp_path, monkeypatch):
     monkeypatch.delenv("NRM_FMU", raising=False)
+    monkeypatch.delenv("NRM_FMU_DIR", raising=False)   # set by conftest for the session
     monkeypatch.setenv("NRM_CACHE_DIR", str(tmp_path / "cache"))
     path = fmu_cache.fmu_path()
     assert path.is_file() and source_hash() in path.name

@@ -69,6 +69,14 @@ FMUS = {spec.name: spec for spec in (
     FmuSpec("LumbarExtensor", "lumbar_extensor", "nrm_lumbar_extensor.py",
             (COMMON, "lumbar_extensor/nrm_lumbar_model.py", LUMBAR_PHYSICS),
             "nrm_lumbar_model"),
+    FmuSpec("TrainerDevice", "trainer_device", "nrm_trainer_device.py",
+            (COMMON, "trainer_device/nrm_trainer_model.py",
+             "trainer_device/nrm_trainer_physics.py"),
+            "nrm_trainer_model"),
+    FmuSpec("ActivationController", "activation_controller",
+            "nrm_activation_controller.py",
+            (COMMON, "activation_controller/nrm_controller_model.py", LUMBAR_PHYSICS),
+            "nrm_controller_model"),
 )}
 BRIDGE_SOURCE = "native/fmi2_python_bridge.c"   # relative to SOURCE_DIR
 LIBPYTHON_RECORD = "resources/libpython.txt"     # read by the bridge
@@ -339,6 +347,10 @@ def main(argv=None):
                         help="keep pythonfmu's own Linux binary instead of the "
                              "native bridge (invalid input then gives "
                              "fmi2Discard, not fmi2Error)")
+    parser.add_argument("--ssp", action="store_true",
+                        help="then build the SSP packages (LumbarTraining.ssp, "
+                             "LumbarInverse.ssp) from the FMUs in --dist with "
+                             "ssp/make_ssp.py (source checkout only)")
     args = parser.parse_args(argv)
     if args.output is not None or args.fmu is not None:
         name = args.fmu or MODEL_IDENTIFIER
@@ -349,7 +361,20 @@ def main(argv=None):
     for name, output in names:
         path = build(output, pythonfmu_binary=args.pythonfmu_binary, name=name)
         print(path)
+    if args.ssp:
+        return _build_ssp(args.dist)
     return 0
+
+
+def _build_ssp(dist):
+    """Run ``ssp/make_ssp.py --dist DIST`` in a fresh process (this one has
+    imported the FMUs' modules, which would shadow those inside the FMUs)."""
+    script = SOURCE_DIR.parent / "ssp" / "make_ssp.py"
+    if not script.is_file():
+        print("build_fmu.py: error: --ssp needs the source tree (ssp/make_ssp.py)",
+              file=sys.stderr)
+        return 2
+    return subprocess.run([sys.executable, str(script), "--dist", str(dist)]).returncode
 
 
 if __name__ == "__main__":

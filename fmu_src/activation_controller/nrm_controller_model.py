@@ -1,0 +1,421 @@
+"""The ActivationController model: variables, validation and stepping.
+
+The controller stands in for the patient's motor control. It produces the
+muscle activation a(t) in [0, 1] that makes the trunk follow the exercise
+motion ``phi_ref = A0 + A1 sin(Omega (t - t_start))`` (eq. 15):
+feed-forward from its own nominal model of the subject plus PD feedback on
+the measured ``phi`` and ``omega`` (never on the true fitness)::
+
+    D     = M_max fl_bar fv_bar fit_est
+    a_ff  = (Theta alpha_ref + M_resist) / D                  eq. (16), (18)
+    a     = clip(a_ff + Theta (omega_n^2 (phi_ref - phi)
+                 + 2 zeta omega_n (omega_ref - omega)) / D, 0, 1)
+
+``fit_est`` integrates eq. (6) with the nominal parameters and the
+controller's own output ``a``, held over each communication step (exact
+exponential). The set ends by the criterion ``stop`` (1 saturation: a_ff
+reaches 1, found exactly between communication points for the held
+M_resist; 2 rom: the trunk misses the range of motion), after which a = 0.
+
+Outputs at a communication point are those for the inputs currently set:
+``a``, ``a_ff`` and the end of the set are re-evaluated whenever an input
+is set; fmi2DoStep commits them and advances. Physics (eq. 6, 15, 16) from
+the LumbarExtensor's :mod:`nrm_lumbar_physics`, shipped with this FMU.
+"""
+
+import math
+
+from nrm_fmi_common import Var, ModelError
+from nrm_lumbar_physics import (
+    TWO_PI, isometric_fitness, reference_motion, required_f_fat,
+)
+
+SATURATION, ROM = 1, 2
+STOPS = {SATURATION: "saturation", ROM: "rom"}
+RUNNING = 0
+#: t_over until the set is over [s].
+NOT_OVER = -1.0
+#: The scan for a_ff's peak and its first crossing of 1 over a step uses
+#: sub-intervals no longer than this many radians of the reference motion
+#: (or of the fitness time constant).
+SCAN_ANGLE = 0.25
+DEG = math.pi / 180.0
+_H_S, _M_P = 0.68, 60.0
+
+P, I, O = "parameter", "input", "output"
+VARIABLES = [
+    Var("A0", P, "Real", 0.0, "rad",
+        "Offset of the reference motion phi_ref = A0 + A1 sin(Omega (t - t_start))",
+        lo=-math.pi, hi=math.pi),
+    Var("A1", P, "Real", 20.0 * DEG, "rad",
+        "Amplitude of the reference motion (Table 2: 20 deg)", lo=0.0, hi=math.pi),
+    Var("Omega", P, "Real", math.pi / 2.0, "rad/s",
+        "Angular frequency of the reference motion (Table 2: pi/2, a 4 s "
+        "repetition)", lo=0.01, hi=50.0),
+    Var("M_max", P, "Real", 119.82, "N.m",
+        "Nominal maximum isometric moment of the subject", lo=0.0, hi=5000.0,
+        open_lo=True),
+    Var("fit_min", P, "Real", 0.58, "1", "Nominal minimal fitness, eq. (6)",
+        lo=0.0, hi=1.0, open_lo=True, open_hi=True),
+    Var("T_fat", P, "Real", 6.99, "s", "Nominal fatigue time constant, eq. (6)",
+        lo=0.01, hi=1e5),
+    Var("T_rec", P, "Real", 69.9, "s", "Nominal recovery time constant, eq. (6)",
+        lo=0.01, hi=1e6),
+    Var("Theta", P, "Real", 0.26 * _M_P * _H_S ** 2, "kg.m2",
+        "Nominal total inertia the muscle moves besides what M_resist "
+        "carries: the trunk's (default 0.26 m_P h_S^2 for 60 kg, 0.68 m) plus "
+        "LumbarExtensor.Theta_device; not a trainer inertia already in M_resist",
+        lo=0.01, hi=500.0),
+    Var("fl_bar", P, "Real", 1.0, "1", "Nominal force-length factor (Table 2)",
+        lo=0.0, hi=1.0, open_lo=True),
+    Var("fv_bar", P, "Real", 0.9, "1", "Nominal force-velocity factor (Table 2)",
+        lo=0.0, hi=1.0, open_lo=True),
+    Var("omega_n", P, "Real", 6.0, "rad/s",
+        "Natural frequency of the PD feedback (0: feed-forward only)",
+        lo=0.0, hi=1000.0),
+    Var("zeta", P, "Real", 1.0, "1", "Damping ratio of the PD feedback",
+        lo=0.0, hi=100.0),
+    Var("stop", P, "Integer", SATURATION, "1",
+        "End of the set: 1 saturation (a_ff reaches 1, the paper's "
+        "criterion), 2 rom (the trunk misses the range by more than "
+        "rom_tolerance, the therapist's) [1]", lo=1, hi=2, choices=STOPS),
+    Var("rom_tolerance", P, "Real", 5.0 * DEG, "rad",
+        "stop = rom: how far the trunk may stay below A0 + A1 at the top and "
+        "sink below A0 - A1", lo=0.0, hi=math.pi),
+    Var("phi", I, "Real", 0.0, "rad", "Measured trunk extension angle",
+        lo=-math.pi, hi=math.pi),
+    Var("omega", I, "Real", 0.0, "rad/s", "Measured trunk angular velocity",
+        lo=-100.0, hi=100.0),
+    Var("M_resist", I, "Real", 0.0, "N.m",
+        "Load moment the device applies (TrainerDevice.M_load, or r_load m g); "
+        "positive flexes the trunk", lo=-1e5, hi=1e5),
+    Var("a", O, "Real", 0.0, "1",
+        "Activation command in [0, 1] (0 after the set is over)",
+        dependencies=("phi", "omega", "M_resist")),
+    Var("a_ff", O, "Real", 0.0, "1",
+        "Feed-forward activation the reference motion needs, eq. (16)/(18) "
+        "with fit_est (not clipped)", dependencies=("M_resist",)),
+    Var("a_ff_peak", O, "Real", 0.0, "1",
+        "Running peak of a_ff from the start until the set is over, "
+        "including peaks between communication points", dependencies=("M_resist",)),
+    Var("phi_ref", O, "Real", 0.0, "rad", "Reference angle, eq. (15)"),
+    Var("omega_ref", O, "Real", 0.0, "rad/s", "Reference angular velocity"),
+    Var("alpha_ref", O, "Real", 0.0, "rad/s2", "Reference angular acceleration"),
+    Var("fit_est", O, "Real", 1.0, "1",
+        "The controller's estimate of the fitness: eq. (6) with the nominal "
+        "parameters and its own output a", lo=0.0, hi=1.0),
+    Var("reps", O, "Integer", 0, "1",
+        "Repetitions of 2 pi/Omega completed before the end of the set "
+        "(stop = rom: those whose top was reached) [1]",
+        dependencies=("phi", "M_resist")),
+    Var("set_over", O, "Boolean", False, "1",
+        "The set is over (a = 0 from then on) [1]",
+        dependencies=("phi", "M_resist")),
+    Var("stop_cause", O, "Integer", RUNNING, "1",
+        "0 running, 1 saturation, 2 rom [1]", dependencies=("phi", "M_resist")),
+    Var("t_over", O, "Real", NOT_OVER, "s",
+        "Time the set ended (host clock); -1 while running",
+        dependencies=("phi", "M_resist")),
+    Var("valid", O, "Boolean", True, "1",
+        "false from any rejected call until fmi2Reset; the Real outputs are "
+        "then NaN, reps and stop_cause -1 [1]"),
+]
+VARIABLE_BY_NAME = {v.name: v for v in VARIABLES}
+PARAMETERS = [v.name for v in VARIABLES if v.kind == P]
+INPUTS = [v.name for v in VARIABLES if v.kind == I]
+OUTPUTS = [v.name for v in VARIABLES if v.kind == O]
+_REAL_OUTPUTS = frozenset(v.name for v in VARIABLES if v.kind == O and v.type == "Real")
+_INTEGER_OUTPUTS = frozenset(v.name for v in VARIABLES if v.kind == O and v.type == "Integer")
+
+
+def _close(t, x):
+    """Tolerance for comparing the local time ``t`` with a point ``x`` [s]
+    of the reference motion (communication points accumulate rounding)."""
+    return 1e-9 * max(1.0, abs(t), abs(x))
+
+
+class ActivationControllerModel:
+    """State machine of the FMU: values, initialization and stepping.
+
+    ``self.v`` holds every variable's value, ``self.s`` the committed state
+    at the current communication point (plain data: FMU state handling
+    saves and restores both as a dict).
+    """
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self):
+        self.v = {var.name: var.default for var in VARIABLES}
+        self.s = {}
+        self.initialized = False
+        self.failed = None
+
+    # --- validity --------------------------------------------------------
+
+    def invalidate(self, why):
+        if self.failed is None:
+            self.failed = why
+        self.v["valid"] = False
+
+    def value(self, name):
+        if self.failed is not None:
+            if name in _REAL_OUTPUTS:
+                return math.nan
+            if name in _INTEGER_OUTPUTS:
+                return -1
+        return self.v[name]
+
+    # --- setting values --------------------------------------------------
+
+    def set(self, name, value):
+        var = VARIABLE_BY_NAME.get(name)
+        if var is None or var.kind == O:
+            raise ModelError(f"{name} is not a parameter or input")
+        if var.kind == P and self.initialized:
+            raise ModelError(f"parameter {name} is fixed after initialization; "
+                             "set it before fmi2ExitInitializationMode or "
+                             "after fmi2Reset")
+        self.v[name] = var.validate(value)
+        if self.initialized and var.kind == I:
+            self._publish()
+
+    def _check_all(self):
+        v = self.v
+        for var in VARIABLES:
+            if var.kind in (P, I):
+                v[var.name] = var.validate(v[var.name])
+
+    # --- the model -------------------------------------------------------
+
+    def _gain(self):
+        v = self.v
+        return v["M_max"] * v["fl_bar"] * v["fv_bar"]
+
+    def _F(self, t, M_resist):
+        """Required f_fat (eq. 16) along the reference at local ``t`` and
+        its time derivative [1/s]."""
+        v = self.v
+        _, _, alpha, jerk = reference_motion(t, v["A0"], v["A1"], v["Omega"])
+        G = self._gain()
+        return (required_f_fat(alpha, M_resist, v["Theta"], v["M_max"],
+                               v["fl_bar"], v["fv_bar"]), v["Theta"] * jerk / G)
+
+    def _rising_window(self, k):
+        """Local times [start, end] of repetition k's rising half (1-based):
+        from the reference's bottom before its top to the top, clipped at 0."""
+        T = TWO_PI / self.v["Omega"]
+        end = (k - 1) * T + 0.25 * T
+        return max(0.0, end - 0.5 * T), end
+
+    def _rom_sample(self, t, phi, rom):
+        """Account the sample ``phi`` at local ``t`` for stop = rom.
+
+        ``rom`` = [k, hit, tops] (current window, its top reached, tops
+        reached so far) is updated in place. Returns the local time at which
+        the set is over, or None.
+        """
+        v = self.v
+        if phi < v["A0"] - v["A1"] - v["rom_tolerance"]:
+            return t                            # the trunk sinks below the range
+        top = v["A0"] + v["A1"] - v["rom_tolerance"]
+        while True:
+            start, end = self._rising_window(rom[0])
+            if t < start - _close(t, start):
+                return None
+            if phi >= top:
+                rom[1] = True
+            if t < end - _close(t, end):
+                return None
+            # First communication point at or after the top's time: judged.
+            if not rom[1]:
+                return t
+            rom[0], rom[1], rom[2] = rom[0] + 1, False, rom[2] + 1
+
+    def _evaluate(self, t, commit):
+        """Outputs at local ``t`` for the inputs set now; with ``commit``
+        the end of the set and the rom bookkeeping become part of the state."""
+        v, s = self.v, self.s
+        phi_r, omega_r, alpha_r, _ = reference_motion(t, v["A0"], v["A1"], v["Omega"])
+        fit = s["fit"]
+        M = v["M_resist"]
+        D = self._gain() * fit
+        a_ff = self._F(t, M)[0] / fit
+        over, cause, t_over = s["over"], s["cause"], s["t_over"]
+        rom = list(s["rom"])
+        peak = s["peak"]
+        if not over:
+            peak = max(peak, a_ff)
+            if v["stop"] == SATURATION:
+                if a_ff >= 1.0:
+                    over, cause, t_over = True, SATURATION, t
+            else:
+                end = self._rom_sample(t, v["phi"], rom)
+                if end is not None:
+                    over, cause, t_over = True, ROM, end
+        if over:
+            a = 0.0
+        else:
+            wn = v["omega_n"]
+            feedback = v["Theta"] * (wn * wn * (phi_r - v["phi"])
+                                     + 2.0 * v["zeta"] * wn * (omega_r - v["omega"]))
+            a = min(max(a_ff + feedback / D, 0.0), 1.0)
+        if commit:
+            s["over"], s["cause"], s["t_over"] = over, cause, t_over
+            s["rom"], s["peak"] = rom, peak
+        t_count = t_over if over else t
+        reps = int(math.floor(t_count * v["Omega"] / TWO_PI + 1e-9))
+        if v["stop"] == ROM:
+            reps = min(reps, rom[2])
+        v.update(a=a, a_ff=a_ff, a_ff_peak=peak, phi_ref=phi_r, omega_ref=omega_r,
+                 alpha_ref=alpha_r, fit_est=fit, reps=reps, set_over=over,
+                 stop_cause=cause,
+                 t_over=s["t_start"] + t_over if over else NOT_OVER,
+                 valid=self.failed is None)
+        return a
+
+    def _scan(self, t0, h, a, M, crossing):
+        """Peak of a_ff on [t0, t0 + h] and, with ``crossing``, the first
+        time it reaches 1 (the scan ends there), for the input M_resist =
+        ``M`` and the activation ``a`` held (fit_est exact). Returns
+        ``(peak, t_cross or None)``."""
+        v, s = self.v, self.s
+        k, fit_inf = isometric_fitness(a, v["fit_min"], v["T_fat"], v["T_rec"])
+        f0 = s["fit"]
+
+        def fit(t):
+            e = (f0 - fit_inf) * math.exp(-k * (t - t0))
+            return fit_inf + e, -k * e
+
+        def ratio(t):
+            F = self._F(t, M)[0]
+            return F / fit(t)[0]
+
+        def slope(t):                       # sign of d a_ff / dt
+            F, dF = self._F(t, M)
+            f, df = fit(t)
+            return dF * f - F * df
+
+        def excess(t):                      # a_ff - 1, times fit
+            return self._F(t, M)[0] - fit(t)[0]
+
+        n = max(1, math.ceil(h * max(v["Omega"], k) / SCAN_ANGLE))
+        peak = -math.inf
+        u0, p0, r0 = t0, slope(t0), ratio(t0)
+        for i in range(1, n + 1):
+            u1 = t0 + h * i / n
+            p1, r1 = slope(u1), ratio(u1)
+            best, at = (r0, u0) if r0 >= r1 else (r1, u1)
+            if p0 > 0.0 and p1 < 0.0:       # interior maximum
+                um = _root(slope, u0, u1, p0, p1)
+                rm = ratio(um)
+                if rm > best:
+                    best, at = rm, um
+            if crossing and best >= 1.0:
+                # a_ff rises to ``best`` at ``at`` (one maximum per
+                # sub-interval): it crosses 1 once before.
+                e0 = excess(u0)
+                if e0 >= 0.0:
+                    return max(peak, r0), u0
+                tc = _root(excess, u0, at, e0, excess(at))
+                return max(peak, 1.0), tc
+            peak = max(peak, best)
+            u0, p0, r0 = u1, p1, r1
+        return peak, None
+
+    # --- initialization and stepping -------------------------------------
+
+    def initialize(self, t_start=0.0):
+        if self.failed is not None:
+            raise ModelError(f"an earlier call was rejected ({self.failed}); "
+                             "call fmi2Reset and set valid values")
+        if not math.isfinite(t_start):
+            raise ModelError(f"startTime = {t_start!r} s is not a finite number")
+        self._check_all()
+        self.s = {"t": t_start, "t_start": t_start, "fit": 1.0, "over": False,
+                  "cause": RUNNING, "t_over": 0.0, "rom": [1, False, 0],
+                  "peak": -math.inf}
+        self.initialized = True
+        self._publish()
+
+    def step(self, t, h):
+        if self.failed is not None:
+            raise ModelError(f"the FMU is in error state since an earlier call "
+                             f"was rejected ({self.failed}); call fmi2Reset")
+        v, s = self.v, self.s
+        if not (math.isfinite(t) and abs(t - s["t"]) <= 1e-9 * max(1.0, abs(t))):
+            raise ModelError(f"communication point t = {t!r} s does not "
+                             f"match the FMU time {s['t']!r} s")
+        if not (h >= 0.0 and math.isfinite(h)):
+            raise ModelError(f"communication step {h!r} s must be >= 0 and finite")
+        s["t"] = t                        # the host's clock from here on
+        tl = t - s["t_start"]
+        a = self._evaluate(tl, commit=True)
+        if h > 0.0:
+            if not s["over"]:
+                peak, t_cross = self._scan(tl, h, a, v["M_resist"],
+                                           v["stop"] == SATURATION)
+                s["peak"] = max(s["peak"], peak)
+                if t_cross is not None:
+                    s["over"], s["cause"], s["t_over"] = True, SATURATION, t_cross
+            k, fit_inf = isometric_fitness(a, v["fit_min"], v["T_fat"], v["T_rec"])
+            s["fit"] = fit_inf + (s["fit"] - fit_inf) * math.exp(-k * h)
+        s["t"] = t + h                    # the host's clock
+        self._publish()
+
+    def _publish(self):
+        s = self.s
+        self._evaluate(s["t"] - s["t_start"], commit=False)
+
+    # --- state handling --------------------------------------------------
+
+    def get_state(self):
+        s = dict(self.s)
+        s["rom"] = list(s.get("rom", []))
+        if s.get("peak") == -math.inf:
+            s["peak"] = None                    # JSON has no infinity
+        return {"v": dict(self.v), "s": s,
+                "initialized": self.initialized, "failed": self.failed}
+
+    def set_state(self, state):
+        v = dict(state["v"])
+        if set(v) != set(VARIABLE_BY_NAME):
+            raise ModelError("not an FMU state of this model (other variables)")
+        s = dict(state["s"])
+        if "rom" in s:
+            s["rom"] = list(s["rom"])
+        if "peak" in s and s["peak"] is None:
+            s["peak"] = -math.inf
+        self.v, self.s = v, s
+        self.initialized = bool(state["initialized"])
+        self.failed = state["failed"]
+        self.v["valid"] = self.failed is None
+
+
+def _root(fun, lo, hi, f_lo, f_hi, tol=1e-13):
+    """Root of ``fun`` in [lo, hi] with f_lo, f_hi of opposite signs (or one
+    zero), by the Illinois variant of regula falsi."""
+    if f_lo == 0.0:
+        return lo
+    if f_hi == 0.0:
+        return hi
+    side = 0
+    x = hi
+    for _ in range(200):
+        x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+        f = fun(x)
+        if f == 0.0:
+            return x
+        if (f > 0.0) == (f_hi > 0.0):
+            hi, f_hi = x, f
+            if side == 1:
+                f_lo *= 0.5
+            side = 1
+        else:
+            lo, f_lo = x, f
+            if side == -1:
+                f_hi *= 0.5
+            side = -1
+        if hi - lo < tol * max(1.0, abs(x)):
+            break
+    return x
