@@ -224,11 +224,13 @@ def test_reference_motion_is_exact(ctrl, start_time):
     steps = [0.01] * 50 + [0.37, 1.0, 0.123] * 5
     rows = run(ctrl, {"A0": A0, "A1": A1_, "Omega": Om}, steps, start_time=start_time,
                names=["phi_ref", "omega_ref", "alpha_ref"])
+    # The FMU counts its own local time from the start (sums of the steps),
+    # the host's clock minus the start agrees to rounding.
     for row in rows:
         t = row["time"] - start_time
-        assert row["phi_ref"] == A0 + A1_ * math.sin(Om * t)
-        assert row["omega_ref"] == A1_ * Om * math.cos(Om * t)
-        assert row["alpha_ref"] == -A1_ * Om * Om * math.sin(Om * t)
+        assert row["phi_ref"] == pytest.approx(A0 + A1_ * math.sin(Om * t), abs=1e-13)
+        assert row["omega_ref"] == pytest.approx(A1_ * Om * math.cos(Om * t), abs=1e-13)
+        assert row["alpha_ref"] == pytest.approx(-A1_ * Om * Om * math.sin(Om * t), abs=1e-13)
 
 
 def test_activation_is_the_control_law_and_follows_the_inputs_at_once(ctrl):

@@ -25,9 +25,9 @@ the LumbarExtensor's :mod:`nrm_lumbar_physics`, shipped with this FMU.
 
 import math
 
-from nrm_fmi_common import Var, ModelError
+from nrm_fmi_common import ModelBase, ModelError, Var
 from nrm_lumbar_physics import (
-    TWO_PI, isometric_fitness, reference_motion, required_f_fat,
+    TWO_PI, isometric_fitness, reference_motion, regula_falsi, required_f_fat,
 )
 
 SATURATION, ROM = 1, 2
@@ -124,8 +124,6 @@ VARIABLE_BY_NAME = {v.name: v for v in VARIABLES}
 PARAMETERS = [v.name for v in VARIABLES if v.kind == P]
 INPUTS = [v.name for v in VARIABLES if v.kind == I]
 OUTPUTS = [v.name for v in VARIABLES if v.kind == O]
-_REAL_OUTPUTS = frozenset(v.name for v in VARIABLES if v.kind == O and v.type == "Real")
-_INTEGER_OUTPUTS = frozenset(v.name for v in VARIABLES if v.kind == O and v.type == "Integer")
 
 
 def _close(t, x):
@@ -134,7 +132,7 @@ def _close(t, x):
     return 1e-9 * max(1.0, abs(t), abs(x))
 
 
-class ActivationControllerModel:
+class ActivationControllerModel(ModelBase):
     """State machine of the FMU: values, initialization and stepping.
 
     ``self.v`` holds every variable's value, ``self.s`` the committed state
@@ -142,49 +140,11 @@ class ActivationControllerModel:
     saves and restores both as a dict).
     """
 
-    def __init__(self):
-        self.reset()
+    VARIABLES = VARIABLES
 
-    def reset(self):
-        self.v = {var.name: var.default for var in VARIABLES}
-        self.s = {}
-        self.initialized = False
-        self.failed = None
-
-    # --- validity --------------------------------------------------------
-
-    def invalidate(self, why):
-        if self.failed is None:
-            self.failed = why
-        self.v["valid"] = False
-
-    def value(self, name):
-        if self.failed is not None:
-            if name in _REAL_OUTPUTS:
-                return math.nan
-            if name in _INTEGER_OUTPUTS:
-                return -1
-        return self.v[name]
-
-    # --- setting values --------------------------------------------------
-
-    def set(self, name, value):
-        var = VARIABLE_BY_NAME.get(name)
-        if var is None or var.kind == O:
-            raise ModelError(f"{name} is not a parameter or input")
-        if var.kind == P and self.initialized:
-            raise ModelError(f"parameter {name} is fixed after initialization; "
-                             "set it before fmi2ExitInitializationMode or "
-                             "after fmi2Reset")
-        self.v[name] = var.validate(value)
+    def _after_set(self, var):
         if self.initialized and var.kind == I:
             self._publish()
-
-    def _check_all(self):
-        v = self.v
-        for var in VARIABLES:
-            if var.kind in (P, I):
-                v[var.name] = var.validate(v[var.name])
 
     # --- the model -------------------------------------------------------
 
@@ -307,7 +267,7 @@ class ActivationControllerModel:
             p1, r1 = slope(u1), ratio(u1)
             best, at = (r0, u0) if r0 >= r1 else (r1, u1)
             if p0 > 0.0 and p1 < 0.0:       # interior maximum
-                um = _root(slope, u0, u1, p0, p1)
+                um = regula_falsi(slope, u0, u1, p0, p1)
                 rm = ratio(um)
                 if rm > best:
                     best, at = rm, um
@@ -317,7 +277,7 @@ class ActivationControllerModel:
                 e0 = excess(u0)
                 if e0 >= 0.0:
                     return max(peak, r0), u0
-                tc = _root(excess, u0, at, e0, excess(at))
+                tc = regula_falsi(excess, u0, at, e0, excess(at))
                 return max(peak, 1.0), tc
             peak = max(peak, best)
             u0, p0, r0 = u1, p1, r1
@@ -325,31 +285,12 @@ class ActivationControllerModel:
 
     # --- initialization and stepping -------------------------------------
 
-    def initialize(self, t_start=0.0):
-        if self.failed is not None:
-            raise ModelError(f"an earlier call was rejected ({self.failed}); "
-                             "call fmi2Reset and set valid values")
-        if not math.isfinite(t_start):
-            raise ModelError(f"startTime = {t_start!r} s is not a finite number")
-        self._check_all()
-        self.s = {"t": t_start, "t_start": t_start, "fit": 1.0, "over": False,
-                  "cause": RUNNING, "t_over": 0.0, "rom": [1, False, 0],
-                  "peak": -math.inf}
-        self.initialized = True
-        self._publish()
+    def _initialize(self):
+        self.s.update(fit=1.0, over=False, cause=RUNNING, t_over=0.0,
+                      rom=[1, False, 0], peak=-math.inf)
 
-    def step(self, t, h):
-        if self.failed is not None:
-            raise ModelError(f"the FMU is in error state since an earlier call "
-                             f"was rejected ({self.failed}); call fmi2Reset")
+    def _advance(self, tl, h):
         v, s = self.v, self.s
-        if not (math.isfinite(t) and abs(t - s["t"]) <= 1e-9 * max(1.0, abs(t))):
-            raise ModelError(f"communication point t = {t!r} s does not "
-                             f"match the FMU time {s['t']!r} s")
-        if not (h >= 0.0 and math.isfinite(h)):
-            raise ModelError(f"communication step {h!r} s must be >= 0 and finite")
-        s["t"] = t                        # the host's clock from here on
-        tl = t - s["t_start"]
         a = self._evaluate(tl, commit=True)
         if h > 0.0:
             if not s["over"]:
@@ -360,62 +301,23 @@ class ActivationControllerModel:
                     s["over"], s["cause"], s["t_over"] = True, SATURATION, t_cross
             k, fit_inf = isometric_fitness(a, v["fit_min"], v["T_fat"], v["T_rec"])
             s["fit"] = fit_inf + (s["fit"] - fit_inf) * math.exp(-k * h)
-        s["t"] = t + h                    # the host's clock
-        self._publish()
 
     def _publish(self):
         s = self.s
-        self._evaluate(s["t"] - s["t_start"], commit=False)
+        self._evaluate(s["tl"], commit=False)
 
     # --- state handling --------------------------------------------------
 
-    def get_state(self):
-        s = dict(self.s)
-        s["rom"] = list(s.get("rom", []))
+    def _state_out(self, s):
+        s = super()._state_out(s)
         if s.get("peak") == -math.inf:
             s["peak"] = None                    # JSON has no infinity
-        return {"v": dict(self.v), "s": s,
-                "initialized": self.initialized, "failed": self.failed}
+        return s
 
-    def set_state(self, state):
-        v = dict(state["v"])
-        if set(v) != set(VARIABLE_BY_NAME):
-            raise ModelError("not an FMU state of this model (other variables)")
-        s = dict(state["s"])
-        if "rom" in s:
-            s["rom"] = list(s["rom"])
+    def _state_in(self, s):
+        s = super()._state_in(s)
         if "peak" in s and s["peak"] is None:
             s["peak"] = -math.inf
-        self.v, self.s = v, s
-        self.initialized = bool(state["initialized"])
-        self.failed = state["failed"]
-        self.v["valid"] = self.failed is None
+        return s
 
 
-def _root(fun, lo, hi, f_lo, f_hi, tol=1e-13):
-    """Root of ``fun`` in [lo, hi] with f_lo, f_hi of opposite signs (or one
-    zero), by the Illinois variant of regula falsi."""
-    if f_lo == 0.0:
-        return lo
-    if f_hi == 0.0:
-        return hi
-    side = 0
-    x = hi
-    for _ in range(200):
-        x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
-        f = fun(x)
-        if f == 0.0:
-            return x
-        if (f > 0.0) == (f_hi > 0.0):
-            hi, f_hi = x, f
-            if side == 1:
-                f_lo *= 0.5
-            side = 1
-        else:
-            lo, f_lo = x, f
-            if side == -1:
-                f_hi *= 0.5
-            side = -1
-        if hi - lo < tol * max(1.0, abs(x)):
-            break
-    return x

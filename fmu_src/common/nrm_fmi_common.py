@@ -158,6 +158,166 @@ def module_guid(name, module_files, salt=""):
     return str(uuid.uuid5(uuid.NAMESPACE_URL, f"nrm:{name}:" + digest.hexdigest()))
 
 
+class ModelBase:
+    """What every nrm FMU model shares: values, validity, setting values,
+    the clock and the FMU state.
+
+    A subclass sets ``VARIABLES`` (its table of :class:`Var`) and
+    implements ``_initialize()`` (after all values are checked; may add to
+    ``self.s``), ``_advance(tl, h)`` (one communication step of ``h`` s
+    from the local time ``tl`` s since the start) and ``_publish()`` (the
+    outputs from the state). Optional hooks: ``_check_all()`` (extend it for
+    checks across values), ``_check_value(var, value)`` and
+    ``_after_set(var)``.
+
+    All values live in ``self.v`` (a dict keyed by variable name), the
+    integrator state in ``self.s``; both are plain data, so the whole state
+    can be saved and restored (``get_state``/``set_state``). After any
+    rejected call the model is invalid (``failed`` holds the first reason)
+    until :meth:`reset`: Real outputs read NaN, Integer outputs -1, steps
+    and initialization fail. Restoring a state never clears an error.
+    """
+
+    VARIABLES = ()
+
+    def __init__(self):
+        self._by_name = {v.name: v for v in self.VARIABLES}
+        self._real_outputs = frozenset(v.name for v in self.VARIABLES
+                                       if v.kind == "output" and v.type == "Real")
+        self._integer_outputs = frozenset(v.name for v in self.VARIABLES
+                                          if v.kind == "output" and v.type == "Integer")
+        self.reset()
+
+    def reset(self):
+        """Every variable back to its default, uninitialized (fmi2Reset)."""
+        self.v = {var.name: var.default for var in self.VARIABLES}
+        self.s = {}
+        self.initialized = False
+        self.failed = None
+        self._after_reset()
+
+    def _after_reset(self):
+        pass
+
+    # --- validity --------------------------------------------------------
+
+    @property
+    def valid(self):
+        return self.failed is None
+
+    def invalidate(self, why):
+        """A call was rejected: outputs are NaN and steps fail until reset."""
+        if self.failed is None:
+            self.failed = why
+        self.v["valid"] = False
+
+    def value(self, name):
+        """The value the FMU reports for ``name``; while invalid the Real
+        outputs are NaN and the Integer ones -1."""
+        if self.failed is not None:
+            if name in self._real_outputs:
+                return math.nan
+            if name in self._integer_outputs:
+                return -1
+        return self.v[name]
+
+    # --- setting values --------------------------------------------------
+
+    def set(self, name, value):
+        """Set variable ``name``; raise ModelError naming it if invalid."""
+        var = self._by_name.get(name)
+        if var is None or var.kind in ("output", "calculated"):
+            raise ModelError(f"{name} is not a parameter or input")
+        if var.kind == "parameter" and self.initialized:
+            raise ModelError(f"parameter {name} is fixed after initialization; "
+                             "set it before fmi2ExitInitializationMode or "
+                             "after fmi2Reset")
+        value = var.validate(value)
+        self._check_value(var, value)
+        self.v[name] = value
+        self._after_set(var)
+
+    def _check_value(self, var, value):
+        pass
+
+    def _after_set(self, var):
+        pass
+
+    def _check_all(self):
+        """Validate every parameter and input again (checks across values
+        go in subclasses)."""
+        v = self.v
+        for var in self.VARIABLES:
+            if var.kind in ("parameter", "input"):
+                v[var.name] = var.validate(v[var.name])
+
+    # --- the clock -------------------------------------------------------
+
+    def initialize(self, t_start=0.0):
+        """Check all settings and set the initial state at ``t_start`` [s]."""
+        if self.failed is not None:
+            raise ModelError(f"an earlier call was rejected ({self.failed}); "
+                             "call fmi2Reset and set valid values")
+        if not (math.isfinite(t_start) and t_start >= 0.0):
+            raise ModelError(f"startTime = {t_start!r} s is not allowed; allowed: "
+                             "[0, inf) s (-1 is the time outputs' \"not yet\")")
+        self._check_all()
+        # Local time tl is accumulated from 0: large clock values keep the
+        # model's accuracy.
+        self.s = {"t": t_start, "t_start": t_start, "tl": 0.0, "n": 0}
+        self._initialize()
+        self.initialized = True
+        self._publish()
+
+    def step(self, t, h):
+        """Advance from communication point ``t`` [s] by ``h`` seconds."""
+        if self.failed is not None:
+            raise ModelError(f"the FMU is in error state since an earlier call "
+                             f"was rejected ({self.failed}); call fmi2Reset")
+        s = self.s
+        tl = s["tl"]
+        # A host that adds h to its clock at every step drifts by up to
+        # half an ulp of t per step: allow for it.
+        s["n"] += 1
+        tolerance = (1e-9 * max(1.0, tl)
+                     + (4.0 + 0.5 * s["n"]) * math.ulp(max(1.0, abs(s["t"]))))
+        if not (math.isfinite(t) and abs(t - s["t"]) <= tolerance):
+            raise ModelError(f"communication point t = {t!r} s does not "
+                             f"match the FMU time {s['t']!r} s")
+        if not (h >= 0.0 and math.isfinite(h)):
+            raise ModelError(f"communication step {h!r} s must be >= 0 and finite")
+        self._advance(tl, h)
+        s["tl"] = tl + h
+        s["t"] = s["t_start"] + s["tl"]
+        self._publish()
+
+    # --- state handling --------------------------------------------------
+
+    def _state_out(self, s):
+        """The state ``s`` as JSON-friendly data (subclasses convert)."""
+        return {k: (list(x) if isinstance(x, list) else x) for k, x in s.items()}
+
+    def _state_in(self, s):
+        return {k: (list(x) if isinstance(x, list) else x) for k, x in s.items()}
+
+    def get_state(self):
+        """The complete model state as plain data (JSON-serializable)."""
+        return {"v": dict(self.v), "s": self._state_out(self.s),
+                "initialized": self.initialized, "failed": self.failed}
+
+    def set_state(self, state):
+        """Restore a state returned by :meth:`get_state`; never clears an error."""
+        v = dict(state["v"])
+        if set(v) != set(self._by_name):
+            raise ModelError("not an FMU state of this model (other variables)")
+        self.v, self.s = v, self._state_in(dict(state["s"]))
+        self.initialized = bool(state["initialized"])
+        # Only fmi2Reset clears an error: restoring a state saved before a
+        # rejected call must not make the rejection disappear.
+        self.failed = self.failed or state["failed"]
+        self.v["valid"] = self.failed is None
+
+
 # Base-unit exponents of every unit the FMUs use, FMI 2.0 UnitDefinitions.
 UNITS = {
     "1": {},

@@ -27,12 +27,12 @@ the reference motion, repetitions and the mode 3 grid count from there, and
 
 import math
 
-from nrm_fmi_common import Var, ModelError, fmt_bound as _fmt
+from nrm_fmi_common import ModelBase, ModelError, Var, fmt_bound as _fmt
 from nrm_lumbar_physics import (
     TWO_PI, force_length, force_length_slope, force_velocity,
     force_velocity_slope, hermite, inverse_fitness_rate, isometric_fitness,
     isometric_step, load_moment, muscle_moment, quadratic_lag_step,
-    reference_motion, required_f_fat, sinusoid_lag,
+    reference_motion, regula_falsi, required_f_fat, sinusoid_lag,
 )
 
 DYNAMIC, ISOMETRIC, INVERSE = 1, 2, 3
@@ -218,8 +218,6 @@ PARAMETERS = [v.name for v in VARIABLES if v.kind == P]
 CALCULATED = [v.name for v in VARIABLES if v.kind == C]
 INPUTS = [v.name for v in VARIABLES if v.kind == I]
 OUTPUTS = [v.name for v in VARIABLES if v.kind == O]
-_REAL_OUTPUTS = frozenset(v.name for v in VARIABLES if v.kind == O and v.type == "Real")
-_INTEGER_OUTPUTS = frozenset(v.name for v in VARIABLES if v.kind == O and v.type == "Integer")
 
 
 def derived_parameters(v):
@@ -229,66 +227,23 @@ def derived_parameters(v):
     return theta + v["Theta_device"], r_load
 
 
-class LumbarExtensorModel:
+class LumbarExtensorModel(ModelBase):
     """State machine of the FMU: values, initialization and stepping.
 
-    All values live in ``self.v`` (a dict keyed by variable name); the
-    integrator state lives in ``self.s``. Both are plain data, so the whole
-    model state can be saved and restored as a dict (FMU state handling).
+    Values, validity, the clock and the FMU state come from
+    :class:`nrm_fmi_common.ModelBase`; this class adds the checks across
+    parameters, the three modes and the outputs.
     """
 
-    def __init__(self):
-        self.reset()
+    VARIABLES = VARIABLES
 
-    def reset(self):
-        """Every variable back to its default, uninitialized (fmi2Reset)."""
-        self.v = {var.name: var.default for var in VARIABLES}
-        self.s = {}
-        self.initialized = False
-        self.failed = None
-
-    # --- validity ----------------------------------------------------------
-
-    @property
-    def valid(self):
-        return self.failed is None
-
-    def invalidate(self, why):
-        """A call was rejected: outputs are NaN and steps fail until reset."""
-        if self.failed is None:
-            self.failed = why
-        self.v["valid"] = False
-
-    def value(self, name):
-        """The value the FMU reports for ``name``; while invalid the Real
-        outputs are NaN and the Integer ones (reps) -1."""
-        if self.failed is not None:
-            if name in _REAL_OUTPUTS:
-                return math.nan
-            if name in _INTEGER_OUTPUTS:
-                return -1
-        return self.v[name]
-
-    # --- setting values --------------------------------------------------
-
-    def set(self, name, value):
-        """Set variable ``name``; raise ModelError naming it if invalid."""
-        var = VARIABLE_BY_NAME.get(name)
-        if var is None or var.kind in (O, C):
-            raise ModelError(f"{name} is not a parameter or input")
-        if var.kind == P and self.initialized:
-            raise ModelError(f"parameter {name} is fixed after initialization; "
-                             "set it before fmi2ExitInitializationMode or "
-                             "after fmi2Reset")
-        self.v[name] = var.validate(value)
+    def _after_set(self, var):
         if var.kind == P:
             self.v["Theta_total"], self.v["r_load_eff"] = derived_parameters(self.v)
 
     def _check_all(self):
+        super()._check_all()
         v = self.v
-        for var in VARIABLES:
-            if var.kind in (P, I):
-                v[var.name] = var.validate(v[var.name])
         if not v["phi_min"] < v["phi_max"]:
             raise ModelError(f"phi_min = {v['phi_min']!r} rad must be below "
                              f"phi_max = {v['phi_max']!r} rad")
@@ -371,21 +326,11 @@ class LumbarExtensorModel:
 
     # --- initialization --------------------------------------------------
 
-    def initialize(self, t_start=0.0):
-        """Check all settings and set the initial state at ``t_start`` [s]."""
-        if self.failed is not None:
-            raise ModelError(f"an earlier call was rejected ({self.failed}); "
-                             "call fmi2Reset and set valid values")
-        if not (math.isfinite(t_start) and t_start >= 0.0):
-            raise ModelError(f"startTime = {t_start!r} s is not allowed; allowed: "
-                             "[0, inf) s (t_exhausted = -1 means not exhausted)")
-        self._check_all()
-        v = self.v
+    def _initialize(self):
+        v, s = self.v, self.s
         v["Theta_total"], v["r_load_eff"] = derived_parameters(v)
         mode = v["mode"]
-        s = {"t": t_start, "t_start": t_start, "tl": 0.0, "mode": mode,
-             "exh": False, "t_exh": 0.0, "reps": 0}
-        self.s = s
+        s.update(mode=mode, exh=False, t_exh=0.0, reps=0)
         if mode == INVERSE:
             period = TWO_PI / v["Omega"]
             n = max(GRID_PER_REPETITION, math.ceil(
@@ -414,28 +359,12 @@ class LumbarExtensorModel:
             s["sat_since"] = None
             s["alpha"], s["stop"] = self._acceleration_and_stop(
                 v["phi0"], s["x"][1], 1.0) if mode == DYNAMIC else (0.0, 0.0)
-        self.initialized = True
-        self._publish()
 
     # --- stepping --------------------------------------------------------
 
-    def step(self, t, h):
-        """Advance from communication point ``t`` [s] by ``h`` seconds."""
-        if self.failed is not None:
-            raise ModelError(f"the FMU is in error state since an earlier call "
-                             f"was rejected ({self.failed}); call fmi2Reset")
+    def _advance(self, tl, h):
+        """One communication step of ``h`` s from local time ``tl`` s."""
         s = self.s
-        tl = s["tl"]                       # local time, accumulated from 0
-        # A host that adds h to its clock at every step drifts by up to
-        # half an ulp of t per step: allow for it.
-        s["n"] = s.get("n", 0) + 1
-        tolerance = (1e-9 * max(1.0, tl)
-                     + (4.0 + 0.5 * s["n"]) * math.ulp(max(1.0, abs(s["t"]))))
-        if not (math.isfinite(t) and abs(t - s["t"]) <= tolerance):
-            raise ModelError(f"communication point t = {t!r} s does not "
-                             f"match the FMU time {s['t']!r} s")
-        if not (h >= 0.0 and math.isfinite(h)):
-            raise ModelError(f"communication step {h!r} s must be >= 0 and finite")
         if s["mode"] == DYNAMIC and h / s["h1"] > MAX_SUBSTEPS_PER_STEP:
             raise ModelError(f"communication step {h!r} s would take more than "
                              f"{MAX_SUBSTEPS_PER_STEP:.0e} RK4 sub-steps of "
@@ -446,9 +375,6 @@ class LumbarExtensorModel:
             self._step_isometric(h)
         else:
             self._step_dynamic(tl, h)
-        s["tl"] = tl + h
-        s["t"] = s["t_start"] + s["tl"]
-        self._publish()
 
     # isometric (mode 2) ---------------------------------------------------
 
@@ -667,7 +593,7 @@ class LumbarExtensorModel:
                 F, dF = self._F(t0 + s * dt)
                 return dF * fit - F * dfit
 
-            s_max = _root(slope, 0.0, 1.0, g0, g1)
+            s_max = regula_falsi(slope, 0.0, 1.0, g0, g1)
             # The peak's time comes from the interpolant; its value from an
             # RK4 step to that time, as accurate as the grid points.
             fit, F_max = self._rk4(t0, fit0, F0, d0, s_max * dt)[:2]
@@ -683,7 +609,7 @@ class LumbarExtensorModel:
             return self._F(t0 + s * dt, with_slope=False)[0] - hermite(
                 s, dt, fit0, fit1, d0, d1)[0]
 
-        s_cross = _root(excess, 0.0, s_peak, F0 - fit0, excess(s_peak))
+        s_cross = regula_falsi(excess, 0.0, s_peak, F0 - fit0, excess(s_peak))
         return peak, t0 + s_cross * dt
 
     def _integrate(self, times, commit=True):
@@ -785,55 +711,3 @@ class LumbarExtensorModel:
         v["exhausted"] = bool(exh)
         v["t_exhausted"] = s["t_start"] + t_exh if exh else NOT_EXHAUSTED
         v["valid"] = self.failed is None
-
-    # --- state handling --------------------------------------------------
-
-    def get_state(self):
-        """The complete model state as plain data (JSON-serializable)."""
-        return {"v": dict(self.v), "s": _copy(self.s),
-                "initialized": self.initialized, "failed": self.failed}
-
-    def set_state(self, state):
-        """Restore a state returned by :meth:`get_state` (its validity too)."""
-        v, s = dict(state["v"]), _copy(state["s"])
-        if set(v) != set(VARIABLE_BY_NAME):
-            raise ModelError("not an FMU state of this model (other variables)")
-        self.v, self.s = v, s
-        self.initialized = bool(state["initialized"])
-        # Only fmi2Reset clears an error: restoring a state saved before a
-        # rejected call must not make the rejection disappear.
-        self.failed = self.failed or state["failed"]
-        self.v["valid"] = self.failed is None
-
-
-def _root(fun, lo, hi, f_lo, f_hi, tol=1e-13):
-    """Root of ``fun`` in [lo, hi] (f_lo < 0 < f_hi or the reverse), by the
-    Illinois variant of regula falsi; to ``tol`` in the argument."""
-    if f_lo == 0.0:
-        return lo
-    if f_hi == 0.0:
-        return hi
-    side = 0
-    x = hi
-    for _ in range(100):
-        x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
-        f = fun(x)
-        if f == 0.0 or hi - lo < tol:
-            return x
-        if (f > 0.0) == (f_hi > 0.0):
-            hi, f_hi = x, f
-            if side == 1:
-                f_lo *= 0.5
-            side = 1
-        else:
-            lo, f_lo = x, f
-            if side == -1:
-                f_hi *= 0.5
-            side = -1
-        if abs(hi - lo) < tol:
-            break
-    return x
-
-
-def _copy(d):
-    return {k: (list(x) if isinstance(x, list) else x) for k, x in d.items()}

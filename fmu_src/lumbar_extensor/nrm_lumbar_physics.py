@@ -307,3 +307,33 @@ def hermite(s, h, y0, y1, d0, d1):
     dy = ((6.0 * s2 - 6.0 * s) * (y0 - y1) / h + (3.0 * s2 - 4.0 * s + 1.0) * d0
           + (3.0 * s2 - 2.0 * s) * d1)
     return y, dy
+
+
+def regula_falsi(fun, lo, hi, f_lo, f_hi, tol=1e-13):
+    """Root of ``fun`` in [lo, hi], where ``f_lo`` and ``f_hi`` (the values
+    at the ends) have opposite signs or one is zero, by the Illinois variant
+    of regula falsi; to ``tol`` relative to max(1, |root|)."""
+    if f_lo == 0.0:
+        return lo
+    if f_hi == 0.0:
+        return hi
+    side = 0
+    x = hi
+    for _ in range(200):
+        x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+        f = fun(x)
+        if f == 0.0:
+            return x
+        if (f > 0.0) == (f_hi > 0.0):
+            hi, f_hi = x, f
+            if side == 1:
+                f_lo *= 0.5
+            side = 1
+        else:
+            lo, f_lo = x, f
+            if side == -1:
+                f_hi *= 0.5
+            side = -1
+        if hi - lo < tol * max(1.0, abs(x)):
+            break
+    return x

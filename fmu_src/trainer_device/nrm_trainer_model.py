@@ -24,7 +24,7 @@ lever's inertia acts, M_load = Theta_lever alpha.
 
 import math
 
-from nrm_fmi_common import Var, ModelError, fmt_bound as _fmt
+from nrm_fmi_common import ModelBase, ModelError, Var, fmt_bound as _fmt
 from nrm_trainer_physics import (
     cable_length, cam_arm, cam_arm_minimum, friction_force, stack_acceleration,
 )
@@ -113,7 +113,6 @@ VARIABLE_BY_NAME = {v.name: v for v in VARIABLES}
 PARAMETERS = [v.name for v in VARIABLES if v.kind == P]
 INPUTS = [v.name for v in VARIABLES if v.kind == I]
 OUTPUTS = [v.name for v in VARIABLES if v.kind == O]
-_REAL_OUTPUTS = frozenset(v.name for v in VARIABLES if v.kind == O and v.type == "Real")
 
 
 def datum(v):
@@ -149,49 +148,22 @@ def device_outputs(v, phi, omega, alpha):
     return out
 
 
-class TrainerDeviceModel:
+class TrainerDeviceModel(ModelBase):
     """Values, validation and outputs of the FMU (no state of its own
-    besides the time and the validity)."""
+    besides the time and the validity; values, validity, the clock and the
+    FMU state come from :class:`nrm_fmi_common.ModelBase`)."""
 
-    def __init__(self):
-        self.reset()
+    VARIABLES = VARIABLES
 
-    def reset(self):
-        """Every variable back to its default, uninitialized (fmi2Reset)."""
-        self.v = {var.name: var.default for var in VARIABLES}
+    def _after_reset(self):
         self.s = {"t": 0.0, "t_start": 0.0}
-        self.initialized = False
-        self.failed = None
         self._refresh()
 
-    # --- validity --------------------------------------------------------
-
-    def invalidate(self, why):
-        """A call was rejected: outputs are NaN and steps fail until reset."""
-        if self.failed is None:
-            self.failed = why
-        self.v["valid"] = False
-
-    def value(self, name):
-        if self.failed is not None and name in _REAL_OUTPUTS:
-            return math.nan
-        return self.v[name]
-
-    # --- setting values --------------------------------------------------
-
-    def set(self, name, value):
-        """Set variable ``name``; raise ModelError naming it if invalid."""
-        var = VARIABLE_BY_NAME.get(name)
-        if var is None or var.kind == O:
-            raise ModelError(f"{name} is not a parameter or input")
-        if var.kind == P and self.initialized:
-            raise ModelError(f"parameter {name} is fixed after initialization; "
-                             "set it before fmi2ExitInitializationMode or "
-                             "after fmi2Reset")
-        value = var.validate(value)
-        if self.initialized and name == "phi":
+    def _check_value(self, var, value):
+        if self.initialized and var.name == "phi":
             self._check_phi(value)
-        self.v[name] = value
+
+    def _after_set(self, var):
         if self.initialized:
             self._publish()
         else:
@@ -206,10 +178,8 @@ class TrainerDeviceModel:
                 f"{_fmt(v['phi_max'])}] rad")
 
     def _check_all(self):
+        super()._check_all()
         v = self.v
-        for var in VARIABLES:
-            if var.kind in (P, I):
-                v[var.name] = var.validate(v[var.name])
         if not v["phi_min"] < v["phi_max"]:
             raise ModelError(f"phi_min = {v['phi_min']!r} rad must be below "
                              f"phi_max = {v['phi_max']!r} rad")
@@ -239,46 +209,13 @@ class TrainerDeviceModel:
 
     # --- initialization and stepping -------------------------------------
 
-    def initialize(self, t_start=0.0):
-        if self.failed is not None:
-            raise ModelError(f"an earlier call was rejected ({self.failed}); "
-                             "call fmi2Reset and set valid values")
-        if not math.isfinite(t_start):
-            raise ModelError(f"startTime = {t_start!r} s is not a finite number")
-        self._check_all()
-        self.s = {"t": t_start, "t_start": t_start}
-        self.initialized = True
-        self._publish()
+    def _initialize(self):
+        pass
 
-    def step(self, t, h):
-        if self.failed is not None:
-            raise ModelError(f"the FMU is in error state since an earlier call "
-                             f"was rejected ({self.failed}); call fmi2Reset")
-        s = self.s
-        if not (math.isfinite(t) and abs(t - s["t"]) <= 1e-9 * max(1.0, abs(t))):
-            raise ModelError(f"communication point t = {t!r} s does not "
-                             f"match the FMU time {s['t']!r} s")
-        if not (h >= 0.0 and math.isfinite(h)):
-            raise ModelError(f"communication step {h!r} s must be >= 0 and finite")
-        s["t"] = t + h                    # the host's clock
-        self._publish()
+    def _advance(self, tl, h):
+        pass                              # memoryless: outputs follow the inputs
 
     def _publish(self):
         v = self.v
         v.update(device_outputs(v, v["phi"], v["omega"], v["alpha"]))
         v["valid"] = self.failed is None
-
-    # --- state handling --------------------------------------------------
-
-    def get_state(self):
-        return {"v": dict(self.v), "s": dict(self.s),
-                "initialized": self.initialized, "failed": self.failed}
-
-    def set_state(self, state):
-        v = dict(state["v"])
-        if set(v) != set(VARIABLE_BY_NAME):
-            raise ModelError("not an FMU state of this model (other variables)")
-        self.v, self.s = v, dict(state["s"])
-        self.initialized = bool(state["initialized"])
-        self.failed = state["failed"]
-        self.v["valid"] = self.failed is None
