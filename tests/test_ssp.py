@@ -1,0 +1,647 @@
+"""SSP 1.0 packages (ssp/make_ssp.py) and ``nrm ssp`` (nrm.experiments.ssp).
+
+The packages are built from the session's FMU builds (conftest) into a
+temporary folder, as ``python ssp/make_ssp.py`` builds them into dist/.
+"""
+
+import json
+import math
+import re
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from lxml import etree
+
+from nrm.experiments import ssp
+from nrm.experiments.mvc import emulate_mvc
+from nrm.frontends.cli import main
+from nrm.frontends.paper import TABLE1, subject_for_row
+from nrm.subject import PERSON2
+
+import ssp_packages as sp
+
+PERSONS = [f"person{i}" for i in range(1, 10)]
+SETS = ["default"] + PERSONS
+TRAINING_LINKS = {("trainer.M_load", "trunk.M_ext"), ("trunk.phi", "trainer.phi"),
+                  ("trunk.omega", "trainer.omega"), ("trunk.alpha", "trainer.alpha"),
+                  ("trunk.phi", "controller.phi"), ("trunk.omega", "controller.omega"),
+                  ("trainer.M_load", "controller.M_resist"), ("controller.a", "trunk.a")}
+INVERSE_LINKS = {("trainer.M_load", "trunk.M_ext"), ("trunk.phi", "trainer.phi"),
+                 ("trunk.omega", "trainer.omega"), ("trunk.alpha", "trainer.alpha")}
+
+
+@pytest.fixture(scope="module")
+def fmu_map(fmu_path, trainer_path, controller_path):
+    return sp.fmus(fmu_path, trainer_path, controller_path)
+
+
+@pytest.fixture(scope="module")
+def packages(tmp_path_factory, fmu_map):
+    return sp.build(tmp_path_factory.mktemp("ssp"), fmu_map)
+
+
+@pytest.fixture(scope="module")
+def training(packages):
+    return packages["LumbarTraining"]
+
+
+@pytest.fixture(scope="module")
+def inverse(packages):
+    return packages["LumbarInverse"]
+
+
+def cli(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def ssv_text(package, stem):
+    return sp.entries(package)[f"resources/{stem}.ssv"].decode()
+
+
+def with_value(text, name, value):
+    """``.ssv`` text with parameter ``name``'s value replaced."""
+    pattern = rf'(<ssv:Parameter name="{re.escape(name)}">\s*<ssv:\w+ value=")[^"]*'
+    new, n = re.subn(pattern, lambda m: m.group(1) + value, text)
+    assert n == 1, name
+    return new
+
+
+def value_of(text, name):
+    m = re.search(rf'<ssv:Parameter name="{re.escape(name)}">\s*<ssv:\w+ value="([^"]*)"', text)
+    return m.group(1)
+
+
+# --- the packages ---------------------------------------------------------------------
+
+def test_every_package_validates_against_the_ssp_schemas_fmpy_ships(packages):
+    from fmpy.ssp.ssd import read_ssd, read_ssv
+    schema_dir = Path(ssp.schema_path()).parent
+    assert (schema_dir / "SystemStructureDescription.xsd").is_file()
+    ssd_schema = etree.XMLSchema(file=str(schema_dir / "SystemStructureDescription.xsd"))
+    ssv_schema = etree.XMLSchema(file=str(schema_dir / "SystemStructureParameterValues.xsd"))
+    for name, path in packages.items():
+        ssd = read_ssd(str(path), validate=True)   # also reads and validates the bound .ssv
+        assert ssd.name == name and ssd.version == "1.0"
+        files = sp.entries(path)
+        assert ssd_schema.validate(etree.fromstring(files["SystemStructure.ssd"]))
+        stems = sorted(Path(n).stem for n in files if n.endswith(".ssv"))
+        assert stems == sorted(SETS)
+        for stem in stems:
+            read_ssv(str(path), resource=f"resources/{stem}.ssv", validate=True)
+            assert ssv_schema.validate(etree.fromstring(files[f"resources/{stem}.ssv"]))
+
+
+def test_fmpys_validation_rejects_a_schema_violation(training, tmp_path):
+    """The check above can fail: a Connector without its required kind."""
+    from fmpy.ssp.ssd import read_ssd
+    bad = sp.edited(training, tmp_path / "bad.ssp",
+                    ssd=lambda t: t.replace('name="phi" kind="output"', 'name="phi"', 1))
+    with pytest.raises(Exception, match="kind"):
+        read_ssd(str(bad), validate=True)
+
+
+def test_packages_keep_to_the_engine_subset(packages, fmu_map):
+    """The subset common engines accept, checked here on the XML directly
+    (independently of nrm's reader)."""
+    from fmpy import read_model_description
+    ns = ssp.NS
+    md = {m: {v.name: v for v in read_model_description(str(p)).modelVariables}
+          for m, p in fmu_map.items()}
+    for name, path in packages.items():
+        files = sp.entries(path)
+        assert "SystemStructure.ssd" in files                                     # root file
+        root = etree.fromstring(files["SystemStructure.ssd"])
+        assert root.get("version") == "1.0"
+        for el in root.iter():                                                    # prefixes
+            uri = etree.QName(el).namespace
+            if uri in ssp.PREFIX_OF:
+                assert el.prefix == ssp.PREFIX_OF[uri], el.tag
+        components = root.findall("ssd:System/ssd:Elements/*", ns)
+        assert all(c.tag == f"{{{ns['ssd']}}}Component" for c in components)
+        variables, set_names, units = {}, set(), {}
+        for c in components:
+            model = Path(c.get("source")).stem
+            variables[c.get("name")] = md[model]
+            assert f"resources/{model}.fmu" == c.get("source") and c.get("source") in files
+            for k in c.iterfind("ssd:Connectors/ssd:Connector", ns):
+                types = [t for t in k if etree.QName(t).namespace == ns["ssc"]]
+                assert len(types) == 1, k.get("name")                            # a type element
+                v = md[model][k.get("name")]                                      # plain FMU name
+                assert etree.QName(types[0]).localname == v.type
+                assert k.get("kind") == v.causality
+                if v.type == "Real":
+                    assert types[0].get("unit") == v.unit and v.unit              # SI unit of the FMU
+                    units[(c.get("name"), k.get("name"))] = v.unit
+            bindings = c.findall("ssd:ParameterBindings/ssd:ParameterBinding", ns)
+            assert len(bindings) == 1                                             # exactly one
+            assert bindings[0].get("prefix") is None                              # no prefix
+            ssv = etree.fromstring(files[bindings[0].get("source")])
+            set_names.add(ssv.get("name"))
+        assert set_names == {"default"}                                           # one set name
+        for conn in root.iterfind("ssd:System/ssd:Connections/ssd:Connection", ns):
+            a = (conn.get("startElement"), conn.get("startConnector"))
+            b = (conn.get("endElement"), conn.get("endConnector"))
+            assert variables[a[0]][a[1]].causality == "output"
+            assert variables[b[0]][b[1]].causality == "input"
+            if units[a] != units[b]:
+                assert conn.find("ssc:LinearTransformation", ns) is not None
+        for stem in SETS:                                                         # exact types
+            ssv = etree.fromstring(files[f"resources/{stem}.ssv"])
+            assert ssv.get("version") == "1.0" and ssv.prefix == "ssv"
+            for p in ssv.iterfind("ssv:Parameters/ssv:Parameter", ns):
+                t = p[0]
+                kind = etree.QName(t).localname
+                have = [vs[p.get("name")] for vs in variables.values() if p.get("name") in vs]
+                assert have, p.get("name")
+                for v in have:
+                    assert v.type == kind, (stem, p.get("name"))
+                    assert v.causality in ("parameter", "input")
+                    if kind == "Real":
+                        assert t.get("unit") == v.unit
+        assert root.find("ssd:DefaultExperiment", ns) is not None
+
+
+def test_package_contents(training, inverse):
+    t = ssp.read_package(training)
+    i = ssp.read_package(inverse)
+    assert {c: x.source for c, x in t.components.items()} == {
+        "trunk": "resources/LumbarExtensor.fmu", "trainer": "resources/TrainerDevice.fmu",
+        "controller": "resources/ActivationController.fmu"}
+    assert list(i.components) == ["trunk", "trainer"]
+    assert {(".".join(x.src), ".".join(x.dst)) for x in t.links} == TRAINING_LINKS
+    assert {(".".join(x.src), ".".join(x.dst)) for x in i.links} == INVERSE_LINKS
+    for p in (t, i):
+        assert (p.start_time, p.stop_time, p.step) == (0.0, 60.0, 0.01)
+        assert p.bound == "resources/default.ssv"
+        assert sorted(p.parameter_sets) == sorted(SETS)
+        for stem in SETS:
+            q = p.parameter_sets[stem].parameters
+            assert q["r0"].value == pytest.approx(0.22 * q["h_S"].value, rel=1e-15)
+            assert q["m"].value == 0.0
+            assert q["stack_inertia"].value is False and q["F_coulomb"].value == 0.0
+    assert t.default_set.parameters["mode"].value == 1
+    assert i.default_set.parameters["mode"].value == 3
+    assert t.default_set.parameters["stop"].value == 1 and "stop" not in i.default_set.parameters
+
+
+def test_parameter_sets_are_nrm_papers_subjects_at_their_simulated_10rm(inverse, session):
+    from nrm.experiments.repetition_maximum import simulated_nrm
+    sets = ssp.read_package(inverse).parameter_sets
+    rows = [(f"person{r[0]}", subject_for_row(r)) for r in TABLE1] + [("default", PERSON2)]
+    for stem, subject in rows:
+        q = sets[stem].parameters
+        for name in ("M_max", "T_fat", "fit_min", "T_s", "T_rec", "Theta"):
+            assert q[name].value == subject.fmu_parameters()[name], (stem, name)
+        assert q["h_S"].value == subject.shoulder_height and q["m_P"].value == 60.0
+        m_sim = simulated_nrm(subject, 10, session=session).load_kg
+        assert q["m_stack"].value == math.floor(m_sim * 100 + 1e-9) / 100
+        assert 0 <= m_sim - q["m_stack"].value < 0.01
+
+
+def test_two_builds_are_byte_identical(tmp_path, fmu_map, packages):
+    again = sp.build(tmp_path / "again", fmu_map)
+    for name, path in packages.items():
+        assert again[name].read_bytes() == path.read_bytes(), name
+        with zipfile.ZipFile(path) as z:
+            infos = z.infolist()
+        assert [i.filename for i in infos] == sorted(i.filename for i in infos)
+        assert {i.date_time for i in infos} == {(1980, 1, 1, 0, 0, 0)}
+    assert sorted(p.name for p in (tmp_path / "again").iterdir()) == [
+        "LumbarInverse.ssp", "LumbarTraining.ssp"]   # no temporary files left
+
+
+def test_a_failed_build_leaves_nothing(tmp_path, fmu_map):
+    broken = dict(fmu_map, TrainerDevice=tmp_path / "missing" / "TrainerDevice.fmu")
+    with pytest.raises(ssp.SspError, match="TrainerDevice.fmu is missing"):
+        sp.build(tmp_path / "out", broken, names=("LumbarInverse",))
+    assert list((tmp_path / "out").iterdir()) == []
+    # Written, then refused by the check: the temporary archive goes, nothing else.
+    wrong = ssp.Layout("Wrong", "test: rad into rad/s", ssp.INVERSE.components,
+                       (("trunk", "phi", "trainer", "omega"),), fixed=ssp.INVERSE.fixed)
+    (tmp_path / "out" / "Wrong.ssp").write_bytes(b"an older package")
+    with pytest.raises(ssp.SspError, match="units rad -> rad/s differ"):
+        sp.make_ssp().build_package(wrong, fmu_map, tmp_path / "out" / "Wrong.ssp")
+    assert [p.name for p in (tmp_path / "out").iterdir()] == ["Wrong.ssp"]
+    assert (tmp_path / "out" / "Wrong.ssp").read_bytes() == b"an older package"
+
+
+# --- nrm ssp run ----------------------------------------------------------------------
+
+def test_inverse_package_gives_the_stand_alone_trunks_answer(inverse, session, capsys, tmp_path):
+    """The trainer is ideal (no friction, no inertia, a round cam): LumbarInverse
+    with the default set gives the same repetitions and exhaustion time as
+    LumbarExtensor alone with its own load m = m_stack."""
+    code, out, err = cli(capsys, "ssp", "run", inverse, "-o", tmp_path / "r.csv", "--json")
+    assert code == 0, err
+    final = json.loads(out)["final"]
+    m_stack = ssp.read_package(inverse).default_set.parameters["m_stack"].value
+    alone = session.final(dict(PERSON2.fmu_parameters(), mode=3), 60.0,
+                          ["reps", "t_exhausted", "a_peak", "fit"], inputs={"m": m_stack})
+    assert alone["reps"] == 10 and 40.0 < alone["t_exhausted"] < 44.0
+    assert final["trunk.reps"] == alone["reps"]
+    assert final["trunk.t_exhausted"] == pytest.approx(alone["t_exhausted"], rel=1e-12)
+    assert final["trunk.a_peak"] == pytest.approx(alone["a_peak"], rel=1e-12)
+    assert final["trunk.fit"] == pytest.approx(alone["fit"], rel=1e-12)
+    assert final["trainer.M_load"] == pytest.approx(0.22 * 0.68 * m_stack * 9.81, rel=1e-14)
+
+
+def test_training_package_runs_the_closed_loop(training, capsys, tmp_path):
+    code, out, err = cli(capsys, "ssp", "run", training, "-o", tmp_path / "t.csv", "--json")
+    assert code == 0, err
+    s = json.loads(out)
+    f = s["final"]
+    assert (s["rows"], s["outputs"], s["parameter_set"]) == (6001, 35, "resources/default.ssv")
+    # The stack is person 2's 10-RM: the controller saturates during the 11th repetition.
+    assert f["controller.set_over"] is True and f["controller.stop_cause"] == 1
+    assert f["controller.reps"] == 10 and f["trunk.reps"] == 10
+    assert 40.0 < f["controller.t_over"] < 44.0
+    assert f["trunk.valid"] and f["trainer.valid"] and f["controller.valid"]
+
+
+def test_csv_has_time_and_every_output_connector_with_units(inverse, tmp_path, capsys):
+    out = tmp_path / "r.csv"
+    code, _, err = cli(capsys, "ssp", "run", inverse, "--stop-time", "2", "--step", "0.5",
+                       "-o", out)
+    assert code == 0, err
+    lines = out.read_text().splitlines()
+    header = lines[0].split(",")
+    pkg = ssp.read_package(inverse)
+    expected = ["time [s]"] + [
+        f"{c}.{k} [{pkg.connector((c, k)).unit or '1'}]" for c, k in pkg.outputs()]
+    assert header == expected
+    assert "trunk.phi [rad]" in header and "trainer.M_load [N.m]" in header
+    assert "trunk.reps [1]" in header and "trunk.exhausted [1]" in header
+    assert [float(r.split(",")[0]) for r in lines[1:]] == [0.0, 0.5, 1.0, 1.5, 2.0]
+    row = dict(zip(header, lines[-1].split(",")))
+    assert row["trunk.exhausted [1]"] == "0" and row["trunk.valid [1]"] == "1"
+    assert row["trunk.reps [1]"] == "0"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.csv"]
+
+
+def test_parameter_set_selection(inverse, tmp_path, capsys):
+    """Each Table 1 person's set: the stack at the person's 10-RM gives at
+    least 10 repetitions (exhaustion, if any, after 40 s: person 4's fitness
+    settles within a few repetitions, so their 10-RM is lifted for good); the
+    load moment is the person's 0.22 h_S m_stack g. The step is coarse: mode 3
+    does not depend on it."""
+    results = {}
+    for stem in PERSONS:
+        code, out, err = cli(capsys, "ssp", "run", inverse, "--parameter-set", stem,
+                             "--step", "0.1", "-o", tmp_path / f"{stem}.csv", "--json")
+        assert code == 0, err
+        s = json.loads(out)
+        assert s["parameter_set"] == f"resources/{stem}.ssv" and s["parameter_set_name"] == stem
+        f = results[stem] = s["final"]
+        text = ssv_text(inverse, stem)
+        h, m = float(value_of(text, "h_S")), float(value_of(text, "m_stack"))
+        assert f["trainer.M_load"] == pytest.approx(0.22 * h * m * 9.81, rel=1e-12)
+        assert f["trunk.reps"] >= 10, stem
+        assert f["trunk.t_exhausted"] == -1 or f["trunk.t_exhausted"] > 40.0, stem
+        assert f["trunk.exhausted"] == (f["trunk.t_exhausted"] > 0)
+    assert len({round(f["trunk.a_peak"], 9) for f in results.values()}) == 9
+    assert len({round(f["trainer.M_load"], 9) for f in results.values()}) == 9
+
+
+def test_parameter_set_file_heavier_stack_fewer_repetitions(inverse, tmp_path, capsys):
+    heavy = tmp_path / "heavy.ssv"
+    text = ssv_text(inverse, "default")
+    m = float(value_of(text, "m_stack"))
+    heavy.write_text(with_value(text, "m_stack", repr(m + 5.0)))
+    code, out, err = cli(capsys, "ssp", "run", inverse, "--parameter-set-file", heavy,
+                         "-o", tmp_path / "h.csv", "--json")
+    assert code == 0, err
+    f = json.loads(out)["final"]
+    assert f["trunk.reps"] < 10
+    assert f["trainer.M_load"] == pytest.approx(0.1496 * (m + 5.0) * 9.81, rel=1e-12)
+
+
+def test_select_binds_another_set_with_the_same_result(inverse, tmp_path, capsys):
+    code, _, err = cli(capsys, "ssp", "select", inverse, "--parameter-set", "person5",
+                       "-o", tmp_path / "p5.ssp")
+    assert code == 0, err
+    assert ssp.read_package(tmp_path / "p5.ssp").bound == "resources/person5.ssv"
+    cli(capsys, "ssp", "run", tmp_path / "p5.ssp", "-o", tmp_path / "a.csv", "--step", "0.1")
+    cli(capsys, "ssp", "run", inverse, "--parameter-set", "person5", "-o", tmp_path / "b.csv",
+        "--step", "0.1")
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+
+
+def test_linear_transformation_path(fmu_map, tmp_path, capsys):
+    """A test package: LumbarInverse with a 5:4 lever in the connection
+    trainer.M_load -> trunk.M_ext (ssc:LinearTransformation factor 1.25, same
+    unit) equals the plain package with a 1.25 times heavier stack."""
+    lever = ssp.Layout("LumbarLever", "test: 5:4 lever", ssp.INVERSE.components,
+                       (("trainer", "M_load", "trunk", "M_ext", 1.25, 0.0),)
+                       + ssp.INVERSE.connections[1:], fixed=ssp.INVERSE.fixed)
+    pkg = sp.make_ssp().build_package(lever, fmu_map, tmp_path / "LumbarLever.ssp")
+    link = ssp.read_package(pkg).links[0]
+    assert (link.factor, link.offset, link.transformed) == (1.25, 0.0, True)
+    assert not link.suppress_unit_conversion          # same unit at both ends
+    text = ssv_text(pkg, "default")
+    m_stack = float(value_of(text, "m_stack"))
+    heavier = tmp_path / "heavier.ssv"
+    heavier.write_text(with_value(text, "m_stack", repr(1.25 * m_stack)))
+    code, out, err = cli(capsys, "ssp", "run", pkg, "--json", "-o", tmp_path / "l.csv")
+    assert code == 0, err
+    lever_final = json.loads(out)["final"]
+    plain = sp.build(tmp_path / "plain", fmu_map, names=("LumbarInverse",))["LumbarInverse"]
+    code, out, err = cli(capsys, "ssp", "run", plain, "--parameter-set-file", heavier, "--json",
+                         "-o", tmp_path / "p.csv")
+    assert code == 0, err
+    plain_final = json.loads(out)["final"]
+    assert 1.25 * lever_final["trainer.M_load"] == pytest.approx(plain_final["trainer.M_load"],
+                                                                 rel=1e-14)
+    assert lever_final["trunk.reps"] == plain_final["trunk.reps"] < 10
+    assert lever_final["trunk.t_exhausted"] == pytest.approx(plain_final["trunk.t_exhausted"],
+                                                             rel=1e-12)
+    assert lever_final["trunk.t_exhausted"] > 0
+
+
+def test_units_that_differ_need_a_transformation_that_suppresses_conversion(inverse, tmp_path,
+                                                                             capsys):
+    wrong = lambda t: t.replace('startConnector="omega" endElement="trainer"',  # noqa: E731
+                                'startConnector="phi" endElement="trainer"', 1)
+    cases = {
+        "none": (wrong, "units rad -> rad/s differ and the connection has no "
+                        "ssc:LinearTransformation"),
+        "no_suppress": (lambda t: _with_transformation(wrong(t), False),
+                        'set suppressUnitConversion="true"'),
+    }
+    for label, (edit, message) in cases.items():
+        bad = sp.edited(inverse, tmp_path / f"{label}.ssp", ssd=edit)
+        code, out, err = cli(capsys, "ssp", "check", bad)
+        assert code == 2 and message in err, err
+    ok = sp.edited(inverse, tmp_path / "ok.ssp",
+                   ssd=lambda t: _with_transformation(wrong(t), True))
+    code, out, err = cli(capsys, "ssp", "check", ok, "--json")
+    assert code == 0, err
+    link = [c for c in json.loads(out)["connections"] if c["to"] == "trainer.omega"][0]
+    assert link == {"from": "trunk.phi", "to": "trainer.omega", "factor": 2.0, "offset": 0.0}
+
+
+def _with_transformation(text, suppress):
+    old = ('<ssd:Connection startElement="trunk" startConnector="phi" endElement="trainer" '
+           'endConnector="omega"/>')
+    assert old in text
+    attr = ' suppressUnitConversion="true"' if suppress else ""
+    return text.replace(old, old[:-2] + f'{attr}><ssc:LinearTransformation factor="2.0"/>'
+                        "</ssd:Connection>")
+
+
+def test_fmpys_simulate_ssp_ignores_bindings_and_the_default_experiment(inverse, capsys,
+                                                                        tmp_path):
+    """Why nrm runs SSPs with its own master: fmpy applies neither the bound
+    parameter set (its trainer keeps the FMU's default stack, 39 kg, not the
+    set's) nor the DefaultExperiment (it stops at 1 s)."""
+    from fmpy.ssp.simulation import simulate_ssp
+    short = simulate_ssp(str(inverse))
+    assert short["time"][-1] < 1.0 + 1e-9
+    fmpy_m = simulate_ssp(str(inverse), stop_time=2.0, step_size=0.1)["trainer.M_load"][-1]
+    code, out, _ = cli(capsys, "ssp", "run", inverse, "--stop-time", "2", "--step", "0.1",
+                       "-o", tmp_path / "r.csv", "--json")
+    ours = json.loads(out)["final"]["trainer.M_load"]
+    m_set = ssp.read_package(inverse).default_set.parameters["m_stack"].value
+    assert m_set != 39.0
+    assert fmpy_m == pytest.approx(0.1496 * 39.0 * 9.81, rel=1e-12)
+    assert ours == pytest.approx(0.1496 * m_set * 9.81, rel=1e-12)
+
+
+# --- nrm ssp export --------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def mvc_csv(tmp_path_factory, session):
+    path = tmp_path_factory.mktemp("mvc") / "mvc.csv"
+    emulate_mvc(PERSON2, session=session).to_csv(path)
+    return path
+
+
+def test_export_round_trip_for_a_package(inverse, mvc_csv, tmp_path, capsys):
+    from nrm.experiments.mvc import MvcRecording, fit_mvc
+    out = tmp_path / "patient.ssv"
+    code, text, err = cli(capsys, "ssp", "export", "--mvc", mvc_csv, "--shoulder-height", "0.68",
+                          "--body-mass", "60", "--package", inverse, "-o", out, "--json")
+    assert code == 0, err
+    s = json.loads(text)
+    fit = fit_mvc(MvcRecording.from_csv(mvc_csv))
+    pset = ssp.read_parameter_set(out.read_bytes(), out.name)
+    q = pset.parameters
+    assert pset.name == "patient" == s["name"]
+    assert (q["M_max"].value, q["T_s"].value, q["fit_min"].value, q["T_fat"].value) == fit.theta
+    assert q["T_rec"].value == 10 * fit.T_fat and q["h_S"].value == 0.68
+    assert q["r0"].value == pytest.approx(0.22 * 0.68) and q["m_stack"].value == s["m_stack_kg"]
+    default = ssp.read_package(inverse).default_set.parameters
+    assert {n: p.type for n, p in q.items()} == {n: p.type for n, p in default.items()}
+    # The eq. (13) fit of a noise-free MVC is close to person 2 (bias ~0.7 %), so
+    # the patient's 10-RM is close to the default stack and lifts it 10 times.
+    assert abs(q["m_stack"].value - default["m_stack"].value) < 0.02 * default["m_stack"].value
+    code, text, err = cli(capsys, "ssp", "run", inverse, "--parameter-set-file", out,
+                          "-o", tmp_path / "r.csv", "--json", "--step", "0.1")
+    assert code == 0, err
+    run = json.loads(text)
+    assert run["parameter_set"] == "patient.ssv" and run["final"]["trunk.reps"] == 10
+    assert run["final"]["trainer.M_load"] == pytest.approx(
+        0.22 * 0.68 * q["m_stack"].value * 9.81, rel=1e-12)
+    # ... and through the package: bound with nrm ssp select, same CSV.
+    code, _, err = cli(capsys, "ssp", "select", inverse, "--parameter-set-file", out,
+                       "-o", tmp_path / "patient.ssp")
+    assert code == 0, err
+    cli(capsys, "ssp", "run", tmp_path / "patient.ssp", "-o", tmp_path / "s.csv", "--step", "0.1")
+    assert (tmp_path / "s.csv").read_bytes() == (tmp_path / "r.csv").read_bytes()
+
+
+def test_export_without_a_package_writes_a_training_set(training, inverse, mvc_csv, tmp_path,
+                                                       capsys):
+    out = tmp_path / "subject.ssv"
+    code, text, err = cli(capsys, "ssp", "export", "--mvc", mvc_csv, "--shoulder-height", "0.7",
+                          "--body-mass", "75", "--stack-mass", "30", "-o", out, "--json")
+    assert code == 0, err
+    q = ssp.read_parameter_set(out.read_bytes(), out.name).parameters
+    assert q["mode"].value == 1 and q["m_stack"].value == 30.0 and q["m_P"].value == 75.0
+    assert q["Theta"].value == pytest.approx(0.26 * 75 * 0.7 ** 2)
+    code, text, err = cli(capsys, "ssp", "run", training, "--parameter-set-file", out,
+                          "--stop-time", "10", "-o", tmp_path / "t.csv", "--json")
+    assert code == 0, err
+    assert json.loads(text)["final"]["controller.reps"] == 2
+    # A LumbarTraining set names controller parameters LumbarInverse does not have.
+    code, _, err = cli(capsys, "ssp", "run", inverse, "--parameter-set-file", out,
+                       "-o", tmp_path / "x.csv")
+    assert code == 2 and "parameter 'omega_n' matches no variable of trunk, trainer" in err
+    assert not (tmp_path / "x.csv").exists()
+
+
+# --- bad input --------------------------------------------------------------------------
+
+def _expect_error(capsys, tmp_path, argv, *fragments):
+    """Exit 2, one line on stderr holding ``fragments``, the -o file neither
+    created nor (if it existed) touched, no temporary file left beside it."""
+    out = tmp_path / "out" / "result.csv"
+    out.parent.mkdir(exist_ok=True)
+    out.write_text("previous result\n")
+    code, stdout, err = cli(capsys, *argv, "-o", out)
+    assert code == 2, (stdout, err)
+    assert err.startswith("nrm: error: ") and err.count("\n") == 1, err
+    for f in fragments:
+        assert f in err, err
+    assert "Traceback" not in err
+    assert out.read_text() == "previous result\n"
+    assert [p.name for p in out.parent.iterdir()] == ["result.csv"]
+    return err
+
+
+BAD_PACKAGES = {
+    "unknown_component": (
+        {"ssd": lambda t: t.replace('endElement="trunk" endConnector="M_ext"',
+                                    'endElement="trunc" endConnector="M_ext"')},
+        ["connection trainer.M_load -> trunc.M_ext", "no component 'trunc'",
+         "components: trunk, trainer"]),
+    "unknown_connector": (
+        {"ssd": lambda t: t.replace('startConnector="omega"', 'startConnector="omegaa"')},
+        ["connection trunk.omegaa -> trainer.omega", "no connector 'omegaa'",
+         "LumbarExtensor.fmu has no variable 'omegaa'"]),
+    "connector_not_in_fmu": (
+        {"ssd": lambda t: t.replace('<ssd:Connector name="x_stack"', '<ssd:Connector name="y_stack"')},
+        ["connector trainer.y_stack", "TrainerDevice.fmu has no variable 'y_stack'"]),
+    "connector_unit_not_the_fmus": (
+        {"ssd": lambda t: re.sub(r'(<ssd:Connector name="M_load" kind="output"[^>]*>\s*'
+                                 r'<ssc:Real unit=")N\.m', r"\1N", t, count=1)},
+        ["connector trunk.M_load has unit 'N', but LumbarExtensor.fmu declares 'N.m'"]),
+    "connector_without_type": (
+        {"ssd": lambda t: re.sub(r'(<ssd:Connector name="fit" kind="output"[^>]*>)\s*'
+                                 r'<ssc:Real unit="1"/>', r"\1", t, count=1)},
+        ["connector trunk.fit has no type element"]),
+    "unknown_parameter": (
+        {"replace": {"resources/default.ssv": lambda t: t.replace('name="M_max"', 'name="M_maxx"')}},
+        ["resources/default.ssv: parameter 'M_maxx' matches no variable of trunk, trainer"]),
+    "wrong_parameter_type": (
+        {"replace": {"resources/default.ssv": lambda t: t.replace(
+            '<ssv:Integer value="3"/>', '<ssv:Real value="3.0"/>')}},
+        ["resources/default.ssv: parameter 'mode' is ssv:Real, but trunk.mode is Integer",
+         "write ssv:Integer"]),
+    "boolean_as_integer": (
+        {"replace": {"resources/default.ssv": lambda t: re.sub(
+            r'(name="stack_inertia">\s*)<ssv:Boolean value="false"/>', r'\1<ssv:Integer value="0"/>',
+            t)}},
+        ["parameter 'stack_inertia' is ssv:Integer, but trainer.stack_inertia is Boolean"]),
+    "parameter_unit": (
+        {"replace": {"resources/default.ssv": lambda t: t.replace(
+            '<ssv:Real value="6.99" unit="s"/>', '<ssv:Real value="6.99" unit="min"/>')}},
+        ["parameter 'T_fat' has unit 'min', but trunk.T_fat is in 's'"]),
+    "missing_fmu": (
+        {"drop": ["resources/TrainerDevice.fmu"]},
+        ["component 'trainer'", "its FMU resources/TrainerDevice.fmu is missing from the package"]),
+    "missing_ssv": (
+        {"drop": ["resources/default.ssv"]},
+        ["ParameterBinding of 'trunk'", "resources/default.ssv is missing from the package"]),
+    "malformed_ssd": (
+        {"ssd": lambda t: t.replace("</ssd:Elements>", "</ssd:Element>", 1)},
+        ["SystemStructure.ssd is not well-formed XML", "line"]),
+    "malformed_ssv": (
+        {"replace": {"resources/person3.ssv": lambda t: t[:-40]}},
+        ["resources/person3.ssv is not well-formed XML"]),
+    "schema_violation": (
+        {"ssd": lambda t: t.replace('<ssd:DefaultExperiment startTime="0.0"',
+                                    '<ssd:DefaultExperiment startTime="zero"', 1)},
+        ["SystemStructure.ssd does not validate against the SSP 1.0 schema", "startTime"]),
+    "version": (
+        {"ssd": lambda t: t.replace('version="1.0" name="LumbarInverse"',
+                                    'version="1.0-beta" name="LumbarInverse"', 1)},
+        ["SystemStructure.ssd", "1.0-beta"]),
+    "two_bindings": (
+        {"ssd": lambda t: t.replace(
+            '<ssd:ParameterBinding source="resources/default.ssv"/>',
+            '<ssd:ParameterBinding source="resources/default.ssv"/>'
+            '<ssd:ParameterBinding source="resources/person2.ssv"/>', 1)},
+        ["component 'trunk' has 2 ParameterBindings", "exactly one per component"]),
+    "different_sets": (
+        {"ssd": lambda t: t[::-1].replace('"vss.tluafed/secruoser"=ecruos',
+                                          '"vss.2nosrep/secruoser"=ecruos', 1)[::-1]},
+        ["ParameterBindings name different files", "trunk -> resources/default.ssv",
+         "trainer -> resources/person2.ssv"]),
+    "prefix": (
+        {"ssd": lambda t: t.replace('<ssd:ParameterBinding source=',
+                                    '<ssd:ParameterBinding prefix="trunk." source=', 1)},
+        ["ParameterBinding of 'trunk'", "prefix='trunk.'", "plain FMU variable names"]),
+    "namespace_prefix": (
+        {"ssd": lambda t: t.replace('xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"',
+                                    'xmlns:c="http://ssp-standard.org/SSP1/SystemStructureCommon"'
+                                    ).replace("ssc:", "c:")},
+        ["must use the prefix ssc:"]),
+    "root_file": (
+        {"drop": ["SystemStructure.ssd"],
+         "add": {"LumbarInverse.ssd": b"<x/>"}},
+        ["no SystemStructure.ssd at the root", "LumbarInverse.ssd"]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_PACKAGES))
+def test_bad_package(case, inverse, tmp_path, capsys):
+    edits, fragments = BAD_PACKAGES[case]
+    bad = sp.edited(inverse, tmp_path / "bad.ssp", **edits)
+    err = _expect_error(capsys, tmp_path, ["ssp", "run", bad], "bad.ssp", *fragments)
+    code, _, err2 = cli(capsys, "ssp", "check", bad)
+    assert code == 2 and err2 == err
+
+
+def test_not_a_zip(tmp_path, capsys):
+    bad = tmp_path / "notes.ssp"
+    bad.write_text("<ssd:SystemStructureDescription/>")
+    _expect_error(capsys, tmp_path, ["ssp", "run", bad], "notes.ssp is not an SSP package: "
+                                                        "not a zip archive")
+    _expect_error(capsys, tmp_path, ["ssp", "run", tmp_path / "nowhere.ssp"], "no such file")
+
+
+def test_bad_requests(inverse, training, tmp_path, capsys):
+    _expect_error(capsys, tmp_path, ["ssp", "run", inverse, "--parameter-set", "person10"],
+                  "LumbarInverse.ssp has no parameter set 'person10'; it has default, person1")
+    _expect_error(capsys, tmp_path, ["ssp", "run", inverse, "--stop-time", "1", "--step", "0.3"],
+                  "must be a whole multiple of the step 0.3 s")
+    _expect_error(capsys, tmp_path, ["ssp", "run", inverse, "--parameter-set-file",
+                                     tmp_path / "none.ssv"], "parameter set file", "none.ssv")
+    partial = tmp_path / "partial.ssv"
+    partial.write_text(re.sub(r'\s*<ssv:Parameter name="m_stack">\s*<ssv:Real[^>]*>\s*'
+                              r'</ssv:Parameter>', "", ssv_text(inverse, "default")))
+    _expect_error(capsys, tmp_path, ["ssp", "run", inverse, "--parameter-set-file", partial],
+                  "partial.ssv does not set m_stack, which the package's resources/default.ssv "
+                  "sets")
+
+
+def test_a_value_the_fmu_rejects_names_the_component(inverse, tmp_path, capsys):
+    bad = tmp_path / "bad.ssv"
+    bad.write_text(with_value(ssv_text(inverse, "default"), "fit_min", "1.5"))
+    _expect_error(capsys, tmp_path, ["ssp", "run", inverse, "--parameter-set-file", bad],
+                  "LumbarInverse.ssp with bad.ssv: trunk:", "fit_min = 1.5 is out of range")
+
+
+def test_export_errors(inverse, mvc_csv, tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    code, _, err = cli(capsys, "ssp", "export", "--mvc", mvc_csv, "--shoulder-height", "0.68",
+                       "--body-mass", "60", "-o", out / "subject.txt")
+    assert code == 2 and "must end in .ssv" in err
+    code, _, err = cli(capsys, "ssp", "export", "--mvc", mvc_csv, "--shoulder-height", "0.68",
+                       "--body-mass", "60", "--package", tmp_path / "none.ssp",
+                       "-o", out / "s.ssv")
+    assert code == 2 and "none.ssp: no such file" in err
+    code, _, err = cli(capsys, "ssp", "export", "--mvc", mvc_csv, "--shoulder-height", "0.68",
+                       "--body-mass", "60", "-o", tmp_path / "nowhere" / "s.ssv")
+    assert code == 2 and "folder" in err and "does not exist" in err and err.count("\n") == 1
+    assert list(out.iterdir()) == []
+
+
+def test_ssp_results_are_step_consistent(training, tmp_path, capsys):
+    """The closed loop at 10 ms and 20 ms coupling steps: same repetitions, the
+    end of the set within two steps."""
+    finals = []
+    for h in ("0.01", "0.02"):
+        code, out, err = cli(capsys, "ssp", "run", training, "--step", h, "--stop-time", "44",
+                             "-o", tmp_path / f"{h}.csv", "--json")
+        assert code == 0, err
+        finals.append(json.loads(out)["final"])
+    a, b = finals
+    assert a["controller.reps"] == b["controller.reps"] == 10
+    assert abs(a["controller.t_over"] - b["controller.t_over"]) < 0.02
+    assert np.isclose(a["trunk.fit"], b["trunk.fit"], atol=2e-3)

@@ -1,0 +1,298 @@
+"""The SSP packages in libcosim (libcosimpy, PyPI) against ``nrm ssp run``,
+and how Ecos (ecospy) picks their parameter sets.
+
+Each engine runs in a subprocess with TMPDIR in the test's folder: libcosim
+calls std::terminate on an fmi2Error during initialisation (it would take
+pytest with it) and leaves its extracted FMUs in TMPDIR. A test is skipped,
+saying why, when its engine is not installed or cannot load here.
+
+Tolerances. LumbarInverse: the trainer's load moment is constant, so
+libcosim and nrm give the same numbers (1e-9 relative). LumbarTraining:
+libcosim's fixed-step algorithm hands every output to the inputs after all
+components have stepped, so the controller's activation (direct feedthrough
+of the measured phi and omega) reaches the trunk one communication step
+later than in nrm's master, which orders the connections by feedthrough;
+the repetitions agree, the end of the set differs by less than two steps
+(measured: 0.44 steps for person 2, 1.6 steps for person 3, shrinking in
+proportion to the step; nrm's own answer moves by 2e-5 s between 20 ms and
+2 ms steps) and the final fitness by less than 2e-3 (0.3 %).
+"""
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from nrm.experiments import ssp
+from nrm.experiments.mvc import emulate_mvc
+from nrm.frontends.cli import main
+from nrm.subject import PERSON2
+
+import ssp_packages as sp
+
+pytestmark = pytest.mark.skipif(
+    not sys.platform.startswith("linux"),
+    reason="the FMUs' Linux binary is our native bridge; elsewhere they carry pythonfmu's")
+
+STEP = 0.01
+INVERSE_OUT = {"trunk": ["reps", "t_exhausted", "exhausted", "a_peak", "fit", "valid"],
+               "trainer": ["M_load", "m_stack"]}
+TRAINING_OUT = {"trunk": ["reps", "fit", "phi", "valid"],
+                "controller": ["reps", "t_over", "stop_cause", "set_over", "valid"],
+                "trainer": ["M_load", "m_stack"]}
+
+LIBCOSIM = textwrap.dedent("""
+    import gc, json, sys
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimLogging import log_output_level, CosimLogLevel
+    from libcosimpy._internal import get_last_error_message
+
+    spec = json.loads(sys.argv[1])
+    log_output_level(CosimLogLevel.ERROR)
+    if spec["step"] is None:
+        ex = CosimExecution.from_ssp_file(spec["ssp"])
+    else:
+        ex = CosimExecution.from_ssp_file(spec["ssp"], step_size=round(spec["step"] * 1e9))
+    obs = CosimObserver.create_last_value()
+    ex.add_observer(obs)
+    ok = ex.simulate_until(target_time=round(spec["stop"] * 1e9))
+    get = {0: obs.last_real_values, 1: obs.last_integer_values, 3: obs.last_boolean_values}
+    values = {}
+    for info in ex.slave_infos():
+        name = info.name.decode()
+        if name not in spec["read"]:
+            continue
+        variables = {v.name.decode(): v for v in ex.slave_variables(info.index)}
+        values[name] = {}
+        for var in spec["read"][name]:
+            v = variables[var]
+            values[name][var] = get[v.type](info.index, [v.reference])[0]
+    status = ex.status()
+    print("RESULT " + json.dumps(dict(ok=ok, time=status.current_time / 1e9, values=values,
+                                      error=get_last_error_message())), flush=True)
+    del ex, obs
+    gc.collect()
+""")
+
+ECOS = textwrap.dedent("""
+    import json, sys
+    from ecospy import EcosLib, EcosSimulation
+
+    spec = json.loads(sys.argv[1])
+    EcosLib.set_log_level("err")
+    sim = EcosSimulation(step_size=spec["step"], ssp_path=spec["ssp"])
+    sim.init(parameter_set=spec["parameter_set"])
+    sim.step_until(spec["stop"])
+    get = {"Real": sim.get_real, "Integer": sim.get_integer, "Boolean": sim.get_bool}
+    values = {k: get[t](k) for k, t in spec["read"].items()}
+    print("RESULT " + json.dumps(values), flush=True)
+    sim.terminate()
+    sim.free()
+""")
+
+
+def _engine_error(module, probe):
+    if importlib.util.find_spec(module) is None:
+        return f"{module} is not installed (pip install {module})"
+    run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         timeout=120)
+    if run.returncode != 0:
+        return f"{module} cannot load: {(run.stderr.strip().splitlines() or ['?'])[-1]}"
+    return None
+
+
+@pytest.fixture(scope="module")
+def libcosim():
+    error = _engine_error("libcosimpy", "from libcosimpy.CosimExecution import CosimExecution")
+    if error:
+        pytest.skip(error)
+
+
+@pytest.fixture(scope="module")
+def ecos():
+    error = _engine_error("ecospy", "import ecospy")
+    if error:
+        pytest.skip(error)
+
+
+def _run(driver, spec, folder, timeout=600):
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    script = folder / "driver.py"
+    script.write_text(driver)
+    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
+    env["TMPDIR"] = str(folder)
+    run = subprocess.run([sys.executable, str(script), json.dumps(spec)], capture_output=True,
+                         text=True, timeout=timeout, env=env, cwd=folder)
+    results = [line[7:] for line in run.stdout.splitlines() if line.startswith("RESULT ")]
+    assert run.returncode == 0 and results, run.stdout + run.stderr
+    return json.loads(results[-1])
+
+
+def cosim(package, read, folder, stop=60.0, step=STEP):
+    result = _run(LIBCOSIM, dict(ssp=str(package), read=read, stop=stop, step=step), folder)
+    assert result["ok"] and result["time"] == pytest.approx(stop), result
+    return {f"{c}.{v}": x for c, vs in result["values"].items() for v, x in vs.items()}
+
+
+def nrm_run(capsys, package, folder, *options):
+    code = main(["ssp", "run", str(package), "-o", str(Path(folder) / "nrm.csv"), "--json",
+                 *[str(o) for o in options]])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    return json.loads(out.out)["final"]
+
+
+@pytest.fixture(scope="module")
+def packages(tmp_path_factory, fmu_path, trainer_path, controller_path):
+    return sp.build(tmp_path_factory.mktemp("ssp"), sp.fmus(fmu_path, trainer_path,
+                                                             controller_path))
+
+
+def _same_inverse(theirs, ours):
+    assert theirs["trunk.valid"] is True
+    assert theirs["trunk.reps"] == ours["trunk.reps"]
+    assert theirs["trunk.exhausted"] == ours["trunk.exhausted"]
+    for key in ("trunk.t_exhausted", "trunk.a_peak", "trunk.fit", "trainer.M_load"):
+        assert theirs[key] == pytest.approx(ours[key], rel=1e-9), key
+
+
+# --- libcosim ----------------------------------------------------------------------------
+
+def test_libcosim_runs_lumbar_inverse_like_nrm(libcosim, packages, tmp_path, capsys):
+    package = packages["LumbarInverse"]
+    ours = nrm_run(capsys, package, tmp_path)
+    theirs = cosim(package, INVERSE_OUT, tmp_path / "libcosim")
+    _same_inverse(theirs, ours)
+    # libcosim applied the bound default.ssv (its stack, not the FMU's default 39 kg).
+    m_stack = ssp.read_package(package).default_set.parameters["m_stack"].value
+    assert theirs["trainer.m_stack"] == m_stack != 39.0
+
+
+def test_libcosim_takes_the_step_from_the_packages_annotation(libcosim, packages, tmp_path,
+                                                              capsys):
+    """No step given: libcosim uses the DefaultExperiment's fixed-step annotation."""
+    package = packages["LumbarInverse"]
+    ours = nrm_run(capsys, package, tmp_path, "--stop-time", "48")
+    theirs = cosim(package, INVERSE_OUT, tmp_path / "libcosim", stop=48.0, step=None)
+    _same_inverse(theirs, ours)
+
+
+def test_libcosim_runs_lumbar_training_like_nrm(libcosim, packages, tmp_path, capsys):
+    """Person 3 (rebound with nrm ssp select): the controller's nominal model
+    and the trunk both differ from the FMUs' defaults. libcosim's lag of one
+    step is the only difference: its end of the set converges to ours in
+    first order (halving the step halves the gap)."""
+    package = tmp_path / "person3.ssp"
+    assert main(["ssp", "select", str(packages["LumbarTraining"]), "--parameter-set", "person3",
+                 "-o", str(package)]) == 0
+    capsys.readouterr()
+    gaps = []
+    for step in (STEP, STEP / 2):
+        ours = nrm_run(capsys, packages["LumbarTraining"], tmp_path, "--parameter-set",
+                       "person3", "--step", step, "--stop-time", 41)
+        theirs = cosim(package, TRAINING_OUT, tmp_path / f"libcosim{step}", stop=41.0,
+                       step=step)
+        assert theirs["trunk.valid"] and theirs["controller.valid"]
+        assert theirs["controller.set_over"] is True
+        assert theirs["controller.stop_cause"] == ours["controller.stop_cause"] == 1
+        assert theirs["controller.reps"] == ours["controller.reps"] >= 9
+        assert theirs["trunk.reps"] == ours["trunk.reps"]
+        gaps.append(abs(theirs["controller.t_over"] - ours["controller.t_over"]))
+        assert gaps[-1] < 2 * step
+        assert abs(theirs["trunk.fit"] - ours["trunk.fit"]) < 2e-3
+        assert theirs["trunk.phi"] == pytest.approx(ours["trunk.phi"], abs=1e-9)  # on the stop
+        assert theirs["trainer.M_load"] == pytest.approx(ours["trainer.M_load"], rel=1e-12)
+    assert gaps[1] < 0.6 * gaps[0]
+
+
+def test_libcosim_runs_lumbar_training_default_like_nrm(libcosim, packages, tmp_path, capsys):
+    package = packages["LumbarTraining"]
+    ours = nrm_run(capsys, package, tmp_path, "--stop-time", 45)
+    theirs = cosim(package, TRAINING_OUT, tmp_path / "libcosim", stop=45.0)
+    assert theirs["controller.reps"] == ours["controller.reps"] == 10
+    assert abs(theirs["controller.t_over"] - ours["controller.t_over"]) < 2 * STEP
+    assert abs(theirs["trunk.fit"] - ours["trunk.fit"]) < 2e-3
+
+
+def test_libcosim_runs_a_selected_and_an_exported_parameter_set(libcosim, packages, session,
+                                                                tmp_path, capsys):
+    """libcosim applies the bound set only: ``nrm ssp select`` rebinds the
+    package to person 5 or to an exported patient, and libcosim then agrees
+    with ``nrm ssp run --parameter-set`` / ``--parameter-set-file``."""
+    package = packages["LumbarInverse"]
+    p5 = tmp_path / "person5.ssp"
+    assert main(["ssp", "select", str(package), "--parameter-set", "person5", "-o", str(p5)]) == 0
+    capsys.readouterr()
+    ours = nrm_run(capsys, package, tmp_path, "--parameter-set", "person5", "--stop-time", 45)
+    _same_inverse(cosim(p5, INVERSE_OUT, tmp_path / "p5", stop=45.0), ours)
+    mvc = tmp_path / "mvc.csv"
+    emulate_mvc(PERSON2.with_theta(130.0, 0.1, 0.5, 8.0), noise=1.0, seed=3,
+                session=session).to_csv(mvc)
+    patient = tmp_path / "patient.ssv"
+    assert main(["ssp", "export", "--mvc", str(mvc), "--shoulder-height", "0.72",
+                 "--body-mass", "80", "--package", str(package), "-o", str(patient)]) == 0
+    rebound = tmp_path / "patient.ssp"
+    assert main(["ssp", "select", str(package), "--parameter-set-file", str(patient),
+                 "-o", str(rebound)]) == 0
+    capsys.readouterr()
+    ours = nrm_run(capsys, package, tmp_path, "--parameter-set-file", patient, "--stop-time", 45)
+    theirs = cosim(rebound, INVERSE_OUT, tmp_path / "patient", stop=45.0)
+    _same_inverse(theirs, ours)
+    assert theirs["trainer.m_stack"] == ssp.read_parameter_set(
+        patient.read_bytes(), "patient.ssv").parameters["m_stack"].value
+
+
+def test_libcosim_applies_the_linear_transformation(libcosim, fmu_path, trainer_path,
+                                                    controller_path, tmp_path, capsys):
+    lever = ssp.Layout("LumbarLever", "test: 5:4 lever", ssp.INVERSE.components,
+                       (("trainer", "M_load", "trunk", "M_ext", 1.25, 0.0),)
+                       + ssp.INVERSE.connections[1:], fixed=ssp.INVERSE.fixed)
+    package = sp.make_ssp().build_package(
+        lever, sp.fmus(fmu_path, trainer_path, controller_path), tmp_path / "LumbarLever.ssp")
+    ours = nrm_run(capsys, package, tmp_path, "--stop-time", 45)
+    theirs = cosim(package, INVERSE_OUT, tmp_path / "libcosim", stop=45.0)
+    _same_inverse(theirs, ours)
+    assert ours["trunk.reps"] < 10 and ours["trunk.exhausted"]   # a heavier load in both
+
+
+# --- Ecos: parameter sets by name ---------------------------------------------------------
+
+ECOS_READ = {"trunk::t_exhausted": "Real", "trunk::reps": "Integer", "trainer::m_stack": "Real",
+             "trunk::mode": "Integer"}
+
+
+def test_ecos_applies_a_parameter_set_only_by_its_name(ecos, packages, tmp_path, capsys):
+    """Ecos applies no parameter set unless init names one, by its
+    ssv:ParameterSet name (here "default"), and only among the sets the
+    bindings reference: a name it does not know silently gives the FMUs'
+    defaults."""
+    package = packages["LumbarInverse"]
+    ours = nrm_run(capsys, package, tmp_path, "--stop-time", 45)
+
+    def ecos_run(name, folder, pkg=package):
+        return _run(ECOS, dict(ssp=str(pkg), parameter_set=name, step=STEP, stop=45.0,
+                               read=ECOS_READ), tmp_path / folder)
+
+    named = ecos_run("default", "named")
+    assert named["trainer::m_stack"] == ssp.read_package(package).default_set.parameters[
+        "m_stack"].value
+    assert named["trunk::t_exhausted"] == pytest.approx(ours["trunk.t_exhausted"], rel=1e-9)
+    assert named["trunk::reps"] == ours["trunk.reps"]
+    for name, folder in ((None, "unnamed"), ("person5", "unknown")):
+        fmu_defaults = ecos_run(name, folder)
+        assert fmu_defaults["trainer::m_stack"] == 39.0          # the FMU's own default
+    p5 = tmp_path / "person5.ssp"
+    assert main(["ssp", "select", str(package), "--parameter-set", "person5", "-o", str(p5)]) == 0
+    capsys.readouterr()
+    rebound = ecos_run("person5", "rebound", p5)
+    assert rebound["trunk::t_exhausted"] == pytest.approx(
+        nrm_run(capsys, package, tmp_path, "--parameter-set", "person5",
+                "--stop-time", 45)["trunk.t_exhausted"],
+        rel=1e-9)
