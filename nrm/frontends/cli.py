@@ -255,6 +255,105 @@ def cmd_paper(args):
           f"ours {o['b0']:.1f} % + {o['b1']:.1f} % exp(-{o['b2']:.3f} N)")
 
 
+def _output_folder(path):
+    """Fail before any work when the folder of an output file does not exist."""
+    folder = Path(path).parent
+    if not folder.is_dir():
+        raise CliError(f"nrm ssp: cannot write {path}: folder {folder} does not exist")
+
+
+def cmd_ssp_run(args):
+    from nrm.experiments.ssp import run_package, write_csv
+
+    _output_folder(args.output)
+    run = run_package(args.file, parameter_set=args.parameter_set,
+                      parameter_set_file=args.parameter_set_file,
+                      stop_time=args.stop_time, step=args.step)
+    write_csv(run, args.output)
+    final = run.final()
+    summary = {"package": run.package, "parameter_set": run.parameter_set,
+               "parameter_set_name": run.parameter_set_name, "start_time_s": run.start_time,
+               "stop_time_s": run.stop_time, "step_s": run.step, "rows": int(run.time.size),
+               "outputs": len(run.columns), "output": str(args.output), "final": final}
+    if args.json:
+        _print_json(summary)
+        return
+    print(f"wrote {args.output}: {run.time.size} rows of time and {len(run.columns)} outputs, "
+          f"{run.start_time:g}-{run.stop_time:g} s in steps of {run.step:g} s, parameter set "
+          f"{run.parameter_set} ({run.parameter_set_name})")
+    for key, value in final.items():
+        if key.split(".", 1)[1] in SSP_SUMMARY:
+            print(f"  {key:<24} {value:.6g}" if isinstance(value, float) else
+                  f"  {key:<24} {value}")
+
+
+#: Outputs `nrm ssp run` prints at the end of a run (all are in the CSV).
+SSP_SUMMARY = ("reps", "exhausted", "t_exhausted", "set_over", "stop_cause", "t_over", "fit")
+
+
+def cmd_ssp_check(args):
+    from nrm.experiments.ssp import read_package
+
+    pkg = read_package(args.file)
+    out = {"package": pkg.path.name, "name": pkg.name,
+           "components": {c.name: c.source for c in pkg.components.values()},
+           "connections": [{"from": ".".join(l.src), "to": ".".join(l.dst),
+                            "factor": l.factor, "offset": l.offset} for l in pkg.links],
+           "start_time_s": pkg.start_time, "stop_time_s": pkg.stop_time, "step_s": pkg.step,
+           "bound_parameter_set": pkg.bound, "parameter_sets": list(pkg.parameter_sets)}
+    if args.json:
+        _print_json(out)
+        return
+    print(f"{pkg.path.name}: SSP 1.0 system {pkg.name!r}, valid (schemas, engine subset, FMUs)")
+    for c in pkg.components.values():
+        print(f"  component {c.name:<12} {c.source}")
+    for l in pkg.links:
+        t = f"  (x {l.factor:g} + {l.offset:g})" if l.transformed else ""
+        print(f"  connection {'.'.join(l.src)} -> {'.'.join(l.dst)}{t}")
+    step = "none" if pkg.step is None else f"{pkg.step:g} s"
+    stop = "none" if pkg.stop_time is None else f"{pkg.stop_time:g} s"
+    print(f"  experiment {pkg.start_time:g} s to {stop}, step {step}")
+    print(f"  parameter sets {', '.join(pkg.parameter_sets)}; bound: {pkg.bound}")
+
+
+def cmd_ssp_select(args):
+    from nrm.experiments.ssp import retarget
+
+    if (args.parameter_set is None) == (args.parameter_set_file is None):
+        raise CliError("nrm ssp select: give --parameter-set NAME or --parameter-set-file FILE.ssv")
+    _output_folder(args.output)
+    out = retarget(args.file, args.output, name=args.parameter_set,
+                   file=args.parameter_set_file)
+    chosen = args.parameter_set or Path(args.parameter_set_file).name
+    print(f"wrote {args.output}: {Path(args.file).name} with every ParameterBinding on {chosen}")
+    return out
+
+
+def cmd_ssp_export(args):
+    from nrm.experiments.mvc import MvcRecording, fit_mvc
+    from nrm.experiments.ssp import export_parameter_set
+
+    _output_folder(args.output)
+    fit = fit_mvc(MvcRecording.from_csv(args.mvc), model=args.model)
+    subject = _subject(args, fit.theta)
+    pset, m_stack = export_parameter_set(subject, args.output, package=args.package,
+                                         m_stack=args.stack_mass, reps=args.reps,
+                                         name=args.name)
+    out = {"output": str(args.output), "name": pset.name, "m_stack_kg": m_stack,
+           "fit": fit.as_dict(), "parameters": len(pset.parameters),
+           "package": args.package, "warnings": list(fit.warnings)}
+    if args.json:
+        _print_json(out)
+        return
+    print(f"MVC fit ({fit.n_samples} samples): M_max = {fit.M_max:.2f} N.m, "
+          f"T_s = {fit.T_s:.3f} s, fit_min = {fit.fit_min:.3f}, T_fat = {fit.T_fat:.2f} s")
+    how = "given" if args.stack_mass is not None else f"simulated {args.reps}-RM"
+    print(f"wrote {args.output}: parameter set {pset.name!r}, {len(pset.parameters)} "
+          f"parameters, weight stack {m_stack:.2f} kg ({how})")
+    for w in fit.warnings:
+        print(f"warning: {w}")
+
+
 # --- parser -------------------------------------------------------------------
 
 def build_parser():
@@ -338,6 +437,65 @@ def build_parser():
     q = sub.add_parser("paper", help="reproduce Table 1, Fig. 5's r and Fig. 6's relation")
     q.add_argument("--json", action="store_true", help="print one JSON object")
     q.set_defaults(func=cmd_paper)
+
+    from nrm.frontends.virtual_cli import add_commands as add_virtual_test_commands
+    add_virtual_test_commands(sub)      # virtual-test, device-study
+
+    s = sub.add_parser("ssp", help="run, check and parametrize SSP 1.0 packages "
+                       "(LumbarTraining.ssp, LumbarInverse.ssp)")
+    s_sub = s.add_subparsers(dest="ssp_command", metavar="ACTION", parser_class=_Parser)
+    s_sub.required = True
+    r = s_sub.add_parser("run", help="run a package with nrm's fixed-step master; CSV of "
+                         "every output connector")
+    r.add_argument("file", metavar="FILE.ssp", help="the SSP package")
+    r.add_argument("--parameter-set", metavar="NAME",
+                   help="a .ssv of the package by file name without .ssv (e.g. person3; "
+                        "default: the one its ParameterBindings name)")
+    r.add_argument("--parameter-set-file", metavar="FILE.ssv",
+                   help="use this parameter set file instead (e.g. from 'nrm ssp export')")
+    r.add_argument("--stop-time", type=_number(0, 1e6, unit="s"), default=None, metavar="S",
+                   help="stop time [s] (default: the package's DefaultExperiment stopTime)")
+    r.add_argument("--step", type=_number(0, 10, unit="s"), default=None, metavar="S",
+                   help="communication step [s] (default: the package's fixed step, "
+                        "DefaultExperiment annotation com.opensimulationplatform)")
+    r.add_argument("-o", "--output", required=True, metavar="RESULT.csv",
+                   help="CSV to write: 'time [s]' and 'component.variable [unit]' columns")
+    r.add_argument("--json", action="store_true", help="print a JSON summary")
+    r.set_defaults(func=cmd_ssp_run)
+    k = s_sub.add_parser("check", help="check a package (schemas, engine subset, FMUs)")
+    k.add_argument("file", metavar="FILE.ssp", help="the SSP package")
+    k.add_argument("--json", action="store_true", help="print one JSON object")
+    k.set_defaults(func=cmd_ssp_check)
+    e = s_sub.add_parser("select", help="copy a package with every ParameterBinding on "
+                         "another parameter set (for engines that apply only the bound one)")
+    e.add_argument("file", metavar="FILE.ssp", help="the SSP package")
+    e.add_argument("--parameter-set", metavar="NAME", help="a .ssv of the package, by name")
+    e.add_argument("--parameter-set-file", metavar="FILE.ssv",
+                   help="a parameter set file to add to the package (resources/) and bind")
+    e.add_argument("-o", "--output", required=True, metavar="OUT.ssp", help="package to write")
+    e.set_defaults(func=cmd_ssp_select)
+    x = s_sub.add_parser("export", help="write a new patient's parameter set (.ssv) from "
+                         "an MVC recording")
+    x.add_argument("--mvc", metavar="FILE.csv", required=True,
+                   help="MVC recording (time_s,moment_Nm) to fit")
+    x.add_argument("--model", choices=("eq13", "exact-lag"), default="eq13",
+                   help="MVC model to fit (default eq13, the paper's)")
+    _add_body(x)
+    x.add_argument("--package", metavar="FILE.ssp", default=None,
+                   help="write the set for this package: its bound set with the patient's "
+                        "values, checked against it (default: the LumbarTraining layout "
+                        "with nrm's FMUs)")
+    x.add_argument("--reps", type=POSITIVE_REPS, default=10, metavar="N",
+                   help="weight stack = the patient's simulated N-RM for this N "
+                        "(default 10), rounded down to 0.01 kg")
+    x.add_argument("--stack-mass", type=_number(0, 1000, unit="kg"), default=None, metavar="KG",
+                   help="weight stack m_stack [kg] instead of the simulated N-RM")
+    x.add_argument("--name", metavar="NAME", default=None,
+                   help="ssv:ParameterSet name (default: the output file name without .ssv)")
+    x.add_argument("-o", "--output", required=True, metavar="subject.ssv",
+                   help="parameter set file to write")
+    x.add_argument("--json", action="store_true", help="print one JSON object")
+    x.set_defaults(func=cmd_ssp_export)
     return parser
 
 
