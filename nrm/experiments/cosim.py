@@ -85,6 +85,7 @@ class System:
                     raise ValueError(f"connection {c.src} -> {c.dst}: {comp}.{var} is "
                                      f"{v.causality}, not {causality[0]}")
         self.order = self._propagation_order()
+        self.stages = self._stages()
 
     # --- structure -------------------------------------------------------
 
@@ -126,14 +127,44 @@ class System:
             done_inputs |= {c.dst for c in ready}
         return order
 
+    def _stages(self):
+        """The ordered connections cut into stages: within a stage no source
+        output depends on an input set in the same stage, so each stage
+        reads every source component once and writes every destination
+        component once (the values are those of a one-by-one propagation in
+        the same order, with far fewer FMI calls)."""
+        feed = {comp: self._feedthrough(comp) for comp in self.sessions}
+        stages, current, written = [], [], set()
+        for c in self.order:
+            comp, out = c.src
+            if {(comp, i) for i in feed[comp].get(out, ())} & written:
+                stages.append(current)
+                current, written = [], set()
+            current.append(c)
+            written.add(c.dst)
+        if current:
+            stages.append(current)
+        staged = []
+        for stage in stages:
+            reads = {}
+            for c in stage:
+                names = reads.setdefault(c.src[0], [])
+                if c.src[1] not in names:
+                    names.append(c.src[1])
+            staged.append((reads, stage))
+        return staged
+
     # --- running ---------------------------------------------------------
 
     def _propagate(self):
-        for c in self.order:
-            comp, var = c.src
-            value = self.sessions[comp].get([var])[var]
-            dcomp, dvar = c.dst
-            self.sessions[dcomp].set({dvar: c.factor * value + c.offset})
+        for reads, stage in self.stages:
+            got = {comp: self.sessions[comp].get(names) for comp, names in reads.items()}
+            writes = {}
+            for c in stage:
+                writes.setdefault(c.dst[0], {})[c.dst[1]] = \
+                    c.factor * got[c.src[0]][c.src[1]] + c.offset
+            for comp, values in writes.items():
+                self.sessions[comp].set(values)
 
     def start(self, start_time=0.0):
         for name, session in self.sessions.items():

@@ -284,48 +284,6 @@ def _check_stop(stop):
 
 # --- the coupled system ----------------------------------------------------------------
 
-class StagedSystem(System):
-    """:class:`System` with the connections propagated in stages: within a
-    stage no source output depends on an input set in the same stage, so
-    each stage reads every source component once and writes every
-    destination component once (8 FMI calls per step instead of 16 for the
-    virtual test; the master's time goes mostly into these calls). The
-    values set are those of ``System``'s one-by-one propagation, in the
-    same feedthrough order."""
-
-    def __init__(self, components, connections, parameters=None):
-        super().__init__(components, connections, parameters)
-        feed = {comp: self._feedthrough(comp) for comp in self.sessions}
-        stages, current, written = [], [], set()
-        for c in self.order:
-            comp, out = c.src
-            if {(comp, i) for i in feed[comp].get(out, ())} & written:
-                stages.append(current)
-                current, written = [], set()
-            current.append(c)
-            written.add(c.dst)
-        if current:
-            stages.append(current)
-        self.stages = []
-        for stage in stages:
-            reads = {}
-            for c in stage:
-                names = reads.setdefault(c.src[0], [])
-                if c.src[1] not in names:
-                    names.append(c.src[1])
-            self.stages.append((reads, stage))
-
-    def _propagate(self):
-        for reads, stage in self.stages:
-            got = {comp: self.sessions[comp].get(names) for comp, names in reads.items()}
-            writes = {}
-            for c in stage:
-                writes.setdefault(c.dst[0], {})[c.dst[1]] = \
-                    c.factor * got[c.src[0]][c.src[1]] + c.offset
-            for comp, values in writes.items():
-                self.sessions[comp].set(values)
-
-
 class VirtualBench:
     """The three FMUs coupled, reusable for many virtual sets.
 
@@ -344,7 +302,7 @@ class VirtualBench:
             raise ValueError(f"unknown components {sorted(unknown)}; allowed: "
                              f"{', '.join(FMU_NAMES)}")
         paths = {c: fmus.get(c) or fmu_path(name) for c, name in FMU_NAMES.items()}
-        self.system = StagedSystem(paths, CONNECTIONS)
+        self.system = System(paths, CONNECTIONS)
         self.paths = paths
         self._derived = {}
         md = self.system.sessions[TRAINER].model_description
