@@ -46,7 +46,7 @@ CONTRACT = {
                "omega_ref": "rad/s", "alpha_ref": "rad/s2", "fit_est": "1", "reps": None,
                "set_over": None, "stop_cause": None, "t_over": "s", "valid": None},
 }
-STATUS_DEPS = {"phi", "M_resist"}
+STATUS_DEPS = {"phi", "omega", "M_resist"}
 DEPENDENCIES = {"a": {"phi", "omega", "M_resist"}, "a_ff": {"M_resist"},
                 "a_ff_peak": {"M_resist"}, "phi_ref": set(), "omega_ref": set(),
                 "alpha_ref": set(), "fit_est": set(), "reps": STATUS_DEPS,
@@ -234,10 +234,13 @@ def test_reference_motion_is_exact(ctrl, start_time):
 
 
 def test_activation_is_the_control_law_and_follows_the_inputs_at_once(ctrl):
-    params = {"omega_n": 4.0, "zeta": 0.7, "Theta": 6.5, "M_max": 150.0}
+    # stop = rom with an unlimited tolerance: no input below ends the set.
+    params = {"omega_n": 4.0, "zeta": 0.7, "Theta": 6.5, "M_max": 150.0, "stop": 2,
+              "rom_tolerance": math.pi}
     gain = 150.0 * FL * FV
     ctrl.start(params)
-    ctrl.step(1.3)           # fit_est < 1 by now
+    for _ in range(13):
+        ctrl.step(0.1)       # fit_est < 1 by now
     t = 1.3
     fit = ctrl.get(["fit_est"])["fit_est"]
     assert fit < 1.0
@@ -254,15 +257,43 @@ def test_activation_is_the_control_law_and_follows_the_inputs_at_once(ctrl):
         assert 0.0 <= out["a"] <= 1.0
 
 
+def test_saturation_stop_when_the_unclipped_command_reaches_1(ctrl):
+    """stop = saturation: the set is also over at a communication point
+    where a_ff + a_fb (from the measured phi, omega) reaches 1, with a_ff
+    itself below 1; a = 0 at once."""
+    ctrl.start({"Theta": 6.5})
+    for _ in range(13):
+        ctrl.step(0.1)
+    t = 1.3
+    fit = ctrl.get(["fit_est"])["fit_est"]
+    pr, orr = A1 * math.sin(OMEGA * t), A1 * OMEGA * math.cos(OMEGA * t)
+    ar = -A1 * OMEGA ** 2 * math.sin(OMEGA * t)
+    M = 50.0
+    a_ff = (6.5 * ar + M) / (GAIN * fit)
+    # phi below the reference by just enough for a command of 0.999, then 1.001.
+    for target, over in [(0.999, False), (1.001, True)]:
+        dphi = (target - a_ff) * GAIN * fit / (6.5 * 36.0)
+        ctrl.set({"phi": pr - dphi, "omega": orr, "M_resist": M})
+        out = ctrl.get(STATUS)
+        assert out["a_ff"] == pytest.approx(a_ff, rel=1e-13) and a_ff < 0.9
+        assert out["set_over"] is over, target
+        if over:
+            assert out["stop_cause"] == 1 and out["a"] == 0.0
+            assert out["t_over"] == pytest.approx(t, abs=1e-12)
+        else:
+            assert out["a"] == pytest.approx(target, rel=1e-12)
+
+
 # --- the nominal fitness ------------------------------------------------------------
 
 def test_fit_est_is_eq6_in_closed_form_for_full_and_no_activation(ctrl):
     """phi far below the reference: a = 1 (fatigue to fit_min with T_fat);
     far above: a = 0 (recovery to 1 with T_rec). Exact exponentials."""
-    steps = [0.01] * 100 + [0.5] * 8 + [2.5] * 4 + [0.01] * 50
+    steps = [0.01] * 100 + [0.5] * 8 + [1.0] * 10 + [0.01] * 50
     t_switch = 5.0
-    rows = run(ctrl, {}, steps, names=["a", "fit_est"],
-               inputs=lambda t: {"phi": -3.0 if t < t_switch - 1e-9 else 3.0})
+    # stop = rom with an unlimited tolerance (saturation would end the set).
+    rows = run(ctrl, {"stop": 2, "rom_tolerance": math.pi}, steps, names=["a", "fit_est"],
+               inputs=lambda t: {"phi": -2.5 if t < t_switch - 1e-9 else 3.0})
     fit_switch = None
     for row in rows:
         t = row["time"]
@@ -487,17 +518,17 @@ def test_state_round_trip(ctrl):
         ctrl.step(0.1)
     state = ctrl.get_state()
     t = ctrl.time
-    ctrl.step(2.0)
+    ctrl.step(1.0)
     expect = ctrl.get(STATUS)
     ctrl.set_state(state)
     ctrl.time = t
-    ctrl.step(2.0)
+    ctrl.step(1.0)
     assert ctrl.get(STATUS) == expect
     data = ctrl.serialize_state(state)
     ctrl.free_state(state)
     ctrl.set_state(ctrl.deserialize_state(data))
     ctrl.time = t
-    ctrl.step(2.0)
+    ctrl.step(1.0)
     assert ctrl.get(STATUS) == expect
 
 
@@ -557,3 +588,79 @@ def test_reference_result_with_plain_simulate_fmu(controller_path, tmp_path):
                          timeout=300)
     assert run.returncode == 0, run.stderr[-2000:]
     assert run.stdout.strip().endswith("ok")
+
+
+# --- the saturation stop follows the patient ---------------------------------------
+
+def _closed_loop(paths, ctrl_params, trunk_scale, m=39.5, t_end=45.0):
+    """The three FMUs in closed loop, the trunk starting on the reference,
+    its T_fat and T_rec ``trunk_scale`` times the controller's nominal ones.
+    Returns the run's result (stopped at the end of the set)."""
+    fmu_path, trainer_path, controller_path = paths
+    connections = [Connection(("trunk", v), ("trainer", v)) for v in ("phi", "omega", "alpha")]
+    connections += [Connection(("trainer", "M_load"), ("trunk", "M_ext")),
+                    Connection(("trainer", "M_load"), ("ctrl", "M_resist")),
+                    Connection(("trunk", "phi"), ("ctrl", "phi")),
+                    Connection(("trunk", "omega"), ("ctrl", "omega")),
+                    Connection(("ctrl", "a"), ("trunk", "a"))]
+    trunk = {"mode": 1, "phi0": 0.0, "omega0": A1 * OMEGA,
+             "T_fat": trunk_scale * T_FAT, "T_rec": trunk_scale * T_REC}
+    with System({"trunk": fmu_path, "trainer": trainer_path, "ctrl": controller_path},
+                connections, {"trunk": trunk, "trainer": {"m_stack": m},
+                              "ctrl": ctrl_params}) as system:
+        return system.run(t_end, 0.01, [("ctrl", "a"), ("ctrl", "a_ff_peak"),
+                                        ("ctrl", "set_over"), ("ctrl", "stop_cause"),
+                                        ("ctrl", "t_over")],
+                          stop_when=lambda row: row[("ctrl", "set_over")])
+
+
+def test_saturation_stop_follows_the_measured_motion(fmu_path, trainer_path, controller_path):
+    """A trunk fatiguing 3.3 times faster than the controller's nominal model
+    (T_fat, T_rec 0.3 times the nominal): the feed-forward alone (nominal
+    fitness) would let the set run on almost as long as for a matching
+    trunk, while the PD feedback has driven the command to 1 long before.
+    The set ends (cause saturation) at the first communication point where
+    the unclipped command a_ff + a_fb reaches 1: the time the command first
+    saturates, as seen in the same loop with stop = rom and an unlimited
+    tolerance (which never ends the set)."""
+    paths = (fmu_path, trainer_path, controller_path)
+    match = _closed_loop(paths, {}, 1.0)
+    fast = _closed_loop(paths, {}, 0.3)
+    free = _closed_loop(paths, {"stop": 2, "rom_tolerance": math.pi}, 0.3, t_end=25.0)
+    t_match, t_fast = match["ctrl", "t_over"][-1], fast["ctrl", "t_over"][-1]
+    assert match.stopped_early and fast.stopped_early
+    assert match["ctrl", "stop_cause"][-1] == 1 and fast["ctrl", "stop_cause"][-1] == 1
+    saturated = np.nonzero(free["ctrl", "a"] >= 1.0)[0]
+    assert len(saturated) and not free["ctrl", "set_over"][-1]
+    t_sat = free.time[saturated[0]]
+    print(f"\nmatching trunk: set over at {t_match:.3f} s; 0.3x: {t_fast:.3f} s, "
+          f"command first saturated at {t_sat:.3f} s")
+    assert t_fast < t_match - 10.0
+    assert t_fast == pytest.approx(t_sat, abs=0.011)
+    # The feed-forward alone had not reached 1 yet.
+    assert fast["ctrl", "a_ff_peak"][-1] < 1.0
+
+
+def test_rom_rejects_steps_longer_than_a_quarter_period(ctrl):
+    """stop = rom samples the range at the communication points: a step
+    longer than T/4 (1 s here) could credit one sample to several
+    repetition windows (a sample at a top at 9 s after one at 1 s would
+    count the tops of repetitions 2 and 3). It is rejected with fmi2Error;
+    T/4 itself, and any step with stop = saturation, are allowed."""
+    ctrl.start({"stop": 2}, {"phi": A1, "M_resist": load(20.0)})
+    ctrl.step(PERIOD / 4)                                   # to the first top, 1 s
+    ctrl.set({"phi": A1})
+    assert ctrl.get(["reps", "set_over"]) == {"reps": 0, "set_over": False}
+    with pytest.raises(FmuError) as err:
+        ctrl.step(8.0)
+    assert err.value.status == fmi2Error
+    assert ("communication step 8.0 s is longer than a quarter period of the reference "
+            "(1 s) allowed with stop = rom") in str(err.value)
+    assert ctrl.get(["valid"])["valid"] is False
+    ctrl.start({"stop": 2}, {"phi": A1})
+    for _ in range(4):
+        ctrl.step(1.0)
+    assert ctrl.get(["valid"])["valid"] is True
+    ctrl.start({"stop": 1, "omega_n": 0.0})
+    ctrl.step(8.0)
+    assert ctrl.get(["valid"])["valid"] is True

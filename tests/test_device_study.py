@@ -93,7 +93,8 @@ def test_device_study_nrm_table_and_plot(capsys, tmp_path):
     d = json.loads(out)
     with open(table) as f:
         rows = list(csv.DictReader(f))
-    assert list(rows[0]) == ["F_coulomb", "cam_slope", "nrm_kg", "evaluations"]
+    assert list(rows[0]) == ["F_coulomb", "cam_slope", "nrm_kg", "evaluations", "status"]
+    assert {r["status"] for r in rows} == {"ok"}
     assert len(rows) == 4 == len(d["rows"])
     nrm = {(float(r["F_coulomb"]), float(r["cam_slope"])): float(r["nrm_kg"]) for r in rows}
     assert nrm[(0.0, 0.0)] == pytest.approx(d["ideal"], abs=0.06)
@@ -114,7 +115,8 @@ def test_device_study_repetitions_at_a_load(capsys, tmp_path):
     assert code == 0, err
     with open(table) as f:
         rows = list(csv.DictReader(f))
-    assert list(rows[0]) == ["Theta_lever", "reps", "t_end_s", "cause"]
+    assert list(rows[0]) == ["Theta_lever", "reps", "t_end_s", "cause", "status"]
+    assert [r["status"] for r in rows] == ["ok", "ok"]
     assert [int(r["reps"]) for r in rows] == [10, 8]
     assert "ideal trainer: 10 repetitions at 39 kg" in out
 
@@ -137,7 +139,8 @@ STUDY = ["device-study", *SUBJECT, "--reps", "10"]
     (STUDY + ["--vary", "F_coulomb=0:20:10", "--vary", "c_visc=0:50:10",
               "--vary", "cam_slope=-0.2:0:3"], "the grid has 300 points"),
     (STUDY + ["--vary", "F_coulomb=-5:20:3"], "-5 is out of range; allowed: [0, 10000] N"),
-    (STUDY + ["--vary", "g=0:9.81:2"], "0 is out of range; allowed: (0, 100] m/s2"),
+    (STUDY + ["--vary", "g=0:9.81:2"], "g is not a design parameter of the trainer"),
+    (STUDY + ["--vary", "r0=0:0.2:2"], "0 is out of range; allowed: [0.01, 2] m"),
     (STUDY + ["--vary", "F_coulomb=0:20:3", "--friction", "5"], "conflicts with"),
     (STUDY + ["--vary", "F_coulomb=0:20:3", "--vary", "F_coulomb=1:2:2"], "given twice"),
     (STUDY + ["--vary", "cam_slope=-20:-10:2"], "grid point cam_slope = -20"),
@@ -227,3 +230,57 @@ def test_design_review_figure_shows_units_and_one_line_per_second_value(tmp_path
                              "ideal trainer: 39.00 kg"]
     assert "base design: c_visc = 5" in left["title"] and "M_max 119.82 N.m" in left["title"]
     assert (tmp_path / "fig.png").read_bytes().startswith(PNG)
+
+
+def test_cli_error_of_virtual_cli_under_python_m():
+    """Under ``python -m nrm.frontends.cli`` the CLI module is __main__ and
+    virtual_cli imports a second copy of it: a CliError of virtual_cli is
+    still the class main catches (nrm.frontends.errors), so it is a user
+    error (exit 2, "error: ..."), not an "internal error"."""
+    import subprocess
+    import sys
+
+    from nrm.frontends import cli, errors, virtual_cli
+    assert cli.CliError is errors.CliError is virtual_cli.CliError
+    out = subprocess.run([sys.executable, "-m", "nrm.frontends.cli", "virtual-test",
+                          "--shoulder-height", "0.68", "--body-mass", "60", "--load", "39"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and out.stdout == ""
+    assert out.stderr == ("error: nrm virtual-test: give --m-max, --t-fat, --fit-min or "
+                          "--mvc FILE.csv\n"), out.stderr
+
+
+def test_device_study_rows_show_their_status(tmp_path):
+    """A row whose search failed (0 kg, "too weak") or hit the load ceiling
+    is marked in the table (status column) and in the figure (own markers
+    with a legend entry); ordinary rows are "ok"."""
+    from nrm.experiments.device_study import DeviceStudy, StudyParameter, StudyRow
+    from nrm.frontends.virtual_plots import plot_device_study
+
+    params = (StudyParameter("F_coulomb", "N", (0.0, 10.0, 20.0)),)
+    rows = (StudyRow({"F_coulomb": 0.0}, nrm_kg=500.0, evaluations=9, status="at ceiling"),
+            StudyRow({"F_coulomb": 10.0}, nrm_kg=39.0, evaluations=3, status="ok"),
+            StudyRow({"F_coulomb": 20.0}, nrm_kg=0.0, evaluations=2, status="too weak"))
+    study = DeviceStudy("nrm", params, rows, 10, None, "saturation", 0.02, {}, 39.0, None)
+    assert study.columns() == ["F_coulomb", "nrm_kg", "evaluations", "status"]
+    assert [r[-1] for r in study.table()] == ["at ceiling", "ok", "too weak"]
+    assert study.as_dict()["columns"][-1] == "status"
+    left = plot_device_study(study, tmp_path / "fig.png")[0]
+    assert "too weak: search failed: too weak, no load" in left["lines"]
+    assert "at ceiling: at the load ceiling" in left["lines"]
+
+
+@pytest.mark.parametrize("name", ["g", "v_eps", "phi_min", "phi_max", "phi_rest"])
+def test_vary_rejects_what_is_no_design_parameter(trainer_path, fmu_path, controller_path,
+                                                  name):
+    bench = VirtualBench({"trunk": fmu_path, "trainer": trainer_path,
+                          "controller": controller_path})
+    try:
+        with pytest.raises(ValueError) as err:
+            check_grid(bench, [(name, (0.1, 0.2))])
+        text = str(err.value)
+        assert f"--vary {name}: {name} is not a design parameter of the trainer" in text
+        assert text.endswith("allowed: r0, cam_slope, cam_curvature, F_coulomb, c_visc, "
+                             "Theta_lever"), text
+    finally:
+        bench.close()

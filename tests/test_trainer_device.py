@@ -431,3 +431,69 @@ def test_three_fmus_in_one_process_after_an_extraction_is_gone(fmu_path, trainer
                          timeout=300)
     assert run.returncode == 0, run.stderr[-2000:]
     assert run.stdout.strip().endswith("ok")
+
+
+# --- physics identities along a trajectory ------------------------------------------
+
+def _trajectory(trainer, params, h=1e-3, t_end=6.0):
+    """The FMU's outputs along the smooth phi(t) = 0.05 + 0.45 sin(1.3 t)
+    (omega, alpha its exact derivatives), stepped by ``h``."""
+    def motion(t):
+        return {"phi": 0.05 + 0.45 * math.sin(1.3 * t),
+                "omega": 0.45 * 1.3 * math.cos(1.3 * t),
+                "alpha": -0.45 * 1.3 ** 2 * math.sin(1.3 * t)}
+    trainer.start(params, motion(0.0))
+    rows = []
+    n = int(round(t_end / h))
+    for k in range(n + 1):
+        t = k * h
+        u = motion(t)
+        trainer.set(u)
+        rows.append({**u, **trainer.get(["M_load", "F_cable", "v_stack"]), "time": t})
+        if k < n:
+            trainer.step(h)
+    return {key: np.array([r[key] for r in rows]) for key in rows[0]}
+
+
+def test_power_balance_along_a_trajectory(trainer):
+    """Where the cable is taut the power the trunk delivers goes into the
+    cable and the lever: M_load omega = F_cable v_stack + Theta_lever alpha
+    omega (an identity between outputs, not the documented formulas)."""
+    p = FULL
+    tr = _trajectory(trainer, p, h=0.01)
+    taut = (tr["F_cable"] > 0.0) & (tr["phi"] >= p["phi_rest"])
+    assert taut.sum() > 300 and (~taut).sum() > 20      # slack below phi_rest too
+    lhs = tr["M_load"] * tr["omega"]
+    rhs = tr["F_cable"] * tr["v_stack"] + p["Theta_lever"] * tr["alpha"] * tr["omega"]
+    scale = np.max(np.abs(lhs))
+    np.testing.assert_allclose(lhs[taut], rhs[taut], rtol=1e-12, atol=1e-12 * scale)
+    # Slack: the lever alone.
+    np.testing.assert_allclose(tr["M_load"][~taut], p["Theta_lever"] * tr["alpha"][~taut],
+                               rtol=1e-12, atol=1e-12)
+
+
+def test_newton_for_the_stack_along_a_trajectory(trainer):
+    """stack_inertia on, the cable taut: F_cable - m_stack g - F_friction =
+    m_stack d(v_stack)/dt, the derivative by central finite differences of
+    the FMU's own v_stack along the smooth trajectory (F_friction =
+    F_coulomb tanh(v_stack / v_eps) + c_visc v_stack)."""
+    p = FULL
+    h = 1e-3
+    tr = _trajectory(trainer, p, h=h)
+    v = tr["v_stack"]
+    dv = (v[2:] - v[:-2]) / (2 * h)
+    F, phi = tr["F_cable"][1:-1], tr["phi"][1:-1]
+    vm = v[1:-1]
+    friction = p["F_coulomb"] * np.tanh(vm / p["v_eps"]) + p["c_visc"] * vm
+    # Taut at the point and both neighbours (the finite difference spans them).
+    taut = (F > 0.0) & (phi >= p["phi_rest"] + 0.01)
+    assert taut.sum() > 3000 and np.ptp(dv[taut]) > 0.05
+    lhs = F - p["m_stack"] * G - friction
+    rhs = p["m_stack"] * dv
+    # Central differences: error ~ h^2/6 |v'''| < 1e-6 m/s2 here.
+    np.testing.assert_allclose(lhs[taut], rhs[taut], rtol=0, atol=p["m_stack"] * 2e-6)
+    # Without stack_inertia the stack's acceleration is missing from F_cable.
+    tr0 = _trajectory(trainer, {**p, "stack_inertia": False}, h=h)
+    F0 = tr0["F_cable"][1:-1]
+    off = F0 - p["m_stack"] * G - friction - rhs
+    assert np.max(np.abs(off[taut])) > 1.0

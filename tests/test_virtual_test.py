@@ -167,9 +167,13 @@ def test_virtual_nrm_agrees_with_the_inversion_for_table1(bench, session):
     -0.0003 (+0.0007 at 50 ms), +0.0005, +0.0001 (+0.0008), -0.0005
     (-0.0010), +0.0011 (-0.0015), +0.0004, +0.0001 (-0.0015) %: at the
     searches' resolution. Both criteria evaluate eq. (16)/(18) along
-    phi_ref; the closed loop enters only through fit_est, which integrates
+    phi_ref; the closed loop enters through fit_est, which integrates
     the commanded activation (feed-forward plus a small PD correction)
-    instead of a_req.
+    instead of a_req, and through the controller's second saturation
+    condition (the unclipped command a_ff + a_fb reaching 1), which with
+    the matching nominal model ends no set before a_ff does. Printed gaps
+    of this run (50 ms, 0.05 kg) with that condition: persons 1-9 +0.000,
+    +0.000, +0.000, +0.000, +0.000, -0.061, +0.000, -0.097, -0.085 %.
 
     Run here at a 50 ms step with a 0.05 kg tolerance, starting from the
     inversion's answer: 2-3 sets per subject, about 8 s for all nine. The

@@ -8,6 +8,8 @@ feed-forward only (omega_n = 0) and the held load moment M_resist =
 0.1496 * 39.5 * 9.81 N.m (the paper's r_load m g for 39.5 kg), over the
 default experiment (0-40 s, communication step 0.01 s). Rows every 0.5 s.
 
+Feed-forward only, the PD term is 0: the controller's second saturation
+condition (the unclipped command a_ff + a_fb reaching 1) is a_ff's own.
 Computed independently of the FMU's code: on every communication step the
 activation a_k = min(max(a_ff(t_k), 0), 1) is held and eq. (6) is
 integrated numerically (scipy's DOP853, rtol 1e-12); the end of the set is

@@ -15,7 +15,9 @@ the measured ``phi`` and ``omega`` (never on the true fitness)::
 controller's own output ``a``, held over each communication step (exact
 exponential). The set ends by the criterion ``stop`` (1 saturation: a_ff
 reaches 1, found exactly between communication points for the held
-M_resist; 2 rom: the trunk misses the range of motion), after which a = 0.
+M_resist, or the unclipped command a_ff + a_fb reaches 1 at a communication
+point; 2 rom: the trunk misses the range of motion, communication steps at
+most a quarter period), after which a = 0.
 
 Outputs at a communication point are those for the inputs currently set:
 ``a``, ``a_ff`` and the end of the set are re-evaluated whenever an input
@@ -77,8 +79,10 @@ VARIABLES = [
         lo=0.0, hi=100.0),
     Var("stop", P, "Integer", SATURATION, "1",
         "End of the set: 1 saturation (a_ff reaches 1, the paper's "
-        "criterion), 2 rom (the trunk misses the range by more than "
-        "rom_tolerance, the therapist's) [1]", lo=1, hi=2, choices=STOPS),
+        "criterion, or the unclipped command a_ff + PD feedback does), 2 rom "
+        "(the trunk misses the range by more than rom_tolerance, the "
+        "therapist's; steps at most a quarter period) [1]", lo=1, hi=2,
+        choices=STOPS),
     Var("rom_tolerance", P, "Real", 5.0 * DEG, "rad",
         "stop = rom: how far the trunk may stay below A0 + A1 at the top and "
         "sink below A0 - A1", lo=0.0, hi=math.pi),
@@ -107,15 +111,15 @@ VARIABLES = [
     Var("reps", O, "Integer", 0, "1",
         "Repetitions of 2 pi/Omega completed before the end of the set "
         "(stop = rom: those whose top was reached) [1]",
-        dependencies=("phi", "M_resist")),
+        dependencies=("phi", "omega", "M_resist")),
     Var("set_over", O, "Boolean", False, "1",
         "The set is over (a = 0 from then on) [1]",
-        dependencies=("phi", "M_resist")),
+        dependencies=("phi", "omega", "M_resist")),
     Var("stop_cause", O, "Integer", RUNNING, "1",
-        "0 running, 1 saturation, 2 rom [1]", dependencies=("phi", "M_resist")),
+        "0 running, 1 saturation, 2 rom [1]", dependencies=("phi", "omega", "M_resist")),
     Var("t_over", O, "Real", NOT_OVER, "s",
         "Time the set ended (host clock); -1 while running",
-        dependencies=("phi", "M_resist")),
+        dependencies=("phi", "omega", "M_resist")),
     Var("valid", O, "Boolean", True, "1",
         "false from any rejected call until fmi2Reset; the Real outputs are "
         "then NaN, reps and stop_cause -1 [1]"),
@@ -204,22 +208,22 @@ class ActivationControllerModel(ModelBase):
         over, cause, t_over = s["over"], s["cause"], s["t_over"]
         rom = list(s["rom"])
         peak = s["peak"]
+        wn = v["omega_n"]
+        feedback = v["Theta"] * (wn * wn * (phi_r - v["phi"])
+                                 + 2.0 * v["zeta"] * wn * (omega_r - v["omega"]))
+        command = a_ff + feedback / D               # not clipped
         if not over:
             peak = max(peak, a_ff)
             if v["stop"] == SATURATION:
-                if a_ff >= 1.0:
+                # The nominal model's need (a_ff) or the measured motion's
+                # (the PD term on top) reaches the full activation.
+                if a_ff >= 1.0 or command >= 1.0:
                     over, cause, t_over = True, SATURATION, t
             else:
                 end = self._rom_sample(t, v["phi"], rom)
                 if end is not None:
                     over, cause, t_over = True, ROM, end
-        if over:
-            a = 0.0
-        else:
-            wn = v["omega_n"]
-            feedback = v["Theta"] * (wn * wn * (phi_r - v["phi"])
-                                     + 2.0 * v["zeta"] * wn * (omega_r - v["omega"]))
-            a = min(max(a_ff + feedback / D, 0.0), 1.0)
+        a = 0.0 if over else min(max(command, 0.0), 1.0)
         if commit:
             s["over"], s["cause"], s["t_over"] = over, cause, t_over
             s["rom"], s["peak"] = rom, peak
@@ -291,6 +295,14 @@ class ActivationControllerModel(ModelBase):
 
     def _advance(self, tl, h):
         v, s = self.v, self.s
+        quarter = 0.25 * TWO_PI / v["Omega"]
+        if v["stop"] == ROM and h > quarter + _close(h, quarter):
+            # A sample judges the window it closes only: with longer steps
+            # one sample would stand for the tops of several repetitions.
+            raise ModelError(f"communication step {h!r} s is longer than a quarter "
+                             f"period of the reference ({quarter:g} s) allowed with "
+                             f"stop = rom (the range is judged at the communication "
+                             f"points)")
         a = self._evaluate(tl, commit=True)
         if h > 0.0:
             if not s["over"]:

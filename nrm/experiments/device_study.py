@@ -9,6 +9,16 @@ N-RM search starts from a prediction from the grid neighbours already
 computed (see :func:`_predict`), the first from the ideal trainer's. Before any set is run,
 every grid point's trainer parameters are checked by initializing the
 TrainerDevice FMU with them, so a bad point fails at once. SI units.
+
+The design parameters exclude the environment and the conventions of the
+TrainerDevice (:data:`NOT_DESIGN`): ``g`` (varying gravity on the trainer
+alone, not on the trunk, is meaningless), ``v_eps`` (the smoothing of the
+friction law) and the angles ``phi_min``, ``phi_max``, ``phi_rest`` (the
+trunk's range and the datum of the stack). Every row carries a ``status``:
+``ok``; ``too weak`` (the N-RM search found no load, even 0 kg fails: the
+0 is no N-RM), ``at ceiling`` (the N repetitions are reached even at the
+heaviest load searched, MAX_LOAD; with ``load_kg`` given: the set reached
+``max_reps``, so the count is a lower bound).
 """
 
 import itertools
@@ -22,6 +32,15 @@ from nrm.experiments import virtual_test as vt
 
 MAX_COUNT = 50       # values per parameter
 MAX_POINTS = 200     # grid points in all
+#: TrainerDevice Real parameters that are not design parameters: why not.
+NOT_DESIGN = {
+    "g": "gravity acts on the trunk too: varying it on the trainer alone is meaningless",
+    "v_eps": "it is the smoothing of the friction law, not a property of the design",
+    "phi_min": "it is the trunk's range of motion (the end stops), not the trainer's design",
+    "phi_max": "it is the trunk's range of motion (the end stops), not the trainer's design",
+    "phi_rest": "it is the datum of the stack, not a design parameter",
+}
+OK, TOO_WEAK, AT_CEILING = "ok", "too weak", "at ceiling"
 _VARY = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*=\s*([^:]+):([^:]+):([^:]+)\s*$")
 
 
@@ -38,7 +57,8 @@ class StudyParameter:
 class StudyRow:
     """One grid point: ``values`` ({name: value}, SI units) and its outcome:
     ``nrm_kg`` [kg] (N-RM study) or ``reps``, ``t_end`` [s] and ``cause``
-    (study at a fixed load), and the virtual sets it took."""
+    (study at a fixed load), the virtual sets it took and ``status``
+    (``ok``, ``too weak`` or ``at ceiling``, see the module docstring)."""
 
     values: dict
     nrm_kg: float = None
@@ -46,6 +66,7 @@ class StudyRow:
     t_end: float = None
     cause: str = None
     evaluations: int = 0
+    status: str = OK
 
 
 @dataclass(frozen=True)
@@ -72,8 +93,8 @@ class DeviceStudy:
     def columns(self):
         names = [p.name for p in self.parameters]
         if self.quantity == "nrm":
-            return names + ["nrm_kg", "evaluations"]
-        return names + ["reps", "t_end_s", "cause"]
+            return names + ["nrm_kg", "evaluations", "status"]
+        return names + ["reps", "t_end_s", "cause", "status"]
 
     def table(self):
         """Rows as lists in the order of :meth:`columns`."""
@@ -81,9 +102,9 @@ class DeviceStudy:
         for r in self.rows:
             head = [r.values[p.name] for p in self.parameters]
             if self.quantity == "nrm":
-                out.append(head + [r.nrm_kg, r.evaluations])
+                out.append(head + [r.nrm_kg, r.evaluations, r.status])
             else:
-                out.append(head + [r.reps, r.t_end, r.cause])
+                out.append(head + [r.reps, r.t_end, r.cause, r.status])
         return out
 
     def as_dict(self):
@@ -98,9 +119,10 @@ class DeviceStudy:
 
 def real_parameters(bench):
     """``{name: variable}`` of the TrainerDevice's Real parameters that a
-    study may vary (all but m_stack, which is the load)."""
+    study may vary: the design parameters (not m_stack, which is the load,
+    nor those of :data:`NOT_DESIGN`)."""
     return {n: v for n, v in bench.trainer_variables.items()
-            if v.type == "Real" and n != "m_stack"}
+            if v.type == "Real" and n != "m_stack" and n not in NOT_DESIGN}
 
 
 def parse_vary(text):
@@ -141,6 +163,8 @@ def check_grid(bench, vary, trainer=None):
         if name not in allowed:
             what = ("is the load (give --load or let the N-RM search find it)"
                     if name == "m_stack" else
+                    f"is not a design parameter of the trainer ({NOT_DESIGN[name]})"
+                    if name in NOT_DESIGN else
                     "is not a Real parameter of TrainerDevice"
                     if name in bench.trainer_variables else
                     "is not a parameter of TrainerDevice")
@@ -273,14 +297,18 @@ def device_study(subject, vary, reps=None, load_kg=None, trainer=None, stop="sat
             r = vt.virtual_nrm(subject, reps, stop, rom_tolerance_deg, design, step,
                                tolerance, _predict(found, index, ideal_value), inertia,
                                bench=bench)
-            row = StudyRow(dict(point), nrm_kg=r.load_kg, evaluations=r.evaluations)
+            status = (TOO_WEAK if not r.feasible else
+                      AT_CEILING if r.bracket[1] is None else OK)
+            row = StudyRow(dict(point), nrm_kg=r.load_kg, evaluations=r.evaluations,
+                           status=status)
             if r.feasible:
                 found[index] = r.load_kg
         else:
             r = vt.virtual_test(subject, load_kg, stop, rom_tolerance_deg, design, step,
                                 max_reps, inertia, bench=bench)
             row = StudyRow(dict(point), reps=r.reps, t_end=r.t_end, cause=r.cause,
-                           evaluations=1)
+                           evaluations=1,
+                           status=AT_CEILING if r.cause == "max_reps" else OK)
         rows.append(row)
         if progress is not None:
             progress(i, len(indices), row)

@@ -20,8 +20,10 @@ fixed-step master (:class:`nrm.experiments.cosim.System`)::
   parameters (M_max, fit_min, T_fat, T_rec, fl_bar, fv_bar, the reference
   motion) and the trunk's ``Theta_total`` as its nominal inertia. It ends
   the set by the paper's criterion (``saturation``: the activation the
-  motion needs, a_ff, reaches 1) or the therapist's (``rom``: the trunk
-  misses the range A0 +/- A1 by more than a tolerance).
+  motion needs, a_ff, reaches 1, or the unclipped command a_ff + PD
+  feedback does, so a trunk weaker than the nominal model ends the set
+  too) or the therapist's (``rom``: the trunk misses the range A0 +/- A1
+  by more than a tolerance).
 
 The stack's and lever's inertia (``stack_inertia``, ``Theta_lever``) stay
 in the trainer by default (``inertia="trainer"``: the trainer adds the

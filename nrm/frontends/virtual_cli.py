@@ -10,8 +10,9 @@ import uuid
 from pathlib import Path
 
 from nrm.frontends.cli import (
-    POSITIVE_REPS, CliError, _add_body, _add_theta, _number, _print_json, _subject,
+    POSITIVE_REPS, _add_body, _add_theta, _number, _print_json, _subject,
 )
+from nrm.frontends.errors import CliError
 
 
 def _add_subject(p):
@@ -265,7 +266,8 @@ def add_commands(sub):
                    help="a Real TrainerDevice parameter by its FMU name (e.g. F_coulomb "
                         "[N], c_visc [N.s/m], cam_slope [1/rad], Theta_lever [kg.m2]) "
                         f"over COUNT (1..{MAX_COUNT}) values from START to STOP in SI "
-                        f"units; repeat for a grid (at most {MAX_POINTS} points)")
+                        f"units; repeat for a grid (at most {MAX_POINTS} points); not g, "
+                        "v_eps, phi_min, phi_max or phi_rest (no design parameters)")
     d.add_argument("--max-reps", type=_number(1, MAX_REPS, open_lo=False, integer=True),
                    default=DEFAULT_MAX_REPS, metavar="N",
                    help=f"with --load: end each set after this many repetitions (default "

@@ -74,6 +74,16 @@ def plot_device_study(study, path, title=None):
                           for p, x in zip(others, key)) or None
         ax.plot([x for x, _ in pts], [y for _, y in pts], "o-", color=f"C{i % 10}", ms=4,
                 label=label, drawstyle="default" if study.quantity == "nrm" else "steps-mid")
+    # Rows that are no ordinary result (the search failed, or hit the ceiling).
+    for status, marker in (("too weak", "x"), ("at ceiling", "^")):
+        pts = [(row.values[first.name], row.nrm_kg if study.quantity == "nrm" else row.reps)
+               for row in study.rows if getattr(row, "status", "ok") == status]
+        if pts:
+            what = ("search failed: too weak, no load" if status == "too weak" else
+                    "at the load ceiling" if study.quantity == "nrm" else
+                    "max_reps reached (a lower bound)")
+            ax.plot([x for x, _ in pts], [y for _, y in pts], ls="none", marker=marker,
+                    ms=10, mew=2, color="red", label=f"{status}: {what}", zorder=5)
     if study.quantity == "nrm":
         ylabel = f"virtual {study.reps}-RM [kg]"
         ref = f"ideal trainer: {study.ideal:.2f} kg"
