@@ -134,6 +134,7 @@ def ssd_xml(layout, mds, bound):
                 el.set("suppressUnitConversion", "true")
             etree.SubElement(el, q("ssc", "LinearTransformation"),
                              factor=ssp._number(factor), offset=ssp._number(offset))
+    ssp.require_si(units, layout.name)
     units_el = etree.SubElement(root, q("ssd", "Units"))
     for name in sorted(units):
         ssp.unit_element(units_el, name, units[name])

@@ -472,6 +472,18 @@ def test_rom_stop_when_the_trunk_sinks(ctrl):
             assert row["t_over"] == pytest.approx(first * h, abs=1e-9)
 
 
+def test_rom_stop_when_the_trunk_leaves_the_range_upwards(ctrl):
+    """A load too light to control: the trunk rests on an extension stop
+    beyond A0 + A1 + tolerance. No repetition is counted for it; the set
+    ends at the first sample above the range."""
+    h = 0.02
+    stuck = A1 + TOL + 0.05
+    rows = run(ctrl, {"stop": 2}, [h] * 200,
+               inputs=lambda t: {"phi": stuck, "omega": 0.0, "M_resist": 0.0})
+    assert rows[0]["set_over"] is True and rows[0]["stop_cause"] == 2
+    assert rows[-1]["reps"] == 0 and rows[0]["t_over"] == 0.0
+
+
 # --- after the end, start time, state ----------------------------------------------
 
 def test_after_the_end_a_is_zero_and_fit_est_recovers(ctrl):

@@ -375,12 +375,11 @@ def test_units_that_differ_need_a_transformation_that_suppresses_conversion(inve
         bad = sp.edited(inverse, tmp_path / f"{label}.ssp", ssd=edit)
         code, out, err = cli(capsys, "ssp", "check", bad)
         assert code == 2 and message in err, err
+    # rad -> rad/s are of different dimensions: no transformation makes them one.
     ok = sp.edited(inverse, tmp_path / "ok.ssp",
                    ssd=lambda t: _with_transformation(wrong(t), True))
     code, out, err = cli(capsys, "ssp", "check", ok, "--json")
-    assert code == 0, err
-    link = [c for c in json.loads(out)["connections"] if c["to"] == "trainer.omega"][0]
-    assert link == {"from": "trunk.phi", "to": "trainer.omega", "factor": 2.0, "offset": 0.0}
+    assert code == 2 and "have different dimensions" in err, err
 
 
 def _with_transformation(text, suppress):
@@ -610,10 +609,31 @@ def test_bad_requests(inverse, training, tmp_path, capsys):
 
 
 def test_a_value_the_fmu_rejects_names_the_component(inverse, tmp_path, capsys):
+    """Within every declared range, but rejected by the FMU at initialization:
+    the message names the package, the parameter set (by its stem, once) and
+    the component."""
+    bad = tmp_path / "bad.ssv"
+    bad.write_text(with_value(ssv_text(inverse, "default"), "phi_min", "1.0"))
+    err = _expect_error(capsys, tmp_path, ["ssp", "run", inverse, "--parameter-set-file", bad],
+                        "LumbarInverse.ssp with parameter set 'bad': trunk:",
+                        "phi_min = 1.0 rad must be below phi_max")
+    assert err.count(".ssp") == 1 and "bad.ssv" not in err
+    code, _, err = cli(capsys, "ssp", "run", inverse, "--parameter-set", "person3",
+                       "--stop-time", "0.1", "-o", tmp_path / "p3.csv")
+    assert code == 0, err
+
+
+def test_values_outside_the_fmus_declared_range(inverse, tmp_path, capsys):
     bad = tmp_path / "bad.ssv"
     bad.write_text(with_value(ssv_text(inverse, "default"), "fit_min", "1.5"))
     _expect_error(capsys, tmp_path, ["ssp", "run", inverse, "--parameter-set-file", bad],
-                  "LumbarInverse.ssp with bad.ssv: trunk:", "fit_min = 1.5 is out of range")
+                  "bad.ssv: parameter 'fit_min': trunk.fit_min = 1.5 is outside the range",
+                  ", 1] its FMU declares")
+    in_package = sp.edited(inverse, tmp_path / "range.ssp", replace={
+        "resources/person4.ssv": lambda t: with_value(t, "m_stack", "600.0")})
+    code, _, err = cli(capsys, "ssp", "check", in_package)
+    assert code == 2 and "resources/person4.ssv: parameter 'm_stack': trainer.m_stack = " \
+        "600.0 is outside the range [0, 500]" in err, err
 
 
 def test_export_errors(inverse, mvc_csv, tmp_path, capsys):
@@ -645,3 +665,213 @@ def test_ssp_results_are_step_consistent(training, tmp_path, capsys):
     assert a["controller.reps"] == b["controller.reps"] == 10
     assert abs(a["controller.t_over"] - b["controller.t_over"]) < 0.02
     assert np.isclose(a["trunk.fit"], b["trunk.fit"], atol=2e-3)
+
+
+# --- review findings: names, FMU files, units, experiment, outputs, start state ------
+
+def _renamed(text, old, new):
+    """SSD text with component ``old`` renamed to ``new`` (element and connections)."""
+    return (text.replace(f'<ssd:Component name="{old}"', f'<ssd:Component name="{new}"')
+            .replace(f'Element="{old}"', f'Element="{new}"'))
+
+
+@pytest.mark.parametrize("name", ["../../x", "a/b", "a\\b", ".."])
+def test_component_names_must_be_plain(name, inverse, tmp_path, capsys):
+    """A component name must not steer files: it is refused by the check (and
+    run_package names its temporary FMUs by index)."""
+    escaped = name.replace("\\", "\\\\")
+    bad = sp.edited(inverse, tmp_path / "bad.ssp", ssd=lambda t: _renamed(t, "trainer", name))
+    err = _expect_error(capsys, tmp_path, ["ssp", "run", bad], "bad.ssp",
+                        f"component name '{escaped}' is not a plain name")
+    assert "Errno" not in err
+    code, _, err2 = cli(capsys, "ssp", "check", bad)
+    assert code == 2 and err2 == err
+
+
+def test_component_names_must_be_unique(inverse, tmp_path, capsys):
+    bad = sp.edited(inverse, tmp_path / "bad.ssp", ssd=lambda t: _renamed(t, "trainer", "trunk"))
+    _expect_error(capsys, tmp_path, ["ssp", "run", bad], "bad.ssp",
+                  "two components named 'trunk'")
+
+
+def _fmu_without(data, entry):
+    import io
+    out = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(data)) as z, zipfile.ZipFile(out, "w") as w:
+        assert entry in z.namelist()
+        for i in z.infolist():
+            if i.filename != entry:
+                w.writestr(i, z.read(i))
+    return out.getvalue()
+
+
+@pytest.mark.parametrize("entry", ["binaries/linux64/TrainerDevice.so",
+                                   "resources/nrm_trainer_physics.py",
+                                   "resources/nrm_trainer_device.py"])
+def test_an_fmu_missing_a_file_it_needs_fails_the_check(entry, inverse, tmp_path, capsys):
+    import sys
+    if entry.startswith("binaries/") and sys.platform != "linux":
+        pytest.skip("the linux64 binary is required on Linux only")
+    fmu = _fmu_without(sp.entries(inverse)["resources/TrainerDevice.fmu"], entry)
+    bad = sp.edited(inverse, tmp_path / "bad.ssp", add={"resources/TrainerDevice.fmu": fmu})
+    code, _, err = cli(capsys, "ssp", "check", bad)
+    assert code == 2 and "component 'trainer'" in err and \
+        f"TrainerDevice.fmu lacks {entry}" in err, err
+
+
+def test_system_names_the_component_it_cannot_load(tmp_path):
+    from nrm.experiments.cosim import System
+    broken = tmp_path / "broken.fmu"
+    broken.write_bytes(b"not an FMU")
+    with pytest.raises(Exception, match="component 'trainer'"):
+        System({"trainer": broken}, [])
+
+
+def test_ssd_units_must_match_the_fmus_definitions(inverse, tmp_path, capsys):
+    bad = sp.edited(inverse, tmp_path / "bad.ssp", ssd=lambda t: t.replace(
+        '<ssc:BaseUnit kg="1" m="2" s="-2"/>', '<ssc:BaseUnit kg="1" m="2" s="-2" factor="2"/>',
+        1))
+    _expect_error(capsys, tmp_path, ["ssp", "run", bad], "unit 'N.m' is kg.m2.s-2 (factor 2.0",
+                  "defines it as kg.m2.s-2 (factor 1.0, offset 0.0)")
+    bad = sp.edited(inverse, tmp_path / "dim.ssp", ssd=lambda t: t.replace(
+        '<ssc:Unit name="s">\n      <ssc:BaseUnit s="1"/>',
+        '<ssc:Unit name="s">\n      <ssc:BaseUnit m="1"/>', 1))
+    _expect_error(capsys, tmp_path, ["ssp", "run", bad], "unit 's' is m (factor 1.0",
+                  "defines it as s (factor 1.0")
+
+
+def test_ssv_units_must_match_the_package_and_fmus(inverse, tmp_path, capsys):
+    minutes = tmp_path / "minutes.ssv"
+    minutes.write_text(ssv_text(inverse, "default").replace(
+        '<ssc:BaseUnit s="1"/>', '<ssc:BaseUnit s="1" factor="60"/>', 1))
+    assert minutes.read_text() != ssv_text(inverse, "default")
+    _expect_error(capsys, tmp_path, ["ssp", "run", inverse, "--parameter-set-file", minutes],
+                  "minutes.ssv: unit 's' is s (factor 60.0",
+                  "SystemStructure.ssd defines it as s (factor 1.0")
+
+
+def test_linear_transformations_across_units():
+    units = {"rad": {"rad": 1, "factor": 1.0, "offset": 0.0},
+             "deg": {"rad": 1, "factor": math.pi / 180, "offset": 0.0},
+             "rad/s": {"rad": 1, "s": -1, "factor": 1.0, "offset": 0.0},
+             "K": {"K": 1, "factor": 1.0, "offset": 0.0},
+             "degC": {"K": 1, "factor": 1.0, "offset": 273.15}}
+    check = ssp.check_transformation
+    check("c", "deg", "rad", units, math.pi / 180, 0.0)          # a foreign package: right
+    check("c", "degC", "K", units, 1.0, 273.15)
+    check("c", "rad", "rad", units, 1.25, 0.0)                   # a lever within one unit
+    with pytest.raises(ssp.SspError, match=r"deg -> rad needs factor 0.0174"):
+        check("c", "deg", "rad", units, 1.0, 0.0)
+    with pytest.raises(ssp.SspError, match="needs factor 1.0 and offset 273.15"):
+        check("c", "degC", "K", units, 1.0, 0.0)
+    with pytest.raises(ssp.SspError, match="different dimensions"):
+        check("c", "rad", "rad/s", units, 2.0, 0.0)
+    for f, o in ((math.inf, 0.0), (1.0, math.nan)):
+        with pytest.raises(ssp.SspError, match="must be finite"):
+            check("c", "rad", "rad", units, f, o)
+
+
+def test_a_non_finite_transformation_fails_the_check(inverse, tmp_path, capsys):
+    text = ('<ssd:Connection startElement="trainer" startConnector="M_load" endElement="trunk" '
+            'endConnector="M_ext"/>')
+    bad = sp.edited(inverse, tmp_path / "bad.ssp", ssd=lambda t: t.replace(
+        text, text[:-2] + '><ssc:LinearTransformation factor="INF"/></ssd:Connection>', 1))
+    assert "INF" in sp.entries(bad)["SystemStructure.ssd"].decode()
+    _expect_error(capsys, tmp_path, ["ssp", "run", bad],
+                  "connection trainer.M_load -> trunk.M_ext", "factor inf", "must be finite")
+
+
+def test_the_packages_we_build_refuse_non_si_units(fmu_map, tmp_path, monkeypatch):
+    real = ssp.fmu_units
+
+    def with_minutes(md):
+        return dict(real(md), min={"s": 1, "factor": 60.0, "offset": 0.0})
+    monkeypatch.setattr(ssp, "fmu_units", with_minutes)
+    with pytest.raises(ssp.SspError, match="unit 'min' is s .factor 60.0.*not an SI unit"):
+        sp.make_ssp().ssd_xml(ssp.INVERSE, ssp.model_descriptions(ssp.INVERSE, fmu_map),
+                              "default")
+
+
+@pytest.mark.parametrize("edit, fragment", [
+    (('startTime="0.0" stopTime="60.0"', 'startTime="-1.0" stopTime="60.0"'),
+     "startTime = -1.0 s must be finite and >= 0"),
+    (('startTime="0.0" stopTime="60.0"', 'startTime="0.0" stopTime="INF"'),
+     "stopTime = inf s must be finite"),
+    (('startTime="0.0" stopTime="60.0"', 'startTime="0.0" stopTime="-5.0"'),
+     "stopTime = -5.0 s must be finite and after the startTime 0 s"),
+    (('baseStepSize="0.01"', 'baseStepSize="1e-09"'), "6e+10 steps, more than 1e+07"),
+])
+def test_default_experiment_must_be_runnable(edit, fragment, inverse, tmp_path, capsys):
+    bad = sp.edited(inverse, tmp_path / "bad.ssp", ssd=lambda t: t.replace(*edit, 1))
+    assert edit[1] in sp.entries(bad)["SystemStructure.ssd"].decode()
+    err = _expect_error(capsys, tmp_path, ["ssp", "run", bad], "DefaultExperiment", fragment)
+    code, _, err2 = cli(capsys, "ssp", "check", bad)
+    assert code == 2 and err2 == err
+
+
+def test_a_run_of_too_many_steps_is_refused(inverse, tmp_path, capsys):
+    _expect_error(capsys, tmp_path, ["ssp", "run", inverse, "--stop-time", "100000",
+                                     "--step", "0.001"], "1e+08 steps, more than 1e+07")
+
+
+def test_run_checks_the_output_path_first(inverse, tmp_path, capsys):
+    folder = tmp_path / "result.csv"
+    folder.mkdir()
+    code, out, err = cli(capsys, "ssp", "run", inverse, "-o", folder)
+    assert code == 2 and "it is a folder" in err and err.count("\n") == 1, err
+    assert list(folder.iterdir()) == []
+    code, out, err = cli(capsys, "ssp", "run", inverse, "-o", tmp_path / "none" / "r.csv")
+    assert code == 2 and "does not exist" in err
+
+
+def test_export_stack_mass_respects_the_trainers_range(inverse, mvc_csv, tmp_path, capsys):
+    for package in ((), ("--package", inverse)):
+        code, _, err = cli(capsys, "ssp", "export", "--mvc", mvc_csv, "--shoulder-height",
+                           "0.68", "--body-mass", "60", "--stack-mass", "600", *package,
+                           "-o", tmp_path / "s.ssv")
+        assert code == 2 and "m_stack = 600.0 is outside the range [0, 500]" in err, err
+        assert "trainer" in err and not (tmp_path / "s.ssv").exists()
+
+
+def test_training_starts_on_the_reference_and_ends_as_the_virtual_test(training, fmu_map,
+                                                                     tmp_path, capsys):
+    """The closed loop's sets start the trunk on the reference (phi0 = A0,
+    omega0 = A1 Omega, as nrm.experiments.virtual_test), so nrm ssp run
+    ends the set where the virtual test with the ideal trainer does (within
+    two steps)."""
+    from nrm.experiments.virtual_test import VirtualBench
+    pkg = ssp.read_package(training)
+    for stem in SETS:
+        q = pkg.parameter_sets[stem].parameters
+        assert q["phi0"].value == q["A0"].value, stem
+        assert q["omega0"].value == pytest.approx(q["A1"].value * q["Omega"].value,
+                                                  rel=1e-15), stem
+    code, out, err = cli(capsys, "ssp", "run", training, "--stop-time", "45",
+                         "-o", tmp_path / "t.csv", "--json")
+    assert code == 0, err
+    ours = json.loads(out)
+    bench = VirtualBench({"trunk": fmu_map["LumbarExtensor"], "trainer": fmu_map["TrainerDevice"],
+                          "controller": fmu_map["ActivationController"]})
+    try:
+        vt = bench.run(PERSON2, pkg.default_set.parameters["m_stack"].value, step=ours["step_s"])
+    finally:
+        bench.close()
+    assert vt.cause == "saturation" and ours["final"]["controller.set_over"] is True
+    assert ours["final"]["controller.reps"] == vt.reps == 10
+    assert abs(ours["final"]["controller.t_over"] - vt.t_end) <= 2 * ours["step_s"]
+
+
+def test_output_must_not_be_the_input_package(packages, tmp_path, capsys):
+    """``-o`` naming the package itself would destroy it: refused, untouched."""
+    import shutil
+    from nrm.frontends.cli import main as cli_main
+    copy = tmp_path / "mine.ssp"
+    shutil.copy(packages["LumbarInverse"], copy)
+    before = copy.read_bytes()
+    for argv in (["ssp", "run", str(copy), "-o", str(copy)],
+                 ["ssp", "select", str(copy), "--parameter-set", "person2", "-o", str(copy)]):
+        assert cli_main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "is the input package" in err[0]
+        assert copy.read_bytes() == before
+

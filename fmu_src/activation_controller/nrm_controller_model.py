@@ -182,6 +182,9 @@ class ActivationControllerModel(ModelBase):
         v = self.v
         if phi < v["A0"] - v["A1"] - v["rom_tolerance"]:
             return t                            # the trunk sinks below the range
+        if phi > v["A0"] + v["A1"] + v["rom_tolerance"]:
+            return t                            # or leaves it upwards (a load too
+                                                # light to control, stuck on a stop)
         top = v["A0"] + v["A1"] - v["rom_tolerance"]
         while True:
             start, end = self._rising_window(rom[0])

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from nrm.fmi.session import FmuSession
+from nrm.fmi.session import FmuError, FmuSession
 
 
 class AlgebraicLoopError(ValueError):
@@ -61,12 +61,15 @@ class System:
 
     def __init__(self, components, connections, parameters=None):
         self.sessions = {}
-        try:
-            for name, path in components.items():
+        for name, path in components.items():
+            try:
                 self.sessions[name] = FmuSession(path, instance_name=name)
-        except Exception:
-            self.close()
-            raise
+            except Exception as e:
+                self.close()
+                text = " ".join(str(e).split()) or type(e).__name__
+                if isinstance(e, FmuError):
+                    raise FmuError(f"component {name!r}: {text}", e.status, e.messages) from e
+                raise RuntimeError(f"component {name!r}: {text}") from e
         self.parameters = {name: dict(values) for name, values in (parameters or {}).items()}
         for name in self.parameters:
             if name not in self.sessions:

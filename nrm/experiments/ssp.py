@@ -210,6 +210,7 @@ class ParameterSet:
     where: str                          # file name, for messages
     description: str = None
     file: str = None                    # path inside the package, or the file's name
+    units: dict = field(default_factory=dict)   # its ssv:Units, name -> base unit dict
 
     @property
     def stem(self):
@@ -305,8 +306,9 @@ def read_parameter_set(data, where, file=None):
         if name in parameters:
             raise SspError(f"{here} is given twice")
         parameters[name] = Parameter(name, kind, value, kinds[0].get("unit"))
+    units = _read_units(root, "ssv", where)
     return ParameterSet(root.get("name"), parameters, where, root.get("description"),
-                        file or where)
+                        file or where, units)
 
 
 def _read_fmu(component, data, where):
@@ -317,8 +319,140 @@ def _read_fmu(component, data, where):
         raise SspError(f"{where}: {component.source} is not a valid FMU: {_one_line(e)}") from None
     if md.fmiVersion != "2.0" or md.coSimulation is None:
         raise SspError(f"{where}: {component.source} is not an FMI 2.0 co-simulation FMU")
+    _check_fmu_files(component, md, data, where)
     component.model_description = md
     component.variables = {v.name: v for v in md.modelVariables}
+
+
+#: The platform folder of ``binaries/`` whose shared library this machine loads.
+PLATFORM_BINARIES = {"linux": ("linux64", ".so"), "win32": ("win64", ".dll"),
+                     "darwin": ("darwin64", ".dylib")}
+
+
+def _check_fmu_files(component, md, data, where):
+    """The files an FMU needs to run: the shared library of
+    coSimulation.modelIdentifier for this platform (on a platform without
+    one in :data:`PLATFORM_BINARIES`: at least one binaries/ entry), and
+    for a pythonfmu FMU (``resources/slavemodule.txt``) the slave module and
+    pythonfmu's runtime, for the project's FMUs every resource they are
+    built with."""
+    import sys
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as z:
+            names = set(z.namelist())
+            slave = (z.read("resources/slavemodule.txt").decode("utf-8", "replace").strip()
+                     if "resources/slavemodule.txt" in names else None)
+    except (zipfile.BadZipFile, OSError, ValueError) as e:
+        raise SspError(f"{where}: {component.source} is not a readable FMU: {_one_line(e)}") \
+            from None
+    ident = md.coSimulation.modelIdentifier
+    fmu = component.fmu_name
+    platform = PLATFORM_BINARIES.get(sys.platform)
+    if platform is not None:
+        binary = f"binaries/{platform[0]}/{ident}{platform[1]}"
+        if binary not in names:
+            raise SspError(f"{where}: {fmu} lacks {binary}, the {platform[0]} binary of its "
+                           f"modelIdentifier {ident!r}")
+    elif not any(n.startswith("binaries/") and not n.endswith("/") for n in names):
+        raise SspError(f"{where}: {fmu} has no binaries/ entry")
+    needed = []
+    if slave is not None:
+        needed += [f"resources/{slave}.py", "resources/pythonfmu/__init__.py",
+                   "resources/pythonfmu/fmi2slave.py"]
+    try:
+        from nrm.fmi.build import FMUS, LIBPYTHON_RECORD
+    except ImportError:                 # the reader without the build tools
+        FMUS, LIBPYTHON_RECORD = {}, None
+    spec = FMUS.get(ident)
+    if spec is not None and slave is not None:
+        needed += [f"resources/{spec.script}", LIBPYTHON_RECORD]
+        needed += [f"resources/{PurePosixPath(f).name}" for f in spec.project_files]
+    for entry in dict.fromkeys(needed):
+        if entry not in names:
+            raise SspError(f"{where}: {fmu} lacks {entry}, a resource its "
+                           f"modelIdentifier {ident!r} needs to run")
+
+
+EXPONENTS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+
+
+def _read_units(root, prefix, where):
+    """``{name: base unit dict}`` of the ``<prefix>:Units`` of an SSD or SSV."""
+    units = {}
+    for u in root.iterfind(f"{prefix}:Units/ssc:Unit", NS):
+        b = u.find("ssc:BaseUnit", NS)
+        name = u.get("name")
+        base = {k: (float if k in ("factor", "offset") else int)(
+            b.get(k, "1" if k == "factor" else "0")) for k in EXPONENTS + ("factor", "offset")}
+        if not (math.isfinite(base["factor"]) and math.isfinite(base["offset"])
+                and base["factor"] != 0.0):
+            raise SspError(f"{where} line {u.sourceline}: unit {name!r} has factor "
+                           f"{base['factor']!r} and offset {base['offset']!r} (finite, "
+                           "factor non-zero)")
+        if name in units:
+            raise SspError(f"{where} line {u.sourceline}: unit {name!r} is defined twice")
+        units[name] = base
+    return units
+
+
+def unit_text(base):
+    """A base unit dict as text, e.g. ``kg.m2.s-2 (factor 1, offset 0)``."""
+    dims = ".".join(f"{k}{'' if base[k] == 1 else base[k]}" for k in EXPONENTS
+                    if base.get(k)) or "1"
+    return f"{dims} (factor {base.get('factor', 1.0)!r}, offset {base.get('offset', 0.0)!r})"
+
+
+def same_unit(a, b):
+    """Base unit dicts ``a`` and ``b`` define the same unit."""
+    return all(int(a.get(k, 0)) == int(b.get(k, 0)) for k in EXPONENTS) and \
+        math.isclose(a.get("factor", 1.0), b.get("factor", 1.0), rel_tol=1e-12) and \
+        math.isclose(a.get("offset", 0.0), b.get("offset", 0.0), rel_tol=1e-12, abs_tol=1e-12)
+
+
+def _check_units_against_fmus(units, components, where):
+    """Every unit of ``units`` that an FMU of ``components`` also defines
+    (with a BaseUnit) must be defined the same way."""
+    for c in components:
+        for name, base in fmu_units(c.model_description).items():
+            if name in units and base and not same_unit(units[name], base):
+                raise SspError(f"{where}: unit {name!r} is {unit_text(units[name])}, but "
+                               f"{c.fmu_name} (component {c.name!r}) defines it as "
+                               f"{unit_text(base)}")
+
+
+def require_si(units, where):
+    """Refuse units that are not coherent SI (base factor 1, offset 0): the
+    project's packages carry SI units only."""
+    for name, base in units.items():
+        if base and (base.get("factor", 1.0) != 1.0 or base.get("offset", 0.0) != 0.0):
+            raise SspError(f"{where}: unit {name!r} is {unit_text(base)}, not an SI unit "
+                           "(base factor 1, offset 0); the project's packages carry SI "
+                           "units only")
+
+
+def check_transformation(here, src_unit, dst_unit, units, factor, offset):
+    """A LinearTransformation ``dst = factor * src + offset`` between Real
+    connectors in ``src_unit`` and ``dst_unit`` (names in ``units``): finite;
+    where the units differ, of the same dimension and exactly the conversion
+    their base factors and offsets give (a scaling within one unit, e.g. a
+    lever, is free)."""
+    if not (math.isfinite(factor) and math.isfinite(offset)):
+        raise SspError(f"{here}: LinearTransformation factor {factor!r}, offset {offset!r} "
+                       "must be finite")
+    if src_unit == dst_unit:
+        return
+    a, b = units[src_unit], units[dst_unit]
+    if any(int(a.get(k, 0)) != int(b.get(k, 0)) for k in EXPONENTS):
+        raise SspError(f"{here}: units {src_unit} = {unit_text(a)} and {dst_unit} = "
+                       f"{unit_text(b)} have different dimensions; a LinearTransformation "
+                       "connects units of one dimension only")
+    fa, oa, fb, ob = a["factor"], a["offset"], b["factor"], b["offset"]
+    want_f, want_o = fa / fb, (oa - ob) / fb
+    if not (math.isclose(factor, want_f, rel_tol=1e-9)
+            and math.isclose(offset, want_o, rel_tol=1e-9, abs_tol=1e-12 * max(1.0, abs(want_o)))):
+        raise SspError(f"{here}: {src_unit} -> {dst_unit} needs factor {want_f!r} and offset "
+                       f"{want_o!r} (from the units' base factors), not factor {factor!r}, "
+                       f"offset {offset!r}")
 
 
 def _unit_dict(base):
@@ -351,12 +485,7 @@ def read_package(path):
         raise SspError(f"{where}: version={root.get('version')!r}; the engines accept "
                        f'"{SSP_VERSION}" only')
 
-    units = {}
-    for u in root.iterfind("ssd:Units/ssc:Unit", NS):
-        b = u.find("ssc:BaseUnit", NS)
-        units[u.get("name")] = {k: (float if k in ("factor", "offset") else int)(
-            b.get(k, "1" if k == "factor" else "0")) for k in
-            ("kg", "m", "s", "A", "K", "mol", "cd", "rad", "factor", "offset")}
+    units = _read_units(root, "ssd", where)
 
     system = root.find("ssd:System", NS)
     for child in system:
@@ -371,7 +500,14 @@ def read_package(path):
         if el.tag != _q("ssd", "Component"):
             raise SspError(f"{where} line {el.sourceline}: <{el.prefix}:{_local(el)}> is "
                            "outside the engine subset (FMU components only)")
-        components[el.get("name")] = _component(el, where, units, entries)
+        name = el.get("name")
+        if not _plain_name(name):
+            raise SspError(f"{where} line {el.sourceline}: component name {name!r} is not a "
+                           "plain name (empty, or holds '/', '\\' or '..')")
+        if name in components:
+            raise SspError(f"{where} line {el.sourceline}: two components named {name!r} "
+                           "(component names must be unique)")
+        components[name] = _component(el, where, units, entries)
     if not components:
         raise SspError(f"{where}: the system has no components")
 
@@ -399,7 +535,8 @@ def read_package(path):
         for k in c.connectors.values():
             _check_connector(c, k, where)
 
-    links = [_link(el, where, components)
+    _check_units_against_fmus(units, components.values(), where)
+    links = [_link(el, where, components, units)
              for el in system.iterfind("ssd:Connections/ssd:Connection", NS)]
     fed = {}
     for link in links:
@@ -418,11 +555,37 @@ def read_package(path):
                 for el in a.iter():
                     if _local(el) == "FixedStepAlgorithm" and el.get("baseStepSize"):
                         step = float(el.get("baseStepSize"))
+    _check_experiment(start, stop, step, f"{where}: DefaultExperiment")
     package = Package(path, root.get("name"), components, links, start, stop, step,
                       bound.pop(), sets, units, entries, root)
     for pset in sets.values():
         check_parameter_set(package, pset, complete=False)
     return package
+
+
+def _plain_name(name):
+    return bool(name) and name.strip() == name and "/" not in name and "\\" not in name \
+        and ".." not in name and "\0" not in name
+
+
+#: The most communication steps a run may take (stop time / step).
+MAX_STEPS = 10 ** 7
+
+
+def _check_experiment(start, stop, step, where):
+    """startTime finite and >= 0, stopTime finite and after it, step finite
+    and > 0 and at most :data:`MAX_STEPS` steps between them."""
+    if not (math.isfinite(start) and start >= 0.0):
+        raise SspError(f"{where}: startTime = {start!r} s must be finite and >= 0")
+    if stop is not None and not (math.isfinite(stop) and stop > start):
+        raise SspError(f"{where}: stopTime = {stop!r} s must be finite and after the "
+                       f"startTime {start:g} s")
+    if step is not None:
+        if not (math.isfinite(step) and step > 0.0):
+            raise SspError(f"{where}: step = {step!r} s must be finite and > 0")
+        if stop is not None and (stop - start) / step > MAX_STEPS:
+            raise SspError(f"{where}: {stop - start:g} s in steps of {step:g} s are "
+                           f"{(stop - start) / step:.3g} steps, more than {MAX_STEPS:.0e}")
 
 
 def _component(el, where, units, entries):
@@ -507,7 +670,7 @@ def _check_connector(c, k, where):
                        f"{_variable_unit(v)!r} (connectors carry the FMU's own SI units)")
 
 
-def _link(el, where, components):
+def _link(el, where, components, units):
     ends = []
     for side in ("start", "end"):
         comp, conn = el.get(f"{side}Element"), el.get(f"{side}Connector")
@@ -551,7 +714,32 @@ def _link(el, where, components):
                            "engine that converts units would convert twice")
     factor = float(t.get("factor", "1")) if t is not None else 1.0
     offset = float(t.get("offset", "0")) if t is not None else 0.0
+    if t is not None:
+        check_transformation(here, a.unit, b.unit, units, factor, offset)
     return Link(ends[0], ends[1], factor, offset, t is not None, suppress)
+
+
+def variable_range(v):
+    """``(min, max)`` of an FMU variable (its own or its declared type's;
+    None where it declares none), as numbers."""
+    out = []
+    for k in ("min", "max"):
+        x = getattr(v, k, None)
+        if x is None and v.declaredType is not None:
+            x = getattr(v.declaredType, k, None)
+        out.append(None if x is None else float(x))
+    return tuple(out)
+
+
+def check_range(here, component, v, value):
+    """``value`` within the FMU variable ``v``'s declared min/max."""
+    if v.type not in ("Real", "Integer"):
+        return
+    lo, hi = variable_range(v)
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        span = f"[{'-inf' if lo is None else f'{lo:g}'}, {'inf' if hi is None else f'{hi:g}'}]"
+        raise SspError(f"{here}: {component}.{v.name} = {value!r} is outside the range "
+                       f"{span} its FMU declares")
 
 
 def check_parameter_set(package, pset, complete=True):
@@ -565,6 +753,12 @@ def check_parameter_set(package, pset, complete=True):
     the FMUs' defaults).
     """
     values = {name: {} for name in package.components}
+    for name, base in pset.units.items():
+        if name in package.units and not same_unit(base, package.units[name]):
+            raise SspError(f"{pset.where}: unit {name!r} is {unit_text(base)}, but the "
+                           f"package's {SSD_NAME} defines it as "
+                           f"{unit_text(package.units[name])}")
+    _check_units_against_fmus(pset.units, package.components.values(), pset.where)
     for p in pset.parameters.values():
         here = f"{pset.where}: parameter {p.name!r}"
         matches = [c for c in package.components.values() if p.name in c.variables]
@@ -584,6 +778,7 @@ def check_parameter_set(package, pset, complete=True):
             if p.type == "Real" and p.unit is not None and p.unit != unit:
                 raise SspError(f"{here} has unit {p.unit!r}, but {c.name}.{p.name} is in "
                                f"{unit!r} (no unit conversion: give the value in {unit})")
+            check_range(here, c.name, v, p.value)
             values[c.name][p.name] = p.value
     if complete:
         missing = [n for n in package.default_set.parameters if n not in pset.parameters]
@@ -652,10 +847,15 @@ def _typed(t, x):
 
 
 def _grid(start, stop, step):
+    _check_experiment(start, stop if stop is not None and math.isfinite(stop) and stop > start
+                      else None, None, "the experiment")
     if not (step is not None and math.isfinite(step) and step > 0):
         raise SspError(f"step = {step!r} s must be > 0")
     if not (stop is not None and math.isfinite(stop) and stop > start):
         raise SspError(f"stop time = {stop!r} s must be after the start time {start:g} s")
+    if (stop - start) / step > MAX_STEPS:
+        raise SspError(f"{stop - start:g} s in steps of {step:g} s are "
+                       f"{(stop - start) / step:.3g} steps, more than {MAX_STEPS:.0e}")
     n = round((stop - start) / step)
     if n < 1 or abs(start + n * step - stop) > 1e-9 * max(1.0, abs(stop)):
         raise SspError(f"stop time - start time = {stop - start:g} s must be a whole multiple "
@@ -690,17 +890,17 @@ def run_package(path, parameter_set=None, parameter_set_file=None, stop_time=Non
     outputs = package.outputs()
     with tempfile.TemporaryDirectory(prefix="nrm_ssp_") as tmp:
         paths = {}
-        for c in package.components.values():
-            paths[c.name] = Path(tmp) / f"{c.name}.fmu"
+        for i, c in enumerate(package.components.values()):
+            paths[c.name] = Path(tmp) / f"component{i}.fmu"
             paths[c.name].write_bytes(package.entries[c.source])
         system = None
         try:
             system = System(paths, connections, values)
             result = system.run(stop, h, outputs, start_time=start)
-        except FmuError as e:
+        except (FmuError, RuntimeError, OSError) as e:
             culprit = next((n for n, s in (system.sessions.items() if system else ())
                             if any(str(e) in m for _, _, m in s.messages)), None)
-            raise SspError(f"{package.path.name} with {pset.where}: "
+            raise SspError(f"{package.path.name} with parameter set {pset.stem!r}: "
                            f"{culprit + ': ' if culprit else ''}{_one_line(e)}") from None
         finally:
             if system is not None:
@@ -834,6 +1034,8 @@ def typed_parameters(values, components):
         if len(types) != 1:
             raise SspError(f"parameter {name!r} has different types in "
                            f"{', '.join(f'{c} ({v.type})' for c, v in found)}")
+        for c, w in found:
+            check_range(f"parameter {name!r}", c, w, value)
         v = found[0][1]
         if v.type == "Real":
             out.append(Parameter(name, "Real", float(value), _variable_unit(v)))
@@ -905,6 +1107,7 @@ class Layout:
     stop_time: float = 60.0
     step: float = 0.01
     spelled_out: tuple = ("TrainerDevice", "ActivationController")
+    on_reference: bool = False      # the trunk starts on the reference motion
 
 
 TRAINING = Layout(
@@ -923,6 +1126,7 @@ TRAINING = Layout(
      ("trainer", "M_load", "controller", "M_resist"),
      ("controller", "a", "trunk", "a")),
     fixed={"mode": 1},
+    on_reference=True,
 )
 
 INVERSE = Layout(
@@ -972,13 +1176,18 @@ def set_values(layout, mds, subject, m_stack):
     """``{name: value}`` of one parameter set, ordered by component and FMU.
 
     The subject's values (:func:`nrm.experiments.subject_parameters`)
-    and the layout's fixed values, then every other parameter of the
+    and the layout's fixed values (with ``on_reference`` also the trunk's
+    initial state on the reference: phi0 = A0, omega0 = A1 Omega), then every other parameter of the
     spelled-out models at its FMU default; only names some component can
     set. A name several components share must mean the same value: where
     their FMU defaults differ, the build stops.
     """
     given = subject_parameters(subject, m_stack)
     given.update(layout.fixed)
+    if layout.on_reference:
+        # As the virtual test (nrm.experiments.virtual_test): phi(0) = A0 and
+        # omega(0) = A1 Omega, the reference's own state at t = 0.
+        given.update(phi0=given["A0"], omega0=given["A1"] * given["Omega"])
     defaults = {}
     for instance, model in layout.components:
         if model not in layout.spelled_out:

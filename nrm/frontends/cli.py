@@ -13,10 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from nrm import __version__
-
-
-class CliError(Exception):
-    """A user error: printed as one line, exit code 2."""
+from nrm.frontends.errors import CliError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -262,10 +259,35 @@ def _output_folder(path):
         raise CliError(f"nrm ssp: cannot write {path}: folder {folder} does not exist")
 
 
+def _output_file(path):
+    """Fail before any work when ``path`` cannot take an output file: its
+    folder must exist and be writable, and ``path`` must not be a folder."""
+    import os
+    _output_folder(path)
+    path = Path(path)
+    folder = path.parent
+    if path.is_dir():
+        raise CliError(f"nrm ssp: cannot write {path}: it is a folder; give a file name")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise CliError(f"nrm ssp: cannot write {path}: folder {folder} is not writable")
+
+
+def _not_the_input(output, source, command):
+    """An output path must not be the file the command reads."""
+    try:
+        same = Path(output).resolve() == Path(source).resolve()
+    except OSError:
+        same = False
+    if same:
+        raise CliError(f"nrm ssp {command}: -o {output} is the input package; "
+                       "give another file name")
+
+
 def cmd_ssp_run(args):
     from nrm.experiments.ssp import run_package, write_csv
 
-    _output_folder(args.output)
+    _not_the_input(args.output, args.file, "run")
+    _output_file(args.output)
     run = run_package(args.file, parameter_set=args.parameter_set,
                       parameter_set_file=args.parameter_set_file,
                       stop_time=args.stop_time, step=args.step)
@@ -321,6 +343,7 @@ def cmd_ssp_select(args):
 
     if (args.parameter_set is None) == (args.parameter_set_file is None):
         raise CliError("nrm ssp select: give --parameter-set NAME or --parameter-set-file FILE.ssv")
+    _not_the_input(args.output, args.file, "select")
     _output_folder(args.output)
     out = retarget(args.file, args.output, name=args.parameter_set,
                    file=args.parameter_set_file)
@@ -457,7 +480,9 @@ def build_parser():
                    help="stop time [s] (default: the package's DefaultExperiment stopTime)")
     r.add_argument("--step", type=_number(0, 10, unit="s"), default=None, metavar="S",
                    help="communication step [s] (default: the package's fixed step, "
-                        "DefaultExperiment annotation com.opensimulationplatform)")
+                        "DefaultExperiment annotation com.opensimulationplatform); keep "
+                        "it at 0.1 s or below for the closed loop, where coarser steps let "
+                        "the trunk lose the motion while the controller counts on")
     r.add_argument("-o", "--output", required=True, metavar="RESULT.csv",
                    help="CSV to write: 'time [s]' and 'component.variable [unit]' columns")
     r.add_argument("--json", action="store_true", help="print a JSON summary")
