@@ -305,3 +305,29 @@ def test_bad_arguments_are_clear_errors(bench):
         virtual_nrm(PERSON2, 10, stop="therapist", bench=bench)
     with pytest.raises(ValueError, match="constant arm"):
         virtual_test(PERSON2, 39.0, trainer={"cam_slope": 0.1}, inertia="trunk", bench=bench)
+
+
+def test_sigterm_cleans_up_and_says_so(fmu_path, trainer_path, controller_path, tmp_path):
+    """A plain ``timeout`` (SIGTERM) mid-run: one line, exit 143, and no
+    extraction folder left in the temporary folder."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    env = dict(os.environ, TMPDIR=str(tmp_path), NRM_FMU_DIR=str(fmu_path.parent))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "nrm.frontends.cli", "virtual-test", "--m-max", "119.82",
+         "--t-fat", "6.99", "--fit-min", "0.58", "--shoulder-height", "0.68",
+         "--body-mass", "60", "--load", "39", "--max-reps", "200", "--step", "0.001"],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60.0     # wait until the FMUs are extracted
+    while not any(tmp_path.iterdir()) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.0)                         # and the set is running
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines() == ["nrm: terminated"], err
+    assert list(tmp_path.iterdir()) == []

@@ -524,8 +524,33 @@ def build_parser():
     return parser
 
 
+class _Terminated(BaseException):
+    """SIGTERM, turned into an exception so that the FMU sessions' clean-up
+    (instances freed, extraction folders deleted) runs as on Ctrl-C."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
 def main(argv=None):
+    import signal
     parser = build_parser()
+    try:
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:            # not the main thread: leave signals alone
+        previous = None
+    try:
+        return _main(parser, argv)
+    except _Terminated:
+        print("nrm: terminated", file=sys.stderr)
+        return 143
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(parser, argv):
     try:
         args = parser.parse_args(argv)
         args.func(args)
