@@ -529,12 +529,24 @@ class _Terminated(BaseException):
     (instances freed, extraction folders deleted) runs as on Ctrl-C."""
 
 
+_TERMINATED = []
+
+
 def _on_sigterm(signum, frame):
+    _TERMINATED.append(signum)
     raise _Terminated()
+
+
+def _check_terminated():
+    """A SIGTERM that landed inside an FMU call comes back as that call's
+    error: report it as the termination it is."""
+    if _TERMINATED:
+        raise _Terminated()
 
 
 def main(argv=None):
     import signal
+    _TERMINATED.clear()
     parser = build_parser()
     try:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
@@ -555,9 +567,11 @@ def _main(parser, argv):
         args = parser.parse_args(argv)
         args.func(args)
     except CliError as e:
+        _check_terminated()
         print(f"error: {e}", file=sys.stderr)
         return 2
     except (ValueError, OSError, RuntimeError) as e:
+        _check_terminated()
         text = " ".join(str(e).split()) or type(e).__name__
         print(f"nrm: error: {text}", file=sys.stderr)
         return 2
@@ -565,6 +579,7 @@ def _main(parser, argv):
         print("nrm: interrupted", file=sys.stderr)
         return 2
     except Exception as e:  # a bug, but still no traceback for the user
+        _check_terminated()
         print(f"nrm: internal error: {type(e).__name__}: {' '.join(str(e).split())}",
               file=sys.stderr)
         return 2
