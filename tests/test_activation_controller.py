@@ -10,8 +10,6 @@ import math
 import subprocess
 import sys
 import textwrap
-import zipfile
-from xml.etree import ElementTree
 
 import numpy as np
 import pytest
@@ -21,6 +19,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from nrm.experiments.cosim import Connection, System
+from fmu_archive import model_description
 from nrm.fmi.session import FmuError, FmuSession, FmuValueError
 
 # The controller's defaults: person 2 of the paper, Table 2.
@@ -124,11 +123,6 @@ def run(ctrl, parameters, steps, inputs=None, start_time=0.0, names=STATUS):
     return rows
 
 
-def _root(path):
-    with zipfile.ZipFile(path) as z:
-        return ElementTree.fromstring(z.read("modelDescription.xml")), z.namelist()
-
-
 # --- model description ----------------------------------------------------------
 
 def test_fmpy_validate_reports_no_problems(controller_path):
@@ -139,7 +133,7 @@ def test_fmpy_validate_reports_no_problems(controller_path):
 
 
 def test_variables_units_defaults_and_documentation(controller_path):
-    root, names = _root(controller_path)
+    root, names = model_description(controller_path)
     assert root.find("CoSimulation").get("modelIdentifier") == "ActivationController"
     assert "documentation/index.html" in names and "documentation/reference.csv" in names
     assert "resources/nrm_lumbar_physics.py" in names
@@ -164,7 +158,7 @@ def test_variables_units_defaults_and_documentation(controller_path):
 
 
 def test_dependencies_exactly_as_declared(controller_path):
-    root, _ = _root(controller_path)
+    root, _ = model_description(controller_path)
     name_of = {str(i): sv.get("name")
                for i, sv in enumerate(root.find("ModelVariables"), start=1)}
     declared = {}

@@ -9,13 +9,13 @@ import subprocess
 import sys
 import textwrap
 import zipfile
-from xml.etree import ElementTree
 
 import numpy as np
 import pytest
 from fmpy.fmi2 import fmi2Error
 from fmpy.validation import validate_fmu
 
+from fmu_archive import model_description, shipped_imports
 from nrm.fmi.session import FmuError, FmuSession, FmuValueError
 
 INVERSE = dict(mode=3, m=39.5)
@@ -34,13 +34,8 @@ def test_fmpy_validate_command_line(fmu_path):
     assert "No problems found" in out.stdout
 
 
-def _model_description(fmu_path):
-    with zipfile.ZipFile(fmu_path) as z:
-        return ElementTree.fromstring(z.read("modelDescription.xml")), z.namelist()
-
-
 def test_every_variable_has_description_and_unit(fmu_path):
-    root, _ = _model_description(fmu_path)
+    root, _ = model_description(fmu_path)
     units = {u.get("name") for u in root.find("UnitDefinitions")}
     assert {"N.m", "kg", "s", "rad", "rad/s", "m", "kg.m2", "m/s2", "1"} <= units
     for sv in root.find("ModelVariables"):
@@ -53,7 +48,7 @@ def test_every_variable_has_description_and_unit(fmu_path):
 
 
 def test_contract_variables_present_with_units(fmu_path):
-    root, _ = _model_description(fmu_path)
+    root, _ = model_description(fmu_path)
     by_name = {sv.get("name"): sv for sv in root.find("ModelVariables")}
     expected = {
         "parameter": {"mode": None, "M_max": "N.m", "r_L": "m", "fit_min": "1",
@@ -82,7 +77,7 @@ def test_contract_variables_present_with_units(fmu_path):
 
 
 def test_capabilities_structure_and_documentation(fmu_path):
-    root, names = _model_description(fmu_path)
+    root, names = model_description(fmu_path)
     cs = root.find("CoSimulation")
     assert cs.get("needsExecutionTool") == "false"
     assert cs.get("canGetAndSetFMUstate") == "true"
@@ -113,24 +108,13 @@ def test_capabilities_structure_and_documentation(fmu_path):
 def test_fmu_sources_use_only_the_standard_library(fmu_path):
     """Every import in the FMU's Python (parsed, so docstrings do not count)
     is the standard library, pythonfmu (shipped inside) or the FMU's own."""
-    import ast
     import sys
     own = {"pythonfmu", "nrm_fmi_common", "nrm_lumbar_model", "nrm_lumbar_physics"}
-    with zipfile.ZipFile(fmu_path) as z:
-        modules = [n for n in z.namelist()
-                   if n.startswith("resources/") and n.count("/") == 1 and n.endswith(".py")]
-        assert len(modules) >= 4
-        for name in modules:
-            tree = ast.parse(z.read(name).decode())
-            for node in ast.walk(tree):
-                if isinstance(node, ast.Import):
-                    roots = [a.name.split(".")[0] for a in node.names]
-                elif isinstance(node, ast.ImportFrom):
-                    roots = [(node.module or "").split(".")[0]]
-                else:
-                    continue
-                for root in roots:
-                    assert root in own or root in sys.stdlib_module_names, (name, root)
+    imports = shipped_imports(fmu_path)
+    assert len(imports) >= 4
+    for name, roots in imports.items():
+        for root in roots:
+            assert root in own or root in sys.stdlib_module_names, (name, root)
 
 
 # --- invalid values: fmi2Error with a message naming the variable --------------
@@ -336,7 +320,7 @@ def test_a_saved_state_does_not_undo_a_rejection(session):
 
 
 def test_every_real_output_is_nan_while_invalid(fmu_path, session):
-    root, _ = _model_description(fmu_path)
+    root, _ = model_description(fmu_path)
     reals = [sv.get("name") for sv in root.find("ModelVariables")
              if sv.get("causality") == "output" and sv[0].tag == "Real"]
     session.start(INVERSE)
@@ -420,7 +404,7 @@ def test_declared_bounds_are_exactly_the_accepted_values(fmu_path, session):
     """FMI bounds are inclusive: every declared min and max is accepted by a
     set call, and the next double beyond it is rejected (open bounds are
     declared as the nearest allowed double)."""
-    root, _ = _model_description(fmu_path)
+    root, _ = model_description(fmu_path)
     checked = 0
     for sv in root.find("ModelVariables"):
         typed = sv[0]

@@ -8,8 +8,6 @@ import math
 import subprocess
 import sys
 import textwrap
-import zipfile
-from xml.etree import ElementTree
 
 import numpy as np
 import pytest
@@ -17,6 +15,7 @@ from fmpy.fmi2 import fmi2Error
 from fmpy.validation import validate_fmu
 from numpy.polynomial import Polynomial
 
+from fmu_archive import model_description, shipped_imports
 from nrm.fmi.session import FmuError, FmuSession, FmuValueError
 
 G = 9.81
@@ -70,11 +69,6 @@ def reference(p, phi, omega, alpha, g=G, phi_min=-0.7):
                 v_stack=v, r_arm=r, Theta_reflected=p["m_stack"] * r * r + p["Theta_lever"])
 
 
-def _root(fmu_path):
-    with zipfile.ZipFile(fmu_path) as z:
-        return ElementTree.fromstring(z.read("modelDescription.xml")), z.namelist()
-
-
 # --- model description ----------------------------------------------------------
 
 def test_fmpy_validate_reports_no_problems(trainer_path):
@@ -85,7 +79,7 @@ def test_fmpy_validate_reports_no_problems(trainer_path):
 
 
 def test_variables_units_defaults_and_documentation(trainer_path):
-    root, names = _root(trainer_path)
+    root, names = model_description(trainer_path)
     assert root.find("CoSimulation").get("modelIdentifier") == "TrainerDevice"
     assert "documentation/index.html" in names and "documentation/reference.csv" in names
     units = {u.get("name") for u in root.find("UnitDefinitions")}
@@ -114,7 +108,7 @@ def test_variables_units_defaults_and_documentation(trainer_path):
 
 
 def test_dependencies_exactly_as_declared(trainer_path):
-    root, _ = _root(trainer_path)
+    root, _ = model_description(trainer_path)
     variables = list(root.find("ModelVariables"))
     name_of = {str(i): sv.get("name") for i, sv in enumerate(variables, start=1)}
     structure = root.find("ModelStructure")
@@ -392,24 +386,12 @@ def test_reference_result_with_plain_simulate_fmu(trainer_path, tmp_path):
 def test_fmu_sources_use_only_the_standard_library(trainer_path, controller_path, which, own):
     """Every import in the FMU's Python is the standard library, pythonfmu
     (shipped inside) or the FMU's own modules, all of which it ships."""
-    import ast
     path = trainer_path if which == "trainer" else controller_path
-    with zipfile.ZipFile(path) as z:
-        modules = {n[len("resources/"):-3] for n in z.namelist()
-                   if n.startswith("resources/") and n.count("/") == 1 and n.endswith(".py")}
-        assert modules == own
-        for name in modules:
-            tree = ast.parse(z.read(f"resources/{name}.py").decode())
-            for node in ast.walk(tree):
-                if isinstance(node, ast.Import):
-                    roots = [a.name.split(".")[0] for a in node.names]
-                elif isinstance(node, ast.ImportFrom):
-                    roots = [(node.module or "").split(".")[0]]
-                else:
-                    continue
-                for root in roots:
-                    assert root in own | {"pythonfmu"} or root in sys.stdlib_module_names, \
-                        (name, root)
+    imports = shipped_imports(path)
+    assert set(imports) == own
+    for name, roots in imports.items():
+        for root in roots:
+            assert root in own | {"pythonfmu"} or root in sys.stdlib_module_names, (name, root)
 
 
 def test_three_fmus_in_one_process_after_an_extraction_is_gone(fmu_path, trainer_path,

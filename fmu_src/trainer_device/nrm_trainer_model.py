@@ -109,10 +109,6 @@ VARIABLES = [
         "false from any rejected call until fmi2Reset; the Real outputs are "
         "then NaN [1]"),
 ]
-VARIABLE_BY_NAME = {v.name: v for v in VARIABLES}
-PARAMETERS = [v.name for v in VARIABLES if v.kind == P]
-INPUTS = [v.name for v in VARIABLES if v.kind == I]
-OUTPUTS = [v.name for v in VARIABLES if v.kind == O]
 
 
 def datum(v):
