@@ -1,14 +1,17 @@
 """Benchmark: batch throughput on a 2-worker local dask cluster against the
 single-process API loop, and the cluster's fixed start-up cost.
 
-Run: ``python benchmarks/bench_batch.py [--repeat 3] [--subjects 2000]``.
+Run: ``python benchmarks/bench_batch.py [--repeat 5] [--subjects 2000]``.
 
 2000 random subjects, uniform in Table 1's parameter ranges (seeded,
 :func:`nrm.frontends.batch.random_cohort`), simulated 10-RM. Each round
 times, one after the other so they share the machine's state:
 
 * the plain loop: :func:`~nrm.experiments.repetition_maximum.simulated_nrm`
-  over the 2000 subjects in this process (FMU session warmed up first);
+  over the 2000 subjects in this process (FMU session warmed up first),
+  once before and once after the batches (the round's loop rate is that
+  of the two together, so that a drift of the machine's speed during the
+  round does not favour either side);
 * ``run_batch`` of the first 400 and of all 2000 subjects with
   ``workers=2``, each in a fresh Python process (so each pays a cold
   cluster start, as ``nrm batch`` does), timed inside it around
@@ -91,7 +94,7 @@ def loop(subjects):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--repeat", type=int, default=3, help="rounds (default 3)")
+    parser.add_argument("--repeat", type=int, default=5, help="rounds (default 5)")
     parser.add_argument("--subjects", type=int, default=2000, help="big batch (default 2000)")
     parser.add_argument("--small", type=int, default=400, help="small batch (default 400)")
     parser.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
@@ -123,10 +126,13 @@ def main():
         write_cohort(rows[:2], cohort_tiny)
         answers_equal = True
         for k in range(args.repeat):
-            dt_loop, cpu_loop, loads = loop(subjects)
+            dt_before, cpu_before, loads = loop(subjects)
             small_run, _ = batch_in_subprocess(cohort_small, Path(tmp) / "small.csv")
             big_run, wall = batch_in_subprocess(cohort_big, Path(tmp) / "big.csv")
             tinies.append(batch_in_subprocess(cohort_tiny, Path(tmp) / "tiny.csv")[0]["seconds"])
+            dt_after, cpu_after, again = loop(subjects)
+            answers_equal &= again == loads
+            dt_loop, cpu_loop = (dt_before + dt_after) / 2, (cpu_before + cpu_after) / 2
             dt_small, dt_big = small_run["seconds"], big_run["seconds"]
             # CPU per subject in the workers (marginal) against the loop's.
             cpu_marginal = (big_run["workers_cpu"] - small_run["workers_cpu"]) / (big - small)

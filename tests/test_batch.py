@@ -200,6 +200,40 @@ def test_chunk_rule():
     assert batch.CHUNKS_PER_WORKER == 8
 
 
+def _worker_settings():
+    import dask
+    return (dask.config.get("distributed.worker.profile.enabled"),
+            dask.config.get("distributed.admin.tick.interval"),
+            dask.config.get("distributed.worker.memory.monitor-interval"))
+
+
+def test_the_local_cluster_quiets_dasks_diagnostics_but_keeps_the_users_settings():
+    """The local cluster's workers run without the 10 ms sampling profiler and
+    the 20 ms tick (they cost the batch 10-15 % of its throughput); its
+    scheduler without work stealing. A setting the user made is kept."""
+    import dask
+
+    engine = batch._Dask(2, None, 5.0)
+    try:
+        settings = engine.client.run(_worker_settings)
+        stealing = engine.client.run_on_scheduler(
+            lambda dask_scheduler: "stealing" in dask_scheduler.extensions)
+    finally:
+        engine.close()
+    assert len(settings) == 2
+    assert set(settings.values()) == {(False, "1s", "1s")}
+    assert stealing is False
+    # Outside the cluster's start, dask's own defaults are untouched.
+    assert dask.config.get("distributed.admin.tick.interval") == "20ms"
+
+    with dask.config.set({"distributed.admin.tick.interval": "50ms"}):
+        engine = batch._Dask(1, None, 5.0)
+        try:
+            settings = engine.client.run(_worker_settings)
+        finally:
+            engine.close()
+    assert set(settings.values()) == {(False, "50ms", "1s")}
+
 # --- nothing lost -----------------------------------------------------------------------
 
 def test_resume_drops_a_partial_line_and_computes_only_the_missing(client, tmp_path):

@@ -18,7 +18,8 @@ kB) and reads the MVC recordings itself. Each worker process writes the
 FMU to a temporary folder once, extracts and instantiates it once and
 reuses that instance (``fmi2Reset`` / saved FMU states) for every subject
 it computes; a worker with more than one thread computes one subject at a
-time (a per-process lock around each subject).
+time (a per-process lock around each subject). The local cluster starts
+with dask's fine-grained diagnostics coarsened (:data:`LOCAL_CLUSTER_CONFIG`).
 
 Chunks: the pending rows (one per subject and N) are cut into chunks of
 whole subjects of about ``ceil(rows / (8 * workers))`` rows, at least 20
@@ -887,7 +888,7 @@ class _Dask:
                 # its top level: stop here, quietly; the caller reports it.
                 raise SystemExit(1)
             try:
-                with _fast_worker_start():
+                with _fast_worker_start(), _quiet_diagnostics():
                     self.cluster = LocalCluster(
                         n_workers=workers, threads_per_worker=1, processes=True,
                         dashboard_address=None, worker_dashboard_address=None,
@@ -1069,6 +1070,61 @@ def _fast_worker_start():
         from distributed.utils import get_mp_context
         get_mp_context().set_forkserver_preload(list(WORKER_PRELOAD))
         yield
+
+
+#: dask's settings for a local cluster's scheduler, nanny and worker processes.
+#: Their defaults wake each process's event loop every 10-20 ms (the
+#: worker's sampling profiler, the tick that measures the loop's lag) and
+#: every 100-500 ms (memory and system monitors); in a worker, each wake-up
+#: takes the interpreter lock from the thread computing the subjects. On a
+#: 2-core machine that cost about 10-15 % of the batch's throughput
+#: (benchmarks/bench_batch.py). The batch has no dashboard to feed the
+#: profiler; the memory limits are still watched, once a second; a
+#: blocked event loop is still reported (after ``distributed.admin.tick.limit``).
+#: Work stealing is off: the scheduler queues the chunks and hands each to
+#: the next free worker. Set only around the local cluster's start (the
+#: nanny hands its settings to the worker processes, also to a restarted
+#: one); an existing cluster's settings are its own.
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.profile.interval": "1s",
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.scheduler.work-stealing": False,
+}
+
+
+@contextlib.contextmanager
+def _quiet_diagnostics():
+    """:data:`LOCAL_CLUSTER_CONFIG` while the local cluster starts, where the
+    user's dask configuration does not set the key otherwise (an explicit
+    setting of the user's, e.g. in a dask config file, is kept)."""
+    import dask
+
+    defaults = dask.config.defaults
+    ours = {}
+    for key, value in LOCAL_CLUSTER_CONFIG.items():
+        user = dask.config.get(key, None)
+        default = _default_of(defaults, key)
+        if user is None or user == default:
+            ours[key] = value
+    with dask.config.set(ours):
+        yield
+
+
+def _default_of(defaults, key):
+    """The value of a dotted dask key in dask's own defaults (None if absent)."""
+    import dask
+    merged = {}
+    for d in defaults:
+        dask.config.update(merged, d)
+    node = merged
+    for part in key.split("."):
+        if not isinstance(node, dict):
+            return None
+        node = node.get(part, node.get(part.replace("-", "_")))
+    return node
 
 
 def _scheduler_address(address):
