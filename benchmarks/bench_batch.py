@@ -1,7 +1,9 @@
 """Benchmark: batch throughput on a 2-worker local dask cluster against the
 single-process API loop, and the cluster's fixed start-up cost.
 
-Run: ``python benchmarks/bench_batch.py [--repeat 5] [--subjects 2000]``.
+Run: ``python benchmarks/bench_batch.py [--repeat 5] [--subjects 2000] [--dask-defaults]``
+(the last: the local cluster with dask's default settings, without
+``LOCAL_CLUSTER_CONFIG``, to see what those settings gain).
 
 2000 random subjects, uniform in Table 1's parameter ranges (seeded,
 :func:`nrm.frontends.batch.random_cohort`), simulated 10-RM. Each round
@@ -77,10 +79,11 @@ def child(cohort, output):
                       "own_cpu": c1.user + c1.system - c0.user - c0.system}))
 
 
-def batch_in_subprocess(cohort, output):
+def batch_in_subprocess(cohort, output, dask_defaults=False):
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, __file__, "--child", str(cohort), str(output)],
-                          capture_output=True, text=True, check=True)
+    extra = ["--dask-defaults"] if dask_defaults else []
+    proc = subprocess.run([sys.executable, __file__, "--child", str(cohort), str(output)]
+                          + extra, capture_output=True, text=True, check=True)
     wall = time.perf_counter() - t0
     return json.loads(proc.stdout.strip().splitlines()[-1]), wall
 
@@ -97,9 +100,15 @@ def main():
     parser.add_argument("--repeat", type=int, default=5, help="rounds (default 5)")
     parser.add_argument("--subjects", type=int, default=2000, help="big batch (default 2000)")
     parser.add_argument("--small", type=int, default=400, help="small batch (default 400)")
+    parser.add_argument("--dask-defaults", action="store_true",
+                        help="run the local cluster with dask's default settings instead "
+                             "of nrm's LOCAL_CLUSTER_CONFIG (to see what those gain)")
     parser.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
+        if args.dask_defaults:
+            import nrm.frontends.batch as batch
+            batch.LOCAL_CLUSTER_CONFIG = {}
         child(*args.child)
         return
 
@@ -114,7 +123,8 @@ def main():
     simulated_nrm(subjects[0], REPS)                        # warm the FMU session
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     print(f"{big} random subjects in Table 1's ranges (seed {SEED}), simulated {REPS}-RM, "
-          f"2 local workers; {cpus} CPUs, load average {os.getloadavg()[0]:.1f}")
+          f"2 local workers ({'dask defaults' if args.dask_defaults else 'LOCAL_CLUSTER_CONFIG'}); "
+          f"{cpus} CPUs, load average {os.getloadavg()[0]:.1f}")
 
     with tempfile.TemporaryDirectory() as tmp:
         cohort_small, cohort_big = Path(tmp) / "small-cohort.csv", Path(tmp) / "cohort.csv"
@@ -127,9 +137,11 @@ def main():
         answers_equal = True
         for k in range(args.repeat):
             dt_before, cpu_before, loads = loop(subjects)
-            small_run, _ = batch_in_subprocess(cohort_small, Path(tmp) / "small.csv")
-            big_run, wall = batch_in_subprocess(cohort_big, Path(tmp) / "big.csv")
-            tinies.append(batch_in_subprocess(cohort_tiny, Path(tmp) / "tiny.csv")[0]["seconds"])
+            plain = args.dask_defaults
+            small_run, _ = batch_in_subprocess(cohort_small, Path(tmp) / "small.csv", plain)
+            big_run, wall = batch_in_subprocess(cohort_big, Path(tmp) / "big.csv", plain)
+            tinies.append(batch_in_subprocess(cohort_tiny, Path(tmp) / "tiny.csv",
+                                              plain)[0]["seconds"])
             dt_after, cpu_after, again = loop(subjects)
             answers_equal &= again == loads
             dt_loop, cpu_loop = (dt_before + dt_after) / 2, (cpu_before + cpu_after) / 2

@@ -209,22 +209,28 @@ def _worker_settings():
 
 def test_the_local_cluster_quiets_dasks_diagnostics_but_keeps_the_users_settings():
     """The local cluster's workers run without the 10 ms sampling profiler and
-    the 20 ms tick (they cost the batch 10-15 % of its throughput); its
-    scheduler without work stealing. A setting the user made is kept."""
+    the 20 ms tick (with them the batch's marginal throughput was about 18 %
+    lower), also a worker restarted by its nanny; its scheduler runs without
+    work stealing. A setting the user made is kept."""
     import dask
+    import distributed  # noqa: F401  (dask's distributed settings)
 
+    before = dask.config.get("distributed.admin.tick.interval")
     engine = batch._Dask(2, None, 5.0)
     try:
         settings = engine.client.run(_worker_settings)
         stealing = engine.client.run_on_scheduler(
             lambda dask_scheduler: "stealing" in dask_scheduler.extensions)
+        engine.client.restart()             # new worker processes, from the nannies
+        restarted = engine.client.run(_worker_settings)
     finally:
         engine.close()
-    assert len(settings) == 2
+    assert len(settings) == 2 and len(restarted) == 2
     assert set(settings.values()) == {(False, "1s", "1s")}
+    assert set(restarted.values()) == {(False, "1s", "1s")}
     assert stealing is False
-    # Outside the cluster's start, dask's own defaults are untouched.
-    assert dask.config.get("distributed.admin.tick.interval") == "20ms"
+    # Outside the cluster's start, this process's settings are untouched.
+    assert dask.config.get("distributed.admin.tick.interval") == before
 
     with dask.config.set({"distributed.admin.tick.interval": "50ms"}):
         engine = batch._Dask(1, None, 5.0)
@@ -233,6 +239,7 @@ def test_the_local_cluster_quiets_dasks_diagnostics_but_keeps_the_users_settings
         finally:
             engine.close()
     assert set(settings.values()) == {(False, "50ms", "1s")}
+
 
 # --- nothing lost -----------------------------------------------------------------------
 

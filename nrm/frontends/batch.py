@@ -888,11 +888,12 @@ class _Dask:
                 # its top level: stop here, quietly; the caller reports it.
                 raise SystemExit(1)
             try:
-                with _fast_worker_start(), _quiet_diagnostics():
+                with _fast_worker_start(), _quiet_diagnostics() as settings:
                     self.cluster = LocalCluster(
                         n_workers=workers, threads_per_worker=1, processes=True,
                         dashboard_address=None, worker_dashboard_address=None,
                         silence_logs=logging.CRITICAL, preload=["nrm.frontends.batch"],
+                        config=settings,        # the worker processes', restarts too
                         # No dashboard; its HTTP server (always started) on any free
                         # port, not 8787, which another cluster may hold.
                         scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
@@ -1077,14 +1078,18 @@ def _fast_worker_start():
 #: worker's sampling profiler, the tick that measures the loop's lag) and
 #: every 100-500 ms (memory and system monitors); in a worker, each wake-up
 #: takes the interpreter lock from the thread computing the subjects. On a
-#: 2-core machine that cost about 10-15 % of the batch's throughput
-#: (benchmarks/bench_batch.py). The batch has no dashboard to feed the
-#: profiler; the memory limits are still watched, once a second; a
-#: blocked event loop is still reported (after ``distributed.admin.tick.limit``).
-#: Work stealing is off: the scheduler queues the chunks and hands each to
-#: the next free worker. Set only around the local cluster's start (the
-#: nanny hands its settings to the worker processes, also to a restarted
-#: one); an existing cluster's settings are its own.
+#: 2-core machine, warm 2-worker clusters gave a median marginal throughput
+#: of 1.43x the single-process loop with dask's defaults and 1.75x with
+#: these settings (so the defaults cost about 18 %; benchmarks/bench_batch.py
+#: ``--dask-defaults`` compares the two on cold clusters). The batch has no
+#: dashboard to feed the profiler; the memory limits are still watched, once
+#: a second; a blocked event loop is still reported (after
+#: ``distributed.admin.tick.limit``). Work stealing is off: the chunks are
+#: queued at the scheduler, which hands them to the workers as they free
+#: up, and moving a queued chunk to another worker gains nothing. The
+#: scheduler and nannies take the settings as they start; the workers get
+#: them as the nannies' ``config`` argument, so that a worker restarted
+#: after a crash has them too. An existing cluster's settings are its own.
 LOCAL_CLUSTER_CONFIG = {
     "distributed.worker.profile.enabled": False,
     "distributed.worker.profile.interval": "1s",
@@ -1097,9 +1102,11 @@ LOCAL_CLUSTER_CONFIG = {
 
 @contextlib.contextmanager
 def _quiet_diagnostics():
-    """:data:`LOCAL_CLUSTER_CONFIG` while the local cluster starts, where the
-    user's dask configuration does not set the key otherwise (an explicit
-    setting of the user's, e.g. in a dask config file, is kept)."""
+    """:data:`LOCAL_CLUSTER_CONFIG` while the local cluster starts; yields the
+    settings it applies, for the workers' ``config``. A key that the user's
+    dask configuration (a config file, an environment variable,
+    ``dask.config.set``) sets to another value than dask's default is left
+    as the user set it."""
     import dask
 
     defaults = dask.config.defaults
@@ -1110,7 +1117,7 @@ def _quiet_diagnostics():
         if user is None or user == default:
             ours[key] = value
     with dask.config.set(ours):
-        yield
+        yield ours
 
 
 def _default_of(defaults, key):
