@@ -373,6 +373,65 @@ def test_ctrl_c_before_any_row_says_so(tmp_path, monkeypatch, capsys):
     assert "--resume" not in err
 
 
+@pytest.mark.parametrize("delay", [0.0, 0.3])
+def test_ctrl_c_while_the_local_cluster_starts_is_one_clean_line(delay, tmp_path):
+    """A Ctrl-C in the terminal reaches the whole process group, also the fork
+    server while it still imports its modules. Sent then (``delay`` [s] after
+    the fork server appears), the command stops with its one line and exit
+    code 2: no traceback of the fork server's, no failure of a half-started
+    cluster as the process exits (both printed some 57 lines before), no
+    process left."""
+    cohort_file = write(cohort(40, seed=16), tmp_path / "c.csv")
+    proc = start(nrm_command("batch", str(cohort_file), "-o", str(tmp_path / "r.csv"),
+                             "--workers", "2", "--method", "closed-form"),
+                 start_new_session=True)
+    me = psutil.Process(proc.pid)
+    deadline = time.monotonic() + 60
+    server = None
+    while server is None and time.monotonic() < deadline and proc.poll() is None:
+        for child in me.children(recursive=True):
+            try:
+                if "forkserver" in " ".join(child.cmdline()):
+                    server = child
+                    break
+            except psutil.Error:
+                pass
+        time.sleep(0.005)
+    assert server is not None, "the fork server never started"
+    time.sleep(delay)
+    os.killpg(proc.pid, signal.SIGINT)          # as a terminal's Ctrl-C does
+    _, err = proc.communicate(timeout=60)
+    err = err.decode()
+    assert proc.returncode == 2, err
+    assert err.count("\n") == 1 and "interrupted" in err, err
+    assert "Traceback" not in err and "Exception ignored" not in err, err
+    time.sleep(0.5)
+    assert not server.is_running() or server.status() == psutil.STATUS_ZOMBIE
+
+
+def test_a_dask_config_block_around_the_first_batch_does_not_break_the_next(tmp_path):
+    """dask drops the settings of a module first imported inside a
+    ``with dask.config.set(...)`` block as the block ends; the batch imports
+    dask.distributed on first use, and the second batch of such a script
+    failed with KeyError: 'distributed'."""
+    script = tmp_path / "two_batches.py"
+    script.write_text(
+        "import dask\n"
+        "from nrm.frontends.batch import run_batch\n"
+        "rows = [dict(id='a', M_max=119.82, T_fat=6.99, fit_min=0.58, shoulder_height=0.68,"
+        " body_mass=60.0)]\n"
+        "if __name__ == '__main__':\n"
+        "    with dask.config.set({'distributed.admin.tick.interval': '50ms'}):\n"
+        "        first = run_batch(rows, reps=10, method='closed-form', workers=1)\n"
+        "    second = run_batch(rows, reps=10, method='closed-form', workers=1)\n"
+        "    assert first == second and first[0].status == 'ok', (first, second)\n"
+        "    print('same', first[0].closed_form_kg)\n")
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=120, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.startswith("same 38.73"), proc.stdout
+
+
 @pytest.mark.parametrize("how", ["Ctrl-C", "SIGTERM", "SIGKILL"])
 def test_interrupted_batch_resumes_with_no_row_lost_or_duplicated(how, tmp_path):
     rows = cohort(80, seed=8)
@@ -403,7 +462,8 @@ def test_interrupted_batch_resumes_with_no_row_lost_or_duplicated(how, tmp_path)
         assert proc.returncode == 2
         assert err.count("\n") == 1 and err.strip().endswith("continue with --resume"), err
     elif how == "SIGTERM":
-        assert proc.returncode == 143 and err == "nrm: terminated\n"
+        assert proc.returncode == 143, err
+        assert err == f"nrm: terminated; the finished rows are in {out}; continue with --resume\n"
     else:
         assert proc.returncode == -signal.SIGKILL
     # The worker processes go with the command; so do their FMU copies and
@@ -513,7 +573,30 @@ def test_scheduler_addresses_that_cannot_work_are_named(tmp_path, capsys):
         http.close()
     assert "does not speak the dask protocol (is it the dashboard port?)" in err
     assert "MemoryError" not in err
+    # A URL of another scheme (a dashboard's http://) is named at once.
+    assert "http:// is not a dask scheduler's address" in error("http://127.0.0.1:8787")
     assert not os.path.exists(out)
+
+
+def test_an_unknown_scheduler_host_is_named_as_such(monkeypatch, tmp_path, capsys):
+    """A host name that does not resolve fails at once; the message says so
+    instead of "no scheduler answers within the timeout". (The resolver is
+    replaced: a name lookup on a machine without DNS may itself take long.)"""
+    import socket as socket_module
+
+    def no_such_host(address, timeout):
+        raise OSError("Timed out trying to connect to tcp://nosuchhost.invalid:8786 after "
+                      "3 s: [Errno -2] Name or service not known")
+    monkeypatch.setattr(batch, "_probe", no_such_host)
+    cohort_file = str(write(cohort(2, seed=9), tmp_path / "c.csv"))
+    assert main(["batch", cohort_file, "-o", str(tmp_path / "r.csv"), "--scheduler",
+                 "tcp://nosuchhost.invalid:8786", "--scheduler-timeout", "3"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert "the host of tcp://nosuchhost.invalid:8786 is not known" in err, err
+    assert "within 3 s (" not in err.split("is not known")[0]
+    assert batch._unknown_host(socket_module.gaierror(-2, "Name or service not known"))
+    assert not batch._unknown_host(ConnectionRefusedError("connection refused"))
 
 
 def test_a_script_without_the_main_guard_gets_one_clear_error(tmp_path):
@@ -567,6 +650,16 @@ def test_progress_bar_only_on_a_terminal(tmp_path):
     bar.update(50, now=t0 + 10.0)             # the first chunk after 10 s
     bar.update(50, now=t0 + 12.0)             # the next 50 rows in 2 s: 25 rows/s
     assert fresh.text.endswith("100/200 rows  25.0 rows/s  0:04 left\x1b[K")
+
+    # Error rows of the cohort, written at once, count as done but not in the
+    # rate (they made the first reading some 10,000 rows/s).
+    errors = Tty(True)
+    bar = Progress(200, stream=errors, interval=0.0)
+    t0 = bar.start
+    bar.update(12, now=t0 + 0.001, computed=False)
+    assert errors.text.endswith("12/200 rows  0.0 rows/s  ? left\x1b[K")
+    bar.update(38, now=t0 + 2.0)              # the first chunk: 38 rows in 2 s
+    assert errors.text.endswith("50/200 rows  19.0 rows/s  0:08 left\x1b[K")
 
     shown, hidden = Tty(True), Tty(False)
     for stream in (shown, hidden):

@@ -775,6 +775,7 @@ class Progress:
         self.interval = interval
         self.start = time.monotonic()
         self.first = None           # (time, rows) when the first chunk arrived
+        self.skipped = 0            # rows that needed no computing (cohort errors)
         self._last = 0.0
         self._shown = False
 
@@ -795,7 +796,7 @@ class Progress:
         second chunk has come at least ``MIN_RATE_SPAN`` seconds later."""
         if self.first is not None and now - self.first[0] >= MIN_RATE_SPAN:
             return (self.done - self.first[1]) / (now - self.first[0])
-        return self.done / max(now - self.start, 1e-9)
+        return (self.done - self.skipped) / max(now - self.start, 1e-9)
 
     def text(self, now=None):
         now = time.monotonic() if now is None else now
@@ -810,10 +811,14 @@ class Progress:
         return (f"nrm batch [{bar}] {self.done}/{self.total} rows  {rate:.1f} rows/s  "
                 f"{left} left")
 
-    def update(self, n, now=None):
+    def update(self, n, now=None, computed=True):
+        """``n`` more rows done; ``computed=False`` for rows that needed no
+        computing (a cohort row's error): counted, but not in the rate."""
         now = time.monotonic() if now is None else now
         self.done += n
-        if self.first is None:
+        if not computed:
+            self.skipped += n
+        elif self.first is None:
             self.first = (now, self.done)
         if not self.enabled:
             return
@@ -869,6 +874,7 @@ class _Dask:
         import logging
         from dask.distributed import Client
 
+        _restore_dask_defaults()
         self.cluster = None
         self.scratch = None
         self.own_client = True
@@ -888,7 +894,8 @@ class _Dask:
                 # its top level: stop here, quietly; the caller reports it.
                 raise SystemExit(1)
             try:
-                with _fast_worker_start(), _quiet_diagnostics() as settings:
+                with _held_interrupt() as interrupted, _fast_worker_start(), \
+                        _quiet_diagnostics() as settings:
                     self.cluster = LocalCluster(
                         n_workers=workers, threads_per_worker=1, processes=True,
                         dashboard_address=None, worker_dashboard_address=None,
@@ -905,6 +912,9 @@ class _Dask:
                     "in a script, put the run_batch call under "
                     "'if __name__ == \"__main__\":' (each worker process imports the "
                     "script's main module again)") from None
+            if interrupted():        # a Ctrl-C while it started: stop it, then stop
+                self.cluster.close()
+                raise KeyboardInterrupt
             try:
                 self.client = Client(self.cluster)
             except BaseException:
@@ -1070,7 +1080,27 @@ def _fast_worker_start():
     with dask.config.set({key: "forkserver"}):
         from distributed.utils import get_mp_context
         get_mp_context().set_forkserver_preload(list(WORKER_PRELOAD))
+        _start_fork_server()
         yield
+
+
+def _start_fork_server():
+    """Start the fork server now, with SIGINT ignored, which it inherits: it is
+    in the terminal's process group, and a Ctrl-C while it imports its
+    modules would print its KeyboardInterrupt traceback (it ignores SIGINT
+    itself only once they are imported; so do the workers it forks, as
+    :func:`dask_setup` makes them). For the few milliseconds of its start a
+    Ctrl-C is ignored. Left to multiprocessing outside the main thread."""
+    import signal
+    from multiprocessing import forkserver
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        forkserver.ensure_running()
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 #: dask's settings for a local cluster's scheduler, nanny and worker processes.
@@ -1134,6 +1164,56 @@ def _default_of(defaults, key):
     return node
 
 
+def _restore_dask_defaults():
+    """Put back dask's default settings that have gone missing, keeping every
+    setting there is. A caller's ``with dask.config.set(...)`` around the
+    first batch of a process drops, as it ends, the whole ``distributed``
+    section registered inside it (the batch imports dask.distributed on
+    first use); the next batch would fail on the missing keys."""
+    import dask
+
+    for defaults in dask.config.defaults:
+        dask.config.update(dask.config.config, defaults, priority="old")
+
+
+@contextlib.contextmanager
+def _held_interrupt():
+    """Hold a Ctrl-C (SIGINT) that comes while the local cluster starts (a
+    second or two) until it has started; yields a function telling whether
+    one came. Interrupted half-way, dask leaves a half-started cluster that
+    fails again as the process exits, and the fork server, still importing
+    its modules, prints its own traceback. Only in the main thread (signal
+    handlers can be set only there); elsewhere nothing is held."""
+    import signal
+
+    caught = []
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: False
+        return
+
+    def hold(signum, frame):
+        caught.append(signum)
+    previous = signal.signal(signal.SIGINT, hold)
+    try:
+        yield lambda: bool(caught)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+#: The address schemes of dask's communication backends.
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx", "inproc")
+
+
+def _unknown_host(e):
+    """Whether a connection failed because the host name could not be resolved."""
+    import socket
+    text = str(e)
+    return isinstance(e, socket.gaierror) or any(
+        s in text for s in ("Name or service not known", "nodename nor servname",
+                            "getaddrinfo failed", "No address associated with hostname",
+                            "Temporary failure in name resolution"))
+
+
 def _scheduler_address(address):
     """``tcp://HOST:PORT``, ``HOST:PORT`` or a scheduler file -> the address to
     connect to; a missing file or a port out of range is a ValueError at once."""
@@ -1154,6 +1234,10 @@ def _scheduler_address(address):
             return _scheduler_address(str(found))
         address = "tcp://" + address
     scheme, _, rest = address.partition("://")
+    if scheme not in SCHEDULER_SCHEMES:
+        raise ValueError(f"scheduler = {address!r}: {scheme}:// is not a dask scheduler's "
+                         "address (a dashboard's URL?); allowed: tcp://HOST:PORT (the "
+                         "scheduler's port, 8786 by default) or a dask scheduler file")
     _, sep, port = rest.rpartition(":")
     if scheme in ("tcp", "tls") and not (sep and port.isdigit() and 1 <= int(port) <= 65535):
         raise ValueError(f"scheduler = {address!r}: the port is missing or out of range; "
@@ -1265,6 +1349,9 @@ def _connect(address, timeout, check):
                       "the dashboard port?); give the scheduler's address, "
                       "tcp://HOST:8786 by default") from None
     except (OSError, TimeoutError) as e:
+        if _unknown_host(e):
+            raise OSError(f"the host of {given} is not known ({_one_line(e, 120)}); give "
+                          "the scheduler's host name or IP address") from None
         raise OSError(f"no dask scheduler answers at {given} within {timeout:g} s "
                       f"({_one_line(e, 120)}); {advice}") from None
     except (RuntimeError, ValueError):
@@ -1489,14 +1576,15 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
         if output is not None and (todo or bad or fresh):
             writer = _Writer(output, columns, fresh, truncate=force)
 
-        def on_rows(rows):
+        def on_rows(rows, computed=True):
             if writer is not None:
                 writer.append(rows)
             new_rows.extend(rows)
-            bar.update(len(rows))
+            bar.update(len(rows), computed=computed)
 
         if bad:
-            on_rows([r for it, m in bad for r in _error_rows(it.id, m, it.error)])
+            on_rows([r for it, m in bad for r in _error_rows(it.id, m, it.error)],
+                    computed=False)
         if todo:
             engine.run(_chunks(todo, engine.chunk), method, (sha, data), on_rows, reader)
     finally:
