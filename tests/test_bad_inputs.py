@@ -512,7 +512,7 @@ ROWS = [
           "--scheduler-timeout", "2"), "scheduler file garbage not found", timeout=60),
     _cli("batch-scheduler-scheme", "batch", "--scheduler http://[::1 (unknown scheme)",
          ("{in}/cohort.csv", "-o", "{out}/results.csv", "--scheduler", "http://[::1",
-          "--scheduler-timeout", "2"), "unknown address scheme 'http'", timeout=60),
+          "--scheduler-timeout", "2"), "http:// is not a dask scheduler's address", timeout=60),
     _cli("batch-scheduler-port", "batch", "--scheduler tcp://localhost:x",
          ("{in}/cohort.csv", "-o", "{out}/results.csv", "--scheduler", "tcp://localhost:x",
           "--scheduler-timeout", "2"), "the port is missing or out of range", timeout=60),

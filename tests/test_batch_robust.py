@@ -49,7 +49,7 @@ def test_a_signal_in_process_stops_the_batch_and_resume_completes(how, tmp_path)
     err = err.decode()
     if how == "SIGTERM":
         assert proc.returncode == 143, err
-        assert err == "nrm: terminated\n"
+        assert err == f"nrm: terminated; the finished rows are in {out}; continue with --resume\n"
     else:
         assert proc.returncode == 2, err
         assert err.count("\n") == 1 and err.strip().endswith("continue with --resume"), err

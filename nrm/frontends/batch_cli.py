@@ -7,7 +7,7 @@ command runs, so ``nrm --help`` stays fast.
 from nrm.frontends.batch import (
     COHORT_COLUMNS, MAX_REPS, METHODS, OPTIONAL_COLUMNS, SCHEDULER_TIMEOUT,
 )
-from nrm.frontends.cli import _limit
+from nrm.frontends.cli import _limit, _Terminated
 from nrm.frontends.errors import CliError
 
 
@@ -25,10 +25,9 @@ def cmd_batch(args):
                          force=args.force, progress=True,
                          scheduler_timeout=args.scheduler_timeout, summary=summary)
     except KeyboardInterrupt:
-        if not _has_rows(args.output):
-            raise CliError("nrm batch: interrupted; no row was finished") from None
-        raise CliError(f"nrm batch: interrupted; the finished rows are in {args.output}; "
-                       "continue with --resume") from None
+        raise CliError(f"nrm batch: interrupted; {_what_is_kept(args.output)}") from None
+    except _Terminated:         # SIGTERM: exit 143, saying the same
+        raise _Terminated(_what_is_kept(args.output)) from None
     except (ValueError, OSError, RuntimeError) as e:
         raise CliError(f"nrm batch: {' '.join(str(e).split())}") from None
     s = summary[0]
@@ -39,6 +38,13 @@ def cmd_batch(args):
     print(f"wrote {args.output}: {s.rows} rows ({s.rows - s.errors} ok, {s.errors} error), "
           f"{s.computed} computed{earlier}; {where}, {s.seconds:.1f} s")
     return rows
+
+
+def _what_is_kept(output):
+    """After an interruption: where the finished rows are, or that there are none."""
+    if not _has_rows(output):
+        return "no row was finished"
+    return f"the finished rows are in {output}; continue with --resume"
 
 
 def _has_rows(path):

@@ -637,7 +637,9 @@ def build_parser():
 
 class _Terminated(BaseException):
     """SIGTERM, turned into an exception so that the FMU sessions' clean-up
-    (instances freed, extraction folders deleted) runs as on Ctrl-C."""
+    (instances freed, extraction folders deleted) runs as on Ctrl-C. A
+    command may raise it again with a text saying what was kept (printed
+    after "nrm: terminated; ")."""
 
 
 _TERMINATED = []
@@ -665,8 +667,9 @@ def main(argv=None):
         previous = None
     try:
         return _main(parser, argv)
-    except _Terminated:
-        print("nrm: terminated", file=sys.stderr)
+    except _Terminated as e:
+        detail = " ".join(str(e).split())
+        print(f"nrm: terminated{'; ' + detail if detail else ''}", file=sys.stderr)
         return 143
     finally:
         if previous is not None:
@@ -698,4 +701,8 @@ def _main(parser, argv):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run as ``python -m nrm.frontends.cli``: use the package's module, not this
+    # copy of it named __main__, so that the commands' modules, which import
+    # nrm.frontends.cli, see the same SIGTERM exception and flag.
+    from nrm.frontends.cli import main as package_main
+    sys.exit(package_main())
