@@ -373,40 +373,75 @@ def test_ctrl_c_before_any_row_says_so(tmp_path, monkeypatch, capsys):
     assert "--resume" not in err
 
 
-@pytest.mark.parametrize("delay", [0.0, 0.3])
-def test_ctrl_c_while_the_local_cluster_starts_is_one_clean_line(delay, tmp_path):
+@pytest.mark.parametrize("how", ["Ctrl-C early", "Ctrl-C late", "SIGTERM"])
+def test_a_signal_while_the_local_cluster_starts_is_one_clean_line(how, tmp_path):
     """A Ctrl-C in the terminal reaches the whole process group, also the fork
-    server while it still imports its modules. Sent then (``delay`` [s] after
-    the fork server appears), the command stops with its one line and exit
-    code 2: no traceback of the fork server's, no failure of a half-started
-    cluster as the process exits (both printed some 57 lines before), no
-    process left."""
+    server while it still imports its modules ("early": 0.05 s after it
+    appears; "late": 0.3 s); SIGTERM reaches the command while the cluster
+    starts. The command stops with its one line and exit code 2 (143):
+    no traceback of the fork server's, no failure of a half-started cluster
+    as the process exits (together some 57 lines before), no process left."""
     cohort_file = write(cohort(40, seed=16), tmp_path / "c.csv")
     proc = start(nrm_command("batch", str(cohort_file), "-o", str(tmp_path / "r.csv"),
                              "--workers", "2", "--method", "closed-form"),
                  start_new_session=True)
-    me = psutil.Process(proc.pid)
-    deadline = time.monotonic() + 60
-    server = None
-    while server is None and time.monotonic() < deadline and proc.poll() is None:
-        for child in me.children(recursive=True):
-            try:
-                if "forkserver" in " ".join(child.cmdline()):
-                    server = child
-                    break
-            except psutil.Error:
-                pass
-        time.sleep(0.005)
-    assert server is not None, "the fork server never started"
-    time.sleep(delay)
-    os.killpg(proc.pid, signal.SIGINT)          # as a terminal's Ctrl-C does
-    _, err = proc.communicate(timeout=60)
+    try:
+        me = psutil.Process(proc.pid)
+        deadline = time.monotonic() + 60
+        server = None
+        while server is None and time.monotonic() < deadline and proc.poll() is None:
+            for child in me.children(recursive=True):
+                try:
+                    if "forkserver" in " ".join(child.cmdline()):
+                        server = child
+                        break
+                except psutil.Error:
+                    pass
+            time.sleep(0.005)
+        assert server is not None, "the fork server never started"
+        time.sleep(0.05 if how == "Ctrl-C early" else 0.3)
+        if how == "SIGTERM":
+            os.kill(proc.pid, signal.SIGTERM)
+        else:
+            os.killpg(proc.pid, signal.SIGINT)      # as a terminal's Ctrl-C does
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
     err = err.decode()
-    assert proc.returncode == 2, err
-    assert err.count("\n") == 1 and "interrupted" in err, err
+    if how == "SIGTERM":
+        assert proc.returncode == 143, err
+        assert err == "nrm: terminated; no row was finished\n", err
+    else:
+        assert proc.returncode == 2, err
+        assert err.count("\n") == 1 and "interrupted; no row was finished" in err, err
     assert "Traceback" not in err and "Exception ignored" not in err, err
-    time.sleep(0.5)
-    assert not server.is_running() or server.status() == psutil.STATUS_ZOMBIE
+    _, alive = psutil.wait_procs([server], timeout=20)
+    assert all(p.status() == psutil.STATUS_ZOMBIE for p in alive if p.is_running())
+
+
+def test_processes_of_the_fork_server_after_a_batch_take_ctrl_c_as_usual(tmp_path):
+    """The fork server is the process's, not only the batch's: after a batch,
+    a process another library (or the user) forks from it has Python's
+    default SIGINT handler, not the ignored one the fork server started
+    with."""
+    script = tmp_path / "after_batch.py"
+    script.write_text(
+        "import multiprocessing, signal\n"
+        "from nrm.frontends.batch import run_batch\n"
+        "def handler():\n"
+        "    return signal.getsignal(signal.SIGINT) is signal.default_int_handler\n"
+        "rows = [dict(id='a', M_max=119.82, T_fat=6.99, fit_min=0.58, shoulder_height=0.68,"
+        " body_mass=60.0)]\n"
+        "if __name__ == '__main__':\n"
+        "    assert run_batch(rows, reps=10, method='closed-form', workers=1)[0].status == 'ok'\n"
+        "    with multiprocessing.get_context('forkserver').Pool(1) as pool:\n"
+        "        print('default handler', pool.apply(handler))\n")
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=120, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip() == "default handler True", proc.stdout
 
 
 def test_a_dask_config_block_around_the_first_batch_does_not_break_the_next(tmp_path):
@@ -593,8 +628,8 @@ def test_an_unknown_scheduler_host_is_named_as_such(monkeypatch, tmp_path, capsy
                  "tcp://nosuchhost.invalid:8786", "--scheduler-timeout", "3"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1, err
-    assert "the host of tcp://nosuchhost.invalid:8786 is not known" in err, err
-    assert "within 3 s (" not in err.split("is not known")[0]
+    assert "the host of tcp://nosuchhost.invalid:8786 could not be resolved" in err, err
+    assert "within 3 s (" not in err.split("could not be resolved")[0]
     assert batch._unknown_host(socket_module.gaierror(-2, "Name or service not known"))
     assert not batch._unknown_host(ConnectionRefusedError("connection refused"))
 

@@ -893,8 +893,11 @@ class _Dask:
                 # A worker process re-importing the script that called us at
                 # its top level: stop here, quietly; the caller reports it.
                 raise SystemExit(1)
+            deliver = None
             try:
-                with _held_interrupt() as interrupted, _fast_worker_start(), \
+                # The fork server starts first (with SIGINT ignored), then
+                # signals are held while the cluster starts.
+                with _fast_worker_start(), _held_signals() as deliver, \
                         _quiet_diagnostics() as settings:
                     self.cluster = LocalCluster(
                         n_workers=workers, threads_per_worker=1, processes=True,
@@ -905,6 +908,8 @@ class _Dask:
                         # port, not 8787, which another cluster may hold.
                         scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
             except Exception as e:
+                if deliver is not None:
+                    deliver()        # a Ctrl-C meanwhile wins over the failure
                 if "failed to start" not in str(e):
                     raise
                 raise RuntimeError(
@@ -912,9 +917,12 @@ class _Dask:
                     "in a script, put the run_batch call under "
                     "'if __name__ == \"__main__\":' (each worker process imports the "
                     "script's main module again)") from None
-            if interrupted():        # a Ctrl-C while it started: stop it, then stop
-                self.cluster.close()
-                raise KeyboardInterrupt
+            try:
+                deliver()            # a Ctrl-C or SIGTERM while it started
+            except BaseException:
+                with contextlib.suppress(Exception):
+                    self.cluster.close()
+                raise
             try:
                 self.client = Client(self.cluster)
             except BaseException:
@@ -1058,8 +1066,11 @@ def _importing_main():
 
 
 #: Modules a local cluster's fork server imports once for all its workers.
+#: The last one puts back the SIGINT handler that :func:`_start_fork_server`
+#: kept from the fork server during the imports, for the processes it forks.
 WORKER_PRELOAD = ("distributed", "numpy", "scipy.optimize", "fmpy.fmi2",
-                  "nrm.frontends.batch", "nrm.prediction", "nrm.experiments.mvc")
+                  "nrm.frontends.batch", "nrm.prediction", "nrm.experiments.mvc",
+                  "nrm.frontends.fork_server_signals")
 
 
 @contextlib.contextmanager
@@ -1088,18 +1099,30 @@ def _start_fork_server():
     """Start the fork server now, with SIGINT ignored, which it inherits: it is
     in the terminal's process group, and a Ctrl-C while it imports its
     modules would print its KeyboardInterrupt traceback (it ignores SIGINT
-    itself only once they are imported; so do the workers it forks, as
-    :func:`dask_setup` makes them). For the few milliseconds of its start a
-    Ctrl-C is ignored. Left to multiprocessing outside the main thread."""
+    itself only once they are imported). Its last import,
+    :mod:`nrm.frontends.fork_server_signals`, puts the default handler back
+    for the processes it forks when this process had it (the workers then
+    ignore SIGINT through :func:`dask_setup`). A Ctrl-C in the few
+    milliseconds of the start is lost. Left to multiprocessing outside the
+    main thread, or when the fork server already runs."""
     import signal
     from multiprocessing import forkserver
 
+    from nrm.frontends.fork_server_signals import ENVIRONMENT
+
     if threading.current_thread() is not threading.main_thread():
         return
+    current = signal.getsignal(signal.SIGINT)
+    if current is None:                  # a handler not set from Python: leave it
+        return
+    default = current is signal.default_int_handler
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if default:
+        os.environ[ENVIRONMENT] = "default"
     try:
         forkserver.ensure_running()
     finally:
+        os.environ.pop(ENVIRONMENT, None)
         signal.signal(signal.SIGINT, previous)
 
 
@@ -1177,31 +1200,43 @@ def _restore_dask_defaults():
 
 
 @contextlib.contextmanager
-def _held_interrupt():
-    """Hold a Ctrl-C (SIGINT) that comes while the local cluster starts (a
-    second or two) until it has started; yields a function telling whether
-    one came. Interrupted half-way, dask leaves a half-started cluster that
-    fails again as the process exits, and the fork server, still importing
-    its modules, prints its own traceback. Only in the main thread (signal
-    handlers can be set only there); elsewhere nothing is held."""
+def _held_signals():
+    """Hold a Ctrl-C (SIGINT) or SIGTERM that comes while the local cluster
+    starts (a second or two) until it has started: interrupted half-way,
+    dask leaves a half-started cluster that fails again, with a traceback,
+    as the process exits. Yields ``deliver()``, which hands the held signals
+    to the handlers they would have reached (Python's KeyboardInterrupt, the
+    CLI's termination, a handler of the caller's); call it once the start
+    has ended, either way. Only signals with a handler set from Python are
+    held (an ignored one stays ignored; a default SIGTERM still ends the
+    process), and only in the main thread. A third Ctrl-C goes through at
+    once (a start that hangs can still be interrupted)."""
     import signal
 
-    caught = []
-    if threading.current_thread() is not threading.main_thread():
-        yield lambda: False
-        return
+    held, previous = [], {}
 
     def hold(signum, frame):
-        caught.append(signum)
-    previous = signal.signal(signal.SIGINT, hold)
+        held.append(signum)
+        if held.count(signum) >= 3:
+            while signum in held:
+                held.remove(signum)
+            previous[signum](signum, frame)
+
+    def deliver():
+        for signum in dict.fromkeys(held):
+            held.remove(signum)
+            previous[signum](signum, None)
+
+    if threading.current_thread() is threading.main_thread():
+        for number in (signal.SIGINT, signal.SIGTERM):
+            handler = signal.getsignal(number)
+            if callable(handler):
+                previous[number] = signal.signal(number, hold)
     try:
-        yield lambda: bool(caught)
+        yield deliver
     finally:
-        signal.signal(signal.SIGINT, previous)
-
-
-#: The address schemes of dask's communication backends.
-SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx", "inproc")
+        for number, handler in previous.items():
+            signal.signal(number, handler)
 
 
 def _unknown_host(e):
@@ -1234,7 +1269,7 @@ def _scheduler_address(address):
             return _scheduler_address(str(found))
         address = "tcp://" + address
     scheme, _, rest = address.partition("://")
-    if scheme not in SCHEDULER_SCHEMES:
+    if scheme in ("http", "https"):
         raise ValueError(f"scheduler = {address!r}: {scheme}:// is not a dask scheduler's "
                          "address (a dashboard's URL?); allowed: tcp://HOST:PORT (the "
                          "scheduler's port, 8786 by default) or a dask scheduler file")
@@ -1350,7 +1385,7 @@ def _connect(address, timeout, check):
                       "tcp://HOST:8786 by default") from None
     except (OSError, TimeoutError) as e:
         if _unknown_host(e):
-            raise OSError(f"the host of {given} is not known ({_one_line(e, 120)}); give "
+            raise OSError(f"the host of {given} could not be resolved ({_one_line(e, 120)}); give "
                           "the scheduler's host name or IP address") from None
         raise OSError(f"no dask scheduler answers at {given} within {timeout:g} s "
                       f"({_one_line(e, 120)}); {advice}") from None
