@@ -13,7 +13,10 @@ times, one after the other so they share the machine's state:
   over the 2000 subjects in this process (FMU session warmed up first),
   once before and once after the batches (the round's loop rate is that
   of the two together, so that a drift of the machine's speed during the
-  round does not favour either side);
+  round does not favour either side); and, as the machine's own ceiling
+  for 2 processes, the two halves of that loop in two fresh processes at
+  once (timed from a common start, until the slower ends): on a shared
+  virtual machine two busy cores are often slower each than one;
 * ``run_batch`` of the first 400 and of all 2000 subjects with
   ``workers=2``, each in a fresh Python process (so each pays a cold
   cluster start, as ``nrm batch`` does), timed inside it around
@@ -88,6 +91,40 @@ def batch_in_subprocess(cohort, output, dask_defaults=False):
     return json.loads(proc.stdout.strip().splitlines()[-1]), wall
 
 
+def half(k, n):
+    """Child: the plain loop over every other subject (``k``: 0 or 1) of the
+    ``n``-subject cohort, timed from the parent's "go" (both halves then run
+    at once); prints JSON with the wall time [s]."""
+    from nrm.experiments.repetition_maximum import simulated_nrm
+    from nrm.subject import Subject
+    rows = random_cohort(n, seed=SEED)[k::2]
+    subjects = [Subject(**{c: v for c, v in r.items() if c != "id"}) for r in rows]
+    simulated_nrm(subjects[0], REPS)                        # warm the FMU session
+    print("ready", flush=True)
+    sys.stdin.readline()
+    t0 = time.perf_counter()
+    for s in subjects:
+        simulated_nrm(s, REPS)
+    print(json.dumps({"seconds": time.perf_counter() - t0}), flush=True)
+
+
+def halves_at_once(n):
+    """The machine's own ceiling for 2 processes: both halves of the plain loop
+    in two processes at once; the wall time [s] until the slower one ends."""
+    procs = [subprocess.Popen([sys.executable, __file__, "--half", str(k), str(n)],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+             for k in (0, 1)]
+    for p in procs:
+        assert p.stdout.readline().strip() == "ready"
+    for p in procs:
+        p.stdin.write("go\n")
+        p.stdin.flush()
+    seconds = [json.loads(p.stdout.readline())["seconds"] for p in procs]
+    for p in procs:
+        p.wait()
+    return max(seconds)
+
+
 def loop(subjects):
     from nrm.experiments.repetition_maximum import simulated_nrm
     t0, c0 = time.perf_counter(), time.process_time()
@@ -104,7 +141,11 @@ def main():
                         help="run the local cluster with dask's default settings instead "
                              "of nrm's LOCAL_CLUSTER_CONFIG (to see what those gain)")
     parser.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
+    parser.add_argument("--half", nargs=2, type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.half:
+        half(*args.half)
+        return
     if args.child:
         if args.dask_defaults:
             import nrm.frontends.batch as batch
@@ -131,7 +172,7 @@ def main():
         write_cohort(rows[:small], cohort_small)
         write_cohort(rows, cohort_big)
         t_loop, t_small, t_big, walls, ratios, startups = [], [], [], [], [], []
-        cpu_ratios, marginals, tinies = [], [], []
+        cpu_ratios, marginals, tinies, ceilings = [], [], [], []
         cohort_tiny = Path(tmp) / "tiny-cohort.csv"
         write_cohort(rows[:2], cohort_tiny)
         answers_equal = True
@@ -143,6 +184,7 @@ def main():
             tinies.append(batch_in_subprocess(cohort_tiny, Path(tmp) / "tiny.csv",
                                               plain)[0]["seconds"])
             dt_after, cpu_after, again = loop(subjects)
+            ceilings.append((dt_before + dt_after) / 2 / halves_at_once(big))
             answers_equal &= again == loads
             dt_loop, cpu_loop = (dt_before + dt_after) / 2, (cpu_before + cpu_after) / 2
             dt_small, dt_big = small_run["seconds"], big_run["seconds"]
@@ -165,8 +207,8 @@ def main():
                   f"{small} {dt_small:.2f} s, {big} {dt_big:.2f} s -> marginal "
                   f"{marginal:.0f} subjects/s ({marginal / loop_rate:.2f}x), start-up "
                   f"{startup:.2f} s (2-subject batch {tinies[-1]:.2f} s); CPU per subject: loop {1000 * cpu_loop / big:.2f} ms, "
-                  f"workers {1000 * cpu_marginal:.2f} ms; load {os.getloadavg()[0]:.1f}",
-                  flush=True)
+                  f"workers {1000 * cpu_marginal:.2f} ms; two plain loops at once "
+                  f"{ceilings[-1]:.2f}x; load {os.getloadavg()[0]:.1f}", flush=True)
 
     m_loop, m_small, m_big = (statistics.median(x) for x in (t_loop, t_small, t_big))
     m_marginal = statistics.median(marginals)
@@ -185,6 +227,11 @@ def main():
     print(f"CPU per subject, workers/loop {cpu_ratio:6.2f}  -> on 2 idle cores the marginal "
           f"throughput would be about {2 / cpu_ratio:.2f}x the loop (wall-clock figures "
           "above share the CPUs with whatever else runs)")
+    print(f"the machine's own ceiling: the plain loop halved into 2 processes at once "
+          f"{statistics.median(ceilings):.2f}x the loop (median; rounds "
+          f"{min(ceilings):.2f}-{max(ceilings):.2f}x); the batch reached "
+          f"{statistics.median(r / c for r, c in zip(ratios, ceilings)):.0%} of it "
+          "(median of per-round shares)")
     print(f"answers: batch == loop for all {big} subjects in every round: "
           f"{'yes' if answers_equal else 'NO'}")
 
