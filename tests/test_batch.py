@@ -421,27 +421,35 @@ def test_a_signal_while_the_local_cluster_starts_is_one_clean_line(how, tmp_path
     assert all(p.status() == psutil.STATUS_ZOMBIE for p in alive if p.is_running())
 
 
+def _script_output(tmp_path, body):
+    """Run a script of ``body`` (its main block, indented) in a fresh
+    interpreter, after ``run_batch`` and one subject ``ROWS`` (Table 1's
+    person 2) are defined; its stdout, stripped. The script must succeed."""
+    script = tmp_path / "script.py"
+    script.write_text(
+        "import dask, multiprocessing, signal\n"
+        "from nrm.frontends.batch import run_batch\n"
+        "ROWS = [dict(id='a', M_max=119.82, T_fat=6.99, fit_min=0.58, shoulder_height=0.68,"
+        " body_mass=60.0)]\n"
+        "def handler():\n"
+        "    return signal.getsignal(signal.SIGINT) is signal.default_int_handler\n"
+        "if __name__ == '__main__':\n" + body)
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=120, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return proc.stdout.strip()
+
+
 def test_processes_of_the_fork_server_after_a_batch_take_ctrl_c_as_usual(tmp_path):
     """The fork server is the process's, not only the batch's: after a batch,
     a process another library (or the user) forks from it has Python's
     default SIGINT handler, not the ignored one the fork server started
     with."""
-    script = tmp_path / "after_batch.py"
-    script.write_text(
-        "import multiprocessing, signal\n"
-        "from nrm.frontends.batch import run_batch\n"
-        "def handler():\n"
-        "    return signal.getsignal(signal.SIGINT) is signal.default_int_handler\n"
-        "rows = [dict(id='a', M_max=119.82, T_fat=6.99, fit_min=0.58, shoulder_height=0.68,"
-        " body_mass=60.0)]\n"
-        "if __name__ == '__main__':\n"
-        "    assert run_batch(rows, reps=10, method='closed-form', workers=1)[0].status == 'ok'\n"
+    out = _script_output(tmp_path, (
+        "    assert run_batch(ROWS, reps=10, method='closed-form', workers=1)[0].status == 'ok'\n"
         "    with multiprocessing.get_context('forkserver').Pool(1) as pool:\n"
-        "        print('default handler', pool.apply(handler))\n")
-    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                          timeout=120, cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.strip() == "default handler True", proc.stdout
+        "        print('default handler', pool.apply(handler))\n"))
+    assert out == "default handler True", out
 
 
 def test_a_dask_config_block_around_the_first_batch_does_not_break_the_next(tmp_path):
@@ -449,22 +457,13 @@ def test_a_dask_config_block_around_the_first_batch_does_not_break_the_next(tmp_
     ``with dask.config.set(...)`` block as the block ends; the batch imports
     dask.distributed on first use, and the second batch of such a script
     failed with KeyError: 'distributed'."""
-    script = tmp_path / "two_batches.py"
-    script.write_text(
-        "import dask\n"
-        "from nrm.frontends.batch import run_batch\n"
-        "rows = [dict(id='a', M_max=119.82, T_fat=6.99, fit_min=0.58, shoulder_height=0.68,"
-        " body_mass=60.0)]\n"
-        "if __name__ == '__main__':\n"
+    out = _script_output(tmp_path, (
         "    with dask.config.set({'distributed.admin.tick.interval': '50ms'}):\n"
-        "        first = run_batch(rows, reps=10, method='closed-form', workers=1)\n"
-        "    second = run_batch(rows, reps=10, method='closed-form', workers=1)\n"
+        "        first = run_batch(ROWS, reps=10, method='closed-form', workers=1)\n"
+        "    second = run_batch(ROWS, reps=10, method='closed-form', workers=1)\n"
         "    assert first == second and first[0].status == 'ok', (first, second)\n"
-        "    print('same', first[0].closed_form_kg)\n")
-    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                          timeout=120, cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.startswith("same 38.73"), proc.stdout
+        "    print('same', first[0].closed_form_kg)\n"))
+    assert out.startswith("same 38.73"), out
 
 
 @pytest.mark.parametrize("how", ["Ctrl-C", "SIGTERM", "SIGKILL"])
