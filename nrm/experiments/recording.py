@@ -345,31 +345,24 @@ def read_recording(path, time_column=None, moment_column=None, time_unit=None,
 
     # Columns.
     kinds = [_classify(h) for h in headers]
-    if time_column is not None:
-        it = _pick_column(time_column, headers, "time", "time_column (--time-column)", source)
-        how["time_column"] = "given"
-    else:
-        cands = [i for i, (k, _) in enumerate(kinds) if k == "time"]
+    def column_of(kind, given, other=None):
+        """The index of the time or moment column: given, or the one header of
+        that kind (not ``other``, the column already taken)."""
+        option = f"{kind}_column (--{kind}-column)"
+        if given is not None:
+            how[f"{kind}_column"] = "given"
+            return _pick_column(given, headers, kind, option, source)
+        cands = [i for i, (k, _) in enumerate(kinds) if k == kind and i != other]
         if len(cands) != 1:
             what = "no column" if not cands else "several columns"
             raise ValueError(f"{source}: {what} of {', '.join(repr(h) for h in headers)} "
-                             "look like the time: " + _HINT +
-                             " as time_column (--time-column NAME)")
-        it = cands[0]
-        how["time_column"] = "header"
-    if moment_column is not None:
-        im = _pick_column(moment_column, headers, "moment", "moment_column (--moment-column)",
-                          source)
-        how["moment_column"] = "given"
-    else:
-        cands = [i for i, (k, _) in enumerate(kinds) if k == "moment" and i != it]
-        if len(cands) != 1:
-            what = "no column" if not cands else "several columns"
-            raise ValueError(f"{source}: {what} of {', '.join(repr(h) for h in headers)} "
-                             "look like the moment: " + _HINT +
-                             " as moment_column (--moment-column NAME)")
-        im = cands[0]
-        how["moment_column"] = "header"
+                             f"look like the {kind}: " + _HINT +
+                             f" as {kind}_column (--{kind}-column NAME)")
+        how[f"{kind}_column"] = "header"
+        return cands[0]
+
+    it = column_of("time", time_column)
+    im = column_of("moment", moment_column, other=it)
     if it == im:
         raise ValueError(f"{source}: the time and the moment are the same column "
                          f"{headers[it]!r}; give time_column and moment_column")
