@@ -373,12 +373,45 @@ def test_ctrl_c_before_any_row_says_so(tmp_path, monkeypatch, capsys):
     assert "--resume" not in err
 
 
+def test_a_ctrl_c_is_held_while_the_cluster_starts_and_a_third_goes_through():
+    """The hold around the local cluster's start, in this process: two Ctrl-C
+    wait for ``deliver()``, which raises the KeyboardInterrupt; a third goes
+    through at once; an ignored SIGINT stays ignored."""
+    def ctrl_c():
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)                 # the handler runs in the main thread
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with batch._held_interrupt() as deliver:
+            ctrl_c()
+            ctrl_c()                     # held: no KeyboardInterrupt yet
+            with pytest.raises(KeyboardInterrupt):
+                deliver()
+            deliver()                    # nothing held any more
+        with pytest.raises(KeyboardInterrupt):
+            with batch._held_interrupt():
+                ctrl_c()
+                ctrl_c()
+                ctrl_c()                 # the third: at once
+                pytest.fail("the third Ctrl-C was held")
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        with batch._held_interrupt() as deliver:
+            ctrl_c()
+            deliver()                    # ignored, as before
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 @pytest.mark.parametrize("how", ["Ctrl-C early", "Ctrl-C late", "SIGTERM"])
 def test_a_signal_while_the_local_cluster_starts_is_one_clean_line(how, tmp_path):
     """A Ctrl-C in the terminal reaches the whole process group, also the fork
     server while it still imports its modules ("early": 0.05 s after it
     appears; "late": 0.3 s); SIGTERM reaches the command while the cluster
-    starts. The command stops with its one line and exit code 2 (143):
+    starts (it needs no hold: the CLI's termination leaves no half-started
+    cluster behind; this checks that it stays so). The command stops with its one line and exit code 2 (143):
     no traceback of the fork server's, no failure of a half-started cluster
     as the process exits (together some 57 lines before), no process left."""
     cohort_file = write(cohort(40, seed=16), tmp_path / "c.csv")

@@ -895,9 +895,9 @@ class _Dask:
                 raise SystemExit(1)
             deliver = None
             try:
-                # The fork server starts first (with SIGINT ignored), then
-                # signals are held while the cluster starts.
-                with _fast_worker_start(), _held_signals() as deliver, \
+                # The fork server starts first (with SIGINT ignored), then a
+                # Ctrl-C is held while the cluster starts.
+                with _fast_worker_start(), _held_interrupt() as deliver, \
                         _quiet_diagnostics() as settings:
                     self.cluster = LocalCluster(
                         n_workers=workers, threads_per_worker=1, processes=True,
@@ -918,7 +918,7 @@ class _Dask:
                     "'if __name__ == \"__main__\":' (each worker process imports the "
                     "script's main module again)") from None
             try:
-                deliver()            # a Ctrl-C or SIGTERM while it started
+                deliver()            # a Ctrl-C while it started
             except BaseException:
                 with contextlib.suppress(Exception):
                     self.cluster.close()
@@ -1200,43 +1200,39 @@ def _restore_dask_defaults():
 
 
 @contextlib.contextmanager
-def _held_signals():
-    """Hold a Ctrl-C (SIGINT) or SIGTERM that comes while the local cluster
-    starts (a second or two) until it has started: interrupted half-way,
-    dask leaves a half-started cluster that fails again, with a traceback,
-    as the process exits. Yields ``deliver()``, which hands the held signals
-    to the handlers they would have reached (Python's KeyboardInterrupt, the
-    CLI's termination, a handler of the caller's); call it once the start
-    has ended, either way. Only signals with a handler set from Python are
-    held (an ignored one stays ignored; a default SIGTERM still ends the
-    process), and only in the main thread. A third Ctrl-C goes through at
-    once (a start that hangs can still be interrupted)."""
+def _held_interrupt():
+    """Hold a Ctrl-C (SIGINT) that comes while the local cluster starts (a
+    second or two) until it has started: interrupted half-way, dask leaves
+    a half-started cluster that fails again, with a traceback, as the
+    process exits. Yields ``deliver()``, which hands a held Ctrl-C to the
+    handler it would have reached (Python's KeyboardInterrupt, or a
+    handler of the caller's); call it once the start has ended, either way.
+    Held only when SIGINT has a handler set from Python (an ignored one
+    stays ignored), and only in the main thread. A third Ctrl-C goes
+    through at once (a start that hangs can still be interrupted)."""
     import signal
 
-    held, previous = [], {}
+    count, previous = [0], None
 
     def hold(signum, frame):
-        held.append(signum)
-        if held.count(signum) >= 3:
-            while signum in held:
-                held.remove(signum)
-            previous[signum](signum, frame)
+        count[0] += 1
+        if count[0] >= 3:
+            count[0] = 0
+            previous(signum, frame)
 
     def deliver():
-        for signum in dict.fromkeys(held):
-            held.remove(signum)
-            previous[signum](signum, None)
+        if count[0]:
+            count[0] = 0
+            previous(signal.SIGINT, None)
 
-    if threading.current_thread() is threading.main_thread():
-        for number in (signal.SIGINT, signal.SIGTERM):
-            handler = signal.getsignal(number)
-            if callable(handler):
-                previous[number] = signal.signal(number, hold)
+    if (threading.current_thread() is threading.main_thread()
+            and callable(signal.getsignal(signal.SIGINT))):
+        previous = signal.signal(signal.SIGINT, hold)
     try:
         yield deliver
     finally:
-        for number, handler in previous.items():
-            signal.signal(number, handler)
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
 
 
 def _unknown_host(e):
