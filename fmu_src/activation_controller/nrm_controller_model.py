@@ -28,7 +28,7 @@ the LumbarExtensor's :mod:`nrm_lumbar_physics`, shipped with this FMU.
 import math
 
 from nrm_limits import fmu_range as _range
-from nrm_fmi_common import ModelBase, ModelError, Var
+from nrm_fmi_common import ModelBase, ModelError, Var, check_range
 from nrm_lumbar_physics import (
     TWO_PI, isometric_fitness, reference_motion, regula_falsi, required_f_fat,
 )
@@ -316,6 +316,26 @@ class ActivationControllerModel(ModelBase):
     def _publish(self):
         s = self.s
         self._evaluate(s["tl"], commit=False)
+
+    # --- state checks ----------------------------------------------------
+
+    def _check_state(self, s):
+        v = self.v
+        tl = s["tl"]
+        check_range("fit_est", s["fit"], v["fit_min"] * (1.0 - 1e-6), 1.0, "1")
+        if s["cause"] not in (RUNNING, SATURATION, ROM) or s["over"] != (s["cause"] != RUNNING):
+            raise ModelError(f"FMU state: stop_cause = {s['cause']!r} with set_over = "
+                             f"{s['over']!r} is not allowed")
+        check_range("t_over", s["t_over"], 0.0, tl + 1e-9 * max(1.0, tl), "s")
+        k, hit, tops = s["rom"]
+        if type(hit) is not bool or k < 1 or not 0 <= tops < k:
+            raise ModelError(f"FMU state: rom = {s['rom']!r} is not [window >= 1, "
+                             "top reached, tops < window]")
+        if v["stop"] == SATURATION and s["rom"] != [1, False, 0]:
+            raise ModelError(f"FMU state: rom = {s['rom']!r} with stop = saturation")
+        if v["stop"] == ROM and not s["over"]:
+            windows = tl * v["Omega"] / TWO_PI
+            check_range("rom window", k, windows - 3.0, windows + 3.0)
 
     # --- state handling --------------------------------------------------
 

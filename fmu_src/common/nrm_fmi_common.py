@@ -25,6 +25,7 @@ import hashlib
 import json
 import math
 import os
+import struct
 import uuid
 from xml.etree.ElementTree import Element, SubElement
 
@@ -32,6 +33,11 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Intege
 from pythonfmu.enums import Fmi2Status
 
 INF = math.inf
+#: Serialized FMU states begin with these bytes and the format version.
+STATE_MAGIC = b"nrm-fmu-state\n"
+STATE_FORMAT = 1
+#: The start times the FMUs accept (-1 is the time outputs' "not yet").
+START_TIMES = "[0, inf) s (-1 is the time outputs' \"not yet\")"
 #: Values within this many ulps of a closed bound are taken as the bound.
 CLAMP_ULPS = 4
 
@@ -131,16 +137,6 @@ class Var:
             raise ModelError(f"{self.name} = {value!r}{unit} is out of range; "
                              f"allowed: {self.allowed()}{unit}")
         return value
-
-
-#: Module name -> SHA-256 of the source file it was first loaded from, in
-#: this process (see ModelSlave._check_loaded_modules).
-_LOADED_SOURCES = {}
-
-
-def _file_digest(path):
-    with open(path, "rb") as f:
-        return hashlib.sha256(f.read()).hexdigest()
 
 
 def module_guid(name, module_files, salt=""):
@@ -260,7 +256,7 @@ class ModelBase:
                              "call fmi2Reset and set valid values")
         if not (math.isfinite(t_start) and t_start >= 0.0):
             raise ModelError(f"startTime = {t_start!r} s is not allowed; allowed: "
-                             "[0, inf) s (-1 is the time outputs' \"not yet\")")
+                             f"{START_TIMES}")
         self._check_all()
         # Local time tl is accumulated from 0: large clock values keep the
         # model's accuracy.
@@ -293,6 +289,11 @@ class ModelBase:
 
     # --- state handling --------------------------------------------------
 
+    #: Keys of ``self.s`` that follow from the parameters (and the inputs
+    #: a segment started with): a restored state must hold exactly the
+    #: values a fresh initialization computes for them.
+    STATE_FIXED = ()
+
     def _state_out(self, s):
         """The state ``s`` as JSON-friendly data (subclasses convert)."""
         return {k: (list(x) if isinstance(x, list) else x) for k, x in s.items()}
@@ -306,16 +307,141 @@ class ModelBase:
                 "initialized": self.initialized, "failed": self.failed}
 
     def set_state(self, state):
-        """Restore a state returned by :meth:`get_state`; never clears an error."""
-        v = dict(state["v"])
-        if set(v) != set(self._by_name):
-            raise ModelError("not an FMU state of this model (other variables)")
-        self.v, self.s = v, self._state_in(dict(state["s"]))
-        self.initialized = bool(state["initialized"])
-        # Only fmi2Reset clears an error: restoring a state saved before a
-        # rejected call must not make the rejection disappear.
-        self.failed = self.failed or state["failed"]
+        """Restore a state returned by :meth:`get_state` (after
+        :meth:`check_state`, which it calls): ModelError, with the instance
+        unchanged, if the state is not one this model can have.
+
+        Recovery (FMI 2.0, section 2.1.3): a state saved while valid makes
+        the instance valid again; one saved after a rejected call stays
+        invalid (with the reason it was saved with).
+        """
+        state = self.check_state(state)
+        self.v, self.s = state["v"], state["s"]
+        self.initialized = state["initialized"]
+        self.failed = state["failed"]
         self.v["valid"] = self.failed is None
+        if self.initialized and self.failed is None:
+            self._publish()     # the outputs follow from the checked state
+
+    def check_state(self, state):
+        """``state`` checked like input: a normalized copy, or ModelError
+        naming the first problem.
+
+        The structure and types; every parameter and input in the table's
+        range (and the checks across values of initialization); for an
+        initialized, valid state the integrator state against a fresh
+        initialization with the same values: the same keys and types, the
+        keys of ``STATE_FIXED`` equal, and the model's own ranges and
+        consistency (:meth:`_check_state`), so that no state makes a later
+        step run longer or use more memory than the same step of a run.
+        """
+        if not isinstance(state, dict) or set(state) != {"v", "s", "initialized", "failed"}:
+            raise ModelError("not an FMU state of this model (its parts are missing)")
+        v, s = state["v"], state["s"]
+        initialized, failed = state["initialized"], state["failed"]
+        if not isinstance(v, dict) or set(v) != set(self._by_name):
+            raise ModelError("not an FMU state of this model (other variables)")
+        if not isinstance(s, dict):
+            raise ModelError("not an FMU state of this model (no integrator state)")
+        if not isinstance(initialized, bool) or not (failed is None or isinstance(failed, str)):
+            raise ModelError("not an FMU state of this model (bad flags)")
+        values = {}
+        for var in self.VARIABLES:
+            x = v[var.name]
+            values[var.name] = _state_value(var, x)
+        ref = type(self)()
+        ref.v.update(values)
+        for var in self.VARIABLES:
+            if var.kind == "parameter":
+                ref._after_set(var)
+        for var in self.VARIABLES:
+            if var.kind == "calculated":
+                values[var.name] = ref.v[var.name]
+        checked = {"v": values, "s": {}, "initialized": initialized, "failed": failed}
+        if failed is not None or not initialized:
+            # Never stepped from: an invalid instance steps no more, an
+            # uninitialized one starts from its parameters.
+            return checked
+        s = self._state_in(dict(s))
+        for key in ("t", "t_start", "tl"):
+            if type(s.get(key)) is not float or not math.isfinite(s[key]) or s[key] < 0.0:
+                raise ModelError(f"FMU state: time {key} = {s.get(key)!r} s is not "
+                                 "allowed; allowed: [0, inf) s")
+        if s["t"] != s["t_start"] + s["tl"]:
+            raise ModelError(f"FMU state: time t = {s['t']!r} s is not t_start + tl = "
+                             f"{s['t_start'] + s['tl']!r} s")
+        if type(s.get("n")) is not int or s["n"] < 0:
+            raise ModelError(f"FMU state: step count n = {s.get('n')!r} must be a whole "
+                             "number >= 0")
+        self._state_reference(ref, s)
+        try:
+            ref.initialize(s["t_start"])
+        except ModelError as e:
+            raise ModelError(f"FMU state: its values do not initialize: {e}") from None
+        ref.s.update(tl=s["tl"], t=s["t"], n=s["n"])
+        if set(s) != set(ref.s):
+            odd = sorted(set(s) ^ set(ref.s))
+            raise ModelError(f"FMU state: not a state of this mode (keys {odd})")
+        for key, x in s.items():
+            _same_kind(key, x, ref.s[key])
+        for key in self.STATE_FIXED:
+            if key in s and s[key] != ref.s[key]:
+                raise ModelError(f"FMU state: {key} = {s[key]!r} does not follow from "
+                                 f"the parameters ({ref.s[key]!r})")
+        ref.s = s
+        ref._check_state(s)
+        checked["s"] = s
+        return checked
+
+    def _state_reference(self, ref, s):
+        """Prepare ``ref`` (a model with the state's values) so that its
+        initialization computes ``STATE_FIXED`` as the state's run did."""
+
+    def _check_state(self, s):
+        """Ranges and consistency of the integrator state ``s`` (this
+        model holds the state's values, ``s`` passed the checks of
+        :meth:`check_state`); ModelError naming the first problem."""
+
+
+def _state_value(var, x):
+    """The value ``x`` of variable ``var`` in a saved state, checked."""
+    kinds = {"Real": (float, int), "Integer": (int,), "Boolean": (bool,)}[var.type]
+    if isinstance(x, bool) != (var.type == "Boolean") or not isinstance(x, kinds):
+        raise ModelError(f"FMU state: {var.name} = {x!r} is not a{'n' if var.type == 'Integer' else ''} "
+                         f"{var.type}")
+    if var.kind in ("parameter", "input"):
+        try:
+            return var.validate(x)
+        except ModelError as e:
+            raise ModelError(f"FMU state: {e}") from None
+    return float(x) if var.type == "Real" else x
+
+
+def _same_kind(key, x, ref):
+    """``x`` (a value of the saved integrator state) has the kind of the
+    freshly initialized ``ref``: the same type (None may become a number),
+    finite numbers, lists of the same length."""
+    if isinstance(ref, list):
+        if not isinstance(x, list) or len(x) != len(ref):
+            raise ModelError(f"FMU state: {key} = {x!r} is not a list of {len(ref)}")
+        for i, (a, b) in enumerate(zip(x, ref)):
+            _same_kind(f"{key}[{i}]", a, b)
+        return
+    if ref is None and x is None:
+        return
+    want = float if ref is None else type(ref)
+    if type(x) is not want:
+        raise ModelError(f"FMU state: {key} = {x!r} is not of type {want.__name__}")
+    if want is float and not math.isfinite(x) and x != ref:
+        raise ModelError(f"FMU state: {key} = {x!r} is not a finite number")
+
+
+def check_range(key, x, lo, hi, unit=""):
+    """ModelError unless ``lo <= x <= hi`` (a check of a saved state)."""
+    if not lo <= x <= hi:
+        unit = f" {unit}" if unit and unit != "1" else ""
+        raise ModelError(f"FMU state: {key} = {x!r}{unit} is out of range; allowed: "
+                         f"[{fmt_bound(lo)}, {fmt_bound(hi)}]{unit}")
 
 
 # Base-unit exponents of every unit the FMUs use, FMI 2.0 UnitDefinitions.
@@ -362,55 +488,30 @@ class ModelSlave(Fmi2Slave):
     guid_modules = ()
 
     @classmethod
-    def _modules(cls):
-        """The modules whose sources define the GUID: this one, the
-        subclass's own and ``guid_modules``."""
-        import sys
-        modules = [sys.modules[__name__], sys.modules[cls.__module__]]
-        return modules + [m for m in cls.guid_modules if m not in modules]
+    def _source_files(cls):
+        """The files whose sources define the GUID: this module's, the
+        subclass's own (where its ``make_model`` is defined) and those of
+        ``guid_modules``. Taken from the code, not from ``sys.modules``: the
+        native bridge keeps each FMU's modules private to it (two builds in
+        one process each run their own), so a module's name need not lead
+        to this FMU's copy."""
+        files = [os.path.abspath(__file__),
+                 os.path.abspath(cls.make_model.__code__.co_filename)]
+        return files + [os.path.abspath(m.__file__) for m in cls.guid_modules
+                        if os.path.abspath(m.__file__) not in files]
 
     @classmethod
     def fmu_guid(cls, resources=None):
         """The GUID of the FMU whose resources folder is ``resources``.
 
         Hashes the FMU's own copies of the modules in ``resources`` where
-        present, else the modules' files (at build time). Not the loaded
-        modules' files: a module shared by several FMUs (this one) is
-        imported once per process, from the first FMU that needed it, whose
-        extraction folder may be gone by now.
+        present, else the modules' files (at build time).
         """
         files = []
-        for m in cls._modules():
-            own = os.path.join(resources, os.path.basename(m.__file__)) if resources else ""
-            files.append(own if own and os.path.isfile(own) else os.path.abspath(m.__file__))
+        for path in cls._source_files():
+            own = os.path.join(resources, os.path.basename(path)) if resources else ""
+            files.append(own if own and os.path.isfile(own) else path)
         return module_guid(cls.__name__, files)
-
-    @classmethod
-    def _check_loaded_modules(cls, resources):
-        """Refuse to run another FMU's version of a module.
-
-        One process imports a module name once (the native bridge reuses an
-        imported module, and so does pythonfmu's wrapper): two FMUs built
-        from different versions of a shared module (this one, the lumbar
-        physics) would run the first one's code. The source each module was
-        loaded from is recorded at the first instance that uses it and
-        compared with this FMU's own copy.
-        """
-        for m in cls._modules():
-            loaded = _LOADED_SOURCES.get(m.__name__)
-            if loaded is None:
-                try:
-                    loaded = _file_digest(m.__file__)
-                except OSError:
-                    continue
-                _LOADED_SOURCES[m.__name__] = loaded
-            own = os.path.join(resources, os.path.basename(m.__file__)) if resources else ""
-            if own and os.path.isfile(own) and _file_digest(own) != loaded:
-                raise ValueError(
-                    f"module {m.__name__} is already loaded in this process from "
-                    f"another FMU with a different version of it; {cls.__name__} "
-                    "cannot run its own: use FMUs built from the same nrm sources "
-                    "in one process, or separate processes")
 
     def make_model(self):
         raise NotImplementedError
@@ -419,14 +520,11 @@ class ModelSlave(Fmi2Slave):
         super().__init__(**kwargs)
         resources = kwargs.get("resources")
         self.guid = self.fmu_guid(resources)
-        self._check_loaded_modules(resources)
         given = kwargs.get("guid")
         if given is not None and given != self.guid:
             raise ValueError(
                 f"fmuGUID {given!r} does not match this FMU's GUID {self.guid}: "
-                "the host read the modelDescription.xml of another build, or another "
-                "build of this FMU was loaded earlier in this process (its Python "
-                "modules stay loaded: one build of an FMU per process)")
+                "the host read the modelDescription.xml of another build")
         self.model = self.make_model()
         self._t_start = 0.0
         self._terminated = False
@@ -482,8 +580,9 @@ class ModelSlave(Fmi2Slave):
     def setup_experiment(self, start_time=0.0, *args, **kwargs):
         def setup():
             t = float(start_time)
-            if not math.isfinite(t):
-                raise ModelError(f"startTime = {start_time!r} s is not a finite number")
+            if not (math.isfinite(t) and t >= 0.0):
+                raise ModelError(f"startTime = {start_time!r} s is not allowed; "
+                                 f"allowed: {START_TIMES}")
             self._t_start = t
         self._guard("fmi2SetupExperiment", setup)
 
@@ -565,31 +664,102 @@ class ModelSlave(Fmi2Slave):
 
     # --- FMU state -------------------------------------------------------
 
+    def _refuse(self, message):
+        """Log ``message`` as fmi2Error; the instance stays as it was (a
+        rejected FMU state must not end the live run)."""
+        self.log(message, Fmi2Status.error, "logStatusError")
+
+    def _checked_state(self, state):
+        """The slave-level ``state`` checked: a normalized copy, else
+        ModelError naming the problem."""
+        if not isinstance(state, dict) or set(state) != {"model", "t_start", "terminated"}:
+            raise ModelError("not an FMU state of this FMU")
+        t_start, terminated = state["t_start"], state["terminated"]
+        if type(t_start) is not float or not (math.isfinite(t_start) and t_start >= 0.0):
+            raise ModelError(f"startTime = {t_start!r} s is not allowed; allowed: "
+                             f"{START_TIMES}")
+        if not isinstance(terminated, bool):
+            raise ModelError("not an FMU state of this FMU (bad flags)")
+        model = self.model.check_state(state["model"])
+        s = model["s"]
+        if s and s["t_start"] != t_start:
+            raise ModelError(f"startTime = {t_start!r} s differs from the model's "
+                             f"{s['t_start']!r} s")
+        return {"model": model, "t_start": t_start, "terminated": terminated}
+
     def _get_fmu_state(self):
         def get():
-            state = self.model.get_state()
-            state["t_start"] = self._t_start
-            return state
+            return {"model": self.model.get_state(), "t_start": float(self._t_start),
+                    "terminated": self._terminated}
         return self._guard("fmi2GetFMUstate", get, failed={})
 
     def _set_fmu_state(self, state):
-        def restore():
-            if not isinstance(state, dict) or "v" not in state or "s" not in state:
-                raise ModelError("not an FMU state of this model")
-            self.model.set_state(state)
-            self._t_start = float(state.get("t_start", 0.0))
-        self._guard("fmi2SetFMUstate", restore)
-
-    @staticmethod
-    def _fmu_state_to_bytes(state):
-        return json.dumps(state).encode("utf-8")
-
-    @staticmethod
-    def _fmu_state_from_bytes(data):
+        """Restore ``state`` after the checks of :meth:`_checked_state`; a
+        state that fails them is refused (fmi2Error) and the instance runs
+        on as before. A state saved while valid makes the instance valid
+        again (FMI 2.0, 2.1.3); one saved while invalid stays invalid."""
         try:
-            return json.loads(data.decode("utf-8"))
-        except Exception:
-            return None  # rejected, with a logged message, by _set_fmu_state
+            state = self._checked_state(state)
+        except ModelError as e:
+            self._refuse(f"fmi2SetFMUstate: the state is refused, the instance is "
+                         f"unchanged: {e}")
+            return
+        except Exception as e:  # never let an exception reach the bridge
+            self._refuse(f"fmi2SetFMUstate: the state is refused, the instance is "
+                         f"unchanged: internal error {type(e).__name__}: {e}")
+            return
+        self.model.set_state(state["model"])
+        self._t_start = state["t_start"]
+        self._terminated = state["terminated"]
+
+    def _fmu_state_to_bytes(self, state):
+        """``state`` as bytes: STATE_MAGIC, the format version (2 bytes), the
+        payload's length (8 bytes, big-endian) and SHA-256, then the
+        payload, UTF-8 JSON naming the FMU and its GUID."""
+        payload = json.dumps({"fmu": type(self).__name__, "guid": self.guid,
+                              "state": state}, allow_nan=False).encode("utf-8")
+        return (STATE_MAGIC + struct.pack(">HQ", STATE_FORMAT, len(payload))
+                + hashlib.sha256(payload).digest() + payload)
+
+    def _fmu_state_from_bytes(self, data):
+        """The state in ``data`` (see :meth:`_fmu_state_to_bytes`), checked
+        like a state to restore; None (with a logged fmi2Error, the
+        instance unchanged) if anything is wrong."""
+        try:
+            return self._checked_state(self._decode_state(bytes(data)))
+        except ModelError as e:
+            self._refuse(f"fmi2DeSerializeFMUstate: {e}")
+        except Exception as e:  # never let an exception reach the bridge
+            self._refuse(f"fmi2DeSerializeFMUstate: internal error "
+                         f"{type(e).__name__}: {e}")
+        return None
+
+    def _decode_state(self, data):
+        head = len(STATE_MAGIC) + 10 + 32
+        if len(data) < head or not data.startswith(STATE_MAGIC):
+            raise ModelError(f"the {len(data)} bytes are not a serialized state of an "
+                             "nrm FMU (no header)")
+        version, length = struct.unpack(">HQ", data[len(STATE_MAGIC):len(STATE_MAGIC) + 10])
+        if version != STATE_FORMAT:
+            raise ModelError(f"serialized state format {version} is not supported; "
+                             f"allowed: {STATE_FORMAT}")
+        payload = data[head:]
+        if len(payload) != length:
+            raise ModelError(f"the serialized state is cut or padded: {len(payload)} "
+                             f"bytes of payload, its header says {length}")
+        if hashlib.sha256(payload).digest() != data[head - 32:head]:
+            raise ModelError("the serialized state is damaged (its SHA-256 does not match)")
+        try:
+            outer = json.loads(payload.decode("utf-8"))
+        except (ValueError, RecursionError) as e:
+            raise ModelError(f"the serialized state is not valid JSON: {e}") from None
+        if not isinstance(outer, dict) or set(outer) != {"fmu", "guid", "state"}:
+            raise ModelError("the serialized state has no FMU name and GUID")
+        if outer["fmu"] != type(self).__name__ or outer["guid"] != self.guid:
+            raise ModelError(f"the state was saved by {outer['fmu']!r} with GUID "
+                             f"{outer['guid']!r}, not by this FMU ({type(self).__name__}, "
+                             f"GUID {self.guid})")
+        return outer["state"]
 
     # --- model description -----------------------------------------------
 

@@ -28,7 +28,7 @@ the reference motion, repetitions and the mode 3 grid count from there, and
 import math
 
 from nrm_limits import fmu_range as _range
-from nrm_fmi_common import ModelBase, ModelError, Var, fmt_bound as _fmt
+from nrm_fmi_common import ModelBase, ModelError, Var, check_range, fmt_bound as _fmt
 from nrm_lumbar_physics import (
     TWO_PI, force_length, force_length_slope, force_velocity,
     force_velocity_slope, hermite, inverse_fitness_rate, isometric_fitness,
@@ -799,6 +799,60 @@ class LumbarExtensorModel(ModelBase):
         if t - s["tc"] > 1e-12 * max(1.0, abs(t)):
             return self._integrate([t], commit=False)
         return s["fitc"], s["Fc"], s["peak"], s["exh"], s["t_exh"]
+
+    # --- state checks ----------------------------------------------------
+
+    STATE_FIXED = ("mode", "h", "n_per", "h1", "fit_min", "T_fat", "T_rec", "const",
+                   "c0", "c1", "w", "M_resist", "m_in", "Mext_in", "t0")
+
+    def _state_reference(self, ref, s):
+        # Mode 3's segment constants follow from the inputs it began with.
+        for name, key in (("m", "m_in"), ("M_ext", "Mext_in")):
+            if key in s:
+                try:
+                    ref.v[name] = self._by_name[name].validate(s[key])
+                except (ModelError, TypeError, ValueError) as e:
+                    raise ModelError(f"FMU state: {key}: {e}") from None
+
+    def _check_state(self, s):
+        v = self.v
+        tl = s["tl"]
+        late = tl + 1e-9 * max(1.0, tl)          # rounding of the clock
+        fit_lo = v["fit_min"] * (1.0 - 1e-6)
+        if s["mode"] == INVERSE:
+            h = s["h"]
+            check_range("tc", s["tc"], 0.0, late, "s")
+            check_range("tg", s["tg"], 0.0, s["tc"], "s")
+            check_range("t_M", s["t_M"], 0.0, late, "s")
+            if s["k"] < 0 or abs(s["tg"] + s["k"] * h - s["tc"]) > 1e-9 * max(1.0, tl):
+                raise ModelError(f"FMU state: grid step k = {s['k']!r} does not match "
+                                 f"tc = {s['tc']!r} s, tg = {s['tg']!r} s, h = {h!r} s")
+            if tl - s["tc"] > 2.0 * h:
+                raise ModelError(f"FMU state: the committed time tc = {s['tc']!r} s "
+                                 f"lags the FMU time {tl!r} s by more than a grid step")
+            check_range("fitc", s["fitc"], fit_lo, 1.0, "1")
+            F, dF = self._F(s["tc"])
+            d = self._rate(s["fitc"], s["Fc"])
+            for key, x, want in (("Fc", s["Fc"], F), ("dFc", s["dFc"], dF),
+                                 ("dfitc", s["dfitc"], d)):
+                if abs(x - want) > 1e-6 * (1.0 + abs(want)):
+                    raise ModelError(f"FMU state: {key} = {x!r} does not follow from "
+                                     f"the state ({want!r})")
+        else:
+            phi, omega, fit, _ = s["x"]
+            if s["mode"] == ISOMETRIC and (phi, omega) != (v["phi0"], 0.0):
+                raise ModelError(f"FMU state: the locked trunk is at phi = {phi!r} rad, "
+                                 f"omega = {omega!r} rad/s, not phi0 = {v['phi0']!r} rad")
+            check_range("phi", phi, v["phi_min"], v["phi_max"], "rad")
+            lim = self._by_name["omega0"]
+            check_range("omega", omega, lim.lo, lim.hi, "rad/s")
+            check_range("fit", fit, fit_lo, 1.0, "1")
+            check_range("a_peak", s["peak"], 0.0, 1.0, "1")
+            check_range("reps", s["reps"], 0, 0 if s["mode"] == ISOMETRIC else s["n"]
+                        * MAX_SUBSTEPS_PER_STEP)
+            if s["sat_since"] is not None:
+                check_range("sat_since", s["sat_since"], 0.0, late, "s")
+        check_range("t_exhausted", s["t_exh"], 0.0, late, "s")
 
     # --- outputs ---------------------------------------------------------
 

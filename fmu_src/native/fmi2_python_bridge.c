@@ -14,7 +14,7 @@
  * dlsym, so one binary serves CPython 3.10 and newer.
  *
  * Build (see nrm/fmi/build.py):
- *   cc -shared -fPIC -O2 -std=c99 -fvisibility=hidden -U_FORTIFY_SOURCE
+ *   cc -shared -fPIC -O2 -std=c99 -fvisibility=hidden -D_FORTIFY_SOURCE=2
  *      -I<FMI 2.0 headers> [-DBRIDGE_MULTIARCH='"x86_64-linux-gnu"']
  *      fmi2_python_bridge.c -o <modelIdentifier>.so
  *      -Wl,--no-as-needed -l:libdl.so.2     (or -ldl with a shared libdl)
@@ -27,6 +27,7 @@
 #define _GNU_SOURCE /* RTLD_DEFAULT, dladdr; no scanf/strtol used (glibc 2.38
                         versions them anew under _GNU_SOURCE) */
 
+#include <dirent.h>
 #include <dlfcn.h>
 #include <errno.h>
 #include <math.h> /* NAN only: no libm function is called */
@@ -74,7 +75,9 @@ __asm__(".symver dladdr,dladdr@" BRIDGE_DL_VERSION);
 #define ENV_LIBPYTHON "NRM_FMU_LIBPYTHON"
 #define ENV_SEARCH "NRM_FMU_LIBPYTHON_SEARCH"
 #define PY_MINOR_MIN 10
-#define PY_MINOR_MAX 13 /* newest soname searched; newer ones work if given */
+/* Sonames tried on the loader path, newest first; the folders of the usual
+   places are listed, so any newer libpython3.N.so.1.0 there is found. */
+#define PY_MINOR_SONAME_MAX 19
 
 /* ------------------------------------------------------------------------ */
 /* The Python C-API, resolved at run time                                   */
@@ -244,8 +247,9 @@ static int hex_digit(char c) {
 }
 
 /* fmuResourceLocation -> local folder path: "file:///a/b%20c/" -> "/a/b c".
-   Accepts file:///path, file://localhost/path, file:/path and a plain path.
-   Returns NULL for anything else (or on allocation failure, *oom set). */
+   Accepts file:///path, file://localhost/path, file:/path and a plain
+   absolute path. Returns NULL for anything else: another scheme (http:...),
+   a remote host, a relative path (or on allocation failure, *oom set). */
 static char *resource_folder(const char *uri, int *oom) {
     const char *p = uri;
     char *out, *q;
@@ -260,6 +264,8 @@ static char *resource_folder(const char *uri, int *oom) {
             else if (*p != '/') return NULL; /* a remote host */
         }
         if (*p != '/') return NULL;
+    } else if (*p != '/') {
+        return NULL; /* a scheme other than file:, or a relative path */
     }
     out = (char *)malloc(strlen(p) + 1);
     if (!out) { *oom = 1; return NULL; }
@@ -288,6 +294,71 @@ static void parse_version(const char *v, int *major, int *minor) {
         v++;
         while (*v >= '0' && *v <= '9') *minor = *minor * 10 + (*v++ - '0');
     }
+}
+
+/* The GUID in the fmiModelDescription start tag of the extracted FMU's
+   modelDescription.xml beside `resources` into buf; 0 if there is none to
+   read (a host may pass the resources of an FMU it unpacked differently). */
+static int description_guid(const char *resources, char *buf, size_t size) {
+    char text[8192], *tag, *p, *end;
+    size_t n, len = strlen(resources);
+    char *path = (char *)malloc(len + 32);
+    FILE *f;
+    if (!path) return 0;
+    memcpy(path, resources, len + 1);
+    p = strrchr(path, '/');
+    if (!p || p == path) { free(path); return 0; }
+    snprintf(p, 32, "/modelDescription.xml");
+    f = fopen(path, "r");
+    free(path);
+    if (!f) return 0;
+    n = fread(text, 1, sizeof text - 1, f);
+    fclose(f);
+    text[n] = '\0';
+    tag = strstr(text, "<fmiModelDescription");
+    if (!tag) return 0;
+    end = strchr(tag, '>');
+    for (p = tag; (p = strstr(p, "guid=")) != NULL && (!end || p < end); p += 5) {
+        char quote;
+        if (p[-1] != ' ' && p[-1] != '\t' && p[-1] != '\n' && p[-1] != '\r') continue;
+        quote = p[5];
+        if (quote != '"' && quote != '\'') return 0;
+        end = strchr(p + 6, quote);
+        if (!end || (size_t)(end - (p + 6)) >= size) return 0;
+        memcpy(buf, p + 6, (size_t)(end - (p + 6)));
+        buf[end - (p + 6)] = '\0';
+        return 1;
+    }
+    return 0;
+}
+
+/* Before anything process-wide (loading libpython): the resources folder
+   is this kind of FMU's (it names its slave module) and the GUID is the
+   one of its modelDescription.xml where that can be read. */
+static int check_location(const char *uri, const char *resources, const char *guid,
+                          char *why, size_t why_size) {
+    char *file = join_path(resources, "slavemodule.txt");
+    char own[256];
+    int readable = file && access(file, R_OK) == 0;
+    free(file);
+    if (!readable) {
+        snprintf(why, why_size, "fmuResourceLocation \"%.1000s\" is not the resources "
+                 "folder of this FMU (no readable slavemodule.txt in %.1000s)", uri,
+                 resources);
+        return 0;
+    }
+    if (!guid || !*guid) {
+        snprintf(why, why_size, "fmuGUID is %s; pass the guid of the FMU's "
+                 "modelDescription.xml", guid ? "empty" : "NULL");
+        return 0;
+    }
+    if (description_guid(resources, own, sizeof own) && strcmp(own, guid) != 0) {
+        snprintf(why, why_size, "fmuGUID %.300s does not match this FMU's GUID %s (its "
+                 "modelDescription.xml): the host read the modelDescription.xml of "
+                 "another build", guid, own);
+        return 0;
+    }
+    return 1;
 }
 
 /* ------------------------------------------------------------------------ */
@@ -399,7 +470,40 @@ static void *open_global(const char *path) {
     return dlopen(path, RTLD_NOW | RTLD_GLOBAL);
 }
 
-static void *search_usual_places(char *tried, size_t tried_size) {
+/* The newest libpython3.N.so.1.0 (N >= PY_MINOR_MIN, no upper limit) in the
+   folder `dir` that loads, or NULL. */
+static void *newest_in_folder(const char *dir) {
+    char path[1200];
+    int best = -1, below = 1 << 30;
+    void *lib = NULL;
+    while (!lib) { /* the newest below `below`, then the next older one */
+        DIR *d = opendir(dir);
+        struct dirent *e;
+        best = -1;
+        if (!d) return NULL;
+        while ((e = readdir(d)) != NULL) {
+            const char *n = e->d_name, *q;
+            int minor = 0, digits = 0;
+            if (strncmp(n, "libpython3.", 11) != 0) continue;
+            for (q = n + 11; *q >= '0' && *q <= '9' && digits < 6; q++, digits++)
+                minor = minor * 10 + (*q - '0');
+            if (!digits || strcmp(q, ".so.1.0") != 0) continue;
+            if (minor >= PY_MINOR_MIN && minor < below && minor > best) best = minor;
+        }
+        closedir(d);
+        if (best < 0) return NULL;
+        snprintf(path, sizeof path, "%s/libpython3.%d.so.1.0", dir, best);
+        lib = open_global(path);
+        below = best;
+    }
+    return lib;
+}
+
+/* The usual places: the sonames 3.PY_MINOR_SONAME_MAX .. 3.PY_MINOR_MIN on
+   the loader path, then the newest libpython3.N.so.1.0 in each usual
+   folder; `folders` (colon-separated, from NRM_FMU_LIBPYTHON_SEARCH) replaces
+   both if given. */
+static void *search_usual_places(const char *folders, char *tried, size_t tried_size) {
     static const char *const dirs[] = {
         "/usr/local/lib", "/usr/lib64", "/usr/lib/" BRIDGE_MULTIARCH, "/usr/lib",
     };
@@ -407,20 +511,34 @@ static void *search_usual_places(char *tried, size_t tried_size) {
     size_t d;
     int minor;
     void *lib;
-    for (minor = PY_MINOR_MAX; minor >= PY_MINOR_MIN; minor--) {
+    if (folders) {
+        const char *p = folders;
+        while (*p) {
+            const char *end = strchr(p, ':');
+            size_t n = end ? (size_t)(end - p) : strlen(p);
+            if (n > 0 && n < sizeof path) {
+                memcpy(path, p, n);
+                path[n] = '\0';
+                if ((lib = newest_in_folder(path)) != NULL) return lib;
+            }
+            p += n + (end ? 1 : 0);
+        }
+        snprintf(tried, tried_size, "; searched libpython3.N.so.1.0 (N >= %d) in %s=%.300s",
+                 PY_MINOR_MIN, ENV_SEARCH, folders);
+        return NULL;
+    }
+    for (minor = PY_MINOR_SONAME_MAX; minor >= PY_MINOR_MIN; minor--) {
         snprintf(path, sizeof path, "libpython3.%d.so.1.0", minor);
         if ((lib = open_global(path)) != NULL) return lib;
     }
     for (d = 0; d < sizeof dirs / sizeof dirs[0]; d++) {
         if (strcmp(dirs[d], "/usr/lib/") == 0) continue; /* no multiarch dir */
-        for (minor = PY_MINOR_MAX; minor >= PY_MINOR_MIN; minor--) {
-            snprintf(path, sizeof path, "%s/libpython3.%d.so.1.0", dirs[d], minor);
-            if ((lib = open_global(path)) != NULL) return lib;
-        }
+        if ((lib = newest_in_folder(dirs[d])) != NULL) return lib;
     }
     snprintf(tried, tried_size, "; searched libpython3.%d..3.%d.so.1.0 on the loader "
-             "path and in /usr/local/lib, /usr/lib64, /usr/lib/%s, /usr/lib",
-             PY_MINOR_MIN, PY_MINOR_MAX, BRIDGE_MULTIARCH);
+             "path and libpython3.N.so.1.0 (N >= %d) in /usr/local/lib, /usr/lib64, "
+             "/usr/lib/%s, /usr/lib", PY_MINOR_MIN, PY_MINOR_SONAME_MAX, PY_MINOR_MIN,
+             BRIDGE_MULTIARCH);
     return NULL;
 }
 
@@ -476,7 +594,8 @@ static int load_python(const char *resources, char *why, size_t why_size) {
                          "; the search of the usual places is off (%s=0)", ENV_SEARCH);
             } else {
                 size_t used = strlen(notes);
-                lib = search_usual_places(notes + used, sizeof notes - used);
+                lib = search_usual_places(env && strchr(env, '/') ? env : NULL,
+                                          notes + used, sizeof notes - used);
                 if (lib) snprintf(origin, sizeof origin, "the usual places");
             }
         }
@@ -519,7 +638,10 @@ typedef struct {
     char *message;
 } Pending;
 
+#define BRIDGE_MAGIC 0x6e726d46u /* "nrmF" */
+
 typedef struct {
+    unsigned magic;  /* BRIDGE_MAGIC while the instance lives */
     char *name;
     fmi2CallbackLogger logger;
     fmi2ComponentEnvironment environment;
@@ -858,7 +980,62 @@ static void report_exception(Bridge *b, const char *function) {
 
 /* --- entering and leaving a call -------------------------------------------- */
 
-#define BRIDGE(c) Bridge *b = (Bridge *)(c); if (!b) return fmi2Error
+/* Every live instance is in this registry: a call with any other pointer
+   (NULL, freed, garbage) returns fmi2Error without touching it (its logger
+   is unknown, so no message). */
+static pthread_mutex_t registry_lock = PTHREAD_MUTEX_INITIALIZER;
+static Bridge **registry = NULL;
+static size_t n_registry = 0, max_registry = 0;
+
+static int register_bridge(Bridge *b) {
+    int ok = 1;
+    pthread_mutex_lock(&registry_lock);
+    if (n_registry == max_registry) {
+        size_t max = max_registry ? 2 * max_registry : 16;
+        Bridge **grown = (Bridge **)realloc(registry, max * sizeof(Bridge *));
+        if (grown) { registry = grown; max_registry = max; }
+        else ok = 0;
+    }
+    if (ok) registry[n_registry++] = b;
+    pthread_mutex_unlock(&registry_lock);
+    return ok;
+}
+
+/* Remove `c` from the registry; 1 if it was there. The array is freed with
+   the last instance (nothing stays allocated once all are freed). */
+static int unregister_bridge(const void *c) {
+    size_t i;
+    int found = 0;
+    pthread_mutex_lock(&registry_lock);
+    for (i = 0; i < n_registry; i++)
+        if ((const void *)registry[i] == c) {
+            registry[i] = registry[--n_registry];
+            found = 1;
+            break;
+        }
+    if (n_registry == 0) {
+        free(registry);
+        registry = NULL;
+        max_registry = 0;
+    }
+    pthread_mutex_unlock(&registry_lock);
+    return found;
+}
+
+/* `c` as a live instance, or NULL. */
+static Bridge *live_bridge(const void *c) {
+    size_t i;
+    Bridge *b = NULL;
+    if (!c) return NULL;
+    pthread_mutex_lock(&registry_lock);
+    for (i = 0; i < n_registry; i++)
+        if ((const void *)registry[i] == c) { b = registry[i]; break; }
+    pthread_mutex_unlock(&registry_lock);
+    if (b && b->magic != BRIDGE_MAGIC) b = NULL;
+    return b;
+}
+
+#define BRIDGE(c) Bridge *b = live_bridge(c); if (!b) return fmi2Error
 #define ENTER(function) if (!enter(b, function)) return fmi2Error
 
 static int enter(Bridge *b, const char *function) {
@@ -874,11 +1051,15 @@ static int enter(Bridge *b, const char *function) {
 
 /* Drain the slave's log, release the GIL, then call the host's logger. */
 static fmi2Status leave(Bridge *b) {
+    int status;
     drain_log(b);
     b->holding = 0;
     py.GILStateRelease(b->gil);
+    /* The logger may call into this instance, which starts a status of its
+       own: this call returns the one it set. */
+    status = b->status;
     flush_messages(b);
-    return (fmi2Status)b->status;
+    return (fmi2Status)status;
 }
 
 /* A method whose result only matters as "no exception". */
@@ -926,39 +1107,73 @@ static void free_bridge(Bridge *b) {
     free_strings(b);
     free_categories(b);
     free(b->name);
+    b->magic = 0;
     free(b);
 }
 
-/* Import the slave module with the resources folder first on sys.path (so
-   that the FMU's own pythonfmu wins over one on the host's path), then take
-   the folder off again. An already imported module is reused, and so is a
-   pythonfmu already in sys.modules. */
+/* Python code that imports the slave module privately (run by exec; see
+   import_slave_module). The FMU's own top-level modules (the .py files in
+   its resources folder) are imported afresh with the folder first on
+   sys.path, then moved in sys.modules to names private to the build
+   ("_nrm_fmu_<hash of those files>.<name>"), and whatever was under their
+   plain names before is put back: FMUs of different builds (and other code
+   of the host) each keep their own modules in one process. Instances of
+   one build share them. A package in resources (pythonfmu) is reused if
+   the process has imported it already. */
+static const char loader_code[] =
+    "def load(resources, name):\n"
+    "    import hashlib, importlib, os, sys\n"
+    "    own = sorted(f[:-3] for f in os.listdir(resources)\n"
+    "                 if f.endswith('.py') and f[:-3].isidentifier())\n"
+    "    digest = hashlib.sha256()\n"
+    "    for n in own:\n"
+    "        with open(os.path.join(resources, n + '.py'), 'rb') as f:\n"
+    "            digest.update(n.encode() + b'\\0' + f.read() + b'\\0')\n"
+    "    prefix = '_nrm_fmu_' + digest.hexdigest()[:32] + '.'\n"
+    "    done = sys.modules.get(prefix + name)\n"
+    "    if done is not None:\n"
+    "        return done\n"
+    "    saved = {n: sys.modules.pop(n) for n in own if n in sys.modules}\n"
+    "    sys.path.insert(0, resources)\n"
+    "    try:\n"
+    "        return importlib.import_module(name)\n"
+    "    finally:\n"
+    "        for i, entry in enumerate(sys.path):\n"
+    "            if entry == resources:\n"
+    "                del sys.path[i]\n"
+    "                break\n"
+    "        for n in own:\n"
+    "            module = sys.modules.pop(n, None)\n"
+    "            if module is not None:\n"
+    "                sys.modules[prefix + n] = module\n"
+    "        sys.modules.update(saved)\n";
+
+/* The slave module (new reference), imported privately by loader_code's
+   load(resources, name); NULL with a Python exception set. */
 static PyObject *import_slave_module(const char *resources, const char *name) {
-    PyObject *path = py.SysGetObject("path"); /* borrowed */
-    PyObject *entry = py.UnicodeDecodeFSDefault(resources);
-    PyObject *module, *type = NULL, *value = NULL, *tb = NULL;
-    int added = 0;
-    if (!entry) return NULL;
-    if (path && py.ListInsert(path, 0, entry) == 0) added = 1;
-    else py.ErrClear();
-    module = py.ImportModule(name);
-    if (added) {
-        Py_ssize_t i, n;
-        py.ErrFetch(&type, &value, &tb); /* keep an import error */
-        n = py.SequenceSize(path);
-        for (i = 0; i < n; i++) { /* ours is the first equal entry */
-            PyObject *item = py.SequenceGetItem(path, i);
-            int equal = item ? py.RichCompareBool(item, entry, BRIDGE_PY_EQ) : 0;
-            decref(item);
-            if (equal == 1) {
-                py.SequenceDelItem(path, i);
-                break;
-            }
+    PyObject *builtins, *exec_ = NULL, *globals = NULL, *load = NULL, *module = NULL;
+    PyObject *a[2];
+    builtins = py.ImportModule("builtins");
+    exec_ = builtins ? py.GetAttrString(builtins, "exec") : NULL;
+    globals = exec_ ? py.DictNew() : NULL;
+    if (globals) {
+        PyObject *r;
+        a[0] = py.UnicodeFromString(loader_code);
+        py.IncRef(globals);
+        a[1] = globals;
+        r = call_method(builtins, "exec", 2, a);
+        if (r) {
+            py.DecRef(r);
+            a[0] = py.UnicodeFromString("load");
+            load = call_method(globals, "__getitem__", 1, a);
         }
-        py.ErrClear();
-        py.ErrRestore(type, value, tb);
     }
-    py.DecRef(entry);
+    if (load) {
+        a[0] = py.UnicodeDecodeFSDefault(resources);
+        a[1] = py.UnicodeFromString(name);
+        module = call_method(load, "__call__", 2, a);
+    }
+    decref(load); decref(globals); decref(exec_); decref(builtins);
     return module;
 }
 
@@ -1133,7 +1348,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
         free_bridge(b);
         return NULL;
     }
-    if (!load_python(resources, why, sizeof why)) {
+    if (!check_location(fmuResourceLocation, resources, fmuGUID, why, sizeof why) ||
+        !load_python(resources, why, sizeof why)) {
         emitf(b, fmi2Error, "fmi2Instantiate: %s", why);
         free(resources);
         free_bridge(b);
@@ -1153,6 +1369,16 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
     py.GILStateRelease(gil);
     flush_messages(b);
     free(resources);
+    if (b->slave) {
+        b->magic = BRIDGE_MAGIC;
+        if (!register_bridge(b)) {
+            gil = py.GILStateEnsure();
+            py.DecRef(b->slave);
+            py.GILStateRelease(gil);
+            b->slave = NULL;
+            out_of_memory(b, "fmi2Instantiate");
+        }
+    }
     if (!b->slave) {
         free_bridge(b);
         return NULL;
@@ -1161,9 +1387,9 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
 }
 
 void fmi2FreeInstance(fmi2Component c) {
-    Bridge *b = (Bridge *)c;
+    Bridge *b = live_bridge(c);
     State *s;
-    if (!b) return;
+    if (!b || !unregister_bridge(b)) return; /* not a live instance */
     if (b->slave && py.IsInitialized()) {
         PyGILState_STATE gil = py.GILStateEnsure();
         for (s = b->states; s; s = s->next) {
@@ -1643,9 +1869,16 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte b
     ENTER("fmi2SerializeFMUstate");
     if (state_bytes(b, "fmi2SerializeFMUstate", s, 0) &&
         py.BytesAsStringAndSize(s->bytes, &data, &n) == 0) {
-        if ((size_t)n > size || (n > 0 && !bytes))
-            emitf(b, fmi2Error, "fmi2SerializeFMUstate: the state needs %zd bytes, the "
-                  "buffer has %zu (ask fmi2SerializedFMUstateSize)", n, size);
+        if ((size_t)n > size || (n > 0 && !bytes)) {
+            /* The host's mistake, not the run's: an error, the instance
+               stays valid (emit, not emitf). */
+            char message[200];
+            snprintf(message, sizeof message, "fmi2SerializeFMUstate: the state needs "
+                     "%zd bytes, the buffer has %zu (ask fmi2SerializedFMUstateSize); "
+                     "nothing written, the instance is unchanged", n,
+                     bytes ? size : (size_t)0);
+            emit(b, fmi2Error, NULL, message);
+        }
         else if (n > 0)
             memcpy(bytes, data, (size_t)n);
     }
@@ -1664,8 +1897,19 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     ENTER("fmi2DeSerializeFMUstate");
     a[0] = py.BytesFromStringAndSize(size ? serializedState : "", (Py_ssize_t)size);
     r = call_method(b->slave, "_fmu_state_from_bytes", 1, a);
-    if (!r) report_exception(b, "fmi2DeSerializeFMUstate");
-    else store_state(b, "fmi2DeSerializeFMUstate", state, r, 1);
+    if (!r) {
+        report_exception(b, "fmi2DeSerializeFMUstate");
+    } else if (r == py.None) {
+        /* The slave refused the bytes (its message says why): no state,
+           *state untouched, the instance as it was. */
+        py.DecRef(r);
+        drain_log(b);
+        if (b->status < fmi2Error)
+            emit(b, fmi2Error, NULL, "fmi2DeSerializeFMUstate: the bytes are not a "
+                 "state of this FMU");
+    } else {
+        store_state(b, "fmi2DeSerializeFMUstate", state, r, 1);
+    }
     return leave(b);
 }
 
@@ -1705,21 +1949,21 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
 
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
     (void)s; (void)value;
-    return c ? fmi2Discard : fmi2Error;
+    return live_bridge(c) ? fmi2Discard : fmi2Error;
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
     (void)s; (void)value;
-    return c ? fmi2Discard : fmi2Error;
+    return live_bridge(c) ? fmi2Discard : fmi2Error;
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
     (void)s; (void)value;
-    return c ? fmi2Discard : fmi2Error;
+    return live_bridge(c) ? fmi2Discard : fmi2Error;
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    if (!c) return fmi2Error;
+    if (!live_bridge(c)) return fmi2Error;
     if (s == fmi2Terminated && value) {
         *value = fmi2False; /* the FMU never asks to end the simulation */
         return fmi2OK;
@@ -1729,5 +1973,5 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boo
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
     (void)s; (void)value;
-    return c ? fmi2Discard : fmi2Error;
+    return live_bridge(c) ? fmi2Discard : fmi2Error;
 }

@@ -123,8 +123,9 @@ def _compiler():
 def _compile_bridge(out_path):
     """Compile the native bridge; return False (with a warning) if impossible.
 
-    The flags keep the binary loadable on older glibc (no fortify, the dl*
-    functions bound to their old symbol versions in the source, libdl
+    The flags keep the binary loadable on older glibc (fortify level 2,
+    whose checked functions the bridge uses all date from glibc 2.3.4; the
+    dl* functions bound to their old symbol versions in the source, libdl
     recorded as needed) and export only the fmi2 functions.
     """
     if not sys.platform.startswith("linux"):
@@ -143,7 +144,7 @@ def _compile_bridge(out_path):
     multiarch = subprocess.run([cc, "-print-multiarch"], capture_output=True,
                                text=True).stdout.strip()
     cmd = [cc, "-shared", "-fPIC", "-O2", "-Wall", "-std=c99", "-fvisibility=hidden",
-           "-U_FORTIFY_SOURCE", f"-I{headers}"]
+           "-U_FORTIFY_SOURCE", "-D_FORTIFY_SOURCE=2", f"-I{headers}"]
     if multiarch:
         cmd.append(f'-DBRIDGE_MULTIARCH="{multiarch}"')
     cmd += [str(SOURCE_DIR / BRIDGE_SOURCE), "-o", str(out_path), "-Wl,--no-as-needed"]
