@@ -286,28 +286,34 @@ def test_get_set_state_round_trip(session, mode):
     session.free_state(state)
 
 
-def test_a_saved_state_does_not_undo_a_rejection(session):
-    """A master that rolls back after an error must not lose it: restoring a
-    state saved while valid keeps the instance invalid; only fmi2Reset
-    clears it. A state saved while invalid stays invalid too."""
+def test_restoring_a_state_recovers_from_an_error(session):
+    """FMI 2.0, section 2.1.3: after fmi2Error a master may go back to a
+    state saved earlier. A state saved while valid makes the instance valid
+    again and the run goes on exactly as from the save; a state saved while
+    invalid stays invalid (steps fail until fmi2Reset or a valid state)."""
     session.start(INVERSE)
     session.step(2.0)
     state = session.get_state()
-    expected = session.get(NAMES)
+    expected = session.get(NAMES + ["valid"])
+    session.step(1.0)
+    later = session.get(NAMES)
     with pytest.raises(FmuValueError):
         session.set({"m": -1.0})
     bad_state = session.get_state()
-    session.set_state(state)
+    with pytest.raises(FmuError, match="error state"):
+        session.step(1.0)
+    session.set_state(state)                 # recovery
+    assert session.get(NAMES + ["valid"]) == expected
+    session.time = 2.0
+    session.step(1.0)
+    assert session.get(NAMES) == later
+    session.set_state(bad_state)             # saved while invalid: invalid again
     out = session.get(NAMES + ["valid"])
     assert out["valid"] is False and math.isnan(out["fit"]) and out["reps"] == -1
     with pytest.raises(FmuError, match="error state"):
         session.step(1.0)
-    # After a reset the good state restores the run exactly.
-    session.start(INVERSE)
     session.set_state(state)
-    assert session.get(NAMES) == expected
-    session.set_state(bad_state)          # saved while invalid: invalid again
-    assert session.get(["valid"])["valid"] is False
+    assert session.get(["valid"])["valid"] is True
     session.free_state(state)
     session.free_state(bad_state)
 

@@ -16,6 +16,16 @@
  *   concurrent   two instances; the logger of instance A waits for a call on
  *                instance B made by another thread (what a host whose logger
  *                hands messages to a GUI thread does)
+ *   reenter      a logger that calls fmi2GetReal on the instance that logs:
+ *                a rejected fmi2SetReal and the next fmi2DoStep keep fmi2Error
+ *   hardening    a garbage instance pointer, a too-small serialization
+ *                buffer, 64 random bytes and half a state to deserialize,
+ *                fmi2SetupExperiment(startTime = -1), a non-file resource
+ *                URI: each status, then `valid` and whether the run goes on
+ *   pair DIR2 ID2  a second FMU (extracted in DIR2, model identifier ID2;
+ *                another build or another FMU) in the same process: both
+ *                instantiate, run 20 s with m = 39 kg (where they have m)
+ *                and print their outputs
  */
 #include <dlfcn.h>
 #include <errno.h>
@@ -51,11 +61,22 @@ static void wait_for_b(void) {
     pthread_mutex_unlock(&lock);
 }
 
+/* The reenter scenario: the logger reads this instance's variable. */
+static fmi2GetRealTYPE *reenter_get = NULL;
+static fmi2Component reenter_c = NULL;
+static fmi2ValueReference reenter_vr = 0;
+static int reenter_calls = 0;
+
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
                    fmi2String category, fmi2String message, ...) {
     char buf[2048];
     va_list args;
     (void)env;
+    if (reenter_get && reenter_c) {
+        fmi2Real x = 0.0;
+        reenter_calls++;
+        reenter_get(reenter_c, &reenter_vr, 1, &x); /* a call back into the FMU */
+    }
     va_start(args, message);
     vsnprintf(buf, sizeof buf, message, args);
     va_end(args);
@@ -70,6 +91,11 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
 
 #define GET(f) f##TYPE *f = (f##TYPE *)dlsym(lib, #f); \
     if (!f) { printf("missing %s\n", #f); return 1; }
+
+/* The pair scenario: instantiate the FMU in `dir` (binary ID.so), run 20 s
+   and print reps/t_exhausted/fit/M_load where it has them. */
+static int run_other(const char *dir, const char *id, fmi2CallbackFunctions *cb,
+                     fmi2Component *out, void **out_lib);
 
 static int vr_of(const char *dir, const char *name) {
     /* Find valueReference of a variable in modelDescription.xml (crude). */
@@ -258,11 +284,145 @@ int main(int argc, char **argv) {
                logger_result);
         fmi2FreeInstance(b);
         fmi2FreeInstance(c);
+    } else if (strcmp(scenario, "reenter") == 0) {
+        fmi2Boolean valid = fmi2True;
+        fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
+        fmi2EnterInitializationMode(c);
+        fmi2ExitInitializationMode(c);
+        reenter_get = fmi2GetReal;
+        reenter_c = c;
+        reenter_vr = vr_t;
+        st = fmi2SetReal(c, &vr_fit_min, 1, &bad);
+        printf("REENTER set=%d", (int)st);
+        st = fmi2DoStep(c, 0.0, 1.0, fmi2True);
+        reenter_get = NULL;
+        fmi2GetBoolean(c, &vr_valid, 1, &valid);
+        printf(" step=%d valid=%d logger_calls=%d\n", (int)st, (int)valid,
+               reenter_calls);
+        fmi2FreeInstance(c);
+    } else if (strcmp(scenario, "hardening") == 0) {
+        GET(fmi2GetFMUstate) GET(fmi2SerializedFMUstateSize) GET(fmi2SerializeFMUstate)
+        GET(fmi2DeSerializeFMUstate) GET(fmi2FreeFMUstate)
+        fmi2FMUstate state = NULL, other = NULL;
+        fmi2Byte small[8], random_bytes[64], *full;
+        size_t size = 0, k;
+        fmi2Boolean valid = fmi2False;
+        double garbage[64] = {0};
+        fmi2Component none;
+        fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
+        fmi2EnterInitializationMode(c);
+        fmi2SetReal(c, &vr_m, 1, &m);
+        fmi2ExitInitializationMode(c);
+        fmi2DoStep(c, 0.0, 1.0, fmi2True);
+        /* a pointer that is no instance: an error, no crash */
+        printf("GARBAGE step=%d get=%d status=%d\n",
+               (int)fmi2DoStep((fmi2Component)garbage, 0.0, 1.0, fmi2True),
+               (int)fmi2GetReal((fmi2Component)garbage, &vr_t, 1, &t_exh),
+               (int)fmi2SetupExperiment((fmi2Component)(garbage + 7), fmi2False, 0, 0,
+                                        fmi2False, 0));
+        fmi2FreeInstance((fmi2Component)garbage); /* ignored */
+        fmi2GetFMUstate(c, &state);
+        fmi2SerializedFMUstateSize(c, state, &size);
+        st = fmi2SerializeFMUstate(c, state, small, sizeof small);
+        fmi2GetBoolean(c, &vr_valid, 1, &valid);
+        printf("SMALL status=%d valid=%d step=%d\n", (int)st, (int)valid,
+               (int)fmi2DoStep(c, 1.0, 1.0, fmi2True));
+        full = (fmi2Byte *)malloc(size);
+        fmi2SerializeFMUstate(c, state, full, size);
+        srand(15);
+        for (k = 0; k < sizeof random_bytes; k++) random_bytes[k] = (fmi2Byte)(rand() & 0xff);
+        st = fmi2DeSerializeFMUstate(c, random_bytes, sizeof random_bytes, &other);
+        fmi2GetBoolean(c, &vr_valid, 1, &valid);
+        printf("RANDOM status=%d state=%s valid=%d step=%d\n", (int)st,
+               other ? "set" : "null", (int)valid, (int)fmi2DoStep(c, 2.0, 1.0, fmi2True));
+        st = fmi2DeSerializeFMUstate(c, full, size / 2, &other);
+        fmi2GetBoolean(c, &vr_valid, 1, &valid);
+        printf("HALF status=%d state=%s valid=%d step=%d\n", (int)st,
+               other ? "set" : "null", (int)valid, (int)fmi2DoStep(c, 3.0, 1.0, fmi2True));
+        st = fmi2DeSerializeFMUstate(c, full, size, &other);
+        printf("WHOLE status=%d set=%d", (int)st, (int)fmi2SetFMUstate(c, other));
+        st = fmi2DoStep(c, 1.0, 1.0, fmi2True); /* from the saved time */
+        printf(" step=%d\n", (int)st);
+        fmi2FreeFMUstate(c, &other);
+        fmi2FreeFMUstate(c, &state);
+        free(full);
+        fmi2Reset(c);
+        st = fmi2SetupExperiment(c, fmi2False, 0, -1.0, fmi2False, 0);
+        printf("START status=%d\n", (int)st);
+        fmi2FreeInstance(c);
+        none = fmi2Instantiate("uri", fmi2CoSimulation, guid, "http://example.org/resources",
+                               &cb, fmi2False, fmi2False);
+        printf("URI %s\n", none ? "instantiated" : "refused");
+        if (none) fmi2FreeInstance(none);
+        none = fmi2Instantiate("uri", fmi2CoSimulation, guid, "resources", &cb, fmi2False,
+                               fmi2False);
+        printf("RELATIVE %s\n", none ? "instantiated" : "refused");
+        if (none) fmi2FreeInstance(none);
+    } else if (strcmp(scenario, "pair") == 0) {
+        fmi2Component other = NULL;
+        void *other_lib = NULL;
+        if (argc < 6) { printf("pair needs DIR2 ID2\n"); return 2; }
+        if (run_other(argv[4], argv[5], &cb, &other, &other_lib) != 0) return 1;
+        fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
+        fmi2EnterInitializationMode(c);
+        fmi2SetReal(c, &vr_m, 1, &m);
+        fmi2ExitInitializationMode(c);
+        st = fmi2DoStep(c, 0.0, 20.0, fmi2True);
+        fmi2GetReal(c, &vr_fit_min, 1, &t_exh);
+        {
+            fmi2ValueReference vr_fit = (fmi2ValueReference)vr_of(argv[1], "fit");
+            fmi2Real fit = 0.0;
+            fmi2GetReal(c, &vr_fit, 1, &fit);
+            printf("FIRST status=%d fit=%.15g\n", (int)st, fit);
+        }
+        fmi2FreeInstance(c);
+        {
+            fmi2FreeInstanceTYPE *free_other =
+                (fmi2FreeInstanceTYPE *)dlsym(other_lib, "fmi2FreeInstance");
+            free_other(other);
+            dlclose(other_lib);
+        }
     } else {
         printf("unknown scenario %s\n", scenario);
         return 2;
     }
     if (dlclose(lib) != 0) { printf("dlclose failed: %s\n", dlerror()); return 1; }
     printf("UNLOADED mappings=%d\n", mappings_of("/binaries/linux64/LumbarExtensor.so"));
+    return 0;
+}
+
+static int run_other(const char *dir, const char *id, fmi2CallbackFunctions *cb,
+                     fmi2Component *out, void **out_lib) {
+    char lib_path[4096], resources[4096], guid[256];
+    void *lib;
+    fmi2Component c;
+    fmi2Status st;
+    fmi2Real m = 39.0, fit = 0.0;
+    int vr_m = vr_of(dir, "m"), vr_fit = vr_of(dir, "fit");
+    snprintf(lib_path, sizeof lib_path, "%s/binaries/linux64/%s.so", dir, id);
+    snprintf(resources, sizeof resources, "file://%s/resources", dir);
+    lib = dlopen(lib_path, RTLD_NOW | RTLD_LOCAL);
+    if (!lib) { printf("dlopen failed: %s\n", dlerror()); return 1; }
+    GET(fmi2Instantiate) GET(fmi2SetupExperiment) GET(fmi2EnterInitializationMode)
+    GET(fmi2ExitInitializationMode) GET(fmi2DoStep) GET(fmi2SetReal) GET(fmi2GetReal)
+    if (!guid_of(dir, guid, sizeof guid)) { printf("no guid\n"); return 1; }
+    c = fmi2Instantiate("other", fmi2CoSimulation, guid, resources, cb, fmi2False,
+                        fmi2False);
+    if (!c) { printf("OTHER instantiate failed\n"); return 1; }
+    fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
+    fmi2EnterInitializationMode(c);
+    if (vr_m >= 0) {
+        fmi2ValueReference vr = (fmi2ValueReference)vr_m;
+        fmi2SetReal(c, &vr, 1, &m);
+    }
+    fmi2ExitInitializationMode(c);
+    st = fmi2DoStep(c, 0.0, 20.0, fmi2True);
+    if (vr_fit >= 0) {
+        fmi2ValueReference vr = (fmi2ValueReference)vr_fit;
+        fmi2GetReal(c, &vr, 1, &fit);
+    }
+    printf("OTHER status=%d fit=%.15g\n", (int)st, fit);
+    *out = c;
+    *out_lib = lib;
     return 0;
 }

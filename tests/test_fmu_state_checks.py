@@ -1,0 +1,178 @@
+"""Saved FMU states are checked like input, in all three FMUs (through
+fmpy): fmi2DeSerializeFMUstate refuses bytes that are not a state of this
+FMU -- random bytes, half a state, a damaged checksum, values outside the
+table's ranges (fit_min = 7, Omega = 1e6), an unknown mode, a grid step
+that would make a step unbounded (h = 1e-9, 1e-300) -- with fmi2Error and a
+message, and the instance runs on as before.
+
+The states are crafted as a partner's tool could: the documented format
+(magic, version, length, SHA-256 of the JSON payload) rebuilt here with
+hashlib, so that the checks behind the checksum are reached.
+"""
+
+import hashlib
+import json
+import random
+import struct
+
+import pytest
+
+from nrm.fmi.session import FmuError, FmuSession
+
+MAGIC = b"nrm-fmu-state\n"
+HEAD = len(MAGIC) + 10 + 32
+
+
+def decode(data):
+    version, length = struct.unpack(">HQ", data[len(MAGIC):len(MAGIC) + 10])
+    assert data.startswith(MAGIC) and version == 1 and length == len(data) - HEAD
+    assert hashlib.sha256(data[HEAD:]).digest() == data[HEAD - 32:HEAD]
+    return json.loads(data[HEAD:])
+
+
+def encode(outer, version=1):
+    payload = json.dumps(outer).encode()
+    return MAGIC + struct.pack(">HQ", version, len(payload)) + \
+        hashlib.sha256(payload).digest() + payload
+
+
+def crafted(data, edit):
+    outer = decode(data)
+    edit(outer["state"]["model"])
+    return encode(outer)
+
+
+def _set(where, key, value):
+    def edit(model):
+        model[where][key] = value
+    return edit
+
+
+def assert_refused(session, data, match, names, step=1.0):
+    """Deserializing ``data`` fails with ``match``; the run is unchanged."""
+    t = session.time
+    state = session.get_state()
+    before = session.get(names)
+    with pytest.raises(FmuError, match=match):
+        session.deserialize_state(data)
+    assert session.get(names) == before
+    assert session.get(["valid"])["valid"] is True
+    session.step(step)                      # still running ...
+    after = session.get(names)
+    session.set_state(state)                # ... exactly as without the attempt
+    session.time = t
+    session.step(step)
+    assert session.get(names) == after
+    session.set_state(state)
+    session.time = t
+    session.free_state(state)
+
+
+LUMBAR_NAMES = ["fit", "a_req", "a_peak", "M_meas", "reps"]
+
+
+@pytest.fixture()
+def lumbar_bytes(session):
+    session.start({"mode": 3, "m": 30.0})
+    session.step(2.0)
+    state = session.get_state()
+    data = session.serialize_state(state)
+    session.free_state(state)
+    return data
+
+
+def test_a_good_state_round_trips(session, lumbar_bytes):
+    session.step(3.0)
+    want = session.get(LUMBAR_NAMES)
+    state = session.deserialize_state(lumbar_bytes)
+    session.set_state(state)
+    session.time = 2.0
+    session.step(3.0)
+    assert session.get(LUMBAR_NAMES) == want
+    session.free_state(state)
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda d: bytes(random.Random(64).randrange(256) for _ in range(64)), "no header"),
+    (lambda d: d[:len(d) // 2], "cut or padded"),
+    (lambda d: d[:-3] + b"  }", "damaged"),
+    (lambda d: encode(decode(d), version=2), "format 2 is not supported"),
+    (lambda d: crafted(d, _set("v", "fit_min", 7.0)), r"fit_min = 7.0 is out of range; "
+                                                      r"allowed: \(0, 1\)"),
+    (lambda d: crafted(d, _set("v", "mode", 7)), "mode = 7 is unknown"),
+    (lambda d: crafted(d, _set("v", "Omega", 1e6)), r"Omega = 1000000.0 rad/s is out of"),
+    (lambda d: crafted(d, _set("s", "h", 1e-9)), "h = 1e-09 does not follow"),
+    (lambda d: crafted(d, _set("s", "h", 1e-300)), "h = 1e-300 does not follow"),
+    (lambda d: crafted(d, _set("s", "fitc", 4.05)), "fitc = 4.05 is out of range"),
+    (lambda d: crafted(d, _set("s", "tg", -1e9)), "tg = -1000000000.0 s is out of range"),
+    (lambda d: crafted(d, _set("s", "k", 10 ** 9)), "grid step k"),
+    (lambda d: crafted(d, _set("s", "tl", 1e9)), "t = 2.0 s is not t_start"),
+    (lambda d: crafted(d, _set("s", "Fc", 9.0)), "Fc = 9.0 does not follow"),
+    (lambda d: crafted(d, _set("s", "k", "7")), "k = '7' is not of type int"),
+    (lambda d: crafted(d, _set("v", "valid", 1)), "valid = 1 is not a Boolean"),
+    (lambda d: crafted(d, lambda m: m["v"].pop("fit_min")), "other variables"),
+])
+def test_lumbar_extensor_refuses_bad_states(session, lumbar_bytes, make, match):
+    assert_refused(session, make(lumbar_bytes), match, LUMBAR_NAMES)
+
+
+def test_mode1_refuses_an_absurd_velocity(session):
+    session.start({"mode": 1, "a": 0.4, "m": 20.0})
+    session.step(0.5)
+    state = session.get_state()
+    data = session.serialize_state(state)
+    session.free_state(state)
+
+    def fast(model):
+        model["s"]["x"][1] = 1e6
+    assert_refused(session, crafted(data, fast), r"omega = 1000000.0 rad/s is out of range",
+                   ["phi", "omega", "fit"], step=0.1)
+
+
+def test_a_state_of_another_fmu_is_refused(session, lumbar_bytes, trainer_path):
+    trainer = FmuSession(trainer_path, instance_name="state-checks")
+    try:
+        trainer.start()
+        trainer.step(0.1)
+        assert_refused(trainer, lumbar_bytes, "saved by 'LumbarExtensor'", ["M_load"])
+    finally:
+        trainer.close()
+
+
+def test_trainer_device_refuses_bad_states(trainer_path):
+    trainer = FmuSession(trainer_path, instance_name="state-checks")
+    try:
+        trainer.start()
+        trainer.step(0.1)
+        state = trainer.get_state()
+        data = trainer.serialize_state(state)
+        trainer.free_state(state)
+        for bad, match in [(data[:100], "no header|cut or padded"),
+                           (crafted(data, _set("v", "m_stack", -5.0)), "m_stack = -5.0"),
+                           (crafted(data, _set("s", "tl", -1.0)), r"tl = -1.0 s is not")]:
+            assert_refused(trainer, bad, match, ["M_load"], step=0.1)
+    finally:
+        trainer.close()
+
+
+def test_activation_controller_refuses_bad_states(controller_path):
+    ctl = FmuSession(controller_path, instance_name="state-checks")
+    try:
+        ctl.start({"stop": 2}, {"M_resist": 20.0})
+        for _ in range(10):
+            ctl.step(0.1)
+        state = ctl.get_state()
+        data = ctl.serialize_state(state)
+        ctl.free_state(state)
+
+        def rom(model):
+            model["s"]["rom"] = [100, False, 0]   # the loop would walk 100 windows
+        names = ["a", "fit_est", "reps"]
+        for bad, match in [(bytes(64), "no header"),
+                           (crafted(data, _set("s", "fit", 7.0)), "fit_est = 7.0"),
+                           (crafted(data, _set("s", "cause", 9)), "stop_cause = 9"),
+                           (crafted(data, _set("v", "fit_min", 7.0)), "fit_min = 7.0"),
+                           (crafted(data, rom), "rom window")]:
+            assert_refused(ctl, bad, match, names, step=0.1)
+    finally:
+        ctl.close()
