@@ -254,3 +254,125 @@ def test_the_logger_is_called_without_the_gil(c_host):
     assert "CONCURRENT a_status=3 b_status=0 logger=ok" in out, out
     logged = _log_lines(out)
     assert len(logged) == 1 and "instance=A: invalid value: fit_min = 1.5" in logged[0], out
+
+
+def test_a_logger_that_calls_back_keeps_the_error(c_host):
+    """The logger reads a variable of the instance that is logging (a GUI
+    host refreshing its display): the rejected fmi2SetReal(fit_min = 1.5),
+    fmi2ExitInitializationMode and fmi2DoStep still return fmi2Error."""
+    code, out = _run(c_host, "-", "reenter")
+    assert code == 0, out
+    assert "REENTER set=3 exit=3 step=3 valid=0" in out, out
+    assert re.search(r"logger_calls=[3-9]", out), out
+
+
+def test_hostile_calls_are_errors_and_the_run_goes_on(c_host):
+    """A garbage instance pointer is an error (no crash); a too-small
+    serialization buffer, 64 random bytes and half a state to deserialize
+    are errors that leave the instance valid and running; a negative start
+    time fails at fmi2SetupExperiment; a non-file or relative resource
+    location is refused."""
+    code, out = _run(c_host, "-", "hardening")
+    assert code == 0, out
+    for line in ("GARBAGE step=3 get=3 status=3", "SMALL status=3 valid=1 step=0",
+                 "RANDOM status=3 state=null valid=1 step=0",
+                 "HALF status=3 state=null valid=1 step=0",
+                 "WHOLE status=0 set=0 step=0", "START status=3", "URI refused",
+                 "RELATIVE refused", "UNLOADED mappings=0"):
+        assert line in out, out
+    for message in ("the state needs", "the instance is unchanged",
+                    "not a serialized state of an nrm FMU", "cut or padded",
+                    "startTime = -1.0 s is not allowed; allowed: [0, inf) s",
+                    'fmuResourceLocation "http://example.org/resources" is not a local'):
+        assert message in out, out
+
+
+# --- two builds, and two FMUs of one build, in one process ------------------------
+
+CHANGED_LINE = ("_H_S, _M_P = 0.68, 60.0", "_H_S, _M_P = 0.70, 60.0")
+
+
+@pytest.fixture(scope="module")
+def other_build(tmp_path_factory):
+    """LumbarExtensor.fmu built from a copy of the sources with one line
+    changed (the default sitting shoulder height): another GUID, other
+    results."""
+    root = tmp_path_factory.mktemp("other_build")
+    here = HERE.parent
+    shutil.copytree(here / "fmu_src", root / "fmu_src",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(here / "nrm", root / "nrm", ignore=shutil.ignore_patterns("__pycache__"))
+    model = root / "fmu_src" / "lumbar_extensor" / "nrm_lumbar_model.py"
+    text = model.read_text()
+    assert text.count(CHANGED_LINE[0]) == 1
+    model.write_text(text.replace(*CHANGED_LINE))
+    fmu = root / "LumbarExtensor.fmu"
+    env = dict(os.environ, PYTHONPATH=str(root))
+    subprocess.run([sys.executable, "-m", "nrm.fmi.build", "--fmu", "LumbarExtensor",
+                    "--output", str(fmu)], cwd=root, env=env, check=True,
+                   capture_output=True)
+    zipfile.ZipFile(fmu).extractall(root / "unzipped")
+    return fmu, root / "unzipped"
+
+
+def _fit_after_20_s(path):
+    from nrm.fmi.session import FmuSession
+    s = FmuSession(path, instance_name="two-builds")
+    try:
+        s.start({"m": 39.0})
+        s.step(20.0)
+        return s.get(["fit"])["fit"]
+    finally:
+        s.close()
+
+
+def _guid(folder):
+    return re.search(r'\sguid="([^"]+)"', (Path(folder) / "modelDescription.xml")
+                     .read_text()).group(1)
+
+
+def test_two_builds_run_side_by_side_in_a_c_host(c_host, other_build):
+    """Two builds differing in one line in one C process (what libcosim and
+    Ecos do with a package that mixes releases): both instantiate, each
+    gives its own result (the same as alone); and TrainerDevice of the
+    first build beside its LumbarExtensor."""
+    _, first = c_host
+    _, second = other_build
+    assert _guid(first) != _guid(second)
+    code, out = _run(c_host, "-", "pair", str(second), "LumbarExtensor")
+    assert code == 0, out
+    both = dict(re.findall(r"^(FIRST|OTHER) status=0 fit=(\S+)$", out, re.M))
+    assert set(both) == {"FIRST", "OTHER"}, out
+    assert both["FIRST"] != both["OTHER"]
+    assert float(both["OTHER"]) == _fit_after_20_s(other_build[0])
+    code, out = _run(c_host, "-", "pair", str(second), "LumbarExtensor")
+    assert float(re.search(r"FIRST status=0 fit=(\S+)", out).group(1)) == float(both["FIRST"])
+
+
+def test_two_builds_and_a_trainer_in_one_fmpy_process(fmu_path, trainer_path, other_build):
+    from nrm.fmi.session import FmuSession
+    alone = _fit_after_20_s(other_build[0])
+    sessions = [FmuSession(p, instance_name=f"side-{i}")
+                for i, p in enumerate((fmu_path, other_build[0], trainer_path))]
+    try:
+        fits = []
+        for s in sessions[:2]:
+            s.start({"m": 39.0})
+        for s in sessions[:2]:
+            s.step(20.0)
+            fits.append(s.get(["fit"])["fit"])
+        sessions[2].start()
+        sessions[2].step(0.1)
+        assert sessions[2].get(["valid"])["valid"] is True
+    finally:
+        for s in sessions:
+            s.close()
+    assert fits[1] == alone and fits[0] != fits[1]
+
+
+def test_a_trainer_of_the_same_build_beside_the_lumbar_extensor(c_host, trainer_path,
+                                                                tmp_path):
+    zipfile.ZipFile(trainer_path).extractall(tmp_path / "trainer")
+    code, out = _run(c_host, "-", "pair", str(tmp_path / "trainer"), "TrainerDevice")
+    assert code == 0, out
+    assert "OTHER status=0" in out and "FIRST status=0" in out, out

@@ -288,17 +288,18 @@ int main(int argc, char **argv) {
         fmi2Boolean valid = fmi2True;
         fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
         fmi2EnterInitializationMode(c);
-        fmi2ExitInitializationMode(c);
         reenter_get = fmi2GetReal;
         reenter_c = c;
         reenter_vr = vr_t;
-        st = fmi2SetReal(c, &vr_fit_min, 1, &bad);
-        printf("REENTER set=%d", (int)st);
-        st = fmi2DoStep(c, 0.0, 1.0, fmi2True);
-        reenter_get = NULL;
-        fmi2GetBoolean(c, &vr_valid, 1, &valid);
-        printf(" step=%d valid=%d logger_calls=%d\n", (int)st, (int)valid,
-               reenter_calls);
+        {
+            fmi2Status set = fmi2SetReal(c, &vr_fit_min, 1, &bad);
+            fmi2Status exit_ = fmi2ExitInitializationMode(c);
+            st = fmi2DoStep(c, 0.0, 1.0, fmi2True);
+            reenter_get = NULL;
+            fmi2GetBoolean(c, &vr_valid, 1, &valid);
+            printf("REENTER set=%d exit=%d step=%d valid=%d logger_calls=%d\n", (int)set,
+                   (int)exit_, (int)st, (int)valid, reenter_calls);
+        }
         fmi2FreeInstance(c);
     } else if (strcmp(scenario, "hardening") == 0) {
         GET(fmi2GetFMUstate) GET(fmi2SerializedFMUstateSize) GET(fmi2SerializeFMUstate)
@@ -373,7 +374,7 @@ int main(int argc, char **argv) {
             fmi2ValueReference vr_fit = (fmi2ValueReference)vr_of(argv[1], "fit");
             fmi2Real fit = 0.0;
             fmi2GetReal(c, &vr_fit, 1, &fit);
-            printf("FIRST status=%d fit=%.15g\n", (int)st, fit);
+            printf("FIRST status=%d fit=%.17g\n", (int)st, fit);
         }
         fmi2FreeInstance(c);
         {
@@ -421,7 +422,7 @@ static int run_other(const char *dir, const char *id, fmi2CallbackFunctions *cb,
         fmi2ValueReference vr = (fmi2ValueReference)vr_fit;
         fmi2GetReal(c, &vr, 1, &fit);
     }
-    printf("OTHER status=%d fit=%.15g\n", (int)st, fit);
+    printf("OTHER status=%d fit=%.17g\n", (int)st, fit);
     *out = c;
     *out_lib = lib;
     return 0;
