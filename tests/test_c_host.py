@@ -376,3 +376,19 @@ def test_a_trainer_of_the_same_build_beside_the_lumbar_extensor(c_host, trainer_
     code, out = _run(c_host, "-", "pair", str(tmp_path / "trainer"), "TrainerDevice")
     assert code == 0, out
     assert "OTHER status=0" in out and "FIRST status=0" in out, out
+
+
+def test_the_search_is_open_ended_in_named_folders(c_host, fmu_without_record, tmp_path):
+    """NRM_FMU_LIBPYTHON_SEARCH=folders searches those for the newest
+    libpython3.N.so.1.0 that loads, N >= 10 without an upper limit: a
+    library named for Python 3.27 is found; a newer name that does not load
+    (3.30) is passed over."""
+    folder = tmp_path / "libs"
+    folder.mkdir()
+    shutil.copy2(_build_libpython(), folder / "libpython3.27.so.1.0")
+    (folder / "libpython3.30.so.1.0").write_bytes(b"not a library")
+    (folder / "libpython3.9.so.1.0").write_bytes(b"too old, never tried")
+    code, out = _run(c_host, "-", "instantiate", fmu=fmu_without_record,
+                     NRM_FMU_LIBPYTHON_SEARCH=f"{tmp_path / 'none'}:{folder}")
+    assert "INSTANTIATE ok" in out, out
+    assert f"LIBPYTHON {folder / 'libpython3.27.so.1.0'}" in out, out

@@ -213,8 +213,8 @@ def binary(fmu_path, tmp_path_factory):
 
 def test_binary_needs_glibc_2_14_at_most_and_no_libpython(binary):
     """No newer GLIBC symbol version than 2.14, as the FMU's documentation
-    promises (pythonfmu's own Linux binary needs 2.32); libpython is found at
-    run time, not linked."""
+    promises (pythonfmu's own Linux binary needs 2.32), with fortify on;
+    libpython is found at run time, not linked."""
     objdump = shutil.which("objdump")
     if objdump is None:
         pytest.skip("needs objdump")
@@ -223,6 +223,8 @@ def test_binary_needs_glibc_2_14_at_most_and_no_libpython(binary):
     versions = {tuple(int(x) for x in v)
                 for v in re.findall(r"\bGLIBC_(\d+)\.(\d+)(?:\.\d+)?\b", table)}
     assert versions and max(versions) <= (2, 14), sorted(versions)
+    # Built with _FORTIFY_SOURCE: the checked string functions are used.
+    assert "__snprintf_chk" in table and "__vsnprintf_chk" in table, table
     undefined = [line.split()[-1] for line in table.splitlines() if "*UND*" in line]
     assert not [s for s in undefined if s.startswith(("Py", "_Py"))], undefined
     dynamic = subprocess.run([objdump, "-p", str(binary)], capture_output=True, text=True,

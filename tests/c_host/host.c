@@ -199,7 +199,14 @@ int main(int argc, char **argv) {
     c = fmi2Instantiate(strcmp(scenario, "concurrent") == 0 ? "A" : "c_host",
                         fmi2CoSimulation, guid, resources, &cb, fmi2False, fmi2False);
     if (strcmp(scenario, "instantiate") == 0) {
+        char line[8192];
+        FILE *maps = fopen("/proc/self/maps", "r");
         printf("INSTANTIATE %s\n", c ? "ok" : "failed");
+        while (maps && fgets(line, sizeof line, maps)) { /* the libpython loaded */
+            char *p = strstr(line, " /");
+            if (p && strstr(p, "libpython")) { printf("LIBPYTHON %s", p + 1); break; }
+        }
+        if (maps) fclose(maps);
         if (c) fmi2FreeInstance(c);
     } else if (!c) {
         printf("instantiate failed\n");
