@@ -392,3 +392,22 @@ def test_the_search_is_open_ended_in_named_folders(c_host, fmu_without_record, t
                      NRM_FMU_LIBPYTHON_SEARCH=f"{tmp_path / 'none'}:{folder}")
     assert "INSTANTIATE ok" in out, out
     assert f"LIBPYTHON {folder / 'libpython3.27.so.1.0'}" in out, out
+
+
+def test_the_location_is_checked_before_libpython_is_chosen(c_host, tmp_path):
+    """A resources folder that is not this FMU's, or a wrong GUID, is
+    refused before the bridge loads a libpython (a process-wide choice):
+    NRM_FMU_LIBPYTHON naming no library is not even looked at."""
+    empty = tmp_path / "not_an_fmu"
+    shutil.copytree(c_host[1], empty)
+    (empty / "resources" / "slavemodule.txt").unlink()
+    code, out = _run(c_host, "-", "instantiate", fmu=empty,
+                     NRM_FMU_LIBPYTHON="/nonexistent/libpython3.99.so.1.0")
+    assert "INSTANTIATE failed" in out, out
+    assert "is not the resources folder of this FMU" in out, out
+    assert "cannot load the Python library" not in out and "LIBPYTHON" not in out, out
+    code, out = _run(c_host, "0000-wrong-guid", "instantiate",
+                     NRM_FMU_LIBPYTHON="/nonexistent/libpython3.99.so.1.0")
+    assert "INSTANTIATE failed" in out, out
+    assert "fmuGUID 0000-wrong-guid does not match this FMU's GUID" in out, out
+    assert "cannot load the Python library" not in out, out

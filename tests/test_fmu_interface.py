@@ -350,10 +350,12 @@ def test_negative_start_time_is_refused(session):
 
 
 def test_corrupt_serialized_state_is_an_error(session):
+    """Refused at fmi2DeSerializeFMUstate already, and the run goes on."""
     session.start(INVERSE)
-    state = session.deserialize_state(b"not a state")
-    with pytest.raises(FmuError, match="not an FMU state"):
-        session.set_state(state)
+    with pytest.raises(FmuError, match="not a serialized state of an nrm FMU"):
+        session.deserialize_state(b"not a state")
+    assert session.get(["valid"])["valid"] is True
+    session.step(1.0)
 
 
 def test_two_instances_are_independent(fmu_path, session):
