@@ -73,6 +73,30 @@ def test_model_description_ranges_are_the_table(which, fmu_path, trainer_path,
             assert start == limit(name).default, name
 
 
+@pytest.mark.parametrize("which", ["lumbar", "trainer", "controller"])
+def test_declared_ranges_read_as_the_table_states_them(which, fmu_path, trainer_path,
+                                                       controller_path):
+    """An FMU's declared min/max, printed in a message (nrm ssp, device
+    study), read as the table's text: fit_min's min="5e-324" is "(0", not
+    4.94066e-324; a missing bound is inf, not None."""
+    from nrm.fmi.bounds import range_text
+    fmu = {"lumbar": fmu_path, "trainer": trainer_path, "controller": controller_path}[which]
+    declared = _declared(fmu)
+    names = SHARED.get(which) or {n for n, v in declared.items()
+                                  if v[0] in ("parameter", "input") and n in LIMITS}
+    opened = 0
+    for name in sorted(names):
+        entry = limit(name)
+        if entry.zero_ok or entry.integer:
+            continue
+        _, lo, hi, _ = declared[name]
+        assert range_text(lo, hi) == entry.allowed(with_unit=False), name
+        opened += entry.open_lo or entry.open_hi
+    assert opened >= 1
+    assert range_text(None, None, "kg") == "(-inf, inf) kg"
+    assert range_text(0.0, None) == "[0, inf)"
+
+
 def test_the_fmu_refuses_just_outside_the_table_and_takes_its_bound(session):
     """M_max's lower bound moved to the table's 1 N.m: the FMU itself uses it."""
     from nrm.fmi.session import FmuError

@@ -628,7 +628,7 @@ def test_values_outside_the_fmus_declared_range(inverse, tmp_path, capsys):
     bad.write_text(with_value(ssv_text(inverse, "default"), "fit_min", "1.5"))
     _expect_error(capsys, tmp_path, ["ssp", "run", inverse, "--parameter-set-file", bad],
                   "bad.ssv: parameter 'fit_min': trunk.fit_min = 1.5 is outside the range",
-                  ", 1] its FMU declares")
+                  "(0, 1) its FMU declares")
     in_package = sp.edited(inverse, tmp_path / "range.ssp", replace={
         "resources/person4.ssv": lambda t: with_value(t, "m_stack", "600.0")})
     code, _, err = cli(capsys, "ssp", "check", in_package)

@@ -306,17 +306,19 @@ class ModelBase:
         return {"v": dict(self.v), "s": self._state_out(self.s),
                 "initialized": self.initialized, "failed": self.failed}
 
-    def set_state(self, state):
+    def set_state(self, state, checked=False):
         """Restore a state returned by :meth:`get_state` (after
-        :meth:`check_state`, which it calls): ModelError, with the instance
-        unchanged, if the state is not one this model can have.
+        :meth:`check_state` unless ``checked``: a state this model made or
+        checked itself): ModelError, with the instance unchanged, if the
+        state is not one this model can have.
 
         Recovery (FMI 2.0, section 2.1.3): a state saved while valid makes
         the instance valid again; one saved after a rejected call stays
         invalid (with the reason it was saved with).
         """
-        state = self.check_state(state)
-        self.v, self.s = state["v"], state["s"]
+        if not checked:
+            state = self.check_state(state)
+        self.v, self.s = dict(state["v"]), self._state_in(dict(state["s"]))
         self.initialized = state["initialized"]
         self.failed = state["failed"]
         self.v["valid"] = self.failed is None
@@ -390,7 +392,7 @@ class ModelBase:
                                  f"the parameters ({ref.s[key]!r})")
         ref.s = s
         ref._check_state(s)
-        checked["s"] = s
+        checked["s"] = self._state_out(s)
         return checked
 
     def _state_reference(self, ref, s):
@@ -401,6 +403,19 @@ class ModelBase:
         """Ranges and consistency of the integrator state ``s`` (this
         model holds the state's values, ``s`` passed the checks of
         :meth:`check_state`); ModelError naming the first problem."""
+
+
+class _CheckedState:
+    """An FMU state the slave made (fmi2GetFMUstate) or checked
+    (fmi2DeSerializeFMUstate): restored without checking it again. The host
+    holds only the native bridge's opaque pointer to it, so it cannot be
+    changed from outside; any other object given to ``_set_fmu_state`` is
+    checked."""
+
+    __slots__ = ("owner", "guid", "data")
+
+    def __init__(self, slave, data):
+        self.owner, self.guid, self.data = type(slave), slave.guid, data
 
 
 def _state_value(var, x):
@@ -689,8 +704,9 @@ class ModelSlave(Fmi2Slave):
 
     def _get_fmu_state(self):
         def get():
-            return {"model": self.model.get_state(), "t_start": float(self._t_start),
-                    "terminated": self._terminated}
+            return _CheckedState(self, {"model": self.model.get_state(),
+                                        "t_start": float(self._t_start),
+                                        "terminated": self._terminated})
         return self._guard("fmi2GetFMUstate", get, failed={})
 
     def _set_fmu_state(self, state):
@@ -699,7 +715,11 @@ class ModelSlave(Fmi2Slave):
         on as before. A state saved while valid makes the instance valid
         again (FMI 2.0, 2.1.3); one saved while invalid stays invalid."""
         try:
-            state = self._checked_state(state)
+            if isinstance(state, _CheckedState) and state.owner is type(self) \
+                    and state.guid == self.guid:
+                state = state.data   # made by fmi2GetFMUstate or checked when deserialized
+            else:
+                state = self._checked_state(state)
         except ModelError as e:
             self._refuse(f"fmi2SetFMUstate: the state is refused, the instance is "
                          f"unchanged: {e}")
@@ -708,11 +728,13 @@ class ModelSlave(Fmi2Slave):
             self._refuse(f"fmi2SetFMUstate: the state is refused, the instance is "
                          f"unchanged: internal error {type(e).__name__}: {e}")
             return
-        self.model.set_state(state["model"])
+        self.model.set_state(state["model"], checked=True)
         self._t_start = state["t_start"]
         self._terminated = state["terminated"]
 
     def _fmu_state_to_bytes(self, state):
+        if isinstance(state, _CheckedState):
+            state = state.data
         """``state`` as bytes: STATE_MAGIC, the format version (2 bytes), the
         payload's length (8 bytes, big-endian) and SHA-256, then the
         payload, UTF-8 JSON naming the FMU and its GUID."""
@@ -726,7 +748,7 @@ class ModelSlave(Fmi2Slave):
         like a state to restore; None (with a logged fmi2Error, the
         instance unchanged) if anything is wrong."""
         try:
-            return self._checked_state(self._decode_state(bytes(data)))
+            return _CheckedState(self, self._checked_state(self._decode_state(bytes(data))))
         except ModelError as e:
             self._refuse(f"fmi2DeSerializeFMUstate: {e}")
         except Exception as e:  # never let an exception reach the bridge

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nrm.experiments import virtual_test as vt
+from nrm.fmi.bounds import range_text
 from nrm.limits import limit
 
 MAX_COUNT = limit("device_count").hi       # values per parameter
@@ -181,10 +182,10 @@ def check_grid(bench, vary, trainer=None):
         hi = float(var.max) if var.max is not None else math.inf
         bad = [x for x in values if not lo <= x <= hi]
         if bad:
-            # An open bound at 0 is declared as the smallest positive double.
-            left = "(0" if 0.0 < lo < 1e-300 else f"[{lo:g}"
-            raise ValueError(f"--vary {name}: {bad[0]:g} is out of range; allowed: "
-                             f"{left}, {hi:g}] {var.unit or ''}".rstrip())
+            # An open bound is declared as the nearest double inside it.
+            span = range_text(None if math.isinf(lo) else lo, None if math.isinf(hi) else hi,
+                              var.unit or "")
+            raise ValueError(f"--vary {name}: {bad[0]:g} is out of range; allowed: {span}")
         params.append(StudyParameter(name, var.unit or "", tuple(values)))
     points = math.prod(len(p.values) for p in params)
     if points > MAX_POINTS:

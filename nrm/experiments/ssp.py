@@ -50,6 +50,7 @@ from pathlib import Path, PurePosixPath
 
 import numpy as np
 
+from nrm.fmi.bounds import range_text
 from nrm.limits import limit
 
 SSD_NAME = "SystemStructure.ssd"
@@ -795,7 +796,7 @@ def check_range(here, component, v, value):
         return
     lo, hi = variable_range(v)
     if (lo is not None and value < lo) or (hi is not None and value > hi):
-        span = f"[{'-inf' if lo is None else f'{lo:g}'}, {'inf' if hi is None else f'{hi:g}'}]"
+        span = range_text(lo, hi)
         raise SspError(f"{here}: {component}.{v.name} = {value!r} is outside the range "
                        f"{span} its FMU declares")
 
