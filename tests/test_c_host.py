@@ -157,11 +157,12 @@ def test_search_of_the_usual_places_finds_a_system_libpython(c_host, fmu_without
     assert RUN in out and BAD_MESSAGE in out
 
 
-@pytest.mark.parametrize("scenario", ["run", "reject", "concurrent"])
+@pytest.mark.parametrize("scenario", ["run", "reject", "concurrent", "reenter", "hardening"])
 def test_c_host_under_valgrind_has_no_invalid_access(c_host, scenario):
     """One short run (instantiate, one 48 s step, reset, a rejected value,
     free, unload; the bridge's own rejections; two instances from two
-    threads) under valgrind with Python's allocator replaced by malloc.
+    threads; a logger that calls back; garbage pointers, short buffers and
+    bad states) under valgrind with Python's allocator replaced by malloc.
 
     CPython 3.11 itself reports uses of uninitialised values (int.from_bytes
     leaves a digit unset, gh-issues on maybe_small_long), so the exit code
@@ -177,7 +178,9 @@ def test_c_host_under_valgrind_has_no_invalid_access(c_host, scenario):
     assert code in (0, 99), out[-3000:]
     assert "UNLOADED mappings=0" in out, out[-3000:]
     expected = {"run": [RUN, BAD_MESSAGE], "reject": ["valid=0 step=3"],
-                "concurrent": ["logger=ok"]}[scenario]
+                "concurrent": ["logger=ok"], "reenter": ["REENTER set=3 exit=3 step=3"],
+                "hardening": ["GARBAGE step=3 get=3 status=3", "HALF status=3",
+                              "URI refused"]}[scenario]
     assert all(e in out for e in expected), out[-3000:]
     for kind in ("Invalid read", "Invalid write", "Invalid free", "Mismatched free",
                  "overlap in memcpy", "Jump to the invalid address"):

@@ -10,10 +10,12 @@ standard library and pythonfmu (which every FMU ships in its resources):
 * :class:`ModelError`, the error every model raises for a rejected value;
 * :class:`ModelSlave`, the pythonfmu adapter: registers the variables of a
   model's table, turns every problem into a logged fmi2Error (never an
-  exception out of a call), makes the instance invalid until reset after a
-  rejected call (the model's Real outputs are NaN then), passes the start
-  time, handles FMU state, checks the GUID and writes a model description
-  with units, bounds, output dependencies and InitialUnknowns.
+  exception out of a call), makes the instance invalid until reset (or a
+  valid state is restored) after a rejected call (the model's Real
+  outputs are NaN then), passes the start time, handles FMU state (checked
+  like input when restored or deserialized), checks the GUID and writes a
+  model description with units, bounds, output dependencies and
+  InitialUnknowns.
 
 A model used with :class:`ModelSlave` provides ``reset()``,
 ``set(name, value)``, ``value(name)``, ``invalidate(why)``,
@@ -171,7 +173,8 @@ class ModelBase:
     can be saved and restored (``get_state``/``set_state``). After any
     rejected call the model is invalid (``failed`` holds the first reason)
     until :meth:`reset`: Real outputs read NaN, Integer outputs -1, steps
-    and initialization fail. Restoring a state never clears an error.
+    and initialization fail. Restoring a state saved while valid clears
+    the error (FMI 2.0, 2.1.3); one saved while invalid restores it.
     """
 
     VARIABLES = ()
