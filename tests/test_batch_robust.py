@@ -89,15 +89,22 @@ def test_a_signal_landing_inside_an_fmu_call_is_no_error_row(how, tmp_path, caps
     data = fmu_path().read_bytes()
     sha = hashlib.sha256(data).hexdigest()
     batch._session_of(sha, data)            # the batch's session, so the slave is loaded
-    slave = sys.modules["nrm_lumbar_extensor"].LumbarExtensor
-    real, sent = slave.do_step, []
+    # The FMU's modules are private to its build (_nrm_fmu_<hash>.<name>):
+    # patch the slave class of every build loaded in this process.
+    slaves = [m.LumbarExtensor for n, m in list(sys.modules.items())
+              if n.startswith("_nrm_fmu_") and n.endswith(".nrm_lumbar_extensor")]
+    assert slaves
+    reals, sent = [slave.do_step for slave in slaves], []
 
-    def do_step(self, *args, **kwargs):
-        if not sent and data_lines(out) > 0:
-            sent.append(1)
-            os.kill(os.getpid(), signal.SIGTERM if how == "SIGTERM" else signal.SIGINT)
-        return real(self, *args, **kwargs)
-    monkeypatch.setattr(slave, "do_step", do_step)
+    def patched(real):
+        def do_step(self, *args, **kwargs):
+            if not sent and data_lines(out) > 0:
+                sent.append(1)
+                os.kill(os.getpid(), signal.SIGTERM if how == "SIGTERM" else signal.SIGINT)
+            return real(self, *args, **kwargs)
+        return do_step
+    for slave, real in zip(slaves, reals):
+        monkeypatch.setattr(slave, "do_step", patched(real))
     args = ["batch", str(cohort_file), "-o", str(out), "--reps", "1-3", "--workers", "0",
             "--method", "simulate"]
     try:
@@ -109,7 +116,8 @@ def test_a_signal_landing_inside_an_fmu_call_is_no_error_row(how, tmp_path, caps
         assert 0 < partial < 120
         _, written = read_results(out)
         assert all(r["status"] == "ok" for r in written), written[-1]
-        monkeypatch.setattr(slave, "do_step", real)
+        for slave, real in zip(slaves, reals):
+            monkeypatch.setattr(slave, "do_step", real)
         assert main(args + ["--resume"]) == 0, capsys.readouterr().err
     finally:
         session = batch._sessions.pop(sha, None)

@@ -105,8 +105,8 @@ def test_whole_archive_is_byte_identical(two_builds):
 
 
 # One 48 s step of mode 3 (m = 39 kg, person 2) through nrm.fmi.session.FmuSession,
-# in a process of its own per FMU: one process would import the FMU's model
-# modules once and run the first FMU's code for both.
+# in a process of its own per FMU (two identical builds would share their
+# private modules in one process).
 RUN = textwrap.dedent("""
     import json, sys
     from pathlib import Path
@@ -114,7 +114,9 @@ RUN = textwrap.dedent("""
     s = FmuSession(sys.argv[1], instance_name="reproducible")
     outputs = [v.name for v in s.model_description.modelVariables if v.causality == "output"]
     out = s.final({"mode": 3}, 48.0, outputs, inputs={"m": 39.0})
-    model = sys.modules["nrm_lumbar_model"].__file__
+    # The FMU's modules are private to its build: _nrm_fmu_<hash>.<name>.
+    model, = [m.__file__ for n, m in list(sys.modules.items())
+              if n.startswith("_nrm_fmu_") and n.endswith(".nrm_lumbar_model")]
     inside = Path(model).resolve().is_relative_to(Path(s.unzip_dir).resolve())
     print(json.dumps({"out": {k: repr(v) for k, v in out.items()}, "inside": inside}))
 """)
