@@ -80,7 +80,9 @@ FMUS = {spec.name: spec for spec in (
             (COMMON, LIMITS, "activation_controller/nrm_controller_model.py", LUMBAR_PHYSICS),
             "nrm_controller_model"),
 )}
-BRIDGE_SOURCE = "native/fmi2_python_bridge.c"   # relative to SOURCE_DIR
+#: The native bridge's C sources, relative to SOURCE_DIR (the FMI functions;
+#: finding and starting libpython).
+BRIDGE_SOURCES = ("native/fmi2_python_bridge.c", "native/bridge_libpython.c")
 LIBPYTHON_RECORD = "resources/libpython.txt"     # read by the bridge
 SOURCE_DIR = Path(fmu_src.__file__).resolve().parent
 ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)      # earliest time stamp a zip entry can hold
@@ -99,7 +101,7 @@ def source_files(name=MODEL_IDENTIFIER):
     """Every file FMU ``name`` is built from, in a fixed order."""
     spec = spec_of(name)
     files = [spec.folder_path / spec.script] + [SOURCE_DIR / f for f in spec.project_files]
-    files += sorted((SOURCE_DIR / "native").glob("*.c"))
+    files += sorted((SOURCE_DIR / "native").glob("*.[ch]"))
     files += sorted((spec.folder_path / "documentation").glob("*"))
     return [f for f in files if f.is_file()]
 
@@ -147,7 +149,8 @@ def _compile_bridge(out_path):
            "-U_FORTIFY_SOURCE", "-D_FORTIFY_SOURCE=2", f"-I{headers}"]
     if multiarch:
         cmd.append(f'-DBRIDGE_MULTIARCH="{multiarch}"')
-    cmd += [str(SOURCE_DIR / BRIDGE_SOURCE), "-o", str(out_path), "-Wl,--no-as-needed"]
+    cmd += [str(SOURCE_DIR / f) for f in BRIDGE_SOURCES]
+    cmd += ["-o", str(out_path), "-Wl,--no-as-needed"]
     # glibc >= 2.34 ships only an empty libdl.a: name libdl.so.2 itself so
     # that older glibc, where dlopen lives there, finds it.
     result = subprocess.run(cmd + ["-l:libdl.so.2"], capture_output=True, text=True)
