@@ -176,3 +176,59 @@ def test_activation_controller_refuses_bad_states(controller_path):
             assert_refused(ctl, bad, match, names, step=0.1)
     finally:
         ctl.close()
+
+
+# --- statuses through fmpy: a logger that calls back, the start time ------------------
+
+def test_a_logger_that_calls_back_keeps_the_error_in_fmpy(fmu_path, tmp_path):
+    """fmpy with a logger that reads the instance's time output from inside
+    the callback (a GUI refreshing its display): the rejected
+    fmi2SetReal(fit_min = 1.5) and the next calls still return fmi2Error."""
+    import ctypes
+
+    from fmpy import extract, fmi2, read_model_description
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(fmu_path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu_path), str(tmp_path / "x")),
+                    modelIdentifier="LumbarExtensor", instanceName="reenter")
+    statuses, calls = [], []
+    real = (fmi2.fmi2Real * 1)()
+    ref = (fmi2.fmi2ValueReference * 1)(vr["t_exhausted"])
+
+    def logger(env, name, status, category, message, argument):
+        calls.append(status)
+        fmu.fmi2GetReal(fmu.component, ref, 1, real)  # back into the instance
+    proto = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int,
+                             ctypes.c_char_p, ctypes.c_char_p, ctypes.c_void_p)(logger)
+    callbacks = fmi2.fmi2CallbackFunctions()
+    callbacks.logger = ctypes.cast(proto, fmi2.fmi2CallbackLoggerTYPE)
+    callbacks.allocateMemory = fmi2.fmi2CallbackAllocateMemoryTYPE(fmi2.calloc)
+    callbacks.freeMemory = fmi2.fmi2CallbackFreeMemoryTYPE(fmi2.free)
+    fmu.instantiate(callbacks=callbacks)
+    try:
+        def status(call, *args):
+            try:
+                return call(fmu.component, *args)
+            except FMICallException as e:      # fmpy raises on fmi2Error
+                return e.status
+        fmu.fmi2SetupExperiment(fmu.component, fmi2.fmi2False, 0.0, 0.0, fmi2.fmi2False, 0.0)
+        fmu.fmi2EnterInitializationMode(fmu.component)
+        value = (fmi2.fmi2Real * 1)(1.5)
+        statuses.append(status(fmu.fmi2SetReal, (fmi2.fmi2ValueReference * 1)(vr["fit_min"]),
+                               1, value))
+        statuses.append(status(fmu.fmi2ExitInitializationMode))
+        statuses.append(status(fmu.fmi2DoStep, 0.0, 1.0, fmi2.fmi2True))
+    finally:
+        fmu.fmi2FreeInstance(fmu.component)
+        fmu.freeLibrary()
+    assert statuses == [fmi2.fmi2Error] * 3 and len(calls) >= 3, (statuses, calls)
+
+
+@pytest.mark.parametrize("start", [-1.0, float("nan"), float("inf")])
+def test_a_refused_start_time_fails_at_setup_experiment(session, start):
+    with pytest.raises(FmuError, match=r"fmi2SetupExperiment: startTime = .* s is not "
+                                       r"allowed; allowed: \[0, inf\) s"):
+        session.start({"mode": 3}, start_time=start)
