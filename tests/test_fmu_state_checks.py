@@ -8,6 +8,10 @@ message, and the instance runs on as before.
 The states are crafted as a partner's tool could: the documented format
 (magic, version, length, SHA-256 of the JSON payload) rebuilt here with
 hashlib, so that the checks behind the checksum are reached.
+
+Also through fmpy: a logger that calls back into the instance keeps
+fmi2Error, refused start times fail at fmi2SetupExperiment, and the
+bridge's own checks (garbage pointer, short buffer, non-file URI).
 """
 
 import hashlib
@@ -232,3 +236,42 @@ def test_a_refused_start_time_fails_at_setup_experiment(session, start):
     with pytest.raises(FmuError, match=r"fmi2SetupExperiment: startTime = .* s is not "
                                        r"allowed; allowed: \[0, inf\) s"):
         session.start({"mode": 3}, start_time=start)
+
+
+def test_hostile_calls_through_fmpy(session, fmu_path):
+    """The bridge's own checks, called through fmpy's bindings: a garbage
+    instance pointer is fmi2Error (no crash), a too-small serialization
+    buffer is fmi2Error and the instance stays valid and running, a
+    non-file resource URI is refused at fmi2Instantiate."""
+    import ctypes
+
+    from fmpy import fmi2
+    from fmpy.fmi1 import FMICallException
+
+    fmu = session._fmu
+
+    def status(call, *args):
+        try:
+            return call(*args)
+        except FMICallException as e:
+            return e.status
+    garbage = ctypes.create_string_buffer(256)
+    assert status(fmu.fmi2DoStep, ctypes.cast(garbage, ctypes.c_void_p), 0.0, 1.0,
+                  fmi2.fmi2True) == fmi2.fmi2Error
+    assert status(fmu.fmi2Reset, ctypes.c_void_p(0x1000)) == fmi2.fmi2Error
+    session.start({"mode": 3, "m": 30.0})
+    session.step(1.0)
+    state = session.get_state()
+    small = (fmi2.fmi2Byte * 8)()
+    assert status(fmu.fmi2SerializeFMUstate, fmu.component, state, small, 8) == fmi2.fmi2Error
+    assert "the state needs" in session.messages[-1][2]
+    assert session.get(["valid"])["valid"] is True
+    session.step(1.0)
+    session.free_state(state)
+    callbacks = session._callbacks
+    for location in (b"http://example.org/resources", b"resources", b"ftp:/x"):
+        c = fmu.fmi2Instantiate(b"uri", fmi2.fmi2CoSimulation,
+                                session.model_description.guid.encode(), location,
+                                ctypes.byref(callbacks), fmi2.fmi2False, fmi2.fmi2False)
+        assert not c, location
+        assert "is not a local file URI or path" in session.messages[-1][2]
