@@ -99,7 +99,7 @@ static pthread_mutex_t python_lock = PTHREAD_MUTEX_INITIALIZER;
 static int python_ready = 0; /* API resolved, interpreter initialized */
 
 /* ------------------------------------------------------------------------ */
-/* Small C helpers                                                          */
+/* Small C utilities                                                        */
 /* ------------------------------------------------------------------------ */
 
 char *dup_string(const char *s) {

@@ -1,7 +1,7 @@
 /*
  * bridge_libpython.h - what the FMU bridge (fmi2_python_bridge.c) and its
  * libpython loader (bridge_libpython.c) share: the Python C-API resolved at
- * run time, the small C helpers, the resource location checks and
+ * run time, the small C utilities, the resource location checks and
  * load_python. Include after defining _GNU_SOURCE. Every symbol is hidden
  * (the build uses -fvisibility=hidden): only the fmi2 functions are exported.
  */
