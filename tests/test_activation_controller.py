@@ -44,8 +44,10 @@ CONTRACT = {
                "omega_ref": "rad/s", "alpha_ref": "rad/s2", "fit_est": "1", "reps": None,
                "set_over": None, "stop_cause": None, "t_over": "s", "valid": None},
 }
-STATUS_DEPS = {"phi", "omega", "M_resist"}
-DEPENDENCIES = {"a": {"phi", "omega", "M_resist"}, "a_ff": {"M_resist"},
+# The measured motion acts through fmi2DoStep only (no master's order
+# changes the result); the load moment at once.
+STATUS_DEPS = {"M_resist"}
+DEPENDENCIES = {"a": {"M_resist"}, "a_ff": {"M_resist"},
                 "a_ff_peak": {"M_resist"}, "phi_ref": set(), "omega_ref": set(),
                 "alpha_ref": set(), "fit_est": set(), "reps": STATUS_DEPS,
                 "set_over": STATUS_DEPS, "stop_cause": STATUS_DEPS, "t_over": STATUS_DEPS,
@@ -223,7 +225,28 @@ def test_reference_motion_is_exact(ctrl, start_time):
         assert row["alpha_ref"] == pytest.approx(-A1_ * Om * Om * math.sin(Om * t), abs=1e-13)
 
 
-def test_activation_is_the_control_law_and_follows_the_inputs_at_once(ctrl):
+def _predicted_command(t, h, phi, omega, M, a_held, fit0, fit1, wn=6.0, zeta=1.0,
+                       theta=THETA, gain=GAIN):
+    """The control law at t + h for the motion measured at t, carried to
+    t + h by the nominal model with ``a_held`` (fitness ``fit0`` over the
+    step): a_ff(t + h) + Theta (wn^2 e + 2 zeta wn e') / D (unclipped)."""
+    alpha = (gain * fit0 * a_held - M) / theta
+    phi_p = phi + omega * h + 0.5 * alpha * h * h
+    omega_p = omega + alpha * h
+    u = t + h
+    pr, orr = A1 * math.sin(OMEGA * u), A1 * OMEGA * math.cos(OMEGA * u)
+    ar = -A1 * OMEGA ** 2 * math.sin(OMEGA * u)
+    a_ff = (theta * ar + M) / (gain * fit1)
+    return a_ff, a_ff + theta * (wn * wn * (pr - phi_p) + 2 * zeta * wn * (orr - omega_p)) \
+        / (gain * fit1)
+
+
+def test_activation_is_the_control_law_on_the_motion_predicted_one_step(ctrl):
+    """a at t + h is the control law for the phi, omega measured at t
+    (held over the step), carried to t + h by the nominal model with the
+    held a; setting phi or omega at a communication point does not change
+    the outputs there (no feedthrough: every master gets the same a),
+    setting M_resist does (a_ff at once)."""
     # stop = rom with an unlimited tolerance: no input below ends the set.
     params = {"omega_n": 4.0, "zeta": 0.7, "Theta": 6.5, "M_max": 150.0, "stop": 2,
               "rom_tolerance": math.pi}
@@ -231,59 +254,80 @@ def test_activation_is_the_control_law_and_follows_the_inputs_at_once(ctrl):
     ctrl.start(params)
     for _ in range(13):
         ctrl.step(0.1)       # fit_est < 1 by now
+    h = 0.1
     t = 1.3
-    fit = ctrl.get(["fit_est"])["fit_est"]
-    assert fit < 1.0
-    pr, orr = A1 * math.sin(OMEGA * t), A1 * OMEGA * math.cos(OMEGA * t)
-    ar = -A1 * OMEGA ** 2 * math.sin(OMEGA * t)
-    for phi, omega, M in [(0.0, 0.0, 0.0), (0.3, 0.1, 50.0), (pr - 0.01, orr, 60.0),
-                          (0.5, 0.5, 10.0), (-0.4, -0.2, 80.0), (pr, orr, -30.0)]:
-        ctrl.set({"phi": phi, "omega": omega, "M_resist": M})
-        out = ctrl.get(["a", "a_ff"])
-        a_ff = (6.5 * ar + M) / (gain * fit)
-        a = a_ff + 6.5 * (16.0 * (pr - phi) + 2 * 0.7 * 4.0 * (orr - omega)) / (gain * fit)
-        assert out["a_ff"] == pytest.approx(a_ff, rel=1e-14, abs=1e-15)
-        assert out["a"] == pytest.approx(min(max(a, 0.0), 1.0), rel=1e-14, abs=1e-15)
+    for phi, omega, M in [(0.0, 0.0, 0.0), (0.3, 0.1, 50.0), (0.1, 0.3, 60.0),
+                          (0.5, 0.5, 10.0), (-0.4, -0.2, 80.0), (0.2, 0.2, -30.0)]:
+        before = ctrl.get(["a", "a_ff", "fit_est"])
+        ctrl.set({"phi": phi, "omega": omega})
+        assert ctrl.get(["a", "a_ff", "fit_est"]) == before       # no feedthrough
+        ctrl.set({"M_resist": M})
+        held = ctrl.get(["a", "fit_est"])
+        ctrl.step(h)
+        out = ctrl.get(["a", "a_ff", "fit_est"])
+        assert out["fit_est"] < 1.0
+        a_ff, command = _predicted_command(t, h, phi, omega, M, held["a"], held["fit_est"],
+                                           out["fit_est"], wn=4.0, zeta=0.7, theta=6.5,
+                                           gain=gain)
+        assert out["a_ff"] == pytest.approx(a_ff, rel=1e-13, abs=1e-15)
+        assert out["a"] == pytest.approx(min(max(command, 0.0), 1.0), rel=1e-12, abs=1e-14)
         assert 0.0 <= out["a"] <= 1.0
+        t += h
 
 
 def test_saturation_stop_when_the_unclipped_command_reaches_1(ctrl):
     """stop = saturation: the set is also over at a communication point
-    where a_ff + a_fb (from the measured phi, omega) reaches 1, with a_ff
-    itself below 1; a = 0 at once."""
+    where a_ff + a_fb (from the motion measured one step before, predicted)
+    reaches 1, with a_ff itself below 1; a = 0 there."""
     ctrl.start({"Theta": 6.5})
     for _ in range(13):
         ctrl.step(0.1)
-    t = 1.3
-    fit = ctrl.get(["fit_est"])["fit_est"]
-    pr, orr = A1 * math.sin(OMEGA * t), A1 * OMEGA * math.cos(OMEGA * t)
-    ar = -A1 * OMEGA ** 2 * math.sin(OMEGA * t)
+    t, h = 1.3, 0.1
     M = 50.0
-    a_ff = (6.5 * ar + M) / (GAIN * fit)
-    # phi below the reference by just enough for a command of 0.999, then 1.001.
+    u = t + h
+    pr, orr = A1 * math.sin(OMEGA * u), A1 * OMEGA * math.cos(OMEGA * u)
+    ctrl.set({"M_resist": M})
+    held = ctrl.get(["a", "fit_est"])
+    state = ctrl.get_state()
+    # fit_est at t + h for the held a (eq. 6, exact exponential).
+    k = held["a"] / T_FAT + (1 - held["a"]) / T_REC
+    f_inf = (held["a"] * FIT_MIN / T_FAT + (1 - held["a"]) / T_REC) / k
+    fit1 = f_inf + (held["fit_est"] - f_inf) * math.exp(-k * h)
+    # The measured omega on the reference, phi below it by just enough for a
+    # predicted command of 0.999, then 1.001.
+    base = dict(phi=pr, omega=orr)
+    a_ff, c0 = _predicted_command(t, h, base["phi"], base["omega"], M, held["a"],
+                                  held["fit_est"], fit1, theta=6.5)
     for target, over in [(0.999, False), (1.001, True)]:
-        dphi = (target - a_ff) * GAIN * fit / (6.5 * 36.0)
-        ctrl.set({"phi": pr - dphi, "omega": orr, "M_resist": M})
+        ctrl.set_state(state)
+        ctrl.time = t
+        dphi = (target - c0) * GAIN * fit1 / (6.5 * 36.0)
+        ctrl.set({"phi": base["phi"] - dphi, "omega": base["omega"], "M_resist": M})
+        ctrl.step(h)
         out = ctrl.get(STATUS)
-        assert out["a_ff"] == pytest.approx(a_ff, rel=1e-13) and a_ff < 0.9
+        assert out["fit_est"] == pytest.approx(fit1, rel=1e-13)
+        assert out["a_ff"] == pytest.approx(a_ff, rel=1e-12) and a_ff < 0.9
         assert out["set_over"] is over, target
         if over:
             assert out["stop_cause"] == 1 and out["a"] == 0.0
-            assert out["t_over"] == pytest.approx(t, abs=1e-12)
+            assert out["t_over"] == pytest.approx(u, abs=1e-12)
         else:
-            assert out["a"] == pytest.approx(target, rel=1e-12)
+            assert out["a"] == pytest.approx(target, rel=1e-9)
+    ctrl.free_state(state)
 
 
 # --- the nominal fitness ------------------------------------------------------------
 
 def test_fit_est_is_eq6_in_closed_form_for_full_and_no_activation(ctrl):
-    """phi far below the reference: a = 1 (fatigue to fit_min with T_fat);
-    far above: a = 0 (recovery to 1 with T_rec). Exact exponentials."""
+    """The trunk far below the reference and sinking fast: a = 1 (fatigue to
+    fit_min with T_fat); far above and rising: a = 0 (recovery to 1 with T_rec). Exact exponentials. The
+    trunk measured above at 4.5 s switches the command at the next point, 5 s."""
     steps = [0.01] * 100 + [0.5] * 8 + [1.0] * 10 + [0.01] * 50
     t_switch = 5.0
     # stop = rom with an unlimited tolerance (saturation would end the set).
     rows = run(ctrl, {"stop": 2, "rom_tolerance": math.pi}, steps, names=["a", "fit_est"],
-               inputs=lambda t: {"phi": -2.5 if t < t_switch - 1e-9 else 3.0})
+               inputs=lambda t: {"phi": -2.5, "omega": -50.0} if t < t_switch - 0.5 - 1e-9
+               else {"phi": 3.0, "omega": 50.0})
     fit_switch = None
     for row in rows:
         t = row["time"]
@@ -426,12 +470,13 @@ def test_rom_counts_repetitions_and_ignores_saturation(ctrl):
 def test_rom_stop_when_the_top_is_missed(ctrl):
     """From the third repetition the trunk reaches only 0.6 A1: the top of
     repetition 3 (at 2 T + T/4 = 9 s) is missed by more than the tolerance;
-    the set ends at the first communication point at or after 9 s."""
+    the set ends at the first communication point at or after 9 s (t_over),
+    seen from the next one on: the command of that step was already out."""
     h = 0.03
     rows = run(ctrl, {"stop": 2}, [h] * 500, inputs=_trunk(scale_from=8.0, scale=0.6))
     judged = next(i for i, r in enumerate(rows) if r["time"] >= 9.0 - 1e-9)
     for i, row in enumerate(rows):
-        if i < judged:
+        if i <= judged:
             assert row["set_over"] is False and row["a"] > 0.0
             assert row["reps"] == math.floor(row["time"] / PERIOD + 1e-9)
         else:
@@ -449,15 +494,15 @@ def test_rom_top_within_tolerance_is_reached(ctrl):
 def test_rom_stop_when_the_trunk_sinks(ctrl):
     """The trunk sinks 0.2 rad below the reference after the top of the
     fourth repetition (13 s): towards the bottom (15 s) it passes A0 - A1 -
-    tolerance; the set ends at the first sample below."""
+    tolerance; the set ends at the first sample below (seen one step later)."""
     h = 0.02
     inputs = _trunk(sink_from=13.5, sink=0.2)
     rows = run(ctrl, {"stop": 2}, [h] * 1000, inputs=inputs)
     first = next(i for i in range(len(rows)) if inputs(i * h)["phi"] < -A1 - TOL)
     assert 13.0 < first * h < 15.0
     for i, row in enumerate(rows):
-        assert row["set_over"] is (i >= first), i
-        if i >= first:
+        assert row["set_over"] is (i > first), i
+        if i > first:
             assert row["stop_cause"] == 2 and row["a"] == 0.0 and row["reps"] == 3
             assert row["t_over"] == pytest.approx(first * h, abs=1e-9)
 
@@ -465,13 +510,14 @@ def test_rom_stop_when_the_trunk_sinks(ctrl):
 def test_rom_stop_when_the_trunk_leaves_the_range_upwards(ctrl):
     """A load too light to control: the trunk rests on an extension stop
     beyond A0 + A1 + tolerance. No repetition is counted for it; the set
-    ends at the first sample above the range."""
+    ends at the first sample above the range (seen one step later)."""
     h = 0.02
     stuck = A1 + TOL + 0.05
     rows = run(ctrl, {"stop": 2}, [h] * 200,
                inputs=lambda t: {"phi": stuck, "omega": 0.0, "M_resist": 0.0})
-    assert rows[0]["set_over"] is True and rows[0]["stop_cause"] == 2
-    assert rows[-1]["reps"] == 0 and rows[0]["t_over"] == 0.0
+    assert rows[0]["set_over"] is False
+    assert rows[1]["set_over"] is True and rows[1]["stop_cause"] == 2
+    assert rows[-1]["reps"] == 0 and rows[1]["t_over"] == 0.0
 
 
 # --- after the end, start time, state ----------------------------------------------

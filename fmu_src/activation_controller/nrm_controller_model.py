@@ -19,9 +19,19 @@ M_resist, or the unclipped command a_ff + a_fb reaches 1 at a communication
 point; 2 rom: the trunk misses the range of motion, communication steps at
 most a quarter period), after which a = 0.
 
-Outputs at a communication point are those for the inputs currently set:
-``a``, ``a_ff`` and the end of the set are re-evaluated whenever an input
-is set; fmi2DoStep commits them and advances. Physics (eq. 6, 15, 16) from
+The measured motion enters through fmi2DoStep only, so no master's order
+changes the result (the set ends at the same step in a master that hands
+values over after all FMUs stepped, libcosim's and Ecos', and in one that
+sets them in the order of the declared feedthrough, nrm's): the step from
+t to t + h holds the ``phi`` and ``omega`` measured at t, and at its end
+the controller predicts the motion at t + h with its nominal model and the
+activation it held (phi + omega h + alpha h^2 / 2, omega + alpha h) and
+takes the PD term from that prediction. ``a`` at t + h is then known
+before the measurement of t + h arrives; only the load moment
+``M_resist`` acts at once (``a``, ``a_ff`` and the end of the set are
+re-evaluated when it is set). Before the first step the command is the
+control law for the motion measured at the start (the inputs set in
+initialization; InitialUnknowns depend on every input). Physics (eq. 6, 15, 16) from
 the LumbarExtensor's :mod:`nrm_lumbar_physics`, shipped with this FMU.
 """
 
@@ -94,8 +104,9 @@ VARIABLES = [
         "Load moment the device applies (TrainerDevice.M_load, or r_load m g); "
         "positive flexes the trunk", lo=-1e5, hi=1e5),
     Var("a", O, "Real", 0.0, "1",
-        "Activation command in [0, 1] (0 after the set is over)",
-        dependencies=("phi", "omega", "M_resist")),
+        "Activation command in [0, 1] (0 after the set is over); its PD term "
+        "from the motion measured at the previous communication point, "
+        "predicted to this one", dependencies=("M_resist",)),
     Var("a_ff", O, "Real", 0.0, "1",
         "Feed-forward activation the reference motion needs, eq. (16)/(18) "
         "with fit_est (not clipped)", dependencies=("M_resist",)),
@@ -111,15 +122,15 @@ VARIABLES = [
     Var("reps", O, "Integer", 0, "1",
         "Repetitions of 2 pi/Omega completed before the end of the set "
         "(stop = rom: those whose top was reached) [1]",
-        dependencies=("phi", "omega", "M_resist")),
+        dependencies=("M_resist",)),
     Var("set_over", O, "Boolean", False, "1",
         "The set is over (a = 0 from then on) [1]",
-        dependencies=("phi", "omega", "M_resist")),
+        dependencies=("M_resist",)),
     Var("stop_cause", O, "Integer", RUNNING, "1",
-        "0 running, 1 saturation, 2 rom [1]", dependencies=("phi", "omega", "M_resist")),
+        "0 running, 1 saturation, 2 rom [1]", dependencies=("M_resist",)),
     Var("t_over", O, "Real", NOT_OVER, "s",
         "Time the set ended (host clock); -1 while running",
-        dependencies=("phi", "omega", "M_resist")),
+        dependencies=("M_resist",)),
     Var("valid", O, "Boolean", True, "1",
         "false from any rejected call until fmi2Reset; the Real outputs are "
         "then NaN, reps and stop_cause -1 [1]"),
@@ -207,9 +218,9 @@ class ActivationControllerModel(ModelBase):
         over, cause, t_over = s["over"], s["cause"], s["t_over"]
         rom = list(s["rom"])
         peak = s["peak"]
-        wn = v["omega_n"]
-        feedback = v["Theta"] * (wn * wn * (phi_r - v["phi"])
-                                 + 2.0 * v["zeta"] * wn * (omega_r - v["omega"]))
+        # Before the first step: the motion measured at the start (the
+        # inputs an initialization sets); then the prediction of the last step.
+        feedback = s["feedback"] if s["predicted"] else self._feedback(t, v["phi"], v["omega"])
         command = a_ff + feedback / D               # not clipped
         if not over:
             peak = max(peak, a_ff)
@@ -218,11 +229,13 @@ class ActivationControllerModel(ModelBase):
                 # (the PD term on top) reaches the full activation.
                 if a_ff >= 1.0 or command >= 1.0:
                     over, cause, t_over = True, SATURATION, t
-            else:
-                end = self._rom_sample(t, v["phi"], rom)
-                if end is not None:
-                    over, cause, t_over = True, ROM, end
         a = 0.0 if over else min(max(command, 0.0), 1.0)
+        if commit and not over and v["stop"] == ROM:
+            # The sample measured now ends the set from the next step on
+            # (the command of this step is already out).
+            end = self._rom_sample(t, v["phi"], rom)
+            if end is not None:
+                over, cause, t_over = True, ROM, end
         if commit:
             s["over"], s["cause"], s["t_over"] = over, cause, t_over
             s["rom"], s["peak"] = rom, peak
@@ -290,7 +303,25 @@ class ActivationControllerModel(ModelBase):
 
     def _initialize(self):
         self.s.update(fit=1.0, over=False, cause=RUNNING, t_over=0.0,
-                      rom=[1, False, 0], peak=-math.inf)
+                      rom=[1, False, 0], peak=-math.inf, feedback=0.0, predicted=False)
+
+    def _feedback(self, t, phi, omega):
+        """The PD term [N.m] at local ``t`` for the trunk at ``phi`` [rad],
+        ``omega`` [rad/s]."""
+        v = self.v
+        wn = v["omega_n"]
+        phi_r, omega_r, _, _ = reference_motion(t, v["A0"], v["A1"], v["Omega"])
+        return v["Theta"] * (wn * wn * (phi_r - phi) + 2.0 * v["zeta"] * wn * (omega_r - omega))
+
+    def _predicted_feedback(self, tl, h, a, fit):
+        """The PD term [N.m] at local ``tl + h`` for the motion measured at
+        ``tl`` (the inputs held over the step), carried to ``tl + h`` by the
+        nominal model with the activation ``a`` held and the fitness ``fit``
+        at ``tl``: Theta alpha = M_max fl_bar fv_bar fit a - M_resist."""
+        v = self.v
+        alpha = (self._gain() * fit * a - v["M_resist"]) / v["Theta"]
+        return self._feedback(tl + h, v["phi"] + v["omega"] * h + 0.5 * alpha * h * h,
+                              v["omega"] + alpha * h)
 
     def _advance(self, tl, h):
         v, s = self.v, self.s
@@ -303,7 +334,10 @@ class ActivationControllerModel(ModelBase):
                              f"stop = rom (the range is judged at the communication "
                              f"points)")
         a = self._evaluate(tl, commit=True)
+        fit_tl = s["fit"]
         if h > 0.0:
+            s["feedback"] = self._predicted_feedback(tl, h, a, fit_tl)
+            s["predicted"] = True
             if not s["over"]:
                 peak, t_cross = self._scan(tl, h, a, v["M_resist"],
                                            v["stop"] == SATURATION)
