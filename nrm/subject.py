@@ -9,7 +9,7 @@ paper's Table 2 as defaults.
 import math
 from dataclasses import asdict, dataclass, field, replace
 
-from nrm.limits import LIMITS, SUBJECT_FIELDS, is_number, limit
+from nrm.limits import LIMITS, SUBJECT_FIELDS, T_REC_PER_T_FAT, is_number, limit
 
 #: LumbarExtensor parameters that ``overrides`` may set: the table's
 #: LumbarExtensor entries except the Subject's own fields (theta, h_S, m_P)
@@ -140,7 +140,7 @@ class Subject:
     def fmu_parameters(self):
         """FMU parameters for this subject (without ``mode``)."""
         p = {"M_max": self.M_max, "T_fat": self.T_fat, "fit_min": self.fit_min,
-             "T_s": self.T_s, "T_rec": 10.0 * self.T_fat,
+             "T_s": self.T_s, "T_rec": T_REC_PER_T_FAT * self.T_fat,
              "Theta": 0.26 * self.body_mass * self.shoulder_height ** 2,
              "r_load": 0.22 * self.shoulder_height, "r_L": 0.065,
              "A0": 0.0, "A1": 20.0 * math.pi / 180.0, "Omega": math.pi / 2.0,

@@ -19,7 +19,8 @@ published m~, m_P = 60 kg) plus ``resources/default.ssv`` (person 2 as
 the FMUs' defaults: h_S = 0.68 m, m_P = 60 kg), which every component's
 single ParameterBinding names. The weight stack of each set is the
 subject's simulated 10-RM (Table 1's m_sim, through the LumbarExtensor
-FMU of dist/), rounded down to 0.01 kg; the trainer's r0 = 0.22 h_S.
+FMU of dist/) less ``ssp.STACK_MARGIN`` (0.5 %), rounded down to 0.01 kg;
+the trainer's r0 = 0.22 h_S.
 
 Everything the packages hold is generated here from the layouts below and
 the FMUs' model descriptions (connectors, units, parameter types); the
@@ -72,11 +73,11 @@ def parameter_sets(layout, mds, session):
     components = [(i, mds[m]) for i, m in layout.components]
     out = []
     for stem, description, subject in subjects():
-        m_stack = ssp.stack_mass(subject, ssp.REPS, session=session)
+        m_stack = ssp.stack_mass(subject, ssp.REPS, session=session, margin=ssp.STACK_MARGIN)
         values = ssp.set_values(layout, mds, subject, m_stack)
         params = ssp.typed_parameters(values, components)
         text = (f"{description}; weight stack m_stack = {m_stack:.2f} kg, the simulated "
-                f"{ssp.REPS}-RM rounded down to 0.01 kg")
+                f"{ssp.REPS}-RM less {ssp.STACK_MARGIN:.1%} rounded down to 0.01 kg")
         out.append((stem, ssp.parameter_set_xml(stem, params, units, text)))
     return out
 

@@ -36,10 +36,11 @@ STATUS = ["a", "a_ff", "fit_est", "reps", "set_over", "stop_cause", "t_over"]
 CONTRACT = {
     "parameter": {"A0": ("rad", 0.0), "A1": ("rad", A1), "Omega": ("rad/s", OMEGA),
                   "M_max": ("N.m", M_MAX), "fit_min": ("1", FIT_MIN), "T_fat": ("s", T_FAT),
-                  "T_rec": ("s", T_REC), "Theta": ("kg.m2", THETA), "fl_bar": ("1", 1.0),
+                  "T_rec": ("s", 0.0), "Theta": ("kg.m2", THETA), "fl_bar": ("1", 1.0),
                   "fv_bar": ("1", 0.9), "omega_n": ("rad/s", 6.0), "zeta": ("1", 1.0),
                   "stop": (None, 1), "rom_tolerance": ("rad", TOL)},
     "input": {"phi": ("rad", 0.0), "omega": ("rad/s", 0.0), "M_resist": ("N.m", 0.0)},
+    "calculatedParameter": {"T_rec_eff": ("s", None)},     # T_rec = 0: 10 T_fat
     "output": {"a": "1", "a_ff": "1", "a_ff_peak": "1", "phi_ref": "rad",
                "omega_ref": "rad/s", "alpha_ref": "rad/s2", "fit_est": "1", "reps": None,
                "set_over": None, "stop_cause": None, "t_over": "s", "valid": None},
@@ -151,7 +152,7 @@ def test_variables_units_defaults_and_documentation(controller_path):
             unit = spec if causality == "output" else spec[0]
             if unit is not None:
                 assert sv[0].get("unit") == unit, name
-            if causality != "output":
+            if causality != "output" and spec[1] is not None:
                 assert float(sv[0].get("start")) == spec[1], name
 
 

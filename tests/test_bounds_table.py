@@ -268,5 +268,5 @@ def test_every_entry_is_well_formed():
         if e.plausible is not None:
             lo, hi = e.plausible
             assert e.contains(lo) and e.contains(hi) and lo < hi, name
-            if e.default is not None:
-                assert lo <= e.default <= hi, name
+            if e.default is not None and not (e.zero_ok and e.default == 0):
+                assert lo <= e.default <= hi, name    # 0 of zero_ok: derived

@@ -37,6 +37,7 @@ the LumbarExtensor's :mod:`nrm_lumbar_physics`, shipped with this FMU.
 
 import math
 
+from nrm_limits import T_REC_PER_T_FAT, effective_T_rec
 from nrm_limits import fmu_range as _range
 from nrm_fmi_common import ModelBase, ModelError, Var
 from nrm_lumbar_physics import (
@@ -71,7 +72,8 @@ VARIABLES = [
         **_range("fit_min")),
     Var("T_fat", P, "Real", 6.99, "s", "Nominal fatigue time constant, eq. (6)",
         **_range("T_fat")),
-    Var("T_rec", P, "Real", 69.9, "s", "Nominal recovery time constant, eq. (6)",
+    Var("T_rec", P, "Real", 0.0, "s",
+        "Nominal recovery time constant, eq. (6); 0: 10 T_fat (Table 2), see T_rec_eff",
         **_range("T_rec")),
     Var("Theta", P, "Real", 0.26 * _M_P * _H_S ** 2, "kg.m2",
         "Nominal total inertia the muscle moves besides what M_resist "
@@ -134,6 +136,9 @@ VARIABLES = [
     Var("valid", O, "Boolean", True, "1",
         "false from any rejected call until fmi2Reset; the Real outputs are "
         "then NaN, reps and stop_cause -1 [1]"),
+    # Last, so that the value references of the variables before stay as they were.
+    Var("T_rec_eff", "calculated", "Real", T_REC_PER_T_FAT * 6.99, "s",
+        "Nominal recovery time constant used: T_rec, or 10 T_fat (Table 2)"),
 ]
 
 
@@ -154,6 +159,8 @@ class ActivationControllerModel(ModelBase):
     VARIABLES = VARIABLES
 
     def _after_set(self, var):
+        if var.kind == P:
+            self.v["T_rec_eff"] = effective_T_rec(self.v["T_fat"], self.v["T_rec"])
         if self.initialized and var.kind == I:
             self._publish()
 
@@ -256,7 +263,7 @@ class ActivationControllerModel(ModelBase):
         ``M`` and the activation ``a`` held (fit_est exact). Returns
         ``(peak, t_cross or None)``."""
         v, s = self.v, self.s
-        k, fit_inf = isometric_fitness(a, v["fit_min"], v["T_fat"], v["T_rec"])
+        k, fit_inf = isometric_fitness(a, v["fit_min"], v["T_fat"], v["T_rec_eff"])
         f0 = s["fit"]
 
         def fit(t):
@@ -302,6 +309,7 @@ class ActivationControllerModel(ModelBase):
     # --- initialization and stepping -------------------------------------
 
     def _initialize(self):
+        self.v["T_rec_eff"] = effective_T_rec(self.v["T_fat"], self.v["T_rec"])
         self.s.update(fit=1.0, over=False, cause=RUNNING, t_over=0.0,
                       rom=[1, False, 0], peak=-math.inf, feedback=0.0, predicted=False)
 
@@ -344,7 +352,7 @@ class ActivationControllerModel(ModelBase):
                 s["peak"] = max(s["peak"], peak)
                 if t_cross is not None:
                     s["over"], s["cause"], s["t_over"] = True, SATURATION, t_cross
-            k, fit_inf = isometric_fitness(a, v["fit_min"], v["T_fat"], v["T_rec"])
+            k, fit_inf = isometric_fitness(a, v["fit_min"], v["T_fat"], v["T_rec_eff"])
             s["fit"] = fit_inf + (s["fit"] - fit_inf) * math.exp(-k * h)
 
     def _publish(self):

@@ -35,6 +35,15 @@ INF = math.inf
 GRID_PER_REPETITION = 16
 GRID_PER_TIME_CONSTANT = 20
 
+#: Table 2 of the paper: T_rec = 10 T_fat (an FMU's T_rec = 0 means this).
+T_REC_PER_T_FAT = 10.0
+
+
+def effective_T_rec(T_fat, T_rec):
+    """The recovery time constant [s] an FMU uses: ``T_rec`` [s], or where
+    it is 0, Table 2's ``T_REC_PER_T_FAT`` times ``T_fat`` [s]."""
+    return T_rec if T_rec > 0.0 else T_REC_PER_T_FAT * T_fat
+
 
 def _fmt(x):
     if x == INF:
@@ -179,9 +188,9 @@ _ENTRIES = [
           open_lo=True, open_hi=True, plausible=(0.05, 0.95)),
     Limit("T_fat", "s", 0.01, 1e5, 6.99, "Fatigue time constant, eq. (6)", L,
           plausible=(1.0, 200.0)),
-    Limit("T_rec", "s", 0.01, 1e6, 69.9,
-          "Recovery time constant, eq. (6) (Table 2: 10 T_fat)", L,
-          plausible=(1.0, 2000.0)),
+    Limit("T_rec", "s", 0.01, 1e6, 0.0,
+          "Recovery time constant, eq. (6); 0: 10 T_fat (Table 2; FMU only; "
+          "Subject overrides need a value)", L, plausible=(1.0, 2000.0), zero_ok=True),
     Limit("T_s", "s", 1e-6, 100.0, 0.11,
           "Time constant of the moment sensor, eq. (12)", L,
           plausible=(0.01, 1.0)),
@@ -363,7 +372,8 @@ def check(name, value, label=None):
 
 
 def steps_per_repetition(Omega, T_fat, T_rec):
-    """Mode 3 grid steps per repetition (the FMU's rule)."""
+    """Mode 3 grid steps per repetition (the FMU's rule; ``T_rec`` = 0 is
+    10 T_fat)."""
     period = 2.0 * math.pi / Omega
-    return max(GRID_PER_REPETITION,
-               math.ceil(period * GRID_PER_TIME_CONSTANT / min(T_fat, T_rec)))
+    return max(GRID_PER_REPETITION, math.ceil(
+        period * GRID_PER_TIME_CONSTANT / min(T_fat, effective_T_rec(T_fat, T_rec))))

@@ -27,6 +27,7 @@ the reference motion, repetitions and the mode 3 grid count from there, and
 
 import math
 
+from nrm_limits import T_REC_PER_T_FAT, effective_T_rec
 from nrm_limits import fmu_range as _range
 from nrm_fmi_common import ModelBase, ModelError, Var, fmt_bound as _fmt
 from nrm_lumbar_physics import (
@@ -77,8 +78,8 @@ VARIABLES = [
         **_range("fit_min")),
     Var("T_fat", P, "Real", 6.99, "s", "Fatigue time constant, eq. (6)",
         **_range("T_fat")),
-    Var("T_rec", P, "Real", 69.9, "s",
-        "Recovery time constant, eq. (6) (Table 2: 10 T_fat)",
+    Var("T_rec", P, "Real", 0.0, "s",
+        "Recovery time constant, eq. (6); 0: 10 T_fat (Table 2), see T_rec_eff",
         **_range("T_rec")),
     Var("T_s", P, "Real", 0.11, "s",
         "Time constant of the moment measurement system, eq. (12)",
@@ -213,11 +214,16 @@ VARIABLES = [
     Var("valid", O, "Boolean", True, "1",
         "false from any rejected call until fmi2Reset; the Real outputs are "
         "then NaN and reps -1 [1]"),
+    # Last, so that the value references of the variables before stay as they were.
+    Var("T_rec_eff", C, "Real", T_REC_PER_T_FAT * 6.99, "s",
+        "Recovery time constant used by the model: T_rec, or 10 T_fat (Table 2)"),
 ]
 
 
 def derived_parameters(v):
-    """Theta_total [kg.m2] and r_load_eff [m] from the parameter values ``v``."""
+    """Theta_total [kg.m2] and r_load_eff [m] from the parameter values ``v``
+    (and, set in ``v``, T_rec_eff [s])."""
+    v["T_rec_eff"] = effective_T_rec(v["T_fat"], v["T_rec"])
     theta = v["Theta"] if v["Theta"] > 0.0 else 0.26 * v["m_P"] * v["h_S"] ** 2
     r_load = v["r_load"] if v["r_load"] > 0.0 else 0.22 * v["h_S"]
     return theta + v["Theta_device"], r_load
@@ -332,10 +338,10 @@ class LumbarExtensorModel(ModelBase):
         if mode == INVERSE:
             period = TWO_PI / v["Omega"]
             n = max(GRID_PER_REPETITION, math.ceil(
-                period * GRID_PER_TIME_CONSTANT / min(v["T_fat"], v["T_rec"])))
+                period * GRID_PER_TIME_CONSTANT / min(v["T_fat"], v["T_rec_eff"])))
             s["h"] = period / n
             s["n_per"] = n
-            s["fit_min"], s["T_fat"], s["T_rec"] = v["fit_min"], v["T_fat"], v["T_rec"]
+            s["fit_min"], s["T_fat"], s["T_rec"] = v["fit_min"], v["T_fat"], v["T_rec_eff"]
             s["t0"] = 0.0
             self._start_segment(0.0, 1.0, 0.0)
             s["peak"] = s["Fc"]
@@ -386,7 +392,7 @@ class LumbarExtensorModel(ModelBase):
         x = s["x"]
         if h > 0.0:
             x[2], x[3] = isometric_step(x[2], x[3], v["a"], h, v["fit_min"],
-                                        v["T_fat"], v["T_rec"],
+                                        v["T_fat"], v["T_rec_eff"],
                                         self._isometric_gain(), v["T_s"])
         s["peak"] = max(s["peak"], v["a"])
 
@@ -415,7 +421,7 @@ class LumbarExtensorModel(ModelBase):
             return
         a, M_max, theta, T_s = v["a"], v["M_max"], v["Theta_total"], v["T_s"]
         M_resist = load_moment(v["m"], v["r_load_eff"], v["g"]) + v["M_ext"]
-        k, fit_inf = isometric_fitness(a, v["fit_min"], v["T_fat"], v["T_rec"])
+        k, fit_inf = isometric_fitness(a, v["fit_min"], v["T_fat"], v["T_rec_eff"])
         # The fitness is exact, but the muscle moment it drives changes at
         # the rate k: the RK4 of the mechanics resolves that too.
         h_max = min(s["h1"], MECHANICAL_STEP_FACTOR / k)

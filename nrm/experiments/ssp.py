@@ -1125,11 +1125,20 @@ PATIENT_PARAMETERS = ("M_max", "T_fat", "fit_min", "T_s", "T_rec", "Theta", "r_l
                       "h_S", "m_P", "r0", "m_stack")
 
 
-def stack_mass(subject, reps=10, session=None):
+#: The packaged sets' stacks lie this fraction below the subject's simulated
+#: 10-RM: there the tenth repetition needs an activation of 0.9997-0.99996
+#: (a knife edge any rounding or coupling delay flips; a controller fed one
+#: step late fails 1 to 11 repetitions early), 0.5 % below it at most about
+#: 0.996, which keeps the count even with a one-step delay (ssp/README.md).
+STACK_MARGIN = 0.005
+
+
+def stack_mass(subject, reps=10, session=None, margin=0.0):
     """The weight stack for ``subject``: the simulated ``reps``-RM (Table 1's
-    m_sim), rounded down to 0.01 kg so that it stays liftable ``reps`` times."""
+    m_sim) less the fraction ``margin``, rounded down to 0.01 kg so that it
+    stays liftable ``reps`` times."""
     from nrm.experiments.repetition_maximum import simulated_nrm
-    load = simulated_nrm(subject, reps, session=session).load_kg
+    load = simulated_nrm(subject, reps, session=session).load_kg * (1.0 - margin)
     return math.floor(load * 100.0 + 1e-9) / 100.0
 
 
