@@ -306,9 +306,9 @@ _ENTRIES = [
           "Output samples of nrm invert: N (2 pi/Omega) / --interval", W, integer=True),
     Limit("mvc_samples", "1", 8, 100000, 2000,
           "Samples of nrm mvc emulate: --duration x --rate", W, integer=True),
-    Limit("ssp_steps", "1", 1, 10000, None,
-          "Communication steps (CSV rows) of nrm ssp run: (stop - start) / step", W,
-          integer=True),
+    Limit("ssp_steps", "1", 1, 12000, None,
+          "Communication steps (CSV rows) of nrm ssp run: (stop - start) / step "
+          "(the packages' 60 s at 5 ms)", W, integer=True),
     Limit("prescribe_max_reps", "1", 1, 100, 100,
           "nrm prescribe: largest N of a table (--reps) and of the --percent-1rm search",
           W, integer=True),

@@ -1,0 +1,99 @@
+"""Every parameter set of the SSP packages gives the same repetitions and
+set end in every engine: ``nrm ssp run`` (our master, connections in the
+order of the declared feedthrough), libcosim (libcosimpy; hands every value
+over after all FMUs stepped) and Ecos (ecospy), at the package's own step.
+
+The expected values are the table "What each set gives" of ssp/README.md,
+read from the file: the labels a device engineer reads are what is tested.
+libcosim and Ecos run in subprocesses (tests/ssp_engines.py).
+"""
+
+import re
+import sys
+from pathlib import Path
+
+import pytest
+
+from nrm.experiments import ssp
+
+import ssp_engines as engines
+import ssp_packages as sp
+
+pytestmark = pytest.mark.skipif(
+    not sys.platform.startswith("linux"),
+    reason="the FMUs' Linux binary is our native bridge; elsewhere they carry pythonfmu's")
+
+README = Path(__file__).resolve().parent.parent / "ssp" / "README.md"
+
+
+def labels():
+    """``{set: (m_stack [kg], repetitions, set end [s] or None)}`` from ssp/README.md."""
+    text = README.read_text()
+    section = text[text.index("## What each set gives"):]
+    section = section[:section.index("\n## ", 3)]
+    rows = re.findall(r"^\| (\w+) \| ([\d.]+) \| (\d+) \| ([\d.]+|-) \|$", section, re.M)
+    return {stem: (float(m), int(n), None if end == "-" else float(end))
+            for stem, m, n, end in rows}
+
+
+@pytest.fixture(scope="module")
+def packages(tmp_path_factory, fmu_path, trainer_path, controller_path):
+    return sp.build(tmp_path_factory.mktemp("ssp"), sp.fmus(fmu_path, trainer_path,
+                                                             controller_path))
+
+
+def test_the_readme_labels_every_set_of_both_packages(packages):
+    table = labels()
+    for path in packages.values():
+        sets = ssp.read_package(path).parameter_sets
+        assert set(table) == set(sets)
+        for stem, (m_stack, _, _) in table.items():
+            assert sets[stem].parameters["m_stack"].value == m_stack, stem
+
+
+def test_the_stacks_keep_a_margin_below_the_knife_edge(packages):
+    """The first ten repetitions need at most 0.995 of full activation in
+    every set (mode 3, LumbarInverse): the stack lies 0.5 % below the
+    simulated 10-RM, where the need peaks at 0.9997-0.99996."""
+    path = packages["LumbarInverse"]
+    for stem in ssp.read_package(path).parameter_sets:
+        final = ssp.run_package(path, parameter_set=stem, stop_time=40.0).final()
+        assert final["trunk.valid"] and final["trunk.reps"] == 10, stem
+        assert 0.985 < final["trunk.a_peak"] < 0.996, (stem, final["trunk.a_peak"])
+
+
+RUNNERS = {
+    "nrm": lambda path, stem, folder, stop, step: engines.nrm_set(path, stem, stop, step),
+    "libcosim": engines.libcosim_set,
+    "ecos": engines.ecos_set,
+}
+PROBES = {"libcosim": ("libcosimpy", "from libcosimpy.CosimExecution import CosimExecution"),
+          "ecos": ("ecospy", "import ecospy")}
+
+
+@pytest.mark.parametrize("engine", ["nrm", "libcosim", "ecos"])
+@pytest.mark.parametrize("name", ["LumbarTraining", "LumbarInverse"])
+def test_every_set_gives_its_label_in_every_engine(packages, name, engine, tmp_path):
+    if engine in PROBES:
+        error = engines.engine_error(*PROBES[engine])
+        if error:
+            pytest.skip(error)
+    path = packages[name]
+    package = ssp.read_package(path)
+    step, stop = package.step, package.stop_time
+    got = {}
+    for stem, (_, reps, end) in labels().items():
+        final = RUNNERS[engine](path, stem, tmp_path / stem, stop, step)
+        assert all(v is True for k, v in final.items() if k.endswith(".valid")), (stem, final)
+        got[stem] = engines.set_result(name, final)
+    print(f"\n{name} in {engine}: " + ", ".join(
+        f"{s} {n} reps" + (f" to {e:.3f} s" if e is not None else "")
+        for s, (n, e) in got.items()))
+    for stem, (_, reps, end) in labels().items():
+        n, t_end = got[stem]
+        assert n == reps, (stem, n, reps)
+        if end is None:
+            assert t_end is None, (stem, t_end)
+        else:
+            # The label is rounded to 0.01 s: within one communication step.
+            assert t_end is not None and abs(t_end - end) <= step, (stem, t_end, end)
