@@ -449,7 +449,7 @@ def test_rejected_call_leaves_nan_and_invalid_until_reset(fmu_path, session, mod
     from nrm.fmi.session import FmuError
     reals = _real_outputs(fmu_path)
     params = dict(INVERSE, mode=mode)
-    inputs = {"m": 20.0, "a": 0.6}
+    inputs = {"m": 20.0, "a": 0.6 if mode != 3 else 0.0}     # mode 3 refuses a driven a
     session.start(params, inputs)
     session.step(1.0)
     good = session.get(reals)
@@ -462,7 +462,7 @@ def test_rejected_call_leaves_nan_and_invalid_until_reset(fmu_path, session, mod
         assert out["reps"] == -1
         with pytest.raises(FmuError, match="error state"):
             session.step(0.5)
-        session.set({"m": 10.0, "a": 0.5})     # a valid input does not revive it
+        session.set({"m": 10.0, "a": 0.5 if mode != 3 else 0.0})   # valid: does not revive it
     session.start(params, inputs)
     session.step(1.0)
     assert session.get(["valid"])["valid"] is True

@@ -188,7 +188,9 @@ def test_package_contents(training, inverse):
     assert t.default_set.parameters["stop"].value == 1 and "stop" not in i.default_set.parameters
 
 
-def test_parameter_sets_are_nrm_papers_subjects_at_their_simulated_10rm(inverse, session):
+def test_parameter_sets_are_nrm_papers_subjects_below_their_simulated_10rm(inverse, session):
+    """The stack: the simulated 10-RM less ssp.STACK_MARGIN (0.5 %), rounded
+    down to 0.01 kg."""
     from nrm.experiments.repetition_maximum import simulated_nrm
     sets = ssp.read_package(inverse).parameter_sets
     rows = [(f"person{r[0]}", subject_for_row(r)) for r in TABLE1] + [("default", PERSON2)]
@@ -198,8 +200,10 @@ def test_parameter_sets_are_nrm_papers_subjects_at_their_simulated_10rm(inverse,
             assert q[name].value == subject.fmu_parameters()[name], (stem, name)
         assert q["h_S"].value == subject.shoulder_height and q["m_P"].value == 60.0
         m_sim = simulated_nrm(subject, 10, session=session).load_kg
-        assert q["m_stack"].value == math.floor(m_sim * 100 + 1e-9) / 100
-        assert 0 <= m_sim - q["m_stack"].value < 0.01
+        below = m_sim * (1 - ssp.STACK_MARGIN)
+        assert ssp.STACK_MARGIN == 0.005
+        assert q["m_stack"].value == math.floor(below * 100 + 1e-9) / 100
+        assert 0 <= below - q["m_stack"].value < 0.01
 
 
 def test_two_builds_are_byte_identical(tmp_path, fmu_map, packages):
@@ -241,7 +245,7 @@ def test_inverse_package_gives_the_stand_alone_trunks_answer(inverse, session, c
     m_stack = ssp.read_package(inverse).default_set.parameters["m_stack"].value
     alone = session.final(dict(PERSON2.fmu_parameters(), mode=3), 60.0,
                           ["reps", "t_exhausted", "a_peak", "fit"], inputs={"m": m_stack})
-    assert alone["reps"] == 10 and 40.0 < alone["t_exhausted"] < 44.0
+    assert alone["reps"] == 11 and 44.0 < alone["t_exhausted"] < 48.0   # 0.5 % below the 10-RM
     assert final["trunk.reps"] == alone["reps"]
     assert final["trunk.t_exhausted"] == pytest.approx(alone["t_exhausted"], rel=1e-12)
     assert final["trunk.a_peak"] == pytest.approx(alone["a_peak"], rel=1e-12)
@@ -255,10 +259,11 @@ def test_training_package_runs_the_closed_loop(training, capsys, tmp_path):
     s = json.loads(out)
     f = s["final"]
     assert (s["rows"], s["outputs"], s["parameter_set"]) == (6001, 35, "resources/default.ssv")
-    # The stack is person 2's 10-RM: the controller saturates during the 11th repetition.
+    # The stack is 0.5 % below person 2's 10-RM: the controller saturates
+    # during the 12th repetition (ssp/README.md's table).
     assert f["controller.set_over"] is True and f["controller.stop_cause"] == 1
-    assert f["controller.reps"] == 10 and f["trunk.reps"] == 10
-    assert 40.0 < f["controller.t_over"] < 44.0
+    assert f["controller.reps"] == 11 and f["trunk.reps"] == 11
+    assert 44.0 < f["controller.t_over"] < 48.0
     assert f["trunk.valid"] and f["trainer.valid"] and f["controller.valid"]
 
 
@@ -657,12 +662,12 @@ def test_ssp_results_are_step_consistent(training, tmp_path, capsys):
     end of the set within two steps."""
     finals = []
     for h in ("0.01", "0.02"):
-        code, out, err = cli(capsys, "ssp", "run", training, "--step", h, "--stop-time", "44",
+        code, out, err = cli(capsys, "ssp", "run", training, "--step", h, "--stop-time", "48",
                              "-o", tmp_path / f"{h}.csv", "--json")
         assert code == 0, err
         finals.append(json.loads(out)["final"])
     a, b = finals
-    assert a["controller.reps"] == b["controller.reps"] == 10
+    assert a["controller.reps"] == b["controller.reps"] == 11
     assert abs(a["controller.t_over"] - b["controller.t_over"]) < 0.02
     assert np.isclose(a["trunk.fit"], b["trunk.fit"], atol=2e-3)
 
@@ -848,7 +853,7 @@ def test_training_starts_on_the_reference_and_ends_as_the_virtual_test(training,
         assert q["phi0"].value == q["A0"].value, stem
         assert q["omega0"].value == pytest.approx(q["A1"].value * q["Omega"].value,
                                                   rel=1e-15), stem
-    code, out, err = cli(capsys, "ssp", "run", training, "--stop-time", "45",
+    code, out, err = cli(capsys, "ssp", "run", training, "--stop-time", "48",
                          "-o", tmp_path / "t.csv", "--json")
     assert code == 0, err
     ours = json.loads(out)
@@ -859,7 +864,7 @@ def test_training_starts_on_the_reference_and_ends_as_the_virtual_test(training,
     finally:
         bench.close()
     assert vt.cause == "saturation" and ours["final"]["controller.set_over"] is True
-    assert ours["final"]["controller.reps"] == vt.reps == 10
+    assert ours["final"]["controller.reps"] == vt.reps == 11
     assert abs(ours["final"]["controller.t_over"] - vt.t_end) <= 2 * ours["step_s"]
 
 

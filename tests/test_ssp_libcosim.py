@@ -9,13 +9,11 @@ saying why, when its engine is not installed or cannot load here.
 Tolerances. LumbarInverse: the trainer's load moment is constant, so
 libcosim and nrm give the same numbers (1e-9 relative). LumbarTraining:
 libcosim's fixed-step algorithm hands every output to the inputs after all
-components have stepped, so the controller's activation (direct feedthrough
-of the measured phi and omega) reaches the trunk one communication step
-later than in nrm's master, which orders the connections by feedthrough;
-the repetitions agree, the end of the set differs by less than two steps
-(measured: 0.44 steps for person 2, 1.6 steps for person 3, shrinking in
-proportion to the step; nrm's own answer moves by 2e-5 s between 20 ms and
-2 ms steps) and the final fitness by less than 2e-3 (0.3 %).
+components have stepped, nrm's master in the order of the declared
+feedthrough; the ActivationController takes the measured motion in
+fmi2DoStep only, so both give the same activation at every point and the
+same set (end of the set within 1e-6 s, final fitness within 1e-9; the
+looser bounds below are those of the tests written before).
 """
 
 import importlib.util
@@ -210,8 +208,8 @@ def test_libcosim_runs_lumbar_training_like_nrm(libcosim, packages, tmp_path, ca
         assert theirs["controller.reps"] == ours["controller.reps"] >= 9
         assert theirs["trunk.reps"] == ours["trunk.reps"]
         gaps.append(abs(theirs["controller.t_over"] - ours["controller.t_over"]))
-        assert gaps[-1] < 2 * step
-        assert abs(theirs["trunk.fit"] - ours["trunk.fit"]) < 2e-3
+        assert gaps[-1] < 1e-6
+        assert abs(theirs["trunk.fit"] - ours["trunk.fit"]) < 1e-9
         assert theirs["trunk.phi"] == pytest.approx(ours["trunk.phi"], abs=1e-9)  # on the stop
         assert theirs["trainer.M_load"] == pytest.approx(ours["trainer.M_load"], rel=1e-12)
 

@@ -129,7 +129,8 @@ VARIABLES = [
         "A0 + A1 and of A0 - A1 and rises through A0", **_range("rep_tolerance")),
     Var("fail_time", P, "Real", 0.5, "s",
         "Mode 1: failure when a = 1 is held this long while the trunk is "
-        "below A0 + A1 - rep_tolerance and not rising", **_range("fail_time")),
+        "below A0 + A1 - rep_tolerance and not rising or rising ever slower",
+        **_range("fail_time")),
     Var("fl_curve", P, "Boolean", False, "1",
         "true: force-length factor from eq. (7); false: the constant fl_bar [1]"),
     Var("fl_bar", P, "Real", 1.0, "1",
@@ -170,7 +171,8 @@ VARIABLES = [
     Var("r_load_eff", C, "Real", 0.22 * _H_S, "m",
         "Moment arm used for the own load m: r_load, or 0.22 h_S"),
     Var("a", I, "Real", 0.0, "1",
-        "Muscle activation (modes 1 and 2; set 1 for an MVC); 0, rest, until set",
+        "Muscle activation (modes 1 and 2; set 1 for an MVC); 0, rest, until set; "
+        "mode 3 refuses any other value than 0 (fmi2Error)",
         **_range("a")),
     Var("m", I, "Real", 0.0, "kg",
         "Own training load of the FMU, acting through r_load_eff. ADDS to "
@@ -204,7 +206,8 @@ VARIABLES = [
         "communication points"),
     Var("exhausted", O, "Boolean", False, "1",
         "Mode 3: the required activation has reached 1; mode 1: failure "
-        "(a = 1 held fail_time s without rising, below the top) [1]"),
+        "(a = 1 held fail_time s below the top without rising, or rising "
+        "ever slower) [1]"),
     Var("reps", O, "Integer", 0, "1",
         "Repetitions completed (before exhaustion or failure): mode 3 whole "
         "periods 2 pi/Omega, mode 1 counted from the motion [1]"),
@@ -245,9 +248,24 @@ class LumbarExtensorModel(ModelBase):
         if var.kind == P:
             self.v["Theta_total"], self.v["r_load_eff"] = derived_parameters(self.v)
 
+    def _check_value(self, var, value):
+        if var.name == "a" and self.initialized and self.v["mode"] == INVERSE:
+            self._refuse_activation(value)
+
+    def _refuse_activation(self, a):
+        # Mode 3 computes the activation itself: a driven a means a
+        # closed loop run without its parameter set (mode 1), which would
+        # otherwise give plausible numbers that ignore the controller.
+        if a != 0.0:
+            raise ModelError(f"input a = {a!r} is not used in mode 3 (inverse: the FMU "
+                             "computes the activation the reference motion needs); set "
+                             "mode = 1 to drive the trunk with a, or leave a at 0")
+
     def _check_all(self):
         super()._check_all()
         v = self.v
+        if v["mode"] == INVERSE:
+            self._refuse_activation(v["a"])
         if not v["phi_min"] < v["phi_max"]:
             raise ModelError(f"phi_min = {v['phi_min']!r} rad must be below "
                              f"phi_max = {v['phi_max']!r} rad")
@@ -490,8 +508,10 @@ class LumbarExtensorModel(ModelBase):
                 if s["top"] and s["bottom"] and phi < mid <= phi1:
                     s["reps"] += 1
                     s["top"] = s["bottom"] = False
-                # Failure: full activation that does not lift the trunk.
-                if a >= 1.0 and omega1 <= 0.0 and phi1 < top:
+                # Failure: full activation that does not lift the trunk, or
+                # lifts it ever slower (the net moment pulls down: a trunk
+                # creeping up against friction would never reach the top).
+                if a >= 1.0 and (omega1 <= 0.0 or acc1 < 0.0) and phi1 < top:
                     if s["sat_since"] is None:
                         s["sat_since"] = t1 - h      # the sub-step it began in
                     elif t1 - s["sat_since"] >= v["fail_time"] - 1e-12:

@@ -670,11 +670,8 @@ def _component(el, where, units, entries):
         if ktype not in TYPES:
             raise SspError(f"{khere} is ssc:{ktype}; allowed: ssc:Real, ssc:Integer, ssc:Boolean")
         unit = types[0].get("unit")
-        if ktype == "Real":
-            if unit is None:
-                raise SspError(f"{khere}: ssc:Real without a unit; give the FMU variable's unit")
-            if unit not in units:
-                raise SspError(f"{khere}: unit {unit!r} is not defined in ssd:Units")
+        if ktype == "Real" and unit is not None and unit not in units:
+            raise SspError(f"{khere}: unit {unit!r} is not defined in ssd:Units")
         if kind not in ("input", "output"):
             raise SspError(f"{khere}: kind {kind!r}; the engine subset connects inputs and "
                            "outputs only (parameters come from the parameter set)")
@@ -723,9 +720,17 @@ def _check_connector(c, k, where):
                        f"causality {v.causality!r}")
     if v.type != k.type:
         raise SspError(f"{khere} is ssc:{k.type}, but {c.fmu_name} declares it {v.type}")
-    if k.type == "Real" and k.unit != _variable_unit(v):
+    declared = _variable_unit(v)
+    if k.type != "Real" or declared is None:
+        # An FMU that declares no unit (pythonfmu writes none): the connector
+        # may name the unit the SSD means, or none; engines read it alike.
+        return
+    if k.unit is None:
+        raise SspError(f"{khere}: ssc:Real without a unit; give the FMU variable's unit "
+                       f"{declared!r}")
+    if k.unit != declared:
         raise SspError(f"{khere} has unit {k.unit!r}, but {c.fmu_name} declares "
-                       f"{_variable_unit(v)!r} (connectors carry the FMU's own SI units)")
+                       f"{declared!r} (connectors carry the FMU's own SI units)")
 
 
 def _link(el, where, components, units):
@@ -762,7 +767,9 @@ def _link(el, where, components, units):
     suppress = el.get("suppressUnitConversion", "false") in ("true", "1")
     if t is not None and a.type != "Real":
         raise SspError(f"{here}: a LinearTransformation on ssc:{a.type}")
-    if a.type == "Real" and a.unit != b.unit:
+    # A connector without a unit (its FMU declares none) matches any unit.
+    known = a.unit is not None and b.unit is not None
+    if a.type == "Real" and known and a.unit != b.unit:
         if t is None:
             raise SspError(f"{here}: units {a.unit} -> {b.unit} differ and the connection has "
                            "no ssc:LinearTransformation (engines do not convert units)")
@@ -773,7 +780,7 @@ def _link(el, where, components, units):
     factor = float(t.get("factor", "1")) if t is not None else 1.0
     offset = float(t.get("offset", "0")) if t is not None else 0.0
     if t is not None:
-        check_transformation(here, a.unit, b.unit, units, factor, offset)
+        check_transformation(here, a.unit, b.unit if known else a.unit, units, factor, offset)
     return Link(ends[0], ends[1], factor, offset, t is not None, suppress)
 
 
@@ -833,7 +840,7 @@ def check_parameter_set(package, pset, complete=True):
                 raise SspError(f"{here} is ssv:{p.type}, but {c.name}.{p.name} is {v.type} "
                                f"(write ssv:{v.type})")
             unit = _variable_unit(v)
-            if p.type == "Real" and p.unit is not None and p.unit != unit:
+            if p.type == "Real" and None not in (p.unit, unit) and p.unit != unit:
                 raise SspError(f"{here} has unit {p.unit!r}, but {c.name}.{p.name} is in "
                                f"{unit!r} (no unit conversion: give the value in {unit})")
             check_range(here, c.name, v, p.value)
@@ -972,7 +979,8 @@ def run_package(path, parameter_set=None, parameter_set_file=None, stop_time=Non
     columns = []
     for comp, var in outputs:
         k = package.connector((comp, var))
-        columns.append((comp, var, k.type, k.unit if k.type == "Real" else "1",
+        unit = (k.unit if k.unit is not None else "") if k.type == "Real" else "1"
+        columns.append((comp, var, k.type, unit,   # "": the FMU declares no unit
                         np.asarray(result[(comp, var)])))
     return SspRun(package.path.name, pset.file, pset.name, start, stop, h,
                   np.asarray(result.time), columns)
