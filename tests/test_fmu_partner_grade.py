@@ -298,7 +298,7 @@ def test_force_velocity_factor_never_negative(session, mode, extra):
     """A muscle pulls, it never pushes: f_fv <= 0 where a mode meets it is refused."""
     params = dict(INVERSE, mode=mode, fv_curve=True, fv_bar=1.0, **extra)
     with pytest.raises(FmuError, match="force-velocity factor of eq. \\(8\\)"):
-        session.start(params, {"a": 0.5})
+        session.start(params, {"a": 0.5 if mode != 3 else 0.0})
 
 
 def test_reference_motion_touching_the_stop_is_accepted(session):

@@ -12,8 +12,8 @@ libcosim's fixed-step algorithm hands every output to the inputs after all
 components have stepped, nrm's master in the order of the declared
 feedthrough; the ActivationController takes the measured motion in
 fmi2DoStep only, so both give the same activation at every point and the
-same set (end of the set within 1e-6 s, final fitness within 1e-9; the
-looser bounds below are those of the tests written before).
+same set (measured: the end of the set within 1e-9 s for person 2 and
+6e-5 s for the default set, a hundredth of a step).
 """
 
 import importlib.util
@@ -184,14 +184,10 @@ def test_libcosim_takes_the_step_from_the_packages_annotation(libcosim, packages
 
 def test_libcosim_runs_lumbar_training_like_nrm(libcosim, packages, tmp_path, capsys):
     """Person 2 (rebound with nrm ssp select): the controller's nominal model
-    and the trunk both differ from the FMUs' defaults. libcosim's lag of one
-    step is the only difference: its end of the set is within two steps of
-    ours at either step (the end can fall on a communication point, where
-    the measured-motion command reaches 1, so it does not converge smoothly
-    with the step). (Person 3's stack is so
-    close to its 10-RM that the tenth repetition's peak of a_ff is 1 to a
-    few 1e-5: libcosim's one-step lag then ends the set at that peak, 39.1 s,
-    where ours runs on to 42.3 s; an edge, not a disagreement.)"""
+    and the trunk both differ from the FMUs' defaults. libcosim hands the
+    values over after all FMUs stepped, our master in the order of the
+    feedthrough: the controller takes the measured motion in fmi2DoStep
+    only, so both give the same set at either step."""
     package = tmp_path / "person2.ssp"
     assert main(["ssp", "select", str(packages["LumbarTraining"]), "--parameter-set", "person2",
                  "-o", str(package)]) == 0
@@ -199,13 +195,13 @@ def test_libcosim_runs_lumbar_training_like_nrm(libcosim, packages, tmp_path, ca
     gaps = []
     for step in (STEP, STEP / 2):
         ours = nrm_run(capsys, packages["LumbarTraining"], tmp_path, "--parameter-set",
-                       "person2", "--step", step, "--stop-time", 45)
-        theirs = cosim(package, TRAINING_OUT, tmp_path / f"libcosim{step}", stop=45.0,
+                       "person2", "--step", step, "--stop-time", 48)
+        theirs = cosim(package, TRAINING_OUT, tmp_path / f"libcosim{step}", stop=48.0,
                        step=step)
         assert theirs["trunk.valid"] and theirs["controller.valid"]
         assert theirs["controller.set_over"] is True
         assert theirs["controller.stop_cause"] == ours["controller.stop_cause"] == 1
-        assert theirs["controller.reps"] == ours["controller.reps"] >= 9
+        assert theirs["controller.reps"] == ours["controller.reps"] == 11
         assert theirs["trunk.reps"] == ours["trunk.reps"]
         gaps.append(abs(theirs["controller.t_over"] - ours["controller.t_over"]))
         assert gaps[-1] < 1e-6
@@ -216,11 +212,11 @@ def test_libcosim_runs_lumbar_training_like_nrm(libcosim, packages, tmp_path, ca
 
 def test_libcosim_runs_lumbar_training_default_like_nrm(libcosim, packages, tmp_path, capsys):
     package = packages["LumbarTraining"]
-    ours = nrm_run(capsys, package, tmp_path, "--stop-time", 45)
-    theirs = cosim(package, TRAINING_OUT, tmp_path / "libcosim", stop=45.0)
-    assert theirs["controller.reps"] == ours["controller.reps"] == 10
-    assert abs(theirs["controller.t_over"] - ours["controller.t_over"]) < 2 * STEP
-    assert abs(theirs["trunk.fit"] - ours["trunk.fit"]) < 2e-3
+    ours = nrm_run(capsys, package, tmp_path, "--stop-time", 48)
+    theirs = cosim(package, TRAINING_OUT, tmp_path / "libcosim", stop=48.0)
+    assert theirs["controller.reps"] == ours["controller.reps"] == 11
+    assert abs(theirs["controller.t_over"] - ours["controller.t_over"]) < 1e-3
+    assert abs(theirs["trunk.fit"] - ours["trunk.fit"]) < 1e-6
 
 
 def test_libcosim_runs_a_selected_and_an_exported_parameter_set(libcosim, packages, session,
