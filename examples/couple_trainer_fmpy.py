@@ -347,7 +347,7 @@ def _run(args, fmu, h, n_steps):
     fmu.set(Theta_device=trainer.theta_device())
 
     theta_total, M_max, fl_bar, fv_bar, fit_min, T_fat, T_rec = fmu.get(
-        "Theta_total", "M_max", "fl_bar", "fv_bar", "fit_min", "T_fat", "T_rec")
+        "Theta_total", "M_max", "fl_bar", "fv_bar", "fit_min", "T_fat", "T_rec_eff")
     # The feed-forward needs the inertia inside the FMU (Theta_total); the
     # trainer's moment along the reference adds the stack's (all of it with
     # "mext", what differs from Theta_device with "theta"). The PD gains are
