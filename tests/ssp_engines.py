@@ -111,9 +111,8 @@ def libcosim_set(package, stem, folder, stop, step):
     rebound = Path(folder) / f"{stem}.ssp"
     Path(folder).mkdir(parents=True, exist_ok=True)
     ssp.retarget(package, rebound, name=stem)
-    layout = ssp.read_package(package)
     read = {}
-    for comp, var, _ in SET_OUTPUTS[_layout_name(layout)]:
+    for comp, var, _ in SET_OUTPUTS[ssp.read_package(package).name]:
         read.setdefault(comp, []).append(var)
     result = run_driver(LIBCOSIM, dict(ssp=str(rebound), read=read, stop=stop, step=step),
                         Path(folder) / "libcosim")
@@ -128,7 +127,7 @@ def ecos_set(package, stem, folder, stop, step):
     Path(folder).mkdir(parents=True, exist_ok=True)
     ssp.retarget(package, rebound, name=stem)
     pkg = ssp.read_package(rebound)
-    read = {f"{c}::{v}": t for c, v, t in SET_OUTPUTS[_layout_name(pkg)]}
+    read = {f"{c}::{v}": t for c, v, t in SET_OUTPUTS[pkg.name]}
     values = run_driver(ECOS, dict(ssp=str(rebound), parameter_set=pkg.default_set.name,
                                    read=read, step=step, stop=stop), Path(folder) / "ecos")
     return {k.replace("::", "."): x for k, x in values.items()}
@@ -138,10 +137,6 @@ def nrm_set(package, stem, stop, step):
     from nrm.experiments import ssp
     run = ssp.run_package(package, parameter_set=stem, stop_time=stop, step=step)
     return run.final()
-
-
-def _layout_name(package):
-    return package.name
 
 
 def set_result(package_name, final):

@@ -10,7 +10,6 @@ import csv
 import io
 import math
 import re
-import sys
 import zipfile
 
 import pytest

@@ -16,12 +16,8 @@ same set (measured: the end of the set within 1e-9 s for person 2 and
 6e-5 s for the default set, a hundredth of a step).
 """
 
-import importlib.util
 import json
-import os
-import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import pytest
@@ -32,6 +28,9 @@ from nrm.frontends.cli import main
 from nrm.subject import PERSON2
 
 import ssp_packages as sp
+from ssp_engines import ECOS, LIBCOSIM
+from ssp_engines import engine_error as _engine_error
+from ssp_engines import run_driver as _run
 
 pytestmark = pytest.mark.skipif(
     not sys.platform.startswith("linux"),
@@ -43,67 +42,6 @@ INVERSE_OUT = {"trunk": ["reps", "t_exhausted", "exhausted", "a_peak", "fit", "v
 TRAINING_OUT = {"trunk": ["reps", "fit", "phi", "valid"],
                 "controller": ["reps", "t_over", "stop_cause", "set_over", "valid"],
                 "trainer": ["M_load", "m_stack"]}
-
-LIBCOSIM = textwrap.dedent("""
-    import gc, json, sys
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimObserver import CosimObserver
-    from libcosimpy.CosimLogging import log_output_level, CosimLogLevel
-    from libcosimpy._internal import get_last_error_message
-
-    spec = json.loads(sys.argv[1])
-    log_output_level(CosimLogLevel.ERROR)
-    if spec["step"] is None:
-        ex = CosimExecution.from_ssp_file(spec["ssp"])
-    else:
-        ex = CosimExecution.from_ssp_file(spec["ssp"], step_size=round(spec["step"] * 1e9))
-    obs = CosimObserver.create_last_value()
-    ex.add_observer(obs)
-    ok = ex.simulate_until(target_time=round(spec["stop"] * 1e9))
-    get = {0: obs.last_real_values, 1: obs.last_integer_values, 3: obs.last_boolean_values}
-    values = {}
-    for info in ex.slave_infos():
-        name = info.name.decode()
-        if name not in spec["read"]:
-            continue
-        variables = {v.name.decode(): v for v in ex.slave_variables(info.index)}
-        values[name] = {}
-        for var in spec["read"][name]:
-            v = variables[var]
-            values[name][var] = get[v.type](info.index, [v.reference])[0]
-    status = ex.status()
-    print("RESULT " + json.dumps(dict(ok=ok, time=status.current_time / 1e9, values=values,
-                                      error=get_last_error_message())), flush=True)
-    del ex, obs
-    gc.collect()
-""")
-
-ECOS = textwrap.dedent("""
-    import json, sys
-    from ecospy import EcosLib, EcosSimulation
-
-    spec = json.loads(sys.argv[1])
-    EcosLib.set_log_level("err")
-    sim = EcosSimulation(step_size=spec["step"], ssp_path=spec["ssp"])
-    sim.init(parameter_set=spec["parameter_set"])
-    sim.step_until(spec["stop"])
-    get = {"Real": sim.get_real, "Integer": sim.get_integer, "Boolean": sim.get_bool}
-    values = {k: get[t](k) for k, t in spec["read"].items()}
-    print("RESULT " + json.dumps(values), flush=True)
-    sim.terminate()
-    sim.free()
-""")
-
-
-def _engine_error(module, probe):
-    if importlib.util.find_spec(module) is None:
-        return f"{module} is not installed (pip install {module})"
-    run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                         timeout=120)
-    if run.returncode != 0:
-        return f"{module} cannot load: {(run.stderr.strip().splitlines() or ['?'])[-1]}"
-    return None
-
 
 @pytest.fixture(scope="module")
 def libcosim():
@@ -117,20 +55,6 @@ def ecos():
     error = _engine_error("ecospy", "import ecospy")
     if error:
         pytest.skip(error)
-
-
-def _run(driver, spec, folder, timeout=600):
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    script = folder / "driver.py"
-    script.write_text(driver)
-    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
-    env["TMPDIR"] = str(folder)
-    run = subprocess.run([sys.executable, str(script), json.dumps(spec)], capture_output=True,
-                         text=True, timeout=timeout, env=env, cwd=folder)
-    results = [line[7:] for line in run.stdout.splitlines() if line.startswith("RESULT ")]
-    assert run.returncode == 0 and results, run.stdout + run.stderr
-    return json.loads(results[-1])
 
 
 def cosim(package, read, folder, stop=60.0, step=STEP):
