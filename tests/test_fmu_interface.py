@@ -120,7 +120,8 @@ def test_fmu_sources_use_only_the_standard_library(fmu_path):
     ("T_fat", 0.0, "[0.01, 100000] s"),
     ("T_fat", -3.0, "[0.01, 100000] s"),
     ("T_fat", 1e-300, "T_fat = 1e-300 s"),
-    ("T_rec", 0.0, "[0.01, 1e+06] s"),
+    ("T_rec", 0.005, "0 or [0.01, 1e+06] s"),
+    ("T_rec", -1.0, "0 or [0.01, 1e+06] s"),
     ("Theta", 1e-3, "0 or [0.01, 500] kg.m2"),
     ("a", 1.0 + 1e-9, "a = 1.000000001 is out of range"),
     ("M_max", float("nan"), "[1, 5000]"),
@@ -248,7 +249,7 @@ def _run(session, params, steps, h=0.25):
 
 @pytest.mark.parametrize("mode", [1, 2, 3])
 def test_reset_reproduces_a_run_exactly(session, mode):
-    params = {"mode": mode, "m": 20.0, "a": 0.6}
+    params = {"mode": mode, "m": 20.0, "a": 0.6 if mode != 3 else 0.0}
     first = _run(session, params, 40)
     second = _run(session, params, 40)
     assert first == second
@@ -256,7 +257,7 @@ def test_reset_reproduces_a_run_exactly(session, mode):
 
 @pytest.mark.parametrize("mode", [1, 2, 3])
 def test_get_set_state_round_trip(session, mode):
-    params = {"mode": mode, "m": 20.0, "a": 0.6}
+    params = {"mode": mode, "m": 20.0, "a": 0.6 if mode != 3 else 0.0}
     session.start(params)
     for _ in range(20):
         session.step(0.25)

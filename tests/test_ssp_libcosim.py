@@ -9,21 +9,15 @@ saying why, when its engine is not installed or cannot load here.
 Tolerances. LumbarInverse: the trainer's load moment is constant, so
 libcosim and nrm give the same numbers (1e-9 relative). LumbarTraining:
 libcosim's fixed-step algorithm hands every output to the inputs after all
-components have stepped, so the controller's activation (direct feedthrough
-of the measured phi and omega) reaches the trunk one communication step
-later than in nrm's master, which orders the connections by feedthrough;
-the repetitions agree, the end of the set differs by less than two steps
-(measured: 0.44 steps for person 2, 1.6 steps for person 3, shrinking in
-proportion to the step; nrm's own answer moves by 2e-5 s between 20 ms and
-2 ms steps) and the final fitness by less than 2e-3 (0.3 %).
+components have stepped, nrm's master in the order of the declared
+feedthrough; the ActivationController takes the measured motion in
+fmi2DoStep only, so both give the same activation at every point and the
+same set (measured: the end of the set within 1e-9 s for person 2 and
+6e-5 s for the default set, a hundredth of a step).
 """
 
-import importlib.util
 import json
-import os
-import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import pytest
@@ -34,6 +28,9 @@ from nrm.frontends.cli import main
 from nrm.subject import PERSON2
 
 import ssp_packages as sp
+from ssp_engines import ECOS, LIBCOSIM
+from ssp_engines import engine_error as _engine_error
+from ssp_engines import run_driver as _run
 
 pytestmark = pytest.mark.skipif(
     not sys.platform.startswith("linux"),
@@ -45,67 +42,6 @@ INVERSE_OUT = {"trunk": ["reps", "t_exhausted", "exhausted", "a_peak", "fit", "v
 TRAINING_OUT = {"trunk": ["reps", "fit", "phi", "valid"],
                 "controller": ["reps", "t_over", "stop_cause", "set_over", "valid"],
                 "trainer": ["M_load", "m_stack"]}
-
-LIBCOSIM = textwrap.dedent("""
-    import gc, json, sys
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimObserver import CosimObserver
-    from libcosimpy.CosimLogging import log_output_level, CosimLogLevel
-    from libcosimpy._internal import get_last_error_message
-
-    spec = json.loads(sys.argv[1])
-    log_output_level(CosimLogLevel.ERROR)
-    if spec["step"] is None:
-        ex = CosimExecution.from_ssp_file(spec["ssp"])
-    else:
-        ex = CosimExecution.from_ssp_file(spec["ssp"], step_size=round(spec["step"] * 1e9))
-    obs = CosimObserver.create_last_value()
-    ex.add_observer(obs)
-    ok = ex.simulate_until(target_time=round(spec["stop"] * 1e9))
-    get = {0: obs.last_real_values, 1: obs.last_integer_values, 3: obs.last_boolean_values}
-    values = {}
-    for info in ex.slave_infos():
-        name = info.name.decode()
-        if name not in spec["read"]:
-            continue
-        variables = {v.name.decode(): v for v in ex.slave_variables(info.index)}
-        values[name] = {}
-        for var in spec["read"][name]:
-            v = variables[var]
-            values[name][var] = get[v.type](info.index, [v.reference])[0]
-    status = ex.status()
-    print("RESULT " + json.dumps(dict(ok=ok, time=status.current_time / 1e9, values=values,
-                                      error=get_last_error_message())), flush=True)
-    del ex, obs
-    gc.collect()
-""")
-
-ECOS = textwrap.dedent("""
-    import json, sys
-    from ecospy import EcosLib, EcosSimulation
-
-    spec = json.loads(sys.argv[1])
-    EcosLib.set_log_level("err")
-    sim = EcosSimulation(step_size=spec["step"], ssp_path=spec["ssp"])
-    sim.init(parameter_set=spec["parameter_set"])
-    sim.step_until(spec["stop"])
-    get = {"Real": sim.get_real, "Integer": sim.get_integer, "Boolean": sim.get_bool}
-    values = {k: get[t](k) for k, t in spec["read"].items()}
-    print("RESULT " + json.dumps(values), flush=True)
-    sim.terminate()
-    sim.free()
-""")
-
-
-def _engine_error(module, probe):
-    if importlib.util.find_spec(module) is None:
-        return f"{module} is not installed (pip install {module})"
-    run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                         timeout=120)
-    if run.returncode != 0:
-        return f"{module} cannot load: {(run.stderr.strip().splitlines() or ['?'])[-1]}"
-    return None
-
 
 @pytest.fixture(scope="module")
 def libcosim():
@@ -119,20 +55,6 @@ def ecos():
     error = _engine_error("ecospy", "import ecospy")
     if error:
         pytest.skip(error)
-
-
-def _run(driver, spec, folder, timeout=600):
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    script = folder / "driver.py"
-    script.write_text(driver)
-    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
-    env["TMPDIR"] = str(folder)
-    run = subprocess.run([sys.executable, str(script), json.dumps(spec)], capture_output=True,
-                         text=True, timeout=timeout, env=env, cwd=folder)
-    results = [line[7:] for line in run.stdout.splitlines() if line.startswith("RESULT ")]
-    assert run.returncode == 0 and results, run.stdout + run.stderr
-    return json.loads(results[-1])
 
 
 def cosim(package, read, folder, stop=60.0, step=STEP):
@@ -186,14 +108,10 @@ def test_libcosim_takes_the_step_from_the_packages_annotation(libcosim, packages
 
 def test_libcosim_runs_lumbar_training_like_nrm(libcosim, packages, tmp_path, capsys):
     """Person 2 (rebound with nrm ssp select): the controller's nominal model
-    and the trunk both differ from the FMUs' defaults. libcosim's lag of one
-    step is the only difference: its end of the set is within two steps of
-    ours at either step (the end can fall on a communication point, where
-    the measured-motion command reaches 1, so it does not converge smoothly
-    with the step). (Person 3's stack is so
-    close to its 10-RM that the tenth repetition's peak of a_ff is 1 to a
-    few 1e-5: libcosim's one-step lag then ends the set at that peak, 39.1 s,
-    where ours runs on to 42.3 s; an edge, not a disagreement.)"""
+    and the trunk both differ from the FMUs' defaults. libcosim hands the
+    values over after all FMUs stepped, our master in the order of the
+    feedthrough: the controller takes the measured motion in fmi2DoStep
+    only, so both give the same set at either step."""
     package = tmp_path / "person2.ssp"
     assert main(["ssp", "select", str(packages["LumbarTraining"]), "--parameter-set", "person2",
                  "-o", str(package)]) == 0
@@ -201,28 +119,28 @@ def test_libcosim_runs_lumbar_training_like_nrm(libcosim, packages, tmp_path, ca
     gaps = []
     for step in (STEP, STEP / 2):
         ours = nrm_run(capsys, packages["LumbarTraining"], tmp_path, "--parameter-set",
-                       "person2", "--step", step, "--stop-time", 45)
-        theirs = cosim(package, TRAINING_OUT, tmp_path / f"libcosim{step}", stop=45.0,
+                       "person2", "--step", step, "--stop-time", 48)
+        theirs = cosim(package, TRAINING_OUT, tmp_path / f"libcosim{step}", stop=48.0,
                        step=step)
         assert theirs["trunk.valid"] and theirs["controller.valid"]
         assert theirs["controller.set_over"] is True
         assert theirs["controller.stop_cause"] == ours["controller.stop_cause"] == 1
-        assert theirs["controller.reps"] == ours["controller.reps"] >= 9
+        assert theirs["controller.reps"] == ours["controller.reps"] == 11
         assert theirs["trunk.reps"] == ours["trunk.reps"]
         gaps.append(abs(theirs["controller.t_over"] - ours["controller.t_over"]))
-        assert gaps[-1] < 2 * step
-        assert abs(theirs["trunk.fit"] - ours["trunk.fit"]) < 2e-3
+        assert gaps[-1] < 1e-6
+        assert abs(theirs["trunk.fit"] - ours["trunk.fit"]) < 1e-9
         assert theirs["trunk.phi"] == pytest.approx(ours["trunk.phi"], abs=1e-9)  # on the stop
         assert theirs["trainer.M_load"] == pytest.approx(ours["trainer.M_load"], rel=1e-12)
 
 
 def test_libcosim_runs_lumbar_training_default_like_nrm(libcosim, packages, tmp_path, capsys):
     package = packages["LumbarTraining"]
-    ours = nrm_run(capsys, package, tmp_path, "--stop-time", 45)
-    theirs = cosim(package, TRAINING_OUT, tmp_path / "libcosim", stop=45.0)
-    assert theirs["controller.reps"] == ours["controller.reps"] == 10
-    assert abs(theirs["controller.t_over"] - ours["controller.t_over"]) < 2 * STEP
-    assert abs(theirs["trunk.fit"] - ours["trunk.fit"]) < 2e-3
+    ours = nrm_run(capsys, package, tmp_path, "--stop-time", 48)
+    theirs = cosim(package, TRAINING_OUT, tmp_path / "libcosim", stop=48.0)
+    assert theirs["controller.reps"] == ours["controller.reps"] == 11
+    assert abs(theirs["controller.t_over"] - ours["controller.t_over"]) < 1e-3
+    assert abs(theirs["trunk.fit"] - ours["trunk.fit"]) < 1e-6
 
 
 def test_libcosim_runs_a_selected_and_an_exported_parameter_set(libcosim, packages, session,

@@ -19,14 +19,25 @@ M_resist, or the unclipped command a_ff + a_fb reaches 1 at a communication
 point; 2 rom: the trunk misses the range of motion, communication steps at
 most a quarter period), after which a = 0.
 
-Outputs at a communication point are those for the inputs currently set:
-``a``, ``a_ff`` and the end of the set are re-evaluated whenever an input
-is set; fmi2DoStep commits them and advances. Physics (eq. 6, 15, 16) from
+The measured motion enters through fmi2DoStep only, so no master's order
+changes the result (the set ends at the same step in a master that hands
+values over after all FMUs stepped, libcosim's and Ecos', and in one that
+sets them in the order of the declared feedthrough, nrm's): the step from
+t to t + h holds the ``phi`` and ``omega`` measured at t, and at its end
+the controller predicts the motion at t + h with its nominal model and the
+activation it held (phi + omega h + alpha h^2 / 2, omega + alpha h) and
+takes the PD term from that prediction. ``a`` at t + h is then known
+before the measurement of t + h arrives; only the load moment
+``M_resist`` acts at once (``a``, ``a_ff`` and the end of the set are
+re-evaluated when it is set). Before the first step the command is the
+control law for the motion measured at the start (the inputs set in
+initialization; InitialUnknowns depend on every input). Physics (eq. 6, 15, 16) from
 the LumbarExtensor's :mod:`nrm_lumbar_physics`, shipped with this FMU.
 """
 
 import math
 
+from nrm_limits import T_REC_PER_T_FAT, effective_T_rec
 from nrm_limits import fmu_range as _range
 from nrm_fmi_common import ModelBase, ModelError, Var, check_range
 from nrm_lumbar_physics import (
@@ -61,7 +72,8 @@ VARIABLES = [
         **_range("fit_min")),
     Var("T_fat", P, "Real", 6.99, "s", "Nominal fatigue time constant, eq. (6)",
         **_range("T_fat")),
-    Var("T_rec", P, "Real", 69.9, "s", "Nominal recovery time constant, eq. (6)",
+    Var("T_rec", P, "Real", 0.0, "s",
+        "Nominal recovery time constant, eq. (6); 0: 10 T_fat (Table 2), see T_rec_eff",
         **_range("T_rec")),
     Var("Theta", P, "Real", 0.26 * _M_P * _H_S ** 2, "kg.m2",
         "Nominal total inertia the muscle moves besides what M_resist "
@@ -94,8 +106,9 @@ VARIABLES = [
         "Load moment the device applies (TrainerDevice.M_load, or r_load m g); "
         "positive flexes the trunk", lo=-1e5, hi=1e5),
     Var("a", O, "Real", 0.0, "1",
-        "Activation command in [0, 1] (0 after the set is over)",
-        dependencies=("phi", "omega", "M_resist")),
+        "Activation command in [0, 1] (0 after the set is over); its PD term "
+        "from the motion measured at the previous communication point, "
+        "predicted to this one", dependencies=("M_resist",)),
     Var("a_ff", O, "Real", 0.0, "1",
         "Feed-forward activation the reference motion needs, eq. (16)/(18) "
         "with fit_est (not clipped)", dependencies=("M_resist",)),
@@ -111,18 +124,21 @@ VARIABLES = [
     Var("reps", O, "Integer", 0, "1",
         "Repetitions of 2 pi/Omega completed before the end of the set "
         "(stop = rom: those whose top was reached) [1]",
-        dependencies=("phi", "omega", "M_resist")),
+        dependencies=("M_resist",)),
     Var("set_over", O, "Boolean", False, "1",
         "The set is over (a = 0 from then on) [1]",
-        dependencies=("phi", "omega", "M_resist")),
+        dependencies=("M_resist",)),
     Var("stop_cause", O, "Integer", RUNNING, "1",
-        "0 running, 1 saturation, 2 rom [1]", dependencies=("phi", "omega", "M_resist")),
+        "0 running, 1 saturation, 2 rom [1]", dependencies=("M_resist",)),
     Var("t_over", O, "Real", NOT_OVER, "s",
         "Time the set ended (host clock); -1 while running",
-        dependencies=("phi", "omega", "M_resist")),
+        dependencies=("M_resist",)),
     Var("valid", O, "Boolean", True, "1",
         "false from any rejected call until fmi2Reset; the Real outputs are "
         "then NaN, reps and stop_cause -1 [1]"),
+    # Last, so that the value references of the variables before stay as they were.
+    Var("T_rec_eff", "calculated", "Real", T_REC_PER_T_FAT * 6.99, "s",
+        "Nominal recovery time constant used: T_rec, or 10 T_fat (Table 2)"),
 ]
 
 
@@ -143,6 +159,8 @@ class ActivationControllerModel(ModelBase):
     VARIABLES = VARIABLES
 
     def _after_set(self, var):
+        if var.kind == P:
+            self.v["T_rec_eff"] = effective_T_rec(self.v["T_fat"], self.v["T_rec"])
         if self.initialized and var.kind == I:
             self._publish()
 
@@ -207,9 +225,9 @@ class ActivationControllerModel(ModelBase):
         over, cause, t_over = s["over"], s["cause"], s["t_over"]
         rom = list(s["rom"])
         peak = s["peak"]
-        wn = v["omega_n"]
-        feedback = v["Theta"] * (wn * wn * (phi_r - v["phi"])
-                                 + 2.0 * v["zeta"] * wn * (omega_r - v["omega"]))
+        # Before the first step: the motion measured at the start (the
+        # inputs an initialization sets); then the prediction of the last step.
+        feedback = s["feedback"] if s["predicted"] else self._feedback(t, v["phi"], v["omega"])
         command = a_ff + feedback / D               # not clipped
         if not over:
             peak = max(peak, a_ff)
@@ -218,11 +236,13 @@ class ActivationControllerModel(ModelBase):
                 # (the PD term on top) reaches the full activation.
                 if a_ff >= 1.0 or command >= 1.0:
                     over, cause, t_over = True, SATURATION, t
-            else:
-                end = self._rom_sample(t, v["phi"], rom)
-                if end is not None:
-                    over, cause, t_over = True, ROM, end
         a = 0.0 if over else min(max(command, 0.0), 1.0)
+        if commit and not over and v["stop"] == ROM:
+            # The sample measured now ends the set from the next step on
+            # (the command of this step is already out).
+            end = self._rom_sample(t, v["phi"], rom)
+            if end is not None:
+                over, cause, t_over = True, ROM, end
         if commit:
             s["over"], s["cause"], s["t_over"] = over, cause, t_over
             s["rom"], s["peak"] = rom, peak
@@ -243,7 +263,7 @@ class ActivationControllerModel(ModelBase):
         ``M`` and the activation ``a`` held (fit_est exact). Returns
         ``(peak, t_cross or None)``."""
         v, s = self.v, self.s
-        k, fit_inf = isometric_fitness(a, v["fit_min"], v["T_fat"], v["T_rec"])
+        k, fit_inf = isometric_fitness(a, v["fit_min"], v["T_fat"], v["T_rec_eff"])
         f0 = s["fit"]
 
         def fit(t):
@@ -289,8 +309,27 @@ class ActivationControllerModel(ModelBase):
     # --- initialization and stepping -------------------------------------
 
     def _initialize(self):
+        self.v["T_rec_eff"] = effective_T_rec(self.v["T_fat"], self.v["T_rec"])
         self.s.update(fit=1.0, over=False, cause=RUNNING, t_over=0.0,
-                      rom=[1, False, 0], peak=-math.inf)
+                      rom=[1, False, 0], peak=-math.inf, feedback=0.0, predicted=False)
+
+    def _feedback(self, t, phi, omega):
+        """The PD term [N.m] at local ``t`` for the trunk at ``phi`` [rad],
+        ``omega`` [rad/s]."""
+        v = self.v
+        wn = v["omega_n"]
+        phi_r, omega_r, _, _ = reference_motion(t, v["A0"], v["A1"], v["Omega"])
+        return v["Theta"] * (wn * wn * (phi_r - phi) + 2.0 * v["zeta"] * wn * (omega_r - omega))
+
+    def _predicted_feedback(self, tl, h, a, fit):
+        """The PD term [N.m] at local ``tl + h`` for the motion measured at
+        ``tl`` (the inputs held over the step), carried to ``tl + h`` by the
+        nominal model with the activation ``a`` held and the fitness ``fit``
+        at ``tl``: Theta alpha = M_max fl_bar fv_bar fit a - M_resist."""
+        v = self.v
+        alpha = (self._gain() * fit * a - v["M_resist"]) / v["Theta"]
+        return self._feedback(tl + h, v["phi"] + v["omega"] * h + 0.5 * alpha * h * h,
+                              v["omega"] + alpha * h)
 
     def _advance(self, tl, h):
         v, s = self.v, self.s
@@ -303,14 +342,17 @@ class ActivationControllerModel(ModelBase):
                              f"stop = rom (the range is judged at the communication "
                              f"points)")
         a = self._evaluate(tl, commit=True)
+        fit_tl = s["fit"]
         if h > 0.0:
+            s["feedback"] = self._predicted_feedback(tl, h, a, fit_tl)
+            s["predicted"] = True
             if not s["over"]:
                 peak, t_cross = self._scan(tl, h, a, v["M_resist"],
                                            v["stop"] == SATURATION)
                 s["peak"] = max(s["peak"], peak)
                 if t_cross is not None:
                     s["over"], s["cause"], s["t_over"] = True, SATURATION, t_cross
-            k, fit_inf = isometric_fitness(a, v["fit_min"], v["T_fat"], v["T_rec"])
+            k, fit_inf = isometric_fitness(a, v["fit_min"], v["T_fat"], v["T_rec_eff"])
             s["fit"] = fit_inf + (s["fit"] - fit_inf) * math.exp(-k * h)
 
     def _publish(self):

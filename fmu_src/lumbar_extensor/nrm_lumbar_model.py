@@ -27,6 +27,7 @@ the reference motion, repetitions and the mode 3 grid count from there, and
 
 import math
 
+from nrm_limits import T_REC_PER_T_FAT, effective_T_rec
 from nrm_limits import fmu_range as _range
 from nrm_fmi_common import ModelBase, ModelError, Var, check_range, fmt_bound as _fmt
 from nrm_lumbar_physics import (
@@ -77,8 +78,8 @@ VARIABLES = [
         **_range("fit_min")),
     Var("T_fat", P, "Real", 6.99, "s", "Fatigue time constant, eq. (6)",
         **_range("T_fat")),
-    Var("T_rec", P, "Real", 69.9, "s",
-        "Recovery time constant, eq. (6) (Table 2: 10 T_fat)",
+    Var("T_rec", P, "Real", 0.0, "s",
+        "Recovery time constant, eq. (6); 0: 10 T_fat (Table 2), see T_rec_eff",
         **_range("T_rec")),
     Var("T_s", P, "Real", 0.11, "s",
         "Time constant of the moment measurement system, eq. (12)",
@@ -128,7 +129,8 @@ VARIABLES = [
         "A0 + A1 and of A0 - A1 and rises through A0", **_range("rep_tolerance")),
     Var("fail_time", P, "Real", 0.5, "s",
         "Mode 1: failure when a = 1 is held this long while the trunk is "
-        "below A0 + A1 - rep_tolerance and not rising", **_range("fail_time")),
+        "below A0 + A1 - rep_tolerance and not rising or rising ever slower",
+        **_range("fail_time")),
     Var("fl_curve", P, "Boolean", False, "1",
         "true: force-length factor from eq. (7); false: the constant fl_bar [1]"),
     Var("fl_bar", P, "Real", 1.0, "1",
@@ -169,7 +171,8 @@ VARIABLES = [
     Var("r_load_eff", C, "Real", 0.22 * _H_S, "m",
         "Moment arm used for the own load m: r_load, or 0.22 h_S"),
     Var("a", I, "Real", 0.0, "1",
-        "Muscle activation (modes 1 and 2; set 1 for an MVC); 0, rest, until set",
+        "Muscle activation (modes 1 and 2; set 1 for an MVC); 0, rest, until set; "
+        "mode 3 refuses any other value than 0 (fmi2Error)",
         **_range("a")),
     Var("m", I, "Real", 0.0, "kg",
         "Own training load of the FMU, acting through r_load_eff. ADDS to "
@@ -203,7 +206,8 @@ VARIABLES = [
         "communication points"),
     Var("exhausted", O, "Boolean", False, "1",
         "Mode 3: the required activation has reached 1; mode 1: failure "
-        "(a = 1 held fail_time s without rising, below the top) [1]"),
+        "(a = 1 held fail_time s below the top without rising, or rising "
+        "ever slower) [1]"),
     Var("reps", O, "Integer", 0, "1",
         "Repetitions completed (before exhaustion or failure): mode 3 whole "
         "periods 2 pi/Omega, mode 1 counted from the motion [1]"),
@@ -213,11 +217,16 @@ VARIABLES = [
     Var("valid", O, "Boolean", True, "1",
         "false from any rejected call until fmi2Reset; the Real outputs are "
         "then NaN and reps -1 [1]"),
+    # Last, so that the value references of the variables before stay as they were.
+    Var("T_rec_eff", C, "Real", T_REC_PER_T_FAT * 6.99, "s",
+        "Recovery time constant used by the model: T_rec, or 10 T_fat (Table 2)"),
 ]
 
 
 def derived_parameters(v):
-    """Theta_total [kg.m2] and r_load_eff [m] from the parameter values ``v``."""
+    """Theta_total [kg.m2] and r_load_eff [m] from the parameter values ``v``
+    (and, set in ``v``, T_rec_eff [s])."""
+    v["T_rec_eff"] = effective_T_rec(v["T_fat"], v["T_rec"])
     theta = v["Theta"] if v["Theta"] > 0.0 else 0.26 * v["m_P"] * v["h_S"] ** 2
     r_load = v["r_load"] if v["r_load"] > 0.0 else 0.22 * v["h_S"]
     return theta + v["Theta_device"], r_load
@@ -239,9 +248,24 @@ class LumbarExtensorModel(ModelBase):
         if var.kind == P:
             self.v["Theta_total"], self.v["r_load_eff"] = derived_parameters(self.v)
 
+    def _check_value(self, var, value):
+        if var.name == "a" and self.initialized and self.v["mode"] == INVERSE:
+            self._refuse_activation(value)
+
+    def _refuse_activation(self, a):
+        # Mode 3 computes the activation itself: a driven a means a
+        # closed loop run without its parameter set (mode 1), which would
+        # otherwise give plausible numbers that ignore the controller.
+        if a != 0.0:
+            raise ModelError(f"input a = {a!r} is not used in mode 3 (inverse: the FMU "
+                             "computes the activation the reference motion needs); set "
+                             "mode = 1 to drive the trunk with a, or leave a at 0")
+
     def _check_all(self):
         super()._check_all()
         v = self.v
+        if v["mode"] == INVERSE:
+            self._refuse_activation(v["a"])
         if not v["phi_min"] < v["phi_max"]:
             raise ModelError(f"phi_min = {v['phi_min']!r} rad must be below "
                              f"phi_max = {v['phi_max']!r} rad")
@@ -332,10 +356,10 @@ class LumbarExtensorModel(ModelBase):
         if mode == INVERSE:
             period = TWO_PI / v["Omega"]
             n = max(GRID_PER_REPETITION, math.ceil(
-                period * GRID_PER_TIME_CONSTANT / min(v["T_fat"], v["T_rec"])))
+                period * GRID_PER_TIME_CONSTANT / min(v["T_fat"], v["T_rec_eff"])))
             s["h"] = period / n
             s["n_per"] = n
-            s["fit_min"], s["T_fat"], s["T_rec"] = v["fit_min"], v["T_fat"], v["T_rec"]
+            s["fit_min"], s["T_fat"], s["T_rec"] = v["fit_min"], v["T_fat"], v["T_rec_eff"]
             s["t0"] = 0.0
             self._start_segment(0.0, 1.0, 0.0)
             s["peak"] = s["Fc"]
@@ -386,7 +410,7 @@ class LumbarExtensorModel(ModelBase):
         x = s["x"]
         if h > 0.0:
             x[2], x[3] = isometric_step(x[2], x[3], v["a"], h, v["fit_min"],
-                                        v["T_fat"], v["T_rec"],
+                                        v["T_fat"], v["T_rec_eff"],
                                         self._isometric_gain(), v["T_s"])
         s["peak"] = max(s["peak"], v["a"])
 
@@ -415,7 +439,7 @@ class LumbarExtensorModel(ModelBase):
             return
         a, M_max, theta, T_s = v["a"], v["M_max"], v["Theta_total"], v["T_s"]
         M_resist = load_moment(v["m"], v["r_load_eff"], v["g"]) + v["M_ext"]
-        k, fit_inf = isometric_fitness(a, v["fit_min"], v["T_fat"], v["T_rec"])
+        k, fit_inf = isometric_fitness(a, v["fit_min"], v["T_fat"], v["T_rec_eff"])
         # The fitness is exact, but the muscle moment it drives changes at
         # the rate k: the RK4 of the mechanics resolves that too.
         h_max = min(s["h1"], MECHANICAL_STEP_FACTOR / k)
@@ -484,8 +508,10 @@ class LumbarExtensorModel(ModelBase):
                 if s["top"] and s["bottom"] and phi < mid <= phi1:
                     s["reps"] += 1
                     s["top"] = s["bottom"] = False
-                # Failure: full activation that does not lift the trunk.
-                if a >= 1.0 and omega1 <= 0.0 and phi1 < top:
+                # Failure: full activation that does not lift the trunk, or
+                # lifts it ever slower (the net moment pulls down: a trunk
+                # creeping up against friction would never reach the top).
+                if a >= 1.0 and (omega1 <= 0.0 or acc1 < 0.0) and phi1 < top:
                     if s["sat_since"] is None:
                         s["sat_since"] = t1 - h      # the sub-step it began in
                     elif t1 - s["sat_since"] >= v["fail_time"] - 1e-12:

@@ -671,11 +671,8 @@ def _component(el, where, units, entries):
         if ktype not in TYPES:
             raise SspError(f"{khere} is ssc:{ktype}; allowed: ssc:Real, ssc:Integer, ssc:Boolean")
         unit = types[0].get("unit")
-        if ktype == "Real":
-            if unit is None:
-                raise SspError(f"{khere}: ssc:Real without a unit; give the FMU variable's unit")
-            if unit not in units:
-                raise SspError(f"{khere}: unit {unit!r} is not defined in ssd:Units")
+        if ktype == "Real" and unit is not None and unit not in units:
+            raise SspError(f"{khere}: unit {unit!r} is not defined in ssd:Units")
         if kind not in ("input", "output"):
             raise SspError(f"{khere}: kind {kind!r}; the engine subset connects inputs and "
                            "outputs only (parameters come from the parameter set)")
@@ -724,9 +721,17 @@ def _check_connector(c, k, where):
                        f"causality {v.causality!r}")
     if v.type != k.type:
         raise SspError(f"{khere} is ssc:{k.type}, but {c.fmu_name} declares it {v.type}")
-    if k.type == "Real" and k.unit != _variable_unit(v):
+    declared = _variable_unit(v)
+    if k.type != "Real" or declared is None:
+        # An FMU that declares no unit (pythonfmu writes none): the connector
+        # may name the unit the SSD means, or none; engines read it alike.
+        return
+    if k.unit is None:
+        raise SspError(f"{khere}: ssc:Real without a unit; give the FMU variable's unit "
+                       f"{declared!r}")
+    if k.unit != declared:
         raise SspError(f"{khere} has unit {k.unit!r}, but {c.fmu_name} declares "
-                       f"{_variable_unit(v)!r} (connectors carry the FMU's own SI units)")
+                       f"{declared!r} (connectors carry the FMU's own SI units)")
 
 
 def _link(el, where, components, units):
@@ -763,7 +768,9 @@ def _link(el, where, components, units):
     suppress = el.get("suppressUnitConversion", "false") in ("true", "1")
     if t is not None and a.type != "Real":
         raise SspError(f"{here}: a LinearTransformation on ssc:{a.type}")
-    if a.type == "Real" and a.unit != b.unit:
+    # A connector without a unit (its FMU declares none) matches any unit.
+    known = a.unit is not None and b.unit is not None
+    if a.type == "Real" and known and a.unit != b.unit:
         if t is None:
             raise SspError(f"{here}: units {a.unit} -> {b.unit} differ and the connection has "
                            "no ssc:LinearTransformation (engines do not convert units)")
@@ -774,7 +781,7 @@ def _link(el, where, components, units):
     factor = float(t.get("factor", "1")) if t is not None else 1.0
     offset = float(t.get("offset", "0")) if t is not None else 0.0
     if t is not None:
-        check_transformation(here, a.unit, b.unit, units, factor, offset)
+        check_transformation(here, a.unit, b.unit if known else a.unit, units, factor, offset)
     return Link(ends[0], ends[1], factor, offset, t is not None, suppress)
 
 
@@ -834,7 +841,7 @@ def check_parameter_set(package, pset, complete=True):
                 raise SspError(f"{here} is ssv:{p.type}, but {c.name}.{p.name} is {v.type} "
                                f"(write ssv:{v.type})")
             unit = _variable_unit(v)
-            if p.type == "Real" and p.unit is not None and p.unit != unit:
+            if p.type == "Real" and None not in (p.unit, unit) and p.unit != unit:
                 raise SspError(f"{here} has unit {p.unit!r}, but {c.name}.{p.name} is in "
                                f"{unit!r} (no unit conversion: give the value in {unit})")
             check_range(here, c.name, v, p.value)
@@ -973,7 +980,8 @@ def run_package(path, parameter_set=None, parameter_set_file=None, stop_time=Non
     columns = []
     for comp, var in outputs:
         k = package.connector((comp, var))
-        columns.append((comp, var, k.type, k.unit if k.type == "Real" else "1",
+        unit = (k.unit if k.unit is not None else "") if k.type == "Real" else "1"
+        columns.append((comp, var, k.type, unit,   # "": the FMU declares no unit
                         np.asarray(result[(comp, var)])))
     return SspRun(package.path.name, pset.file, pset.name, start, stop, h,
                   np.asarray(result.time), columns)
@@ -1126,11 +1134,20 @@ PATIENT_PARAMETERS = ("M_max", "T_fat", "fit_min", "T_s", "T_rec", "Theta", "r_l
                       "h_S", "m_P", "r0", "m_stack")
 
 
-def stack_mass(subject, reps=10, session=None):
+#: The packaged sets' stacks lie this fraction below the subject's simulated
+#: 10-RM: there the tenth repetition needs an activation of 0.9997-0.99996
+#: (a knife edge any rounding or coupling delay flips; a controller fed one
+#: step late fails 1 to 11 repetitions early), 0.5 % below it at most about
+#: 0.996, which keeps the count even with a one-step delay (ssp/README.md).
+STACK_MARGIN = 0.005
+
+
+def stack_mass(subject, reps=10, session=None, margin=0.0):
     """The weight stack for ``subject``: the simulated ``reps``-RM (Table 1's
-    m_sim), rounded down to 0.01 kg so that it stays liftable ``reps`` times."""
+    m_sim) less the fraction ``margin``, rounded down to 0.01 kg so that it
+    stays liftable ``reps`` times."""
     from nrm.experiments.repetition_maximum import simulated_nrm
-    load = simulated_nrm(subject, reps, session=session).load_kg
+    load = simulated_nrm(subject, reps, session=session).load_kg * (1.0 - margin)
     return math.floor(load * 100.0 + 1e-9) / 100.0
 
 
