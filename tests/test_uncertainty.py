@@ -16,7 +16,9 @@ import numpy as np
 import pytest
 from scipy.stats import binom, norm
 
-from nrm.experiments.mvc import BOUNDS, PARAMETERS, MvcRecording, emulate_mvc, fit_mvc
+from nrm.experiments.mvc import (
+    BOUNDS, PARAMETERS, MvcRecording, emulate_mvc, fit_mvc, is_correlation_note,
+)
 from nrm.experiments.repetition_maximum import simulated_nrm
 from nrm.experiments.uncertainty import (
     linearised_interval, monte_carlo_interval, nrm_intervals, theta_draws,
@@ -325,7 +327,7 @@ def test_coverage_with_correlated_noise(session):
     for seed in range(n):
         noise = _ar1_noise(np.random.default_rng(seed), clean.time.size, NOISE, 0.95)
         fit = fit_mvc(MvcRecording(clean.time, clean.moment + noise), model="exact-lag")
-        warned += any("residuals are strongly correlated" in w for w in fit.warnings)
+        warned += any(is_correlation_note(w) for w in fit.warnings)
         cf = monte_carlo_interval(PERSON2.with_theta(*fit.theta), REPS, fit, "closed-form",
                                   draws=2000)
         hits += cf.low_kg <= true_cf <= cf.high_kg
@@ -397,7 +399,7 @@ def test_joint_fit_correlates_within_each_trial_only(session):
     within = (r[1:n] @ r[:n - 1] + r[n + 1:] @ r[n:-1]) / (r @ r)
     assert fit.residual_correlation == pytest.approx(within, rel=1e-6)
     assert 0.8 < fit.residual_correlation < 0.95
-    assert any("strongly correlated" in w for w in fit.warnings)
+    assert any(is_correlation_note(w) for w in fit.warnings)
     # About (1 + rho) / (1 - rho) = 19 times the variance of independent noise.
     J = np.empty((t.size, 4))
     theta = np.array(fit.theta)

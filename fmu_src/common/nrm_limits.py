@@ -261,6 +261,21 @@ _ENTRIES = [
     Limit("recording_bad_rows", "1", 0.0, 0.01, None,
           "MVC recording: share of data rows with a blank, text or non-finite "
           "cell that are dropped with a warning (more is an error)", F),
+    Limit("recording_file_size", "B", 0.0, 64e6, None,
+          "MVC recording: largest file read (a 20-min recording at 1 kHz is about 30 MB)",
+          F),
+    Limit("recording_value", "1", 0.0, 1e9, None,
+          "MVC recording: largest magnitude of a time stamp or moment as written in the "
+          "file (beyond it the column is not a time or a moment)", F),
+    Limit("recording_contraction", "1", 1, 100, None,
+          "MVC recording: which contraction of several to fit (--contraction K)", F,
+          integer=True),
+    Limit("filter_hz", "Hz", 0.0, 1e5, None,
+          "MVC recording: the device's declared low-pass cut-off (--filter-hz), below "
+          "half the sampling rate", F, open_lo=True),
+    Limit("weight_step", "kg", 0.0, 50.0, None,
+          "nrm prescribe --weight-step: the machine's smallest load increment (plates)", O,
+          open_lo=True),
     # --- command-line numbers --------------------------------------------
     Limit("mvc_duration", "s", 0.0, 3600.0, 20.0, "nrm mvc emulate --duration", O,
           open_lo=True, plausible=(5.0, 120.0)),

@@ -120,10 +120,21 @@ def correlation_warning(rho, n, residual_rms=math.inf, m_max=0.0):
     if rho <= CORRELATION_WARNING or residual_rms <= RESOLUTION_FRACTION * abs(m_max):
         return None
     n_eff = n * (1.0 - rho) / (1.0 + rho)
-    return (f"the fit's residuals are strongly correlated from sample to sample (lag-1 "
-            f"autocorrelation {rho:.2f}: about {n_eff:.0f} independent samples of {n}): a "
-            "filtered signal, or a curve eq. (13) does not describe; the standard errors and "
-            "intervals are widened for it (AR(1) covariance)")
+    return (CORRELATION_NOTE + f" (lag-1 autocorrelation {rho:.2f}: about {n_eff:.0f} "
+            f"independent samples of {n}), as after a device's low-pass filter; the standard "
+            "errors and intervals are widened for it (AR(1) covariance)")
+
+
+#: How the correlation message starts: a note, not a reason to distrust the
+#: fit (a curve that does not fit is judged after whitening,
+#: nrm.experiments.adequacy.residual_pattern).
+CORRELATION_NOTE = "the fit's residuals are correlated from sample to sample"
+
+
+def is_correlation_note(text):
+    """True for the message of :func:`correlation_warning` (also prefixed, as
+    a joint fit's ``"joint fit: ..."``)."""
+    return CORRELATION_NOTE in text
 
 
 def _set_samples(record, what, stamps):

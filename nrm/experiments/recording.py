@@ -22,8 +22,12 @@ from pathlib import Path
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.special import fdtri
 
+from nrm.experiments.adequacy import (  # noqa: F401  (re-exported)
+    LINEARITY_LEVEL, MIN_CONTRACTION, MIN_FATIGUE_SPANS, NOISE_FLOOR_FRACTION, PLAUSIBLE,
+    RESIDUAL_NOISE_FACTOR, LinearityCheck, _duration, _merge_linear, _moving_median, adequacy_warnings,
+    duration_warnings, linearity_check, pattern_warnings, plausibility_warnings,
+)
 from nrm.experiments.mvc import MvcRecording, _set_samples, fit_mvc
 from nrm.experiments.units import (  # noqa: F401  (re-exported)
     MOMENT_UNIT_HELP, MOMENT_UNITS, TIME_UNIT_HELP, TIME_UNITS, _MOMENT_SPELLINGS,
@@ -40,9 +44,6 @@ _MOMENT_NAMES = {"m", "m_meas", "mmeas", "tq"}
 ONSET_K = 5.0
 #: Fewest samples before the rise that count as a baseline.
 MIN_BASELINE_SAMPLES = 10
-#: Plausible ranges of the fitted parameters: the table's (nrm.limits), the
-#: same ranges the prediction's subject warnings use.
-PLAUSIBLE = {name: tuple(limit(name).plausible) for name in ("M_max", "T_fat", "T_s")}
 #: Largest median sample interval [s] and longest contraction [s] (table
 #: entries recording_sample_interval and recording_duration): beyond them
 #: the time column is almost surely in ms under a header saying s.
@@ -54,19 +55,6 @@ MAX_BAD_ROWS = limit("recording_bad_rows").hi
 #: A return to the baseline longer than this [s] inside the detected window
 #: separates two contractions.
 MIN_REST = 1.0
-#: The fatigue (fit_min, T_fat) is poorly identified when the contraction is
-#: shorter than MIN_FATIGUE_SPANS T_fat (the fatigue term has then decayed to
-#: less than e^-2 = 13.5 % of its span, so the end level is extrapolated) or
-#: than MIN_CONTRACTION s.
-MIN_FATIGUE_SPANS = 2.0
-MIN_CONTRACTION = 10.0
-#: Residual RMS above this many baseline noise SDs is "much larger than the noise".
-RESIDUAL_NOISE_FACTOR = 3.0
-#: Floor of the noise in that comparison, as a fraction of M_max (a sensor's resolution).
-NOISE_FLOOR_FRACTION = 1e-3
-#: Significance level of the test "the decline is no better described by the
-#: exponential than by a straight line".
-LINEARITY_LEVEL = 0.01
 
 _HINT = ("name them in the header as in time_s,moment_Nm (the project's own header "
          "time_s,moment_Nm), or give them")
@@ -211,7 +199,7 @@ def _pick_column(name, headers, kind, option, source):
 
 
 def read_recording(path, time_column=None, moment_column=None, time_unit=None,
-                   moment_unit=None):
+                   moment_unit=None, sheet=None):
     """Read an MVC recording exported by a device (or written by nrm).
 
     The file is text (UTF-8, with or without a byte-order mark; else
@@ -259,6 +247,9 @@ def read_recording(path, time_column=None, moment_column=None, time_unit=None,
         Unit of the moment column, ``"Nm"``, ``"kNm"`` or ``"ftlb"`` (N.m,
         kN.m, ft.lbf; any spelling of :data:`MOMENT_UNIT_HELP`, any case);
         default: from the header.
+    sheet : str, optional
+        Of an ``.xlsx`` workbook (read with openpyxl, its cells as a CSV's
+        fields): the sheet's name or 1-based number; default: the first.
 
     Returns
     -------
@@ -278,13 +269,22 @@ def read_recording(path, time_column=None, moment_column=None, time_unit=None,
         moment_unit = unit
     path = Path(path)
     source = str(path)
+    from nrm.experiments.spreadsheet import refused_format, workbook_lines
     data = read_file_bytes(path)
+    refused = refused_format(path, data)
+    if refused:
+        raise ValueError(refused)
     bom = data.startswith(b"\xef\xbb\xbf")
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        text = data.decode("latin-1")
-    lines = [(i + 1, ln) for i, ln in enumerate(text.splitlines()) if ln.strip()]
+    if path.suffix.lower() == ".xlsx":
+        text_lines = workbook_lines(source, data, sheet)
+    elif sheet is not None:
+        raise ValueError(f"{source}: sheet = {sheet!r} is only for .xlsx workbooks")
+    else:
+        try:
+            text_lines = data.decode("utf-8-sig").splitlines()
+        except UnicodeDecodeError:
+            text_lines = data.decode("latin-1").splitlines()
+    lines = [(i + 1, ln) for i, ln in enumerate(text_lines) if ln.strip()]
     if not lines:
         raise ValueError(f"{source}: the file is empty")
 
@@ -428,6 +428,7 @@ def read_recording(path, time_column=None, moment_column=None, time_unit=None,
     if trailer:
         warnings.append(f"{source}: dropped {len(trailer)} line(s) after the data that are not "
                         f"samples (a summary?): line(s) {_lines_text(trailer)}")
+    _check_magnitudes(source, t, m, good_lines, headers[it], headers[im])
     t = np.array(t, dtype=float) * TIME_UNITS[tu]
     m = np.array(m, dtype=float) * MOMENT_UNITS[mu]
     steps = np.diff(t)
@@ -443,6 +444,21 @@ def read_recording(path, time_column=None, moment_column=None, time_unit=None,
                         warnings=tuple(warnings))
 
 
+def _check_magnitudes(source, t, m, lines, time_name, moment_name):
+    """ValueError naming the first line whose time or moment, as written,
+    is beyond the table's ``recording_value`` (1e9): such a column is not a
+    time or a moment (and its squares would overflow the fit)."""
+    most = limit("recording_value").hi
+    for values, name in ((t, time_name), (m, moment_name)):
+        big = np.nonzero(np.abs(np.asarray(values, dtype=float)) > most)[0]
+        if big.size:
+            i = int(big[0])
+            raise ValueError(f"{source}: line {lines[i]}: {name} {values[i]:.4g} is beyond "
+                             f"+-{most:g} (recording_value); {big.size} value(s) are: not a "
+                             f"{'time' if values is t else 'moment'}, check the column and "
+                             "its unit")
+
+
 def _finite(text, decimal):
     try:
         return math.isfinite(_number(text, decimal))
@@ -455,15 +471,32 @@ def _lines_text(numbers, most=10):
     return text + (f" and {len(numbers) - most} more" if len(numbers) > most else "")
 
 
-def read_file_bytes(path):
-    """The bytes of ``path``; ValueError "cannot read PATH: ..." (no such
-    file, a folder, no permission) instead of an OSError."""
+def read_file_bytes(path, most=None):
+    """The bytes of ``path``: a regular file (not a device such as
+    /dev/zero, a pipe or a folder) of at most ``most`` bytes (default: the
+    table's ``recording_file_size``); ValueError "cannot read PATH: ..."
+    instead of an OSError."""
+    import os
+    import stat
+    most = int(limit("recording_file_size").hi) if most is None else most
     try:
-        return Path(path).read_bytes()
+        # stat before opening: opening a pipe would wait for its writer.
+        mode = os.stat(path).st_mode
+        if stat.S_ISDIR(mode):
+            raise IsADirectoryError(21, "Is a directory")
+        if not stat.S_ISREG(mode):
+            raise ValueError(f"cannot read {path}: not a regular file (a device, pipe or "
+                             "socket); save the recording to a file")
+        with open(path, "rb") as f:
+            data = f.read(most + 1)
     except FileNotFoundError:
         raise ValueError(f"cannot read {path}: no such file") from None
     except OSError as e:
         raise ValueError(f"cannot read {path}: {e.strerror or type(e).__name__}") from None
+    if len(data) > most:
+        raise ValueError(f"cannot read {path}: larger than {most / 1e6:g} MB "
+                         "(recording_file_size); is it the recording?")
+    return data
 
 
 # --- detection ----------------------------------------------------------------
@@ -552,15 +585,6 @@ def _level(t, y):
         if abs(coef[1]) > 3 * se:
             return float(coef[0] - coef[1] * t.mean()), float(coef[1]), math.sqrt(s2)
     return mean, 0.0, float(np.std(y, ddof=1)) if n > 1 else 0.0
-
-
-def _moving_median(y, w=5):
-    if y.size < w:
-        return y.copy()
-    h = w // 2
-    pad = np.r_[np.full(h, y[0]), y, np.full(h, y[-1])]
-    windows = np.lib.stride_tricks.sliding_window_view(pad, w)
-    return np.median(windows, axis=1)
 
 
 def _rise_fit(t, y, i_lo, i_hi, t_lo, t_hi):
@@ -849,17 +873,6 @@ class NoContractionError(ValueError):
 SIGN_HINT_K = 20.0
 
 
-def _duration(seconds):
-    """A duration as text: ``0.01 s``, ``20.00 s``, ``5.2 min``, ``3.3 h``."""
-    if seconds < 1.0:
-        return f"{seconds:.3g} s"
-    if seconds < 120.0:
-        return f"{seconds:.2f} s"
-    if seconds < 7200.0:
-        return f"{seconds / 60:.1f} min"
-    return f"{seconds / 3600:.1f} h"
-
-
 def _unit_hint(raw):
     if getattr(raw, "time_unit", "s") == "ms":
         return "the recording is sampled too coarsely or its time column is not in ms"
@@ -886,208 +899,27 @@ def _check_single_contraction(source, t, y, onset, sigma, k):
             segments.append([i, i])
         else:
             segments[-1][1] = i
-    starts = [float(tt[a]) for a, b in segments if np.max(yy[a:b + 1]) >= 0.25 * top]
-    if len(starts) > 1:
-        raise ValueError(f"{source}: {len(starts)} contractions found, at "
-                         f"{', '.join(f'{x:.1f}' for x in starts)} s (returns to the baseline "
-                         f"for more than {MIN_REST:g} s between them): split the file or give "
-                         "them as separate trials")
+    spans = [(float(tt[a]), float(tt[b])) for a, b in segments
+             if np.max(yy[a:b + 1]) >= 0.25 * top]
+    if len(spans) > 1:
+        raise SeveralContractionsError(
+            f"{source}: {len(spans)} contractions found, at "
+            f"{', '.join(f'{x:.1f}' for x, _ in spans)} s (returns to the baseline for more "
+            f"than {MIN_REST:g} s between them): pick one with contraction=K (--contraction K, "
+            f"1-{len(spans)}), split the file or give them as separate trials", spans)
+
+
+class SeveralContractionsError(ValueError):
+    """Several contractions in one recording; ``spans``: (start, end) of each [s]."""
+
+    def __init__(self, message, spans):
+        super().__init__(message)
+        self.spans = spans
 
 
 def _drift_warning(slope):
     return (f"the baseline before the onset drifts by {slope:.3g} N.m/s and the recording has "
             "no baseline after the release: only its level at the onset was removed")
-
-
-# --- plausibility and model adequacy --------------------------------------------
-
-def plausibility_warnings(fit, noise=None):
-    """Warnings for a fit whose parameters or residuals are implausible.
-
-    M_max, T_fat or T_s outside its plausible range in the table of
-    allowed values (:data:`PLAUSIBLE`, from :mod:`nrm.limits`); the residual RMS more than
-    :data:`RESIDUAL_NOISE_FACTOR` (3) times the baseline noise ``noise``
-    [N.m] (floored at 0.1 % of M_max, a sensor's resolution). Parameters
-    at a bound are warned about by the fit itself.
-
-    Parameters
-    ----------
-    fit : nrm.experiments.mvc.MvcFit
-    noise : float, optional
-        Baseline noise SD [N.m]; without it the residuals are not judged.
-
-    Returns
-    -------
-    list of str
-    """
-    out = []
-    for name in PLAUSIBLE:
-        v = getattr(fit, name)
-        entry = limit(name)
-        if entry.warning(v) is not None:
-            out.append(f"{name} = {v:.4g}{entry.unit_text()} is physiologically implausible "
-                       f"(plausible: {entry.plausible_text()}): check the recording, "
-                       "its units and the detected contraction")
-    if noise is not None:
-        floor = max(noise, NOISE_FLOOR_FRACTION * abs(fit.M_max))
-        if fit.residual_rms > RESIDUAL_NOISE_FACTOR * floor:
-            out.append(f"the residual RMS {fit.residual_rms:.3g} N.m is "
-                       f"{fit.residual_rms / floor:.1f} times the baseline noise "
-                       f"{noise:.3g} N.m (more than {RESIDUAL_NOISE_FACTOR:g}): eq. (13) does "
-                       "not describe this curve well")
-    return out
-
-
-def duration_warnings(duration, fit):
-    """A warning when the contraction is too short to identify the fatigue.
-
-    Shorter than :data:`MIN_FATIGUE_SPANS` (2) T_fat or :data:`MIN_CONTRACTION`
-    (10) s: the fatigue term has not decayed to e^-2 = 13.5 % of its span,
-    so the end level fit_min is extrapolated and trades off against T_fat
-    (the paper records 20 s; its persons 3 and 5, with T_fat 37 and 29 s,
-    ended at the fit_min bound).
-
-    Parameters
-    ----------
-    duration : float
-        The fitted contraction [s].
-    fit : nrm.experiments.mvc.MvcFit
-
-    Returns
-    -------
-    list of str
-    """
-    need = max(MIN_FATIGUE_SPANS * fit.T_fat, MIN_CONTRACTION)
-    if duration >= need:
-        return []
-    why = (f"{MIN_FATIGUE_SPANS:g} T_fat = {_duration(MIN_FATIGUE_SPANS * fit.T_fat)}"
-           if MIN_FATIGUE_SPANS * fit.T_fat >= MIN_CONTRACTION else _duration(MIN_CONTRACTION))
-    return [f"the contraction lasts {_duration(duration)}, shorter than {why}: fit_min and "
-            "T_fat are poorly identified (the fatigue has not levelled off); record a longer "
-            "MVC"]
-
-
-def _merge_linear(fit_warnings, adequacy):
-    """One warning about a linear decline: when the linearity test says so,
-    the fit's "fit_min ended at its lower bound: ... declines almost
-    linearly ..." keeps only its first part."""
-    if not adequacy:
-        return fit_warnings
-    out = [w.split(":")[0] if w.startswith("fit_min ended at its lower bound") else w
-           for w in fit_warnings]
-    return out + adequacy
-
-
-@dataclass(frozen=True)
-class LinearityCheck:
-    """Exponential (the fit) against a straight line over the fatigue phase.
-
-    Attributes
-    ----------
-    start : float
-        Start of the fatigue phase [s] since the onset (5 T_s, or the peak if later).
-    rss_exponential, rss_line : float
-        Residual sums of squares of the best exponential
-        c + b exp(-t/tau) and of the best straight line over the phase
-        [N.m^2]; the line is the exponential's limit tau -> inf, so
-        rss_exponential <= rss_line.
-    f_statistic : float
-        (rss_line - rss_exponential) / 1 / (rss_exponential / (n - 3)),
-        never negative.
-    f_critical : float
-        The F(1, n - 3) quantile at 1 - LINEARITY_LEVEL (0.99).
-    linear : bool
-        True when the exponential is not significantly better than the line.
-    """
-
-    start: float
-    rss_exponential: float
-    rss_line: float
-    f_statistic: float
-    f_critical: float
-    linear: bool
-
-    def as_dict(self):
-        return {"fatigue_phase_start_s": self.start, "rss_exponential": self.rss_exponential,
-                "rss_line": self.rss_line, "f_statistic": self.f_statistic,
-                "f_critical": self.f_critical, "linear": self.linear}
-
-
-def linearity_check(recording, fit):
-    """Does the decline look linear rather than exponential?
-
-    Over the fatigue phase (t >= max(5 T_s, time of the peak)) the best
-    exponential c + b exp(-t/tau) (3 parameters, as the fatigue law has
-    there: the end level, the span and T_fat; fitted to the phase, starting
-    from the fit's T_fat) is compared with the best straight line (2
-    parameters), which it contains as tau -> inf, by the F test of the
-    nested models: F = (RSS_line - RSS_exp) / (3 - 2) / (RSS_exp / (n - 3)),
-    >= 0. The decline looks linear when F is below the F(1, n - 3)
-    quantile at 0.99: the curvature of the exponential is not significant.
-    (Comparing the whole-recording fit's RSS over the phase instead could
-    give F < 0, when that fit, pulled by the rise, misses the phase.)
-
-    Parameters
-    ----------
-    recording : MvcRecording
-        The contraction (time since the onset [s], moment [N.m]).
-    fit : nrm.experiments.mvc.MvcFit
-
-    Returns
-    -------
-    LinearityCheck
-    """
-    from nrm.formulas.analytic import mvc_moment, mvc_moment_exact_lag
-    t, m = recording.time, recording.moment
-    curve = mvc_moment if fit.model == "eq13" else mvc_moment_exact_lag
-    start = max(5 * fit.T_s, float(t[int(np.argmax(_moving_median(m)))]))
-    phase = t >= start
-    n = int(np.count_nonzero(phase))
-    if n < 6:
-        return LinearityCheck(start, math.nan, math.nan, math.nan, math.nan, False)
-    tp, mp = t[phase], m[phase]
-    A = np.column_stack([np.ones(n), tp])
-    coef, *_ = np.linalg.lstsq(A, mp, rcond=None)
-    rss_line = float(np.sum((A @ coef - mp) ** 2))
-    rss_exp = min(_exponential_rss(tp, mp, fit.T_fat), rss_line)
-    scale = max(rss_exp / (n - 3), 1e-300)
-    f = (rss_line - rss_exp) / 1.0 / scale
-    crit = float(fdtri(1, n - 3, 1 - LINEARITY_LEVEL))
-    return LinearityCheck(float(start), rss_exp, rss_line, float(f), crit, bool(f < crit))
-
-
-def _exponential_rss(t, y, tau0):
-    """Least RSS of c + b exp(-(t - t[0])/tau) over tau [s] (c, b linear)."""
-    from scipy.optimize import minimize_scalar
-    s = t - t[0]
-    span = max(float(s[-1]), 1e-9)
-
-    def rss(log_tau):
-        A = np.column_stack([np.ones(s.size), np.exp(-s / math.exp(log_tau))])
-        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
-        return float(np.sum((A @ coef - y) ** 2))
-    lo, hi = math.log(1e-3 * span), math.log(1e3 * span)
-    grid = np.linspace(lo, hi, 61)
-    values = [rss(g) for g in grid]
-    i = int(np.argmin(values))
-    best = values[i]
-    r = minimize_scalar(rss, bounds=(grid[max(i - 1, 0)], grid[min(i + 1, 60)]),
-                        method="bounded", options={"xatol": 1e-6})
-    best = min(best, float(r.fun))
-    if tau0 and math.isfinite(tau0) and tau0 > 0:
-        best = min(best, rss(math.log(tau0)))
-    return best
-
-
-def adequacy_warnings(recording, fit):
-    """Model-adequacy warnings (the decline looks linear); see :func:`linearity_check`."""
-    check = linearity_check(recording, fit)
-    if check.linear:
-        return [f"the MVC decline looks linear rather than exponential (F = "
-                f"{check.f_statistic:.3g} < {check.f_critical:.3g}: the fatigue law of eq. (13) "
-                "describes it no better than a straight line): fit_min and T_fat, and N-RM "
-                "predictions from them, are unreliable"], check
-    return [], check
 
 
 # --- uncertainty of the detection -----------------------------------------------
@@ -1178,13 +1010,28 @@ class RecordingFit:
     raw : RawRecording
         The recording as read (SI units) and its format.
     detection : Contraction
-        Onset, release, baseline, noise and the contraction fitted.
+        Onset, release, baseline, noise and the contraction (with the
+        artefacts replaced by straight lines between their neighbours).
     fit : nrm.experiments.mvc.MvcFit
-        The fit of the contraction (its warnings: parameters at a bound).
+        The fit of the contraction's samples in ``used`` (its warnings:
+        parameters at a bound).
     linearity : LinearityCheck
         Exponential against straight line over the fatigue phase.
     warnings : tuple of str
-        All warnings: detection, the fit's, plausibility, model adequacy.
+        What makes the prediction unreliable: the detection's, clipping in
+        the contraction, the fit's, plausibility, model adequacy (a linear
+        decline, a systematic residual pattern), a short contraction.
+    notes : tuple of str
+        What was noted but leaves the prediction usable: dropped rows and
+        summary lines, removed artefacts, a clipped baseline, correlated
+        residuals (a device's filter; the intervals allow for them), a
+        declared filter.
+    artefacts : nrm.experiments.artefacts.Artefacts
+        Spikes, dropouts and clipping found in the raw recording.
+    used : numpy.ndarray of bool
+        Which samples of ``detection.recording`` the fit used.
+    filter_hz : float or None
+        The device's declared low-pass cut-off [Hz].
     """
 
     raw: RawRecording
@@ -1192,6 +1039,10 @@ class RecordingFit:
     fit: object
     linearity: LinearityCheck
     warnings: tuple = ()
+    notes: tuple = ()
+    artefacts: object = None
+    used: object = None
+    filter_hz: float | None = None
 
     @property
     def theta(self):
@@ -1203,30 +1054,87 @@ class RecordingFit:
         """Duration of the fitted contraction [s] (for the extrapolation check)."""
         return self.detection.duration
 
+    @property
+    def reliable(self):
+        """True when nothing makes the prediction unreliable (no warning)."""
+        return not self.warnings
+
     def as_dict(self):
         out = self.fit.as_dict()
         out["warnings"] = list(self.warnings)
+        out["notes"] = list(self.notes)
+        out["reliable"] = self.reliable
         out["recording"] = self.raw.as_dict()
         out["detection"] = self.detection.as_dict()
         out["linearity"] = self.linearity.as_dict()
+        out["filter_hz"] = self.filter_hz
+        if self.artefacts is not None:
+            t = self.raw.time
+            out["artefacts_s"] = [[float(t[a]), float(t[b])] for a, b in self.artefacts.spikes]
+            out["clipped_s"] = [[float(t[a]), float(t[b])] for a, b in
+                                self.artefacts.clipped_high + self.artefacts.clipped_low]
         return out
 
 
+def _raw_of(source, sheet=None, **read_options):
+    if isinstance(source, (str, Path)):
+        return read_recording(source, sheet=sheet, **read_options)
+    if isinstance(source, RawRecording):
+        return source
+    if isinstance(source, MvcRecording):
+        return RawRecording.of(source)
+    raise ValueError(f"source = {source!r} is not a file name or a recording")
+
+
+def _detect(raw, k, contraction):
+    """detect_contraction, or of several contractions the ``contraction``-th
+    (1-based; cut out from mid-rest to mid-rest)."""
+    from dataclasses import replace
+    try:
+        detection = detect_contraction(raw, k=k)
+    except SeveralContractionsError as e:
+        if contraction is None:
+            raise
+        spans = e.spans
+        if contraction > len(spans):
+            raise ValueError(f"{raw.source}: contraction = {contraction} is out of range; "
+                             f"allowed: 1-{len(spans)} (the contractions found)") from None
+        t = raw.time
+        lo = t[0] if contraction == 1 else 0.5 * (spans[contraction - 2][1]
+                                                  + spans[contraction - 1][0])
+        hi = t[-1] if contraction == len(spans) else 0.5 * (spans[contraction - 1][1]
+                                                            + spans[contraction][0])
+        sel = (t >= lo) & (t <= hi)
+        return detect_contraction(replace(raw, time=t[sel], moment=raw.moment[sel]), k=k)
+    if contraction not in (None, 1):
+        raise ValueError(f"{raw.source}: contraction = {contraction} is out of range; allowed: "
+                         "1 (one contraction found)")
+    return detection
+
+
 def fit_recording(source, model="eq13", time_column=None, moment_column=None,
-                  time_unit=None, moment_unit=None, k=ONSET_K):
+                  time_unit=None, moment_unit=None, k=ONSET_K, sheet=None, contraction=None,
+                  filter_hz=None):
     """Read (if a path), detect the contraction, fit it, and judge the fit.
 
     Parameters
     ----------
     source : str, pathlib.Path, RawRecording or MvcRecording
-        A file (read by :func:`read_recording` with the column and unit
-        arguments) or samples (time [s], moment [N.m]).
+        A file (read by :func:`read_recording` with the column, unit and
+        sheet arguments) or samples (time [s], moment [N.m]).
     model : {"eq13", "exact-lag"}
         As :func:`nrm.experiments.mvc.fit_mvc`.
-    time_column, moment_column, time_unit, moment_unit
+    time_column, moment_column, time_unit, moment_unit, sheet
         As :func:`read_recording` (files only).
     k : float
         Onset threshold in baseline noise SDs (:func:`detect_contraction`).
+    contraction : int, optional
+        Of several contractions in the recording, the one to fit (1-based,
+        table entry ``recording_contraction``); default: several are an error.
+    filter_hz : float, optional
+        The device's low-pass cut-off [Hz] (table entry ``filter_hz``,
+        below half the sampling rate): noted, and the residuals'
+        correlation is expected.
 
     Returns
     -------
@@ -1234,29 +1142,51 @@ def fit_recording(source, model="eq13", time_column=None, moment_column=None,
 
     Notes
     -----
-    The standard errors, intervals and covariance include the detection's
-    uncertainty (the onset's and the baseline's standard errors propagated
-    linearly, :func:`with_detection_uncertainty`); without a baseline they
-    are the fit's alone.
+    Spikes and dropouts (:mod:`nrm.experiments.artefacts`) are replaced by
+    straight lines for the detection and left out of the fit; clipped
+    samples are left out where the rest identifies theta. The standard
+    errors, intervals and covariance include the detection's uncertainty
+    (the onset's and the baseline's standard errors propagated linearly,
+    :func:`with_detection_uncertainty`); without a baseline they are the
+    fit's alone.
     """
-    if isinstance(source, (str, Path)):
-        raw = read_recording(source, time_column=time_column, moment_column=moment_column,
-                             time_unit=time_unit, moment_unit=moment_unit)
-    elif isinstance(source, RawRecording):
-        raw = source
-    elif isinstance(source, MvcRecording):
-        raw = RawRecording.of(source)
-    else:
-        raise ValueError(f"source = {source!r} is not a file name or a recording")
-    detection = detect_contraction(raw, k=k)
+    from dataclasses import replace
+
+    from nrm.experiments.artefacts import (
+        artefact_note, clipping_messages, filter_note, find_artefacts, fit_mask,
+    )
+    from nrm.experiments.mvc import is_correlation_note
+    if contraction is not None:
+        contraction = limit("recording_contraction").check(contraction, "contraction")
+    raw = _raw_of(source, sheet=sheet, time_column=time_column, moment_column=moment_column,
+                  time_unit=time_unit, moment_unit=moment_unit)
+    if filter_hz is not None:
+        filter_hz = limit("filter_hz").check(filter_hz, "filter_hz")
+    found = find_artefacts(raw.time, raw.moment)
+    clean = replace(raw, moment=found.repaired(raw.time, raw.moment))
+    detection = _detect(clean, k, contraction)
+    t = raw.time
+    rec = detection.recording
+    index = np.clip(np.searchsorted(t, rec.time + detection.onset - 1e-9 * max(
+        1.0, abs(detection.onset))), 0, t.size - 1)
+    used = fit_mask(rec.time, index, found, t.size)
+    fitted = MvcRecording(rec.time[used], rec.moment[used]) if not used.all() else rec
     fit = with_detection_uncertainty(
-        fit_mvc(detection.recording, model=model),
-        [(detection.recording.time, detection.baseline_sd, detection.onset_sd)])
-    adequacy, check = adequacy_warnings(detection.recording, fit)
-    warnings = (list(raw.warnings) + list(detection.warnings)
-                + _merge_linear(list(fit.warnings), adequacy)
+        fit_mvc(fitted, model=model),
+        [(fitted.time, detection.baseline_sd, detection.onset_sd)])
+    adequacy, check = adequacy_warnings(fitted, fit)
+    clip_warnings, clip_notes = clipping_messages(t, found, detection.onset, detection.release,
+                                                  None)
+    fit_warnings = [w for w in fit.warnings if not is_correlation_note(w)]
+    notes = (list(raw.warnings) + [n for n in [artefact_note(t, found)] if n] + clip_notes
+             + [w for w in fit.warnings if is_correlation_note(w)]
+             + ([filter_note(filter_hz, raw)] if filter_hz is not None else []))
+    warnings = (list(detection.warnings) + clip_warnings
+                + _merge_linear(fit_warnings, adequacy)
                 + plausibility_warnings(fit, detection.noise)
+                + pattern_warnings(fitted, fit)
                 # A linear decline already says fit_min and T_fat are unreliable.
                 + ([] if adequacy else duration_warnings(detection.duration, fit)))
     return RecordingFit(raw=raw, detection=detection, fit=fit, linearity=check,
-                        warnings=tuple(warnings))
+                        warnings=tuple(warnings), notes=tuple(notes), artefacts=found,
+                        used=used, filter_hz=filter_hz)
