@@ -453,10 +453,10 @@ def _check_magnitudes(source, t, m, lines, time_name, moment_name):
         big = np.nonzero(np.abs(np.asarray(values, dtype=float)) > most)[0]
         if big.size:
             i = int(big[0])
+            what = "time" if values is t else "moment"
             raise ValueError(f"{source}: line {lines[i]}: {name} {values[i]:.4g} is beyond "
-                             f"+-{most:g} (recording_value); {big.size} value(s) are: not a "
-                             f"{'time' if values is t else 'moment'}, check the column and "
-                             "its unit")
+                             f"+-{most:g} (recording_value; {big.size} such value(s)): not a "
+                             f"{what} in its unit; check the {what} column")
 
 
 def _finite(text, decimal):

@@ -14,7 +14,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.special import chdtri
 
-from nrm.experiments.mvc import PARAMETERS, MvcRecording, fit_mvc, fit_samples
+from nrm.experiments.mvc import (
+    PARAMETERS, MvcRecording, fit_mvc, fit_samples, is_correlation_note,
+)
 from nrm.experiments.recording import (
     NoContractionError, fit_recording, plausibility_warnings, with_detection_uncertainty,
 )
@@ -55,7 +57,10 @@ class TrialsFit:
         compared with (level 0.01 / 3 each).
     warnings : tuple of str
         Each trial's warnings (prefixed with its file), the joint fit's,
-        and the disagreement warning.
+        and the disagreement warning: what makes a prediction unreliable.
+    notes : tuple of str
+        Each trial's notes (prefixed), and the joint fit's correlated
+        residuals: noted, the prediction stays usable.
     """
 
     trials: tuple
@@ -67,6 +72,12 @@ class TrialsFit:
     chi2: dict
     chi2_critical: float
     warnings: tuple = ()
+    notes: tuple = ()
+
+    @property
+    def reliable(self):
+        """True when no warning makes the prediction unreliable."""
+        return not self.warnings
 
     @property
     def theta(self):
@@ -91,6 +102,8 @@ class TrialsFit:
     def as_dict(self):
         out = self.joint.as_dict()
         out["warnings"] = list(self.warnings)
+        out["notes"] = list(self.notes)
+        out["reliable"] = self.reliable
         out["trials"] = [dict(t.as_dict(), file=t.raw.source) for t in self.trials]
         out["joint"] = self.joint.as_dict()
         out["average"] = self.average.as_dict()
@@ -147,14 +160,15 @@ def fit_trials(sources, model="eq13", **read_options):
     if len(fits) == 1:
         # One trial left: its own fit, with the others' failure as warnings.
         return replace(fits[0], warnings=tuple(left_out) + tuple(fits[0].warnings))
-    recs = [f.detection.recording for f in fits]
+    recs = [f.detection.recording if f.used is None or f.used.all() else
+            MvcRecording(f.detection.recording.time[f.used], f.detection.recording.moment[f.used])
+            for f in fits]
     t_all = np.concatenate([r.time for r in recs])
     m_all = np.concatenate([r.moment for r in recs])
     x0 = np.median([f.theta for f in fits], axis=0)
     joint = with_detection_uncertainty(
         fit_samples(t_all, m_all, model=model, x0=x0),
-        [(f.detection.recording.time, f.detection.baseline_sd, f.detection.onset_sd)
-         for f in fits])
+        [(r.time, f.detection.baseline_sd, f.detection.onset_sd) for r, f in zip(recs, fits)])
 
     # Onset-aligned average on a common grid up to the shortest contraction.
     dt = float(np.median([np.median(np.diff(r.time)) for r in recs]))
@@ -178,7 +192,9 @@ def fit_trials(sources, model="eq13", **read_options):
     warnings = list(left_out)
     for n, f in zip(numbers, fits):
         warnings += [f"trial {n} ({f.raw.source}): {w}" for w in f.warnings]
-    warnings += [f"joint fit: {w}" for w in joint.warnings]
+    warnings += [f"joint fit: {w}" for w in joint.warnings if not is_correlation_note(w)]
+    notes = [f"trial {n} ({f.raw.source}): {w}" for n, f in zip(numbers, fits) for w in f.notes]
+    notes += [f"joint fit: {w}" for w in joint.warnings if is_correlation_note(w)]
     noise = [f.detection.noise for f in fits]
     # The joint fit's plausibility warnings, unless a trial says the same
     # (the same parameter implausible, or residuals beyond the noise).
@@ -202,7 +218,7 @@ def fit_trials(sources, model="eq13", **read_options):
             "M_max, fit_min, T_fat): check that every trial is the same person's maximal effort")
     return TrialsFit(trials=tuple(fits), joint=joint, average=average,
                      average_recording=average_rec, mean=mean, sd=sd, chi2=chi2,
-                     chi2_critical=crit, warnings=tuple(warnings))
+                     chi2_critical=crit, warnings=tuple(warnings), notes=tuple(notes))
 
 
 def _kind(warning):

@@ -178,6 +178,7 @@ def cmd_predict(args):
         out["mvc"] = mvc.as_dict()
         from nrm.frontends.mvc_options import merge_warnings
         out["warnings"] = merge_warnings(mvc.warnings, out["warnings"])
+        out["notes"] = list(mvc.notes)
         # Any warning on the recording, its fit or the extrapolation: unreliable.
         out["reliable"] = not out["warnings"]
     if args.json:
@@ -205,6 +206,10 @@ def cmd_predict(args):
         print(f"note: {CONSERVATIVE_NOTE}")
     for w in out["warnings"]:
         print(f"warning: {w}")
+    if mvc is not None:
+        from nrm.frontends.mvc_options import note_lines
+        for line in note_lines(mvc):
+            print(line)
     if mvc is not None and not out["reliable"]:
         from nrm.frontends.mvc_options import unreliable_line
         print(unreliable_line(mvc.warnings, out["warnings"]))
@@ -267,6 +272,9 @@ def cmd_mvc_fit(args):
         table(result.fit, f"MVC fit of {args.file[0]}")
     for w in result.warnings:
         print(f"warning: {w}")
+    from nrm.frontends.mvc_options import note_lines
+    for line in note_lines(result):
+        print(line)
 
 
 def cmd_invert(args):

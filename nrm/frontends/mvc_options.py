@@ -48,7 +48,10 @@ def add_recording_options(parser):
         "delimiters; decimal commas (1,25) with semicolon or tab; a UTF-8 byte-order mark; "
         "device metadata lines before the header; any time origin and uneven sampling. "
         "Rows with a blank, text or non-finite cell (up to 1 % of the rows) and summary "
-        "lines after the data are dropped with a warning.")
+        "lines after the data are dropped with a note. An .xlsx workbook is read like a "
+        "CSV (its first sheet, or --sheet); export other formats (.xls, .ods) as CSV or "
+        "xlsx. Spikes and dropouts are left out of the fit with a note; clipping in the "
+        "contraction makes the prediction unreliable.")
     g.add_argument("--time-column", metavar="NAME", default=None,
                    help="header name or 1-based number of the time column (default: "
                         "detected, e.g. time_s, 'Time [s]', time_ms)")
@@ -62,7 +65,47 @@ def add_recording_options(parser):
                         "header)")
     g.add_argument("--model", choices=("eq13", "exact-lag"), default="eq13",
                    help=MODEL_HELP)
+    g.add_argument("--sheet", metavar="NAME", default=None,
+                   help="of an .xlsx workbook: the sheet's name or 1-based number (default: "
+                        "the first sheet)")
+    g.add_argument("--contraction", metavar="K", type=_table_number("recording_contraction",
+                                                                    "--contraction"),
+                   default=None,
+                   help="of several contractions in one recording, fit the K-th (1-based; "
+                        f"{_allowed('recording_contraction')}; default: several are an error)")
+    g.add_argument("--filter-hz", metavar="HZ", type=_table_number("filter_hz", "--filter-hz"),
+                   default=None,
+                   help="the device's low-pass filter cut-off [Hz], below half the sampling "
+                        "rate: noted with the fit (correlated residuals are then expected; "
+                        "the AR(1) intervals cover them)")
     return g
+
+
+def _allowed(name):
+    from nrm.limits import limit
+    return "allowed: " + limit(name).allowed()
+
+
+def _table_number(name, option):
+    """An argparse type: a number checked against the table's entry ``name``."""
+    import argparse
+
+    from nrm.limits import limit
+
+    def parse(text):
+        entry = limit(name)
+        try:
+            value = int(text) if entry.integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a "
+                                             f"{'whole number' if entry.integer else 'number'}"
+                                             f"; {_allowed(name)}") from None
+        try:
+            return entry.check(value, option)
+        except ValueError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+    parse.__name__ = option
+    return parse
 
 
 def add_mvc_options(parser, required=False):
@@ -86,7 +129,10 @@ def add_mvc_options(parser, required=False):
 def read_options(args):
     """The column and unit arguments of :func:`nrm.experiments.recording.read_recording`."""
     return {"time_column": args.time_column, "moment_column": args.moment_column,
-            "time_unit": args.time_unit, "moment_unit": args.moment_unit}
+            "time_unit": args.time_unit, "moment_unit": args.moment_unit,
+            "sheet": getattr(args, "sheet", None),
+            "contraction": getattr(args, "contraction", None),
+            "filter_hz": getattr(args, "filter_hz", None)}
 
 
 def fit_files(files, args):
@@ -199,6 +245,11 @@ def unreliable_line(mvc_warnings, warnings):
     check = f"check {' and '.join(advice)} before using the load" if advice else \
         "read them before using the load"
     return f"UNRELIABLE: {len(warnings)} warning(s) above ({about}); {check}"
+
+
+def note_lines(result):
+    """``note: ...`` lines of an MVC result's notes (nothing that makes it unreliable)."""
+    return [f"note: {n}" for n in getattr(result, "notes", ())]
 
 
 def model_note(fit):

@@ -178,6 +178,7 @@ class Prescription:
     population_reps: dict | None = None
     mvc_duration: float = 20.0
     rep_time: float = 4.0
+    weight_step: float | None = None
 
     @property
     def extrapolation_reps(self):
@@ -233,7 +234,10 @@ class Prescription:
         else:
             row = min(rows, key=lambda r: _own(self, r))
             basis_kg, basis = _own(self, row), "predicted N-RM"
-        start = max(0.0, math.floor(2.0 * basis_kg * (1.0 - MODEL_ERROR)) / 2.0)
+        step = self.weight_step or 0.5
+        # Down to the machine's plates (0.5 kg without --weight-step); the
+        # small tolerance keeps 20.0 kg from becoming 19.5 by rounding error.
+        start = max(0.0, math.floor(basis_kg * (1.0 - MODEL_ERROR) / step + 1e-9) * step)
         sets = (f"{reps[0]}-repetition sets" if len(reps) == 1
                 else f"sets of {reps[0]}-{reps[-1]} repetitions")
         of = f"the {row.reps}-RM's {basis}" if len(reps) > 1 else f"the {basis}"
@@ -243,13 +247,16 @@ class Prescription:
         why = (f"that bound covers only the recording's noise, while {paper}"
                if basis == "lower 95 % bound"
                else f"there is no interval ({missing}), and {paper}")
-        text = (f"Start the {sets} at about {start:.1f} kg, {100 * MODEL_ERROR:.0f} % below "
+        plates = (f" (rounded down to the machine's {step:g} kg steps)"
+                  if self.weight_step else "")
+        text = (f"Start the {sets} at about {start:.1f} kg{plates}, {100 * MODEL_ERROR:.0f} % below "
                 f"{of} ({basis_kg:.1f} kg): {why}; raise the load step by step while the "
                 f"patient completes the {reps[-1]} repetitions with ease.")
         if not self.reliable:
             text = "The prediction is unreliable (see the reasons); if used at all: " + \
                 text[0].lower() + text[1:]
-        return {"reps": reps, "start_kg": start, "basis": basis, "basis_kg": basis_kg,
+        return {"reps": reps, "start_kg": start, "weight_step_kg": self.weight_step,
+                "basis": basis, "basis_kg": basis_kg,
                 "basis_reps": row.reps, "model_error": MODEL_ERROR, "text": text}
 
     def as_dict(self):
@@ -337,7 +344,8 @@ def _check_reps_list(reps):
 
 
 def prescribe(subject, reps=None, percent_1rm=None, method="both", fit=None,
-              fit_tilde="fit_min", mvc_duration=20.0, session=None, recording_warnings=()):
+              fit_tilde="fit_min", mvc_duration=20.0, session=None, recording_warnings=(),
+              recording_notes=(), weight_step=None):
     """The load table for ``subject``.
 
     Parameters
@@ -363,6 +371,13 @@ def prescribe(subject, reps=None, percent_1rm=None, method="both", fit=None,
     recording_warnings : sequence of str
         The warnings of the recording the fit came from (detection,
         plausibility, model adequacy), listed first among the warnings.
+    recording_notes : sequence of str
+        The recording's notes (dropped lines, removed artefacts, a declared
+        filter): listed first among the notes; they do not make the
+        prescription unreliable.
+    weight_step : float, optional
+        The machine's load step [kg] (table entry ``weight_step``): the
+        recommended starting load is rounded down to it (default 0.5 kg).
 
     Returns
     -------
@@ -404,6 +419,8 @@ def prescribe(subject, reps=None, percent_1rm=None, method="both", fit=None,
         reps = list(range(max(1, chosen - SPAN), min(chosen + SPAN, MAX_REPS) + 1))
         pop_reps = population_reps(p / 100.0)
 
+    if weight_step is not None:
+        weight_step = limit("weight_step").check(weight_step, "weight_step")
     rows = []
     warnings = list(recording_warnings)
     for n in reps:
@@ -437,6 +454,7 @@ def prescribe(subject, reps=None, percent_1rm=None, method="both", fit=None,
                      "an MVC recording (--mvc) to get them")
     notes.append(POPULATION_NOTE)
     notes.append(MODEL_NOTE)
+    notes = list(recording_notes) + notes
 
     # The relation plot: the closed form is cheap at every N; the simulated
     # N-RM is the rows' (and the 1-RM), not searched again.
@@ -452,7 +470,8 @@ def prescribe(subject, reps=None, percent_1rm=None, method="both", fit=None,
         curve.append((n, cf, sim))
     return Prescription(subject, method, anchor, one_rm, rows, curve,
                         None if percent_1rm is None else float(percent_1rm), chosen,
-                        fit, warnings, notes, pop_reps, float(mvc_duration), rep_time)
+                        fit, warnings, notes, pop_reps, float(mvc_duration), rep_time,
+                        weight_step)
 
 
 def extrapolation_note(subject, rows, mvc_duration, rep_time, fit_tilde="fit_min",
@@ -538,6 +557,7 @@ class MvcSource:
     warnings: list = field(default_factory=list)
     result: object = None
     files: tuple = ()
+    notes: list = field(default_factory=list)
 
     @property
     def trials(self):
@@ -561,7 +581,7 @@ def _fit_from_args(args):
     release = float(first.raw.time[-1]) if d.release is None else d.release
     return MvcSource(result.fit, first.raw, (d.onset, release), result.duration,
                      d.baseline if d.has_baseline else 0.0, list(result.warnings),
-                     result, tuple(str(m) for m in args.mvc))
+                     result, tuple(str(m) for m in args.mvc), list(result.notes))
 
 
 def _patient_id(text):
@@ -725,7 +745,9 @@ def cmd_prescribe(args):
     rx = prescribe(subject, reps=args.reps, percent_1rm=args.percent_1rm, method=args.method,
                    fit=None if src is None else src.fit, fit_tilde=args.fit_tilde,
                    mvc_duration=20.0 if src is None else src.duration_s,
-                   recording_warnings=() if src is None else src.warnings)
+                   recording_warnings=() if src is None else src.warnings,
+                   recording_notes=() if src is None else src.notes,
+                   weight_step=args.weight_step)
     # Every byte first, then all files or none.
     files, written = [], {}
     if args.plot:
@@ -827,6 +849,11 @@ def build_options(p):
     p.add_argument("--date", type=_iso_date, metavar="YYYY-MM-DD", default=None,
                    help="date of the assessment shown in the report (ISO date; default: "
                         "today)")
+    p.add_argument("--weight-step", metavar="KG", default=None,
+                   type=_limit("weight_step"),
+                   help="the machine's load step [kg] (its plates): the recommended starting "
+                        "load is rounded down to a multiple of it (default 0.5 kg; "
+                        f"allowed: {limit('weight_step').allowed()})")
     p.add_argument("--strict", action="store_true",
                    help=f"exit with code {EXIT_UNRELIABLE} (after writing every output) when "
                         "the prescription is unreliable: any warning on the recording, its "
