@@ -12,9 +12,43 @@ from scipy.integrate import solve_ivp
 # Person 2 of the paper (Table 1, MVC fit of Fig. 3) and Table 2.
 PERSON2 = dict(M_max=119.82, T_s=0.11, fit_min=0.58, T_fat=6.99)
 H_S, M_P = 0.68, 60.0
-TABLE2 = dict(Theta=0.26 * M_P * H_S ** 2, r_load=0.22 * H_S, T_rec=10 * 6.99,
-              A1=20 * math.pi / 180, Omega=math.pi / 2, r_L=0.065,
-              fl_bar=1.0, fv_bar=0.9, g=9.81)
+#: The seed paper's Table 2 ("Parameter values used for simulation"), its
+#: header and value rows as printed (tab-separated); TABLE2 is read from it.
+TABLE2_PAPER = (
+    "\\bar{f}_{fl} [-]\t\\bar{f}_{fv} [-]\tr_{load} [m]\tT_{rec} [s]\t\u0398 [kgm \u00b2]\t"
+    "r_L [m]\tA_1 [rad]\t\u03a9 [1/s]\n"
+    "1.0\t0.9\t$0.22h_S$\t$10T_{fat}$\t$0.26mPh_S^2$\t0.065\t$20 \\frac{\\pi}{180}$\t"
+    "$\\frac{\\pi}{2}$")
+
+
+def table2(h_S=H_S, m_P=M_P, T_fat=PERSON2["T_fat"]):
+    """Table 2's values for a person, read from :data:`TABLE2_PAPER`'s
+    value row (each cell a number, a multiple of h_S, T_fat or m_P h_S^2,
+    or a fraction of pi), with g = 9.81 m/s^2."""
+    import re
+    names = ("fl_bar", "fv_bar", "r_load", "T_rec", "Theta", "r_L", "A1", "Omega")
+    cells = TABLE2_PAPER.split("\n")[1].split("\t")
+    out = {}
+    for name, cell in zip(names, cells):
+        c = cell.strip("$ ")
+        if m := re.fullmatch(r"([\d.]+)h_S", c):
+            v = float(m[1]) * h_S
+        elif m := re.fullmatch(r"([\d.]+)T_\{fat\}", c):
+            v = float(m[1]) * T_fat
+        elif m := re.fullmatch(r"([\d.]+)mPh_S\^2", c):
+            v = float(m[1]) * m_P * h_S ** 2
+        elif m := re.fullmatch(r"([\d.]+) ?\\frac\{\\pi\}\{(\d+)\}", c):
+            v = float(m[1]) * math.pi / float(m[2])
+        elif m := re.fullmatch(r"\\frac\{\\pi\}\{(\d+)\}", c):
+            v = math.pi / float(m[1])
+        else:
+            v = float(c)
+        out[name] = v
+    out["g"] = 9.81
+    return out
+
+
+TABLE2 = table2()
 
 
 def mvc_eq13(t, M_max, T_s, fit_min, T_fat):

@@ -1,0 +1,255 @@
+"""Recordings as clinics export them, from the generator in
+tests/clinic_recordings.py (not nrm's emulator): artefacts, clipping,
+filtered exports, summary lines, .xlsx, hostile files, and the rate of
+false alarms and of detections over 40 recordings of each kind."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from clinic_recordings import TRUTH, recording, write
+
+from nrm.experiments.recording import (
+    NoContractionError, RawRecording, detect_contraction, fit_recording, read_recording,
+)
+
+N = 40
+BODY = ["--shoulder-height", "0.68", "--body-mass", "60", "--reps", "10"]
+
+
+def _fit(**kw):
+    t, m, onset, release = recording(**kw)
+    return fit_recording(RawRecording(t, m)), onset, release
+
+
+def _kinds():
+    return {
+        "clean": lambda s: dict(seed=s, rate=(100, 200, 250, 500, 1000)[s % 5]
+                                if s % 8 == 0 else (100, 200, 250)[s % 3]),
+        "filtered": lambda s: dict(seed=s, **[dict(moving_average=5 + s % 10, rate=250),
+                                              dict(butterworth=(2, 10 + s % 11), rate=250),
+                                              dict(butterworth=(4, 20), rate=500)][s % 3]),
+        "spike": lambda s: dict(seed=s, spikes=[(2 + 0.5 * s, [250, 400, 200])]),
+        "clipping": lambda s: dict(seed=s, clip=100.0 + s % 10),
+        "drift": lambda s: dict(seed=s, drift=0.3 + 0.01 * s, post=0.0),
+        "short": lambda s: dict(seed=s, duration=5 + s % 5),
+        "two contractions": lambda s: dict(seed=s, duration=12, second=(18.0, 12.0)),
+    }
+
+
+def test_false_alarms_and_detections_over_40_recordings_each():
+    """Clean and low-pass-filtered exports (moving average, Butterworth
+    10-20 Hz): at most 1 in 40 marked unreliable. Spikes: noted in every
+    recording, never unreliable, the fit within 1 % of M_max. Clipping,
+    drift (no baseline after), a short contraction: unreliable in at least
+    39 of 40; two contractions: refused (or unreliable) in at least 39."""
+    table = {}
+    for kind, make in _kinds().items():
+        unreliable = noted = refused = 0
+        worst = 0.0
+        for s in range(N):
+            t, m, _, _ = recording(**make(s))
+            try:
+                r = fit_recording(RawRecording(t, m))
+            except ValueError:
+                refused += 1
+                continue
+            unreliable += bool(r.warnings)
+            noted += bool(r.notes)
+            worst = max(worst, abs(r.fit.M_max / TRUTH["M_max"] - 1))
+        table[kind] = (unreliable, refused, noted, worst)
+    print("\nkind              unreliable  refused  noted  worst |M_max error|")
+    for kind, (u, r, n, w) in table.items():
+        print(f"{kind:<18}{u:>5}/{N}{r:>7}/{N}{n:>5}/{N}   {100 * w:.2f} %")
+    assert table["clean"][0] + table["clean"][1] <= 1
+    assert table["filtered"][0] + table["filtered"][1] <= 1
+    assert table["spike"][:3] == (0, 0, N) and table["spike"][3] < 0.01
+    for kind in ("clipping", "drift", "short", "two contractions"):
+        assert table[kind][0] + table[kind][1] >= N - 1, kind
+
+
+@pytest.mark.parametrize("where", [-1.0, 0.3, 12.5, 24.0])
+def test_a_spike_never_moves_the_onset_or_release_nor_splits(where):
+    """+250/+400/+200 N.m over 3 samples in the baseline, the rise, mid-way
+    or near the end of a 25 s contraction: onset and release within 2
+    samples of the truth, one contraction, the spike left out of the fit and
+    named in a note; the prediction stays reliable."""
+    for rate in (100.0, 1000.0):
+        r, onset, release = _fit(rate=rate, spikes=[(where, [250.0, 400.0, 200.0])])
+        assert abs(r.detection.onset - onset) < 2.5 / rate + 0.01
+        assert abs(r.detection.release - release) < 2.5 / rate + 0.05
+        assert len(r.artefacts.spikes) == 1 and not r.warnings
+        assert any("removed 1 artefact" in n for n in r.notes)
+        assert r.fit.M_max == pytest.approx(TRUTH["M_max"], rel=0.01)
+        assert np.count_nonzero(~r.used) == (3 if 0 < where < 25 else 0)
+
+
+def test_a_dropout_is_an_artefact_not_a_release():
+    r, onset, release = _fit(dropouts=[(8.0, 3)])
+    assert abs(r.detection.release - release) < 0.06 and not r.warnings
+    assert r.artefacts.spikes and not r.artefacts.clipped_low
+
+
+def test_clipping_is_excluded_and_makes_the_prediction_unreliable():
+    """A sensor saturating at 100 N.m (the true peak 120 N.m): the run at the
+    maximum is found and left out of the fit, which then recovers M_max
+    within 3 % (with the clipped samples it is far off), and the
+    prediction is unreliable, saying why."""
+    r, _, _ = _fit(clip=100.0, noise=0.5)
+    assert r.artefacts.clipped_high and not r.used.all()
+    assert any("clipped at the recording's maximum 100 N.m" in w for w in r.warnings)
+    assert r.fit.M_max == pytest.approx(TRUTH["M_max"], rel=0.03)
+    from nrm.experiments.mvc import fit_mvc
+    kept = fit_mvc(r.detection.recording)
+    assert abs(kept.M_max / TRUTH["M_max"] - 1) > 0.05
+
+
+def test_clipped_baseline_is_only_a_note():
+    t, m, _, _ = recording(offset=0.0, noise=0.5)
+    m = np.maximum(m, 0.0)        # the sensor's zero clips the baseline's noise
+    r = fit_recording(RawRecording(t, m))
+    assert r.artefacts.clipped_low and not r.warnings
+    assert any("outside the contraction" in n for n in r.notes)
+
+
+def test_contraction_k_picks_one_of_two():
+    t, m, _, _ = recording(duration=12, second=(18.0, 12.0))
+    with pytest.raises(ValueError, match="2 contractions found.*--contraction K"):
+        fit_recording(RawRecording(t, m))
+    first = fit_recording(RawRecording(t, m), contraction=1)
+    second = fit_recording(RawRecording(t, m), contraction=2)
+    assert first.detection.onset == pytest.approx(2.0, abs=0.02)
+    assert second.detection.onset == pytest.approx(18.0, abs=0.02)
+    for r in (first, second):
+        assert r.fit.M_max == pytest.approx(TRUTH["M_max"], rel=0.01)
+    with pytest.raises(ValueError, match="contraction = 3 is out of range; allowed: 1-2"):
+        fit_recording(RawRecording(t, m), contraction=3)
+    with pytest.raises(ValueError, match="contraction = 0 is out of range"):
+        fit_recording(RawRecording(t, m), contraction=0)
+
+
+def test_onset_threshold_with_false_trigger_noise():
+    """A baseline with single-sample excursions of 4 noise SDs (false
+    triggers) before the contraction does not move the onset; a 2 s bump
+    of 3 SDs alone is no contraction in any of 10 seeds (the threshold is
+    5 SDs; at 3 SDs most would be taken for one)."""
+    t, m, onset, _ = recording(rate=200.0, noise=1.0, seed=4)
+    for at in (0.5, 1.0, 1.5, 1.9):
+        m[int(np.searchsorted(t, at))] += 4.0
+    d = detect_contraction(RawRecording(t, m))
+    assert abs(d.onset - onset) < 0.01
+    tt = np.arange(0, 10, 0.01)
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        bump = rng.standard_normal(tt.size) + np.where((tt > 4) & (tt < 6), 3.0, 0.0)
+        with pytest.raises(NoContractionError, match="within (5|10) noise SDs"):
+            detect_contraction(RawRecording(tt, bump))
+
+
+@pytest.mark.parametrize("style", ["csv", "device", "units-row", "xlsx"])
+def test_device_exports_with_summary_lines_are_reliable(tmp_path, style):
+    """Every export style, with summary lines after the data: the same fit
+    as the samples themselves, the summary only a note."""
+    t, m, _, _ = recording(seed=7)
+    path = write(tmp_path / f"rec.{'xlsx' if style == 'xlsx' else 'csv'}", t, m, style,
+                 summary=True)
+    r = fit_recording(path)
+    assert not r.warnings and any("after the data" in n for n in r.notes)
+    assert r.fit.M_max == pytest.approx(fit_recording(RawRecording(t, m)).fit.M_max, rel=1e-3)
+
+
+def test_xlsx_sheet_choice_and_other_formats(tmp_path):
+    t, m, _, _ = recording(seed=8)
+    path = write(tmp_path / "rec.xlsx", t, m, "xlsx")
+    raw = read_recording(path, sheet="MVC")
+    assert raw.time.size == t.size and np.allclose(raw.moment, m, rtol=1e-12)
+    assert read_recording(path, sheet="1").time.size == t.size
+    with pytest.raises(ValueError, match="sheet = 'Notes' .*|no rows of numbers"):
+        read_recording(path, sheet="Notes")
+    with pytest.raises(ValueError, match=r"sheet = 'x' is not in the workbook; allowed: 'MVC', "
+                                         r"'Notes' or 1-2"):
+        read_recording(path, sheet="x")
+    (tmp_path / "old.xls").write_bytes(b"\xd0\xcf\x11\xe0" + bytes(100))
+    with pytest.raises(ValueError, match=r"\(\.xls\) cannot be read; export the recording as "
+                                         "CSV"):
+        read_recording(tmp_path / "old.xls")
+    (tmp_path / "renamed.csv").write_bytes(path and open(path, "rb").read())
+    with pytest.raises(ValueError, match="a zip container"):
+        read_recording(tmp_path / "renamed.csv")
+
+
+def test_hostile_files(tmp_path):
+    """/dev/zero and a pipe are refused at once (not regular files); a file
+    beyond the size limit is refused unread; a moment of 1e301 is one
+    message naming its line, with no numpy warning."""
+    import warnings
+    with pytest.raises(ValueError, match="not a regular file"):
+        read_recording("/dev/zero")
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    with pytest.raises(ValueError, match="not a regular file"):
+        read_recording(fifo)
+    from nrm.limits import limit
+    big = tmp_path / "big.csv"
+    with open(big, "wb") as f:
+        f.truncate(int(limit("recording_file_size").hi) + 1)
+    with pytest.raises(ValueError, match="larger than 64 MB"):
+        read_recording(big)
+    t, m, _, _ = recording(seed=9)
+    m[500] = 1e301
+    path = write(tmp_path / "huge.csv", t, m)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError, match=r"line 502: moment_Nm 1e\+301 is beyond"):
+            fit_recording(path)
+
+
+def _nrm(*args, cwd):
+    return subprocess.run([sys.executable, "-W", "error::RuntimeWarning", "-m",
+                           "nrm.frontends.cli", *map(str, args)], capture_output=True,
+                          text=True, cwd=cwd, timeout=600)
+
+
+def test_cli_end_to_end_with_the_fmu(tmp_path):
+    """nrm prescribe --strict on a device export with a summary line and a
+    spike (simulated N-RM through the real FMU): exit 0, the notes printed
+    as notes, the starting load a multiple of --weight-step; clipping makes
+    --strict exit 3; /dev/zero, .xls and --filter-hz above Nyquist are one
+    line and exit 2."""
+    t, m, _, _ = recording(seed=11, spikes=[(10.0, [250.0, 400.0, 200.0])])
+    good = write(tmp_path / "good.csv", t, m, "device", summary=True)
+    p = _nrm("prescribe", "--mvc", good, *BODY, "--strict", "--weight-step", "2.5", "--json",
+             cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert out["reliable"] and out["warnings"] == []
+    assert any("after the data" in n for n in out["notes"])
+    assert any("removed 1 artefact" in n for n in out["notes"])
+    start = out["recommendation"]["start_kg"]
+    assert start > 0 and math.isclose(start / 2.5, round(start / 2.5), abs_tol=1e-9)
+    t, m, _, _ = recording(seed=12, clip=100.0)
+    clipped = write(tmp_path / "clipped.csv", t, m)
+    p = _nrm("prescribe", "--mvc", clipped, *BODY, "--strict", "--method", "closed-form",
+             cwd=tmp_path)
+    assert p.returncode == 3 and "UNRELIABLE" in p.stdout and "clipped" in p.stdout
+    (tmp_path / "old.xls").write_bytes(b"\xd0\xcf\x11\xe0" + bytes(10))
+    for args in (["--mvc", "/dev/zero"], ["--mvc", "old.xls"],
+                 ["--mvc", good, "--filter-hz", "5000"]):
+        p = _nrm("predict", *args, *BODY, "--method", "closed-form", cwd=tmp_path)
+        assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+        assert "Traceback" not in p.stderr
+
+
+def test_declared_filter_is_a_note():
+    t, m, _, _ = recording(seed=13, butterworth=(2, 15), rate=250)
+    r = fit_recording(RawRecording(t, m), filter_hz=15)
+    assert not r.warnings and any("declared device filter: low-pass at 15 Hz" in n
+                                  for n in r.notes)
+    with pytest.raises(ValueError, match="filter_hz = 200 Hz is out of range; allowed: below "
+                                         "half the sampling rate"):
+        fit_recording(RawRecording(t, m), filter_hz=200)
