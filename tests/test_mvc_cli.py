@@ -270,7 +270,7 @@ def _lines(path, header, t, m):
     return [header] + [f"{float(a)!r},{float(b)!r}" for a, b in zip(t, m)]
 
 
-def test_bad_cells_and_a_summary_line_are_dropped_with_a_warning(capsys, tmp_path, mvc):
+def test_bad_cells_and_a_summary_line_are_dropped_with_a_note(capsys, tmp_path, mvc):
     lines = _lines(None, "time_s,moment_Nm", mvc.time, mvc.moment)
     lines[501] = f"{float(mvc.time[500])!r},"        # a blank cell (line 502)
     lines[1201] = f"{float(mvc.time[1200])!r},NaN"   # line 1202
@@ -281,8 +281,10 @@ def test_bad_cells_and_a_summary_line_are_dropped_with_a_warning(capsys, tmp_pat
     assert code == 0, err
     data = json.loads(out)
     assert data["recording"]["dropped_lines"] == [502, 1202, 2002]
-    assert any("dropped 2 of 2000 rows" in w and "502, 1202" in w for w in data["warnings"])
-    assert any("line(s) 2002" in w and "summary" in w for w in data["warnings"])
+    # Dropped rows are noted; they do not make the fit unreliable.
+    assert any("dropped 2 of 2000 rows" in w and "502, 1202" in w for w in data["notes"])
+    assert any("line(s) 2002" in w and "summary" in w for w in data["notes"])
+    assert data["reliable"] and not any("dropped" in w for w in data["warnings"])
     clean = tmp_path / "clean.csv"
     keep = np.ones(mvc.time.size, dtype=bool)
     keep[[500, 1200]] = False

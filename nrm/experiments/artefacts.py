@@ -230,7 +230,7 @@ def filter_note(filter_hz, raw):
     """The note on a declared low-pass filter of ``filter_hz`` [Hz];
     ValueError when it is not below half the sampling rate of ``raw``."""
     rate = 1.0 / float(np.median(np.diff(raw.time)))
-    if filter_hz >= rate / 2:
+    if filter_hz >= rate / 2 * (1 - 1e-9):
         raise ValueError(f"filter_hz = {filter_hz:g} Hz is out of range; allowed: below half "
                          f"the sampling rate, {rate / 2:.4g} Hz (filter_hz)")
     lag = 1.0 / (2 * math.pi * filter_hz)

@@ -68,12 +68,12 @@ def add_recording_options(parser):
     g.add_argument("--sheet", metavar="NAME", default=None,
                    help="of an .xlsx workbook: the sheet's name or 1-based number (default: "
                         "the first sheet)")
-    g.add_argument("--contraction", metavar="K", type=_table_number("recording_contraction",
-                                                                    "--contraction"),
+    from nrm.frontends.cli import _limit
+    g.add_argument("--contraction", metavar="K", type=_limit("recording_contraction"),
                    default=None,
                    help="of several contractions in one recording, fit the K-th (1-based; "
                         f"{_allowed('recording_contraction')}; default: several are an error)")
-    g.add_argument("--filter-hz", metavar="HZ", type=_table_number("filter_hz", "--filter-hz"),
+    g.add_argument("--filter-hz", metavar="HZ", type=_limit("filter_hz"),
                    default=None,
                    help="the device's low-pass filter cut-off [Hz], below half the sampling "
                         "rate: noted with the fit (correlated residuals are then expected; "
@@ -84,28 +84,6 @@ def add_recording_options(parser):
 def _allowed(name):
     from nrm.limits import limit
     return "allowed: " + limit(name).allowed()
-
-
-def _table_number(name, option):
-    """An argparse type: a number checked against the table's entry ``name``."""
-    import argparse
-
-    from nrm.limits import limit
-
-    def parse(text):
-        entry = limit(name)
-        try:
-            value = int(text) if entry.integer else float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a "
-                                             f"{'whole number' if entry.integer else 'number'}"
-                                             f"; {_allowed(name)}") from None
-        try:
-            return entry.check(value, option)
-        except ValueError as e:
-            raise argparse.ArgumentTypeError(str(e)) from None
-    parse.__name__ = option
-    return parse
 
 
 def add_mvc_options(parser, required=False):
