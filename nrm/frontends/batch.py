@@ -637,7 +637,7 @@ def _compute_item(item, reps, method, fmu, recording):
                                f"{_describe(e)}")
         result = fitted.fit
         fit = result.theta
-        notes = [f"fit: {w}" for w in fitted.warnings]
+        notes = [f"fit: {w}" for w in fitted.warnings] + [f"note: {w}" for w in fitted.notes]
         mvc_duration = round(fitted.duration, 2)     # the contraction [s]
         h, m, overrides = item.body
         try:
