@@ -110,7 +110,9 @@ def predict(subject, reps, method="both", mvc_duration=20.0, fit_tilde="fit_min"
         raise ValueError(f"method = {method!r} is unknown; allowed: {', '.join(METHODS)}")
     warnings = subject.warnings()  # implausible values, curves the closed form ignores
     cf = closed_form_nrm(subject, reps, fit_tilde=fit_tilde)
-    closed = cf.load_kg if method in ("both", "closed-form") else None
+    # A subject too weak for any load: 0 kg (eq. 21's negative value is in
+    # the warning below), never a negative load.
+    closed = max(cf.load_kg, 0.0) if method in ("both", "closed-form") else None
     simulated = None
     if method in ("both", "simulate"):
         result = simulated_nrm(subject, reps, start_kg=max(cf.load_kg, 0.0), session=session)

@@ -199,7 +199,7 @@ ROWS = [
     *_csv_rows("mvc fit"),
     _cli("fit-folder", "mvc fit", "FILE names a folder", ("{in}",), "Is a directory"),
     _cli("fit-wrong-header", "mvc fit", "recording with another header",
-         ("{in}/wrong-header.csv",), "no column of 'time', 'force' look like the moment"),
+         ("{in}/wrong-header.csv",), "none of the columns 'time', 'force' looks like the moment"),
     _cli("fit-no-positive-moment", "mvc fit", "recording of zeros", ("{in}/zeros.csv",),
          "no contraction found"),
     _cli("fit-model", "mvc fit", "--model foo", ("{in}/good.csv", "--model", "foo"),

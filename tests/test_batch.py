@@ -24,7 +24,7 @@ import pytest
 from nrm.experiments.mvc import emulate_mvc, fit_mvc
 from nrm.frontends import batch
 from nrm.frontends.batch import (
-    FIT_COLUMNS, RESULT_COLUMNS, BatchRow, Progress, chunk_rows, parse_reps, run_batch,
+    FIT_COLUMNS, RECORDING_COLUMNS, RESULT_COLUMNS, BatchRow, Progress, chunk_rows, parse_reps, run_batch,
 )
 from nrm.frontends.cli import main
 from nrm.limits import limit
@@ -142,6 +142,11 @@ def test_bad_rows_are_reported_and_the_rest_completes(client, tmp_path):
     s = person.with_theta(*fit.theta)
     p = predict(s, 10)
     assert (row.closed_form_kg, row.simulated_kg) == (p.closed_form_kg, p.simulated_kg)
+    # A row with a recording: reliable, its intervals and notes in their own columns.
+    assert row.reliable is True and row.message == "" and row.notes == ""
+    assert row.closed_form_lo_kg < row.closed_form_kg < row.closed_form_hi_kg
+    assert row.simulated_lo_kg < row.simulated_kg < row.simulated_hi_kg
+    assert all(r.reliable is None for k, r in result.items() if k[0] != "fitted")
     # T_rec overrides Table 2's 10 T_fat; recovery raises the simulated N-RM.
     quick = Subject(M_max=120.0, T_fat=7.0, fit_min=0.58, T_s=0.11, shoulder_height=0.68,
                     body_mass=60.0, overrides={"T_rec": 20.0})
@@ -150,7 +155,7 @@ def test_bad_rows_are_reported_and_the_rest_completes(client, tmp_path):
                    body_mass=60.0)
     assert result[("recover", 10)].simulated_kg > predict(slow, 10).simulated_kg
     header, written = read_results(out)
-    assert tuple(header) == RESULT_COLUMNS + FIT_COLUMNS
+    assert tuple(header) == RESULT_COLUMNS + FIT_COLUMNS + RECORDING_COLUMNS
     assert len(written) == len(result)
     assert {r["status"] for r in written} == {"ok", "error"}
 

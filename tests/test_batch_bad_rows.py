@@ -94,7 +94,10 @@ def test_a_bad_cell_is_that_rows_error_in_the_results_file(tmp_path, capsys, col
     bad, good = rows["bad"], rows["good"]
     assert bad["status"] == "error" and bad["closed_form_kg"] == bad["simulated_kg"] == ""
     message = bad["message"]
-    assert message.startswith(f"{column} ") and what in message, message
+    # The error names the cohort's line (header line 1, the good row line 2).
+    assert message.startswith(f"cohort line 3: {column} ") and what in message, message
+    if text == "1e309":
+        assert f"{column} = 1e309 " in message, message      # as typed, not "inf"
     if what != "is missing":
         assert f"allowed: {limit(ENTRY[column]).allowed()}" in message, message
     assert len(message) <= 400 and "\n" not in message

@@ -276,8 +276,11 @@ def test_predict_warns_when_no_load_is_possible(session, method):
     else:
         assert result.simulated_kg is None and too_weak == []
     if method in ("both", "closed-form"):
-        assert result.closed_form_kg < 0
-        assert negative == [f"eq. (21) gives {result.closed_form_kg:.2f} kg: the subject "
+        # Reported as 0 kg (no load), eq. (21)'s negative value in the warning.
+        from nrm.formulas.analytic import closed_form_nrm
+        raw = closed_form_nrm(WEAK, 10).load_kg
+        assert result.closed_form_kg == 0.0 and raw < 0
+        assert negative == [f"eq. (21) gives {raw:.2f} kg: the subject "
                             "cannot perform 10 repetitions with any load"]
     else:
         assert result.closed_form_kg is None and negative == []

@@ -133,7 +133,7 @@ def test_units_and_columns_can_be_given(tmp_path):
 
 
 @pytest.mark.parametrize("text, message", [
-    ("time,force\n1,2\n2,3\n", "no column of 'time', 'force' look like the moment"),
+    ("time,force\n1,2\n2,3\n", "none of the columns 'time', 'force' looks like the moment"),
     ("time,moment\n" + "".join(f"{i},{i}\n" for i in range(10)),
      "unit of the time column 'time' is not in its name"),
     ("1,2\n3,4\n", "holds numbers, not column names"),

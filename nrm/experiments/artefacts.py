@@ -166,6 +166,17 @@ def find_artefacts(t, m):
                      high=high, low=low)
 
 
+def _merged(t, runs, gap=0.25):
+    """Runs closer than ``gap`` [s] joined (a clipped plateau the noise dips out of)."""
+    out = []
+    for a, b in runs:
+        if out and t[a] - t[out[-1][1]] < gap:
+            out[-1] = (out[-1][0], b)
+        else:
+            out.append((a, b))
+    return out
+
+
 def _times(t, runs):
     return ", ".join(f"{t[a]:.2f} s" if a == b else f"{t[a]:.2f}-{t[b]:.2f} s"
                      for a, b in runs[:5]) + (f" and {len(runs) - 5} more" if len(runs) > 5
@@ -195,6 +206,7 @@ def clipping_messages(t, found, onset, release, t_peak_end):
         inside = [(a, b) for a, b in runs if t[b] > onset and t[a] <= stop]
         outside = [r for r in runs if r not in inside]
         if inside:
+            inside = _merged(t, inside)
             total = sum(float(t[b] - t[a]) for a, b in inside)
             warnings.append(
                 f"the moment is clipped at the recording's {side} {level:.4g} N.m for "
@@ -203,6 +215,7 @@ def clipping_messages(t, found, onset, release, t_peak_end):
                 "the fatigue phase is missing, so M_max, fit_min and T_fat are unreliable "
                 "(check the device's range and repeat the MVC)")
         if outside:
+            outside = _merged(t, outside)
             notes.append(f"the moment sits at the recording's {side} {level:.4g} N.m outside "
                          f"the contraction ({_times(t, outside)}): a clipped baseline")
     return warnings, notes

@@ -170,12 +170,19 @@ class MvcRecording:
         _set_samples(self, "an MVC recording", "MVC time stamps")
 
     def to_csv(self, path):
-        """Write ``time_s,moment_Nm`` with a header line."""
+        """Write ``time_s,moment_Nm`` with a header line to a file name or an
+        open text stream (e.g. ``sys.stdout``)."""
+        if hasattr(path, "write"):
+            self._write_rows(path)
+            return
         with open(path, "w", newline="") as f:
-            writer = csv.writer(f)
-            writer.writerow(["time_s", "moment_Nm"])
-            for t, m in zip(self.time, self.moment):
-                writer.writerow([repr(float(t)), repr(float(m))])
+            self._write_rows(f)
+
+    def _write_rows(self, f):
+        writer = csv.writer(f)
+        writer.writerow(["time_s", "moment_Nm"])
+        for t, m in zip(self.time, self.moment):
+            writer.writerow([repr(float(t)), repr(float(m))])
 
     @classmethod
     def from_csv(cls, path):

@@ -354,9 +354,10 @@ def read_recording(path, time_column=None, moment_column=None, time_unit=None,
             return _pick_column(given, headers, kind, option, source)
         cands = [i for i, (k, _) in enumerate(kinds) if k == kind and i != other]
         if len(cands) != 1:
-            what = "no column" if not cands else "several columns"
-            raise ValueError(f"{source}: {what} of {', '.join(repr(h) for h in headers)} "
-                             f"look like the {kind}: " + _HINT +
+            what = "none of the columns" if not cands else "several of the columns"
+            verb = "looks" if not cands else "look"
+            raise ValueError(f"{source}: {what} {', '.join(repr(h) for h in headers)} "
+                             f"{verb} like the {kind}: " + _HINT +
                              f" as {kind}_column (--{kind}-column NAME)")
         how[f"{kind}_column"] = "header"
         return cands[0]

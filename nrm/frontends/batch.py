@@ -52,9 +52,13 @@ import sys
 import tempfile
 import threading
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
+from nrm.frontends.batch_rows import (  # noqa: F401  (re-exported)
+    FIT_COLUMNS, RECORDING_COLUMNS, RESULT_COLUMNS, BatchRow, _cell, _columns, _lines,
+    _read_results, _rewrite_sorted, _row_of, _Writer,
+)
 from nrm.limits import is_number, limit
 
 # The batch's limits are entries of the table of allowed values
@@ -84,51 +88,9 @@ MAX_MESSAGE = 400
 METHODS = ("both", "closed-form", "simulate")
 COHORT_COLUMNS = ("id", "M_max", "T_fat", "fit_min", "shoulder_height", "body_mass")
 OPTIONAL_COLUMNS = ("T_s", "T_rec", "mvc_csv")
-RESULT_COLUMNS = ("id", "reps", "closed_form_kg", "simulated_kg", "status", "message")
-FIT_COLUMNS = ("M_max_fit", "T_s_fit", "fit_min_fit", "T_fat_fit")
 THETA_COLUMNS = ("M_max", "T_fat", "fit_min", "T_s")
 UNITS = {"M_max": "N.m", "T_fat": "s", "fit_min": "", "T_s": "s", "shoulder_height": "m",
          "body_mass": "kg", "T_rec": "s"}
-
-
-@dataclass(frozen=True)
-class BatchRow:
-    """One result row: one subject and one N.
-
-    Attributes
-    ----------
-    id : str
-        The subject's id from the cohort.
-    reps : int
-        N, the number of repetitions.
-    closed_form_kg : float or None
-        N-RM by eq. (21) [kg]; None if not asked for or on error.
-    simulated_kg : float or None
-        N-RM by the iterative simulation through the FMU [kg]; None if
-        not asked for or on error.
-    status : str
-        ``"ok"`` or ``"error"``.
-    message : str
-        One line: the error, or the prediction's and the fit's warnings
-        (empty if none).
-    M_max_fit, T_s_fit, fit_min_fit, T_fat_fit : float or None
-        The MVC fit's parameters [N.m, s, 1, s] where a recording was
-        fitted, else None.
-    """
-
-    id: str
-    reps: int
-    closed_form_kg: float | None
-    simulated_kg: float | None
-    status: str
-    message: str
-    M_max_fit: float | None = None
-    T_s_fit: float | None = None
-    fit_min_fit: float | None = None
-    T_fat_fit: float | None = None
-
-    def as_dict(self):
-        return asdict(self)
 
 
 @dataclass(frozen=True)
@@ -206,10 +168,14 @@ def _number(row, name, required=True):
     allowed = limit(_ENTRY_OF[name]).allowed()
     if isinstance(value, str):
         try:
-            return float(value)
+            number = float(value)
         except ValueError:
             raise ValueError(f"{name} = {_one_line(value, 40)!r} is not a number; "
                              f"allowed: {allowed}") from None
+        if not math.isfinite(number):      # 1e309 as typed, not as the inf it overflows to
+            raise ValueError(f"{name} = {_one_line(value, 40)} is out of range; "
+                             f"allowed: {allowed}")
+        return number
     if not is_number(value):
         raise ValueError(f"{name} = {_one_line(repr(value), 40)} is not a number; "
                          f"allowed: {allowed}")
@@ -253,7 +219,8 @@ def _item_of(order, row, base):
         subject = Subject(shoulder_height=h, body_mass=m, overrides=overrides, **kwargs)
         return _Item(order, ident, subject=subject)
     except ValueError as e:
-        return _Item(order, ident, error=_one_line(e))
+        where = f"cohort line {row['_line']}: " if "_line" in row else ""
+        return _Item(order, ident, error=_one_line(f"{where}{e}"))
 
 
 def _read_cohort_file(path):
@@ -276,6 +243,10 @@ def _read_cohort_file(path):
     missing = [c for c in COHORT_COLUMNS if c not in header]
     unknown = [c for c in header if c not in COHORT_COLUMNS + OPTIONAL_COLUMNS]
     dup = sorted({c for c in header if header.count(c) > 1})
+    if len(header) == 1 and (";" in header[0] or "\t" in header[0]):
+        sep = "';'" if ";" in header[0] else "tabs"
+        raise ValueError(f"cohort {path}: its columns are separated by {sep}; the cohort "
+                         f"is comma-separated: {','.join(COHORT_COLUMNS)}")
     if missing or unknown or dup:
         what = "; ".join(x for x in (
             f"missing column(s) {', '.join(missing)}" if missing else "",
@@ -289,10 +260,10 @@ def _read_cohort_file(path):
             if not any(c.strip() for c in cells):
                 continue                  # blank line
             if len(cells) > len(header):
-                rows.append({"id": cells[0] if cells else "",
-                             "_error": f"{len(cells)} cells for {len(header)} columns"})
+                rows.append({"id": cells[0] if cells else "", "_error": f"cohort line "
+                             f"{reader.line_num}: {len(cells)} cells for {len(header)} columns"})
                 continue
-            rows.append(dict(zip(header, cells)))
+            rows.append(dict(zip(header, cells), _line=reader.line_num))
     except csv.Error as e:
         raise ValueError(f"cohort {path}, line {reader.line_num}: {e}") from None
     return rows, path.parent, "mvc_csv" in header
@@ -427,139 +398,6 @@ def write_cohort(rows, path):
             writer.writerow([_cell(r.get(c)) for c in columns])
 
 
-# --- rows as CSV ---------------------------------------------------------------
-
-def _columns(has_fit):
-    return RESULT_COLUMNS + (FIT_COLUMNS if has_fit else ())
-
-
-def _cell(value):
-    if value is None:
-        return ""
-    if isinstance(value, float):
-        return repr(value)
-    return str(value)
-
-
-def _lines(rows, columns):
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    for row in rows:
-        writer.writerow([_cell(getattr(row, c)) for c in columns])
-    return buf.getvalue()
-
-
-def _row_of(cells, columns):
-    values = dict(zip(columns, cells))
-
-    def num(name):
-        text = values.get(name, "")
-        return float(text) if text != "" else None
-    return BatchRow(id=values["id"], reps=int(values["reps"]),
-                    closed_form_kg=num("closed_form_kg"), simulated_kg=num("simulated_kg"),
-                    status=values["status"], message=values["message"],
-                    **{c: num(c) for c in FIT_COLUMNS})
-
-
-def _read_results(path, columns):
-    """Rows of an earlier run; drops a trailing partial line (truncating the
-    file there). Returns ``(rows, valid_length)``; raises ValueError if the
-    path is not a regular file, the header differs or a complete line is
-    not a row. The file is checked first and truncated only once it is
-    known to be a results file of this batch's columns: a file that is
-    refused is left byte for byte as it was."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"cannot resume {path}: it is not a regular file; give another "
-                         "output file")
-    with open(path, "rb") as f:
-        data = f.read()
-    end = data.rfind(b"\n") + 1        # 0 if no complete line
-    if end == 0:
-        if data and not (",".join(columns) + "\n").encode("utf-8").startswith(data):
-            raise ValueError(f"cannot resume {path}: it is not a results file of this "
-                             f"batch (its header is not {','.join(columns)}); give another "
-                             "output file")
-        rows = []
-    else:
-        lines = list(csv.reader(io.StringIO(data[:end].decode("utf-8", errors="replace"))))
-        header = tuple(lines[0]) if lines else ()
-        if header != columns:
-            raise ValueError(f"cannot resume {path}: its header is {','.join(header)}, this "
-                             f"batch writes {','.join(columns)}; give another output file")
-        rows = []
-        for k, cells in enumerate(lines[1:], start=2):
-            try:
-                if len(cells) != len(columns):
-                    raise ValueError
-                rows.append(_row_of(cells, columns))
-            except (ValueError, KeyError):
-                raise ValueError(f"cannot resume {path}: line {k} is not a result row "
-                                 f"({len(cells)} cells); repair or remove it") from None
-    if end < len(data):                # ours: drop the half-written last line
-        with open(path, "r+b") as f:
-            f.truncate(end)
-            f.flush()
-            os.fsync(f.fileno())
-    return rows, end
-
-
-class _Writer:
-    """Appends whole chunks of rows to the results file: one write, one fsync."""
-
-    def __init__(self, path, columns, fresh, truncate=False):
-        self.path = Path(path)
-        self.columns = columns
-        flags = os.O_WRONLY | os.O_APPEND | os.O_CREAT | (os.O_TRUNC if truncate else 0)
-        self.fd = os.open(self.path, flags, 0o644)
-        if fresh:
-            self._write(",".join(columns) + "\n")
-
-    def _write(self, text):
-        data = text.encode("utf-8")
-        view = memoryview(data)
-        while view:
-            n = os.write(self.fd, view)
-            view = view[n:]
-        os.fsync(self.fd)
-
-    def append(self, rows):
-        if rows:
-            self._write(_lines(rows, self.columns))
-
-    def close(self):
-        if self.fd is not None:
-            os.close(self.fd)
-            self.fd = None
-
-
-def _rewrite_sorted(path, columns, rows):
-    """All rows in cohort order, atomically (:func:`nrm.frontends.output.atomic_outputs`:
-    a temporary file with a random name in the same folder, fsync, rename,
-    fsync of the folder, SIGINT/SIGTERM held during the rename). A symbolic
-    link stays a link (its target is rewritten) and the file keeps its mode.
-    Raises OSError if the file cannot be written (the old one is kept)."""
-    from nrm.frontends.errors import CliError
-    from nrm.frontends.output import atomic_outputs
-
-    path = Path(path)
-    if path.is_symlink():
-        path = Path(os.path.realpath(path))
-    try:
-        mode = path.stat().st_mode & 0o7777
-    except OSError:
-        mode = None
-    try:
-        with atomic_outputs([path]) as (tmp,):
-            with open(tmp, "x", newline="", encoding="utf-8") as f:
-                f.write(",".join(columns) + "\n")
-                f.write(_lines(rows, columns))
-            if mode is not None:
-                os.chmod(tmp, mode)
-    except CliError as e:             # a full disk, a quota: the rows are in the old file
-        raise OSError(str(e)) from None
-
-
 # --- the work on a worker ----------------------------------------------------------
 
 _subject_lock = threading.Lock()
@@ -637,7 +475,7 @@ def _compute_item(item, reps, method, fmu, recording):
                                f"{_describe(e)}")
         result = fitted.fit
         fit = result.theta
-        notes = [f"fit: {w}" for w in fitted.warnings] + [f"note: {w}" for w in fitted.notes]
+        notes = [f"fit: {w}" for w in fitted.warnings]
         mvc_duration = round(fitted.duration, 2)     # the contraction [s]
         h, m, overrides = item.body
         try:
@@ -654,18 +492,25 @@ def _compute_item(item, reps, method, fmu, recording):
             _raise_if_interrupted()
             return _error_rows(item.id, reps, f"the FMU could not be loaded: {_describe(e)}",
                                fit)
-    fitted = dict(zip(FIT_COLUMNS, fit)) if fit else {}
+    fitted_cells = dict(zip(FIT_COLUMNS, fit)) if fit else {}
     rows = []
     for n in reps:
         try:
-            p = predict(subject, n, method=method, mvc_duration=mvc_duration, session=session)
+            p = predict(subject, n, method=method, mvc_duration=mvc_duration, session=session,
+                        fit=result if fit else None)
         except Exception as e:
             _raise_if_interrupted()      # a Ctrl-C/SIGTERM inside the FMU is no row
             rows.append(BatchRow(item.id, n, None, None, "error", _one_line(_describe(e)),
-                                 **fitted))
+                                 **fitted_cells))
             continue
+        extra = {} if not fit else dict(
+            reliable=not (notes or p.warnings), notes=_one_line("; ".join(fitted.notes)),
+            **{f"{k}_{end}_kg": None if ci is None else ci[i] for k, ci in (
+                ("closed_form", p.closed_form_kg_ci), ("simulated", p.simulated_kg_ci))
+               for i, end in enumerate(("lo", "hi"))})
         rows.append(BatchRow(item.id, n, p.closed_form_kg, p.simulated_kg, "ok",
-                             _one_line("; ".join(notes + list(p.warnings))), **fitted))
+                             _one_line("; ".join(notes + list(p.warnings))), **fitted_cells,
+                             **extra))
     return rows
 
 

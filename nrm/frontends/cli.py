@@ -219,13 +219,17 @@ def cmd_mvc_emulate(args):
     from nrm.experiments.mvc import emulate_mvc
     from nrm.subject import Subject
 
-    output = check_output(args.output, "-o")
+    to_stdout = args.output == "-"          # the convention: standard output
+    output = None if to_stdout else check_output(args.output, "-o")
     _check_work("mvc_samples", args.duration * args.rate,
                 f"nrm mvc emulate: --duration {args.duration:g} s x --rate {args.rate:g} Hz",
                 "samples")
     subject = Subject(M_max=args.m_max, T_fat=args.t_fat, fit_min=args.fit_min, T_s=args.t_s)
     recording = emulate_mvc(subject, duration=args.duration, rate=args.rate,
                             noise=args.noise, seed=args.seed)
+    if to_stdout:
+        recording.to_csv(sys.stdout)
+        return
     with atomic_outputs([output]) as (tmp,):
         recording.to_csv(tmp)
     print(f"wrote {args.output}: {recording.time.size} samples of time_s,moment_Nm "
@@ -524,7 +528,7 @@ def build_parser():
     e.add_argument("--seed", type=_limit("seed"),
                    default=None, help="noise seed")
     e.add_argument("-o", "--output", required=True, metavar="FILE.csv",
-                   help="CSV to write, header time_s,moment_Nm")
+                   help="CSV to write, header time_s,moment_Nm ('-': standard output)")
     e.set_defaults(func=cmd_mvc_emulate)
     f = mvc_sub.add_parser("fit", help="fit eq. (13) to a recording")
     f.add_argument("file", metavar="FILE.csv", nargs="+",

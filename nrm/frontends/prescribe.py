@@ -739,6 +739,9 @@ def cmd_prescribe(args):
                            "(the relation is drawn as a PNG image)")
         _check_output(args.plot, "--plot", others + [("-o", args.output)])
     if args.output:
+        if Path(args.output).suffix.lower() not in (".html", ".htm"):
+            raise CliError(f"nrm prescribe: -o {args.output}: the report is an HTML page; "
+                           "give a .html file (print it to PDF from the browser)")
         _check_output(args.output, "-o", others)
     day = args.date or datetime.date.today().isoformat()
     subject, src = _subject_and_source(args)

@@ -1,0 +1,211 @@
+"""Result rows of a cohort batch and their CSV file (written, resumed, sorted).
+
+One :class:`BatchRow` per subject and N. The file's columns are
+:data:`RESULT_COLUMNS`, plus, when the cohort has MVC recordings,
+:data:`FIT_COLUMNS` (the fitted theta) and :data:`RECORDING_COLUMNS`: the
+prediction's reliability (``reliable``: no warning on the recording, its
+fit or the prediction), the 95 % intervals [kg] and the recording's notes
+(dropped lines, removed artefacts), each in its own column. Units: kg,
+N.m, s.
+"""
+
+import csv
+import io
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+RESULT_COLUMNS = ("id", "reps", "closed_form_kg", "simulated_kg", "status", "message")
+FIT_COLUMNS = ("M_max_fit", "T_s_fit", "fit_min_fit", "T_fat_fit")
+RECORDING_COLUMNS = ("reliable", "closed_form_lo_kg", "closed_form_hi_kg", "simulated_lo_kg",
+                     "simulated_hi_kg", "notes")
+
+
+@dataclass(frozen=True)
+class BatchRow:
+    """One result row: one subject and one N.
+
+    Attributes
+    ----------
+    id : str
+        The subject's id from the cohort.
+    reps : int
+        N, the number of repetitions.
+    closed_form_kg : float or None
+        N-RM by eq. (21) [kg]; None if not asked for or on error.
+    simulated_kg : float or None
+        N-RM by the iterative simulation through the FMU [kg]; None if
+        not asked for or on error.
+    status : str
+        ``"ok"`` or ``"error"``.
+    message : str
+        One line: the error, or the prediction's and the fit's warnings
+        (empty if none).
+    M_max_fit, T_s_fit, fit_min_fit, T_fat_fit : float or None
+        The MVC fit's parameters [N.m, s, 1, s] where a recording was
+        fitted, else None.
+    reliable : bool or None
+        With a recording: True when neither the recording, its fit nor the
+        prediction has a warning (``message`` lists them); else None.
+    closed_form_lo_kg, closed_form_hi_kg, simulated_lo_kg, simulated_hi_kg : float or None
+        The 95 % intervals of the two N-RMs [kg] (from the fit's uncertainty).
+    notes : str
+        With a recording: its notes in one line (nothing that makes the row
+        unreliable), e.g. dropped summary lines or removed spikes.
+    """
+
+    id: str
+    reps: int
+    closed_form_kg: float | None
+    simulated_kg: float | None
+    status: str
+    message: str
+    M_max_fit: float | None = None
+    T_s_fit: float | None = None
+    fit_min_fit: float | None = None
+    T_fat_fit: float | None = None
+    reliable: bool | None = None
+    closed_form_lo_kg: float | None = None
+    closed_form_hi_kg: float | None = None
+    simulated_lo_kg: float | None = None
+    simulated_hi_kg: float | None = None
+    notes: str = ""
+
+    def as_dict(self):
+        return asdict(self)
+
+
+
+# --- rows as CSV ---------------------------------------------------------------
+
+def _columns(has_fit):
+    return RESULT_COLUMNS + (FIT_COLUMNS + RECORDING_COLUMNS if has_fit else ())
+
+
+def _cell(value):
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def _lines(rows, columns):
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    for row in rows:
+        writer.writerow([_cell(getattr(row, c)) for c in columns])
+    return buf.getvalue()
+
+
+def _row_of(cells, columns):
+    values = dict(zip(columns, cells))
+
+    def num(name):
+        text = values.get(name, "")
+        return float(text) if text != "" else None
+    reliable = {"True": True, "False": False, "": None}[values.get("reliable", "")]
+    return BatchRow(id=values["id"], reps=int(values["reps"]),
+                    closed_form_kg=num("closed_form_kg"), simulated_kg=num("simulated_kg"),
+                    status=values["status"], message=values["message"],
+                    **{c: num(c) for c in FIT_COLUMNS + RECORDING_COLUMNS[1:5]},
+                    reliable=reliable, notes=values.get("notes", ""))
+
+
+def _read_results(path, columns):
+    """Rows of an earlier run; drops a trailing partial line (truncating the
+    file there). Returns ``(rows, valid_length)``; raises ValueError if the
+    path is not a regular file, the header differs or a complete line is
+    not a row. The file is checked first and truncated only once it is
+    known to be a results file of this batch's columns: a file that is
+    refused is left byte for byte as it was."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"cannot resume {path}: it is not a regular file; give another "
+                         "output file")
+    with open(path, "rb") as f:
+        data = f.read()
+    end = data.rfind(b"\n") + 1        # 0 if no complete line
+    if end == 0:
+        if data and not (",".join(columns) + "\n").encode("utf-8").startswith(data):
+            raise ValueError(f"cannot resume {path}: it is not a results file of this "
+                             f"batch (its header is not {','.join(columns)}); give another "
+                             "output file")
+        rows = []
+    else:
+        lines = list(csv.reader(io.StringIO(data[:end].decode("utf-8", errors="replace"))))
+        header = tuple(lines[0]) if lines else ()
+        if header != columns:
+            raise ValueError(f"cannot resume {path}: its header is {','.join(header)}, this "
+                             f"batch writes {','.join(columns)}; give another output file")
+        rows = []
+        for k, cells in enumerate(lines[1:], start=2):
+            try:
+                if len(cells) != len(columns):
+                    raise ValueError
+                rows.append(_row_of(cells, columns))
+            except (ValueError, KeyError):
+                raise ValueError(f"cannot resume {path}: line {k} is not a result row "
+                                 f"({len(cells)} cells); repair or remove it") from None
+    if end < len(data):                # ours: drop the half-written last line
+        with open(path, "r+b") as f:
+            f.truncate(end)
+            f.flush()
+            os.fsync(f.fileno())
+    return rows, end
+
+
+class _Writer:
+    """Appends whole chunks of rows to the results file: one write, one fsync."""
+
+    def __init__(self, path, columns, fresh, truncate=False):
+        self.path = Path(path)
+        self.columns = columns
+        flags = os.O_WRONLY | os.O_APPEND | os.O_CREAT | (os.O_TRUNC if truncate else 0)
+        self.fd = os.open(self.path, flags, 0o644)
+        if fresh:
+            self._write(",".join(columns) + "\n")
+
+    def _write(self, text):
+        data = text.encode("utf-8")
+        view = memoryview(data)
+        while view:
+            n = os.write(self.fd, view)
+            view = view[n:]
+        os.fsync(self.fd)
+
+    def append(self, rows):
+        if rows:
+            self._write(_lines(rows, self.columns))
+
+    def close(self):
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+
+def _rewrite_sorted(path, columns, rows):
+    """All rows in cohort order, atomically (:func:`nrm.frontends.output.atomic_outputs`:
+    a temporary file with a random name in the same folder, fsync, rename,
+    fsync of the folder, SIGINT/SIGTERM held during the rename). A symbolic
+    link stays a link (its target is rewritten) and the file keeps its mode.
+    Raises OSError if the file cannot be written (the old one is kept)."""
+    from nrm.frontends.errors import CliError
+    from nrm.frontends.output import atomic_outputs
+
+    path = Path(path)
+    if path.is_symlink():
+        path = Path(os.path.realpath(path))
+    try:
+        mode = path.stat().st_mode & 0o7777
+    except OSError:
+        mode = None
+    try:
+        with atomic_outputs([path]) as (tmp,):
+            with open(tmp, "x", newline="", encoding="utf-8") as f:
+                f.write(",".join(columns) + "\n")
+                f.write(_lines(rows, columns))
+            if mode is not None:
+                os.chmod(tmp, mode)
+    except CliError as e:             # a full disk, a quota: the rows are in the old file
+        raise OSError(str(e)) from None
