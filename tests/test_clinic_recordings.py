@@ -253,3 +253,26 @@ def test_declared_filter_is_a_note():
     with pytest.raises(ValueError, match="filter_hz = 200 Hz is out of range; allowed: below "
                                          "half the sampling rate"):
         fit_recording(RawRecording(t, m), filter_hz=200)
+
+
+def test_the_plot_shows_artefacts_clipping_and_whole_warnings(tmp_path):
+    """The figure of a recording with a spike and clipping: the spike marked
+    (at the axis' edge, the y range that of the good samples), the clipped
+    runs shaded, and every quoted warning whole (wrapped, not cut)."""
+    from nrm.frontends.plots import NOTE_CHARS, mvc_figure, warning_note
+    t, m, _, _ = recording(seed=14, clip=105.0, spikes=[(12.0, [250.0, 400.0, 200.0])])
+    r = fit_recording(RawRecording(t, m))
+    assert r.warnings and r.artefacts.spikes and r.artefacts.clipped_high
+    fig = mvc_figure(r, None)
+    ax = fig.axes[0]
+    labels = [h.get_label() for h in ax.get_legend().legend_handles]
+    assert "artefact (left out of the fit)" in labels
+    assert "clipped (at the recording's max/min)" in labels
+    assert ax.get_ylim()[1] < 200.0           # not stretched to the 400 N.m spike
+    note = warning_note(r.warnings, r.notes)
+    flat = " ".join(line.strip("- ").strip() for line in note.splitlines())
+    assert r.warnings[0] in flat and all(len(line) <= NOTE_CHARS for line in note.splitlines())
+    assert any(text.get_text() == note for text in fig.texts)
+    fig.savefig(tmp_path / "f.png")
+    import matplotlib.pyplot as plt
+    plt.close(fig)

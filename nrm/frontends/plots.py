@@ -62,21 +62,31 @@ def _curve(fit):
     return mvc_moment if fit.model == "eq13" else mvc_moment_exact_lag
 
 
-#: Warnings quoted on a figure: this many, each cut to this many characters.
-NOTE_WARNINGS, NOTE_CHARS = 3, 110
+#: Warnings quoted on a figure: this many, each wrapped (never cut) at this width.
+NOTE_WARNINGS, NOTE_CHARS = 3, 150
 
 
-def warning_note(warnings):
+def warning_note(warnings, notes=()):
     """A short note for a figure: the number of warnings and the first few,
-    shortened; None without warnings."""
-    warnings = list(warnings)
-    if not warnings:
+    each whole, wrapped into lines of at most :data:`NOTE_CHARS` characters,
+    and the number of notes; None without either."""
+    import textwrap
+    warnings, notes = list(warnings), list(notes)
+    if not warnings and not notes:
         return None
-    lines = [f"{len(warnings)} warning(s) (see the text output):"]
-    for w in warnings[:NOTE_WARNINGS]:
-        lines.append("- " + (w if len(w) <= NOTE_CHARS else w[:NOTE_CHARS - 3] + "..."))
-    if len(warnings) > NOTE_WARNINGS:
-        lines.append(f"- and {len(warnings) - NOTE_WARNINGS} more")
+    lines = []
+    if warnings:
+        lines.append(f"{len(warnings)} warning(s), the prediction is unreliable "
+                     "(see the text output):")
+        for w in warnings[:NOTE_WARNINGS]:
+            lines += textwrap.wrap(w, NOTE_CHARS, initial_indent="- ",
+                                   subsequent_indent="  ")
+        if len(warnings) > NOTE_WARNINGS:
+            lines.append(f"- and {len(warnings) - NOTE_WARNINGS} more")
+    if notes:
+        lines.append(f"{len(notes)} note(s) (see the text output), e.g.: ")
+        lines += textwrap.wrap(notes[0], NOTE_CHARS, initial_indent="- ",
+                               subsequent_indent="  ")
     return "\n".join(lines)
 
 
@@ -91,15 +101,16 @@ def _recordings_figure(result, title):
     plt = _pyplot()
     trials = list(getattr(result, "trials", None) or [result])
     fit = result.fit
-    note = warning_note(result.warnings)
+    note = warning_note(result.warnings, getattr(result, "notes", ()))
     reserve = 0.2 + 0.13 * note.count("\n") + 0.13 if note else 0.0   # [inch]
     height = 3.2 * len(trials) + 0.6 + reserve
     fig, axes = plt.subplots(len(trials), 1, figsize=(10, height), squeeze=False)
     for n, (ax, r) in enumerate(zip(axes[:, 0], trials), 1):
         raw, d = r.raw, r.detection
         base = d.baseline + d.drift * (raw.time - d.onset)
-        ax.plot(raw.time, raw.moment - base, ".", ms=2, color="0.55",
-                label="recording, baseline removed")
+        y = raw.moment - base
+        ax.plot(raw.time, y, ".", ms=2, color="0.55", label="recording, baseline removed")
+        _mark_artefacts(ax, raw.time, y, getattr(r, "artefacts", None), fit.M_max)
         end = d.release if d.release is not None else float(raw.time[-1])
         ax.axvspan(d.onset, end, color="C0", alpha=0.08, label="detected contraction")
         ax.axvline(d.onset, color="C0", lw=1, ls="--", label="onset")
@@ -126,6 +137,28 @@ def _recordings_figure(result, title):
         fig.text(0.01, 0.01, note, fontsize=7, color="C3", va="bottom", ha="left",
                  wrap=True)
     return fig
+
+
+def _mark_artefacts(ax, t, y, found, top):
+    """Spikes and dropouts (crosses, drawn at the axis' edge when beyond it;
+    the axis spans the other samples and ``top``, the fitted M_max [N.m])
+    and clipped runs (orange, shaded) of a recording (time [s], moment [N.m])."""
+    if found is None:
+        return
+    spikes = found.spike_mask(t.size)
+    clipped = found.clip_mask(t.size)
+    if spikes.any():
+        good = np.r_[y[~spikes], top]
+        span = float(np.ptp(good)) or 1.0
+        lo, hi = float(np.min(good)) - 0.1 * span, float(np.max(good)) + 0.1 * span
+        ax.set_ylim(lo, hi)
+        ax.plot(t[spikes], np.clip(y[spikes], lo, hi), "x", ms=6, color="C3",
+                label="artefact (left out of the fit)")
+    if clipped.any():
+        ax.plot(t[clipped], y[clipped], ".", ms=3, color="C1",
+                label="clipped (at the recording's max/min)")
+        for a, b in found.clipped_high + found.clipped_low:
+            ax.axvspan(t[a], t[b], color="C1", alpha=0.25, lw=0)
 
 
 def plot_inversion(inversion, path, envelope=None, repetition_time=None, title=None):
