@@ -161,6 +161,9 @@ ROWS = [
     _cli("predict-filter-hz-negative", "predict", "--filter-hz -1",
          ("--mvc", "{in}/good.csv", "--filter-hz=-1") + BODY + ("--reps", "10"),
          "--filter-hz: -1 is out of range"),
+    _cli("prescribe-out-pdf", "prescribe", "-o report.pdf (the report is HTML)",
+         SUBJECT + ("--reps", "10", "-o", "{out}/report.pdf"),
+         "report.pdf: the report is an HTML page; give a .html file"),
     _cli("prescribe-weight-step-zero", "prescribe", "--weight-step 0",
          SUBJECT + ("--reps", "10", "--weight-step", "0"), "--weight-step: 0 is out of range"),
     _cli("predict-mvc-folder", "predict", "--mvc names a folder", ("--mvc", "{in}") + BODY
@@ -482,6 +485,9 @@ ROWS = [
     _cli("batch-cohort-missing-column", "batch", "cohort without the body_mass column",
          ("{in}/cohort-missing-column.csv", "-o", "{out}/results.csv", "--workers", "0"),
          "missing column(s) body_mass"),
+    _cli("batch-cohort-semicolon", "batch", "cohort separated by semicolons",
+         ("{in}/cohort-semicolon.csv", "-o", "{out}/results.csv", "--workers", "0"),
+         "its columns are separated by ';'; the cohort is comma-separated"),
     _cli("batch-cohort-unknown-column", "batch", "cohort with a column 'colour'",
          ("{in}/cohort-unknown-column.csv", "-o", "{out}/results.csv", "--workers", "0"),
          "unknown column(s) colour"),
@@ -937,6 +943,7 @@ def make_batch_inputs(folder):
     files = {
         "cohort.csv": header + person2,
         "cohort-header-only.csv": header,
+        "cohort-semicolon.csv": (header + person2).replace(",", ";"),
         "cohort-missing-column.csv": "id,M_max,T_fat,fit_min,shoulder_height\n"
                                      "p2,119.82,6.99,0.58,0.68\n",
         "cohort-unknown-column.csv": header.replace("\n", ",colour\n") + person2.replace(

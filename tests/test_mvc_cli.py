@@ -477,3 +477,15 @@ def test_predict_json_holds_the_fit_once(capsys, tmp_path, mvc):
     assert data["mvc"]["M_max"] == pytest.approx(119.82, rel=0.015)
     assert set(data["mvc"]["ci95"]) == {"M_max", "T_s", "fit_min", "T_fat"}
     assert data["mvc"]["model"] == "eq13" and "detection" in data["mvc"]
+
+
+def test_emulate_to_standard_output(capsys, tmp_path, monkeypatch):
+    """-o - writes the CSV to standard output (the convention), no file '-'."""
+    monkeypatch.chdir(tmp_path)
+    code, out, err = run(capsys, "mvc", "emulate", "--m-max", "120", "--t-fat", "7",
+                         "--fit-min", "0.6", "--duration", "1", "--rate", "10", "-o", "-")
+    assert code == 0, err
+    lines = out.splitlines()
+    assert lines[0] == "time_s,moment_Nm" and len(lines) == 11
+    assert float(lines[1].split(",")[0]) == pytest.approx(0.1)
+    assert not (tmp_path / "-").exists()

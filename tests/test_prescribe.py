@@ -289,6 +289,11 @@ def test_report_with_a_detected_window(session, mvc_csv):
     assert "Detected contraction 2.00&ndash;22.00 s" in text
     assert "baseline 5.0 N&middot;m removed" in text
     assert "<td>10</td>" in text
+    # Interval cells stay on one line (they wrapped at the dash before).
+    assert "td.ci { white-space: nowrap; }" in text
+    row = next(line for line in text.split("<tr") if line.startswith("><td>10</td>")
+               or line.startswith(' class="chosen"><td>10</td>') or "<td>10</td><td>" in line)
+    assert row.count('<td class="ci">') == 2, row
 
 
 def test_prescribe_reads_a_device_export_with_baseline_and_time_offset(capsys, session,

@@ -183,15 +183,18 @@ def trials_figure(trials, fit, average=None, size=(6.4, 2.8)):
     return fig
 
 
-def recording_png(recording, fit, window=None, baseline=0.0, size=(6.4, 2.8)):
+def recording_png(recording, fit, window=None, baseline=0.0, size=(6.4, 2.8), artefacts=None):
     """PNG bytes: the raw MVC moment [N.m] over time [s], the detected
     contraction window ``(onset_s, release_s)`` if given, and the fitted
     curve (eq. 13 or the exact lag, by ``fit.model``) from the onset on,
-    raised by the removed ``baseline`` offset [N.m] to the raw scale."""
+    raised by the removed ``baseline`` offset [N.m] to the raw scale; the
+    ``artefacts`` (spikes, dropouts, clipping) marked when given."""
     from nrm.formulas.analytic import mvc_moment, mvc_moment_exact_lag
+    from nrm.frontends.plots import _mark_artefacts
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=size)
     ax.plot(recording.time, recording.moment, ".", ms=1.5, color="0.55", label="recording")
+    _mark_artefacts(ax, recording.time, recording.moment, artefacts, baseline + fit.M_max)
     onset, release = (0.0, float(recording.time[-1])) if window is None else window
     if window is not None:
         ax.axvspan(onset, release, color="C0", alpha=0.08, label="detected contraction")
@@ -217,6 +220,7 @@ def _kg(x):
 
 
 def _ci(ci):
+    """An interval cell's text; the CSS keeps it on one line (class ci)."""
     return "&ndash;" if ci is None else f"{ci[0]:.1f}&ndash;{ci[1]:.1f}"
 
 
@@ -227,6 +231,7 @@ h1 { font-size: 15pt; margin: 0 0 0.2em 0; }
 h2 { font-size: 11pt; margin: 0.9em 0 0.3em 0; border-bottom: 1px solid #999; }
 table { border-collapse: collapse; margin: 0.2em 0; }
 th, td { padding: 0.1em 0.5em; text-align: right; border-bottom: 1px solid #ddd; }
+td.ci { white-space: nowrap; }
 th { background: #eee; }
 td.name, th.name { text-align: left; }
 tr.chosen td { font-weight: bold; background: #fff6d5; }
@@ -332,7 +337,7 @@ def patient_report_html(rx, recording=None, window=None, warnings=None, title=No
         row = f"<tr><td class=\"name\">{label}</td><td>{value:.{d}f}</td><td>{unit}</td>"
         if fit is not None:
             lo, hi = fit.ci95[key]
-            row += f"<td>{lo:.{d}f}&ndash;{hi:.{d}f}</td>"
+            row += f"<td class=\"ci\">{lo:.{d}f}&ndash;{hi:.{d}f}</td>"
         rows.append(row + "</tr>")
     parts.append("<table>" + "".join(rows) + "</table>")
     if fit is not None:
@@ -374,7 +379,8 @@ def patient_report_html(rx, recording=None, window=None, warnings=None, title=No
                                                          None)),
                          f"the {len(trials)} MVC trials and the joint fit"))
     elif recording is not None and fit is not None:
-        figs.append(_img(recording_png(recording, fit, window, baseline),
+        found = getattr(trials[0], "artefacts", None) if trials else None
+        figs.append(_img(recording_png(recording, fit, window, baseline, artefacts=found),
                          "MVC recording and fit"))
     figs.append(_img(relation_png(rx), "load-repetition relation"))
     parts.append("<div class=\"figs\">" + "".join(figs) + "</div>")
@@ -427,9 +433,10 @@ def patient_report_html(rx, recording=None, window=None, warnings=None, title=No
             cls.append("far")
         attr = f" class=\"{' '.join(cls)}\"" if cls else ""
         n = f"{r.reps}*" if r.extrapolated else f"{r.reps}"
+        ci = "<td class=\"ci\">"
         body.append(f"<tr{attr}><td>{n}</td><td>{_kg(r.closed_form_kg)}</td>"
-                    f"<td>{_ci(r.closed_form_kg_ci)}</td><td>{_kg(r.simulated_kg)}</td>"
-                    f"<td>{_ci(r.simulated_kg_ci)}</td><td>{_kg(r.conservative_kg)}</td>"
+                    f"{ci}{_ci(r.closed_form_kg_ci)}</td><td>{_kg(r.simulated_kg)}</td>"
+                    f"{ci}{_ci(r.simulated_kg_ci)}</td><td>{_kg(r.conservative_kg)}</td>"
                     f"<td>{r.percent_1rm:.1f}</td><td>{_kg(r.epley_kg)}</td>"
                     f"<td>{_kg(r.brzycki_kg)}</td><td>{_kg(r.mayhew_kg)}</td></tr>")
     parts.append("<table>" + head + "".join(body) + "</table>")
