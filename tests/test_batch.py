@@ -687,6 +687,22 @@ def test_a_script_without_the_main_guard_gets_one_clear_error(tmp_path):
     assert done.stderr.count("\n") < 20, done.stderr
 
 
+def test_a_script_read_from_standard_input_runs_a_local_cluster(tmp_path):
+    """``python -`` with the __main__ guard: the workers have no file to
+    import again (its __file__ is "<stdin>"), which is no reason to refuse
+    the batch; the script's __file__ is back afterwards."""
+    script = ("import sys\n"
+              "from nrm.frontends.batch import run_batch\n"
+              "if __name__ == '__main__':\n"
+              "    rows = run_batch([dict(id='a', M_max=100, T_fat=10, fit_min=0.5,"
+              " shoulder_height=0.65, body_mass=70)], workers=1, method='closed-form')\n"
+              "    print(rows[0].status, sys.modules['__main__'].__file__)\n")
+    done = subprocess.run([sys.executable, "-"], input=script, cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == "ok <stdin>"
+
+
 def test_progress_shows_the_cluster_start_on_a_terminal(tmp_path, monkeypatch):
     class Tty(io.StringIO):
         def isatty(self):

@@ -738,6 +738,7 @@ class _Dask:
                 # A worker process re-importing the script that called us at
                 # its top level: stop here, quietly; the caller reports it.
                 raise SystemExit(1)
+            self.hidden_main = _hide_fileless_main()
             deliver = None
             try:
                 # The fork server starts first (with SIGINT ignored), then a
@@ -884,6 +885,7 @@ class _Dask:
                 sys.stderr.flush()
 
     def close(self):
+        _restore_main(getattr(self, "hidden_main", None))
         if self.cluster is None:     # an existing cluster's workers: free the FMU sessions
             try:                     # (a local cluster's teardown hook does it there)
                 self.client.run(dask_teardown, None, on_error="ignore", callback_timeout=5)
@@ -899,6 +901,28 @@ class _Dask:
             finally:
                 if self.scratch is not None:
                     shutil.rmtree(self.scratch, ignore_errors=True)
+
+
+def _hide_fileless_main():
+    """A main module with no file (a script read by ``python -``, its
+    ``__file__`` "<stdin>") cannot be run again in the worker processes,
+    which the spawn and forkserver start methods do with the parent's main
+    file: its ``__file__`` is hidden while the local cluster lives. Returns
+    what :func:`_restore_main` puts back (None: nothing hidden)."""
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if not isinstance(path, str) or os.path.isfile(path):
+        return None
+    try:
+        del main.__file__
+    except AttributeError:
+        return None
+    return main, path
+
+
+def _restore_main(hidden):
+    if hidden is not None:
+        hidden[0].__file__ = hidden[1]
 
 
 def _importing_main():
