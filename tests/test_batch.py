@@ -538,6 +538,9 @@ def test_interrupted_batch_resumes_with_no_row_lost_or_duplicated(how, tmp_path)
         assert err == f"nrm: terminated; the finished rows are in {out}; continue with --resume\n"
     else:
         assert proc.returncode == -signal.SIGKILL
+        # multiprocessing's resource tracker cleans up after the killed
+        # command without a "leaked semaphore objects" warning.
+        assert "leaked" not in err and "resource_tracker" not in err, err
     # The worker processes go with the command; so do their FMU copies and
     # extractions, unless the command was killed outright.
     _, alive = psutil.wait_procs(family, timeout=20)

@@ -739,6 +739,7 @@ class _Dask:
                 # its top level: stop here, quietly; the caller reports it.
                 raise SystemExit(1)
             self.hidden_main = _hide_fileless_main()
+            _quiet_resource_tracker()
             deliver = None
             try:
                 # The fork server starts first (with SIGINT ignored), then a
@@ -918,6 +919,24 @@ def _hide_fileless_main():
     except AttributeError:
         return None
     return main, path
+
+
+def _quiet_resource_tracker():
+    """Start multiprocessing's resource tracker (which the cluster's worker
+    processes use) without its "leaked semaphore objects" warning: after a
+    SIGKILL of this process it unlinks them itself, and the warning, on the
+    user's terminal, asks nothing of anyone. Its other messages stay; a
+    tracker already running is left as it is."""
+    from multiprocessing import resource_tracker
+    tracker = resource_tracker._resource_tracker
+    if getattr(tracker, "_fd", None) is not None:
+        return
+    option = "ignore:resource_tracker:UserWarning"
+    sys.warnoptions.append(option)     # the tracker inherits -W options
+    try:
+        tracker.ensure_running()
+    finally:
+        sys.warnoptions.remove(option)
 
 
 def _restore_main(hidden):

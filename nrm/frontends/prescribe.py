@@ -739,10 +739,10 @@ def cmd_prescribe(args):
                            "(the relation is drawn as a PNG image)")
         _check_output(args.plot, "--plot", others + [("-o", args.output)])
     if args.output:
+        _check_output(args.output, "-o", others)
         if Path(args.output).suffix.lower() not in (".html", ".htm"):
             raise CliError(f"nrm prescribe: -o {args.output}: the report is an HTML page; "
                            "give a .html file (print it to PDF from the browser)")
-        _check_output(args.output, "-o", others)
     day = args.date or datetime.date.today().isoformat()
     subject, src = _subject_and_source(args)
     rx = prescribe(subject, reps=args.reps, percent_1rm=args.percent_1rm, method=args.method,
