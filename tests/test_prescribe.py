@@ -733,3 +733,23 @@ def test_trials_figure_draws_every_trial(two_people):
             assert y[-50:].mean() == pytest.approx(end, rel=0.02)
     finally:
         plt.close(fig)
+
+
+def test_weight_step_rounds_to_the_machines_plates():
+    """--weight-step 2.5: the starting load is the largest multiple of 2.5 kg
+    at or below 75 % of the basis (never rounded up), each prescribed N's
+    load the nearest multiple; without it the start is rounded down to 0.5 kg."""
+    subject = PERSON2.with_theta(119.82, 0.11, 0.58, 6.99)
+    plain = prescribe(subject, reps=[8, 10], method="closed-form")
+    rx = prescribe(subject, reps=[8, 10], method="closed-form", weight_step=2.5)
+    basis = rx.recommendation()["basis_kg"]
+    start = rx.recommendation()["start_kg"]
+    assert start == 2.5 * math.floor(0.75 * basis / 2.5) and start <= 0.75 * basis
+    assert plain.recommendation()["start_kg"] == 0.5 * math.floor(0.75 * basis / 0.5)
+    plates = rx.plate_loads()
+    for r in rx.rows:
+        assert plates[r.reps] == 2.5 * round(r.closed_form_kg / 2.5)
+        assert abs(plates[r.reps] - r.closed_form_kg) <= 1.25
+    assert plain.plate_loads() is None
+    with pytest.raises(ValueError, match="weight_step = 0 kg is out of range"):
+        prescribe(subject, reps=[10], method="closed-form", weight_step=0)

@@ -217,6 +217,17 @@ class Prescription:
         extrapolated (:attr:`unreliable_reasons`)."""
         return not self.unreliable_reasons
 
+    def plate_loads(self):
+        """With ``weight_step``: each prescribed N's N-RM (the anchor
+        method's) rounded to the nearest multiple of the step [kg]
+        (``{N: kg}``, None where there is no N-RM); else None."""
+        if not self.weight_step:
+            return None
+        step = self.weight_step
+        return {r.reps: None if _own(self, r) is None
+                else max(0.0, round(_own(self, r) / step) * step)
+                for r in self.prescribed_rows}
+
     def recommendation(self):
         """The recommended starting load for the prescribed N, as a dict.
 
@@ -274,6 +285,8 @@ class Prescription:
                 "fit": None if self.fit is None else self.fit.as_dict(),
                 "warnings": list(self.warnings), "notes": list(self.notes),
                 "reliable": self.reliable, "unreliable_reasons": self.unreliable_reasons,
+                "plate_loads_kg": None if self.plate_loads() is None
+                else {str(k): v for k, v in self.plate_loads().items()},
                 "mvc_duration_s": self.mvc_duration,
                 "extrapolation_reps": self.extrapolation_reps,
                 "recommendation": self.recommendation()}
@@ -704,6 +717,10 @@ def table_lines(rx):
                      f"{_fmt(r.conservative_kg, 2):>8} {r.percent_1rm:6.1f} "
                      f"{_fmt(r.epley_kg):>6} {_fmt(r.brzycki_kg):>7} {_fmt(r.mayhew_kg):>6}{mark}")
     lines.append(f"low 95 % = the {CONSERVATIVE_LABEL}, not a safety margin (see the note)")
+    plates = rx.plate_loads()
+    if plates:
+        lines.append(f"on the machine's {rx.weight_step:g} kg steps (nearest): " + ", ".join(
+            f"N = {n}: {'-' if v is None else f'{v:g}'} kg" for n, v in plates.items()))
     if any(r.extrapolated for r in rx.rows):
         lines.append("* = extrapolated beyond the MVC (see the note marked *)")
     return lines
