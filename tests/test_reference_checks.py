@@ -120,3 +120,24 @@ def test_parameter_intervals_under_ar1_noise_use_the_effective_dof():
             cover[name] += lo <= PERSON2[name] <= hi
     print("coverage under AR(1) noise, 40 recordings:", cover)
     assert all(v >= 36 for v in cover.values()), cover
+
+
+def test_recording_intervals_use_the_effective_dof_too():
+    """The intervals of a fitted recording (which add the onset's and the
+    baseline's uncertainty) use the same t quantile on the effective
+    degrees of freedom: a filtered clinic export (Butterworth 10 Hz)."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).parent))
+    from clinic_recordings import recording
+
+    from nrm.experiments.recording import RawRecording, fit_recording
+    t, m, _, _ = recording(seed=21, rate=100.0, butterworth=(2, 10), duration=20.0)
+    fit = fit_recording(RawRecording(t, m)).fit
+    rho = fit.residual_correlation
+    assert rho > 0.5
+    dof = max(math.floor(fit.n_samples * (1 - rho) / (1 + rho)) - 4, 1)
+    for name in ("M_max", "T_s", "fit_min", "T_fat"):
+        lo, hi = fit.ci95[name]
+        assert (hi - lo) / 2 == pytest.approx(stats.t.ppf(0.975, dof) * fit.stderr[name],
+                                              rel=1e-9), name
