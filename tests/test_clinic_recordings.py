@@ -276,3 +276,26 @@ def test_the_plot_shows_artefacts_clipping_and_whole_warnings(tmp_path):
     fig.savefig(tmp_path / "f.png")
     import matplotlib.pyplot as plt
     plt.close(fig)
+
+
+def test_a_second_push_is_a_systematic_residual_pattern():
+    """A patient who pushes again mid-contraction (+12 N.m over 4 s): the
+    curve does not fit, which the whitened block test finds in 20 of 20
+    recordings, while the same recordings low-pass filtered without the push
+    pass it (correlation alone is no pattern)."""
+    from nrm.experiments.adequacy import residual_pattern
+    found = 0
+    for s in range(20):
+        t, m, onset, _ = recording(seed=s)
+        push = (t > onset + 10) & (t < onset + 14)
+        m = m + np.where(push, 12.0 * np.sin(np.pi * (t - onset - 10) / 4) ** 2, 0.0)
+        r = fit_recording(RawRecording(t, m))
+        found += any("systematic pattern" in w for w in r.warnings)
+    assert found == 20
+    for s in range(20):
+        t, m, _, _ = recording(seed=100 + s, butterworth=(2, 12), rate=250)
+        r = fit_recording(RawRecording(t, m))
+        assert not any("systematic pattern" in w for w in r.warnings)
+    # White noise alone: chi-square(10) below its 0.999 quantile.
+    rng = np.random.default_rng(0)
+    assert not residual_pattern(rng.standard_normal(4000), 0.0, 1.0).systematic
