@@ -24,7 +24,8 @@ import pytest
 from nrm.experiments.mvc import emulate_mvc, fit_mvc
 from nrm.frontends import batch
 from nrm.frontends.batch import (
-    FIT_COLUMNS, RECORDING_COLUMNS, RESULT_COLUMNS, BatchRow, Progress, chunk_rows, parse_reps, run_batch,
+    FIT_COLUMNS, RECORDING_COLUMNS, RESULT_COLUMNS, BatchRow, Progress, chunk_rows, parse_reps,
+    run_batch,
 )
 from nrm.frontends.cli import main
 from nrm.limits import limit

@@ -25,8 +25,9 @@ from scipy.optimize import least_squares
 
 from nrm.experiments.adequacy import (  # noqa: F401  (re-exported)
     LINEARITY_LEVEL, MIN_CONTRACTION, MIN_FATIGUE_SPANS, NOISE_FLOOR_FRACTION, PLAUSIBLE,
-    RESIDUAL_NOISE_FACTOR, LinearityCheck, _duration, _merge_linear, _moving_median, adequacy_warnings,
-    duration_warnings, linearity_check, pattern_warnings, plausibility_warnings,
+    RESIDUAL_NOISE_FACTOR, LinearityCheck, _duration, _merge_linear, _moving_median,
+    adequacy_warnings, duration_warnings, linearity_check, pattern_warnings,
+    plausibility_warnings,
 )
 from nrm.experiments.mvc import MvcRecording, _set_samples, fit_mvc
 from nrm.experiments.units import (  # noqa: F401  (re-exported)

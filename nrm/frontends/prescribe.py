@@ -260,7 +260,8 @@ class Prescription:
                else f"there is no interval ({missing}), and {paper}")
         plates = (f" (rounded down to the machine's {step:g} kg steps)"
                   if self.weight_step else "")
-        text = (f"Start the {sets} at about {start:.1f} kg{plates}, {100 * MODEL_ERROR:.0f} % below "
+        text = (f"Start the {sets} at about {start:.1f} kg{plates}, "
+                f"{100 * MODEL_ERROR:.0f} % below "
                 f"{of} ({basis_kg:.1f} kg): {why}; raise the load step by step while the "
                 f"patient completes the {reps[-1]} repetitions with ease.")
         if not self.reliable:

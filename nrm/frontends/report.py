@@ -183,7 +183,8 @@ def trials_figure(trials, fit, average=None, size=(6.4, 2.8)):
     return fig
 
 
-def recording_png(recording, fit, window=None, baseline=0.0, size=(6.4, 2.8), artefacts=None):
+def recording_png(recording, fit, window=None, baseline=0.0, size=(6.4, 2.8),
+                  artefacts=None):
     """PNG bytes: the raw MVC moment [N.m] over time [s], the detected
     contraction window ``(onset_s, release_s)`` if given, and the fitted
     curve (eq. 13 or the exact lag, by ``fit.model``) from the onset on,
