@@ -477,7 +477,8 @@ def cmd_ssp_export(args):
             f.write(data)
     out = {"output": str(args.output), "name": pset.name, "m_stack_kg": m_stack,
            "fit": fit.as_dict(), "mvc": mvc.as_dict(), "parameters": len(pset.parameters),
-           "package": args.package, "warnings": list(mvc.warnings)}
+           "package": args.package, "warnings": list(mvc.warnings),
+           "notes": list(mvc.notes)}
     if args.json:
         _print_json(out)
         return
@@ -489,6 +490,9 @@ def cmd_ssp_export(args):
           f"parameters, weight stack {m_stack:.2f} kg ({how})")
     for w in mvc.warnings:
         print(f"warning: {w}")
+    from nrm.frontends.mvc_options import note_lines
+    for line in note_lines(mvc):
+        print(line)
 
 
 # --- parser -------------------------------------------------------------------
