@@ -108,8 +108,14 @@ def test_external_scheduler_and_workers_give_the_serial_results(cluster, tmp_pat
     assert done.returncode == 0, done.stderr
     assert f"2 workers at {address}" in done.stdout
     header, written = read_results(out)
-    assert header[-4:] == ["M_max_fit", "T_s_fit", "fit_min_fit", "T_fat_fit"]
+    from nrm.frontends.batch import FIT_COLUMNS, RECORDING_COLUMNS
+    assert header[-10:] == list(FIT_COLUMNS + RECORDING_COLUMNS)
     assert {r["status"] for r in written} == {"ok"}
+    # The recording's row carries its reliability and intervals; the others none.
+    rec_row = next(r for r in written if r["id"] == "rec7")
+    assert rec_row["reliable"] in ("True", "False") and float(rec_row["closed_form_lo_kg"]) \
+        < float(rec_row["closed_form_kg"]) < float(rec_row["closed_form_hi_kg"])
+    assert all(r["reliable"] == "" for r in written if r["id"] != "rec7")
     pairs = as_pairs(written)
     fitted = pairs.pop(("rec7", 10))
     assert pairs == serial(rows, (10,))
