@@ -299,3 +299,17 @@ def test_a_second_push_is_a_systematic_residual_pattern():
     # White noise alone: chi-square(10) below its 0.999 quantile.
     rng = np.random.default_rng(0)
     assert not residual_pattern(rng.standard_normal(4000), 0.0, 1.0).systematic
+
+
+@pytest.mark.parametrize("resolution", [0.5, 1.0, 2.0])
+def test_a_coarse_resolution_is_not_clipping(resolution):
+    """A device that rounds to 0.5-2 N.m, with little noise, has a few equal
+    samples at its smooth peak: no clipping, no warning, in 10 of 10; the
+    same device saturating at 100-109 N.m is clipping in 10 of 10."""
+    for s in range(10):
+        t, m, _, _ = recording(seed=s, noise=0.2)
+        r = fit_recording(RawRecording(t, np.round(m / resolution) * resolution))
+        assert not r.artefacts.clipped_high and not r.warnings, r.warnings
+        t, m, _, _ = recording(seed=s, noise=0.2, clip=100.0 + s)
+        r = fit_recording(RawRecording(t, np.round(m / resolution) * resolution))
+        assert r.artefacts.clipped_high and any("clipped" in w for w in r.warnings)

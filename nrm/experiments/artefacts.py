@@ -14,8 +14,10 @@ A clinic's export holds samples that are not the patient's moment:
   recording's range (that of the moving median); a run of at most
   :data:`ARTEFACT_RUN` samples (or 20 ms) of outliers is an artefact.
   Longer runs are the signal (or clipping), never an artefact.
-* **clipping**: a run of at least :data:`CLIP_RUN` consecutive samples at
-  the recording's maximum (or minimum), a saturated sensor or amplifier.
+* **clipping**: runs of at least :data:`CLIP_RUN` consecutive samples at
+  the recording's maximum (or minimum), a saturated sensor or amplifier,
+  when more samples sit at that level than just inside it (so a smooth
+  peak rounded by a coarse resolution is none).
 
 :func:`find_artefacts` returns both as an :class:`Artefacts`; its
 :meth:`Artefacts.repaired` is the moment with the artefacts replaced by a
@@ -160,8 +162,8 @@ def find_artefacts(t, m):
     # sit next to samples close to them.
     def apart(run):
         return not any(a <= run[1] and run[0] <= b for a, b in spikes)
-    clip_hi = tuple(r for r in clip_hi if apart(r))
-    clip_lo = tuple(r for r in clip_lo if apart(r))
+    clip_hi = _held(m, tuple(r for r in clip_hi if apart(r)), high, -1, sigma)
+    clip_lo = _held(m, tuple(r for r in clip_lo if apart(r)), low, +1, sigma)
     return Artefacts(spikes=spikes, clipped_high=clip_hi, clipped_low=clip_lo,
                      high=high, low=low)
 
@@ -175,6 +177,24 @@ def _merged(t, runs, gap=0.25):
         else:
             out.append((a, b))
     return out
+
+
+def _held(m, runs, level, inward, sigma):
+    """The runs at ``level`` (the maximum, ``inward`` -1, or the minimum,
+    +1) if the recording is held there: more samples sit exactly at the
+    level than in the band just inside it (one noise SD, at least two steps
+    of the recording's resolution). A smooth peak that a coarse resolution
+    rounds to a few equal samples has more samples just below its top than
+    at it; a saturated sensor piles them up at the limit. Else ()."""
+    if not runs:
+        return ()
+    at = int(np.count_nonzero(np.abs(m - level) <= 1e-9 * max(abs(level), 1.0)))
+    values = np.unique(m)
+    steps = np.diff(values[-50:] if inward < 0 else values[:50])
+    quantum = float(np.min(steps)) if steps.size else 0.0
+    band = max(float(np.median(sigma)), 2.0 * quantum)
+    inside = (m < level) & (m >= level - band) if inward < 0 else (m > level) & (m <= level + band)
+    return runs if at > np.count_nonzero(inside) else ()
 
 
 def _times(t, runs):
