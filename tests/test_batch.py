@@ -121,6 +121,11 @@ def test_bad_rows_are_reported_and_the_rest_completes(client, tmp_path):
     assert "fit_min = 1.5 is out of range" in messages["range"]
     assert "shoulder_height = 4.0 m is out of range" in messages["tall"]
     assert "id 'dup' is not unique" in messages["dup"]
+    # Every row's own error names its line in the cohort file (header: line 1).
+    lines = {r["id"]: n for n, r in enumerate(good[:2] + bad, start=2)}
+    for ident, message in messages.items():
+        if ident != "dup":
+            assert message.startswith(f"cohort line {lines[ident]}: "), message
     assert "missing.csv cannot be read" in messages["norec"]
     assert "broken.csv" in messages["broken"] and "no rows of numbers" in messages["broken"]
     assert "not both" in messages["both"]

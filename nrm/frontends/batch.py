@@ -118,6 +118,7 @@ class _Item:
     recording: object = None      # path of the MVC recording to fit first
     body: tuple = ()              # (shoulder_height, body_mass, overrides) for the fit
     error: str | None = None
+    line: int | None = None       # the cohort file's line (None: an API cohort)
 
 
 def read_recording(path):
@@ -211,7 +212,8 @@ def _item_of(order, row, base):
             path = Path(mvc)
             if not path.is_absolute():
                 path = base / path
-            return _Item(order, ident, recording=str(path), body=(h, m, overrides))
+            return _Item(order, ident, recording=str(path), body=(h, m, overrides),
+                         line=row.get("_line"))
         kwargs = {name: _number(row, name) for name in ("M_max", "T_fat", "fit_min")}
         t_s = _number(row, "T_s", required=False)
         if t_s is not None:
@@ -464,14 +466,15 @@ def _compute_item(item, reps, method, fmu, recording):
         return _error_rows(item.id, reps, item.error)
     subject, fit, mvc_duration, notes = item.subject, (), 20.0, []
     if recording is not None:
+        where = f"cohort line {item.line}: " if item.line else ""
         if isinstance(recording, str):          # the recording could not be read
-            return _error_rows(item.id, reps, recording)
+            return _error_rows(item.id, reps, where + recording)
         from nrm.experiments.recording import fit_recording
         try:
             fitted = fit_recording(recording)   # detection, fit, plausibility
         except Exception as e:
             _raise_if_interrupted()
-            return _error_rows(item.id, reps, f"MVC fit of {item.recording} failed: "
+            return _error_rows(item.id, reps, f"{where}MVC fit of {item.recording} failed: "
                                f"{_describe(e)}")
         result = fitted.fit
         fit = result.theta
@@ -483,7 +486,7 @@ def _compute_item(item, reps, method, fmu, recording):
                               T_s=result.T_s, shoulder_height=h, body_mass=m,
                               overrides=overrides)
         except ValueError as e:
-            return _error_rows(item.id, reps, f"fitted parameters: {e}", fit)
+            return _error_rows(item.id, reps, f"{where}fitted parameters: {e}", fit)
     session = None
     if method != "closed-form":
         try:
