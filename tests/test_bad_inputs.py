@@ -485,6 +485,9 @@ ROWS = [
     _cli("batch-cohort-missing-column", "batch", "cohort without the body_mass column",
          ("{in}/cohort-missing-column.csv", "-o", "{out}/results.csv", "--workers", "0"),
          "missing column(s) body_mass"),
+    _cli("batch-cohort-xlsx", "batch", "cohort saved as an Excel workbook (.xlsx)",
+         ("{in}/cohort.xlsx", "-o", "{out}/results.csv", "--workers", "0"),
+         "is a spreadsheet workbook; save the cohort as CSV"),
     _cli("batch-cohort-semicolon", "batch", "cohort separated by semicolons",
          ("{in}/cohort-semicolon.csv", "-o", "{out}/results.csv", "--workers", "0"),
          "its columns are separated by ';'; the cohort is comma-separated"),
@@ -944,6 +947,7 @@ def make_batch_inputs(folder):
         "cohort.csv": header + person2,
         "cohort-header-only.csv": header,
         "cohort-semicolon.csv": (header + person2).replace(",", ";"),
+        "cohort.xlsx": b"PK\x03\x04" + bytes(60),
         "cohort-missing-column.csv": "id,M_max,T_fat,fit_min,shoulder_height\n"
                                      "p2,119.82,6.99,0.58,0.68\n",
         "cohort-unknown-column.csv": header.replace("\n", ",colour\n") + person2.replace(

@@ -313,3 +313,17 @@ def test_a_coarse_resolution_is_not_clipping(resolution):
         t, m, _, _ = recording(seed=s, noise=0.2, clip=100.0 + s)
         r = fit_recording(RawRecording(t, np.round(m / resolution) * resolution))
         assert r.artefacts.clipped_high and any("clipped" in w for w in r.warnings)
+
+
+def test_batch_reads_xlsx_recordings(tmp_path):
+    """A cohort whose recordings are .xlsx workbooks with a summary row: the
+    batch fits them as mvc fit does; reliable, the summary only a note."""
+    from nrm.frontends.batch import run_batch
+    t, m, _, _ = recording(seed=15)
+    write(tmp_path / "p1.xlsx", t, m, "xlsx", summary=True)
+    rows = run_batch([dict(id="p1", shoulder_height=0.68, body_mass=60.0,
+                           mvc_csv=str(tmp_path / "p1.xlsx"))], reps=10,
+                     method="closed-form", workers=0)
+    assert rows[0].status == "ok" and rows[0].reliable is True, rows[0]
+    assert "after the data" in rows[0].notes
+    assert rows[0].M_max_fit == pytest.approx(fit_recording(tmp_path / "p1.xlsx").fit.M_max)

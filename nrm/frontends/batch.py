@@ -227,6 +227,10 @@ def _item_of(order, row, base):
 
 def _read_cohort_file(path):
     path = Path(path)
+    if path.suffix.lower() in (".xlsx", ".xls", ".xlsm", ".ods"):
+        raise ValueError(f"cohort {path} is a spreadsheet workbook; save the cohort as CSV "
+                         f"(comma-separated, header {','.join(COHORT_COLUMNS)}); its "
+                         "recordings (mvc_csv) may be .xlsx")
     try:
         with open(path, newline="", encoding="utf-8-sig") as f:   # a spreadsheet's BOM
             text = f.read()
