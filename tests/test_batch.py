@@ -24,7 +24,8 @@ import pytest
 from nrm.experiments.mvc import emulate_mvc, fit_mvc
 from nrm.frontends import batch
 from nrm.frontends.batch import (
-    FIT_COLUMNS, RESULT_COLUMNS, BatchRow, Progress, chunk_rows, parse_reps, run_batch,
+    FIT_COLUMNS, RECORDING_COLUMNS, RESULT_COLUMNS, BatchRow, Progress, chunk_rows, parse_reps,
+    run_batch,
 )
 from nrm.frontends.cli import main
 from nrm.limits import limit
@@ -120,6 +121,11 @@ def test_bad_rows_are_reported_and_the_rest_completes(client, tmp_path):
     assert "fit_min = 1.5 is out of range" in messages["range"]
     assert "shoulder_height = 4.0 m is out of range" in messages["tall"]
     assert "id 'dup' is not unique" in messages["dup"]
+    # Every row's own error names its line in the cohort file (header: line 1).
+    lines = {r["id"]: n for n, r in enumerate(good[:2] + bad, start=2)}
+    for ident, message in messages.items():
+        if ident != "dup":
+            assert message.startswith(f"cohort line {lines[ident]}: "), message
     assert "missing.csv cannot be read" in messages["norec"]
     assert "broken.csv" in messages["broken"] and "no rows of numbers" in messages["broken"]
     assert "not both" in messages["both"]
@@ -142,6 +148,11 @@ def test_bad_rows_are_reported_and_the_rest_completes(client, tmp_path):
     s = person.with_theta(*fit.theta)
     p = predict(s, 10)
     assert (row.closed_form_kg, row.simulated_kg) == (p.closed_form_kg, p.simulated_kg)
+    # A row with a recording: reliable, its intervals and notes in their own columns.
+    assert row.reliable is True and row.message == "" and row.notes == ""
+    assert row.closed_form_lo_kg < row.closed_form_kg < row.closed_form_hi_kg
+    assert row.simulated_lo_kg < row.simulated_kg < row.simulated_hi_kg
+    assert all(r.reliable is None for k, r in result.items() if k[0] != "fitted")
     # T_rec overrides Table 2's 10 T_fat; recovery raises the simulated N-RM.
     quick = Subject(M_max=120.0, T_fat=7.0, fit_min=0.58, T_s=0.11, shoulder_height=0.68,
                     body_mass=60.0, overrides={"T_rec": 20.0})
@@ -150,7 +161,7 @@ def test_bad_rows_are_reported_and_the_rest_completes(client, tmp_path):
                    body_mass=60.0)
     assert result[("recover", 10)].simulated_kg > predict(slow, 10).simulated_kg
     header, written = read_results(out)
-    assert tuple(header) == RESULT_COLUMNS + FIT_COLUMNS
+    assert tuple(header) == RESULT_COLUMNS + FIT_COLUMNS + RECORDING_COLUMNS
     assert len(written) == len(result)
     assert {r["status"] for r in written} == {"ok", "error"}
 
@@ -533,6 +544,9 @@ def test_interrupted_batch_resumes_with_no_row_lost_or_duplicated(how, tmp_path)
         assert err == f"nrm: terminated; the finished rows are in {out}; continue with --resume\n"
     else:
         assert proc.returncode == -signal.SIGKILL
+        # multiprocessing's resource tracker cleans up after the killed
+        # command without a "leaked semaphore objects" warning.
+        assert "leaked" not in err and "resource_tracker" not in err, err
     # The worker processes go with the command; so do their FMU copies and
     # extractions, unless the command was killed outright.
     _, alive = psutil.wait_procs(family, timeout=20)
@@ -680,6 +694,22 @@ def test_a_script_without_the_main_guard_gets_one_clear_error(tmp_path):
     assert "RuntimeError: the local cluster's worker processes failed to start" in done.stderr
     assert "if __name__ == \"__main__\":" in done.stderr
     assert done.stderr.count("\n") < 20, done.stderr
+
+
+def test_a_script_read_from_standard_input_runs_a_local_cluster(tmp_path):
+    """``python -`` with the __main__ guard: the workers have no file to
+    import again (its __file__ is "<stdin>"), which is no reason to refuse
+    the batch; the script's __file__ is back afterwards."""
+    script = ("import sys\n"
+              "from nrm.frontends.batch import run_batch\n"
+              "if __name__ == '__main__':\n"
+              "    rows = run_batch([dict(id='a', M_max=100, T_fat=10, fit_min=0.5,"
+              " shoulder_height=0.65, body_mass=70)], workers=1, method='closed-form')\n"
+              "    print(rows[0].status, sys.modules['__main__'].__file__)\n")
+    done = subprocess.run([sys.executable, "-"], input=script, cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == "ok <stdin>"
 
 
 def test_progress_shows_the_cluster_start_on_a_terminal(tmp_path, monkeypatch):

@@ -178,6 +178,7 @@ def cmd_predict(args):
         out["mvc"] = mvc.as_dict()
         from nrm.frontends.mvc_options import merge_warnings
         out["warnings"] = merge_warnings(mvc.warnings, out["warnings"])
+        out["notes"] = list(mvc.notes)
         # Any warning on the recording, its fit or the extrapolation: unreliable.
         out["reliable"] = not out["warnings"]
     if args.json:
@@ -205,6 +206,10 @@ def cmd_predict(args):
         print(f"note: {CONSERVATIVE_NOTE}")
     for w in out["warnings"]:
         print(f"warning: {w}")
+    if mvc is not None:
+        from nrm.frontends.mvc_options import note_lines
+        for line in note_lines(mvc):
+            print(line)
     if mvc is not None and not out["reliable"]:
         from nrm.frontends.mvc_options import unreliable_line
         print(unreliable_line(mvc.warnings, out["warnings"]))
@@ -214,13 +219,17 @@ def cmd_mvc_emulate(args):
     from nrm.experiments.mvc import emulate_mvc
     from nrm.subject import Subject
 
-    output = check_output(args.output, "-o")
+    to_stdout = args.output == "-"          # the convention: standard output
+    output = None if to_stdout else check_output(args.output, "-o")
     _check_work("mvc_samples", args.duration * args.rate,
                 f"nrm mvc emulate: --duration {args.duration:g} s x --rate {args.rate:g} Hz",
                 "samples")
     subject = Subject(M_max=args.m_max, T_fat=args.t_fat, fit_min=args.fit_min, T_s=args.t_s)
     recording = emulate_mvc(subject, duration=args.duration, rate=args.rate,
                             noise=args.noise, seed=args.seed)
+    if to_stdout:
+        recording.to_csv(sys.stdout)
+        return
     with atomic_outputs([output]) as (tmp,):
         recording.to_csv(tmp)
     print(f"wrote {args.output}: {recording.time.size} samples of time_s,moment_Nm "
@@ -267,6 +276,9 @@ def cmd_mvc_fit(args):
         table(result.fit, f"MVC fit of {args.file[0]}")
     for w in result.warnings:
         print(f"warning: {w}")
+    from nrm.frontends.mvc_options import note_lines
+    for line in note_lines(result):
+        print(line)
 
 
 def cmd_invert(args):
@@ -465,7 +477,8 @@ def cmd_ssp_export(args):
             f.write(data)
     out = {"output": str(args.output), "name": pset.name, "m_stack_kg": m_stack,
            "fit": fit.as_dict(), "mvc": mvc.as_dict(), "parameters": len(pset.parameters),
-           "package": args.package, "warnings": list(mvc.warnings)}
+           "package": args.package, "warnings": list(mvc.warnings),
+           "notes": list(mvc.notes)}
     if args.json:
         _print_json(out)
         return
@@ -477,6 +490,9 @@ def cmd_ssp_export(args):
           f"parameters, weight stack {m_stack:.2f} kg ({how})")
     for w in mvc.warnings:
         print(f"warning: {w}")
+    from nrm.frontends.mvc_options import note_lines
+    for line in note_lines(mvc):
+        print(line)
 
 
 # --- parser -------------------------------------------------------------------
@@ -516,7 +532,7 @@ def build_parser():
     e.add_argument("--seed", type=_limit("seed"),
                    default=None, help="noise seed")
     e.add_argument("-o", "--output", required=True, metavar="FILE.csv",
-                   help="CSV to write, header time_s,moment_Nm")
+                   help="CSV to write, header time_s,moment_Nm ('-': standard output)")
     e.set_defaults(func=cmd_mvc_emulate)
     f = mvc_sub.add_parser("fit", help="fit eq. (13) to a recording")
     f.add_argument("file", metavar="FILE.csv", nargs="+",

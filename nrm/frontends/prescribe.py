@@ -178,6 +178,7 @@ class Prescription:
     population_reps: dict | None = None
     mvc_duration: float = 20.0
     rep_time: float = 4.0
+    weight_step: float | None = None
 
     @property
     def extrapolation_reps(self):
@@ -216,6 +217,17 @@ class Prescription:
         extrapolated (:attr:`unreliable_reasons`)."""
         return not self.unreliable_reasons
 
+    def plate_loads(self):
+        """With ``weight_step``: each prescribed N's N-RM (the anchor
+        method's) rounded to the nearest multiple of the step [kg]
+        (``{N: kg}``, None where there is no N-RM); else None."""
+        if not self.weight_step:
+            return None
+        step = self.weight_step
+        return {r.reps: None if _own(self, r) is None
+                else max(0.0, round(_own(self, r) / step) * step)
+                for r in self.prescribed_rows}
+
     def recommendation(self):
         """The recommended starting load for the prescribed N, as a dict.
 
@@ -233,7 +245,10 @@ class Prescription:
         else:
             row = min(rows, key=lambda r: _own(self, r))
             basis_kg, basis = _own(self, row), "predicted N-RM"
-        start = max(0.0, math.floor(2.0 * basis_kg * (1.0 - MODEL_ERROR)) / 2.0)
+        step = self.weight_step or 0.5
+        # Down to the machine's plates (0.5 kg without --weight-step); the
+        # small tolerance keeps 20.0 kg from becoming 19.5 by rounding error.
+        start = max(0.0, math.floor(basis_kg * (1.0 - MODEL_ERROR) / step + 1e-9) * step)
         sets = (f"{reps[0]}-repetition sets" if len(reps) == 1
                 else f"sets of {reps[0]}-{reps[-1]} repetitions")
         of = f"the {row.reps}-RM's {basis}" if len(reps) > 1 else f"the {basis}"
@@ -243,13 +258,17 @@ class Prescription:
         why = (f"that bound covers only the recording's noise, while {paper}"
                if basis == "lower 95 % bound"
                else f"there is no interval ({missing}), and {paper}")
-        text = (f"Start the {sets} at about {start:.1f} kg, {100 * MODEL_ERROR:.0f} % below "
+        plates = (f" (rounded down to the machine's {step:g} kg steps)"
+                  if self.weight_step else "")
+        text = (f"Start the {sets} at about {start:.1f} kg{plates}, "
+                f"{100 * MODEL_ERROR:.0f} % below "
                 f"{of} ({basis_kg:.1f} kg): {why}; raise the load step by step while the "
                 f"patient completes the {reps[-1]} repetitions with ease.")
         if not self.reliable:
             text = "The prediction is unreliable (see the reasons); if used at all: " + \
                 text[0].lower() + text[1:]
-        return {"reps": reps, "start_kg": start, "basis": basis, "basis_kg": basis_kg,
+        return {"reps": reps, "start_kg": start, "weight_step_kg": self.weight_step,
+                "basis": basis, "basis_kg": basis_kg,
                 "basis_reps": row.reps, "model_error": MODEL_ERROR, "text": text}
 
     def as_dict(self):
@@ -267,6 +286,8 @@ class Prescription:
                 "fit": None if self.fit is None else self.fit.as_dict(),
                 "warnings": list(self.warnings), "notes": list(self.notes),
                 "reliable": self.reliable, "unreliable_reasons": self.unreliable_reasons,
+                "plate_loads_kg": None if self.plate_loads() is None
+                else {str(k): v for k, v in self.plate_loads().items()},
                 "mvc_duration_s": self.mvc_duration,
                 "extrapolation_reps": self.extrapolation_reps,
                 "recommendation": self.recommendation()}
@@ -337,7 +358,8 @@ def _check_reps_list(reps):
 
 
 def prescribe(subject, reps=None, percent_1rm=None, method="both", fit=None,
-              fit_tilde="fit_min", mvc_duration=20.0, session=None, recording_warnings=()):
+              fit_tilde="fit_min", mvc_duration=20.0, session=None, recording_warnings=(),
+              recording_notes=(), weight_step=None):
     """The load table for ``subject``.
 
     Parameters
@@ -363,6 +385,13 @@ def prescribe(subject, reps=None, percent_1rm=None, method="both", fit=None,
     recording_warnings : sequence of str
         The warnings of the recording the fit came from (detection,
         plausibility, model adequacy), listed first among the warnings.
+    recording_notes : sequence of str
+        The recording's notes (dropped lines, removed artefacts, a declared
+        filter): listed first among the notes; they do not make the
+        prescription unreliable.
+    weight_step : float, optional
+        The machine's load step [kg] (table entry ``weight_step``): the
+        recommended starting load is rounded down to it (default 0.5 kg).
 
     Returns
     -------
@@ -404,6 +433,8 @@ def prescribe(subject, reps=None, percent_1rm=None, method="both", fit=None,
         reps = list(range(max(1, chosen - SPAN), min(chosen + SPAN, MAX_REPS) + 1))
         pop_reps = population_reps(p / 100.0)
 
+    if weight_step is not None:
+        weight_step = limit("weight_step").check(weight_step, "weight_step")
     rows = []
     warnings = list(recording_warnings)
     for n in reps:
@@ -437,6 +468,7 @@ def prescribe(subject, reps=None, percent_1rm=None, method="both", fit=None,
                      "an MVC recording (--mvc) to get them")
     notes.append(POPULATION_NOTE)
     notes.append(MODEL_NOTE)
+    notes = list(recording_notes) + notes
 
     # The relation plot: the closed form is cheap at every N; the simulated
     # N-RM is the rows' (and the 1-RM), not searched again.
@@ -452,7 +484,8 @@ def prescribe(subject, reps=None, percent_1rm=None, method="both", fit=None,
         curve.append((n, cf, sim))
     return Prescription(subject, method, anchor, one_rm, rows, curve,
                         None if percent_1rm is None else float(percent_1rm), chosen,
-                        fit, warnings, notes, pop_reps, float(mvc_duration), rep_time)
+                        fit, warnings, notes, pop_reps, float(mvc_duration), rep_time,
+                        weight_step)
 
 
 def extrapolation_note(subject, rows, mvc_duration, rep_time, fit_tilde="fit_min",
@@ -538,6 +571,7 @@ class MvcSource:
     warnings: list = field(default_factory=list)
     result: object = None
     files: tuple = ()
+    notes: list = field(default_factory=list)
 
     @property
     def trials(self):
@@ -561,7 +595,7 @@ def _fit_from_args(args):
     release = float(first.raw.time[-1]) if d.release is None else d.release
     return MvcSource(result.fit, first.raw, (d.onset, release), result.duration,
                      d.baseline if d.has_baseline else 0.0, list(result.warnings),
-                     result, tuple(str(m) for m in args.mvc))
+                     result, tuple(str(m) for m in args.mvc), list(result.notes))
 
 
 def _patient_id(text):
@@ -684,6 +718,10 @@ def table_lines(rx):
                      f"{_fmt(r.conservative_kg, 2):>8} {r.percent_1rm:6.1f} "
                      f"{_fmt(r.epley_kg):>6} {_fmt(r.brzycki_kg):>7} {_fmt(r.mayhew_kg):>6}{mark}")
     lines.append(f"low 95 % = the {CONSERVATIVE_LABEL}, not a safety margin (see the note)")
+    plates = rx.plate_loads()
+    if plates:
+        lines.append(f"on the machine's {rx.weight_step:g} kg steps (nearest): " + ", ".join(
+            f"N = {n}: {'-' if v is None else f'{v:g}'} kg" for n, v in plates.items()))
     if any(r.extrapolated for r in rx.rows):
         lines.append("* = extrapolated beyond the MVC (see the note marked *)")
     return lines
@@ -720,12 +758,17 @@ def cmd_prescribe(args):
         _check_output(args.plot, "--plot", others + [("-o", args.output)])
     if args.output:
         _check_output(args.output, "-o", others)
+        if Path(args.output).suffix.lower() not in (".html", ".htm"):
+            raise CliError(f"nrm prescribe: -o {args.output}: the report is an HTML page; "
+                           "give a .html file (print it to PDF from the browser)")
     day = args.date or datetime.date.today().isoformat()
     subject, src = _subject_and_source(args)
     rx = prescribe(subject, reps=args.reps, percent_1rm=args.percent_1rm, method=args.method,
                    fit=None if src is None else src.fit, fit_tilde=args.fit_tilde,
                    mvc_duration=20.0 if src is None else src.duration_s,
-                   recording_warnings=() if src is None else src.warnings)
+                   recording_warnings=() if src is None else src.warnings,
+                   recording_notes=() if src is None else src.notes,
+                   weight_step=args.weight_step)
     # Every byte first, then all files or none.
     files, written = [], {}
     if args.plot:
@@ -827,6 +870,11 @@ def build_options(p):
     p.add_argument("--date", type=_iso_date, metavar="YYYY-MM-DD", default=None,
                    help="date of the assessment shown in the report (ISO date; default: "
                         "today)")
+    p.add_argument("--weight-step", metavar="KG", default=None,
+                   type=_limit("weight_step"),
+                   help="the machine's load step [kg] (its plates): the recommended starting "
+                        "load is rounded down to a multiple of it (default 0.5 kg; "
+                        f"allowed: {limit('weight_step').allowed()})")
     p.add_argument("--strict", action="store_true",
                    help=f"exit with code {EXIT_UNRELIABLE} (after writing every output) when "
                         "the prescription is unreliable: any warning on the recording, its "
