@@ -16,6 +16,7 @@ bridge's own checks (garbage pointer, short buffer, non-file URI).
 
 import hashlib
 import json
+import math
 import random
 import struct
 
@@ -110,7 +111,9 @@ def test_a_good_state_round_trips(session, lumbar_bytes):
     (lambda d: crafted(d, _set("s", "fitc", 4.05)), "fitc = 4.05 is out of range"),
     (lambda d: crafted(d, _set("s", "tg", -1e9)), "tg = -1000000000.0 s is out of range"),
     (lambda d: crafted(d, _set("s", "k", 10 ** 9)), "grid step k"),
-    (lambda d: crafted(d, _set("s", "tl", 1e9)), "t = 2.0 s is not t_start"),
+    (lambda d: crafted(d, _set("s", "tl", 1e3)), "t = 2.0 s is not t_start"),
+    (lambda d: crafted(d, _set("s", "tl", 1e9)), r"tl = 1000000000.0 s is out of range; "
+                                                 r"allowed: \[0, 1e\+07\] s"),
     (lambda d: crafted(d, _set("s", "Fc", 9.0)), "Fc = 9.0 does not follow"),
     (lambda d: crafted(d, _set("s", "k", "7")), "k = '7' is not of type int"),
     (lambda d: crafted(d, _set("v", "valid", 1)), "valid = 1 is not a Boolean"),
@@ -180,6 +183,162 @@ def test_activation_controller_refuses_bad_states(controller_path):
             assert_refused(ctl, bad, match, names, step=0.1)
     finally:
         ctl.close()
+
+
+# --- bounded work and bounded values (review of issue 15) --------------------------
+
+
+T_LATE = 9.9e6      # within the table's fmu_run_time (1e7 s)
+
+
+def _late(T):
+    """Mode 3's state moved, consistently, to local time T: a new grid
+    segment at T, F and its rates from eq. (16)/(17) written out here."""
+    def edit(model):
+        s, v = model["s"], model["v"]
+        s.update(tl=T, t=s["t_start"] + T, tc=T, tg=T, k=0, t_M=T, t_exh=0.0)
+        c0, c1, w = s["c0"], s["c1"], s["w"]
+        F = c0 + c1 * math.sin(w * T)
+        a = min(max(F / s["fitc"], 0.0), 1.0)
+        f = s["fitc"]
+        s["Fc"], s["dFc"] = F, c1 * w * math.cos(w * T)
+        s["dfitc"] = (v["fit_min"] - f) * a / v["T_fat"] + (1.0 - f) * (1.0 - a) / v["T_rec"]
+        s["peak"] = min(s["peak"], 0.99)
+    return edit
+
+
+def test_a_consistent_late_state_is_refused_beyond_the_run_limit(session, lumbar_bytes):
+    """A state that passed every consistency check at tl = 1e15 s made the
+    next 0.01 s step take 29 s and 320 MB: tl is bounded by fmu_run_time."""
+    assert_refused(session, crafted(lumbar_bytes, _late(1e15)),
+                   r"tl = 1000000000000000.0 s is out of range; allowed: \[0, 1e\+07\] s",
+                   LUMBAR_NAMES)
+
+
+def test_a_consistent_state_within_the_run_limit_steps_normally(session, lumbar_bytes):
+    state = session.deserialize_state(crafted(lumbar_bytes, _late(T_LATE)))
+    try:
+        session.set_state(state)
+        session.time = T_LATE
+        session.step(0.01)
+        got = session.get(["valid", "reps", "fit"])
+        assert got["valid"] is True and got["fit"] <= 1.0
+    finally:
+        session.free_state(state)
+
+
+def test_steps_past_the_run_limit_or_too_many_grid_steps_fail(fmu_path):
+    """One honest mode 3 step of 1e8 s gave MemoryError: a step of more
+    than fmu_grid_steps grid steps, or past fmu_run_time, is refused."""
+    for h, match in [(2e6, r"more than 1000000 grid steps"),
+                     (2e7, r"limited to 1e\+07 s of simulated time")]:
+        s = FmuSession(fmu_path, instance_name="limits")
+        try:
+            s.start({"mode": 3, "m": 30.0})
+            with pytest.raises(FmuError, match=match):
+                s.step(h)
+        finally:
+            s.close()
+
+
+def _mode1_bytes(session):
+    session.start({"mode": 1, "a": 0.4, "m": 20.0})
+    session.step(0.5)
+    state = session.get_state()
+    data = session.serialize_state(state)
+    session.free_state(state)
+    return data
+
+
+def _x3(value):
+    def edit(model):
+        model["s"]["x"][3] = value
+    return edit
+
+
+def test_mode1_refuses_values_no_run_reaches(session):
+    """valid = true was reported with reps = 3e6 after 0.5 s, M_meas = 1e300,
+    alpha = -1e300, M_stop = 1e300; n = 1e6 with reps = 5e9 broke reading."""
+    data = _mode1_bytes(session)
+
+    def many(model):
+        model["s"]["n"], model["s"]["reps"] = 10 ** 6, 5 * 10 ** 9
+
+    names = ["phi", "omega", "fit", "reps"]
+    for bad, match in [
+            (crafted(data, _set("s", "reps", 3_000_000)), r"reps = 3000000 is out of range; "
+                                                          r"allowed: \[0, 5001\]"),
+            (crafted(data, many), r"reps = 5000000000 is out of range"),
+            (crafted(data, _x3(1e300)), r"M_meas = 1e\+300 N.m is out of range"),
+            (crafted(data, _set("s", "alpha", -1e300)), r"alpha = -1e\+300 rad/s2 is out"),
+            (crafted(data, _set("s", "stop", 1e300)), r"M_stop = 1e\+300 N.m is out"),
+            (crafted(data, _set("s", "stop", 5.0)), r"end-stop moment 5.0 N.m needs"),
+            (crafted(data, _set("s", "n", 0)), r"step count n = 0 must be a whole "
+                                               r"number in 1..1000000000"),
+            (crafted(data, _set("s", "n", 10 ** 10)), r"step count n = 10000000000")]:
+        assert_refused(session, bad, match, names, step=0.1)
+
+
+def test_mode3_refuses_an_absurd_peak_or_sensor_value(session, lumbar_bytes):
+    """peak = 1e300 read as a_peak = 1e300 with exhausted = false, M0 = 1e300
+    as M_meas = 1.27e292."""
+    for bad, match in [(crafted(lumbar_bytes, _set("s", "peak", 1e300)),
+                        r"a_peak = 1e\+300 is out of range"),
+                       (crafted(lumbar_bytes, _set("s", "M0", 1e300)),
+                        r"M0 = 1e\+300 N.m is out of range")]:
+        assert_refused(session, bad, match, LUMBAR_NAMES)
+
+
+def test_the_controller_refuses_an_absurd_peak_or_a_late_window(controller_path):
+    ctl = FmuSession(controller_path, instance_name="state-checks")
+    try:
+        ctl.start({"stop": 2}, {"M_resist": 20.0})
+        for _ in range(10):
+            ctl.step(0.1)
+        state = ctl.get_state()
+        data = ctl.serialize_state(state)
+        ctl.free_state(state)
+
+        def late(model):
+            # consistent with the rom windows' check; fmi2SetFMUstate had
+            # not returned after 90 s
+            s, v = model["s"], model["v"]
+            tl = 1e18
+            s.update(tl=tl, t=s["t_start"] + tl)
+            s["rom"] = [int(tl * v["Omega"] / (2 * math.pi)), False, 0]
+
+        names = ["a", "fit_est", "reps"]
+        for bad, match in [(crafted(data, _set("s", "peak", 1e300)),
+                            r"a_ff_peak = 1e\+300 is out of range"),
+                           (crafted(data, late), r"tl = 1e\+18 s is out of range")]:
+            assert_refused(ctl, bad, match, names, step=0.1)
+    finally:
+        ctl.close()
+
+
+def test_non_finite_numbers_and_saved_outputs_are_not_taken(session, lumbar_bytes):
+    """An 'uninitialized' state carried fit = NaN, M_meas = inf and reps =
+    123456 into the outputs with valid = true. NaN and Infinity are refused
+    in the JSON; an uninitialized state's outputs are the start values."""
+    def uninit(values):
+        def edit(model):
+            model["initialized"] = False
+            model["v"].update(values)
+        return edit
+
+    for value in (math.nan, math.inf):
+        assert_refused(session, crafted(lumbar_bytes, uninit({"fit": value})),
+                       r"not valid JSON: (NaN|Infinity) is not a finite number",
+                       LUMBAR_NAMES)
+    state = session.deserialize_state(
+        crafted(lumbar_bytes, uninit({"fit": 0.3, "a_peak": 1e300, "reps": 123456})))
+    try:
+        session.set_state(state)
+        got = session.get(["fit", "a_peak", "reps"])
+        assert got == {"fit": 1.0, "a_peak": 0.0, "reps": 0}     # the start values
+    finally:
+        session.free_state(state)
+    session.start({"mode": 3, "m": 30.0})
 
 
 # --- statuses through fmpy: a logger that calls back, the start time ------------------

@@ -336,6 +336,14 @@ class ActivationControllerModel(ModelBase):
         if v["stop"] == ROM and not s["over"]:
             windows = tl * v["Omega"] / TWO_PI
             check_range("rom window", k, windows - 3.0, windows + 3.0)
+        # a_ff = (Theta alpha + M_resist) / (M_max fl_bar fv_bar fit_est) for
+        # any allowed M_resist; -inf (None) until the first step.
+        lim = self._by_name["M_resist"]
+        bound = ((v["Theta"] * v["A1"] * v["Omega"] ** 2 + max(abs(lim.lo), abs(lim.hi)))
+                 / (self._gain() * v["fit_min"] * (1.0 - 1e-6)))
+        if s["peak"] == -math.inf and s["n"] == 0:
+            return
+        check_range("a_ff_peak", s["peak"], -bound, bound, "1")
 
     # --- state handling --------------------------------------------------
 

@@ -34,6 +34,14 @@ from xml.etree.ElementTree import Element, SubElement
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
+from nrm_limits import limit as _limit
+
+#: The longest simulated time of one run [s] and the most communication
+#: steps (the table's fmu_run_time and fmu_steps): fmi2DoStep refuses to go
+#: past them, and so a saved state within them is all a state can hold.
+MAX_RUN_TIME = _limit("fmu_run_time").hi
+MAX_STEPS = _limit("fmu_steps").hi
+
 INF = math.inf
 #: Serialized FMU states begin with these bytes and the format version.
 STATE_MAGIC = b"nrm-fmu-state\n"
@@ -277,15 +285,21 @@ class ModelBase:
         tl = s["tl"]
         # A host that adds h to its clock at every step drifts by up to
         # half an ulp of t per step: allow for it.
-        s["n"] += 1
+        n = s["n"] + 1
         tolerance = (1e-9 * max(1.0, tl)
-                     + (4.0 + 0.5 * s["n"]) * math.ulp(max(1.0, abs(s["t"]))))
+                     + (4.0 + 0.5 * n) * math.ulp(max(1.0, abs(s["t"]))))
         if not (math.isfinite(t) and abs(t - s["t"]) <= tolerance):
             raise ModelError(f"communication point t = {t!r} s does not "
                              f"match the FMU time {s['t']!r} s")
         if not (h >= 0.0 and math.isfinite(h)):
             raise ModelError(f"communication step {h!r} s must be >= 0 and finite")
+        if tl + h > MAX_RUN_TIME or n > MAX_STEPS:
+            raise ModelError(f"a run is limited to {MAX_RUN_TIME:g} s of simulated time "
+                             f"and {MAX_STEPS} communication steps (fmu_run_time, "
+                             f"fmu_steps); the step from {tl!r} s by {h!r} s goes past "
+                             "them: start a new run (fmi2Reset)")
         self._advance(tl, h)
+        s["n"] = n
         s["tl"] = tl + h
         s["t"] = s["t_start"] + s["tl"]
         self._publish()
@@ -355,6 +369,7 @@ class ModelBase:
             x = v[var.name]
             values[var.name] = _state_value(var, x)
         ref = type(self)()
+        start = dict(ref.v)                 # the start values
         ref.v.update(values)
         for var in self.VARIABLES:
             if var.kind == "parameter":
@@ -362,6 +377,11 @@ class ModelBase:
         for var in self.VARIABLES:
             if var.kind == "calculated":
                 values[var.name] = ref.v[var.name]
+            elif var.kind == "output":
+                # Never taken from the bytes: a valid initialized state
+                # recomputes them (set_state), any other reports the start
+                # values (uninitialized) or NaN and -1 (invalid).
+                values[var.name] = start[var.name]
         checked = {"v": values, "s": {}, "initialized": initialized, "failed": failed}
         if failed is not None or not initialized:
             # Never stepped from: an invalid instance steps no more, an
@@ -372,12 +392,14 @@ class ModelBase:
             if type(s.get(key)) is not float or not math.isfinite(s[key]) or s[key] < 0.0:
                 raise ModelError(f"FMU state: time {key} = {s.get(key)!r} s is not "
                                  "allowed; allowed: [0, inf) s")
+        check_range("tl", s["tl"], 0.0, MAX_RUN_TIME, "s")
         if s["t"] != s["t_start"] + s["tl"]:
             raise ModelError(f"FMU state: time t = {s['t']!r} s is not t_start + tl = "
                              f"{s['t_start'] + s['tl']!r} s")
-        if type(s.get("n")) is not int or s["n"] < 0:
+        if type(s.get("n")) is not int or not (1 if s["tl"] > 0.0 else 0) <= s["n"] <= MAX_STEPS:
             raise ModelError(f"FMU state: step count n = {s.get('n')!r} must be a whole "
-                             "number >= 0")
+                             f"number in {'1' if s['tl'] > 0.0 else '0'}..{MAX_STEPS} "
+                             f"at local time tl = {s['tl']!r} s")
         self._state_reference(ref, s)
         try:
             ref.initialize(s["t_start"])
@@ -427,12 +449,19 @@ def _state_value(var, x):
     if isinstance(x, bool) != (var.type == "Boolean") or not isinstance(x, kinds):
         raise ModelError(f"FMU state: {var.name} = {x!r} is not a{'n' if var.type == 'Integer' else ''} "
                          f"{var.type}")
+    if var.type == "Real" and not math.isfinite(x):
+        raise ModelError(f"FMU state: {var.name} = {x!r} is not a finite number")
     if var.kind in ("parameter", "input"):
         try:
             return var.validate(x)
         except ModelError as e:
             raise ModelError(f"FMU state: {e}") from None
     return float(x) if var.type == "Real" else x
+
+
+def _no_constant(name):
+    """json.loads' hook for NaN and Infinity: a saved state has none."""
+    raise ValueError(f"{name} is not a finite number")
 
 
 def _same_kind(key, x, ref):
@@ -775,7 +804,7 @@ class ModelSlave(Fmi2Slave):
         if hashlib.sha256(payload).digest() != data[head - 32:head]:
             raise ModelError("the serialized state is damaged (its SHA-256 does not match)")
         try:
-            outer = json.loads(payload.decode("utf-8"))
+            outer = json.loads(payload.decode("utf-8"), parse_constant=_no_constant)
         except (ValueError, RecursionError) as e:
             raise ModelError(f"the serialized state is not valid JSON: {e}") from None
         if not isinstance(outer, dict) or set(outer) != {"fmu", "guid", "state"}:

@@ -286,6 +286,16 @@ _ENTRIES = [
     Limit("reps", "1", 1, 1000, 10,
           "Repetitions N (predict, invert, ssp export, virtual-test "
           "--find-nrm, device-study --reps)", W, integer=True, plausible=(1, 30)),
+    Limit("fmu_run_time", "s", 0.0, 1e7, None,
+          "Simulated time of one FMU run from its start time (all three FMUs; "
+          "fmi2DoStep past it and FMU states beyond it are refused)", W),
+    Limit("fmu_steps", "1", 0, 10 ** 9, None,
+          "Communication steps of one FMU run (fmi2DoStep beyond it and FMU states "
+          "counting more are refused)", W, integer=True),
+    Limit("fmu_grid_steps", "1", 1, 10 ** 6, None,
+          "LumbarExtensor mode 3: grid steps of one fmi2DoStep (one step of "
+          "h s takes about h / grid step of them; a longer step is refused)", W,
+          integer=True),
     Limit("simulation_steps", "1", 1, 200000, None,
           "Grid steps of one inverse run: N max(16, ceil(20 (2 pi/Omega) / "
           "min(T_fat, T_rec))); the N-RM search runs a few", W, integer=True),

@@ -27,7 +27,7 @@ the reference motion, repetitions and the mode 3 grid count from there, and
 
 import math
 
-from nrm_limits import fmu_range as _range
+from nrm_limits import fmu_range as _range, limit as _limit
 from nrm_fmi_common import ModelBase, ModelError, Var, check_range, fmt_bound as _fmt
 from nrm_lumbar_physics import (
     TWO_PI, force_length, force_length_slope, force_velocity,
@@ -51,6 +51,11 @@ MECHANICAL_STEP_FACTOR = 0.1
 MIN_SUBSTEP = 1e-4
 #: Mode 1 refuses a communication step that needs more sub-steps than this.
 MAX_SUBSTEPS_PER_STEP = 1e7
+#: Mode 3 refuses a communication step of more grid steps than this (the
+#: table's fmu_grid_steps).
+MAX_GRID_STEPS_PER_STEP = _limit("fmu_grid_steps").hi
+#: An fmi2Integer holds at most this.
+INT_MAX = 2 ** 31 - 1
 #: t_exhausted until exhaustion (or failure) [s].
 NOT_EXHAUSTED = -1.0
 
@@ -368,6 +373,10 @@ class LumbarExtensorModel(ModelBase):
             raise ModelError(f"communication step {h!r} s would take more than "
                              f"{MAX_SUBSTEPS_PER_STEP:.0e} RK4 sub-steps of "
                              f"{s['h1']:.3g} s; use shorter steps")
+        if s["mode"] == INVERSE and h / s["h"] > MAX_GRID_STEPS_PER_STEP:
+            raise ModelError(f"communication step {h!r} s would take more than "
+                             f"{MAX_GRID_STEPS_PER_STEP} grid steps of {s['h']:.3g} s "
+                             "(fmu_grid_steps); use shorter steps")
         if s["mode"] == INVERSE:
             self._step_inverse(tl, tl + h)
         elif s["mode"] == ISOMETRIC:
@@ -779,7 +788,11 @@ class LumbarExtensorModel(ModelBase):
                 s["peak"] = s["Fc"] / s["fitc"]
         # Commit every grid step that ends at or before t_end.
         h, tg, k = s["h"], s["tg"], s["k"]
-        n = int(math.floor((t_end + 1e-9 * max(1.0, abs(t_end)) - tg) / h)) - k
+        # The slack for the clock's rounding is at most a thousandth of a
+        # grid step: with tc at most two grid steps behind (a checked state)
+        # a step of H s commits at most H / h + 3 grid steps.
+        slack = min(1e-9 * max(1.0, abs(t_end)), 1e-3 * h)
+        n = int(math.floor((t_end + slack - tg) / h)) - k
         if n > 0:
             if s["const"] and "n_per" in s:
                 self._integrate_const(self._grid_points(k, n), True)
@@ -814,11 +827,24 @@ class LumbarExtensorModel(ModelBase):
                 except (ModelError, TypeError, ValueError) as e:
                     raise ModelError(f"FMU state: {key}: {e}") from None
 
+    def _moment_bounds(self):
+        """``(B_m, B_r)``: bounds [N.m] of |M_m| (any angle, velocity,
+        activation and fitness: f_fl <= 1, |f_fv| <= |a0| + |a1| pi/2) and of
+        |M_resist| (any allowed m and M_ext) for the state checks."""
+        v = self.v
+        fv = (abs(v["fv_a0"]) + abs(v["fv_a1"]) * 0.5 * math.pi if v["fv_curve"]
+              else v["fv_bar"])
+        m, M_ext = self._by_name["m"], self._by_name["M_ext"]
+        B_r = load_moment(max(abs(m.lo), abs(m.hi)), v["r_load_eff"], v["g"]) + max(
+            abs(M_ext.lo), abs(M_ext.hi))
+        return v["M_max"] * fv, B_r
+
     def _check_state(self, s):
         v = self.v
         tl = s["tl"]
         late = tl + 1e-9 * max(1.0, tl)          # rounding of the clock
         fit_lo = v["fit_min"] * (1.0 - 1e-6)
+        B_m, B_r = self._moment_bounds()
         if s["mode"] == INVERSE:
             h = s["h"]
             check_range("tc", s["tc"], 0.0, late, "s")
@@ -838,6 +864,17 @@ class LumbarExtensorModel(ModelBase):
                 if abs(x - want) > 1e-6 * (1.0 + abs(want)):
                     raise ModelError(f"FMU state: {key} = {x!r} does not follow from "
                                      f"the state ({want!r})")
+            # The sensor lags the true moment c + b sin(Omega t) of each
+            # segment: |M| <= |M_resist| + Theta_total A1 Omega^2.
+            b = v["Theta_total"] * v["A1"] * v["Omega"] ** 2
+            check_range("M0", s["M0"], -(B_r + b), B_r + b, "N.m")
+            # Not exhausted: a has stayed below 1 (reaching it is the
+            # exhaustion), but for the start value before the first step.
+            first = s["k"] == 0 and s["tc"] == s["tg"] and s["peak"] == s["Fc"] / s["fitc"]
+            if not s["exh"] and not first:
+                check_range("a_peak", s["peak"], -math.inf, 1.0 + 1e-9, "1")
+            elif s["exh"]:
+                check_range("a_peak", s["peak"], 1.0 - 1e-6, math.inf, "1")
         else:
             phi, omega, fit, _ = s["x"]
             if s["mode"] == ISOMETRIC and (phi, omega) != (v["phi0"], 0.0):
@@ -848,8 +885,21 @@ class LumbarExtensorModel(ModelBase):
             check_range("omega", omega, lim.lo, lim.hi, "rad/s")
             check_range("fit", fit, fit_lo, 1.0, "1")
             check_range("a_peak", s["peak"], 0.0, 1.0, "1")
-            check_range("reps", s["reps"], 0, 0 if s["mode"] == ISOMETRIC else s["n"]
-                        * MAX_SUBSTEPS_PER_STEP)
+            # One repetition per RK4 sub-step at most; a step of H s takes
+            # at most H / MIN_SUBSTEP + 1 of them.
+            check_range("reps", s["reps"], 0, 0 if s["mode"] == ISOMETRIC else min(
+                INT_MAX, s["n"] + int(tl / MIN_SUBSTEP)))
+            # The sensor lags M_m (mode 1: through parabolas, whose values
+            # stay within 1.25 times the bound of their three points).
+            check_range("M_meas", s["x"][3], -2.0 * B_m, 2.0 * B_m, "N.m")
+            check_range("M_stop", s["stop"], -(B_m + B_r), B_m + B_r, "N.m")
+            check_range("alpha", s["alpha"], -(B_m + B_r) / v["Theta_total"],
+                        (B_m + B_r) / v["Theta_total"], "rad/s2")
+            if s["stop"] != 0.0 and (s["alpha"] != 0.0 or phi not in (v["phi_min"],
+                                                                       v["phi_max"])):
+                raise ModelError(f"FMU state: an end-stop moment {s['stop']!r} N.m needs "
+                                 f"the trunk at a stop (phi = {phi!r} rad) and alpha = 0 "
+                                 f"(alpha = {s['alpha']!r} rad/s2)")
             if s["sat_since"] is not None:
                 check_range("sat_since", s["sat_since"], 0.0, late, "s")
         check_range("t_exhausted", s["t_exh"], 0.0, late, "s")
