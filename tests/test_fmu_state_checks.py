@@ -414,7 +414,7 @@ def test_hostile_calls_through_fmpy(session, fmu_path):
             return call(*args)
         except FMICallException as e:
             return e.status
-    garbage = ctypes.create_string_buffer(256)
+    garbage = ctypes.create_string_buffer(b"\xa5" * 256, 256)   # not zeros: no magic by luck
     assert status(fmu.fmi2DoStep, ctypes.cast(garbage, ctypes.c_void_p), 0.0, 1.0,
                   fmi2.fmi2True) == fmi2.fmi2Error
     assert status(fmu.fmi2Reset, ctypes.c_void_p(0x1000)) == fmi2.fmi2Error
@@ -434,3 +434,56 @@ def test_hostile_calls_through_fmpy(session, fmu_path):
                                 ctypes.byref(callbacks), fmi2.fmi2False, fmi2.fmi2False)
         assert not c, location
         assert "is not a local file URI or path" in session.messages[-1][2]
+
+
+def test_a_host_mistake_with_states_leaves_the_run_valid(session, fmu_path):
+    """A state of another instance, a freed state, NULL arguments and a size
+    no buffer has are the host's mistakes: fmi2Error with a message, and
+    the instance stays valid and running (they used to invalidate it)."""
+    import ctypes
+
+    from fmpy import fmi2
+    from fmpy.fmi1 import FMICallException
+
+    def status(call, *args):
+        try:
+            return call(*args)
+        except FMICallException as e:
+            return e.status
+
+    other = FmuSession(fmu_path, instance_name="other")
+    try:
+        other.start({"mode": 3, "m": 30.0})
+        other.step(1.0)
+        foreign = other.get_state()
+        session.start({"mode": 3, "m": 30.0})
+        session.step(1.0)
+        freed = session.get_state()
+        session.free_state(freed)
+        fmu, c = session._fmu, session._fmu.component
+        size = ctypes.c_size_t()
+        new = fmi2.fmi2FMUstate()
+        data = (fmi2.fmi2Byte * 64)()
+        calls = [
+            ("fmi2SetFMUstate", lambda: fmu.fmi2SetFMUstate(c, foreign)),
+            ("fmi2SetFMUstate", lambda: fmu.fmi2SetFMUstate(c, freed)),
+            ("fmi2SerializedFMUstateSize",
+             lambda: fmu.fmi2SerializedFMUstateSize(c, foreign, ctypes.byref(size))),
+            ("fmi2SerializeFMUstate", lambda: fmu.fmi2SerializeFMUstate(c, freed, data, 64)),
+            ("fmi2FreeFMUstate", lambda: fmu.fmi2FreeFMUstate(c, ctypes.byref(foreign))),
+            ("fmi2GetFMUstate", lambda: fmu.fmi2GetFMUstate(c, None)),
+            ("fmi2DeSerializeFMUstate", lambda: fmu.fmi2DeSerializeFMUstate(c, data, 64, None)),
+            ("more than any buffer",
+             lambda: fmu.fmi2DeSerializeFMUstate(c, data, 2 ** 64 - 1, ctypes.byref(new))),
+            ("MemoryError",
+             lambda: fmu.fmi2DeSerializeFMUstate(c, data, 2 ** 62, ctypes.byref(new))),
+        ]
+        for what, call in calls:
+            assert status(call) == fmi2.fmi2Error, what
+            assert what in session.messages[-1][2]
+            assert session.get(["valid"])["valid"] is True, what
+            session.step(0.5)
+        assert not new
+        other.free_state(foreign)
+    finally:
+        other.close()

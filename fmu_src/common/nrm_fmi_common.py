@@ -335,12 +335,18 @@ class ModelBase:
         """
         if not checked:
             state = self.check_state(state)
+        old = self.v, self.s, self.initialized, self.failed
         self.v, self.s = dict(state["v"]), self._state_in(dict(state["s"]))
         self.initialized = state["initialized"]
         self.failed = state["failed"]
         self.v["valid"] = self.failed is None
-        if self.initialized and self.failed is None:
-            self._publish()     # the outputs follow from the checked state
+        try:
+            if self.initialized and self.failed is None:
+                self._publish()     # the outputs follow from the checked state
+        except BaseException:
+            # All or nothing: the instance as it was before the call.
+            self.v, self.s, self.initialized, self.failed = old
+            raise
 
     def check_state(self, state):
         """``state`` checked like input: a normalized copy, or ModelError
@@ -434,8 +440,7 @@ class _CheckedState:
     """An FMU state the slave made (fmi2GetFMUstate) or checked
     (fmi2DeSerializeFMUstate): restored without checking it again. The host
     holds only the native bridge's opaque pointer to it, so it cannot be
-    changed from outside; any other object given to ``_set_fmu_state`` is
-    checked."""
+    changed from outside; ``_set_fmu_state`` refuses any other object."""
 
     __slots__ = ("owner", "guid", "data")
 
@@ -747,11 +752,14 @@ class ModelSlave(Fmi2Slave):
         on as before. A state saved while valid makes the instance valid
         again (FMI 2.0, 2.1.3); one saved while invalid stays invalid."""
         try:
-            if isinstance(state, _CheckedState) and state.owner is type(self) \
-                    and state.guid == self.guid:
-                state = state.data   # made by fmi2GetFMUstate or checked when deserialized
-            else:
-                state = self._checked_state(state)
+            # The bridge passes only the objects fmi2GetFMUstate and
+            # fmi2DeSerializeFMUstate returned (the host holds opaque
+            # pointers to them): each made or checked by this slave.
+            if not (isinstance(state, _CheckedState) and state.owner is type(self)
+                    and state.guid == self.guid):
+                raise ModelError("not an FMU state of this FMU")
+            state = state.data
+            self.model.set_state(state["model"], checked=True)
         except ModelError as e:
             self._refuse(f"fmi2SetFMUstate: the state is refused, the instance is "
                          f"unchanged: {e}")
@@ -760,16 +768,15 @@ class ModelSlave(Fmi2Slave):
             self._refuse(f"fmi2SetFMUstate: the state is refused, the instance is "
                          f"unchanged: internal error {type(e).__name__}: {e}")
             return
-        self.model.set_state(state["model"], checked=True)
         self._t_start = state["t_start"]
         self._terminated = state["terminated"]
 
     def _fmu_state_to_bytes(self, state):
-        if isinstance(state, _CheckedState):
-            state = state.data
         """``state`` as bytes: STATE_MAGIC, the format version (2 bytes), the
         payload's length (8 bytes, big-endian) and SHA-256, then the
         payload, UTF-8 JSON naming the FMU and its GUID."""
+        if isinstance(state, _CheckedState):
+            state = state.data
         payload = json.dumps({"fmu": type(self).__name__, "guid": self.guid,
                               "state": state}, allow_nan=False).encode("utf-8")
         return (STATE_MAGIC + struct.pack(">HQ", STATE_FORMAT, len(payload))

@@ -178,6 +178,18 @@ static void emitf(Bridge *b, int status, const char *format, ...) {
     if (status >= fmi2Error) invalidate_slave(b, message);
 }
 
+/* The host's mistake, not the run's (a NULL argument, a state of another
+   instance, a freed one, a size no state has): fmi2Error with a message, the
+   instance stays valid and running. */
+static void host_error(Bridge *b, const char *format, ...) {
+    char message[2048];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(message, sizeof message, format, args);
+    va_end(args);
+    emit(b, fmi2Error, NULL, message);
+}
+
 static void out_of_memory(Bridge *b, const char *function) {
     emitf(b, fmi2Error, "%s: out of memory", function);
 }
@@ -1162,8 +1174,8 @@ static void store_state(Bridge *b, const char *function, fmi2FMUstate *state,
                         PyObject *object, int lenient) {
     State *s = *state ? find_state(b, *state, NULL) : NULL;
     if (*state && !s && !lenient) {
-        emitf(b, fmi2Error, "%s: *FMUstate is not an FMU state of this instance "
-              "(set it to NULL for a new one)", function);
+        host_error(b, "%s: *FMUstate is not an FMU state of this instance "
+                   "(set it to NULL for a new one)", function);
         py.DecRef(object);
         return;
     }
@@ -1189,7 +1201,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
     BRIDGE(c);
     if (!state) {
         b->status = fmi2OK;
-        emitf(b, fmi2Error, "fmi2GetFMUstate: FMUstate is NULL");
+        host_error(b, "fmi2GetFMUstate: FMUstate is NULL");
         return fmi2Error;
     }
     ENTER("fmi2GetFMUstate");
@@ -1201,7 +1213,8 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
 
 static State *known_state(Bridge *b, const char *function, fmi2FMUstate state) {
     State *s = state ? find_state(b, state, NULL) : NULL;
-    if (!s) emitf(b, fmi2Error, "%s: not an FMU state of this instance", function);
+    if (!s) host_error(b, "%s: not an FMU state of this instance (the instance is "
+                       "unchanged)", function);
     return s;
 }
 
@@ -1224,7 +1237,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     if (!state || !*state) return fmi2OK; /* nothing to free */
     s = find_state(b, *state, &link);
     if (!s) {
-        emitf(b, fmi2Error, "fmi2FreeFMUstate: not an FMU state of this instance");
+        host_error(b, "fmi2FreeFMUstate: not an FMU state of this instance");
         return fmi2Error;
     }
     *link = s->next;
@@ -1271,7 +1284,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_
     b->status = fmi2OK;
     if (!(s = known_state(b, "fmi2SerializedFMUstateSize", state))) return fmi2Error;
     if (!size) {
-        emitf(b, fmi2Error, "fmi2SerializedFMUstateSize: size is NULL");
+        host_error(b, "fmi2SerializedFMUstateSize: size is NULL");
         return fmi2Error;
     }
     ENTER("fmi2SerializedFMUstateSize");
@@ -1314,14 +1327,25 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     BRIDGE(c);
     b->status = fmi2OK;
     if (!state || (size > 0 && !serializedState)) {
-        emitf(b, fmi2Error, "fmi2DeSerializeFMUstate: NULL argument");
+        host_error(b, "fmi2DeSerializeFMUstate: NULL argument");
+        return fmi2Error;
+    }
+    if (size > ((size_t)-1 >> 1)) {
+        /* (Py_ssize_t)size would be negative */
+        host_error(b, "fmi2DeSerializeFMUstate: size = %zu bytes is more than any "
+                   "buffer can hold; the instance is unchanged", size);
         return fmi2Error;
     }
     ENTER("fmi2DeSerializeFMUstate");
     a[0] = py.BytesFromStringAndSize(size ? serializedState : "", (Py_ssize_t)size);
-    r = call_method(b->slave, "_fmu_state_from_bytes", 1, a);
+    r = a[0] ? call_method(b->slave, "_fmu_state_from_bytes", 1, a) : NULL;
     if (!r) {
-        report_exception(b, "fmi2DeSerializeFMUstate");
+        /* Refusing bytes never ends the run, even if the bridge's own
+           handling fails (out of memory): a message, no invalidation. */
+        char text[2000];
+        exception_text(text, sizeof text);
+        drain_log(b);
+        host_error(b, "fmi2DeSerializeFMUstate: %s; the instance is unchanged", text);
     } else if (r == py.None) {
         /* The slave refused the bytes (its message says why): no state,
            *state untouched, the instance as it was. */
