@@ -235,7 +235,8 @@ REJECTIONS = ("SetReal-NULL-values", "GetReal-NULL-values", "SetString-NULL-stri
 def test_rejections_made_in_the_bridge_invalidate_the_instance(c_host):
     """fmi2SetReal(c, &vr, 1, NULL) and the other calls the bridge refuses by
     itself are fmi2Error, and like any rejected call make the instance invalid
-    (the output `valid` false, fmi2DoStep failing) until fmi2Reset."""
+    (the output `valid` false, fmi2DoStep failing) until fmi2Reset -- but for
+    a state that is not this instance's, which leaves the run valid."""
     code, out = _run(c_host, "-", "reject")
     assert code == 0, out
     rows = dict(re.findall(r"REJECT (\S+) (.*)", out))
@@ -244,7 +245,11 @@ def test_rejections_made_in_the_bridge_invalidate_the_instance(c_host):
     assert all(line.startswith("LOG status=3 category=logStatusError instance=c_host: fmi2")
                for line in logged), logged
     for name in REJECTIONS:
-        assert rows[name] == "status=3 valid_before=1 valid=0 step=3", (name, out)
+        if name == "SetFMUstate-unknown":
+            # the host's mistake with a state: an error, the run goes on
+            assert rows[name] == "status=3 valid_before=1 valid=1 step=0", (name, out)
+        else:
+            assert rows[name] == "status=3 valid_before=1 valid=0 step=3", (name, out)
 
 
 def test_the_logger_is_called_without_the_gil(c_host):

@@ -705,19 +705,6 @@ REJECTIONS = {
         lambda h: h.raw("fmi2SetBoolean", _ARRAY, _one_vr(), 1, None),
     "fmi2SetString NULL string":
         lambda h: h.raw("fmi2SetString", _ARRAY, _one_vr(), 1, (ctypes.c_char_p * 1)(None)),
-    "fmi2GetFMUstate NULL":
-        lambda h: h.raw("fmi2GetFMUstate", [ctypes.c_void_p], None),
-    "fmi2SetFMUstate unknown state":
-        lambda h: h.raw("fmi2SetFMUstate", [ctypes.c_void_p], 4096),
-    "fmi2FreeFMUstate unknown state":
-        lambda h: h.raw("fmi2FreeFMUstate", [ctypes.c_void_p],
-                        ctypes.byref(ctypes.c_void_p(4096))),
-    "fmi2SerializedFMUstateSize unknown state":
-        lambda h: h.raw("fmi2SerializedFMUstateSize", [ctypes.c_void_p, ctypes.c_void_p],
-                        4096, ctypes.byref(ctypes.c_size_t())),
-    "fmi2DeSerializeFMUstate NULL":
-        lambda h: h.raw("fmi2DeSerializeFMUstate",
-                        [ctypes.c_char_p, ctypes.c_size_t, ctypes.c_void_p], b"{}", 2, None),
     "fmi2SetDebugLogging NULL categories":
         lambda h: h.raw("fmi2SetDebugLogging", [ctypes.c_int, ctypes.c_size_t,
                                                 ctypes.c_void_p], 1, 2, None),
@@ -741,6 +728,23 @@ REJECTIONS = {
 }
 
 
+#: The host's mistakes with FMU states: fmi2Error, but the run goes on.
+STATE_MISTAKES = {
+    "fmi2GetFMUstate NULL":
+        lambda h: h.raw("fmi2GetFMUstate", [ctypes.c_void_p], None),
+    "fmi2SetFMUstate unknown state":
+        lambda h: h.raw("fmi2SetFMUstate", [ctypes.c_void_p], 4096),
+    "fmi2FreeFMUstate unknown state":
+        lambda h: h.raw("fmi2FreeFMUstate", [ctypes.c_void_p],
+                        ctypes.byref(ctypes.c_void_p(4096))),
+    "fmi2SerializedFMUstateSize unknown state":
+        lambda h: h.raw("fmi2SerializedFMUstateSize", [ctypes.c_void_p, ctypes.c_void_p],
+                        4096, ctypes.byref(ctypes.c_size_t())),
+    "fmi2DeSerializeFMUstate NULL":
+        lambda h: h.raw("fmi2DeSerializeFMUstate",
+                        [ctypes.c_char_p, ctypes.c_size_t, ctypes.c_void_p], b"{}", 2, None),
+}
+
 @pytest.mark.parametrize("what", sorted(REJECTIONS))
 def test_a_rejection_in_the_bridge_invalidates_the_slave(probe, what):
     """Every fmi2Error the bridge itself reports (NULL arrays, unknown FMU
@@ -758,6 +762,21 @@ def test_a_rejection_in_the_bridge_invalidates_the_slave(probe, what):
     assert probe.values("String", [4]) == (OK, [errors[0].encode()])
     assert probe.step() == ERROR
     assert probe.messages[-1][2] == "invalid until reset"
+
+
+@pytest.mark.parametrize("what", sorted(STATE_MISTAKES))
+def test_a_host_mistake_with_states_does_not_invalidate(probe, what):
+    """An unknown or freed state, a NULL argument in the state functions: the
+    host's mistake, not the run's -- fmi2Error with one message, and the
+    instance stays valid and steps on (they used to invalidate it)."""
+    probe.start()
+    assert probe.step() == OK
+    probe.messages.clear()
+    assert STATE_MISTAKES[what](probe) == ERROR
+    errors = [m[2] for m in probe.messages if m[0] >= ERROR]
+    assert len(errors) == 1, probe.messages
+    assert probe.values("Boolean", [3]) == (OK, [1])
+    assert probe.step() == OK
     assert probe.raw("fmi2Reset", []) == OK
     assert probe.values("Boolean", [3]) == (OK, [1])
     probe.start()
@@ -853,3 +872,74 @@ def test_a_pythonfmu_on_the_hosts_path_does_not_shadow_the_fmus(fmu_path, tmp_pa
                          text=True, timeout=300, env=env)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     assert "SIMULATED" in run.stdout
+
+
+# --- the FMU's modules stay private: the host's survive, loads do not race --------------
+
+def _loader_code():
+    """The bridge's loader (Python run by the C bridge), read from its source."""
+    src = (Path(__file__).resolve().parents[1] / "fmu_src" / "native"
+           / "fmi2_python_bridge.c").read_text()
+    body = src.split("static const char loader_code[] =")[1].split(";\n")[0]
+    return "".join(json.loads(s) for s in re.findall(r'^\s*(".*")\s*$', body, re.M))
+
+
+def test_two_loads_at_once_keep_their_own_modules(tmp_path):
+    """Two threads load two builds whose shared module differs (imports
+    release the GIL): each gets its own (they swapped: {'A': 'B', 'B': 'B'})."""
+    loader = {}
+    exec(_loader_code(), loader)
+    for tag in "AB":
+        d = tmp_path / tag
+        d.mkdir()
+        (d / "shared_mod.py").write_text(f"import time\nWHO = '{tag}'\ntime.sleep(0.05)\n")
+        (d / f"slave_{tag}.py").write_text(
+            "import time\ntime.sleep(0.02)\nimport shared_mod\nWHO = shared_mod.WHO\n")
+    got = {}
+
+    def run(tag):
+        got[tag] = loader["load"](str(tmp_path / tag), f"slave_{tag}").WHO
+    threads = [threading.Thread(target=run, args=(tag,)) for tag in "AB"]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert got == {"A": "A", "B": "B"}
+    assert "shared_mod" not in sys.modules
+
+
+HOST_MODULES_SCRIPT = """
+    import sys, types
+    host_limits = types.ModuleType("nrm_limits")      # the host's own module
+    sys.modules["nrm_limits"] = host_limits
+    import pythonfmu
+    host_pythonfmu = pythonfmu
+    from nrm.fmi.session import FmuSession
+    s = FmuSession(sys.argv[1], instance_name="host-modules")
+    s.start({"mode": 3, "m": 30.0})
+    s.step(1.0)
+    private = [m for n, m in sys.modules.items()
+               if n.startswith("_nrm_fmu_") and n.endswith(".pythonfmu")]
+    assert private and private[0] is not host_pythonfmu, private
+    assert sys.modules["nrm_limits"] is host_limits
+    assert sys.modules["pythonfmu"] is host_pythonfmu
+    assert all(not n.startswith("pythonfmu.") or sys.modules[n].__file__.startswith(
+        host_pythonfmu.__path__[0]) for n in sys.modules)
+    s.close()
+    import pythonfmu as again
+    assert again is host_pythonfmu
+    print("PRIVATE")
+"""
+
+
+def test_the_hosts_modules_survive_an_fmu_load(fmu_path, tmp_path):
+    """A host with its own nrm_limits and pythonfmu loads the FMU in its
+    process: both are still its own afterwards, and the FMU ran with the
+    pythonfmu in its resources (the FMU's pythonfmu used to stay in the
+    host's sys.modules, pointing into the deleted extraction folder)."""
+    script = tmp_path / "host_modules.py"
+    script.write_text(textwrap.dedent(HOST_MODULES_SCRIPT))
+    run = subprocess.run([sys.executable, str(script), str(fmu_path)], capture_output=True,
+                         text=True, timeout=300, env=_subprocess_env())
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    assert "PRIVATE" in run.stdout

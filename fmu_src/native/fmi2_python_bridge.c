@@ -547,29 +547,48 @@ static void free_bridge(Bridge *b) {
 }
 
 /* Python code that imports the slave module privately (run by exec; see
-   import_slave_module). The FMU's own top-level modules (the .py files in
-   its resources folder) are imported afresh with the folder first on
-   sys.path, then moved in sys.modules to names private to the build
-   ("_nrm_fmu_<hash of those files>.<name>"), and whatever was under their
-   plain names before is put back: FMUs of different builds (and other code
-   of the host) each keep their own modules in one process. Instances of
-   one build share them. A package in resources (pythonfmu) is reused if
-   the process has imported it already. */
+   import_slave_module). The FMU's own modules -- the .py files in its
+   resources folder and the packages there (pythonfmu) with all their
+   submodules -- are imported afresh with the folder first on sys.path, then
+   moved in sys.modules to names private to the build ("_nrm_fmu_<hash of
+   all those files>.<name>"), and whatever was under their plain names
+   before is put back: FMUs of different builds (and the host's own modules,
+   its pythonfmu too) each keep their own in one process. Instances of one
+   build share them. One process-wide lock (kept on sys, created atomically
+   by dict.setdefault under the GIL) serializes the loads: an import
+   releases the GIL, and two loads at once would swap each other's modules. */
 static const char loader_code[] =
     "def load(resources, name):\n"
+    "    import sys, threading\n"
+    "    lock = sys.__dict__.setdefault('_nrm_fmu_load_lock', threading.RLock())\n"
+    "    with lock:\n"
+    "        return _load(resources, name)\n"
+    "\n"
+    "def _load(resources, name):\n"
     "    import hashlib, importlib, os, sys\n"
-    "    own = sorted(f[:-3] for f in os.listdir(resources)\n"
-    "                 if f.endswith('.py') and f[:-3].isidentifier())\n"
+    "    entries = sorted(os.listdir(resources))\n"
+    "    own = [f[:-3] for f in entries if f.endswith('.py') and f[:-3].isidentifier()]\n"
+    "    packages = [f for f in entries if f.isidentifier()\n"
+    "                and os.path.isfile(os.path.join(resources, f, '__init__.py'))]\n"
     "    digest = hashlib.sha256()\n"
-    "    for n in own:\n"
-    "        with open(os.path.join(resources, n + '.py'), 'rb') as f:\n"
-    "            digest.update(n.encode() + b'\\0' + f.read() + b'\\0')\n"
+    "    files = [n + '.py' for n in own]\n"
+    "    for p in packages:\n"
+    "        for folder, dirs, names in os.walk(os.path.join(resources, p)):\n"
+    "            dirs[:] = sorted(d for d in dirs if d != '__pycache__')\n"
+    "            files += sorted(os.path.relpath(os.path.join(folder, n), resources)\n"
+    "                            for n in names if n.endswith('.py'))\n"
+    "    for f in files:\n"
+    "        with open(os.path.join(resources, f), 'rb') as h:\n"
+    "            digest.update(f.replace(os.sep, '/').encode() + b'\\0' + h.read() + b'\\0')\n"
     "    prefix = '_nrm_fmu_' + digest.hexdigest()[:32] + '.'\n"
     "    done = sys.modules.get(prefix + name)\n"
     "    if done is not None:\n"
     "        return done\n"
-    "    saved = {n: sys.modules.pop(n) for n in own if n in sys.modules}\n"
+    "    def ours(n):\n"
+    "        return n in own or n.split('.')[0] in packages\n"
+    "    saved = {n: sys.modules.pop(n) for n in list(sys.modules) if ours(n)}\n"
     "    sys.path.insert(0, resources)\n"
+    "    importlib.invalidate_caches()\n"
     "    try:\n"
     "        return importlib.import_module(name)\n"
     "    finally:\n"
@@ -577,10 +596,8 @@ static const char loader_code[] =
     "            if entry == resources:\n"
     "                del sys.path[i]\n"
     "                break\n"
-    "        for n in own:\n"
-    "            module = sys.modules.pop(n, None)\n"
-    "            if module is not None:\n"
-    "                sys.modules[prefix + n] = module\n"
+    "        for n in [n for n in list(sys.modules) if ours(n)]:\n"
+    "            sys.modules[prefix + n] = sys.modules.pop(n)\n"
     "        sys.modules.update(saved)\n";
 
 /* The slave module (new reference), imported privately by loader_code's
