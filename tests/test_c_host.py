@@ -157,7 +157,21 @@ def test_search_of_the_usual_places_finds_a_system_libpython(c_host, fmu_without
     assert RUN in out and BAD_MESSAGE in out
 
 
-@pytest.mark.parametrize("scenario", ["run", "reject", "concurrent", "reenter", "hardening"])
+FREEING = "FREEING set=3 cancel=3 calls=2 after=3"
+
+
+def test_a_logger_that_frees_the_instance(c_host):
+    """A logger that calls fmi2FreeInstance on the instance that logs (held
+    messages, and one of the bridge's own that also invalidates): the call
+    returns fmi2Error, the pointer is dead afterwards, no crash (under
+    valgrind below: no use after free)."""
+    code, out = _run(c_host, "-", "freeing")
+    assert code == 0, out
+    assert FREEING in out, out
+
+
+@pytest.mark.parametrize("scenario", ["run", "reject", "concurrent", "reenter", "hardening",
+                                      "freeing"])
 def test_c_host_under_valgrind_has_no_invalid_access(c_host, scenario):
     """One short run (instantiate, one 48 s step, reset, a rejected value,
     free, unload; the bridge's own rejections; two instances from two
@@ -179,6 +193,7 @@ def test_c_host_under_valgrind_has_no_invalid_access(c_host, scenario):
     assert "UNLOADED mappings=0" in out, out[-3000:]
     expected = {"run": [RUN, BAD_MESSAGE], "reject": ["valid=0 step=3"],
                 "concurrent": ["logger=ok"], "reenter": ["REENTER set=3 exit=3 step=3"],
+                "freeing": [FREEING],
                 "hardening": ["GARBAGE step=3 get=3 status=3", "HALF status=3",
                               "URI refused"]}[scenario]
     assert all(e in out for e in expected), out[-3000:]

@@ -130,23 +130,37 @@ static void hold_message(Bridge *b, int status, const char *category, const char
 /* Pass the held messages to the host's logger, in order; the GIL must not be
    held (a logger may wait for a thread that is in another instance's call).
    The list is detached first: the logger may call into this instance. */
+static Bridge *live_bridge(const void *c);
+
+/* The list is detached first: the logger may call into this instance, or
+   free it (fmi2FreeInstance from inside the logger): the logger, its
+   environment and the name are copied, and after each call the instance is
+   looked up again; once it is gone the rest of its messages are dropped. */
 static void flush_messages(Bridge *b) {
     Pending *list = b->pending;
     size_t i, n = b->n_pending, lost = b->lost;
+    fmi2CallbackLogger logger = b->logger;
+    fmi2ComponentEnvironment environment = b->environment;
+    char *name = (n || lost) && b->name ? dup_string(b->name) : NULL;
+    const char *who = name ? name : "";
+    int live = 1;
     b->pending = NULL;
     b->n_pending = b->max_pending = 0;
     b->lost = 0;
     for (i = 0; i < n; i++) {
-        if (b->logger)
-            b->logger(b->environment, b->name, (fmi2Status)list[i].status,
-                      list[i].category, "%s", list[i].message);
+        if (logger && live) {
+            logger(environment, who, (fmi2Status)list[i].status, list[i].category, "%s",
+                   list[i].message);
+            live = live_bridge(b) == b;
+        }
         free(list[i].category);
         free(list[i].message);
     }
     free(list);
-    if (lost && b->logger)
-        b->logger(b->environment, b->name, fmi2Error, "logStatusError", "%s",
-                  "out of memory: messages of this call were lost");
+    if (lost && logger && live)
+        logger(environment, who, fmi2Error, "logStatusError", "%s",
+               "out of memory: messages of this call were lost");
+    free(name);
 }
 
 /* Every message goes through here: it raises the call's status, and reaches
@@ -161,7 +175,13 @@ static void emit(Bridge *b, int status, const char *category, const char *messag
     if (!b->logger) return;
     if (status < fmi2Error && !category_enabled(b, category)) return;
     if (b->holding) hold_message(b, status, category, message);
-    else b->logger(b->environment, b->name, (fmi2Status)status, category, "%s", message);
+    else {
+        /* the name is copied: the logger may free the instance */
+        char *name = dup_string(b->name ? b->name : "");
+        b->logger(b->environment, name ? name : "", (fmi2Status)status, category, "%s",
+                  message);
+        free(name);
+    }
 }
 
 static void invalidate_slave(Bridge *b, const char *message);
@@ -175,7 +195,8 @@ static void emitf(Bridge *b, int status, const char *format, ...) {
     vsnprintf(message, sizeof message, format, args);
     va_end(args);
     emit(b, status, status_category(status), message);
-    if (status >= fmi2Error) invalidate_slave(b, message);
+    /* a logger called from emit may have freed the instance */
+    if (status >= fmi2Error && live_bridge(b) == b) invalidate_slave(b, message);
 }
 
 /* The host's mistake, not the run's (a NULL argument, a state of another
@@ -542,7 +563,6 @@ static void free_bridge(Bridge *b) {
     free_strings(b);
     free_categories(b);
     free(b->name);
-    b->magic = 0;
     free(b);
 }
 

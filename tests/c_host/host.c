@@ -18,6 +18,9 @@
  *                hands messages to a GUI thread does)
  *   reenter      a logger that calls fmi2GetReal on the instance that logs:
  *                a rejected fmi2SetReal and the next fmi2DoStep keep fmi2Error
+ *   freeing      a logger that calls fmi2FreeInstance on the instance that
+ *                logs, for held messages (a rejected fmi2SetReal) and for one
+ *                of the bridge's own (fmi2CancelStep)
  *   hardening    a garbage instance pointer, a too-small serialization
  *                buffer, 64 random bytes and half a state to deserialize,
  *                fmi2SetupExperiment(startTime = -1), a non-file resource
@@ -67,11 +70,22 @@ static fmi2Component reenter_c = NULL;
 static fmi2ValueReference reenter_vr = 0;
 static int reenter_calls = 0;
 
+/* The freeing scenario: the logger frees the instance that logs. */
+static fmi2FreeInstanceTYPE *freeing_free = NULL;
+static fmi2Component freeing_c = NULL;
+static int freeing_calls = 0;
+
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
                    fmi2String category, fmi2String message, ...) {
     char buf[2048];
     va_list args;
     (void)env;
+    if (freeing_free && freeing_c) {
+        fmi2Component c = freeing_c;
+        freeing_c = NULL;
+        freeing_calls++;
+        freeing_free(c); /* fmi2FreeInstance from inside the logger */
+    }
     if (reenter_get && reenter_c) {
         fmi2Real x = 0.0;
         reenter_calls++;
@@ -188,7 +202,7 @@ int main(int argc, char **argv) {
     GET(fmi2ExitInitializationMode) GET(fmi2DoStep) GET(fmi2SetReal) GET(fmi2GetReal)
     GET(fmi2GetInteger) GET(fmi2GetBoolean) GET(fmi2SetString) GET(fmi2Reset)
     GET(fmi2Terminate) GET(fmi2FreeInstance) GET(fmi2SetFMUstate) GET(fmi2CancelStep)
-    GET(fmi2GetDirectionalDerivative)
+    GET(fmi2GetDirectionalDerivative) GET(fmi2SetDebugLogging)
     vr_m = vr_of(argv[1], "m");
     vr_reps = vr_of(argv[1], "reps");
     vr_t = vr_of(argv[1], "t_exhausted");
@@ -291,6 +305,23 @@ int main(int argc, char **argv) {
                logger_result);
         fmi2FreeInstance(b);
         fmi2FreeInstance(c);
+    } else if (strcmp(scenario, "freeing") == 0) {
+        /* held messages (flushed after the GIL is released) and a message of
+           the bridge's own that invalidates: the logger frees the instance */
+        fmi2Component c2;
+        fmi2Status set, cancel;
+        fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
+        fmi2EnterInitializationMode(c);
+        fmi2SetDebugLogging(c, fmi2True, 0, NULL);
+        freeing_free = fmi2FreeInstance;
+        freeing_c = c;
+        set = fmi2SetReal(c, &vr_fit_min, 1, &bad);
+        c2 = fmi2Instantiate("c_host", fmi2CoSimulation, guid, resources, &cb, fmi2False,
+                             fmi2False);
+        freeing_c = c2;
+        cancel = c2 ? fmi2CancelStep(c2) : fmi2Fatal;
+        printf("FREEING set=%d cancel=%d calls=%d after=%d\n", (int)set, (int)cancel,
+               freeing_calls, (int)fmi2DoStep(c, 0.0, 1.0, fmi2True));
     } else if (strcmp(scenario, "reenter") == 0) {
         fmi2Boolean valid = fmi2True;
         fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
@@ -315,8 +346,9 @@ int main(int argc, char **argv) {
         fmi2Byte small[8], random_bytes[64], *full;
         size_t size = 0, k;
         fmi2Boolean valid = fmi2False;
-        double garbage[64] = {0};
+        double garbage[64];
         fmi2Component none;
+        memset(garbage, 0xA5, sizeof garbage); /* not zeros: no magic by luck */
         fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
         fmi2EnterInitializationMode(c);
         fmi2SetReal(c, &vr_m, 1, &m);
