@@ -375,6 +375,7 @@ def test_two_builds_run_side_by_side_in_a_c_host(c_host, other_build):
 def test_two_builds_and_a_trainer_in_one_fmpy_process(fmu_path, trainer_path, other_build):
     from nrm.fmi.session import FmuSession
     alone = _fit_after_20_s(other_build[0])
+    first_alone = _fit_after_20_s(fmu_path)
     sessions = [FmuSession(p, instance_name=f"side-{i}")
                 for i, p in enumerate((fmu_path, other_build[0], trainer_path))]
     try:
@@ -390,7 +391,7 @@ def test_two_builds_and_a_trainer_in_one_fmpy_process(fmu_path, trainer_path, ot
     finally:
         for s in sessions:
             s.close()
-    assert fits[1] == alone and fits[0] != fits[1]
+    assert fits[1] == alone and fits[0] == first_alone and fits[0] != fits[1]
 
 
 def test_a_trainer_of_the_same_build_beside_the_lumbar_extensor(c_host, trainer_path,
