@@ -195,14 +195,15 @@ def _late(T):
     """Mode 3's state moved, consistently, to local time T: a new grid
     segment at T, F and its rates from eq. (16)/(17) written out here."""
     def edit(model):
-        s, v = model["s"], model["v"]
+        s = model["s"]
         s.update(tl=T, t=s["t_start"] + T, tc=T, tg=T, k=0, t_M=T, t_exh=0.0)
         c0, c1, w = s["c0"], s["c1"], s["w"]
         F = c0 + c1 * math.sin(w * T)
         a = min(max(F / s["fitc"], 0.0), 1.0)
         f = s["fitc"]
         s["Fc"], s["dFc"] = F, c1 * w * math.cos(w * T)
-        s["dfitc"] = (v["fit_min"] - f) * a / v["T_fat"] + (1.0 - f) * (1.0 - a) / v["T_rec"]
+        # the state's own constants (T_rec there is the one in effect)
+        s["dfitc"] = (s["fit_min"] - f) * a / s["T_fat"] + (1.0 - f) * (1.0 - a) / s["T_rec"]
         s["peak"] = min(s["peak"], 0.99)
     return edit
 
