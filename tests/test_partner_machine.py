@@ -110,13 +110,15 @@ def _check_modules(result, extract_root):
     assert not [n for n in seen if n.split(".")[0] != "pythonfmu"], seen
     # ... and pythonfmu (and the model) ran from the FMU's resources, where
     # fmpy extracted it.
-    # The FMU's own modules are private to its build: _nrm_fmu_<hash>.<name>.
+    # The FMU's own modules, its pythonfmu too, are private to its build:
+    # _nrm_fmu_<hash>.<name>; none stays under its plain name.
     plain = {n: n.split(".", 1)[1] if n.startswith("_nrm_fmu_") else n
              for n in result["imported"]}
     shipped = [n for n in result["imported"]
-               if n.split(".")[0] == "pythonfmu" or plain[n].startswith("nrm_lumbar_")]
-    assert "pythonfmu" in shipped and "nrm_lumbar_model" in {plain[n] for n in shipped}, \
+               if plain[n].split(".")[0] == "pythonfmu" or plain[n].startswith("nrm_lumbar_")]
+    assert {"pythonfmu", "nrm_lumbar_model"} <= {plain[n] for n in shipped}, \
         result["imported"]
+    assert all(n.startswith("_nrm_fmu_") for n in shipped), shipped
     for name in shipped:
         path = Path(result["files"][name]).resolve()
         assert path.is_relative_to(extract_root.resolve()), (name, str(path))
