@@ -402,6 +402,26 @@ def test_a_trainer_of_the_same_build_beside_the_lumbar_extensor(c_host, trainer_
     assert "OTHER status=0" in out and "FIRST status=0" in out, out
 
 
+def test_two_builds_instantiated_from_two_threads_at_once(c_host, other_build, trainer_path,
+                                                          tmp_path):
+    """The other build's LumbarExtensor and this build's TrainerDevice (both
+    with modules named nrm_fmi_common and nrm_limits) instantiated from two
+    threads at the same moment: each runs its own code (the other build's
+    fit as alone, the trainer valid). The swap of modules itself is raced
+    deterministically in test_native_bridge (two loads at once); here the
+    timing is the threads', so this checks that the lock does not deadlock
+    a C host and the two loads stay apart."""
+    zipfile.ZipFile(trainer_path).extractall(tmp_path / "trainer")
+    code, out = _run(c_host, "-", "race", str(other_build[1]), "LumbarExtensor",
+                     str(tmp_path / "trainer"), "TrainerDevice")
+    assert code == 0, out
+    rows = re.findall(r"^OTHER status=(\d+) fit=(\S+)$", out, re.M)
+    assert len(rows) == 2 and all(s == "0" for s, _ in rows), out
+    fits = sorted(float(f) for _, f in rows)
+    assert fits[0] == 0.0                      # the trainer has no fit
+    assert fits[1] == _fit_after_20_s(other_build[0])
+
+
 def test_the_search_is_open_ended_in_named_folders(c_host, fmu_without_record, tmp_path):
     """NRM_FMU_LIBPYTHON_SEARCH=folders searches those for the newest
     libpython3.N.so.1.0 that loads, N >= 10 without an upper limit: a

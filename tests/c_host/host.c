@@ -25,6 +25,8 @@
  *                buffer, 64 random bytes and half a state to deserialize,
  *                fmi2SetupExperiment(startTime = -1), a non-file resource
  *                URI: each status, then `valid` and whether the run goes on
+ *   race DIR2 ID2 DIR3 ID3  two more FMUs instantiated and run (as in pair)
+ *                from two threads at once
  *   pair DIR2 ID2  a second FMU (extracted in DIR2, model identifier ID2;
  *                another build or another FMU) in the same process: both
  *                instantiate, run 20 s with m = 39 kg (where they have m)
@@ -176,6 +178,21 @@ struct bad_call {
     fmi2Real value;
     fmi2Status status;
 };
+
+/* The race scenario: two other FMUs instantiated and run from two threads. */
+struct other_run {
+    const char *dir, *id;
+    fmi2CallbackFunctions *cb;
+    fmi2Component c;
+    void *lib;
+    int result;
+};
+
+static void *run_other_thread(void *arg) {
+    struct other_run *r = (struct other_run *)arg;
+    r->result = run_other(r->dir, r->id, r->cb, &r->c, &r->lib);
+    return NULL;
+}
 
 static void *call_a(void *arg) {
     struct bad_call *call = (struct bad_call *)arg;
@@ -398,6 +415,29 @@ int main(int argc, char **argv) {
                                fmi2False);
         printf("RELATIVE %s\n", none ? "instantiated" : "refused");
         if (none) fmi2FreeInstance(none);
+    } else if (strcmp(scenario, "race") == 0) {
+        /* two builds loaded at the same moment from two threads (the
+           modules' swap is serialized): each runs its own code */
+        struct other_run runs[2];
+        pthread_t threads[2];
+        int k;
+        if (argc < 8) { printf("race needs DIR2 ID2 DIR3 ID3\n"); return 2; }
+        for (k = 0; k < 2; k++) {
+            runs[k].dir = argv[4 + 2 * k];
+            runs[k].id = argv[5 + 2 * k];
+            runs[k].cb = &cb;
+            runs[k].c = NULL;
+            runs[k].lib = NULL;
+            runs[k].result = 1;
+            pthread_create(&threads[k], NULL, run_other_thread, &runs[k]);
+        }
+        for (k = 0; k < 2; k++) pthread_join(threads[k], NULL);
+        for (k = 0; k < 2; k++) {
+            if (runs[k].result != 0) return 1;
+            ((fmi2FreeInstanceTYPE *)dlsym(runs[k].lib, "fmi2FreeInstance"))(runs[k].c);
+            dlclose(runs[k].lib);
+        }
+        fmi2FreeInstance(c);
     } else if (strcmp(scenario, "pair") == 0) {
         fmi2Component other = NULL;
         void *other_lib = NULL;
