@@ -157,7 +157,21 @@ def test_search_of_the_usual_places_finds_a_system_libpython(c_host, fmu_without
     assert RUN in out and BAD_MESSAGE in out
 
 
-@pytest.mark.parametrize("scenario", ["run", "reject", "concurrent", "reenter", "hardening"])
+FREEING = "FREEING set=3 cancel=3 calls=2 after=3"
+
+
+def test_a_logger_that_frees_the_instance(c_host):
+    """A logger that calls fmi2FreeInstance on the instance that logs (held
+    messages, and one of the bridge's own that also invalidates): the call
+    returns fmi2Error, the pointer is dead afterwards, no crash (under
+    valgrind below: no use after free)."""
+    code, out = _run(c_host, "-", "freeing")
+    assert code == 0, out
+    assert FREEING in out, out
+
+
+@pytest.mark.parametrize("scenario", ["run", "reject", "concurrent", "reenter", "hardening",
+                                      "freeing"])
 def test_c_host_under_valgrind_has_no_invalid_access(c_host, scenario):
     """One short run (instantiate, one 48 s step, reset, a rejected value,
     free, unload; the bridge's own rejections; two instances from two
@@ -179,6 +193,7 @@ def test_c_host_under_valgrind_has_no_invalid_access(c_host, scenario):
     assert "UNLOADED mappings=0" in out, out[-3000:]
     expected = {"run": [RUN, BAD_MESSAGE], "reject": ["valid=0 step=3"],
                 "concurrent": ["logger=ok"], "reenter": ["REENTER set=3 exit=3 step=3"],
+                "freeing": [FREEING],
                 "hardening": ["GARBAGE step=3 get=3 status=3", "HALF status=3",
                               "URI refused"]}[scenario]
     assert all(e in out for e in expected), out[-3000:]
@@ -235,7 +250,8 @@ REJECTIONS = ("SetReal-NULL-values", "GetReal-NULL-values", "SetString-NULL-stri
 def test_rejections_made_in_the_bridge_invalidate_the_instance(c_host):
     """fmi2SetReal(c, &vr, 1, NULL) and the other calls the bridge refuses by
     itself are fmi2Error, and like any rejected call make the instance invalid
-    (the output `valid` false, fmi2DoStep failing) until fmi2Reset."""
+    (the output `valid` false, fmi2DoStep failing) until fmi2Reset -- but for
+    a state that is not this instance's, which leaves the run valid."""
     code, out = _run(c_host, "-", "reject")
     assert code == 0, out
     rows = dict(re.findall(r"REJECT (\S+) (.*)", out))
@@ -244,7 +260,11 @@ def test_rejections_made_in_the_bridge_invalidate_the_instance(c_host):
     assert all(line.startswith("LOG status=3 category=logStatusError instance=c_host: fmi2")
                for line in logged), logged
     for name in REJECTIONS:
-        assert rows[name] == "status=3 valid_before=1 valid=0 step=3", (name, out)
+        if name == "SetFMUstate-unknown":
+            # the host's mistake with a state: an error, the run goes on
+            assert rows[name] == "status=3 valid_before=1 valid=1 step=0", (name, out)
+        else:
+            assert rows[name] == "status=3 valid_before=1 valid=0 step=3", (name, out)
 
 
 def test_the_logger_is_called_without_the_gil(c_host):
@@ -355,6 +375,7 @@ def test_two_builds_run_side_by_side_in_a_c_host(c_host, other_build):
 def test_two_builds_and_a_trainer_in_one_fmpy_process(fmu_path, trainer_path, other_build):
     from nrm.fmi.session import FmuSession
     alone = _fit_after_20_s(other_build[0])
+    first_alone = _fit_after_20_s(fmu_path)
     sessions = [FmuSession(p, instance_name=f"side-{i}")
                 for i, p in enumerate((fmu_path, other_build[0], trainer_path))]
     try:
@@ -370,7 +391,7 @@ def test_two_builds_and_a_trainer_in_one_fmpy_process(fmu_path, trainer_path, ot
     finally:
         for s in sessions:
             s.close()
-    assert fits[1] == alone and fits[0] != fits[1]
+    assert fits[1] == alone and fits[0] == first_alone and fits[0] != fits[1]
 
 
 def test_a_trainer_of_the_same_build_beside_the_lumbar_extensor(c_host, trainer_path,
@@ -379,6 +400,26 @@ def test_a_trainer_of_the_same_build_beside_the_lumbar_extensor(c_host, trainer_
     code, out = _run(c_host, "-", "pair", str(tmp_path / "trainer"), "TrainerDevice")
     assert code == 0, out
     assert "OTHER status=0" in out and "FIRST status=0" in out, out
+
+
+def test_two_builds_instantiated_from_two_threads_at_once(c_host, other_build, trainer_path,
+                                                          tmp_path):
+    """The other build's LumbarExtensor and this build's TrainerDevice (both
+    with modules named nrm_fmi_common and nrm_limits) instantiated from two
+    threads at the same moment: each runs its own code (the other build's
+    fit as alone, the trainer valid). The swap of modules itself is raced
+    deterministically in test_native_bridge (two loads at once); here the
+    timing is the threads', so this checks that the lock does not deadlock
+    a C host and the two loads stay apart."""
+    zipfile.ZipFile(trainer_path).extractall(tmp_path / "trainer")
+    code, out = _run(c_host, "-", "race", str(other_build[1]), "LumbarExtensor",
+                     str(tmp_path / "trainer"), "TrainerDevice")
+    assert code == 0, out
+    rows = re.findall(r"^OTHER status=(\d+) fit=(\S+)$", out, re.M)
+    assert len(rows) == 2 and all(s == "0" for s, _ in rows), out
+    fits = sorted(float(f) for _, f in rows)
+    assert fits[0] == 0.0                      # the trainer has no fit
+    assert fits[1] == _fit_after_20_s(other_build[0])
 
 
 def test_the_search_is_open_ended_in_named_folders(c_host, fmu_without_record, tmp_path):

@@ -130,23 +130,37 @@ static void hold_message(Bridge *b, int status, const char *category, const char
 /* Pass the held messages to the host's logger, in order; the GIL must not be
    held (a logger may wait for a thread that is in another instance's call).
    The list is detached first: the logger may call into this instance. */
+static Bridge *live_bridge(const void *c);
+
+/* The list is detached first: the logger may call into this instance, or
+   free it (fmi2FreeInstance from inside the logger): the logger, its
+   environment and the name are copied, and after each call the instance is
+   looked up again; once it is gone the rest of its messages are dropped. */
 static void flush_messages(Bridge *b) {
     Pending *list = b->pending;
     size_t i, n = b->n_pending, lost = b->lost;
+    fmi2CallbackLogger logger = b->logger;
+    fmi2ComponentEnvironment environment = b->environment;
+    char *name = (n || lost) && b->name ? dup_string(b->name) : NULL;
+    const char *who = name ? name : "";
+    int live = 1;
     b->pending = NULL;
     b->n_pending = b->max_pending = 0;
     b->lost = 0;
     for (i = 0; i < n; i++) {
-        if (b->logger)
-            b->logger(b->environment, b->name, (fmi2Status)list[i].status,
-                      list[i].category, "%s", list[i].message);
+        if (logger && live) {
+            logger(environment, who, (fmi2Status)list[i].status, list[i].category, "%s",
+                   list[i].message);
+            live = live_bridge(b) == b;
+        }
         free(list[i].category);
         free(list[i].message);
     }
     free(list);
-    if (lost && b->logger)
-        b->logger(b->environment, b->name, fmi2Error, "logStatusError", "%s",
-                  "out of memory: messages of this call were lost");
+    if (lost && logger && live)
+        logger(environment, who, fmi2Error, "logStatusError", "%s",
+               "out of memory: messages of this call were lost");
+    free(name);
 }
 
 /* Every message goes through here: it raises the call's status, and reaches
@@ -161,7 +175,13 @@ static void emit(Bridge *b, int status, const char *category, const char *messag
     if (!b->logger) return;
     if (status < fmi2Error && !category_enabled(b, category)) return;
     if (b->holding) hold_message(b, status, category, message);
-    else b->logger(b->environment, b->name, (fmi2Status)status, category, "%s", message);
+    else {
+        /* the name is copied: the logger may free the instance */
+        char *name = dup_string(b->name ? b->name : "");
+        b->logger(b->environment, name ? name : "", (fmi2Status)status, category, "%s",
+                  message);
+        free(name);
+    }
 }
 
 static void invalidate_slave(Bridge *b, const char *message);
@@ -175,7 +195,20 @@ static void emitf(Bridge *b, int status, const char *format, ...) {
     vsnprintf(message, sizeof message, format, args);
     va_end(args);
     emit(b, status, status_category(status), message);
-    if (status >= fmi2Error) invalidate_slave(b, message);
+    /* a logger called from emit may have freed the instance */
+    if (status >= fmi2Error && live_bridge(b) == b) invalidate_slave(b, message);
+}
+
+/* The host's mistake, not the run's (a NULL argument, a state of another
+   instance, a freed one, a size no state has): fmi2Error with a message, the
+   instance stays valid and running. */
+static void host_error(Bridge *b, const char *format, ...) {
+    char message[2048];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(message, sizeof message, format, args);
+    va_end(args);
+    emit(b, fmi2Error, NULL, message);
 }
 
 static void out_of_memory(Bridge *b, const char *function) {
@@ -530,34 +563,52 @@ static void free_bridge(Bridge *b) {
     free_strings(b);
     free_categories(b);
     free(b->name);
-    b->magic = 0;
     free(b);
 }
 
 /* Python code that imports the slave module privately (run by exec; see
-   import_slave_module). The FMU's own top-level modules (the .py files in
-   its resources folder) are imported afresh with the folder first on
-   sys.path, then moved in sys.modules to names private to the build
-   ("_nrm_fmu_<hash of those files>.<name>"), and whatever was under their
-   plain names before is put back: FMUs of different builds (and other code
-   of the host) each keep their own modules in one process. Instances of
-   one build share them. A package in resources (pythonfmu) is reused if
-   the process has imported it already. */
+   import_slave_module). The FMU's own modules -- the .py files in its
+   resources folder and the packages there (pythonfmu) with all their
+   submodules -- are imported afresh with the folder first on sys.path, then
+   moved in sys.modules to names private to the build ("_nrm_fmu_<hash of
+   all those files>.<name>"), and whatever was under their plain names
+   before is put back: FMUs of different builds (and the host's own modules,
+   its pythonfmu too) each keep their own in one process. Instances of one
+   build share them. One process-wide lock (kept on sys, created atomically
+   by dict.setdefault under the GIL) serializes the loads: an import
+   releases the GIL, and two loads at once would swap each other's modules. */
 static const char loader_code[] =
     "def load(resources, name):\n"
+    "    import sys, threading\n"
+    "    lock = sys.__dict__.setdefault('_nrm_fmu_load_lock', threading.RLock())\n"
+    "    with lock:\n"
+    "        return _load(resources, name)\n"
+    "\n"
+    "def _load(resources, name):\n"
     "    import hashlib, importlib, os, sys\n"
-    "    own = sorted(f[:-3] for f in os.listdir(resources)\n"
-    "                 if f.endswith('.py') and f[:-3].isidentifier())\n"
+    "    entries = sorted(os.listdir(resources))\n"
+    "    own = [f[:-3] for f in entries if f.endswith('.py') and f[:-3].isidentifier()]\n"
+    "    packages = [f for f in entries if f.isidentifier()\n"
+    "                and os.path.isfile(os.path.join(resources, f, '__init__.py'))]\n"
     "    digest = hashlib.sha256()\n"
-    "    for n in own:\n"
-    "        with open(os.path.join(resources, n + '.py'), 'rb') as f:\n"
-    "            digest.update(n.encode() + b'\\0' + f.read() + b'\\0')\n"
+    "    files = [n + '.py' for n in own]\n"
+    "    for p in packages:\n"
+    "        for folder, dirs, names in os.walk(os.path.join(resources, p)):\n"
+    "            dirs[:] = sorted(d for d in dirs if d != '__pycache__')\n"
+    "            files += sorted(os.path.relpath(os.path.join(folder, n), resources)\n"
+    "                            for n in names if n.endswith('.py'))\n"
+    "    for f in files:\n"
+    "        with open(os.path.join(resources, f), 'rb') as h:\n"
+    "            digest.update(f.replace(os.sep, '/').encode() + b'\\0' + h.read() + b'\\0')\n"
     "    prefix = '_nrm_fmu_' + digest.hexdigest()[:32] + '.'\n"
     "    done = sys.modules.get(prefix + name)\n"
     "    if done is not None:\n"
     "        return done\n"
-    "    saved = {n: sys.modules.pop(n) for n in own if n in sys.modules}\n"
+    "    def ours(n):\n"
+    "        return n in own or n.split('.')[0] in packages\n"
+    "    saved = {n: sys.modules.pop(n) for n in list(sys.modules) if ours(n)}\n"
     "    sys.path.insert(0, resources)\n"
+    "    importlib.invalidate_caches()\n"
     "    try:\n"
     "        return importlib.import_module(name)\n"
     "    finally:\n"
@@ -565,10 +616,8 @@ static const char loader_code[] =
     "            if entry == resources:\n"
     "                del sys.path[i]\n"
     "                break\n"
-    "        for n in own:\n"
-    "            module = sys.modules.pop(n, None)\n"
-    "            if module is not None:\n"
-    "                sys.modules[prefix + n] = module\n"
+    "        for n in [n for n in list(sys.modules) if ours(n)]:\n"
+    "            sys.modules[prefix + n] = sys.modules.pop(n)\n"
     "        sys.modules.update(saved)\n";
 
 /* The slave module (new reference), imported privately by loader_code's
@@ -1162,8 +1211,8 @@ static void store_state(Bridge *b, const char *function, fmi2FMUstate *state,
                         PyObject *object, int lenient) {
     State *s = *state ? find_state(b, *state, NULL) : NULL;
     if (*state && !s && !lenient) {
-        emitf(b, fmi2Error, "%s: *FMUstate is not an FMU state of this instance "
-              "(set it to NULL for a new one)", function);
+        host_error(b, "%s: *FMUstate is not an FMU state of this instance "
+                   "(set it to NULL for a new one)", function);
         py.DecRef(object);
         return;
     }
@@ -1189,7 +1238,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
     BRIDGE(c);
     if (!state) {
         b->status = fmi2OK;
-        emitf(b, fmi2Error, "fmi2GetFMUstate: FMUstate is NULL");
+        host_error(b, "fmi2GetFMUstate: FMUstate is NULL");
         return fmi2Error;
     }
     ENTER("fmi2GetFMUstate");
@@ -1201,7 +1250,8 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
 
 static State *known_state(Bridge *b, const char *function, fmi2FMUstate state) {
     State *s = state ? find_state(b, state, NULL) : NULL;
-    if (!s) emitf(b, fmi2Error, "%s: not an FMU state of this instance", function);
+    if (!s) host_error(b, "%s: not an FMU state of this instance (the instance is "
+                       "unchanged)", function);
     return s;
 }
 
@@ -1224,7 +1274,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     if (!state || !*state) return fmi2OK; /* nothing to free */
     s = find_state(b, *state, &link);
     if (!s) {
-        emitf(b, fmi2Error, "fmi2FreeFMUstate: not an FMU state of this instance");
+        host_error(b, "fmi2FreeFMUstate: not an FMU state of this instance");
         return fmi2Error;
     }
     *link = s->next;
@@ -1271,7 +1321,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_
     b->status = fmi2OK;
     if (!(s = known_state(b, "fmi2SerializedFMUstateSize", state))) return fmi2Error;
     if (!size) {
-        emitf(b, fmi2Error, "fmi2SerializedFMUstateSize: size is NULL");
+        host_error(b, "fmi2SerializedFMUstateSize: size is NULL");
         return fmi2Error;
     }
     ENTER("fmi2SerializedFMUstateSize");
@@ -1314,14 +1364,25 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     BRIDGE(c);
     b->status = fmi2OK;
     if (!state || (size > 0 && !serializedState)) {
-        emitf(b, fmi2Error, "fmi2DeSerializeFMUstate: NULL argument");
+        host_error(b, "fmi2DeSerializeFMUstate: NULL argument");
+        return fmi2Error;
+    }
+    if (size > ((size_t)-1 >> 1)) {
+        /* (Py_ssize_t)size would be negative */
+        host_error(b, "fmi2DeSerializeFMUstate: size = %zu bytes is more than any "
+                   "buffer can hold; the instance is unchanged", size);
         return fmi2Error;
     }
     ENTER("fmi2DeSerializeFMUstate");
     a[0] = py.BytesFromStringAndSize(size ? serializedState : "", (Py_ssize_t)size);
-    r = call_method(b->slave, "_fmu_state_from_bytes", 1, a);
+    r = a[0] ? call_method(b->slave, "_fmu_state_from_bytes", 1, a) : NULL;
     if (!r) {
-        report_exception(b, "fmi2DeSerializeFMUstate");
+        /* Refusing bytes never ends the run, even if the bridge's own
+           handling fails (out of memory): a message, no invalidation. */
+        char text[2000];
+        exception_text(text, sizeof text);
+        drain_log(b);
+        host_error(b, "fmi2DeSerializeFMUstate: %s; the instance is unchanged", text);
     } else if (r == py.None) {
         /* The slave refused the bytes (its message says why): no state,
            *state untouched, the instance as it was. */

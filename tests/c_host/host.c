@@ -18,10 +18,15 @@
  *                hands messages to a GUI thread does)
  *   reenter      a logger that calls fmi2GetReal on the instance that logs:
  *                a rejected fmi2SetReal and the next fmi2DoStep keep fmi2Error
+ *   freeing      a logger that calls fmi2FreeInstance on the instance that
+ *                logs, for held messages (a rejected fmi2SetReal) and for one
+ *                of the bridge's own (fmi2CancelStep)
  *   hardening    a garbage instance pointer, a too-small serialization
  *                buffer, 64 random bytes and half a state to deserialize,
  *                fmi2SetupExperiment(startTime = -1), a non-file resource
  *                URI: each status, then `valid` and whether the run goes on
+ *   race DIR2 ID2 DIR3 ID3  two more FMUs instantiated and run (as in pair)
+ *                from two threads at once
  *   pair DIR2 ID2  a second FMU (extracted in DIR2, model identifier ID2;
  *                another build or another FMU) in the same process: both
  *                instantiate, run 20 s with m = 39 kg (where they have m)
@@ -67,11 +72,22 @@ static fmi2Component reenter_c = NULL;
 static fmi2ValueReference reenter_vr = 0;
 static int reenter_calls = 0;
 
+/* The freeing scenario: the logger frees the instance that logs. */
+static fmi2FreeInstanceTYPE *freeing_free = NULL;
+static fmi2Component freeing_c = NULL;
+static int freeing_calls = 0;
+
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
                    fmi2String category, fmi2String message, ...) {
     char buf[2048];
     va_list args;
     (void)env;
+    if (freeing_free && freeing_c) {
+        fmi2Component c = freeing_c;
+        freeing_c = NULL;
+        freeing_calls++;
+        freeing_free(c); /* fmi2FreeInstance from inside the logger */
+    }
     if (reenter_get && reenter_c) {
         fmi2Real x = 0.0;
         reenter_calls++;
@@ -163,6 +179,21 @@ struct bad_call {
     fmi2Status status;
 };
 
+/* The race scenario: two other FMUs instantiated and run from two threads. */
+struct other_run {
+    const char *dir, *id;
+    fmi2CallbackFunctions *cb;
+    fmi2Component c;
+    void *lib;
+    int result;
+};
+
+static void *run_other_thread(void *arg) {
+    struct other_run *r = (struct other_run *)arg;
+    r->result = run_other(r->dir, r->id, r->cb, &r->c, &r->lib);
+    return NULL;
+}
+
 static void *call_a(void *arg) {
     struct bad_call *call = (struct bad_call *)arg;
     call->status = call->set_real(call->a, &call->vr, 1, &call->value);
@@ -188,7 +219,7 @@ int main(int argc, char **argv) {
     GET(fmi2ExitInitializationMode) GET(fmi2DoStep) GET(fmi2SetReal) GET(fmi2GetReal)
     GET(fmi2GetInteger) GET(fmi2GetBoolean) GET(fmi2SetString) GET(fmi2Reset)
     GET(fmi2Terminate) GET(fmi2FreeInstance) GET(fmi2SetFMUstate) GET(fmi2CancelStep)
-    GET(fmi2GetDirectionalDerivative)
+    GET(fmi2GetDirectionalDerivative) GET(fmi2SetDebugLogging)
     vr_m = vr_of(argv[1], "m");
     vr_reps = vr_of(argv[1], "reps");
     vr_t = vr_of(argv[1], "t_exhausted");
@@ -291,6 +322,23 @@ int main(int argc, char **argv) {
                logger_result);
         fmi2FreeInstance(b);
         fmi2FreeInstance(c);
+    } else if (strcmp(scenario, "freeing") == 0) {
+        /* held messages (flushed after the GIL is released) and a message of
+           the bridge's own that invalidates: the logger frees the instance */
+        fmi2Component c2;
+        fmi2Status set, cancel;
+        fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
+        fmi2EnterInitializationMode(c);
+        fmi2SetDebugLogging(c, fmi2True, 0, NULL);
+        freeing_free = fmi2FreeInstance;
+        freeing_c = c;
+        set = fmi2SetReal(c, &vr_fit_min, 1, &bad);
+        c2 = fmi2Instantiate("c_host", fmi2CoSimulation, guid, resources, &cb, fmi2False,
+                             fmi2False);
+        freeing_c = c2;
+        cancel = c2 ? fmi2CancelStep(c2) : fmi2Fatal;
+        printf("FREEING set=%d cancel=%d calls=%d after=%d\n", (int)set, (int)cancel,
+               freeing_calls, (int)fmi2DoStep(c, 0.0, 1.0, fmi2True));
     } else if (strcmp(scenario, "reenter") == 0) {
         fmi2Boolean valid = fmi2True;
         fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
@@ -315,8 +363,9 @@ int main(int argc, char **argv) {
         fmi2Byte small[8], random_bytes[64], *full;
         size_t size = 0, k;
         fmi2Boolean valid = fmi2False;
-        double garbage[64] = {0};
+        double garbage[64];
         fmi2Component none;
+        memset(garbage, 0xA5, sizeof garbage); /* not zeros: no magic by luck */
         fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0);
         fmi2EnterInitializationMode(c);
         fmi2SetReal(c, &vr_m, 1, &m);
@@ -366,6 +415,29 @@ int main(int argc, char **argv) {
                                fmi2False);
         printf("RELATIVE %s\n", none ? "instantiated" : "refused");
         if (none) fmi2FreeInstance(none);
+    } else if (strcmp(scenario, "race") == 0) {
+        /* two builds loaded at the same moment from two threads (the
+           modules' swap is serialized): each runs its own code */
+        struct other_run runs[2];
+        pthread_t threads[2];
+        int k;
+        if (argc < 8) { printf("race needs DIR2 ID2 DIR3 ID3\n"); return 2; }
+        for (k = 0; k < 2; k++) {
+            runs[k].dir = argv[4 + 2 * k];
+            runs[k].id = argv[5 + 2 * k];
+            runs[k].cb = &cb;
+            runs[k].c = NULL;
+            runs[k].lib = NULL;
+            runs[k].result = 1;
+            pthread_create(&threads[k], NULL, run_other_thread, &runs[k]);
+        }
+        for (k = 0; k < 2; k++) pthread_join(threads[k], NULL);
+        for (k = 0; k < 2; k++) {
+            if (runs[k].result != 0) return 1;
+            ((fmi2FreeInstanceTYPE *)dlsym(runs[k].lib, "fmi2FreeInstance"))(runs[k].c);
+            dlclose(runs[k].lib);
+        }
+        fmi2FreeInstance(c);
     } else if (strcmp(scenario, "pair") == 0) {
         fmi2Component other = NULL;
         void *other_lib = NULL;
