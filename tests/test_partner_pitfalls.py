@@ -154,33 +154,74 @@ def test_training_package_without_its_set_is_not_plausible(packages, tmp_path):
 def test_a_trunk_creeping_up_against_friction_fails_when_it_stalls(fmu_path, trainer_path,
                                                                    controller_path):
     """Person 2 at 43 kg with 20 N Coulomb friction, the controller never
-    ending the set (stop = rom, tolerance pi): from about 23 s full
-    activation only creeps the trunk upward, ever slower, and it never
-    reaches the top again. The failure is flagged at the start of that
-    effort (it was postponed to 36.93 s while the creep lasted)."""
+    ending the set (stop = rom, tolerance pi): after its last top the trunk
+    only creeps upward under full activation, ever slower, and never reaches
+    the top again. The failure is flagged at the start of that effort, as
+    the documented criterion gives it from the trajectory (it was postponed
+    to 36.93 s while the creep lasted)."""
     connections = [Connection(("trunk", v), ("trainer", v)) for v in ("phi", "omega", "alpha")]
     connections += [Connection(("trainer", "M_load"), ("trunk", "M_ext")),
                     Connection(("trainer", "M_load"), ("ctrl", "M_resist")),
                     Connection(("trunk", "phi"), ("ctrl", "phi")),
                     Connection(("trunk", "omega"), ("ctrl", "omega")),
                     Connection(("ctrl", "a"), ("trunk", "a"))]
+    h = 0.01
     with System({"trunk": fmu_path, "trainer": trainer_path, "ctrl": controller_path},
                 connections, {"trunk": {"mode": 1, "phi0": 0.0, "omega0": A1 * OMEGA},
                               "trainer": {"m_stack": 43.0, "F_coulomb": 20.0},
                               "ctrl": {"stop": 2, "rom_tolerance": math.pi}}) as system:
-        res = system.run(45.0, 0.01, [("trunk", "phi"), ("trunk", "omega"), ("ctrl", "a"),
-                                      ("trunk", "exhausted"), ("trunk", "t_exhausted")])
+        res = system.run(45.0, h, [("trunk", "phi"), ("trunk", "omega"), ("trunk", "alpha"),
+                                   ("ctrl", "a"), ("trunk", "exhausted"),
+                                   ("trunk", "t_exhausted")])
     t, phi, omega, a = res.time, res["trunk", "phi"], res["trunk", "omega"], res["ctrl", "a"]
+    alpha = res["trunk", "alpha"]
     t_exh = res["trunk", "t_exhausted"][-1]
     assert res["trunk", "exhausted"][-1]
     top = A1 - 5 * DEG
-    # Independently from the trajectory: the last time the trunk reached the
-    # top, and the stall after it (full activation, rising at most 0.1 rad/s).
+    # Independently from the trajectory (communication points): the
+    # documented criterion, a = 1 over the step while the trunk is below the
+    # top and does not rise, or rises ever slower and too slowly to coast to
+    # the top, held for fail_time = 0.5 s.
+    failing = (a[:-1] >= 1.0) & (phi[1:] < top) & (
+        (omega[1:] <= 0.0) | ((alpha[1:] < 0.0) &
+                              (omega[1:] ** 2 < 2.0 * -alpha[1:] * (top - phi[1:]))))
+    start, expected = None, None
+    for i, f in enumerate(failing):
+        if not f:
+            start = None
+        elif start is None:
+            start = t[i]
+        if start is not None and t[i + 1] - start >= 0.5 - 1e-9:
+            expected = start
+            break
+    assert expected is not None
+    assert abs(t_exh - expected) <= h + 1e-9, (t_exh, expected)
     last_top = t[phi >= top][-1]
-    assert last_top < t_exh < last_top + 4.0 < 30.0
+    assert last_top < t_exh < 30.0
     after = t > t_exh + 0.5
     assert phi[after].max() < top
     assert (a[after] == 1.0).mean() > 0.8 and omega[after].max() < 0.1
+
+
+def test_a_fast_trunk_that_decelerates_to_the_top_is_not_failing(fmu_path):
+    """Mode 1 with the force-velocity curve (fv_bar = 1), phi0 = -0.34 rad,
+    omega0 = 1 rad/s, a = 1 and m = 78 kg: the net moment pulls down from the
+    start, yet the trunk coasts to the top (A0 + A1 - rep_tolerance) at about
+    0.78 s. No failure (it was flagged with t_exhausted = 0)."""
+    session = FmuSession(fmu_path, instance_name="coast")
+    try:
+        top = A1 - 5 * DEG
+        traj = session.simulate({"mode": 1, "fv_curve": True, "fv_bar": 1.0, "phi0": -0.34,
+                                 "omega0": 1.0}, 1.2, 0.01,
+                                ["phi", "alpha", "exhausted", "t_exhausted"],
+                                inputs={"a": 1.0, "m": 78.0})
+    finally:
+        session.close()
+    phi = traj["phi"]
+    reached = traj.time[phi >= top]
+    assert len(reached) and 0.6 < reached[0] < 0.9        # it reaches the top
+    assert traj["alpha"][1] < 0.0                          # decelerating from the start
+    assert not traj["exhausted"][-1] and traj["t_exhausted"][-1] == -1.0
 
 
 # --- the packaged experiment at 5 ms ------------------------------------------------------

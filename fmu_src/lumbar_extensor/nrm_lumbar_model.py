@@ -129,7 +129,8 @@ VARIABLES = [
         "A0 + A1 and of A0 - A1 and rises through A0", **_range("rep_tolerance")),
     Var("fail_time", P, "Real", 0.5, "s",
         "Mode 1: failure when a = 1 is held this long while the trunk is "
-        "below A0 + A1 - rep_tolerance and not rising or rising ever slower",
+        "below A0 + A1 - rep_tolerance and not rising, or rising ever slower "
+        "and too slowly to coast to the top (omega^2 / (2 |alpha|) short of it)",
         **_range("fail_time")),
     Var("fl_curve", P, "Boolean", False, "1",
         "true: force-length factor from eq. (7); false: the constant fl_bar [1]"),
@@ -207,7 +208,7 @@ VARIABLES = [
     Var("exhausted", O, "Boolean", False, "1",
         "Mode 3: the required activation has reached 1; mode 1: failure "
         "(a = 1 held fail_time s below the top without rising, or rising "
-        "ever slower) [1]"),
+        "ever slower and too slowly to coast to the top) [1]"),
     Var("reps", O, "Integer", 0, "1",
         "Repetitions completed (before exhaustion or failure): mode 3 whole "
         "periods 2 pi/Omega, mode 1 counted from the motion [1]"),
@@ -509,9 +510,13 @@ class LumbarExtensorModel(ModelBase):
                     s["reps"] += 1
                     s["top"] = s["bottom"] = False
                 # Failure: full activation that does not lift the trunk, or
-                # lifts it ever slower (the net moment pulls down: a trunk
-                # creeping up against friction would never reach the top).
-                if a >= 1.0 and (omega1 <= 0.0 or acc1 < 0.0) and phi1 < top:
+                # lifts it ever slower and too slowly to coast to the top
+                # (the net moment pulls down and omega^2 / (2 |alpha|) falls
+                # short of the distance to the top: a trunk creeping up
+                # against friction would never reach it).
+                if a >= 1.0 and phi1 < top and (
+                        omega1 <= 0.0 or
+                        (acc1 < 0.0 and omega1 * omega1 < 2.0 * -acc1 * (top - phi1))):
                     if s["sat_since"] is None:
                         s["sat_since"] = t1 - h      # the sub-step it began in
                     elif t1 - s["sat_since"] >= v["fail_time"] - 1e-12:
