@@ -18,8 +18,10 @@ subjects of ``nrm paper``: h_S calibrated so that eq. (21) gives the
 published m~, m_P = 60 kg) plus ``resources/default.ssv`` (person 2 as
 the FMUs' defaults: h_S = 0.68 m, m_P = 60 kg), which every component's
 single ParameterBinding names. The weight stack of each set is the
-subject's simulated 10-RM (Table 1's m_sim, through the LumbarExtensor
-FMU of dist/) less ``ssp.STACK_MARGIN`` (0.5 %), rounded down to 0.01 kg;
+subject's stack by ``ssp.stack_mass`` (through the LumbarExtensor FMU of
+dist/): the midpoint of the simulated 10-RM and 11-RM (Table 1's m_sim),
+or the 10-RM less 0.5 % where the two lie within 0.4 %, rounded down to
+0.01 kg;
 the trainer's r0 = 0.22 h_S.
 
 Everything the packages hold is generated here from the layouts below and
@@ -77,7 +79,10 @@ def parameter_sets(layout, mds, session):
         values = ssp.set_values(layout, mds, subject, m_stack)
         params = ssp.typed_parameters(values, components)
         text = (f"{description}; weight stack m_stack = {m_stack:.2f} kg, the simulated "
-                f"{ssp.REPS}-RM less {ssp.STACK_MARGIN:.1%} rounded down to 0.01 kg")
+                f"{ssp.REPS}-RM rule of nrm.experiments.ssp.stack_mass (the midpoint of the "
+                f"{ssp.REPS}- and {ssp.REPS + 1}-RM, or the {ssp.REPS}-RM less "
+                f"{ssp.STACK_MARGIN_SETTLED:.1%} where they lie within {2 * ssp.STACK_MARGIN:.1%}), "
+                "rounded down to 0.01 kg")
         out.append((stem, ssp.parameter_set_xml(stem, params, units, text)))
     return out
 

@@ -75,7 +75,7 @@ def test_a_package_with_an_fmu_without_units_is_accepted_and_runs(packages, tmp_
     capsys.readouterr()
     ours = ssp.run_package(package, stop_time=48.0).final()
     theirs = ssp.run_package(foreign, stop_time=48.0)
-    assert theirs.final()["trunk.reps"] == ours["trunk.reps"] == 11
+    assert theirs.final()["trunk.reps"] == ours["trunk.reps"] == 10
     assert theirs.final()["trunk.t_exhausted"] == ours["trunk.t_exhausted"]
     header = ssp.csv_header(theirs)
     assert "trunk.M_ext [N.m]" not in header      # inputs are not columns
@@ -87,7 +87,7 @@ def test_a_package_with_an_fmu_without_units_is_accepted_and_runs(packages, tmp_
         ssp=str(foreign), read={"trunk": ["reps", "t_exhausted", "valid"]}, stop=48.0,
         step=None), tmp_path / "libcosim")
     assert cosim["ok"] and cosim["values"]["trunk"]["valid"] is True
-    assert cosim["values"]["trunk"]["reps"] == 11
+    assert cosim["values"]["trunk"]["reps"] == 10
     assert cosim["values"]["trunk"]["t_exhausted"] == pytest.approx(ours["trunk.t_exhausted"],
                                                                   rel=1e-9)
 
@@ -239,12 +239,29 @@ def test_the_packaged_experiment_runs_at_5_ms(packages, tmp_path, capsys):
 # --- person 8 ------------------------------------------------------------------------------
 
 def test_person8s_stack_gives_ten_repetitions_in_the_virtual_test(packages):
-    """Person 8's packaged stack (12.85 kg: the simulated 10-RM 12.92 kg less
-    0.5 %) gives the 10 repetitions ssp/README.md states also in nrm's
-    virtual test (the 10-RM itself gave 9 there)."""
+    """Person 8's packaged stack (12.72 kg: the midpoint of the simulated
+    10-RM 12.92 kg and 11-RM 12.53 kg, rounded down) gives the 10
+    repetitions ssp/README.md states also in nrm's virtual test (the 10-RM
+    itself gave 9 there)."""
     m_stack = ssp.read_package(packages["LumbarTraining"]).parameter_sets[
         "person8"].parameters["m_stack"].value
-    assert m_stack == 12.85
+    assert m_stack == 12.72
     subject = subject_for_row(next(r for r in TABLE1 if r[0] == 8))
     assert virtual_test(subject, m_stack).reps == 10
     assert virtual_test(subject, 12.92).reps == 9
+
+
+def test_an_exported_set_follows_the_stack_rule(packages, tmp_path):
+    """`nrm ssp export` for a new patient (Table 1 person 8) writes the stack
+    the packaged set has (it wrote the bare simulated 10-RM, 12.92 kg: 9
+    repetitions), and the exported set lifts 10 in nrm's master and in the
+    virtual test."""
+    subject = subject_for_row(next(r for r in TABLE1 if r[0] == 8))
+    path = packages["LumbarTraining"]
+    packaged = ssp.read_package(path).parameter_sets["person8"].parameters["m_stack"].value
+    out = tmp_path / "patient8.ssv"
+    pset, m_stack = ssp.export_parameter_set(subject, out, package=path)
+    assert m_stack == packaged == pset.parameters["m_stack"].value == 12.72
+    final = ssp.run_package(path, parameter_set_file=out).final()
+    assert final["controller.reps"] == 10 and final["controller.set_over"]
+    assert virtual_test(subject, m_stack).reps == 10

@@ -188,22 +188,28 @@ def test_package_contents(training, inverse):
     assert t.default_set.parameters["stop"].value == 1 and "stop" not in i.default_set.parameters
 
 
-def test_parameter_sets_are_nrm_papers_subjects_below_their_simulated_10rm(inverse, session):
-    """The stack: the simulated 10-RM less ssp.STACK_MARGIN (0.5 %), rounded
-    down to 0.01 kg."""
+def test_parameter_sets_are_nrm_papers_subjects_between_their_10rm_and_11rm(inverse, session):
+    """The stack: the midpoint of the simulated 10-RM and 11-RM where they
+    differ by more than 2 ssp.STACK_MARGIN (0.2 %) of the 10-RM, else the
+    10-RM less 0.5 %, rounded down to 0.01 kg."""
     from nrm.experiments.repetition_maximum import simulated_nrm
     sets = ssp.read_package(inverse).parameter_sets
     rows = [(f"person{r[0]}", subject_for_row(r)) for r in TABLE1] + [("default", PERSON2)]
+    assert ssp.STACK_MARGIN == 0.002 and ssp.STACK_MARGIN_SETTLED == 0.005
     for stem, subject in rows:
         q = sets[stem].parameters
         for name in ("M_max", "T_fat", "fit_min", "T_s", "T_rec", "Theta"):
             assert q[name].value == subject.fmu_parameters()[name], (stem, name)
         assert q["h_S"].value == subject.shoulder_height and q["m_P"].value == 60.0
-        m_sim = simulated_nrm(subject, 10, session=session).load_kg
-        below = m_sim * (1 - ssp.STACK_MARGIN)
-        assert ssp.STACK_MARGIN == 0.005
-        assert q["m_stack"].value == math.floor(below * 100 + 1e-9) / 100
-        assert 0 <= below - q["m_stack"].value < 0.01
+        m10 = simulated_nrm(subject, 10, session=session).load_kg
+        m11 = simulated_nrm(subject, 11, session=session).load_kg
+        split = m10 - m11 > 0.004 * m10
+        target = (m10 + m11) / 2 if split else m10 * 0.995
+        assert q["m_stack"].value == math.floor(target * 100 + 1e-9) / 100, stem
+        assert q["m_stack"].value < m10, stem
+        assert split == (stem not in ("person4", "person6", "person7", "person9")), stem
+        if split:
+            assert m11 < q["m_stack"].value, stem
 
 
 def test_two_builds_are_byte_identical(tmp_path, fmu_map, packages):
@@ -245,7 +251,7 @@ def test_inverse_package_gives_the_stand_alone_trunks_answer(inverse, session, c
     m_stack = ssp.read_package(inverse).default_set.parameters["m_stack"].value
     alone = session.final(dict(PERSON2.fmu_parameters(), mode=3), 60.0,
                           ["reps", "t_exhausted", "a_peak", "fit"], inputs={"m": m_stack})
-    assert alone["reps"] == 11 and 44.0 < alone["t_exhausted"] < 48.0   # 0.5 % below the 10-RM
+    assert alone["reps"] == 10 and 42.0 < alone["t_exhausted"] < 44.0   # between the 10- and 11-RM
     assert final["trunk.reps"] == alone["reps"]
     assert final["trunk.t_exhausted"] == pytest.approx(alone["t_exhausted"], rel=1e-12)
     assert final["trunk.a_peak"] == pytest.approx(alone["a_peak"], rel=1e-12)
@@ -259,11 +265,11 @@ def test_training_package_runs_the_closed_loop(training, capsys, tmp_path):
     s = json.loads(out)
     f = s["final"]
     assert (s["rows"], s["outputs"], s["parameter_set"]) == (6001, 35, "resources/default.ssv")
-    # The stack is 0.5 % below person 2's 10-RM: the controller saturates
-    # during the 12th repetition (ssp/README.md's table).
+    # The stack lies between person 2's 10-RM and 11-RM: the controller saturates
+    # during the 11th repetition (ssp/README.md's table).
     assert f["controller.set_over"] is True and f["controller.stop_cause"] == 1
-    assert f["controller.reps"] == 11 and f["trunk.reps"] == 11
-    assert 44.0 < f["controller.t_over"] < 48.0
+    assert f["controller.reps"] == 10 and f["trunk.reps"] == 10
+    assert 42.0 < f["controller.t_over"] < 44.0
     assert f["trunk.valid"] and f["trainer.valid"] and f["controller.valid"]
 
 
@@ -667,7 +673,7 @@ def test_ssp_results_are_step_consistent(training, tmp_path, capsys):
         assert code == 0, err
         finals.append(json.loads(out)["final"])
     a, b = finals
-    assert a["controller.reps"] == b["controller.reps"] == 11
+    assert a["controller.reps"] == b["controller.reps"] == 10
     assert abs(a["controller.t_over"] - b["controller.t_over"]) < 0.02
     assert np.isclose(a["trunk.fit"], b["trunk.fit"], atol=2e-3)
 
@@ -864,7 +870,7 @@ def test_training_starts_on_the_reference_and_ends_as_the_virtual_test(training,
     finally:
         bench.close()
     assert vt.cause == "saturation" and ours["final"]["controller.set_over"] is True
-    assert ours["final"]["controller.reps"] == vt.reps == 11
+    assert ours["final"]["controller.reps"] == vt.reps == 10
     assert abs(ours["final"]["controller.t_over"] - vt.t_end) <= 2 * ours["step_s"]
 
 

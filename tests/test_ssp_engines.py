@@ -51,15 +51,26 @@ def test_the_readme_labels_every_set_of_both_packages(packages):
             assert sets[stem].parameters["m_stack"].value == m_stack, stem
 
 
-def test_the_stacks_keep_a_margin_below_the_knife_edge(packages):
-    """The first ten repetitions need at most 0.995 of full activation in
-    every set (mode 3, LumbarInverse): the stack lies 0.5 % below the
-    simulated 10-RM, where the need peaks at 0.9997-0.99996."""
+def test_the_stacks_keep_a_margin_on_both_sides_of_the_knife_edge(packages):
+    """Every set's label holds with ssp.STACK_ACTIVATION_MARGIN (0.15 %) on
+    both sides (mode 3, LumbarInverse): the ten repetitions need at most
+    1 - 0.0015 of full activation, and the eleventh at least 1 + 0.0015
+    unless the set is lifted for good (persons 4, 6, 7, 9: then it needs no
+    more than the first ten).  At the simulated 10-RM itself the tenth needs
+    0.9997-0.99996."""
+    margin = ssp.STACK_ACTIVATION_MARGIN
+    assert margin == 0.0015
     path = packages["LumbarInverse"]
     for stem in ssp.read_package(path).parameter_sets:
-        final = ssp.run_package(path, parameter_set=stem, stop_time=40.0).final()
-        assert final["trunk.valid"] and final["trunk.reps"] == 10, stem
-        assert 0.985 < final["trunk.a_peak"] < 0.996, (stem, final["trunk.a_peak"])
+        ten = ssp.run_package(path, parameter_set=stem, stop_time=40.0).final()
+        assert ten["trunk.valid"] and ten["trunk.reps"] == 10, stem
+        assert 0.94 < ten["trunk.a_peak"] <= 1.0 - margin, (stem, ten["trunk.a_peak"])
+        eleven = ssp.run_package(path, parameter_set=stem, stop_time=44.0).final()
+        if stem in ("person4", "person6", "person7", "person9"):
+            assert eleven["trunk.reps"] == 11, stem
+            assert eleven["trunk.a_peak"] <= 1.0 - margin, (stem, eleven["trunk.a_peak"])
+        else:
+            assert eleven["trunk.a_peak"] >= 1.0 + margin, (stem, eleven["trunk.a_peak"])
 
 
 RUNNERS = {

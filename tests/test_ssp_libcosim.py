@@ -125,7 +125,7 @@ def test_libcosim_runs_lumbar_training_like_nrm(libcosim, packages, tmp_path, ca
         assert theirs["trunk.valid"] and theirs["controller.valid"]
         assert theirs["controller.set_over"] is True
         assert theirs["controller.stop_cause"] == ours["controller.stop_cause"] == 1
-        assert theirs["controller.reps"] == ours["controller.reps"] == 11
+        assert theirs["controller.reps"] == ours["controller.reps"] == 10
         assert theirs["trunk.reps"] == ours["trunk.reps"]
         gaps.append(abs(theirs["controller.t_over"] - ours["controller.t_over"]))
         assert gaps[-1] < 1e-6
@@ -138,7 +138,7 @@ def test_libcosim_runs_lumbar_training_default_like_nrm(libcosim, packages, tmp_
     package = packages["LumbarTraining"]
     ours = nrm_run(capsys, package, tmp_path, "--stop-time", 48)
     theirs = cosim(package, TRAINING_OUT, tmp_path / "libcosim", stop=48.0)
-    assert theirs["controller.reps"] == ours["controller.reps"] == 11
+    assert theirs["controller.reps"] == ours["controller.reps"] == 10
     assert abs(theirs["controller.t_over"] - ours["controller.t_over"]) < 1e-3
     assert abs(theirs["trunk.fit"] - ours["trunk.fit"]) < 1e-6
 

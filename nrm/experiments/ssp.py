@@ -1133,20 +1133,42 @@ PATIENT_PARAMETERS = ("M_max", "T_fat", "fit_min", "T_s", "T_rec", "Theta", "r_l
                       "h_S", "m_P", "r0", "m_stack")
 
 
-#: The packaged sets' stacks lie this fraction below the subject's simulated
-#: 10-RM: there the tenth repetition needs an activation of 0.9997-0.99996
-#: (a knife edge any rounding or coupling delay flips; a controller fed one
-#: step late fails 1 to 11 repetitions early), 0.5 % below it at most about
-#: 0.996, which keeps the count even with a one-step delay (ssp/README.md).
-STACK_MARGIN = 0.005
+#: The stack rule's margin: a stack for N repetitions lies at the midpoint of
+#: the subject's simulated N-RM and (N+1)-RM where these differ by more than
+#: twice this fraction of the N-RM, else this fraction below the N-RM.  At
+#: the simulated N-RM itself the N-th repetition needs an activation of
+#: 0.9997-0.99996 (a knife edge any rounding or coupling delay flips); 0.5 %
+#: lighter alone can fall below the (N+1)-RM (default set: 11 repetitions).
+#: The midpoint keeps the label true on both sides: the N repetitions need at
+#: most 1 - STACK_ACTIVATION_MARGIN, the (N+1)-th at least 1 +
+#: STACK_ACTIVATION_MARGIN (ssp/README.md, tests/test_ssp_engines.py).
+STACK_MARGIN = 0.002
+
+#: The fraction below the N-RM where the (N+1)-RM lies within twice
+#: STACK_MARGIN of it (the subject's fitness settles: the load is lifted for
+#: good, so only the lower side matters).
+STACK_MARGIN_SETTLED = 0.005
+
+#: The activation margin every packaged set's label keeps on both sides.
+STACK_ACTIVATION_MARGIN = 0.0015
 
 
-def stack_mass(subject, reps=10, session=None, margin=0.0):
-    """The weight stack for ``subject``: the simulated ``reps``-RM (Table 1's
-    m_sim) less the fraction ``margin``, rounded down to 0.01 kg so that it
-    stays liftable ``reps`` times."""
+def stack_mass(subject, reps=10, session=None, margin=STACK_MARGIN):
+    """The weight stack [kg] for ``subject`` and ``reps`` repetitions: the
+    midpoint of the simulated ``reps``-RM and (``reps`` + 1)-RM (Table 1's
+    m_sim) where these differ by more than ``2 margin`` of the ``reps``-RM,
+    else the ``reps``-RM less :data:`STACK_MARGIN_SETTLED`; rounded down to
+    0.01 kg.  ``margin = 0`` gives the simulated ``reps``-RM itself."""
     from nrm.experiments.repetition_maximum import simulated_nrm
-    load = simulated_nrm(subject, reps, session=session).load_kg * (1.0 - margin)
+    m_n = simulated_nrm(subject, reps, session=session).load_kg
+    if margin == 0.0:
+        load = m_n
+    else:
+        m_next = simulated_nrm(subject, reps + 1, session=session).load_kg
+        if m_n - m_next > 2.0 * margin * m_n:
+            load = 0.5 * (m_n + m_next)
+        else:
+            load = m_n * (1.0 - STACK_MARGIN_SETTLED)
     return math.floor(load * 100.0 + 1e-9) / 100.0
 
 
@@ -1314,8 +1336,9 @@ def export_parameter_set(subject, output, package=None, m_stack=None, reps=REPS,
     package's exercise, device and controller settings carry over, and it
     is checked against the package. Without, it is a set for the
     LumbarTraining layout with the FMUs nrm finds (:func:`nrm.fmi.cache.fmu_path`).
-    ``m_stack`` [kg] defaults to the subject's simulated ``reps``-RM (with
-    the package's LumbarExtensor, or nrm's), rounded down to 0.01 kg.
+    ``m_stack`` [kg] defaults to :func:`stack_mass` for ``reps`` (with the
+    package's LumbarExtensor, or nrm's): the packages' stack rule, between
+    the simulated ``reps``-RM and (``reps`` + 1)-RM.
     Returns ``(ParameterSet, m_stack)``.
     """
     pset, m_stack, data = parameter_set_data(subject, output, package=package,

@@ -472,7 +472,8 @@ def cmd_ssp_export(args):
     for line in describe(mvc):
         print(line)
     print(f"MVC fit ({fit.n_samples} samples): {fit_summary(fit)}")
-    how = "given" if args.stack_mass is not None else f"simulated {args.reps}-RM"
+    how = ("given" if args.stack_mass is not None
+           else f"between the simulated {args.reps}- and {args.reps + 1}-RM")
     print(f"wrote {args.output}: parameter set {pset.name!r}, {len(pset.parameters)} "
           f"parameters, weight stack {m_stack:.2f} kg ({how})")
     for w in mvc.warnings:
@@ -622,8 +623,9 @@ def build_parser():
                         "values, checked against it (default: the LumbarTraining layout "
                         "with nrm's FMUs)")
     x.add_argument("--reps", type=POSITIVE_REPS, default=10, metavar="N",
-                   help="weight stack = the patient's simulated N-RM for this N "
-                        "(default 10), rounded down to 0.01 kg")
+                   help="weight stack for N repetitions (default 10): the midpoint "
+                        "of the patient's simulated N-RM and (N+1)-RM, or the N-RM less "
+                        "0.5 %% where they lie within 0.4 %%, rounded down to 0.01 kg")
     x.add_argument("--stack-mass", type=_limit("m_stack"), default=None, metavar="KG",
                    help="weight stack m_stack [kg] instead of the simulated N-RM")
     x.add_argument("--name", metavar="NAME", default=None,
