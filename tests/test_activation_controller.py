@@ -276,26 +276,6 @@ def test_activation_is_the_control_law_on_the_motion_predicted_one_step(ctrl):
         t += h
 
 
-def test_before_the_first_step_a_follows_m_resist_only(ctrl):
-    """Between fmi2ExitInitializationMode and the first fmi2DoStep, a
-    depends on M_resist only, as declared: the PD term is frozen from the
-    motion the initialization set (phi, omega set afterwards change a only
-    from the next step on), M_resist acts at once."""
-    params = {"omega_n": 4.0, "zeta": 0.7, "Theta": 6.5, "M_max": 150.0}
-    ctrl.start(params, inputs={"M_resist": 30.0})
-    first = ctrl.get(["a", "a_ff"])
-    assert 0.0 < first["a"] < 1.0
-    ctrl.set({"phi": -0.2, "omega": -0.3})
-    assert ctrl.get(["a", "a_ff"]) == first                 # no feedthrough
-    ctrl.set({"M_resist": 40.0})
-    moved = ctrl.get(["a", "a_ff"])
-    assert moved["a_ff"] > first["a_ff"] and moved["a"] > first["a"]
-    # The frozen PD term is that of the initialization's motion (phi = omega
-    # = 0 at t = 0, where the reference is at phi_ref = 0, omega_ref = A1 Omega).
-    pd = 6.5 * (2 * 0.7 * 4.0 * A1 * OMEGA) / (150.0 * FL * FV)
-    assert moved["a"] == pytest.approx(min(moved["a_ff"] + pd, 1.0), rel=1e-12)
-
-
 def test_saturation_stop_when_the_unclipped_command_reaches_1(ctrl):
     """stop = saturation: the set is also over at a communication point
     where a_ff + a_fb (from the motion measured one step before, predicted)

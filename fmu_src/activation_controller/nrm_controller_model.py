@@ -225,9 +225,8 @@ class ActivationControllerModel(ModelBase):
         over, cause, t_over = s["over"], s["cause"], s["t_over"]
         rom = list(s["rom"])
         peak = s["peak"]
-        # Until the first step: the motion the initialization set (frozen at
-        # fmi2ExitInitializationMode, so that a depends on M_resist only, as
-        # declared); then the prediction of the last step.
+        # Before the first step: the motion measured at the start (the
+        # inputs an initialization sets); then the prediction of the last step.
         feedback = s["feedback"] if s["predicted"] else self._feedback(t, v["phi"], v["omega"])
         command = a_ff + feedback / D               # not clipped
         if not over:
@@ -312,9 +311,7 @@ class ActivationControllerModel(ModelBase):
     def _initialize(self):
         self.v["T_rec_eff"] = effective_T_rec(self.v["T_fat"], self.v["T_rec"])
         self.s.update(fit=1.0, over=False, cause=RUNNING, t_over=0.0,
-                      rom=[1, False, 0], peak=-math.inf,
-                      feedback=self._feedback(0.0, self.v["phi"], self.v["omega"]),
-                      predicted=True)
+                      rom=[1, False, 0], peak=-math.inf, feedback=0.0, predicted=False)
 
     def _feedback(self, t, phi, omega):
         """The PD term [N.m] at local ``t`` for the trunk at ``phi`` [rad],
