@@ -104,6 +104,7 @@ def test_bad_rows_are_reported_and_the_rest_completes(client, tmp_path):
         dict(id="broken", shoulder_height=0.68, body_mass=60.0, mvc_csv="rec/broken.csv"),
         dict(base, id="both", mvc_csv="rec/p2.csv"),
         dict(base, id="trec", T_rec=-1.0),
+        dict(base, id="trec0", T_rec=0.0),
     ]
     fitted = dict(id="fitted", shoulder_height=0.68, body_mass=60.0, mvc_csv="rec/p2.csv")
     recover = dict(base, id="recover", T_rec=20.0)
@@ -123,9 +124,14 @@ def test_bad_rows_are_reported_and_the_rest_completes(client, tmp_path):
     assert "missing.csv cannot be read" in messages["norec"]
     assert "broken.csv" in messages["broken"] and "no rows of numbers" in messages["broken"]
     assert "not both" in messages["both"]
-    # T_rec is checked against the table, as Subject's overrides are.
-    assert (f"T_rec = -1.0 s is out of range; allowed: {limit('T_rec').allowed()}"
-            in messages["trec"])
+    # T_rec is checked against the table, as Subject's overrides are; the
+    # column replaces Table 2's 10 T_fat, so the FMU's 0 (derive) is refused
+    # with the column's name and the same range.
+    assert limit("T_rec").allowed() == "0 or [0.01, 1e+06] s"
+    for ident, shown in (("trec", "-1.0"), ("trec0", "0.0")):
+        assert (f"T_rec = {shown} s is out of range; allowed: [0.01, 1e+06] s (an empty "
+                f"cell: Table 2's 10 T_fat)" in messages[ident]), messages[ident]
+        assert "overrides" not in messages[ident]
     for key, r in result.items():
         if r.status == "error":
             assert r.closed_form_kg is None and r.simulated_kg is None

@@ -230,7 +230,14 @@ def _item_of(order, row, base):
         overrides = {}
         t_rec = _number(row, "T_rec", required=False)
         if t_rec is not None:
-            overrides["T_rec"] = limit("T_rec").check(t_rec, "T_rec")
+            # The column replaces Table 2's 10 T_fat (an empty cell keeps
+            # it): the FMU's 0 = derive is no value here.
+            entry = limit("T_rec")
+            if t_rec == 0 or not entry.contains(t_rec):
+                allowed = entry.allowed().removeprefix("0 or ")
+                raise ValueError(f"T_rec = {t_rec!r} s is out of range; allowed: {allowed} "
+                                 f"(an empty cell: Table 2's 10 T_fat)")
+            overrides["T_rec"] = float(t_rec)
         mvc = row.get("mvc_csv")
         mvc = "" if mvc is None else str(mvc).strip()
         if mvc:
