@@ -2,7 +2,7 @@
 ActivationController's reference result.
 
 The FMU's defaults (person 2, Table 2: M_max = 119.82 N.m, fit_min = 0.58,
-T_fat = 6.99 s, T_rec = 69.9 s, Theta = 0.26 * 60 * 0.68^2 kg.m2, fl_bar
+T_fat = 6.99 s, T_rec = 0 (the default: T_rec_eff = 10 T_fat = 69.9 s), Theta = 0.26 * 60 * 0.68^2 kg.m2, fl_bar
 = 1, fv_bar = 0.9; A1 = 20 deg, Omega = pi/2, stop = saturation) with
 feed-forward only (omega_n = 0) and the held load moment M_resist =
 0.1496 * 39.5 * 9.81 N.m (the paper's r_load m g for 39.5 kg), over the
