@@ -255,10 +255,10 @@ def packages(tmp_path_factory, fmu_path, trainer_path, controller_path):
 
 
 @pytest.mark.parametrize("extra, fragment", [
-    (["--stop-time", "3600", "--step", "0.35"],
-     "10285.7 steps; allowed: at most 10000 (ssp_steps)"),
-    (["--stop-time", "3601", "--step", "1"], "--stop-time: 3601 is out of range; "
-                                             "allowed: (0, 3600] s"),
+    (["--stop-time", "3000", "--step", "0.24"],
+     "12500 steps; allowed: at most 12000 (ssp_steps)"),
+    (["--stop-time", "3001", "--step", "1"], "--stop-time: 3001 is out of range; "
+                                             "allowed: (0, 3000] s"),
 ])
 def test_ssp_run_limits(capsys, tmp_path, packages, extra, fragment):
     out = tmp_path / "r.csv"

@@ -821,9 +821,9 @@ def test_default_experiment_must_be_runnable(edit, fragment, inverse, tmp_path, 
 
 
 def test_a_run_of_too_many_steps_is_refused(inverse, tmp_path, capsys):
-    _expect_error(capsys, tmp_path, ["ssp", "run", inverse, "--stop-time", "3600",
+    _expect_error(capsys, tmp_path, ["ssp", "run", inverse, "--stop-time", "3000",
                                      "--step", "0.001"],
-                  "3.6e+06 steps; allowed: at most 12000 (ssp_steps)")
+                  "3e+06 steps; allowed: at most 12000 (ssp_steps)")
 
 
 def test_run_checks_the_output_path_first(inverse, tmp_path, capsys):

@@ -281,8 +281,9 @@ _ENTRIES = [
           open_lo=True),
     Limit("percent_1rm", "%", 0.0, 100.0, None, "nrm prescribe --percent-1rm", O,
           open_lo=True),
-    Limit("ssp_stop_time", "s", 0.0, 3600.0, None,
-          "nrm ssp run --stop-time, and a run's simulated time (stop - start)", W,
+    Limit("ssp_stop_time", "s", 0.0, 3000.0, None,
+          "nrm ssp run --stop-time, and a run's simulated time (stop - start; "
+          "with ssp_steps it bounds the work: 12000 rows, 300000 RK4 sub-steps)", W,
           open_lo=True),
     Limit("ssp_step", "s", 0.0, 10.0, None, "nrm ssp run --step", O, open_lo=True),
     Limit("virtual_step", "s", 0.0, 0.1, 0.01,
