@@ -63,8 +63,8 @@ def test_a_package_with_an_fmu_without_units_is_accepted_and_runs(packages, tmp_
                                                                   form):
     """The trainer replaced by the same FMU declaring no units. The SSD may
     name the units on its connectors or leave them out: ``nrm ssp check``
-    accepts both (it refused both), ``nrm ssp run`` and libcosim run them
-    like the package with units."""
+    accepts both (it refused both), ``nrm ssp run``, libcosim and Ecos run
+    them like the package with units."""
     package = packages["LumbarInverse"]
     fmu = _unitless(sp.entries(package)["resources/TrainerDevice.fmu"])
     assert b"unit=" not in zipfile.ZipFile(io.BytesIO(fmu)).read("modelDescription.xml")
@@ -90,6 +90,15 @@ def test_a_package_with_an_fmu_without_units_is_accepted_and_runs(packages, tmp_
     assert cosim["values"]["trunk"]["reps"] == 10
     assert cosim["values"]["trunk"]["t_exhausted"] == pytest.approx(ours["trunk.t_exhausted"],
                                                                   rel=1e-9)
+    error = engines.engine_error("ecospy", "import ecospy")
+    if error:
+        pytest.skip(error)
+    read = {"trunk::reps": "Integer", "trunk::t_exhausted": "Real", "trunk::valid": "Boolean"}
+    ecos = engines.run_driver(engines.ECOS, dict(
+        ssp=str(foreign), parameter_set="default", read=read, step=0.01, stop=48.0),
+        tmp_path / "ecos")
+    assert ecos["trunk::valid"] is True and ecos["trunk::reps"] == 10
+    assert ecos["trunk::t_exhausted"] == pytest.approx(ours["trunk.t_exhausted"], rel=1e-9)
 
 
 def test_a_connector_without_unit_is_still_refused_for_an_fmu_with_units(packages, tmp_path,
