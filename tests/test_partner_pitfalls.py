@@ -163,11 +163,12 @@ def test_training_package_without_its_set_is_not_plausible(packages, tmp_path):
 def test_a_trunk_creeping_up_against_friction_fails_when_it_stalls(fmu_path, trainer_path,
                                                                    controller_path):
     """Person 2 at 43 kg with 20 N Coulomb friction, the controller never
-    ending the set (stop = rom, tolerance pi): after its last top the trunk
-    only creeps upward under full activation, ever slower, and never reaches
-    the top again. The failure is flagged at the start of that effort, as
-    the documented criterion gives it from the trajectory (it was postponed
-    to 36.93 s while the creep lasted)."""
+    ending the set (stop = rom, tolerance pi): after its last top (21.42 s)
+    the trunk only creeps upward under full activation, ever slower, and
+    never reaches the top again. The failure is flagged where the documented
+    criterion, computed here from the trajectory, puts the start of that
+    effort (24.18 s, to one step; it was postponed to 36.93 s while the
+    creep lasted)."""
     connections = [Connection(("trunk", v), ("trainer", v)) for v in ("phi", "omega", "alpha")]
     connections += [Connection(("trainer", "M_load"), ("trunk", "M_ext")),
                     Connection(("trainer", "M_load"), ("ctrl", "M_resist")),
