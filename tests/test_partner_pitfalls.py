@@ -63,8 +63,8 @@ def test_a_package_with_an_fmu_without_units_is_accepted_and_runs(packages, tmp_
                                                                   form):
     """The trainer replaced by the same FMU declaring no units. The SSD may
     name the units on its connectors or leave them out: ``nrm ssp check``
-    accepts both (it refused both), ``nrm ssp run`` and libcosim run them
-    like the package with units."""
+    accepts both (it refused both), ``nrm ssp run``, libcosim and Ecos run
+    them like the package with units."""
     package = packages["LumbarInverse"]
     fmu = _unitless(sp.entries(package)["resources/TrainerDevice.fmu"])
     assert b"unit=" not in zipfile.ZipFile(io.BytesIO(fmu)).read("modelDescription.xml")
@@ -75,7 +75,7 @@ def test_a_package_with_an_fmu_without_units_is_accepted_and_runs(packages, tmp_
     capsys.readouterr()
     ours = ssp.run_package(package, stop_time=48.0).final()
     theirs = ssp.run_package(foreign, stop_time=48.0)
-    assert theirs.final()["trunk.reps"] == ours["trunk.reps"] == 11
+    assert theirs.final()["trunk.reps"] == ours["trunk.reps"] == 10
     assert theirs.final()["trunk.t_exhausted"] == ours["trunk.t_exhausted"]
     header = ssp.csv_header(theirs)
     assert "trunk.M_ext [N.m]" not in header      # inputs are not columns
@@ -87,9 +87,18 @@ def test_a_package_with_an_fmu_without_units_is_accepted_and_runs(packages, tmp_
         ssp=str(foreign), read={"trunk": ["reps", "t_exhausted", "valid"]}, stop=48.0,
         step=None), tmp_path / "libcosim")
     assert cosim["ok"] and cosim["values"]["trunk"]["valid"] is True
-    assert cosim["values"]["trunk"]["reps"] == 11
+    assert cosim["values"]["trunk"]["reps"] == 10
     assert cosim["values"]["trunk"]["t_exhausted"] == pytest.approx(ours["trunk.t_exhausted"],
                                                                   rel=1e-9)
+    error = engines.engine_error("ecospy", "import ecospy")
+    if error:
+        pytest.skip(error)
+    read = {"trunk::reps": "Integer", "trunk::t_exhausted": "Real", "trunk::valid": "Boolean"}
+    ecos = engines.run_driver(engines.ECOS, dict(
+        ssp=str(foreign), parameter_set="default", read=read, step=0.01, stop=48.0),
+        tmp_path / "ecos")
+    assert ecos["trunk::valid"] is True and ecos["trunk::reps"] == 10
+    assert ecos["trunk::t_exhausted"] == pytest.approx(ours["trunk.t_exhausted"], rel=1e-9)
 
 
 def test_a_connector_without_unit_is_still_refused_for_an_fmu_with_units(packages, tmp_path,
@@ -154,33 +163,75 @@ def test_training_package_without_its_set_is_not_plausible(packages, tmp_path):
 def test_a_trunk_creeping_up_against_friction_fails_when_it_stalls(fmu_path, trainer_path,
                                                                    controller_path):
     """Person 2 at 43 kg with 20 N Coulomb friction, the controller never
-    ending the set (stop = rom, tolerance pi): from about 23 s full
-    activation only creeps the trunk upward, ever slower, and it never
-    reaches the top again. The failure is flagged at the start of that
-    effort (it was postponed to 36.93 s while the creep lasted)."""
+    ending the set (stop = rom, tolerance pi): after its last top (21.42 s)
+    the trunk only creeps upward under full activation, ever slower, and
+    never reaches the top again. The failure is flagged where the documented
+    criterion, computed here from the trajectory, puts the start of that
+    effort (24.18 s, to one step; it was postponed to 36.93 s while the
+    creep lasted)."""
     connections = [Connection(("trunk", v), ("trainer", v)) for v in ("phi", "omega", "alpha")]
     connections += [Connection(("trainer", "M_load"), ("trunk", "M_ext")),
                     Connection(("trainer", "M_load"), ("ctrl", "M_resist")),
                     Connection(("trunk", "phi"), ("ctrl", "phi")),
                     Connection(("trunk", "omega"), ("ctrl", "omega")),
                     Connection(("ctrl", "a"), ("trunk", "a"))]
+    h = 0.01
     with System({"trunk": fmu_path, "trainer": trainer_path, "ctrl": controller_path},
                 connections, {"trunk": {"mode": 1, "phi0": 0.0, "omega0": A1 * OMEGA},
                               "trainer": {"m_stack": 43.0, "F_coulomb": 20.0},
                               "ctrl": {"stop": 2, "rom_tolerance": math.pi}}) as system:
-        res = system.run(45.0, 0.01, [("trunk", "phi"), ("trunk", "omega"), ("ctrl", "a"),
-                                      ("trunk", "exhausted"), ("trunk", "t_exhausted")])
+        res = system.run(45.0, h, [("trunk", "phi"), ("trunk", "omega"), ("trunk", "alpha"),
+                                   ("ctrl", "a"), ("trunk", "exhausted"),
+                                   ("trunk", "t_exhausted")])
     t, phi, omega, a = res.time, res["trunk", "phi"], res["trunk", "omega"], res["ctrl", "a"]
+    alpha = res["trunk", "alpha"]
     t_exh = res["trunk", "t_exhausted"][-1]
     assert res["trunk", "exhausted"][-1]
     top = A1 - 5 * DEG
-    # Independently from the trajectory: the last time the trunk reached the
-    # top, and the stall after it (full activation, rising at most 0.1 rad/s).
+    # Independently from the trajectory (communication points): the
+    # documented criterion, a = 1 over the step while the trunk is below the
+    # top and does not rise, or rises ever slower and too slowly to coast to
+    # the top, held for fail_time = 0.5 s.
+    failing = (a[:-1] >= 1.0) & (phi[1:] < top) & (
+        (omega[1:] <= 0.0) | ((alpha[1:] < 0.0) &
+                              (omega[1:] ** 2 < 2.0 * -alpha[1:] * (top - phi[1:]))))
+    start, expected = None, None
+    for i, f in enumerate(failing):
+        if not f:
+            start = None
+        elif start is None:
+            start = t[i]
+        if start is not None and t[i + 1] - start >= 0.5 - 1e-9:
+            expected = start
+            break
+    assert expected is not None
+    assert abs(t_exh - expected) <= h + 1e-9, (t_exh, expected)
     last_top = t[phi >= top][-1]
-    assert last_top < t_exh < last_top + 4.0 < 30.0
+    assert last_top < t_exh < 30.0
     after = t > t_exh + 0.5
     assert phi[after].max() < top
     assert (a[after] == 1.0).mean() > 0.8 and omega[after].max() < 0.1
+
+
+def test_a_fast_trunk_that_decelerates_to_the_top_is_not_failing(fmu_path):
+    """Mode 1 with the force-velocity curve (fv_bar = 1), phi0 = -0.34 rad,
+    omega0 = 1 rad/s, a = 1 and m = 78 kg: the net moment pulls down from the
+    start, yet the trunk coasts to the top (A0 + A1 - rep_tolerance) at about
+    0.78 s. No failure (it was flagged with t_exhausted = 0)."""
+    session = FmuSession(fmu_path, instance_name="coast")
+    try:
+        top = A1 - 5 * DEG
+        traj = session.simulate({"mode": 1, "fv_curve": True, "fv_bar": 1.0, "phi0": -0.34,
+                                 "omega0": 1.0}, 1.2, 0.01,
+                                ["phi", "alpha", "exhausted", "t_exhausted"],
+                                inputs={"a": 1.0, "m": 78.0})
+    finally:
+        session.close()
+    phi = traj["phi"]
+    reached = traj.time[phi >= top]
+    assert len(reached) and 0.6 < reached[0] < 0.9        # it reaches the top
+    assert traj["alpha"][1] < 0.0                          # decelerating from the start
+    assert not traj["exhausted"][-1] and traj["t_exhausted"][-1] == -1.0
 
 
 # --- the packaged experiment at 5 ms ------------------------------------------------------
@@ -198,12 +249,29 @@ def test_the_packaged_experiment_runs_at_5_ms(packages, tmp_path, capsys):
 # --- person 8 ------------------------------------------------------------------------------
 
 def test_person8s_stack_gives_ten_repetitions_in_the_virtual_test(packages):
-    """Person 8's packaged stack (12.85 kg: the simulated 10-RM 12.92 kg less
-    0.5 %) gives the 10 repetitions ssp/README.md states also in nrm's
-    virtual test (the 10-RM itself gave 9 there)."""
+    """Person 8's packaged stack (12.72 kg: the midpoint of the simulated
+    10-RM 12.92 kg and 11-RM 12.53 kg, rounded down) gives the 10
+    repetitions ssp/README.md states also in nrm's virtual test (the 10-RM
+    itself gave 9 there)."""
     m_stack = ssp.read_package(packages["LumbarTraining"]).parameter_sets[
         "person8"].parameters["m_stack"].value
-    assert m_stack == 12.85
+    assert m_stack == 12.72
     subject = subject_for_row(next(r for r in TABLE1 if r[0] == 8))
     assert virtual_test(subject, m_stack).reps == 10
     assert virtual_test(subject, 12.92).reps == 9
+
+
+def test_an_exported_set_follows_the_stack_rule(packages, tmp_path):
+    """`nrm ssp export` for a new patient (Table 1 person 8) writes the stack
+    the packaged set has (it wrote the bare simulated 10-RM, 12.92 kg: 9
+    repetitions), and the exported set lifts 10 in nrm's master and in the
+    virtual test."""
+    subject = subject_for_row(next(r for r in TABLE1 if r[0] == 8))
+    path = packages["LumbarTraining"]
+    packaged = ssp.read_package(path).parameter_sets["person8"].parameters["m_stack"].value
+    out = tmp_path / "patient8.ssv"
+    pset, m_stack = ssp.export_parameter_set(subject, out, package=path)
+    assert m_stack == packaged == pset.parameters["m_stack"].value == 12.72
+    final = ssp.run_package(path, parameter_set_file=out).final()
+    assert final["controller.reps"] == 10 and final["controller.set_over"]
+    assert virtual_test(subject, m_stack).reps == 10
