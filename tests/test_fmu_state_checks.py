@@ -488,3 +488,94 @@ def test_a_host_mistake_with_states_leaves_the_run_valid(session, fmu_path):
         other.free_state(foreign)
     finally:
         other.close()
+
+
+def _fmi_status(call, *args, **kwargs):
+    from fmpy.fmi1 import FMICallException
+    try:
+        call(*args, **kwargs)
+    except FMICallException as e:
+        return e.status
+    return 0
+
+
+def test_a_stop_time_before_the_start_time_is_refused(session):
+    """fmi2SetupExperiment(startTime = 10, stopTime = 5) is fmi2Error naming
+    both times; a stop time at or after the start, or none, is fine."""
+    fmu = session._fmu
+    session.start({"mode": 3})
+    fmu.reset()
+    session.messages.clear()
+    assert _fmi_status(fmu.setupExperiment, startTime=10.0, stopTime=5.0) == 3
+    assert ("fmi2SetupExperiment: stopTime = 5.0 s is before startTime = 10.0 s"
+            in session.messages[-1][2])
+    fmu.reset()
+    assert _fmi_status(fmu.setupExperiment, startTime=10.0, stopTime=float("nan")) == 3
+    for stop in (10.0, 20.0, None):
+        fmu.reset()
+        assert _fmi_status(fmu.setupExperiment, startTime=10.0, stopTime=stop) == 0
+    session.start({"mode": 3}, start_time=10.0)
+    session.step(1.0)
+
+
+@pytest.mark.parametrize("bad", [{"startTime": -1.0}, {"startTime": 10.0, "stopTime": 5.0}])
+def test_after_a_failed_setup_experiment_the_instance_is_in_error_state(session, bad):
+    """After fmi2Error the instance is in error state (FMI 2.0, 2.1.3): a
+    second fmi2SetupExperiment, fmi2EnterInitializationMode and
+    fmi2ExitInitializationMode are fmi2Error naming the first rejection,
+    valid reads false; fmi2Reset makes the instance usable again."""
+    fmu = session._fmu
+    session.start({"mode": 3})
+    fmu.reset()
+    session.messages.clear()
+    assert _fmi_status(fmu.setupExperiment, **bad) == 3
+    first = session.messages[-1][2]
+    assert _fmi_status(fmu.setupExperiment, startTime=0.0) == 3
+    assert "is in error state since an earlier call was rejected" in session.messages[-1][2]
+    assert _fmi_status(fmu.enterInitializationMode) == 3
+    message = session.messages[-1][2]
+    assert message.startswith("fmi2EnterInitializationMode: the FMU is in error state")
+    assert first.split(": ", 1)[1] in message and "call fmi2Reset" in message
+    assert _fmi_status(fmu.exitInitializationMode) == 3
+    assert session.get(["valid"])["valid"] is False
+    session.start({"mode": 3, "m": 30.0})
+    session.step(1.0)
+    assert session.get(["valid"])["valid"] is True
+
+
+@pytest.mark.parametrize("which", ["lumbar", "trainer", "controller"])
+def test_a_value_of_the_wrong_type_names_the_variable_and_the_call(
+        which, fmu_path, trainer_path, controller_path):
+    """fmi2SetReal/fmi2GetReal on an Integer (mode, stop, reps) or Boolean
+    variable, fmi2SetInteger on a Real: fmi2Error with the variable's name,
+    its type and the call to use, never an "internal error"."""
+    path = {"lumbar": fmu_path, "trainer": trainer_path, "controller": controller_path}[which]
+    integer = {"lumbar": "mode", "trainer": "m_stack", "controller": "stop"}[which]
+    s = FmuSession(path, instance_name="types")
+    try:
+        fmu = s._fmu
+        variables = s.variables
+        real = next(v for v in variables.values() if v.type == "Real"
+                    and v.causality == "parameter")
+        boolean = next(v for v in variables.values() if v.type == "Boolean")
+        ints = [v for v in variables.values() if v.type == "Integer"]
+        cases = [(fmu.setInteger, [real.valueReference], [1], real, "Real", "fmi2SetReal"),
+                 (fmu.getInteger, [real.valueReference], None, real, "Real", "fmi2GetReal"),
+                 (fmu.setReal, [boolean.valueReference], [1.0], boolean, "Boolean",
+                  "fmi2SetBoolean")]
+        for v in ints:
+            cases += [(fmu.setReal, [v.valueReference], [1.5], v, "Integer", "fmi2SetInteger"),
+                      (fmu.getReal, [v.valueReference], None, v, "Integer", "fmi2GetInteger")]
+        assert which == "trainer" or any(v.name == integer for v in ints)
+        for call, vrs, values, var, kind, use in cases:
+            s.start()
+            s.messages.clear()
+            args = (vrs,) if values is None else (vrs, values)
+            assert _fmi_status(call, *args) == 3, (var.name, call)
+            message = s.messages[-1][2]
+            article = "an" if kind == "Integer" else "a"
+            assert (f"{var.name} (valueReference {var.valueReference}) is {article} "
+                    f"{kind}; use {use}") in message, message
+            assert "internal error" not in message
+    finally:
+        s.close()

@@ -629,17 +629,31 @@ class ModelSlave(Fmi2Slave):
 
     # --- FMI calls -------------------------------------------------------
 
-    def setup_experiment(self, start_time=0.0, *args, **kwargs):
+    def _not_failed(self):
+        """After an fmi2Error the instance is in error state (FMI 2.0,
+        2.1.3): the calls of a run's set-up are refused too, until fmi2Reset
+        or the restore of a state saved while valid."""
+        if self.model.failed is not None:
+            raise ModelError(f"the FMU is in error state since an earlier call "
+                             f"was rejected ({self.model.failed}); call fmi2Reset "
+                             "or restore a state saved while valid")
+
+    def setup_experiment(self, start_time=0.0, stop_time=None, *args, **kwargs):
         def setup():
+            self._not_failed()
             t = float(start_time)
             if not (math.isfinite(t) and t >= 0.0):
                 raise ModelError(f"startTime = {start_time!r} s is not allowed; "
                                  f"allowed: {START_TIMES}")
+            if stop_time is not None and not float(stop_time) >= t:
+                raise ModelError(f"stopTime = {stop_time!r} s is before startTime = "
+                                 f"{start_time!r} s; allowed: stopTime >= startTime "
+                                 "(or stopTimeDefined = false)")
             self._t_start = t
         self._guard("fmi2SetupExperiment", setup)
 
     def enter_initialization_mode(self, *args, **kwargs):
-        self._guard("fmi2EnterInitializationMode", lambda: None)
+        self._guard("fmi2EnterInitializationMode", self._not_failed)
 
     def exit_initialization_mode(self, *args, **kwargs):
         self._guard("fmi2ExitInitializationMode",
@@ -670,12 +684,26 @@ class ModelSlave(Fmi2Slave):
             self._terminated = False
         self._guard("fmi2Reset", reset)
 
+    def _check_types(self, what, vrs):
+        """ModelError for a value reference that is not a variable of this
+        FMU or not of the type ``what`` (fmi2GetReal, fmi2SetInteger, ...)
+        handles, naming the variable, its type and the call to use."""
+        kind = what[len("fmi2Get"):]
+        unknown = [vr for vr in vrs if vr not in self.vars]
+        if unknown:
+            raise ModelError(f"valueReference {unknown[0]!r} is not a variable of "
+                             "this FMU")
+        for vr in vrs:
+            var = self.vars[vr]
+            actual = next((t for t, cls in _TYPES.items() if isinstance(var, cls)), None)
+            if actual is not None and actual != kind:
+                article = "an" if actual[0] in "AEIOU" else "a"
+                raise ModelError(f"{var.name} (valueReference {vr}) is {article} "
+                                 f"{actual}; use {what[:len('fmi2Get')]}{actual}")
+
     def _get(self, what, base, vrs, failed):
         def get():
-            unknown = [vr for vr in vrs if vr not in self.vars]
-            if unknown:
-                raise ModelError(f"valueReference {unknown[0]!r} is not a variable of "
-                                 "this FMU")
+            self._check_types(what, vrs)
             return base(vrs)
         result = self._guard(what, get)
         return result if result is not None else [failed] * len(vrs)
@@ -694,6 +722,7 @@ class ModelSlave(Fmi2Slave):
 
     def _put(self, what, base, vrs, values):
         def put():
+            self._check_types(what, vrs)
             for vr in vrs:
                 var = self.vars.get(vr)
                 if var is None or var.setter is None:
