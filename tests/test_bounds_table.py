@@ -294,3 +294,65 @@ def test_every_entry_is_well_formed():
             assert e.contains(lo) and e.contains(hi) and lo < hi, name
             if e.default is not None:
                 assert lo <= e.default <= hi, name
+
+
+MODEL_FILES = {"lumbar": "fmu_src/lumbar_extensor/nrm_lumbar_model.py",
+               "trainer": "fmu_src/trainer_device/nrm_trainer_model.py",
+               "controller": "fmu_src/activation_controller/nrm_controller_model.py"}
+#: Variables of a table entry's name whose default is deliberately not the
+#: entry's: the controller's nominal Theta is a value (the table's 0 means
+#: "derive", which only the LumbarExtensor does).
+OWN_DEFAULT = {("controller", "Theta")}
+
+
+def _number(node):
+    """The number a literal ``node`` (1e5, -0.7) stands for, else None."""
+    import ast
+    try:
+        value = ast.literal_eval(node)
+    except ValueError:
+        return None
+    return value if isinstance(value, (int, float)) and not isinstance(value, bool) else None
+
+
+@pytest.mark.parametrize("which", sorted(MODEL_FILES))
+def test_no_default_or_range_of_the_table_is_typed_again_in_a_model(which):
+    """In the three models' variable tables, a variable named like a table
+    entry takes its default from the table (``_default(name)``), and no
+    variable types as numbers a range the table has for its unit (the
+    controller's M_resist took -1e5..1e5 by hand, the trainer's m_stack
+    its 39 kg)."""
+    import ast
+    tree = ast.parse((ROOT / MODEL_FILES[which]).read_text())
+    ranges = {(e.unit, e.lo, e.hi): e.name for e in LIMITS.values()}
+    problems, seen = [], 0
+    for node in ast.walk(tree):
+        if not (isinstance(node, ast.Call) and getattr(node.func, "id", None) == "Var"):
+            continue
+        name, kind, unit = node.args[0].value, node.args[1], node.args[4].value
+        output = isinstance(kind, ast.Name) and kind.id in ("O", "C")
+        if name in LIMITS and not output and (which, name) not in OWN_DEFAULT:
+            seen += 1
+            default = node.args[3]
+            if not (isinstance(default, ast.Call)
+                    and getattr(default.func, "id", None) == "_default"
+                    and [_a.value for _a in default.args] == [name]):
+                problems.append(f"{name}: default {ast.unparse(default)} typed again")
+        bounds = {k.arg: _number(k.value) for k in node.keywords if k.arg in ("lo", "hi")}
+        if not output and None not in bounds.values() and len(bounds) == 2:
+            entry = ranges.get((unit, float(bounds["lo"]), float(bounds["hi"])))
+            if entry:
+                problems.append(f"{name}: range {bounds['lo']}..{bounds['hi']} {unit} "
+                                f"typed again (table entry {entry})")
+    assert not problems, problems
+    assert seen >= {"lumbar": 30, "trainer": 10, "controller": 9}[which]
+
+
+@pytest.mark.parametrize("which", ["trainer", "controller"])
+def test_shared_variables_start_at_the_tables_default(which, trainer_path, controller_path):
+    declared = _declared({"trainer": trainer_path, "controller": controller_path}[which])
+    for name in sorted(SHARED[which]):
+        assert declared[name][3] == limit(name).default, name
+    if which == "controller":
+        assert declared["M_resist"][1:3] == _expected(limit("M_ext"))
+    assert declared["omega"][1:3] == _expected(limit("omega0"))

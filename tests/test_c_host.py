@@ -312,7 +312,8 @@ def test_hostile_calls_are_errors_and_the_run_goes_on(c_host):
 
 # --- two builds, and two FMUs of one build, in one process ------------------------
 
-CHANGED_LINE = ("_H_S, _M_P = 0.68, 60.0", "_H_S, _M_P = 0.70, 60.0")
+CHANGED_LINE = ('Var("h_S", P, "Real", _default("h_S"), "m",',
+                'Var("h_S", P, "Real", 0.70, "m",')
 
 
 @pytest.fixture(scope="module")

@@ -27,7 +27,7 @@ the LumbarExtensor's :mod:`nrm_lumbar_physics`, shipped with this FMU.
 
 import math
 
-from nrm_limits import fmu_range as _range
+from nrm_limits import default as _default, fmu_range as _range, limit as _limit
 from nrm_fmi_common import ModelBase, ModelError, Var, check_range
 from nrm_lumbar_physics import (
     TWO_PI, isometric_fitness, reference_motion, regula_falsi, required_f_fat,
@@ -43,34 +43,34 @@ NOT_OVER = -1.0
 #: (or of the fitness time constant).
 SCAN_ANGLE = 0.25
 DEG = math.pi / 180.0
-_H_S, _M_P = 0.68, 60.0
+_H_S, _M_P = _default("h_S"), _default("m_P")
 
 P, I, O = "parameter", "input", "output"
 VARIABLES = [
-    Var("A0", P, "Real", 0.0, "rad",
+    Var("A0", P, "Real", _default("A0"), "rad",
         "Offset of the reference motion phi_ref = A0 + A1 sin(Omega (t - t_start))",
         **_range("A0")),
-    Var("A1", P, "Real", 20.0 * DEG, "rad",
+    Var("A1", P, "Real", _default("A1"), "rad",
         "Amplitude of the reference motion (Table 2: 20 deg)", **_range("A1")),
-    Var("Omega", P, "Real", math.pi / 2.0, "rad/s",
+    Var("Omega", P, "Real", _default("Omega"), "rad/s",
         "Angular frequency of the reference motion (Table 2: pi/2, a 4 s "
         "repetition)", **_range("Omega")),
-    Var("M_max", P, "Real", 119.82, "N.m",
+    Var("M_max", P, "Real", _default("M_max"), "N.m",
         "Nominal maximum isometric moment of the subject", **_range("M_max")),
-    Var("fit_min", P, "Real", 0.58, "1", "Nominal minimal fitness, eq. (6)",
+    Var("fit_min", P, "Real", _default("fit_min"), "1", "Nominal minimal fitness, eq. (6)",
         **_range("fit_min")),
-    Var("T_fat", P, "Real", 6.99, "s", "Nominal fatigue time constant, eq. (6)",
+    Var("T_fat", P, "Real", _default("T_fat"), "s", "Nominal fatigue time constant, eq. (6)",
         **_range("T_fat")),
-    Var("T_rec", P, "Real", 69.9, "s", "Nominal recovery time constant, eq. (6)",
+    Var("T_rec", P, "Real", _default("T_rec"), "s", "Nominal recovery time constant, eq. (6)",
         **_range("T_rec")),
     Var("Theta", P, "Real", 0.26 * _M_P * _H_S ** 2, "kg.m2",
         "Nominal total inertia the muscle moves besides what M_resist "
         "carries: the trunk's (default 0.26 m_P h_S^2 for 60 kg, 0.68 m) plus "
         "LumbarExtensor.Theta_device; not a trainer inertia already in M_resist",
-        lo=0.01, hi=500.0),
-    Var("fl_bar", P, "Real", 1.0, "1", "Nominal force-length factor (Table 2)",
+        lo=_limit("Theta").lo, hi=_limit("Theta").hi),
+    Var("fl_bar", P, "Real", _default("fl_bar"), "1", "Nominal force-length factor (Table 2)",
         **_range("fl_bar")),
-    Var("fv_bar", P, "Real", 0.9, "1", "Nominal force-velocity factor (Table 2)",
+    Var("fv_bar", P, "Real", _default("fv_bar"), "1", "Nominal force-velocity factor (Table 2)",
         **_range("fv_bar")),
     Var("omega_n", P, "Real", 6.0, "rad/s",
         "Natural frequency of the PD feedback (0: feed-forward only)",
@@ -89,10 +89,11 @@ VARIABLES = [
     Var("phi", I, "Real", 0.0, "rad", "Measured trunk extension angle",
         lo=-math.pi, hi=math.pi),
     Var("omega", I, "Real", 0.0, "rad/s", "Measured trunk angular velocity",
-        lo=-100.0, hi=100.0),
+        **_range("omega0")),
     Var("M_resist", I, "Real", 0.0, "N.m",
         "Load moment the device applies (TrainerDevice.M_load, or r_load m g); "
-        "positive flexes the trunk", lo=-1e5, hi=1e5),
+        "positive flexes the trunk (the range of LumbarExtensor.M_ext)",
+        **_range("M_ext")),
     Var("a", O, "Real", 0.0, "1",
         "Activation command in [0, 1] (0 after the set is over)",
         dependencies=("phi", "omega", "M_resist")),

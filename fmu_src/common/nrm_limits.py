@@ -367,6 +367,12 @@ def fmu_range(name):
     return limit(name).fmu_range()
 
 
+def default(name):
+    """The default of entry ``name``: the start value of the FMU variable
+    of that name (the models take it from here, never type it again)."""
+    return limit(name).default
+
+
 def check(name, value, label=None):
     """``limit(name).check(value, label)``."""
     return limit(name).check(value, label)

@@ -27,7 +27,7 @@ the reference motion, repetitions and the mode 3 grid count from there, and
 
 import math
 
-from nrm_limits import fmu_range as _range, limit as _limit
+from nrm_limits import default as _default, fmu_range as _range, limit as _limit
 from nrm_fmi_common import ModelBase, ModelError, Var, check_range, fmt_bound as _fmt
 from nrm_lumbar_physics import (
     TWO_PI, force_length, force_length_slope, force_velocity,
@@ -61,7 +61,7 @@ NOT_EXHAUSTED = -1.0
 
 # Person 2 of the seed paper (Table 1) with h_S = 0.68 m, m_P = 60 kg and the
 # constants of Table 2.
-_H_S, _M_P = 0.68, 60.0
+_H_S, _M_P = _default("h_S"), _default("m_P")
 DEG = math.pi / 180.0
 
 
@@ -71,101 +71,101 @@ VARIABLES = [
         "Operating mode: 1 dynamic (input a), 2 isometric MVC, "
         "3 inverse (required activation for the reference motion) [1]",
         lo=1, hi=3, choices=MODES),
-    Var("M_max", P, "Real", 119.82, "N.m",
+    Var("M_max", P, "Real", _default("M_max"), "N.m",
         "Maximum isometric moment of the lumbar extensors, M_max = r_L F_max",
         **_range("M_max")),
-    Var("r_L", P, "Real", 0.065, "m",
+    Var("r_L", P, "Real", _default("r_L"), "m",
         "Moment arm of the lumbar extensor muscles (Table 2: 0.065 m)",
         **_range("r_L")),
-    Var("fit_min", P, "Real", 0.58, "1",
+    Var("fit_min", P, "Real", _default("fit_min"), "1",
         "Minimal fitness reached under sustained full activation, eq. (6)",
         **_range("fit_min")),
-    Var("T_fat", P, "Real", 6.99, "s", "Fatigue time constant, eq. (6)",
+    Var("T_fat", P, "Real", _default("T_fat"), "s", "Fatigue time constant, eq. (6)",
         **_range("T_fat")),
-    Var("T_rec", P, "Real", 69.9, "s",
+    Var("T_rec", P, "Real", _default("T_rec"), "s",
         "Recovery time constant, eq. (6) (Table 2: 10 T_fat)",
         **_range("T_rec")),
-    Var("T_s", P, "Real", 0.11, "s",
+    Var("T_s", P, "Real", _default("T_s"), "s",
         "Time constant of the moment measurement system, eq. (12)",
         **_range("T_s")),
-    Var("h_S", P, "Real", _H_S, "m",
+    Var("h_S", P, "Real", _default("h_S"), "m",
         "Sitting shoulder height of the subject, seat to shoulder; gives "
         "Theta and r_load by Table 2 where those are 0", **_range("h_S")),
-    Var("m_P", P, "Real", _M_P, "kg",
+    Var("m_P", P, "Real", _default("m_P"), "kg",
         "Body mass of the subject; gives Theta by Table 2 where Theta is 0",
         **_range("m_P")),
-    Var("Theta", P, "Real", 0.0, "kg.m2",
+    Var("Theta", P, "Real", _default("Theta"), "kg.m2",
         "Inertia of the trunk (body only) about the joint; 0: Table 2's "
         "0.26 m_P h_S^2. The device's own inertia goes into Theta_device",
         **_range("Theta")),
-    Var("Theta_device", P, "Real", 0.0, "kg.m2",
+    Var("Theta_device", P, "Real", _default("Theta_device"), "kg.m2",
         "Inertia of the device reflected to the joint (lever, cam, weight "
         "stack), added to the trunk's; 0 if a coupled trainer FMU models it "
         "or for the paper's Table 2", **_range("Theta_device")),
-    Var("r_load", P, "Real", 0.0, "m",
+    Var("r_load", P, "Real", _default("r_load"), "m",
         "Effective moment arm of the own load m; 0: Table 2's 0.22 h_S",
         **_range("r_load")),
-    Var("g", P, "Real", 9.81, "m/s2", "Gravitational acceleration",
+    Var("g", P, "Real", _default("g"), "m/s2", "Gravitational acceleration",
         **_range("g")),
-    Var("phi0", P, "Real", 0.0, "rad",
+    Var("phi0", P, "Real", _default("phi0"), "rad",
         "Initial extension angle (mode 1); the locked angle in mode 2. "
         "phi = 0 is the middle of the exercise, A0 = 0 by default",
         **_range("phi0")),
-    Var("omega0", P, "Real", 0.0, "rad/s",
+    Var("omega0", P, "Real", _default("omega0"), "rad/s",
         "Initial angular velocity in mode 1", **_range("omega0")),
-    Var("phi_min", P, "Real", -0.7, "rad",
+    Var("phi_min", P, "Real", _default("phi_min"), "rad",
         "End stop of the device in flexion (mode 1 cannot go below)",
         **_range("phi_min")),
-    Var("phi_max", P, "Real", 0.7, "rad",
+    Var("phi_max", P, "Real", _default("phi_max"), "rad",
         "End stop of the device in extension (mode 1 cannot go above)",
         **_range("phi_max")),
-    Var("A0", P, "Real", 0.0, "rad",
+    Var("A0", P, "Real", _default("A0"), "rad",
         "Offset of the reference motion phi_ref = A0 + A1 sin(Omega (t - t_start))",
         **_range("A0")),
-    Var("A1", P, "Real", 20.0 * DEG, "rad",
+    Var("A1", P, "Real", _default("A1"), "rad",
         "Amplitude of the reference motion (Table 2: 20 deg)",
         **_range("A1")),
-    Var("Omega", P, "Real", math.pi / 2.0, "rad/s",
+    Var("Omega", P, "Real", _default("Omega"), "rad/s",
         "Angular frequency of the reference motion (Table 2: pi/2, "
         "a 4 s repetition)", **_range("Omega")),
-    Var("rep_tolerance", P, "Real", 5.0 * DEG, "rad",
+    Var("rep_tolerance", P, "Real", _default("rep_tolerance"), "rad",
         "Mode 1: a repetition counts when phi has come within this of "
         "A0 + A1 and of A0 - A1 and rises through A0", **_range("rep_tolerance")),
-    Var("fail_time", P, "Real", 0.5, "s",
+    Var("fail_time", P, "Real", _default("fail_time"), "s",
         "Mode 1: failure when a = 1 is held this long while the trunk is "
         "below A0 + A1 - rep_tolerance and not rising", **_range("fail_time")),
     Var("fl_curve", P, "Boolean", False, "1",
         "true: force-length factor from eq. (7); false: the constant fl_bar [1]"),
-    Var("fl_bar", P, "Real", 1.0, "1",
+    Var("fl_bar", P, "Real", _default("fl_bar"), "1",
         "Constant force-length factor used when fl_curve = false (Table 2)",
         **_range("fl_bar")),
     Var("fv_curve", P, "Boolean", False, "1",
         "true: force-velocity factor from eq. (8); false: the constant fv_bar "
         "while moving and 1 in the isometric mode [1]"),
-    Var("fv_bar", P, "Real", 0.9, "1",
+    Var("fv_bar", P, "Real", _default("fv_bar"), "1",
         "Constant force-velocity factor used when fv_curve = false (Table 2)",
         **_range("fv_bar")),
-    Var("l0", P, "Real", 0.12, "m",
+    Var("l0", P, "Real", _default("l0"), "m",
         "Muscle length at phi = 0 in eq. (7), l = l0 - r_L phi (assumed)",
         **_range("l0")),
-    Var("l_opt", P, "Real", 0.12, "m",
+    Var("l_opt", P, "Real", _default("l_opt"), "m",
         "Optimal muscle length in eq. (7) (assumed)", **_range("l_opt")),
-    Var("epsilon", P, "Real", 0.5, "1",
+    Var("epsilon", P, "Real", _default("epsilon"), "1",
         "Shape factor of the force-length relation, eq. (7) (assumed)",
         **_range("epsilon")),
-    Var("fv_a0", P, "Real", 0.5, "1",
+    Var("fv_a0", P, "Real", _default("fv_a0"), "1",
         "Coefficient a0 of eq. (8) (assumed; with a1..a3: f_fv(0) = 1)",
         **_range("fv_a0")),
-    Var("fv_a1", P, "Real", 2.0 / math.pi, "1",
+    Var("fv_a1", P, "Real", _default("fv_a1"), "1",
         "Coefficient a1 of eq. (8) (assumed)", **_range("fv_a1")),
-    Var("fv_a2", P, "Real", -2.0, "1",
+    Var("fv_a2", P, "Real", _default("fv_a2"), "1",
         "Coefficient a2 of eq. (8) (assumed; negative: extension, which "
         "shortens the extensors, lowers their force)", **_range("fv_a2")),
-    Var("fv_a3", P, "Real", 1.0, "1",
+    Var("fv_a3", P, "Real", _default("fv_a3"), "1",
         "Coefficient a3 of eq. (8) (assumed)", **_range("fv_a3")),
-    Var("v_m", P, "Real", 0.6, "m/s",
+    Var("v_m", P, "Real", _default("v_m"), "m/s",
         "Maximum contraction velocity in eq. (8) (assumed)", **_range("v_m")),
-    Var("dt_max", P, "Real", 0.01, "s",
+    Var("dt_max", P, "Real", _default("dt_max"), "s",
         "Largest internal RK4 step in mode 1 (smaller where the force-"
         "velocity or force-length curve needs it; mode 2 is exact, mode 3 "
         "has its own grid)", **_range("dt_max")),
@@ -173,14 +173,14 @@ VARIABLES = [
         "Inertia used by the model: Theta (or 0.26 m_P h_S^2) + Theta_device"),
     Var("r_load_eff", C, "Real", 0.22 * _H_S, "m",
         "Moment arm used for the own load m: r_load, or 0.22 h_S"),
-    Var("a", I, "Real", 0.0, "1",
+    Var("a", I, "Real", _default("a"), "1",
         "Muscle activation (modes 1 and 2; set 1 for an MVC); 0, rest, until set",
         **_range("a")),
-    Var("m", I, "Real", 0.0, "kg",
+    Var("m", I, "Real", _default("m"), "kg",
         "Own training load of the FMU, acting through r_load_eff. ADDS to "
         "M_ext: leave it 0 when a coupled trainer delivers the load through M_ext",
         **_range("m")),
-    Var("M_ext", I, "Real", 0.0, "N.m",
+    Var("M_ext", I, "Real", _default("M_ext"), "N.m",
         "External moment from a coupled device, added to the own load's; "
         "positive flexes the trunk (acts like the load), negative assists "
         "extension", **_range("M_ext")),

@@ -24,7 +24,7 @@ lever's inertia acts, M_load = Theta_lever alpha.
 
 import math
 
-from nrm_limits import fmu_range as _range
+from nrm_limits import default as _default, fmu_range as _range
 from nrm_fmi_common import ModelBase, ModelError, Var, fmt_bound as _fmt
 from nrm_trainer_physics import (
     cable_length, cam_arm, cam_arm_minimum, friction_force, stack_acceleration,
@@ -32,57 +32,57 @@ from nrm_trainer_physics import (
 
 #: phi_rest at this value (the lower bound of its range): the stack never rests.
 NEVER = -math.pi
-_H_S = 0.68
+_H_S = _default("h_S")
 
 P, I, O = "parameter", "input", "output"
 _ALL = ("phi", "omega", "alpha")
 VARIABLES = [
-    Var("m_stack", P, "Real", 39.0, "kg", "Selected mass of the weight stack",
+    Var("m_stack", P, "Real", _default("m_stack"), "kg", "Selected mass of the weight stack",
         **_range("m_stack")),
-    Var("r0", P, "Real", 0.22 * _H_S, "m",
+    Var("r0", P, "Real", _default("r0"), "m",
         "Load arm of the cam at phi = 0 (default 0.22 h_S = 0.1496 m, "
         "Table 2's r_load for h_S = 0.68 m)", **_range("r0")),
-    Var("cam_slope", P, "Real", 0.0, "1/rad",
+    Var("cam_slope", P, "Real", _default("cam_slope"), "1/rad",
         "Relative slope of the cam: r(phi) = r0 (1 + cam_slope phi + "
         "cam_curvature phi^2); 0 with cam_curvature = 0: a constant arm",
         **_range("cam_slope")),
-    Var("cam_curvature", P, "Real", 0.0, "1/rad2",
+    Var("cam_curvature", P, "Real", _default("cam_curvature"), "1/rad2",
         "Relative curvature of the cam, see cam_slope", **_range("cam_curvature")),
-    Var("phi_min", P, "Real", -0.7, "rad",
+    Var("phi_min", P, "Real", _default("phi_min"), "rad",
         "Lower end of the device's range of motion (flexion end stop); the "
         "input phi must stay in [phi_min, phi_max], the arm must be positive "
         "there", **_range("phi_min")),
-    Var("phi_max", P, "Real", 0.7, "rad",
+    Var("phi_max", P, "Real", _default("phi_max"), "rad",
         "Upper end of the device's range of motion (extension end stop)",
         **_range("phi_max")),
     Var("phi_rest", P, "Real", NEVER, "rad",
         "Angle below which the stack rests on its bottom stop and the cable "
         "is slack (no moment from the stack); -pi (default): never",
         lo=-math.pi, hi=math.pi),
-    Var("g", P, "Real", 9.81, "m/s2", "Gravitational acceleration",
+    Var("g", P, "Real", _default("g"), "m/s2", "Gravitational acceleration",
         **_range("g")),
-    Var("F_coulomb", P, "Real", 0.0, "N",
+    Var("F_coulomb", P, "Real", _default("F_coulomb"), "N",
         "Coulomb friction force of the stack guide, smoothed: "
         "F_coulomb tanh(v_stack / v_eps), opposing the stack's motion",
         **_range("F_coulomb")),
     Var("v_eps", P, "Real", 0.01, "m/s",
         "Stack speed over which the Coulomb friction is smoothed (tanh)",
         lo=1e-6, hi=10.0),
-    Var("c_visc", P, "Real", 0.0, "N.s/m",
+    Var("c_visc", P, "Real", _default("c_visc"), "N.s/m",
         "Viscous friction coefficient of the stack guide: c_visc v_stack",
         **_range("c_visc")),
     Var("stack_inertia", P, "Boolean", False, "1",
         "true: the cable force includes the stack's inertial force "
         "m_stack (r alpha + r' omega^2), r' = dr/dphi; false: the paper's "
         "load, a weight only [1]"),
-    Var("Theta_lever", P, "Real", 0.0, "kg.m2",
+    Var("Theta_lever", P, "Real", _default("Theta_lever"), "kg.m2",
         "Inertia of the lever and pad about the joint; adds "
         "Theta_lever alpha to M_load", **_range("Theta_lever")),
     Var("phi", I, "Real", 0.0, "rad",
         "Trunk extension angle (LumbarExtensor.phi); within [phi_min, phi_max]",
         lo=-math.pi, hi=math.pi),
     Var("omega", I, "Real", 0.0, "rad/s",
-        "Trunk angular velocity (LumbarExtensor.omega)", lo=-100.0, hi=100.0),
+        "Trunk angular velocity (LumbarExtensor.omega)", **_range("omega0")),
     Var("alpha", I, "Real", 0.0, "rad/s2",
         "Trunk angular acceleration (LumbarExtensor.alpha); used by "
         "stack_inertia and Theta_lever only", lo=-1e6, hi=1e6),
