@@ -247,6 +247,26 @@ REJECTIONS = ("SetReal-NULL-values", "GetReal-NULL-values", "SetString-NULL-stri
               "SetFMUstate-unknown", "CancelStep", "GetDirectionalDerivative")
 
 
+def test_set_up_calls_after_an_error_and_wrong_types_in_a_c_host(c_host):
+    """In a bare C host: fmi2SetupExperiment(startTime = 10, stopTime = 5) is
+    fmi2Error, and so are the set-up calls and setters after it (FMI 2.0's
+    error state) until fmi2Reset; fmi2SetReal on the Integer `mode` and
+    fmi2GetInteger on the Real `m` are fmi2Error naming the variable, its
+    type and the call to use."""
+    code, out = _run(c_host, "-", "calls")
+    assert code == 0, out
+    assert "ERRORSTATE setup=3 again=3 enter=3 set=3 exit=3" in out, out
+    assert "TYPES setup=0 enter=0 setreal_mode=3" in out, out
+    assert "TYPES getinteger_m=3" in out, out
+    for message in ("stopTime = 5.0 s is before startTime = 10.0 s",
+                    "fmi2EnterInitializationMode: the FMU is in error state",
+                    "mode (valueReference 0) is an Integer; use fmi2SetInteger",
+                    "m (valueReference", "is a Real; use fmi2GetReal"):
+        assert message in out, out
+    assert "internal error" not in out, out
+    assert "UNLOADED mappings=0" in out, out
+
+
 def test_rejections_made_in_the_bridge_invalidate_the_instance(c_host):
     """fmi2SetReal(c, &vr, 1, NULL) and the other calls the bridge refuses by
     itself are fmi2Error, and like any rejected call make the instance invalid

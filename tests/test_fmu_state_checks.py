@@ -521,9 +521,9 @@ def test_a_stop_time_before_the_start_time_is_refused(session):
 @pytest.mark.parametrize("bad", [{"startTime": -1.0}, {"startTime": 10.0, "stopTime": 5.0}])
 def test_after_a_failed_setup_experiment_the_instance_is_in_error_state(session, bad):
     """After fmi2Error the instance is in error state (FMI 2.0, 2.1.3): a
-    second fmi2SetupExperiment, fmi2EnterInitializationMode and
+    second fmi2SetupExperiment, fmi2EnterInitializationMode, a setter and
     fmi2ExitInitializationMode are fmi2Error naming the first rejection,
-    valid reads false; fmi2Reset makes the instance usable again."""
+    valid reads false (the getters answer); fmi2Reset makes the instance usable again."""
     fmu = session._fmu
     session.start({"mode": 3})
     fmu.reset()
@@ -536,6 +536,8 @@ def test_after_a_failed_setup_experiment_the_instance_is_in_error_state(session,
     message = session.messages[-1][2]
     assert message.startswith("fmi2EnterInitializationMode: the FMU is in error state")
     assert first.split(": ", 1)[1] in message and "call fmi2Reset" in message
+    assert _fmi_status(fmu.setReal, [session.variables["m"].valueReference], [30.0]) == 3
+    assert session.messages[-1][2].startswith("fmi2SetReal: the FMU is in error state")
     assert _fmi_status(fmu.exitInitializationMode) == 3
     assert session.get(["valid"])["valid"] is False
     session.start({"mode": 3, "m": 30.0})

@@ -631,8 +631,9 @@ class ModelSlave(Fmi2Slave):
 
     def _not_failed(self):
         """After an fmi2Error the instance is in error state (FMI 2.0,
-        2.1.3): the calls of a run's set-up are refused too, until fmi2Reset
-        or the restore of a state saved while valid."""
+        2.1.3): the calls of a run's set-up and the setters are refused too
+        (the getters answer, for diagnosis), until fmi2Reset or the restore
+        of a state saved while valid."""
         if self.model.failed is not None:
             raise ModelError(f"the FMU is in error state since an earlier call "
                              f"was rejected ({self.model.failed}); call fmi2Reset "
@@ -722,6 +723,7 @@ class ModelSlave(Fmi2Slave):
 
     def _put(self, what, base, vrs, values):
         def put():
+            self._not_failed()
             self._check_types(what, vrs)
             for vr in vrs:
                 var = self.vars.get(vr)

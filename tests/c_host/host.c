@@ -438,6 +438,30 @@ int main(int argc, char **argv) {
             dlclose(runs[k].lib);
         }
         fmi2FreeInstance(c);
+    } else if (strcmp(scenario, "calls") == 0) {
+        /* A stop time before the start, the calls after that fmi2Error, a
+           Real set on the Integer `mode` and an Integer read of a Real. */
+        fmi2ValueReference vr_mode = (fmi2ValueReference)vr_of(argv[1], "mode");
+        fmi2Real one = 1.0;
+        fmi2Integer got = 0;
+        fmi2Status setup, again, enter, set, exit_;
+        setup = fmi2SetupExperiment(c, fmi2False, 0, 10.0, fmi2True, 5.0);
+        again = fmi2SetupExperiment(c, fmi2False, 0, 0.0, fmi2False, 0);
+        enter = fmi2EnterInitializationMode(c);
+        set = fmi2SetReal(c, &vr_m, 1, &m);
+        exit_ = fmi2ExitInitializationMode(c);
+        printf("ERRORSTATE setup=%d again=%d enter=%d set=%d exit=%d\n", (int)setup,
+               (int)again, (int)enter, (int)set, (int)exit_);
+        fmi2Reset(c);
+        setup = fmi2SetupExperiment(c, fmi2False, 0, 10.0, fmi2True, 20.0);
+        enter = fmi2EnterInitializationMode(c);
+        set = fmi2SetReal(c, &vr_mode, 1, &one);
+        printf("TYPES setup=%d enter=%d setreal_mode=%d\n", (int)setup, (int)enter,
+               (int)set);
+        fmi2Reset(c);
+        printf("TYPES getinteger_m=%d\n", (int)fmi2GetInteger(c, &vr_m, 1, &got));
+        fflush(stdout);
+        fmi2FreeInstance(c);
     } else if (strcmp(scenario, "pair") == 0) {
         fmi2Component other = NULL;
         void *other_lib = NULL;
