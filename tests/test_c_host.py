@@ -171,7 +171,7 @@ def test_a_logger_that_frees_the_instance(c_host):
 
 
 @pytest.mark.parametrize("scenario", ["run", "reject", "concurrent", "reenter", "hardening",
-                                      "freeing"])
+                                      "freeing", "calls"])
 def test_c_host_under_valgrind_has_no_invalid_access(c_host, scenario):
     """One short run (instantiate, one 48 s step, reset, a rejected value,
     free, unload; the bridge's own rejections; two instances from two
@@ -194,6 +194,8 @@ def test_c_host_under_valgrind_has_no_invalid_access(c_host, scenario):
     expected = {"run": [RUN, BAD_MESSAGE], "reject": ["valid=0 step=3"],
                 "concurrent": ["logger=ok"], "reenter": ["REENTER set=3 exit=3 step=3"],
                 "freeing": [FREEING],
+                "calls": ["ERRORSTATE setup=3 again=3 enter=3 set=3 exit=3",
+                          "TYPES setup=0 enter=0 setreal_mode=3"],
                 "hardening": ["GARBAGE step=3 get=3 status=3", "HALF status=3",
                               "URI refused"]}[scenario]
     assert all(e in out for e in expected), out[-3000:]
