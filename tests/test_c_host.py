@@ -171,7 +171,7 @@ def test_a_logger_that_frees_the_instance(c_host):
 
 
 @pytest.mark.parametrize("scenario", ["run", "reject", "concurrent", "reenter", "hardening",
-                                      "freeing"])
+                                      "freeing", "calls"])
 def test_c_host_under_valgrind_has_no_invalid_access(c_host, scenario):
     """One short run (instantiate, one 48 s step, reset, a rejected value,
     free, unload; the bridge's own rejections; two instances from two
@@ -194,6 +194,8 @@ def test_c_host_under_valgrind_has_no_invalid_access(c_host, scenario):
     expected = {"run": [RUN, BAD_MESSAGE], "reject": ["valid=0 step=3"],
                 "concurrent": ["logger=ok"], "reenter": ["REENTER set=3 exit=3 step=3"],
                 "freeing": [FREEING],
+                "calls": ["ERRORSTATE setup=3 again=3 enter=3 set=3 exit=3",
+                          "TYPES setup=0 enter=0 setreal_mode=3"],
                 "hardening": ["GARBAGE step=3 get=3 status=3", "HALF status=3",
                               "URI refused"]}[scenario]
     assert all(e in out for e in expected), out[-3000:]
@@ -245,6 +247,26 @@ def test_a_good_pythonhome_is_used(c_host):
 
 REJECTIONS = ("SetReal-NULL-values", "GetReal-NULL-values", "SetString-NULL-string",
               "SetFMUstate-unknown", "CancelStep", "GetDirectionalDerivative")
+
+
+def test_set_up_calls_after_an_error_and_wrong_types_in_a_c_host(c_host):
+    """In a bare C host: fmi2SetupExperiment(startTime = 10, stopTime = 5) is
+    fmi2Error, and so are the set-up calls and setters after it (FMI 2.0's
+    error state) until fmi2Reset; fmi2SetReal on the Integer `mode` and
+    fmi2GetInteger on the Real `m` are fmi2Error naming the variable, its
+    type and the call to use."""
+    code, out = _run(c_host, "-", "calls")
+    assert code == 0, out
+    assert "ERRORSTATE setup=3 again=3 enter=3 set=3 exit=3" in out, out
+    assert "TYPES setup=0 enter=0 setreal_mode=3" in out, out
+    assert "TYPES getinteger_m=3" in out, out
+    for message in ("stopTime = 5.0 s is before startTime = 10.0 s",
+                    "fmi2EnterInitializationMode: the FMU is in error state",
+                    "mode (valueReference 0) is an Integer; use fmi2SetInteger",
+                    "m (valueReference", "is a Real; use fmi2GetReal"):
+        assert message in out, out
+    assert "internal error" not in out, out
+    assert "UNLOADED mappings=0" in out, out
 
 
 def test_rejections_made_in_the_bridge_invalidate_the_instance(c_host):
