@@ -299,10 +299,17 @@ def test_implausible_parameters_warn(session, contraction):
     assert any("plausible: [1, 200] s" in x for x in subject.warnings())
 
 
+def _noisy_under_load(raw, seed, sd=6.0):
+    """A strain gauge that is noisy under load: white noise of ``sd`` [N.m]
+    added while the moment is above 60 N.m (no physiological tremor, which
+    is correlated and no excess noise)."""
+    extra = np.random.default_rng(seed).normal(0.0, sd, raw.time.size)
+    return RawRecording(raw.time, raw.moment + extra * (raw.moment > 60))
+
+
 def test_residuals_much_larger_than_the_baseline_noise_warn(contraction):
     raw, *_ = device(contraction, noise=0.5)
-    tremor = raw.moment + 4.0 * np.sin(2 * np.pi * 8.0 * raw.time) * (raw.moment > 60)
-    warnings = fit_recording(RawRecording(raw.time, tremor)).warnings
+    warnings = fit_recording(_noisy_under_load(raw, 0)).warnings
     assert any("times the baseline noise" in w and "more than 3" in w for w in warnings)
 
 
@@ -411,8 +418,7 @@ def test_trials_do_not_repeat_the_residual_warning_for_the_joint_fit(contraction
     trials = []
     for seed in (1, 2):
         raw, *_ = device(contraction, noise=0.5, seed=seed)
-        tremor = raw.moment + 4.0 * np.sin(2 * np.pi * 8.0 * raw.time) * (raw.moment > 60)
-        trials.append(RawRecording(raw.time, tremor))
+        trials.append(_noisy_under_load(raw, seed))
     warnings = fit_trials(trials).warnings
     assert sum("the residual RMS" in w for w in warnings) == 2, warnings
     assert not any(w.startswith("joint fit: the residual RMS") for w in warnings), warnings

@@ -34,6 +34,13 @@ MIN_FATIGUE_SPANS = 2.0
 MIN_CONTRACTION = 10.0
 #: Residual RMS above this many baseline noise SDs is "much larger than the noise".
 RESIDUAL_NOISE_FACTOR = 3.0
+#: A patient's own fluctuation of the effort (a tremor, a slow 0.3-2 Hz
+#: wavering, typically 1-3 % of the MVC) floors the noise of a recording's fit.
+PHYSIOLOGICAL_FRACTION = 0.01
+#: The residual RMS is judged after this many rise time constants T_s ...
+RISE_SPANS = 5.0
+#: ... and this many periods of a declared filter's cut-off [1/Hz = s].
+FILTER_SETTLING = 3.0
 #: Floor of the noise in that comparison, as a fraction of M_max (a sensor's resolution).
 NOISE_FLOOR_FRACTION = 1e-3
 #: Significance level of the test "the decline is no better described by the
@@ -61,20 +68,31 @@ def _moving_median(y, w=5):
     return np.median(windows, axis=1)
 
 
-def plausibility_warnings(fit, noise=None):
+def plausibility_warnings(fit, noise=None, recording=None, filter_hz=None):
     """Warnings for a fit whose parameters or residuals are implausible.
 
     M_max, T_fat or T_s outside its plausible range in the table of
     allowed values (:data:`PLAUSIBLE`, from :mod:`nrm.limits`); the residual RMS more than
     :data:`RESIDUAL_NOISE_FACTOR` (3) times the baseline noise ``noise``
     [N.m] (floored at 0.1 % of M_max, a sensor's resolution). Parameters
-    at a bound are warned about by the fit itself.
+    at a bound are warned about by the fit itself. With the ``recording``,
+    the residual RMS is judged outside the rise (after :data:`RISE_SPANS`
+    T_s and, with a declared filter, :data:`FILTER_SETTLING` / ``filter_hz``
+    [s]) and whitened with the residuals' lag-1 autocorrelation: a device's
+    low-pass filter distorts the fast rise, which eq. (13) cannot follow,
+    and shrinks the baseline noise it is compared with; a slow fluctuation
+    of the effort (0.3-2 Hz) or a tremor is correlated, not excess noise, and
+    the noise is then floored at :data:`PHYSIOLOGICAL_FRACTION` of M_max.
 
     Parameters
     ----------
     fit : nrm.experiments.mvc.MvcFit
     noise : float, optional
         Baseline noise SD [N.m]; without it the residuals are not judged.
+    recording : nrm.experiments.mvc.MvcRecording, optional
+        The fitted samples (time [s] since the onset, moment [N.m]).
+    filter_hz : float, optional
+        The device's declared low-pass cut-off [Hz].
 
     Returns
     -------
@@ -89,13 +107,37 @@ def plausibility_warnings(fit, noise=None):
                        f"(plausible: {entry.plausible_text()}): check the recording, "
                        "its units and the detected contraction")
     if noise is not None:
-        floor = max(noise, NOISE_FLOOR_FRACTION * abs(fit.M_max))
-        if fit.residual_rms > RESIDUAL_NOISE_FACTOR * floor:
-            out.append(f"the residual RMS {fit.residual_rms:.3g} N.m is "
-                       f"{fit.residual_rms / floor:.1f} times the baseline noise "
+        floor = max(noise, (NOISE_FLOOR_FRACTION if recording is None
+                            else PHYSIOLOGICAL_FRACTION) * abs(fit.M_max))
+        rms = fit.residual_rms if recording is None else _rms_after_rise(fit, recording,
+                                                                         filter_hz)
+        if rms > RESIDUAL_NOISE_FACTOR * floor:
+            out.append(f"the residual RMS {rms:.3g} N.m is "
+                       f"{rms / floor:.1f} times the baseline noise "
                        f"{noise:.3g} N.m (more than {RESIDUAL_NOISE_FACTOR:g}): eq. (13) does "
                        "not describe this curve well")
     return out
+
+
+def _rms_after_rise(fit, recording, filter_hz):
+    """RMS residual [N.m] after the rise (see :func:`plausibility_warnings`);
+    of all samples when fewer than half remain."""
+    from nrm.formulas.analytic import mvc_moment, mvc_moment_exact_lag
+    curve = mvc_moment if fit.model == "eq13" else mvc_moment_exact_lag
+    t = np.asarray(recording.time, dtype=float)
+    resid = curve(t, *fit.theta) - np.asarray(recording.moment, dtype=float)
+    settle = RISE_SPANS * fit.T_s + (FILTER_SETTLING / filter_hz if filter_hz else 0.0)
+    after = t > settle
+    if np.count_nonzero(after) < 0.5 * t.size:
+        after = np.ones(t.size, dtype=bool)
+    r = resid[after]
+    rho = float(fit.residual_correlation)
+    if rho > 0 and r.size > 2:
+        # Whitened: a slow fluctuation of the patient's effort (or a filter's
+        # correlation) is no excess noise; AR(1) innovations scaled back to
+        # white noise's SD, sqrt(1 + rho^2).
+        r = (r[1:] - rho * r[:-1]) / math.sqrt(1.0 + rho * rho)
+    return float(np.sqrt(np.mean(r ** 2)))
 
 
 def duration_warnings(duration, fit):
@@ -222,13 +264,28 @@ def _exponential_rss(t, y, tau0):
     s = t - t[0]
     span = max(float(s[-1]), 1e-9)
 
+    yc = y - float(np.mean(y))
+    syy = float(yc @ yc)
+
+    def rss_many(log_taus):
+        # c + b x is a line in x = exp(-s / tau): its RSS in closed form,
+        # syy - sxy^2 / sxx (centred sums), for a few taus at a time.
+        out = []
+        step = max(1, 4_000_000 // max(s.size, 1))
+        for k in range(0, len(log_taus), step):
+            x = np.exp(-s[:, None] / np.exp(np.asarray(log_taus[k:k + step]))[None, :])
+            x -= x.mean(axis=0)
+            sxx = np.einsum("ij,ij->j", x, x)
+            sxy = yc @ x
+            with np.errstate(divide="ignore", invalid="ignore"):
+                out.append(np.where(sxx > 1e-300, syy - sxy * sxy / sxx, syy))
+        return np.maximum(np.concatenate(out), 0.0)
+
     def rss(log_tau):
-        A = np.column_stack([np.ones(s.size), np.exp(-s / math.exp(log_tau))])
-        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
-        return float(np.sum((A @ coef - y) ** 2))
+        return float(rss_many([log_tau])[0])
     lo, hi = math.log(1e-3 * span), math.log(1e3 * span)
     grid = np.linspace(lo, hi, 61)
-    values = [rss(g) for g in grid]
+    values = rss_many(grid)
     i = int(np.argmin(values))
     best = values[i]
     r = minimize_scalar(rss, bounds=(grid[max(i - 1, 0)], grid[min(i + 1, 60)]),

@@ -47,6 +47,22 @@ ARTEFACT_SECONDS = 0.02
 NOISE_WINDOW = 0.5
 #: Shortest run at the recording's maximum or minimum that is clipping [samples].
 CLIP_RUN = 3
+#: Shortest flat plateau near the maximum or minimum that is clipping [s]
+#: (at least 10 samples): its spread at most 1.5 resolution steps plus
+#: CLIP_QUIET_SPREAD of the range, where the resolution is at most
+#: CLIP_QUIET_QUANTUM of the range (a coarse device's equal samples are judged by :func:`_held`).
+CLIP_QUIET_SECONDS = 0.1
+CLIP_QUIET_SPREAD = 1e-4
+CLIP_QUIET_QUANTUM = 2e-3
+#: Longest run of samples of the short-artefact rule (bounds the running median's window).
+ARTEFACT_MAX_RUN = 50
+#: Longest excursion away from the moment's level and back that is a gap
+#: (a dropout or a spike) [s]: the shortest rest between two contractions
+#: (recording.MIN_REST).
+GAP_SECONDS = 1.0
+#: An outlier with more than this share of the samples around it (half a
+#: noise window each side) beyond half the threshold is the signal (a tremor).
+ARTEFACT_DENSITY = 0.03
 
 
 @dataclass(frozen=True)
@@ -96,11 +112,13 @@ class Artefacts:
 
 
 def _moving_median(y, half):
+    """Running median over 2 ``half`` + 1 samples (the ends padded with the
+    nearest sample); O(n) memory."""
+    from scipy.ndimage import median_filter
     w = 2 * half + 1
     if y.size < w:
         return np.full(y.size, float(np.median(y)))
-    pad = np.r_[np.full(half, y[0]), y, np.full(half, y[-1])]
-    return np.median(np.lib.stride_tricks.sliding_window_view(pad, w), axis=1)
+    return median_filter(y, size=w, mode="nearest")
 
 
 def _runs(mask):
@@ -113,25 +131,63 @@ def _runs(mask):
     return list(zip(starts.tolist(), ends.tolist()))
 
 
-def local_noise(m, dt):
-    """Robust noise SD [N.m] at each sample: from the second differences
-    d_i = m_(i+1) - 2 m_i + m_(i-1) (a rise, a decline or a drift cancels
-    in them; for white noise of SD s their SD is sqrt(6) s), as 1.4826
-    median |d| / sqrt(6) over consecutive windows of :data:`NOISE_WINDOW`
-    s (at least 20 samples), each window the largest of itself and the
+def local_noise(m, resid, dt):
+    """Robust noise SD [N.m] at each sample, over consecutive windows of
+    :data:`NOISE_WINDOW` s (at least 20 samples): the larger of 1.4826
+    median |r| of the residual r from the moving median (a tremor or a slow
+    fluctuation the median does not follow counts as noise, never as an
+    outlier) and 1.4826 median |d| / sqrt(6) of the second differences d_i =
+    m_(i+1) - 2 m_i + m_(i-1) (the median follows a steep rise exactly,
+    leaving no residual, but a rise cancels in d; for white noise of SD s
+    their SD is sqrt(6) s); each window the largest of itself and the
     smaller of its neighbours (so an artefact's or edge's own window is
     judged with the noise around it)."""
-    n = m.size
-    d = np.abs(np.r_[0.0, m[2:] - 2 * m[1:-1] + m[:-2], 0.0])
+    n = resid.size
+    r = np.abs(resid)
+    d = np.abs(np.r_[0.0, m[2:] - 2 * m[1:-1] + m[:-2], 0.0]) / math.sqrt(6.0)
     w = max(20, int(round(NOISE_WINDOW / dt)))
     blocks = max(1, n // w)
     edges = np.linspace(0, n, blocks + 1).astype(int)
-    level = np.array([1.4826 * float(np.median(d[lo:hi])) / math.sqrt(6.0)
+    level = np.array([1.4826 * max(float(np.median(r[lo:hi])), float(np.median(d[lo:hi])))
                       for lo, hi in zip(edges[:-1], edges[1:])])
     if blocks > 2:
         level = np.maximum(level, np.minimum(np.r_[level[1:], level[-1]],
                                              np.r_[level[0], level[:-1]]))
     return np.repeat(level, np.diff(edges))
+
+
+def _gaps(t, m, threshold, longest):
+    """Excursions that jump away from the moment's level and come back to
+    it within ``longest`` [s] (:data:`GAP_SECONDS`): a dropout or a spike of
+    any length up to that, never the onset (the moment stays up) or the
+    release (it stays down). A jump is a step between neighbours beyond
+    ``threshold`` [N.m] (per sample); the excursion ends at the first jump
+    back after which the level is within half the jump of the level before
+    it, every sample in between beyond half the jump on its side."""
+    d = np.diff(m)
+    jumps = np.nonzero(np.abs(d) > threshold[1:])[0]
+    out, skip_to = [], -1
+    look = 5
+    for k, i in enumerate(jumps):
+        if i <= skip_to or i + 1 >= m.size:
+            continue
+        s = math.copysign(1.0, d[i])
+        before = float(np.median(m[max(0, i - look + 1):i + 1]))
+        for j in jumps[k + 1:k + 200]:
+            if t[j] - t[i + 1] > longest:
+                break
+            if math.copysign(1.0, d[j]) == s or j + 1 >= m.size:
+                continue
+            after = float(np.median(m[j + 1:j + 1 + look]))
+            size = min(abs(m[i + 1] - before), abs(m[j] - after))
+            if abs(after - before) > 0.5 * size:
+                continue
+            line = np.interp(t[i + 1:j + 1], [t[i], t[j + 1]], [before, after])
+            if np.all(s * (m[i + 1:j + 1] - line) > 0.5 * size):
+                out.append((int(i + 1), int(j)))
+                skip_to = j
+                break
+    return out
 
 
 def find_artefacts(t, m):
@@ -145,27 +201,87 @@ def find_artefacts(t, m):
     if n < 3 * ARTEFACT_RUN:
         return Artefacts(high=float(np.max(m)), low=float(np.min(m)))
     dt = float(np.median(np.diff(t)))
-    run = max(ARTEFACT_RUN, int(round(ARTEFACT_SECONDS / dt)))
+    run = min(max(ARTEFACT_RUN, int(round(ARTEFACT_SECONDS / dt))), ARTEFACT_MAX_RUN)
     med = _moving_median(m, run + 1)
     resid = m - med
-    sigma = local_noise(m, dt)
+    sigma = local_noise(m, resid, dt)
     span = float(np.ptp(med))
     scale = max(span, 1e-12 * max(float(np.max(np.abs(m))), 1.0))
-    out = np.abs(resid) > np.maximum(ARTEFACT_K * sigma, ARTEFACT_FLOOR * scale)
-    spikes = tuple((a, b) for a, b in _runs(out) if b - a + 1 <= run)
-    high, low = float(np.max(m)), float(np.min(m))
-    tol = 1e-9 * max(abs(high), abs(low), 1.0)
-    clip_hi = tuple((a, b) for a, b in _runs(m >= high - tol) if b - a + 1 >= CLIP_RUN)
-    clip_lo = tuple((a, b) for a, b in _runs(m <= low + tol) if b - a + 1 >= CLIP_RUN)
-    # A short run far from its neighbours (a dropout to the sensor's zero,
-    # a spike to its maximum) is an artefact, not clipping: clipped samples
-    # sit next to samples close to them.
-    def apart(run):
-        return not any(a <= run[1] and run[0] <= b for a, b in spikes)
-    clip_hi = _held(m, tuple(r for r in clip_hi if apart(r)), high, -1, sigma)
-    clip_lo = _held(m, tuple(r for r in clip_lo if apart(r)), low, +1, sigma)
+    threshold = np.maximum(ARTEFACT_K * sigma, ARTEFACT_FLOOR * scale)
+    out = np.abs(resid) > threshold
+    short = [(a, b) for a, b in _runs(out) if b - a + 1 <= run]
+    # An outlier among many samples beyond half the threshold is the signal
+    # (a tremor near the floor), not an artefact: an artefact stands out of
+    # quiet neighbours.
+    if short:
+        half = max(run + 1, int(round(0.5 * NOISE_WINDOW / dt)))
+        c = np.r_[0, np.cumsum(np.abs(resid) > 0.5 * threshold)]
+
+        def busy(a, b):
+            lo, hi = max(0, a - half), min(n, b + 1 + half)
+            around = c[hi] - c[lo] - (c[min(n, b + 1 + run)] - c[max(0, a - run)])
+            return around > ARTEFACT_DENSITY * (hi - lo)
+        short = [(a, b) for a, b in short if not busy(a, b)]
+    bad = np.zeros(n, dtype=bool)
+    for a, b in short + _gaps(t, m, threshold, GAP_SECONDS):
+        bad[a:b + 1] = True
+    spikes = tuple(_runs(bad))
+    rm = Artefacts(spikes=spikes).repaired(t, m)
+    # The plateau's level from the repaired moment's running median: a
+    # spike on a clipped plateau or one noisy sample above it is no top.
+    med = _moving_median(rm, run + 1) if spikes else med
+    high, low = float(np.max(med)), float(np.min(med))
+    clip_hi = _clipped(t, rm, med, high, -1, sigma, spikes)
+    clip_lo = _clipped(t, rm, med, low, +1, sigma, spikes)
+    # The level a plateau is clipped at: that of its samples.
+    if clip_hi:
+        high = float(np.median(rm[Artefacts(spikes=clip_hi).spike_mask(n)]))
+    if clip_lo:
+        low = float(np.median(rm[Artefacts(spikes=clip_lo).spike_mask(n)]))
     return Artefacts(spikes=spikes, clipped_high=clip_hi, clipped_low=clip_lo,
                      high=high, low=low)
+
+
+def _quantum(m, inward):
+    values = np.unique(m)
+    steps = np.diff(values[-50:] if inward < 0 else values[:50])
+    return float(np.min(steps)) if steps.size else 0.0
+
+
+def _clipped(t, rm, med, level, inward, sigma, spikes):
+    """Runs of the repaired moment ``rm`` clipped at ``level`` (the top,
+    ``inward`` -1, or the bottom, +1): either held exactly at it (and more
+    samples there than just inside, :func:`_held`), or a flat plateau within
+    :data:`ARTEFACT_FLOOR` of the range of it: at least
+    :data:`CLIP_QUIET_SECONDS` (10 samples) whose spread is at most 1.5
+    resolution steps plus :data:`CLIP_QUIET_SPREAD` of the range (a
+    saturated sensor's plateau, also after a device filter, with one step of
+    jitter, or a little below the top a spike or a filter's overshoot
+    reaches). A patient's moment is never that still."""
+    tol = 1e-9 * max(abs(level), 1.0)
+    at = np.abs(rm - level) <= tol
+    exact = tuple((a, b) for a, b in _runs(at) if b - a + 1 >= CLIP_RUN)
+    exact = tuple(r for r in exact if not any(a <= r[1] and r[0] <= b for a, b in spikes))
+    runs = set(_held(rm, exact, level, inward, sigma))
+    quantum = _quantum(rm, inward)
+    scale = max(float(np.ptp(med)), 1e-12)
+    if quantum <= CLIP_QUIET_QUANTUM * scale:
+        from scipy.ndimage import maximum_filter1d, minimum_filter1d
+        dt = float(np.median(np.diff(t)))
+        w = max(10, int(round(CLIP_QUIET_SECONDS / dt)))
+        if rm.size > w:
+            spread = (maximum_filter1d(rm, w, origin=-(w // 2))
+                      - minimum_filter1d(rm, w, origin=-(w // 2)))[:rm.size - w + 1]
+            flat_start = spread <= 1.5 * quantum + CLIP_QUIET_SPREAD * scale
+            # A sample is flat when some window of w samples holding it is.
+            c = np.r_[0, np.cumsum(flat_start)]
+            idx = np.arange(rm.size)
+            flat = c[np.clip(idx + 1, 0, flat_start.size)] - c[np.clip(idx - w + 1, 0,
+                                                                       flat_start.size)] > 0
+            near = (rm >= level - ARTEFACT_FLOOR * scale if inward < 0
+                    else rm <= level + ARTEFACT_FLOOR * scale)
+            runs.update((a, b) for a, b in _runs(flat & near) if b - a + 1 >= w)
+    return tuple(sorted(runs))
 
 
 def _merged(t, runs, gap=0.25):
@@ -189,9 +305,7 @@ def _held(m, runs, level, inward, sigma):
     if not runs:
         return ()
     at = int(np.count_nonzero(np.abs(m - level) <= 1e-9 * max(abs(level), 1.0)))
-    values = np.unique(m)
-    steps = np.diff(values[-50:] if inward < 0 else values[:50])
-    quantum = float(np.min(steps)) if steps.size else 0.0
+    quantum = _quantum(m, inward)
     band = max(float(np.median(sigma)), 2.0 * quantum)
     inside = (m < level) & (m >= level - band) if inward < 0 else (m > level) & (m <= level + band)
     return runs if at > np.count_nonzero(inside) else ()

@@ -1185,7 +1185,7 @@ def fit_recording(source, model="eq13", time_column=None, moment_column=None,
              + ([filter_note(filter_hz, raw)] if filter_hz is not None else []))
     warnings = (list(detection.warnings) + clip_warnings
                 + _merge_linear(fit_warnings, adequacy)
-                + plausibility_warnings(fit, detection.noise)
+                + plausibility_warnings(fit, detection.noise, fitted, filter_hz)
                 + pattern_warnings(fitted, fit)
                 # A linear decline already says fit_min and T_fat are unreliable.
                 + ([] if adequacy else duration_warnings(detection.duration, fit)))
