@@ -26,14 +26,17 @@ def curve(t, M_max, T_s, fit_min, T_fat):
 
 def recording(seed=0, rate=200.0, duration=25.0, pre=2.0, post=2.0, offset=5.0, noise=1.0,
               release_tau=0.08, theta=None, drift=0.0, moving_average=None, butterworth=None,
-              spikes=(), dropouts=(), clip=None, second=None, noise_rng=None):
+              spikes=(), dropouts=(), clip=None, second=None, noise_rng=None, tremor=None,
+              wavering=None):
     """(t [s], moment [N.m], onset [s], release [s]) of one clinic recording.
 
     spikes: (time since onset [s], values added [N.m]) pairs; dropouts:
     (time since onset [s], samples) read as 0; clip: the sensor's maximum
     [N.m]; second: (start [s] on the recording's clock, duration [s]) of a
     second contraction; moving_average: its width [samples]; butterworth:
-    (order, cut-off [Hz]).
+    (order, cut-off [Hz]); tremor: (amplitude [N.m], frequency [Hz]) of a
+    physiological tremor during the contraction; wavering: the SD [N.m] of a
+    slow fluctuation of the effort (five sines of 0.3-2 Hz) during it.
     """
     rng = np.random.default_rng(seed) if noise_rng is None else noise_rng
     theta = dict(TRUTH if theta is None else theta)
@@ -49,6 +52,16 @@ def recording(seed=0, rate=200.0, duration=25.0, pre=2.0, post=2.0, offset=5.0, 
         m[after] += curve(np.array([length]), **theta)[0] * np.exp(-(s[after] - length)
                                                                   / release_tau)
     m = m + offset + drift * t + noise * rng.standard_normal(t.size)
+    if tremor or wavering:
+        own = np.random.default_rng(10_000 + seed)      # the noise stays that of the seed
+        during = (t > pre) & (t < pre + duration)
+        if tremor:
+            m += np.where(during, tremor[0] * np.sin(2 * np.pi * tremor[1] * t
+                                                     + own.uniform(0, 2 * np.pi)), 0.0)
+        if wavering:
+            f, ph = own.uniform(0.3, 2.0, 5), own.uniform(0, 2 * np.pi, 5)
+            w = sum(np.sin(2 * np.pi * fi * t + p) for fi, p in zip(f, ph)) / np.sqrt(2.5)
+            m += np.where(during, wavering * w, 0.0)
     if moving_average:
         m = lfilter(np.ones(moving_average) / moving_average, [1.0], m)
         m[:moving_average] = m[moving_average]

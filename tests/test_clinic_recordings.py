@@ -11,6 +11,7 @@ import sys
 
 import numpy as np
 import pytest
+from scipy.signal import butter, lfilter
 
 from clinic_recordings import TRUTH, recording, write
 
@@ -27,50 +28,102 @@ def _fit(**kw):
     return fit_recording(RawRecording(t, m)), onset, release
 
 
+#: A 1 kHz recording kept to 11 s of contraction (still two T_fat of 5 s): the
+#: rates stay those of 40 recordings each at a fraction of the time.
+KHZ = dict(rate=1000, duration=11.0, pre=1.0, post=1.0, theta=dict(TRUTH, T_fat=5.0))
+
+
+def _clip_variant(s):
+    """A sensor clipping at 100 N.m whose plateau is not exactly the
+    recording's maximum: a spike on it, one sample above it, +-1 step of
+    jitter (a 0.1 N.m resolution), or a device filter after the clipping."""
+    t, m, onset, release = recording(seed=s, rate=250, clip=100.0)
+    on = m >= 100.0
+    kind = s % 4
+    if kind == 0:
+        i = int(np.searchsorted(t, onset + 1.0 + 0.05 * s))
+        m[i:i + 3] += [250.0, 400.0, 200.0]
+    elif kind == 1:
+        m[int(np.searchsorted(t, onset + 1.0 + 0.05 * s))] += 3.0
+    elif kind == 2:
+        jitter = np.random.default_rng(s).integers(-1, 1, m.size) * 0.1
+        m = np.where(on, 100.0 + jitter, np.round(m, 1))
+    else:
+        b, a = butter(2, 20.0 / 125.0)
+        m = lfilter(b, a, m - m[0]) + m[0]
+    return t, m
+
+
 def _kinds():
+    """name -> (seed -> (t [s], m [N.m]))."""
+    def make(**kw):
+        return lambda s: recording(seed=s, **kw)[:2]
     return {
-        "clean": lambda s: dict(seed=s, rate=(100, 200, 250, 500, 1000)[s % 5]
-                                if s % 8 == 0 else (100, 200, 250)[s % 3]),
-        "filtered": lambda s: dict(seed=s, **[dict(moving_average=5 + s % 10, rate=250),
-                                              dict(butterworth=(2, 10 + s % 11), rate=250),
-                                              dict(butterworth=(4, 20), rate=500)][s % 3]),
-        "spike": lambda s: dict(seed=s, spikes=[(2 + 0.5 * s, [250, 400, 200])]),
-        "clipping": lambda s: dict(seed=s, clip=100.0 + s % 10),
-        "drift": lambda s: dict(seed=s, drift=0.3 + 0.01 * s, post=0.0),
-        "short": lambda s: dict(seed=s, duration=5 + s % 5),
-        "two contractions": lambda s: dict(seed=s, duration=12, second=(18.0, 12.0)),
+        "clean": lambda s: recording(seed=s, rate=(100, 200, 250, 500, 1000)[s % 5]
+                                     if s % 8 == 0 else (100, 200, 250)[s % 3])[:2],
+        "filtered": lambda s: recording(seed=s, **[dict(moving_average=5 + s % 10, rate=250),
+                                                   dict(butterworth=(2, 10 + s % 11), rate=250),
+                                                   dict(butterworth=(4, 20), rate=500)][s % 3])[:2],
+        "filtered 1 kHz": lambda s: recording(seed=100 + s, **KHZ, **(
+            dict(butterworth=(4, 10)) if s % 2 else dict(moving_average=20 + s % 31)))[:2],
+        "tremor": lambda s: recording(seed=s, noise=0.3, rate=(100, 250)[s % 2],
+                                      tremor=((3.0, 10.0), (4.0, 8.0))[s // 2 % 2])[:2],
+        "slow wavering": make(wavering=3.0),
+        "spike": lambda s: recording(seed=s, spikes=[(2 + 0.5 * s, [250, 400, 200])])[:2],
+        "long dropout": lambda s: recording(
+            seed=s, dropouts=[(2 + 0.35 * s, (6, 20, 100)[s // 2 % 3])],
+            **(dict(rate=100) if s % 2 else KHZ))[:2],
+        "clipping": lambda s: recording(seed=s, clip=100.0 + s % 10)[:2],
+        "clipping, not at the max": _clip_variant,
+        "drift": lambda s: recording(seed=s, drift=0.3 + 0.01 * s, post=0.0)[:2],
+        "short": lambda s: recording(seed=s, duration=5 + s % 5)[:2],
+        "two contractions": make(duration=12, second=(18.0, 12.0)),
     }
 
 
+#: Kinds whose recordings are fine: at most 1 in 40 unreliable or refused.
+FINE = ("clean", "filtered", "filtered 1 kHz", "tremor", "slow wavering", "spike",
+        "long dropout")
+#: Artefact kinds: the artefact noted in each, the fit within 1 % of M_max.
+ARTEFACT = ("spike", "long dropout")
+#: Kinds that must be unreliable or refused in at least 39 of 40.
+BAD = ("clipping", "clipping, not at the max", "drift", "short", "two contractions")
+
+
 def test_false_alarms_and_detections_over_40_recordings_each():
-    """Clean and low-pass-filtered exports (moving average, Butterworth
-    10-20 Hz): at most 1 in 40 marked unreliable. Spikes: noted in every
-    recording, never unreliable, the fit within 1 % of M_max. Clipping,
-    drift (no baseline after), a short contraction: unreliable in at least
-    39 of 40; two contractions: refused (or unreliable) in at least 39."""
+    """Clean, low-pass-filtered (moving average 5-50 samples, Butterworth
+    2nd-4th order 10-20 Hz, at 250 Hz-1 kHz), tremor (8-10 Hz, 3-4 N.m)
+    and slowly wavering (0.3-2 Hz, 3 N.m) recordings, spikes and dropouts of
+    6-100 samples at 100 Hz and 1 kHz: at most 1 in 40 marked unreliable;
+    spikes and dropouts noted in every recording, the fit within 1 % of
+    M_max. Clipping (also when the plateau is not the recording's
+    maximum), drift (no baseline after), a short contraction: unreliable
+    in at least 39 of 40; two contractions: refused (or unreliable) in at
+    least 39."""
     table = {}
     for kind, make in _kinds().items():
         unreliable = noted = refused = 0
         worst = 0.0
         for s in range(N):
-            t, m, _, _ = recording(**make(s))
+            t, m = make(s)
             try:
                 r = fit_recording(RawRecording(t, m))
             except ValueError:
                 refused += 1
                 continue
             unreliable += bool(r.warnings)
-            noted += bool(r.notes)
+            noted += any("artefact" in n for n in r.notes)
             worst = max(worst, abs(r.fit.M_max / TRUTH["M_max"] - 1))
         table[kind] = (unreliable, refused, noted, worst)
-    print("\nkind              unreliable  refused  noted  worst |M_max error|")
+    print("\nkind                      unreliable  refused  artefact noted  worst |M_max error|")
     for kind, (u, r, n, w) in table.items():
-        print(f"{kind:<18}{u:>5}/{N}{r:>7}/{N}{n:>5}/{N}   {100 * w:.2f} %")
-    assert table["clean"][0] + table["clean"][1] <= 1
-    assert table["filtered"][0] + table["filtered"][1] <= 1
-    assert table["spike"][:3] == (0, 0, N) and table["spike"][3] < 0.01
-    for kind in ("clipping", "drift", "short", "two contractions"):
-        assert table[kind][0] + table[kind][1] >= N - 1, kind
+        print(f"{kind:<26}{u:>5}/{N}{r:>7}/{N}{n:>9}/{N}         {100 * w:.2f} %")
+    for kind in FINE:
+        assert table[kind][0] + table[kind][1] <= 1, (kind, table[kind])
+    for kind in ARTEFACT:
+        assert table[kind][2] == N and table[kind][3] < 0.01, (kind, table[kind])
+    for kind in BAD:
+        assert table[kind][0] + table[kind][1] >= N - 1, (kind, table[kind])
 
 
 @pytest.mark.parametrize("where", [-1.0, 0.3, 12.5, 24.0])
@@ -327,3 +380,96 @@ def test_batch_reads_xlsx_recordings(tmp_path):
     assert rows[0].status == "ok" and rows[0].reliable is True, rows[0]
     assert "after the data" in rows[0].notes
     assert rows[0].M_max_fit == pytest.approx(fit_recording(tmp_path / "p1.xlsx").fit.M_max)
+
+
+@pytest.mark.parametrize("rate, where, kind, count", [
+    (100, 12.0, "dropout", 6), (100, 12.0, "dropout", 20), (100, 12.0, "dropout", 50),
+    (100, 12.0, "spike", 6), (100, 12.0, "spike", 8), (100, -1.0, "spike", 8),
+    (1000, 12.0, "dropout", 30), (1000, 12.0, "dropout", 500), (1000, 12.0, "spike", 40)])
+def test_a_long_dropout_or_spike_is_a_gap_not_the_release(rate, where, kind, count):
+    """Dropouts to 0 and spikes of +300 N.m longer than the short-artefact
+    run (5 samples or 20 ms), up to 0.5 s, mid-contraction or in the
+    baseline: the release and onset stay where they are, the contraction
+    is whole, the gap is left out of the fit and named in a note (not a
+    clipped baseline), and the prediction stays reliable."""
+    extra = (dict(dropouts=[(where, count)]) if kind == "dropout"
+             else dict(spikes=[(where, [300.0] * count)]))
+    r, onset, release = _fit(seed=3, rate=rate, **extra)
+    assert abs(r.detection.onset - onset) < 2.5 / rate + 0.01
+    assert abs(r.detection.release - release) < 2.5 / rate + 0.05
+    assert not r.warnings, r.warnings
+    assert any("removed 1 artefact" in n for n in r.notes), r.notes
+    assert not any("clipped baseline" in n for n in r.notes)
+    assert r.fit.M_max == pytest.approx(TRUTH["M_max"], rel=0.01)
+    assert np.count_nonzero(~r.used) == (count if where > 0 else 0)
+
+
+@pytest.mark.parametrize("variant", range(4))
+def test_clipping_below_a_spike_or_a_sample_above_or_jittered_or_filtered(variant):
+    """The plateau of a sensor clipping at 100 N.m is found when it is not
+    exactly the recording's maximum (a spike on it, one sample of 103 N.m,
+    +-1 step of jitter, a device filter after the clipping): named at about
+    100 N.m and the prediction unreliable."""
+    t, m = _clip_variant(variant)
+    r = fit_recording(RawRecording(t, m))
+    assert r.artefacts.clipped_high, variant
+    assert r.artefacts.high == pytest.approx(100.0, abs=0.5)
+    assert any("clipped at the recording's maximum" in w for w in r.warnings)
+
+
+def test_a_tremor_or_a_slow_wavering_is_neither_an_artefact_nor_unreliable():
+    """A physiological tremor (10 Hz, 3 N.m, and 8 Hz, 4 N.m, at 100 Hz,
+    little noise) and a slow 0.3-2 Hz wavering of 3 N.m SD: no artefact
+    removed, no warning."""
+    for kw in (dict(tremor=(3.0, 10.0), noise=0.3, rate=100),
+               dict(tremor=(4.0, 8.0), noise=0.3, rate=100), dict(wavering=3.0)):
+        for s in range(3):
+            r, _, _ = _fit(seed=s, **kw)
+            assert not r.artefacts.spikes and not r.warnings, (kw, r.warnings)
+
+
+def test_a_declared_filter_at_1_khz_is_not_unreliable():
+    """A 4th-order 10 Hz Butterworth at 1 kHz, declared with filter_hz:
+    M_max within 1 %, no warning (the rise the filter distorts is not
+    judged against the shrunken baseline noise)."""
+    for s in range(100, 106):
+        r = fit_recording(RawRecording(*recording(seed=s, butterworth=(4, 10), **KHZ)[:2]),
+                          filter_hz=10)
+        assert not r.warnings, r.warnings
+        assert r.fit.M_max == pytest.approx(TRUTH["M_max"], rel=0.01)
+
+
+def test_the_artefact_detector_memory_is_linear_in_the_samples():
+    """5 min at 4 kHz (1.2 million samples) with a spike: the detector's peak
+    memory stays a few dozen arrays of the recording's size (not the
+    samples times the window's width)."""
+    import tracemalloc
+
+    from nrm.experiments.artefacts import find_artefacts
+    rate = 4000.0
+    t = np.arange(0, 300.0, 1 / rate)
+    m = 50 + np.random.default_rng(0).standard_normal(t.size)
+    m[600_000:600_003] += 300.0
+    tracemalloc.start()
+    found = find_artefacts(t, m)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert found.spikes == ((600_000, 600_002),)
+    assert peak < 40 * m.nbytes, peak / m.nbytes
+
+
+def test_the_residual_pattern_test_whitens_correlated_noise():
+    """AR(1) residuals (rho 0.95, as after a device filter) with no pattern:
+    whitened with their rho, systematic in at most 1 of 20; judged as white
+    (rho 0) the same residuals look systematic in most."""
+    from nrm.experiments.adequacy import residual_pattern
+    flagged = white = 0
+    for s in range(20):
+        e = np.random.default_rng(s).standard_normal(4000)
+        r = np.empty_like(e)
+        r[0] = e[0] / math.sqrt(1 - 0.95 ** 2)
+        for i in range(1, e.size):
+            r[i] = 0.95 * r[i - 1] + e[i]
+        flagged += residual_pattern(r, 0.95, 50.0).systematic
+        white += residual_pattern(r, 0.0, 50.0).systematic
+    assert flagged <= 1 and white >= 15, (flagged, white)
