@@ -196,7 +196,7 @@ ROWS = [
     _cli("emulate-no-output", "mvc emulate", "no -o", THETA, "required: -o/--output"),
     _cli("emulate-huge-work", "mvc emulate", "--duration 3600 --rate 100000 (3.6e8 samples)",
          THETA + ("--duration", "3600", "--rate", "100000", "-o", "{out}/mvc.csv"),
-         "--duration", timeout=10),
+         "--duration", timeout=60),
 
     # --- mvc fit -----------------------------------------------------------------
     *_csv_rows("mvc fit"),

@@ -71,7 +71,7 @@ def _kinds():
         "slow wavering": make(wavering=3.0),
         "spike": lambda s: recording(seed=s, spikes=[(2 + 0.5 * s, [250, 400, 200])])[:2],
         "long dropout": lambda s: recording(
-            seed=s, dropouts=[(2 + 0.35 * s, (6, 20, 100)[s // 2 % 3])],
+            seed=s, dropouts=[(1 + 0.45 * (s % 20), (6, 20, 100)[s // 2 % 3])],
             **(dict(rate=100) if s % 2 else KHZ))[:2],
         "clipping": lambda s: recording(seed=s, clip=100.0 + s % 10)[:2],
         "clipping, not at the max": _clip_variant,
@@ -473,3 +473,80 @@ def test_the_residual_pattern_test_whitens_correlated_noise():
         flagged += residual_pattern(r, 0.95, 50.0).systematic
         white += residual_pattern(r, 0.0, 50.0).systematic
     assert flagged <= 1 and white >= 15, (flagged, white)
+
+
+def _workbook(path, rows, extra=None):
+    from openpyxl import Workbook
+    wb = Workbook()
+    ws = wb.active
+    for row in rows:
+        ws.append(row)
+    if extra:
+        extra(ws)
+    wb.save(path)
+    return path
+
+
+def test_hostile_and_odd_workbooks(tmp_path, monkeypatch):
+    """A stray cell at XFD1 or XFD1048576 is read in bounded work (64
+    columns; reading stops after 1000 empty rows); a truncated sheet, a
+    workbook unpacking beyond its bound, dates in the time column, formulas
+    without computed values and an empty sheet are each one ValueError
+    saying so."""
+    import datetime
+    import zipfile
+
+    from nrm.experiments import spreadsheet
+    t, m, _, _ = recording(seed=1)
+    data = [["time_s", "moment_Nm"]] + [[float(a), float(b)] for a, b in zip(t, m)]
+    far = _workbook(tmp_path / "far.xlsx", data, lambda ws: ws.__setitem__("XFD1", "x"))
+    assert read_recording(far).time.size == t.size
+    bomb = _workbook(tmp_path / "bomb.xlsx", data[:20],
+                     lambda ws: ws.__setitem__("XFD1048576", "x"))
+    assert read_recording(bomb).time.size == 19
+    corrupt = tmp_path / "corrupt.xlsx"
+    with zipfile.ZipFile(far) as z, zipfile.ZipFile(corrupt, "w") as out:
+        for item in z.infolist():
+            body = z.read(item.filename)
+            out.writestr(item, body[:len(body) // 2] if item.filename.endswith("sheet1.xml")
+                         else body)
+    with pytest.raises(ValueError, match=r"not a readable \.xlsx workbook \(sheet 'Sheet': "
+                                         "ParseError"):
+        read_recording(corrupt)
+    base = datetime.datetime(2026, 1, 1, 10)
+    dates = _workbook(tmp_path / "dates.xlsx", [["Time", "Torque [Nm]"]] + [
+        [base + datetime.timedelta(seconds=float(a)), float(b)] for a, b in zip(t, m)])
+    with pytest.raises(ValueError, match="holds Excel dates or times in its first column"):
+        read_recording(dates)
+    formulas = _workbook(tmp_path / "formula.xlsx", [["time_s", "moment_Nm"]] + [
+        [float(a), f"=B{i + 2}*1" if i % 2 else float(b)] for i, (a, b) in enumerate(zip(t, m))])
+    with pytest.raises(ValueError, match="formulas without computed values"):
+        read_recording(formulas)
+    empty = _workbook(tmp_path / "empty.xlsx", [])
+    with pytest.raises(ValueError, match="the sheet 'Sheet' is empty"):
+        read_recording(empty)
+    monkeypatch.setattr(spreadsheet, "UNPACKED_FACTOR", 1e-5)
+    with pytest.raises(ValueError, match=r"the workbook unpacks to \d+ MB, more than 0 MB"):
+        read_recording(far)
+
+
+def test_a_batch_survives_a_damaged_workbook(tmp_path):
+    """A cohort with a truncated .xlsx recording between two good ones: the
+    bad row is an error naming the file, the others are fitted."""
+    import zipfile
+
+    from nrm.frontends.batch import run_batch
+    t, m, _, _ = recording(seed=15)
+    write(tmp_path / "good.xlsx", t, m, "xlsx")
+    with zipfile.ZipFile(tmp_path / "good.xlsx") as z, \
+            zipfile.ZipFile(tmp_path / "bad.xlsx", "w") as out:
+        for item in z.infolist():
+            body = z.read(item.filename)
+            out.writestr(item, body[:len(body) // 2] if item.filename.endswith("sheet1.xml")
+                         else body)
+    rows = run_batch([dict(id=f"p{k}", shoulder_height=0.68, body_mass=60.0,
+                           mvc_csv=str(tmp_path / name))
+                      for k, name in enumerate(("good.xlsx", "bad.xlsx", "good.xlsx"))],
+                     reps=10, method="closed-form", workers=0)
+    assert [r.status for r in rows] == ["ok", "error", "ok"], rows
+    assert "bad.xlsx" in rows[1].message and "not a readable .xlsx workbook" in rows[1].message

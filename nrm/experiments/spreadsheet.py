@@ -22,6 +22,14 @@ _MAGIC = ((b"PK\x03\x04", "a zip container (an .xlsx or .ods saved under another
           (b"\xd0\xcf\x11\xe0", "an Excel 97-2003 (.xls) or other OLE file"),
           (b"%PDF", "a PDF document"))
 EXPORT_HINT = "export the recording as CSV (comma, semicolon or tab) or as .xlsx"
+#: Columns of a sheet that are read (a recording needs two; more only
+#: widen every row).
+MAX_COLUMNS = 64
+#: The reading of a sheet stops after this many empty rows in a row.
+MAX_EMPTY_ROWS = 1000
+#: A workbook may unpack to at most this many times the file size limit
+#: (recording_file_size): sheet XML is several times its text's size.
+UNPACKED_FACTOR = 8.0
 
 
 def refused_format(path, data):
@@ -73,6 +81,7 @@ def workbook_lines(path, data, sheet=None):
     except ImportError:   # pragma: no cover - a dependency of nrm
         raise ValueError(f"{path}: reading .xlsx needs openpyxl (pip install openpyxl); "
                          f"or {EXPORT_HINT.replace('export', 'export it')}") from None
+    _check_unpacked(path, data)
     try:
         book = load_workbook(io.BytesIO(data), read_only=True, data_only=True)
     except Exception as e:   # openpyxl raises many kinds for a damaged file
@@ -89,12 +98,84 @@ def workbook_lines(path, data, sheet=None):
         else:
             raise ValueError(f"{path}: sheet = {sheet!r} is not in the workbook; allowed: "
                              f"{', '.join(repr(n) for n in names)} or 1-{len(names)}")
-        lines = []
-        for row in ws.iter_rows(values_only=True):
-            cells = [_cell(v) for v in row]
-            while cells and cells[-1] == "":
-                cells.pop()
-            lines.append("\t".join(cells))
-        return lines
+        try:
+            lines, dates, holes = _sheet_lines(ws)
+        except Exception as e:   # a damaged sheet (truncated XML) fails while read
+            raise ValueError(f"{path}: not a readable .xlsx workbook (sheet {ws.title!r}: "
+                             f"{type(e).__name__}); {EXPORT_HINT}") from None
+        title = ws.title
     finally:
         book.close()
+    rows = sum(1 for line in lines if line)
+    if rows == 0:
+        raise ValueError(f"{path}: the sheet {title!r} is empty; choose another with --sheet "
+                         f"or {EXPORT_HINT}")
+    if dates > rows // 2:
+        raise ValueError(f"{path}: the sheet {title!r} holds Excel dates or times in its first "
+                         f"column ({dates} of {rows} rows), not seconds: format the time "
+                         f"column as numbers (seconds or ms), or {EXPORT_HINT}")
+    if holes > max(1, rows // 100) and _has_formulas(data, title):
+        raise ValueError(f"{path}: the sheet {title!r} holds formulas without computed values "
+                         "(saved by a program that does not calculate them; "
+                         f"{holes} empty cells in rows of numbers): open and save it in Excel, "
+                         f"or {EXPORT_HINT}")
+    return lines
+
+
+def _check_unpacked(path, data):
+    import zipfile
+    from nrm.limits import limit
+    most = UNPACKED_FACTOR * limit("recording_file_size").hi
+    try:
+        total = sum(i.file_size for i in zipfile.ZipFile(io.BytesIO(data)).infolist())
+    except Exception as e:
+        raise ValueError(f"{path}: not a readable .xlsx workbook ({type(e).__name__}); "
+                         f"{EXPORT_HINT}") from None
+    if total > most:
+        raise ValueError(f"{path}: the workbook unpacks to {total / 1e6:.0f} MB, more than "
+                         f"{most / 1e6:.0f} MB ({UNPACKED_FACTOR:g} x recording_file_size); "
+                         f"{EXPORT_HINT}")
+
+
+def _sheet_lines(ws):
+    """(lines, rows whose first cell is a date or time, empty cells inside
+    rows of numbers) of a sheet: at most :data:`MAX_COLUMNS` columns, and
+    the reading stops after :data:`MAX_EMPTY_ROWS` empty rows in a row (a
+    stray cell far below the data is no reason to read a million rows)."""
+    lines, dates, holes, empty = [], 0, 0, 0
+    for row in ws.iter_rows(values_only=True, max_col=MAX_COLUMNS):
+        cells = [_cell(v) for v in row]
+        while cells and cells[-1] == "":
+            cells.pop()
+        if not cells:
+            empty += 1
+            if empty > MAX_EMPTY_ROWS:
+                break
+        else:
+            empty = 0
+            first = row[0]
+            dates += hasattr(first, "isoformat") or type(first).__name__ == "timedelta"
+            if isinstance(first, (int, float)) and not isinstance(first, bool):
+                holes += sum(1 for v in row[1:len(cells)] if v is None)
+                holes += len(cells) < 2
+        lines.append("\t".join(cells))
+    return lines, dates, holes
+
+
+def _has_formulas(data, title):
+    """Whether the sheet ``title`` holds formulas (its first 1000 rows)."""
+    from openpyxl import load_workbook
+    try:
+        book = load_workbook(io.BytesIO(data), read_only=True, data_only=False)
+        try:
+            for k, row in enumerate(book[title].iter_rows(values_only=True,
+                                                           max_col=MAX_COLUMNS)):
+                if any(isinstance(v, str) and v.startswith("=") for v in row):
+                    return True
+                if k > 1000:
+                    break
+        finally:
+            book.close()
+    except Exception:
+        return False
+    return False

@@ -1304,8 +1304,10 @@ def _with_recordings(work, reader):
         if item.recording is not None and not item.error:
             try:
                 recording = reader(item.recording)
-            except (OSError, ValueError) as e:
-                text = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
+            except Exception as e:   # one bad recording never stops the batch
+                text = (e.strerror if isinstance(e, OSError) and e.strerror else str(e)
+                        if isinstance(e, (OSError, ValueError)) else
+                        f"{type(e).__name__}: {e} (an unexpected error reading it)")
                 recording = f"mvc_csv {item.recording} cannot be read: {text}"
         out.append((item, reps, recording))
     return out
