@@ -550,3 +550,15 @@ def test_a_batch_survives_a_damaged_workbook(tmp_path):
                      reps=10, method="closed-form", workers=0)
     assert [r.status for r in rows] == ["ok", "error", "ok"], rows
     assert "bad.xlsx" in rows[1].message and "not a readable .xlsx workbook" in rows[1].message
+
+
+def test_a_smooth_peak_at_2_khz_with_few_decimals_is_not_clipping():
+    """A zero-phase 15 Hz Butterworth at 2 kHz written with 3 decimals: the
+    smooth peak holds a few equal samples (ms long), which is no clipping
+    (clipping needs 20 ms); no warning."""
+    from scipy.signal import filtfilt
+    b, a = butter(4, 15.0 / 1000.0)
+    for s in range(2):
+        t, m, _, _ = recording(seed=s, **dict(KHZ, rate=2000))
+        r = fit_recording(RawRecording(t, np.round(filtfilt(b, a, m), 3)))
+        assert not r.artefacts.clipped_high and not r.warnings, r.warnings

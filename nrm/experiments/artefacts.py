@@ -47,6 +47,9 @@ ARTEFACT_SECONDS = 0.02
 NOISE_WINDOW = 0.5
 #: Shortest run at the recording's maximum or minimum that is clipping [samples].
 CLIP_RUN = 3
+#: ... and at least this long [s]: a smooth filtered peak written with few
+#: decimals holds a few equal samples at a high sampling rate.
+CLIP_SECONDS = 0.02
 #: Shortest flat plateau near the maximum or minimum that is clipping [s]
 #: (at least 10 samples): its spread at most 1.5 resolution steps plus
 #: CLIP_QUIET_SPREAD of the range, where the resolution is at most
@@ -260,14 +263,15 @@ def _clipped(t, rm, med, level, inward, sigma, spikes):
     reaches). A patient's moment is never that still."""
     tol = 1e-9 * max(abs(level), 1.0)
     at = np.abs(rm - level) <= tol
-    exact = tuple((a, b) for a, b in _runs(at) if b - a + 1 >= CLIP_RUN)
+    dt = float(np.median(np.diff(t)))
+    shortest = max(CLIP_RUN, int(math.ceil(CLIP_SECONDS / dt - 1e-9)))
+    exact = tuple((a, b) for a, b in _runs(at) if b - a + 1 >= shortest)
     exact = tuple(r for r in exact if not any(a <= r[1] and r[0] <= b for a, b in spikes))
     runs = set(_held(rm, exact, level, inward, sigma))
     quantum = _quantum(rm, inward)
     scale = max(float(np.ptp(med)), 1e-12)
     if quantum <= CLIP_QUIET_QUANTUM * scale:
         from scipy.ndimage import maximum_filter1d, minimum_filter1d
-        dt = float(np.median(np.diff(t)))
         w = max(10, int(round(CLIP_QUIET_SECONDS / dt)))
         if rm.size > w:
             spread = (maximum_filter1d(rm, w, origin=-(w // 2))
