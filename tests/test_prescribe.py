@@ -738,7 +738,10 @@ def test_trials_figure_draws_every_trial(two_people):
 def test_weight_step_rounds_to_the_machines_plates():
     """--weight-step 2.5: the starting load is the largest multiple of 2.5 kg
     at or below 75 % of the basis (never rounded up), each prescribed N's
-    load the nearest multiple; without it the start is rounded down to 0.5 kg."""
+    load rounded down too (never above the predicted N-RM); without it the
+    start is rounded down to 0.5 kg. The text names the unrounded 75 % load;
+    a step above it says no load fits; 0.1 kg steps print without float
+    noise."""
     subject = PERSON2.with_theta(119.82, 0.11, 0.58, 6.99)
     plain = prescribe(subject, reps=[8, 10], method="closed-form")
     rx = prescribe(subject, reps=[8, 10], method="closed-form", weight_step=2.5)
@@ -748,8 +751,17 @@ def test_weight_step_rounds_to_the_machines_plates():
     assert plain.recommendation()["start_kg"] == 0.5 * math.floor(0.75 * basis / 0.5)
     plates = rx.plate_loads()
     for r in rx.rows:
-        assert plates[r.reps] == 2.5 * round(r.closed_form_kg / 2.5)
-        assert abs(plates[r.reps] - r.closed_form_kg) <= 1.25
+        assert plates[r.reps] == 2.5 * math.floor(r.closed_form_kg / 2.5)
+        assert 0 <= r.closed_form_kg - plates[r.reps] < 2.5
     assert plain.plate_loads() is None
+    big = prescribe(subject, reps=[10], method="closed-form", weight_step=20).recommendation()
+    target = 0.75 * big["basis_kg"]
+    assert big["start_kg"] == 20 * math.floor(target / 20)
+    assert f"is {target:.1f} kg, rounded down to the machine's 20 kg steps" in big["text"]
+    huge = prescribe(subject, reps=[10], method="closed-form", weight_step=50).recommendation()
+    assert huge["start_kg"] == 0 and "No load on the machine's 50 kg steps fits" in huge["text"]
+    fine = prescribe(subject, reps=[10], method="closed-form", weight_step=0.1)
+    assert all(len(repr(v).split(".")[-1]) <= 2 for v in fine.plate_loads().values())
+    assert len(repr(fine.recommendation()["start_kg"]).split(".")[-1]) <= 2
     with pytest.raises(ValueError, match="weight_step = 0 kg is out of range"):
         prescribe(subject, reps=[10], method="closed-form", weight_step=0)

@@ -219,13 +219,12 @@ class Prescription:
 
     def plate_loads(self):
         """With ``weight_step``: each prescribed N's N-RM (the anchor
-        method's) rounded to the nearest multiple of the step [kg]
-        (``{N: kg}``, None where there is no N-RM); else None."""
+        method's) rounded down to a multiple of the step [kg], never above
+        the predicted maximum (``{N: kg}``, None where there is no N-RM);
+        else None."""
         if not self.weight_step:
             return None
-        step = self.weight_step
-        return {r.reps: None if _own(self, r) is None
-                else max(0.0, round(_own(self, r) / step) * step)
+        return {r.reps: None if _own(self, r) is None else _down(_own(self, r), self.weight_step)
                 for r in self.prescribed_rows}
 
     def recommendation(self):
@@ -248,7 +247,8 @@ class Prescription:
         step = self.weight_step or 0.5
         # Down to the machine's plates (0.5 kg without --weight-step); the
         # small tolerance keeps 20.0 kg from becoming 19.5 by rounding error.
-        start = max(0.0, math.floor(basis_kg * (1.0 - MODEL_ERROR) / step + 1e-9) * step)
+        target = basis_kg * (1.0 - MODEL_ERROR)
+        start = _down(target, step)
         sets = (f"{reps[0]}-repetition sets" if len(reps) == 1
                 else f"sets of {reps[0]}-{reps[-1]} repetitions")
         of = f"the {row.reps}-RM's {basis}" if len(reps) > 1 else f"the {basis}"
@@ -258,11 +258,16 @@ class Prescription:
         why = (f"that bound covers only the recording's noise, while {paper}"
                if basis == "lower 95 % bound"
                else f"there is no interval ({missing}), and {paper}")
-        plates = (f" (rounded down to the machine's {step:g} kg steps)"
-                  if self.weight_step else "")
-        text = (f"Start the {sets} at about {start:.1f} kg{plates}, "
-                f"{100 * MODEL_ERROR:.0f} % below "
-                f"{of} ({basis_kg:.1f} kg): {why}; raise the load step by step while the "
+        below = f"{100 * MODEL_ERROR:.0f} % below {of} ({basis_kg:.1f} kg)"
+        if self.weight_step and start <= 0:
+            head = (f"No load on the machine's {step:g} kg steps fits the {sets}: "
+                    f"{below} is {target:.1f} kg, less than one step")
+        elif self.weight_step:
+            head = (f"Start the {sets} at about {start:g} kg: {below} is {target:.1f} kg, "
+                    f"rounded down to the machine's {step:g} kg steps")
+        else:
+            head = f"Start the {sets} at about {start:.1f} kg, {below}"
+        text = (f"{head}: {why}; raise the load step by step while the "
                 f"patient completes the {reps[-1]} repetitions with ease.")
         if not self.reliable:
             text = "The prediction is unreliable (see the reasons); if used at all: " + \
@@ -291,6 +296,13 @@ class Prescription:
                 "mvc_duration_s": self.mvc_duration,
                 "extrapolation_reps": self.extrapolation_reps,
                 "recommendation": self.recommendation()}
+
+
+def _down(kg, step):
+    """``kg`` rounded down to a multiple of ``step`` [kg] (the small tolerance
+    keeps 20.0 kg from becoming 19.5 by rounding error; the product rounded
+    to 9 decimals, so 0.1 kg steps print as 0.3, not 0.30000000000000004)."""
+    return max(0.0, round(math.floor(kg / step + 1e-9) * step, 9))
 
 
 def _own(rx, row):
@@ -720,7 +732,7 @@ def table_lines(rx):
     lines.append(f"low 95 % = the {CONSERVATIVE_LABEL}, not a safety margin (see the note)")
     plates = rx.plate_loads()
     if plates:
-        lines.append(f"on the machine's {rx.weight_step:g} kg steps (nearest): " + ", ".join(
+        lines.append(f"on the machine's {rx.weight_step:g} kg steps (rounded down): " + ", ".join(
             f"N = {n}: {'-' if v is None else f'{v:g}'} kg" for n, v in plates.items()))
     if any(r.extrapolated for r in rx.rows):
         lines.append("* = extrapolated beyond the MVC (see the note marked *)")
