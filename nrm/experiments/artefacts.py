@@ -331,12 +331,11 @@ def artefact_note(t, found):
             "of the fit; the onset and the release were found without them")
 
 
-def clipping_messages(t, found, onset, release, t_peak_end):
+def clipping_messages(t, found, onset, release):
     """(warnings, notes) about clipping: a warning (unreliable) when a run at
     the maximum or minimum lies in the contraction (from the onset [s] to
-    the release [s] or the end: the peak or the fatigue phase, where
-    ``t_peak_end`` [s] is the end of the rise), a note for runs outside it
-    (a baseline clipped at the sensor's zero)."""
+    the release [s] or the end: the peak or the fatigue phase), a note for
+    runs outside it (a baseline clipped at the sensor's zero)."""
     warnings, notes = [], []
     stop = math.inf if release is None else release
     for runs, side, level in ((found.clipped_high, "maximum", found.high),

@@ -1177,8 +1177,7 @@ def fit_recording(source, model="eq13", time_column=None, moment_column=None,
         fit_mvc(fitted, model=model),
         [(fitted.time, detection.baseline_sd, detection.onset_sd)])
     adequacy, check = adequacy_warnings(fitted, fit)
-    clip_warnings, clip_notes = clipping_messages(t, found, detection.onset, detection.release,
-                                                  None)
+    clip_warnings, clip_notes = clipping_messages(t, found, detection.onset, detection.release)
     fit_warnings = [w for w in fit.warnings if not is_correlation_note(w)]
     notes = (list(raw.warnings) + [n for n in [artefact_note(t, found)] if n] + clip_notes
              + [w for w in fit.warnings if is_correlation_note(w)]

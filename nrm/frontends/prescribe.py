@@ -482,22 +482,27 @@ def prescribe(subject, reps=None, percent_1rm=None, method="both", fit=None,
     notes.append(MODEL_NOTE)
     notes = list(recording_notes) + notes
 
-    # The relation plot: the closed form is cheap at every N; the simulated
-    # N-RM is the rows' (and the 1-RM), not searched again.
-    simulated = {r.reps: r.simulated_kg for r in rows}
-    if anchor == "simulate":
-        simulated.setdefault(1, one_rm)
-    curve = []
-    top = max(12, max(reps) + SPAN)
-    for n in range(1, top + 1):
-        cf = closed_form_nrm(subject, n, fit_tilde=fit_tilde).load_kg \
-            if method != "simulate" else None
-        sim = simulated.get(n) if method != "closed-form" else None
-        curve.append((n, cf, sim))
+    curve = _relation_curve(subject, rows, reps, method, anchor, one_rm, fit_tilde)
     return Prescription(subject, method, anchor, one_rm, rows, curve,
                         None if percent_1rm is None else float(percent_1rm), chosen,
                         fit, warnings, notes, pop_reps, float(mvc_duration), rep_time,
                         weight_step)
+
+
+def _relation_curve(subject, rows, reps, method, anchor, one_rm, fit_tilde):
+    """(N, closed-form kg, simulated kg) for the relation plot: the closed
+    form is cheap at every N; the simulated N-RM is the rows' (and the
+    1-RM), not searched again."""
+    simulated = {r.reps: r.simulated_kg for r in rows}
+    if anchor == "simulate":
+        simulated.setdefault(1, one_rm)
+    curve = []
+    for n in range(1, max(12, max(reps) + SPAN) + 1):
+        cf = closed_form_nrm(subject, n, fit_tilde=fit_tilde).load_kg \
+            if method != "simulate" else None
+        sim = simulated.get(n) if method != "closed-form" else None
+        curve.append((n, cf, sim))
+    return curve
 
 
 def extrapolation_note(subject, rows, mvc_duration, rep_time, fit_tilde="fit_min",
