@@ -562,3 +562,15 @@ def test_a_smooth_peak_at_2_khz_with_few_decimals_is_not_clipping():
         t, m, _, _ = recording(seed=s, **dict(KHZ, rate=2000))
         r = fit_recording(RawRecording(t, np.round(filtfilt(b, a, m), 3)))
         assert not r.artefacts.clipped_high and not r.warnings, r.warnings
+
+
+def test_a_dip_that_comes_back_is_not_the_release():
+    """A patient who lets go to half the moment for 1.5 s mid-way and
+    pushes again: the release stays the final drop (the contraction is not
+    cut at the dip, the last 13 s are fitted)."""
+    t, m, onset, release = recording(seed=5)
+    dip = (t > onset + 10) & (t < onset + 11.5)
+    m = np.where(dip, 0.5 * m, m)
+    r = fit_recording(RawRecording(t, m))
+    assert abs(r.detection.release - release) < 0.06
+    assert r.detection.duration > 24.0

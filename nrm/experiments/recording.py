@@ -645,8 +645,9 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
       baseline sample and the crossing). The contraction's clock starts at
       t0; it holds the samples after t0.
     * **Release**: the start of the final drop: found as the steepest
-      descent (5-sample moving median) between the peak and the last
-      sample, then moved back to the last sample still within max(3 SD,
+      descent (5-sample moving median) after the last sample above half-way
+      between the end level and the peak (an earlier dip that comes back is
+      no release), then moved back to the last sample still within max(3 SD,
       2 %) of the level over the 1.0-0.3 s before it (a slow release is
       found a few samples late). None when the moment has not fallen below half that level
       by the end of the recording (it ends during the contraction).
@@ -800,7 +801,9 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
     release, i_rel, i_post = None, n - 1, n
     dt_med = float(np.median(np.diff(t)))
     h = max(1, int(round(0.05 / dt_med)))
-    seg = np.arange(ip, n - h)
+    # The final drop: after the last sample above half-way from the end level to the peak.
+    above = np.nonzero(sy[ip:] > 0.5 * (sy[ip] + np.median(sy[-max(3, h):])))[0]
+    seg = np.arange(max(ip, ip + int(above[-1]) - h if above.size else ip), n - h)
     if seg.size > 2 * h:
         i_steep = int(seg[np.argmin(sy[seg + h] - sy[seg])])
         win = (t >= t[i_steep] - 1.0) & (t <= t[i_steep] - 0.3) & (t > onset)
