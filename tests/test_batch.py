@@ -797,3 +797,18 @@ def test_progress_bar_only_on_a_terminal(tmp_path):
     assert quiet.returncode == 0 and quiet.stderr == b""
     with open(tmp_path / "a.csv") as a, open(tmp_path / "b.csv") as b:
         assert list(csv.reader(a)) == list(csv.reader(b))
+
+
+def test_resume_of_an_earlier_versions_results_says_so(tmp_path):
+    """A results file written before the recording columns existed: one
+    line saying it is an earlier nrm's, naming the missing columns."""
+    from nrm.frontends.batch_rows import (
+        FIT_COLUMNS, RECORDING_COLUMNS, RESULT_COLUMNS, _read_results,
+    )
+    out = tmp_path / "old.csv"
+    old = RESULT_COLUMNS + FIT_COLUMNS
+    out.write_text(",".join(old) + "\n" + ",".join(["p1", "10"] + [""] * (len(old) - 2)) + "\n")
+    with pytest.raises(ValueError, match=r"written by an earlier nrm, without the columns "
+                                         + RECORDING_COLUMNS[0]) as e:
+        _read_results(out, old + RECORDING_COLUMNS)
+    assert "\n" not in str(e.value)

@@ -135,6 +135,11 @@ def _read_results(path, columns):
     else:
         lines = list(csv.reader(io.StringIO(data[:end].decode("utf-8", errors="replace"))))
         header = tuple(lines[0]) if lines else ()
+        if header != columns and header and set(header) < set(columns):
+            missing = [c for c in columns if c not in header]
+            raise ValueError(f"cannot resume {path}: it was written by an earlier nrm, "
+                             f"without the columns {', '.join(missing)}; give another "
+                             "output file (or --force to start it again)")
         if header != columns:
             raise ValueError(f"cannot resume {path}: its header is {','.join(header)}, this "
                              f"batch writes {','.join(columns)}; give another output file")
