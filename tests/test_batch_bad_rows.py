@@ -50,6 +50,7 @@ BAD_CELLS = [
     ("fit_min", "0", "out of range"),
     ("shoulder_height", "-0.0", "out of range"),
     ("body_mass", "1e309", "out of range"),
+    ("body_mass", "-3", "out of range"),            # quoted as typed: -3 kg, not -3.0
     ("T_s", "0", "out of range"),
     ("T_s", "inf", "out of range"),
     ("T_rec", "nan", "out of range"),
@@ -96,8 +97,8 @@ def test_a_bad_cell_is_that_rows_error_in_the_results_file(tmp_path, capsys, col
     message = bad["message"]
     # The error names the cohort's line (header line 1, the good row line 2).
     assert message.startswith(f"cohort line 3: {column} ") and what in message, message
-    if text == "1e309":
-        assert f"{column} = 1e309 " in message, message      # as typed, not "inf"
+    if text in ("1e309", "-3"):
+        assert f"{column} = {text} " in message, message      # as typed, not "inf" or "-3.0"
     if what != "is missing":
         assert f"allowed: {limit(ENTRY[column]).allowed()}" in message, message
     assert len(message) <= 400 and "\n" not in message

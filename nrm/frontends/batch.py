@@ -173,9 +173,11 @@ def _number(row, name, required=True):
         except ValueError:
             raise ValueError(f"{name} = {_one_line(value, 40)!r} is not a number; "
                              f"allowed: {allowed}") from None
-        if not math.isfinite(number):      # 1e309 as typed, not as the inf it overflows to
-            raise ValueError(f"{name} = {_one_line(value, 40)} is out of range; "
-                             f"allowed: {allowed}")
+        entry = limit(_ENTRY_OF[name])
+        if not math.isfinite(number) or not entry.contains(number):
+            # As typed: 1e309, not the inf it overflows to; -3, not -3.0.
+            raise ValueError(f"{name} = {_one_line(value, 40)}{entry.unit_text()} is out of "
+                             f"range; allowed: {allowed}")
         return number
     if not is_number(value):
         raise ValueError(f"{name} = {_one_line(repr(value), 40)} is not a number; "
