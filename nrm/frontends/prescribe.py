@@ -299,9 +299,7 @@ class Prescription:
 
 
 def _down(kg, step):
-    """``kg`` rounded down to a multiple of ``step`` [kg] (the small tolerance
-    keeps 20.0 kg from becoming 19.5 by rounding error; the product rounded
-    to 9 decimals, so 0.1 kg steps print as 0.3, not 0.30000000000000004)."""
+    """``kg`` rounded down to a multiple of ``step`` [kg] (0.1 kg steps print 0.3)."""
     return max(0.0, round(math.floor(kg / step + 1e-9) * step, 9))
 
 
@@ -490,9 +488,7 @@ def prescribe(subject, reps=None, percent_1rm=None, method="both", fit=None,
 
 
 def _relation_curve(subject, rows, reps, method, anchor, one_rm, fit_tilde):
-    """(N, closed-form kg, simulated kg) for the relation plot: the closed
-    form is cheap at every N; the simulated N-RM is the rows' (and the
-    1-RM), not searched again."""
+    """(N, closed-form kg, simulated kg) of the relation plot (simulated: the rows')."""
     simulated = {r.reps: r.simulated_kg for r in rows}
     if anchor == "simulate":
         simulated.setdefault(1, one_rm)
