@@ -645,8 +645,9 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
       baseline sample and the crossing). The contraction's clock starts at
       t0; it holds the samples after t0.
     * **Release**: the start of the final drop: found as the steepest
-      descent (5-sample moving median) between the peak and the last
-      sample, then moved back to the last sample still within max(3 SD,
+      descent (5-sample moving median) after the last sample above half-way
+      between the end level and the peak (an earlier dip that comes back is
+      no release), then moved back to the last sample still within max(3 SD,
       2 %) of the level over the 1.0-0.3 s before it (a slow release is
       found a few samples late). None when the moment has not fallen below half that level
       by the end of the recording (it ends during the contraction).
@@ -800,7 +801,9 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
     release, i_rel, i_post = None, n - 1, n
     dt_med = float(np.median(np.diff(t)))
     h = max(1, int(round(0.05 / dt_med)))
-    seg = np.arange(ip, n - h)
+    # The final drop: after the last sample above half-way from the end level to the peak.
+    above = np.nonzero(sy[ip:] > 0.5 * (sy[ip] + np.median(sy[-max(3, h):])))[0]
+    seg = np.arange(max(ip, ip + int(above[-1]) - h if above.size else ip), n - h)
     if seg.size > 2 * h:
         i_steep = int(seg[np.argmin(sy[seg + h] - sy[seg])])
         win = (t >= t[i_steep] - 1.0) & (t <= t[i_steep] - 0.3) & (t > onset)
@@ -1177,15 +1180,14 @@ def fit_recording(source, model="eq13", time_column=None, moment_column=None,
         fit_mvc(fitted, model=model),
         [(fitted.time, detection.baseline_sd, detection.onset_sd)])
     adequacy, check = adequacy_warnings(fitted, fit)
-    clip_warnings, clip_notes = clipping_messages(t, found, detection.onset, detection.release,
-                                                  None)
+    clip_warnings, clip_notes = clipping_messages(t, found, detection.onset, detection.release)
     fit_warnings = [w for w in fit.warnings if not is_correlation_note(w)]
     notes = (list(raw.warnings) + [n for n in [artefact_note(t, found)] if n] + clip_notes
              + [w for w in fit.warnings if is_correlation_note(w)]
              + ([filter_note(filter_hz, raw)] if filter_hz is not None else []))
     warnings = (list(detection.warnings) + clip_warnings
                 + _merge_linear(fit_warnings, adequacy)
-                + plausibility_warnings(fit, detection.noise)
+                + plausibility_warnings(fit, detection.noise, fitted, filter_hz)
                 + pattern_warnings(fitted, fit)
                 # A linear decline already says fit_min and T_fat are unreliable.
                 + ([] if adequacy else duration_warnings(detection.duration, fit)))

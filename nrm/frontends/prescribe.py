@@ -219,13 +219,12 @@ class Prescription:
 
     def plate_loads(self):
         """With ``weight_step``: each prescribed N's N-RM (the anchor
-        method's) rounded to the nearest multiple of the step [kg]
-        (``{N: kg}``, None where there is no N-RM); else None."""
+        method's) rounded down to a multiple of the step [kg], never above
+        the predicted maximum (``{N: kg}``, None where there is no N-RM);
+        else None."""
         if not self.weight_step:
             return None
-        step = self.weight_step
-        return {r.reps: None if _own(self, r) is None
-                else max(0.0, round(_own(self, r) / step) * step)
+        return {r.reps: None if _own(self, r) is None else _down(_own(self, r), self.weight_step)
                 for r in self.prescribed_rows}
 
     def recommendation(self):
@@ -248,7 +247,8 @@ class Prescription:
         step = self.weight_step or 0.5
         # Down to the machine's plates (0.5 kg without --weight-step); the
         # small tolerance keeps 20.0 kg from becoming 19.5 by rounding error.
-        start = max(0.0, math.floor(basis_kg * (1.0 - MODEL_ERROR) / step + 1e-9) * step)
+        target = basis_kg * (1.0 - MODEL_ERROR)
+        start = _down(target, step)
         sets = (f"{reps[0]}-repetition sets" if len(reps) == 1
                 else f"sets of {reps[0]}-{reps[-1]} repetitions")
         of = f"the {row.reps}-RM's {basis}" if len(reps) > 1 else f"the {basis}"
@@ -258,11 +258,16 @@ class Prescription:
         why = (f"that bound covers only the recording's noise, while {paper}"
                if basis == "lower 95 % bound"
                else f"there is no interval ({missing}), and {paper}")
-        plates = (f" (rounded down to the machine's {step:g} kg steps)"
-                  if self.weight_step else "")
-        text = (f"Start the {sets} at about {start:.1f} kg{plates}, "
-                f"{100 * MODEL_ERROR:.0f} % below "
-                f"{of} ({basis_kg:.1f} kg): {why}; raise the load step by step while the "
+        below = f"{100 * MODEL_ERROR:.0f} % below {of} ({basis_kg:.1f} kg)"
+        if self.weight_step and start <= 0:
+            head = (f"No load on the machine's {step:g} kg steps fits the {sets}: "
+                    f"{below} is {target:.1f} kg, less than one step")
+        elif self.weight_step:
+            head = (f"Start the {sets} at about {start:g} kg: {below} is {target:.1f} kg, "
+                    f"rounded down to the machine's {step:g} kg steps")
+        else:
+            head = f"Start the {sets} at about {start:.1f} kg, {below}"
+        text = (f"{head}: {why}; raise the load step by step while the "
                 f"patient completes the {reps[-1]} repetitions with ease.")
         if not self.reliable:
             text = "The prediction is unreliable (see the reasons); if used at all: " + \
@@ -291,6 +296,11 @@ class Prescription:
                 "mvc_duration_s": self.mvc_duration,
                 "extrapolation_reps": self.extrapolation_reps,
                 "recommendation": self.recommendation()}
+
+
+def _down(kg, step):
+    """``kg`` rounded down to a multiple of ``step`` [kg] (0.1 kg steps print 0.3)."""
+    return max(0.0, round(math.floor(kg / step + 1e-9) * step, 9))
 
 
 def _own(rx, row):
@@ -470,22 +480,25 @@ def prescribe(subject, reps=None, percent_1rm=None, method="both", fit=None,
     notes.append(MODEL_NOTE)
     notes = list(recording_notes) + notes
 
-    # The relation plot: the closed form is cheap at every N; the simulated
-    # N-RM is the rows' (and the 1-RM), not searched again.
-    simulated = {r.reps: r.simulated_kg for r in rows}
-    if anchor == "simulate":
-        simulated.setdefault(1, one_rm)
-    curve = []
-    top = max(12, max(reps) + SPAN)
-    for n in range(1, top + 1):
-        cf = closed_form_nrm(subject, n, fit_tilde=fit_tilde).load_kg \
-            if method != "simulate" else None
-        sim = simulated.get(n) if method != "closed-form" else None
-        curve.append((n, cf, sim))
+    curve = _relation_curve(subject, rows, reps, method, anchor, one_rm, fit_tilde)
     return Prescription(subject, method, anchor, one_rm, rows, curve,
                         None if percent_1rm is None else float(percent_1rm), chosen,
                         fit, warnings, notes, pop_reps, float(mvc_duration), rep_time,
                         weight_step)
+
+
+def _relation_curve(subject, rows, reps, method, anchor, one_rm, fit_tilde):
+    """(N, closed-form kg, simulated kg) of the relation plot (simulated: the rows')."""
+    simulated = {r.reps: r.simulated_kg for r in rows}
+    if anchor == "simulate":
+        simulated.setdefault(1, one_rm)
+    curve = []
+    for n in range(1, max(12, max(reps) + SPAN) + 1):
+        cf = closed_form_nrm(subject, n, fit_tilde=fit_tilde).load_kg \
+            if method != "simulate" else None
+        sim = simulated.get(n) if method != "closed-form" else None
+        curve.append((n, cf, sim))
+    return curve
 
 
 def extrapolation_note(subject, rows, mvc_duration, rep_time, fit_tilde="fit_min",
@@ -720,7 +733,7 @@ def table_lines(rx):
     lines.append(f"low 95 % = the {CONSERVATIVE_LABEL}, not a safety margin (see the note)")
     plates = rx.plate_loads()
     if plates:
-        lines.append(f"on the machine's {rx.weight_step:g} kg steps (nearest): " + ", ".join(
+        lines.append(f"on the machine's {rx.weight_step:g} kg steps (rounded down): " + ", ".join(
             f"N = {n}: {'-' if v is None else f'{v:g}'} kg" for n, v in plates.items()))
     if any(r.extrapolated for r in rx.rows):
         lines.append("* = extrapolated beyond the MVC (see the note marked *)")
