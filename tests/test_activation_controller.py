@@ -109,13 +109,15 @@ def feed_forward_reference(M, h, t_end):
 
 
 def run(ctrl, parameters, steps, inputs=None, start_time=0.0, names=STATUS):
-    """Start, then for each step size set ``inputs(t_local)`` (if given),
-    read ``names`` and step. Returns a list of dicts (with ``time``), one per
-    communication point including the last."""
-    ctrl.start(parameters, start_time=start_time)
+    """Start (with ``inputs(0)`` set in initialization mode, as a master
+    hands over connected values), then for each step size set
+    ``inputs(t_local)`` (if given), read ``names`` and step. Returns a list
+    of dicts (with ``time``), one per communication point including the last."""
+    first = inputs(0.0) if inputs is not None else None
+    ctrl.start(parameters, inputs=first, start_time=start_time)
     rows = []
-    for h in list(steps) + [None]:
-        if inputs is not None:
+    for i, h in enumerate(list(steps) + [None]):
+        if inputs is not None and i > 0:
             ctrl.set(inputs(ctrl.time - start_time))
         row = ctrl.get(names)
         row["time"] = ctrl.time
@@ -274,6 +276,26 @@ def test_activation_is_the_control_law_on_the_motion_predicted_one_step(ctrl):
         assert out["a"] == pytest.approx(min(max(command, 0.0), 1.0), rel=1e-12, abs=1e-14)
         assert 0.0 <= out["a"] <= 1.0
         t += h
+
+
+def test_before_the_first_step_a_follows_m_resist_only(ctrl):
+    """Between fmi2ExitInitializationMode and the first fmi2DoStep, a
+    depends on M_resist only, as declared: the PD term is frozen from the
+    motion the initialization set (phi, omega set afterwards change a only
+    from the next step on), M_resist acts at once."""
+    params = {"omega_n": 4.0, "zeta": 0.7, "Theta": 6.5, "M_max": 150.0}
+    ctrl.start(params, inputs={"M_resist": 30.0})
+    first = ctrl.get(["a", "a_ff"])
+    assert 0.0 < first["a"] < 1.0
+    ctrl.set({"phi": -0.2, "omega": -0.3})
+    assert ctrl.get(["a", "a_ff"]) == first                 # no feedthrough
+    ctrl.set({"M_resist": 40.0})
+    moved = ctrl.get(["a", "a_ff"])
+    assert moved["a_ff"] > first["a_ff"] and moved["a"] > first["a"]
+    # The frozen PD term is that of the initialization's motion (phi = omega
+    # = 0 at t = 0, where the reference is at phi_ref = 0, omega_ref = A1 Omega).
+    pd = 6.5 * (2 * 0.7 * 4.0 * A1 * OMEGA) / (150.0 * FL * FV)
+    assert moved["a"] == pytest.approx(min(moved["a_ff"] + pd, 1.0), rel=1e-12)
 
 
 def test_saturation_stop_when_the_unclipped_command_reaches_1(ctrl):

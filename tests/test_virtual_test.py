@@ -71,6 +71,31 @@ def deviation(a, b, grid):
 
 # --- coupling checks ----------------------------------------------------------------
 
+def test_the_master_hands_the_initial_motion_over_in_initialization_mode(bench):
+    """FMI 2.0 practice: connected values are exchanged in initialization
+    mode. The trunk reports its start (phi0, omega0) there already, System.start
+    hands it to the controller before fmi2ExitInitializationMode, and the
+    controller freezes the PD term of that motion for the first step: the trunk
+    starts on the reference (phi0 = A0, omega0 = A1 Omega), so the PD term is 0
+    and a = a_ff; phi, omega set afterwards do not change a before the step."""
+    params = bench.parameters(PERSON2, 20.0)
+    trunk = bench.system.sessions[TRUNK]
+    trunk.enter_initialization(params[TRUNK])
+    start = trunk.get(["phi", "omega"])
+    trunk.exit_initialization()
+    assert start == {"phi": params[TRUNK]["phi0"], "omega": params[TRUNK]["omega0"]}
+    assert start["omega"] != 0.0
+    bench.system.parameters = params
+    bench.system.start()
+    ctl = bench.system.sessions[CONTROLLER]
+    first = ctl.get(["phi", "omega", "a", "a_ff"])
+    assert (first["phi"], first["omega"]) == (start["phi"], start["omega"])
+    assert 0.0 < first["a"] < 1.0
+    assert first["a"] == pytest.approx(first["a_ff"], rel=1e-12)
+    ctl.set({"phi": start["phi"] - 0.2, "omega": -0.3})
+    assert ctl.get(["a", "a_ff"]) == {"a": first["a"], "a_ff": first["a_ff"]}
+
+
 def test_ideal_trainer_gives_the_own_load_motion(bench, alone):
     """Person 2, 39 kg, 8 s (two repetitions). The ideal trainer's M_load
     is r0 m_stack g bit for bit and constant, so holding it over a step

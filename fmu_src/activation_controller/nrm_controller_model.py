@@ -225,9 +225,10 @@ class ActivationControllerModel(ModelBase):
         over, cause, t_over = s["over"], s["cause"], s["t_over"]
         rom = list(s["rom"])
         peak = s["peak"]
-        # Before the first step: the motion measured at the start (the
-        # inputs an initialization sets); then the prediction of the last step.
-        feedback = s["feedback"] if s["predicted"] else self._feedback(t, v["phi"], v["omega"])
+        # Until the first step: the motion the initialization set (frozen at
+        # fmi2ExitInitializationMode, so that a depends on M_resist only, as
+        # declared); then the prediction of the last step.
+        feedback = s["feedback"]
         command = a_ff + feedback / D               # not clipped
         if not over:
             peak = max(peak, a_ff)
@@ -311,7 +312,8 @@ class ActivationControllerModel(ModelBase):
     def _initialize(self):
         self.v["T_rec_eff"] = effective_T_rec(self.v["T_fat"], self.v["T_rec"])
         self.s.update(fit=1.0, over=False, cause=RUNNING, t_over=0.0,
-                      rom=[1, False, 0], peak=-math.inf, feedback=0.0, predicted=False)
+                      rom=[1, False, 0], peak=-math.inf,
+                      feedback=self._feedback(0.0, self.v["phi"], self.v["omega"]))
 
     def _feedback(self, t, phi, omega):
         """The PD term [N.m] at local ``t`` for the trunk at ``phi`` [rad],
@@ -345,7 +347,6 @@ class ActivationControllerModel(ModelBase):
         fit_tl = s["fit"]
         if h > 0.0:
             s["feedback"] = self._predicted_feedback(tl, h, a, fit_tl)
-            s["predicted"] = True
             if not s["over"]:
                 peak, t_cross = self._scan(tl, h, a, v["M_resist"],
                                            v["stop"] == SATURATION)

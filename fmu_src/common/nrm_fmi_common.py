@@ -23,6 +23,7 @@ A model used with :class:`ModelSlave` provides ``reset()``,
 
 import hashlib
 import json
+import copy
 import math
 import os
 import uuid
@@ -186,6 +187,8 @@ class ModelBase:
                                        if v.kind == "output" and v.type == "Real")
         self._integer_outputs = frozenset(v.name for v in self.VARIABLES
                                           if v.kind == "output" and v.type == "Integer")
+        self._previewed = frozenset(v.name for v in self.VARIABLES
+                                    if v.kind in ("output", "calculated"))
         self.reset()
 
     def reset(self):
@@ -193,6 +196,8 @@ class ModelBase:
         self.v = {var.name: var.default for var in self.VARIABLES}
         self.s = {}
         self.initialized = False
+        self.t_start = 0.0                  # [s], fmi2SetupExperiment's startTime
+        self._preview_cache = None
         self.failed = None
         self._after_reset()
 
@@ -213,13 +218,35 @@ class ModelBase:
 
     def value(self, name):
         """The value the FMU reports for ``name``; while invalid the Real
-        outputs are NaN and the Integer ones -1."""
+        outputs are NaN and the Integer ones -1. Before initialization the
+        outputs and calculated values are those the values set so far give
+        at the start (:meth:`_preview`), so that a master can exchange
+        connected values in initialization mode."""
         if self.failed is not None:
             if name in self._real_outputs:
                 return math.nan
             if name in self._integer_outputs:
                 return -1
+        if not self.initialized and name in self._previewed:
+            preview = self._preview()
+            if preview is not None:
+                return preview[name]
         return self.v[name]
+
+    def _preview(self):
+        """``{name: value}`` of the outputs and calculated values at the start
+        for the values set so far (initialization mode), or None if they do
+        not initialize yet; the model itself stays uninitialized."""
+        if self._preview_cache is None:
+            saved_v, saved_s = copy.deepcopy(self.v), copy.deepcopy(self.s)
+            try:
+                self.initialize(self.t_start)
+                self._preview_cache = {n: self.v[n] for n in self._previewed}
+            except Exception:
+                self._preview_cache = False
+            finally:
+                self.v, self.s, self.initialized = saved_v, saved_s, False
+        return self._preview_cache or None
 
     # --- setting values --------------------------------------------------
 
@@ -235,6 +262,7 @@ class ModelBase:
         value = var.validate(value)
         self._check_value(var, value)
         self.v[name] = value
+        self._preview_cache = None
         self._after_set(var)
 
     def _check_value(self, var, value):
@@ -312,6 +340,7 @@ class ModelBase:
             raise ModelError("not an FMU state of this model (other variables)")
         self.v, self.s = v, self._state_in(dict(state["s"]))
         self.initialized = bool(state["initialized"])
+        self._preview_cache = None
         # Only fmi2Reset clears an error: restoring a state saved before a
         # rejected call must not make the rejection disappear.
         self.failed = self.failed or state["failed"]
@@ -485,6 +514,8 @@ class ModelSlave(Fmi2Slave):
             if not math.isfinite(t):
                 raise ModelError(f"startTime = {start_time!r} s is not a finite number")
             self._t_start = t
+            self.model.t_start = t
+            self.model._preview_cache = None
         self._guard("fmi2SetupExperiment", setup)
 
     def enter_initialization_mode(self, *args, **kwargs):

@@ -170,8 +170,17 @@ class System:
                 self.sessions[comp].set(values)
 
     def start(self, start_time=0.0):
+        """Initialize every component: the connected values are exchanged in
+        initialization mode, in dependency order (an input an FMU reads at
+        fmi2ExitInitializationMode, say the motion a controller freezes for
+        the first step, is the connected output's initial value), then once
+        more after it."""
         for name, session in self.sessions.items():
-            session.start(self.parameters.get(name, {}), start_time=start_time)
+            session.enter_initialization(self.parameters.get(name, {}),
+                                         start_time=start_time)
+        self._propagate()
+        for session in self.sessions.values():
+            session.exit_initialization()
         self._propagate()
         self.time = start_time
 

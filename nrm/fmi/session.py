@@ -222,6 +222,14 @@ class FmuSession:
     @_locked
     def start(self, parameters=None, inputs=None, start_time=0.0):
         """Reset the instance and initialize it with the given values."""
+        self.enter_initialization(parameters, inputs, start_time)
+        self.exit_initialization()
+
+    @_locked
+    def enter_initialization(self, parameters=None, inputs=None, start_time=0.0):
+        """Reset the instance, enter initialization mode at ``start_time``
+        [s] and set the given values; :meth:`exit_initialization` ends it
+        (a master exchanges connected values in between)."""
         if not self._fresh:
             self._call("fmi2Reset", self._fmu.reset)
         self._fresh = False
@@ -232,9 +240,13 @@ class FmuSession:
         values.update(inputs or {})
         if values:
             self.set(values)
+        self.time = start_time
+
+    @_locked
+    def exit_initialization(self):
+        """Leave initialization mode (fmi2ExitInitializationMode)."""
         self._call("fmi2ExitInitializationMode", self._fmu.exitInitializationMode,
                    value_error=True)
-        self.time = start_time
 
     @_locked
     def step(self, step_size):
