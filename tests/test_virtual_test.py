@@ -284,6 +284,19 @@ def test_rom_criterion_moves_the_nrm_up(bench):
 
 # --- trainer effects -------------------------------------------------------------------
 
+@pytest.mark.parametrize("factor", [0.5, 1.5])
+def test_a_mismatched_nominal_model_lifts_the_set_at_the_documented_step(bench, factor):
+    """The documented safe corner (ActivationController documentation, the
+    step when the nominal model is uncertain): with the controller's nominal
+    M_max half or 1.5 times the trunk's, h = 0.02 s still lifts person 2's
+    four repetitions at 20 kg with the rom criterion (at 0.1 s both fail)."""
+    m_max = PERSON2.parameter("M_max")
+    assert m_max == 119.82                      # Table 1, person 2
+    r = virtual_test(PERSON2, 20.0, stop="rom", max_reps=4, step=0.02,
+                     controller={"M_max": factor * m_max}, bench=bench)
+    assert (r.reps, r.cause) == (4, "max_reps")
+
+
 def test_trainer_effects_lower_the_repetitions(bench):
     """Person 2 at 39 kg (their 10-RM), saturation criterion, 20 ms. The
     issue's hand trial took the set from 10 repetitions to 4 (cam arm -20
