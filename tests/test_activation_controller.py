@@ -298,6 +298,26 @@ def test_before_the_first_step_a_follows_m_resist_only(ctrl):
     assert moved["a"] == pytest.approx(min(moved["a_ff"] + pd, 1.0), rel=1e-12)
 
 
+def test_outputs_in_initialization_mode_are_those_of_the_start(ctrl):
+    """In initialization mode the outputs are those the values set so far
+    give at the start (so a master can exchange connected values there),
+    and they follow each set; a rejected value makes them invalid."""
+    params = {"omega_n": 4.0, "zeta": 0.7, "Theta": 6.5, "M_max": 150.0}
+    ctrl.enter_initialization(params, inputs={"M_resist": 30.0})
+    early = ctrl.get(["a", "a_ff", "valid"])
+    ctrl.set({"M_resist": 40.0})
+    later = ctrl.get(["a", "a_ff"])
+    assert later["a_ff"] > early["a_ff"] and early["valid"] is True
+    ctrl.exit_initialization()
+    assert ctrl.get(["a", "a_ff"]) == later
+    ctrl.enter_initialization(params, inputs={"M_resist": 30.0})
+    assert ctrl.get(["a", "a_ff", "valid"]) == early
+    with pytest.raises(ValueError, match="M_resist"):
+        ctrl.set({"M_resist": float("nan")})
+    out = ctrl.get(["a", "valid"])
+    assert out["valid"] is False and math.isnan(out["a"])
+
+
 def test_saturation_stop_when_the_unclipped_command_reaches_1(ctrl):
     """stop = saturation: the set is also over at a communication point
     where a_ff + a_fb (from the motion measured one step before, predicted)

@@ -227,7 +227,7 @@ class ModelBase:
                 return math.nan
             if name in self._integer_outputs:
                 return -1
-        if not self.initialized and name in self._previewed:
+        if self.failed is None and not self.initialized and name in self._previewed:
             preview = self._preview()
             if preview is not None:
                 return preview[name]
