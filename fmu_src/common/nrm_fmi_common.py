@@ -21,9 +21,9 @@ A model used with :class:`ModelSlave` provides ``reset()``,
 ``set_state(state)`` and the attribute ``initialized``.
 """
 
+import copy
 import hashlib
 import json
-import copy
 import math
 import os
 import uuid
@@ -177,6 +177,9 @@ class ModelBase:
     rejected call the model is invalid (``failed`` holds the first reason)
     until :meth:`reset`: Real outputs read NaN, Integer outputs -1, steps
     and initialization fail. Restoring a state never clears an error.
+    Before initialization the outputs read those of the start for the
+    values set so far (FMI 2.0 initialization mode: a master exchanges
+    connected values there).
     """
 
     VARIABLES = ()
