@@ -71,6 +71,31 @@ def deviation(a, b, grid):
 
 # --- coupling checks ----------------------------------------------------------------
 
+def test_the_master_hands_the_initial_motion_over_in_initialization_mode(bench):
+    """FMI 2.0 practice: connected values are exchanged in initialization
+    mode. The trunk reports its start (phi0, omega0) there already, System.start
+    hands it to the controller before fmi2ExitInitializationMode, and the
+    controller freezes the PD term of that motion for the first step: the trunk
+    starts on the reference (phi0 = A0, omega0 = A1 Omega), so the PD term is 0
+    and a = a_ff; phi, omega set afterwards do not change a before the step."""
+    params = bench.parameters(PERSON2, 20.0)
+    trunk = bench.system.sessions[TRUNK]
+    trunk.enter_initialization(params[TRUNK])
+    start = trunk.get(["phi", "omega"])
+    trunk.exit_initialization()
+    assert start == {"phi": params[TRUNK]["phi0"], "omega": params[TRUNK]["omega0"]}
+    assert start["omega"] != 0.0
+    bench.system.parameters = params
+    bench.system.start()
+    ctl = bench.system.sessions[CONTROLLER]
+    first = ctl.get(["phi", "omega", "a", "a_ff"])
+    assert (first["phi"], first["omega"]) == (start["phi"], start["omega"])
+    assert 0.0 < first["a"] < 1.0
+    assert first["a"] == pytest.approx(first["a_ff"], rel=1e-12)
+    ctl.set({"phi": start["phi"] - 0.2, "omega": -0.3})
+    assert ctl.get(["a", "a_ff"]) == {"a": first["a"], "a_ff": first["a_ff"]}
+
+
 def test_ideal_trainer_gives_the_own_load_motion(bench, alone):
     """Person 2, 39 kg, 8 s (two repetitions). The ideal trainer's M_load
     is r0 m_stack g bit for bit and constant, so holding it over a step
@@ -258,6 +283,19 @@ def test_rom_criterion_moves_the_nrm_up(bench):
 
 
 # --- trainer effects -------------------------------------------------------------------
+
+@pytest.mark.parametrize("factor", [0.5, 1.5])
+def test_a_mismatched_nominal_model_lifts_the_set_at_the_documented_step(bench, factor):
+    """The documented safe corner (ActivationController documentation, the
+    step when the nominal model is uncertain): with the controller's nominal
+    M_max half or 1.5 times the trunk's, h = 0.02 s still lifts person 2's
+    four repetitions at 20 kg with the rom criterion (at 0.1 s both fail)."""
+    m_max = PERSON2.parameter("M_max")
+    assert m_max == 119.82                      # Table 1, person 2
+    r = virtual_test(PERSON2, 20.0, stop="rom", max_reps=4, step=0.02,
+                     controller={"M_max": factor * m_max}, bench=bench)
+    assert (r.reps, r.cause) == (4, "max_reps")
+
 
 def test_trainer_effects_lower_the_repetitions(bench):
     """Person 2 at 39 kg (their 10-RM), saturation criterion, 20 ms. The

@@ -23,6 +23,7 @@ A model used with :class:`ModelSlave` provides ``reset()``,
 ``set_state(state)`` and the attribute ``initialized``.
 """
 
+import copy
 import hashlib
 import json
 import math
@@ -183,6 +184,9 @@ class ModelBase:
     until :meth:`reset`: Real outputs read NaN, Integer outputs -1, steps
     and initialization fail. Restoring a state saved while valid clears
     the error (FMI 2.0, 2.1.3); one saved while invalid restores it.
+    Before initialization the outputs read those of the start for the
+    values set so far (FMI 2.0 initialization mode: a master exchanges
+    connected values there).
     """
 
     VARIABLES = ()
@@ -193,6 +197,8 @@ class ModelBase:
                                        if v.kind == "output" and v.type == "Real")
         self._integer_outputs = frozenset(v.name for v in self.VARIABLES
                                           if v.kind == "output" and v.type == "Integer")
+        self._previewed = frozenset(v.name for v in self.VARIABLES
+                                    if v.kind in ("output", "calculated"))
         self.reset()
 
     def reset(self):
@@ -200,6 +206,8 @@ class ModelBase:
         self.v = {var.name: var.default for var in self.VARIABLES}
         self.s = {}
         self.initialized = False
+        self.t_start = 0.0                  # [s], fmi2SetupExperiment's startTime
+        self._preview_cache = None
         self.failed = None
         self._after_reset()
 
@@ -220,13 +228,35 @@ class ModelBase:
 
     def value(self, name):
         """The value the FMU reports for ``name``; while invalid the Real
-        outputs are NaN and the Integer ones -1."""
+        outputs are NaN and the Integer ones -1. Before initialization the
+        outputs and calculated values are those the values set so far give
+        at the start (:meth:`_preview`), so that a master can exchange
+        connected values in initialization mode."""
         if self.failed is not None:
             if name in self._real_outputs:
                 return math.nan
             if name in self._integer_outputs:
                 return -1
+        if self.failed is None and not self.initialized and name in self._previewed:
+            preview = self._preview()
+            if preview is not None:
+                return preview[name]
         return self.v[name]
+
+    def _preview(self):
+        """``{name: value}`` of the outputs and calculated values at the start
+        for the values set so far (initialization mode), or None if they do
+        not initialize yet; the model itself stays uninitialized."""
+        if self._preview_cache is None:
+            saved_v, saved_s = copy.deepcopy(self.v), copy.deepcopy(self.s)
+            try:
+                self.initialize(self.t_start)
+                self._preview_cache = {n: self.v[n] for n in self._previewed}
+            except Exception:
+                self._preview_cache = False
+            finally:
+                self.v, self.s, self.initialized = saved_v, saved_s, False
+        return self._preview_cache or None
 
     # --- setting values --------------------------------------------------
 
@@ -242,6 +272,7 @@ class ModelBase:
         value = var.validate(value)
         self._check_value(var, value)
         self.v[name] = value
+        self._preview_cache = None
         self._after_set(var)
 
     def _check_value(self, var, value):
@@ -339,6 +370,7 @@ class ModelBase:
         self.v, self.s = dict(state["v"]), self._state_in(dict(state["s"]))
         self.initialized = state["initialized"]
         self.failed = state["failed"]
+        self._preview_cache = None
         self.v["valid"] = self.failed is None
         try:
             if self.initialized and self.failed is None:
@@ -651,6 +683,8 @@ class ModelSlave(Fmi2Slave):
                                  f"{start_time!r} s; allowed: stopTime >= startTime "
                                  "(or stopTimeDefined = false)")
             self._t_start = t
+            self.model.t_start = t
+            self.model._preview_cache = None
         self._guard("fmi2SetupExperiment", setup)
 
     def enter_initialization_mode(self, *args, **kwargs):
