@@ -320,7 +320,8 @@ def test_the_controller_refuses_an_absurd_peak_or_a_late_window(controller_path)
 def test_non_finite_numbers_and_saved_outputs_are_not_taken(session, lumbar_bytes):
     """An 'uninitialized' state carried fit = NaN, M_meas = inf and reps =
     123456 into the outputs with valid = true. NaN and Infinity are refused
-    in the JSON; an uninitialized state's outputs are the start values."""
+    in the JSON; an uninitialized state's outputs are those of the start
+    for its values."""
     def uninit(values):
         def edit(model):
             model["initialized"] = False
@@ -331,12 +332,17 @@ def test_non_finite_numbers_and_saved_outputs_are_not_taken(session, lumbar_byte
         assert_refused(session, crafted(lumbar_bytes, uninit({"fit": value})),
                        r"not valid JSON: (NaN|Infinity) is not a finite number",
                        LUMBAR_NAMES)
+    # What an instance with the state's values reports before its
+    # initialization ends (the outputs of the start, never the bytes').
+    session.enter_initialization({"mode": 3, "m": 30.0})
+    start = session.get(["fit", "a_peak", "reps"])
+    session.exit_initialization()
+    assert start["fit"] == 1.0 and start["reps"] == 0 and 0.0 <= start["a_peak"] < 1.0
     state = session.deserialize_state(
         crafted(lumbar_bytes, uninit({"fit": 0.3, "a_peak": 1e300, "reps": 123456})))
     try:
         session.set_state(state)
-        got = session.get(["fit", "a_peak", "reps"])
-        assert got == {"fit": 1.0, "a_peak": 0.0, "reps": 0}     # the start values
+        assert session.get(["fit", "a_peak", "reps"]) == start
     finally:
         session.free_state(state)
     session.start({"mode": 3, "m": 30.0})
