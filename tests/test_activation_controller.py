@@ -17,7 +17,8 @@ from fmpy.fmi2 import fmi2Error
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from nrm.experiments.cosim import Connection, System
+from nrm.experiments.cosim import System
+from nrm.experiments.virtual_test import CONNECTIONS
 from fmu_archive import assert_fmpy_validates, model_description
 from nrm.fmi.session import FmuError, FmuSession, FmuValueError
 
@@ -632,24 +633,19 @@ def test_closed_loop_with_the_trunk_and_the_trainer(fmu_path, trainer_path, cont
     the declared feedthrough: the trunk follows the reference and the set
     ends by saturation close to where mode 3 predicts exhaustion."""
     m = 39.5
-    connections = [Connection(("trunk", v), ("trainer", v)) for v in ("phi", "omega", "alpha")]
-    connections += [Connection(("trainer", "M_load"), ("trunk", "M_ext")),
-                    Connection(("trainer", "M_load"), ("ctrl", "M_resist")),
-                    Connection(("trunk", "phi"), ("ctrl", "phi")),
-                    Connection(("trunk", "omega"), ("ctrl", "omega")),
-                    Connection(("ctrl", "a"), ("trunk", "a"))]
-    with System({"trunk": fmu_path, "trainer": trainer_path, "ctrl": controller_path},
+    connections = list(CONNECTIONS)    # the virtual test's closed loop
+    with System({"trunk": fmu_path, "trainer": trainer_path, "controller": controller_path},
                 connections, {"trunk": {"mode": 1}, "trainer": {"m_stack": m}}) as system:
-        res = system.run(40.0, 0.01, [("trunk", "phi"), ("ctrl", "phi_ref"),
-                                      ("ctrl", "set_over"), ("ctrl", "t_over"),
-                                      ("ctrl", "reps"), ("trainer", "M_load")],
-                         stop_when=lambda row: row[("ctrl", "set_over")])
+        res = system.run(40.0, 0.01, [("trunk", "phi"), ("controller", "phi_ref"),
+                                      ("controller", "set_over"), ("controller", "t_over"),
+                                      ("controller", "reps"), ("trainer", "M_load")],
+                         stop_when=lambda row: row[("controller", "set_over")])
     assert res.stopped_early
-    err = np.abs(res["trunk", "phi"] - res["ctrl", "phi_ref"])
+    err = np.abs(res["trunk", "phi"] - res["controller", "phi_ref"])
     assert err.max() < 2 * DEG
     t_exh = session.final({"mode": 3}, 40.0, ["t_exhausted"], inputs={"m": m})["t_exhausted"]
-    assert abs(res["ctrl", "t_over"][-1] - t_exh) < 1.0
-    assert res["ctrl", "reps"][-1] == math.floor(t_exh / PERIOD)
+    assert abs(res["controller", "t_over"][-1] - t_exh) < 1.0
+    assert res["controller", "reps"][-1] == math.floor(t_exh / PERIOD)
 
 
 def test_reference_result_with_plain_simulate_fmu(controller_path, tmp_path):
@@ -688,21 +684,16 @@ def _closed_loop(paths, ctrl_params, trunk_scale, m=39.5, t_end=45.0):
     its T_fat and T_rec ``trunk_scale`` times the controller's nominal ones.
     Returns the run's result (stopped at the end of the set)."""
     fmu_path, trainer_path, controller_path = paths
-    connections = [Connection(("trunk", v), ("trainer", v)) for v in ("phi", "omega", "alpha")]
-    connections += [Connection(("trainer", "M_load"), ("trunk", "M_ext")),
-                    Connection(("trainer", "M_load"), ("ctrl", "M_resist")),
-                    Connection(("trunk", "phi"), ("ctrl", "phi")),
-                    Connection(("trunk", "omega"), ("ctrl", "omega")),
-                    Connection(("ctrl", "a"), ("trunk", "a"))]
+    connections = list(CONNECTIONS)    # the virtual test's closed loop
     trunk = {"mode": 1, "phi0": 0.0, "omega0": A1 * OMEGA,
              "T_fat": trunk_scale * T_FAT, "T_rec": trunk_scale * T_REC}
-    with System({"trunk": fmu_path, "trainer": trainer_path, "ctrl": controller_path},
+    with System({"trunk": fmu_path, "trainer": trainer_path, "controller": controller_path},
                 connections, {"trunk": trunk, "trainer": {"m_stack": m},
-                              "ctrl": ctrl_params}) as system:
-        return system.run(t_end, 0.01, [("ctrl", "a"), ("ctrl", "a_ff_peak"),
-                                        ("ctrl", "set_over"), ("ctrl", "stop_cause"),
-                                        ("ctrl", "t_over")],
-                          stop_when=lambda row: row[("ctrl", "set_over")])
+                              "controller": ctrl_params}) as system:
+        return system.run(t_end, 0.01, [("controller", "a"), ("controller", "a_ff_peak"),
+                                        ("controller", "set_over"), ("controller", "stop_cause"),
+                                        ("controller", "t_over")],
+                          stop_when=lambda row: row[("controller", "set_over")])
 
 
 def test_saturation_stop_follows_the_measured_motion(fmu_path, trainer_path, controller_path):
@@ -718,18 +709,18 @@ def test_saturation_stop_follows_the_measured_motion(fmu_path, trainer_path, con
     match = _closed_loop(paths, {}, 1.0)
     fast = _closed_loop(paths, {}, 0.3)
     free = _closed_loop(paths, {"stop": 2, "rom_tolerance": math.pi}, 0.3, t_end=25.0)
-    t_match, t_fast = match["ctrl", "t_over"][-1], fast["ctrl", "t_over"][-1]
+    t_match, t_fast = match["controller", "t_over"][-1], fast["controller", "t_over"][-1]
     assert match.stopped_early and fast.stopped_early
-    assert match["ctrl", "stop_cause"][-1] == 1 and fast["ctrl", "stop_cause"][-1] == 1
-    saturated = np.nonzero(free["ctrl", "a"] >= 1.0)[0]
-    assert len(saturated) and not free["ctrl", "set_over"][-1]
+    assert match["controller", "stop_cause"][-1] == 1 and fast["controller", "stop_cause"][-1] == 1
+    saturated = np.nonzero(free["controller", "a"] >= 1.0)[0]
+    assert len(saturated) and not free["controller", "set_over"][-1]
     t_sat = free.time[saturated[0]]
     print(f"\nmatching trunk: set over at {t_match:.3f} s; 0.3x: {t_fast:.3f} s, "
           f"command first saturated at {t_sat:.3f} s")
     assert t_fast < t_match - 10.0
     assert t_fast == pytest.approx(t_sat, abs=0.011)
     # The feed-forward alone had not reached 1 yet.
-    assert fast["ctrl", "a_ff_peak"][-1] < 1.0
+    assert fast["controller", "a_ff_peak"][-1] < 1.0
 
 
 def test_rom_rejects_steps_longer_than_a_quarter_period(ctrl):

@@ -162,7 +162,9 @@ def test_trainer_device_refuses_bad_states(trainer_path):
         trainer.close()
 
 
-def test_activation_controller_refuses_bad_states(controller_path):
+@pytest.fixture
+def controller_state(controller_path):
+    """A controller (stop = rom) 1 s into a set, and its serialized state."""
     ctl = FmuSession(controller_path, instance_name="state-checks")
     try:
         ctl.start({"stop": 2}, {"M_resist": 20.0})
@@ -171,18 +173,23 @@ def test_activation_controller_refuses_bad_states(controller_path):
         state = ctl.get_state()
         data = ctl.serialize_state(state)
         ctl.free_state(state)
-
-        def rom(model):
-            model["s"]["rom"] = [100, False, 0]   # the loop would walk 100 windows
-        names = ["a", "fit_est", "reps"]
-        for bad, match in [(bytes(64), "no header"),
-                           (crafted(data, _set("s", "fit", 7.0)), "fit_est = 7.0"),
-                           (crafted(data, _set("s", "cause", 9)), "stop_cause = 9"),
-                           (crafted(data, _set("v", "fit_min", 7.0)), "fit_min = 7.0"),
-                           (crafted(data, rom), "rom window")]:
-            assert_refused(ctl, bad, match, names, step=0.1)
+        yield ctl, data
     finally:
         ctl.close()
+
+
+def test_activation_controller_refuses_bad_states(controller_state):
+    ctl, data = controller_state
+
+    def rom(model):
+        model["s"]["rom"] = [100, False, 0]   # the loop would walk 100 windows
+    names = ["a", "fit_est", "reps"]
+    for bad, match in [(bytes(64), "no header"),
+                       (crafted(data, _set("s", "fit", 7.0)), "fit_est = 7.0"),
+                       (crafted(data, _set("s", "cause", 9)), "stop_cause = 9"),
+                       (crafted(data, _set("v", "fit_min", 7.0)), "fit_min = 7.0"),
+                       (crafted(data, rom), "rom window")]:
+        assert_refused(ctl, bad, match, names, step=0.1)
 
 
 # --- bounded work and bounded values (review of issue 15) --------------------------
@@ -290,31 +297,21 @@ def test_mode3_refuses_an_absurd_peak_or_sensor_value(session, lumbar_bytes):
         assert_refused(session, bad, match, LUMBAR_NAMES)
 
 
-def test_the_controller_refuses_an_absurd_peak_or_a_late_window(controller_path):
-    ctl = FmuSession(controller_path, instance_name="state-checks")
-    try:
-        ctl.start({"stop": 2}, {"M_resist": 20.0})
-        for _ in range(10):
-            ctl.step(0.1)
-        state = ctl.get_state()
-        data = ctl.serialize_state(state)
-        ctl.free_state(state)
+def test_the_controller_refuses_an_absurd_peak_or_a_late_window(controller_state):
+    ctl, data = controller_state
+    def late(model):
+        # consistent with the rom windows' check; fmi2SetFMUstate had
+        # not returned after 90 s
+        s, v = model["s"], model["v"]
+        tl = 1e18
+        s.update(tl=tl, t=s["t_start"] + tl)
+        s["rom"] = [int(tl * v["Omega"] / (2 * math.pi)), False, 0]
 
-        def late(model):
-            # consistent with the rom windows' check; fmi2SetFMUstate had
-            # not returned after 90 s
-            s, v = model["s"], model["v"]
-            tl = 1e18
-            s.update(tl=tl, t=s["t_start"] + tl)
-            s["rom"] = [int(tl * v["Omega"] / (2 * math.pi)), False, 0]
-
-        names = ["a", "fit_est", "reps"]
-        for bad, match in [(crafted(data, _set("s", "peak", 1e300)),
-                            r"a_ff_peak = 1e\+300 is out of range"),
-                           (crafted(data, late), r"tl = 1e\+18 s is out of range")]:
-            assert_refused(ctl, bad, match, names, step=0.1)
-    finally:
-        ctl.close()
+    names = ["a", "fit_est", "reps"]
+    for bad, match in [(crafted(data, _set("s", "peak", 1e300)),
+                        r"a_ff_peak = 1e\+300 is out of range"),
+                       (crafted(data, late), r"tl = 1e\+18 s is out of range")]:
+        assert_refused(ctl, bad, match, names, step=0.1)
 
 
 def test_non_finite_numbers_and_saved_outputs_are_not_taken(session, lumbar_bytes):

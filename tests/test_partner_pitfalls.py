@@ -15,8 +15,8 @@ import zipfile
 import pytest
 
 from nrm.experiments import ssp
-from nrm.experiments.cosim import Connection, System
-from nrm.experiments.virtual_test import virtual_test
+from nrm.experiments.cosim import System
+from nrm.experiments.virtual_test import CONNECTIONS, virtual_test
 from nrm.fmi.session import FmuError, FmuSession
 from nrm.frontends.cli import main
 from nrm.frontends.paper import TABLE1, subject_for_row
@@ -169,21 +169,16 @@ def test_a_trunk_creeping_up_against_friction_fails_when_it_stalls(fmu_path, tra
     criterion, computed here from the trajectory, puts the start of that
     effort (24.18 s, to one step; it was postponed to 36.93 s while the
     creep lasted)."""
-    connections = [Connection(("trunk", v), ("trainer", v)) for v in ("phi", "omega", "alpha")]
-    connections += [Connection(("trainer", "M_load"), ("trunk", "M_ext")),
-                    Connection(("trainer", "M_load"), ("ctrl", "M_resist")),
-                    Connection(("trunk", "phi"), ("ctrl", "phi")),
-                    Connection(("trunk", "omega"), ("ctrl", "omega")),
-                    Connection(("ctrl", "a"), ("trunk", "a"))]
+    connections = list(CONNECTIONS)    # the virtual test's closed loop
     h = 0.01
-    with System({"trunk": fmu_path, "trainer": trainer_path, "ctrl": controller_path},
+    with System({"trunk": fmu_path, "trainer": trainer_path, "controller": controller_path},
                 connections, {"trunk": {"mode": 1, "phi0": 0.0, "omega0": A1 * OMEGA},
                               "trainer": {"m_stack": 43.0, "F_coulomb": 20.0},
-                              "ctrl": {"stop": 2, "rom_tolerance": math.pi}}) as system:
+                              "controller": {"stop": 2, "rom_tolerance": math.pi}}) as system:
         res = system.run(45.0, h, [("trunk", "phi"), ("trunk", "omega"), ("trunk", "alpha"),
-                                   ("ctrl", "a"), ("trunk", "exhausted"),
+                                   ("controller", "a"), ("trunk", "exhausted"),
                                    ("trunk", "t_exhausted")])
-    t, phi, omega, a = res.time, res["trunk", "phi"], res["trunk", "omega"], res["ctrl", "a"]
+    t, phi, omega, a = res.time, res["trunk", "phi"], res["trunk", "omega"], res["controller", "a"]
     alpha = res["trunk", "alpha"]
     t_exh = res["trunk", "t_exhausted"][-1]
     assert res["trunk", "exhausted"][-1]
