@@ -100,7 +100,12 @@ def test_a_bad_cell_is_that_rows_error_in_the_results_file(tmp_path, capsys, col
     if text in ("1e309", "-3"):
         assert f"{column} = {text} " in message, message      # as typed, not "inf" or "-3.0"
     if what != "is missing":
-        assert f"allowed: {limit(ENTRY[column]).allowed()}" in message, message
+        allowed = limit(ENTRY[column]).allowed()
+        if column == "T_rec":
+            # The column replaces Table 2's 10 T_fat: the FMU's 0 (derive) is
+            # no value there, an empty cell is.
+            allowed = allowed.removeprefix("0 or ") + " (an empty cell: Table 2's 10 T_fat)"
+        assert f"allowed: {allowed}" in message, message
     assert len(message) <= 400 and "\n" not in message
     assert good["status"] == "ok"
     assert (float(good["closed_form_kg"]), float(good["simulated_kg"])) == _expected_good()

@@ -149,6 +149,19 @@ def _one_line(text, limit=MAX_MESSAGE):
 #: Cohort column -> its entry in the table of allowed values.
 _ENTRY_OF = {"M_max": "M_max", "T_fat": "T_fat", "fit_min": "fit_min", "T_s": "T_s",
              "T_rec": "T_rec", "shoulder_height": "h_S", "body_mass": "m_P"}
+#: The T_rec column replaces Table 2's 10 T_fat (an empty cell keeps it):
+#: the FMU's 0 = derive is no value here.
+_T_REC_EMPTY = " (an empty cell: Table 2's 10 T_fat)"
+
+
+def _column_range(name):
+    """(whether a number is allowed in cohort column ``name``, the allowed
+    values as text), from the table of allowed values."""
+    entry = limit(_ENTRY_OF[name])
+    if name == "T_rec":
+        return (lambda x: x != 0 and entry.contains(x),
+                entry.allowed().removeprefix("0 or ") + _T_REC_EMPTY)
+    return entry.contains, entry.allowed()
 
 
 def _number(row, name, required=True):
@@ -166,17 +179,17 @@ def _number(row, name, required=True):
         if required:
             raise ValueError(f"{name} is missing")
         return None
-    allowed = limit(_ENTRY_OF[name]).allowed()
+    contains, allowed = _column_range(name)
+    unit = limit(_ENTRY_OF[name]).unit_text()
     if isinstance(value, str):
         try:
             number = float(value)
         except ValueError:
             raise ValueError(f"{name} = {_one_line(value, 40)!r} is not a number; "
                              f"allowed: {allowed}") from None
-        entry = limit(_ENTRY_OF[name])
-        if not math.isfinite(number) or not entry.contains(number):
+        if not math.isfinite(number) or not contains(number):
             # As typed: 1e309, not the inf it overflows to; -3, not -3.0.
-            raise ValueError(f"{name} = {_one_line(value, 40)}{entry.unit_text()} is out of "
+            raise ValueError(f"{name} = {_one_line(value, 40)}{unit} is out of "
                              f"range; allowed: {allowed}")
         return number
     if not is_number(value):
@@ -199,13 +212,10 @@ def _item_of(order, row, base):
         overrides = {}
         t_rec = _number(row, "T_rec", required=False)
         if t_rec is not None:
-            # The column replaces Table 2's 10 T_fat (an empty cell keeps
-            # it): the FMU's 0 = derive is no value here.
-            entry = limit("T_rec")
-            if t_rec == 0 or not entry.contains(t_rec):
-                allowed = entry.allowed().removeprefix("0 or ")
-                raise ValueError(f"T_rec = {t_rec!r} s is out of range; allowed: {allowed} "
-                                 f"(an empty cell: Table 2's 10 T_fat)")
+            contains, allowed = _column_range("T_rec")
+            if not contains(t_rec):     # a number from an API cohort
+                raise ValueError(f"T_rec = {_one_line(repr(t_rec), 40)} s is out of range; "
+                                 f"allowed: {allowed}")
             overrides["T_rec"] = float(t_rec)
         mvc = row.get("mvc_csv")
         mvc = "" if mvc is None else str(mvc).strip()
