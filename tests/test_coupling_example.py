@@ -135,7 +135,8 @@ def test_coupling_step_study(fmu_path, tmp_path, inertia, safe_ms, unsafe_ms):
     is 0.29, 0.35, 0.36 rad/s at 5, 20, 50 ms (theta). Tolerances at
     <= 50 ms: phi 0.025 rad (1.4 deg, well inside the 5 deg rep_tolerance
     that decides whether a repetition counts), fitness 2e-4 (0.05 % of the
-    fatigue range 1 - fit_min), t_exhausted 0.02 s (a few sub-steps).
+    fatigue range 1 - fit_min), t_exhausted two steps (the table's t_exh
+    predate issue 15's failure criterion, which flags 16.23 s at 1 ms).
 
     Largest safe step: with the stack inertia in Theta_device ("theta")
     150 ms, still on the first-order trend; 200 ms is not: the sampled PD
@@ -162,7 +163,12 @@ def test_coupling_step_study(fmu_path, tmp_path, inertia, safe_ms, unsafe_ms):
         summary, _ = runs[ms]
         assert summary["reps"] == ref_summary["reps"], ms
         assert summary["exhausted"] == ref_summary["exhausted"], ms
-        assert summary["t_exhausted"] == pytest.approx(ref_summary["t_exhausted"], abs=0.02), ms
+        # Since the failure criterion asks that the trunk cannot coast to
+        # the top (issue 15) it reads the acceleration, which the held
+        # inputs disturb: the failure moves by up to two steps (50 ms:
+        # 16.30 and 16.25 s against 16.23 s at 1 ms).
+        assert summary["t_exhausted"] == pytest.approx(
+            ref_summary["t_exhausted"], abs=max(0.02, 2 * ms / 1000)), ms
         errors[ms] = differences(ms, 0.1)
         assert errors[ms][0] <= 0.025, (ms, errors[ms])
         assert errors[ms][1] <= 2e-4, (ms, errors[ms])
@@ -183,7 +189,10 @@ def test_coupling_step_study(fmu_path, tmp_path, inertia, safe_ms, unsafe_ms):
     # The largest safe step: same result, on the first-order trend.
     summary, _ = runs[safe_ms]
     assert (summary["reps"], summary["exhausted"]) == (4, True)
-    assert summary["t_exhausted"] == pytest.approx(ref_summary["t_exhausted"], abs=0.05)
+    # The failure criterion's acceleration at the largest safe step: 150 ms
+    # flags 16.65 s against 16.23 s (three steps).
+    assert summary["t_exhausted"] == pytest.approx(ref_summary["t_exhausted"],
+                                                   abs=3 * safe_ms / 1000)
     phi_err = differences(safe_ms, 0.3)[0]
     assert phi_err < 1.3 * errors[50][0] * safe_ms / 50, (phi_err, errors[50])
     track, flips = tracking(safe_ms)

@@ -462,7 +462,8 @@ def test_rejected_call_leaves_nan_and_invalid_until_reset(fmu_path, session, mod
         assert out["reps"] == -1
         with pytest.raises(FmuError, match="error state"):
             session.step(0.5)
-        session.set({"m": 10.0, "a": 0.5 if mode != 3 else 0.0})   # valid: does not revive it
+        with pytest.raises(FmuError, match="error state"):    # FMI 2.0: only reset or a
+            session.set({"m": 10.0, "a": 0.5 if mode != 3 else 0.0})   # valid state revive it
     session.start(params, inputs)
     session.step(1.0)
     assert session.get(["valid"])["valid"] is True
