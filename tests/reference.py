@@ -51,6 +51,20 @@ def table2(h_S=H_S, m_P=M_P, T_fat=PERSON2["T_fat"]):
 TABLE2 = table2()
 
 
+def central_jacobian(f, t, x, rel):
+    """The Jacobian of ``f(t, *x)`` by central differences, step ``rel * x[i]``
+    for column i (an independent check of the models' analytic Jacobians)."""
+    x = np.asarray(x, dtype=float)
+    J = np.empty((np.size(t), x.size))
+    for i in range(x.size):
+        h = rel * x[i]
+        up, down = x.copy(), x.copy()
+        up[i] += h
+        down[i] -= h
+        J[:, i] = (f(t, *up) - f(t, *down)) / (2 * h)
+    return J
+
+
 def mvc_eq13(t, M_max, T_s, fit_min, T_fat):
     """Eq. (13): the measured MVC moment in product form [N.m]."""
     t = np.asarray(t, dtype=float)

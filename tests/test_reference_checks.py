@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from reference import PERSON2, TABLE2, TABLE2_PAPER, mvc_eq13, table2
+from reference import PERSON2, TABLE2, TABLE2_PAPER, central_jacobian, mvc_eq13, table2
 
 from nrm.experiments.mvc import fit_samples
 from nrm.formulas.analytic import mvc_moment_exact_lag, mvc_moment_jacobian
@@ -43,13 +43,9 @@ def test_eq13_jacobian_against_central_differences(theta):
     to 1e-6 of the column's size (a column 30 % wrong fails)."""
     t = np.linspace(0.0, 25.0, 2501)
     J = mvc_moment_jacobian(t, *theta)
-    x = np.array(theta)
+    FD = central_jacobian(mvc_eq13, t, theta, 1e-5)
     for i in range(4):
-        h = 1e-5 * x[i]
-        up, down = x.copy(), x.copy()
-        up[i] += h
-        down[i] -= h
-        fd = (mvc_eq13(t, *up) - mvc_eq13(t, *down)) / (2 * h)
+        fd = FD[:, i]
         assert np.max(np.abs(J[:, i] - fd)) <= 1e-6 * np.max(np.abs(fd)), i
 
 
@@ -75,13 +71,7 @@ def test_exact_lag_fit_covariance_uses_the_curves_own_jacobian():
                        atol=1e-6)
     fit = fit_samples(t, m, model="exact-lag")
     x = np.array(fit.theta)
-    J = np.empty((t.size, 4))
-    for i in range(4):
-        h = 1e-5 * x[i]
-        up, down = x.copy(), x.copy()
-        up[i] += h
-        down[i] -= h
-        J[:, i] = (_exact_lag_reference(t, *up) - _exact_lag_reference(t, *down)) / (2 * h)
+    J = central_jacobian(_exact_lag_reference, t, x, 1e-5)
     r = _exact_lag_reference(t, *x) - m
     rho = fit.residual_correlation
     cov = r @ r / (t.size - 4) * np.linalg.inv(J.T @ J)

@@ -362,19 +362,13 @@ def test_independent_noise_keeps_the_plain_covariance(session):
     """White noise: the residuals' correlation is near 0, no warning, and the
     standard errors stay within 10 % of sqrt(s2 (J'J)^-1) computed here from
     the paper's eq. (13) by central differences."""
-    from tests.reference import mvc_eq13
+    from tests.reference import central_jacobian, mvc_eq13
     rec = emulate_mvc(PERSON2, noise=NOISE, seed=12, session=session)
     fit = fit_mvc(rec)
     assert fit.residual_correlation < 0.1
     assert not any("correlated" in w for w in fit.warnings)
     theta = np.array(fit.theta)
-    J = np.empty((rec.time.size, 4))
-    for i in range(4):
-        h = 1e-6 * theta[i]
-        up, down = theta.copy(), theta.copy()
-        up[i] += h
-        down[i] -= h
-        J[:, i] = (mvc_eq13(rec.time, *up) - mvc_eq13(rec.time, *down)) / (2 * h)
+    J = central_jacobian(mvc_eq13, rec.time, theta, 1e-6)
     r = mvc_eq13(rec.time, *theta) - rec.moment
     plain = np.sqrt(np.diag(r @ r / (r.size - 4) * np.linalg.inv(J.T @ J)))
     got = np.array([fit.stderr[k] for k in PARAMETERS])
@@ -387,7 +381,7 @@ def test_joint_fit_correlates_within_each_trial_only(session):
     is taken within each trial, not across the seam, and the covariance
     is widened for it as for one recording."""
     from nrm.experiments.mvc import fit_samples
-    from tests.reference import mvc_eq13
+    from tests.reference import central_jacobian, mvc_eq13
     clean = emulate_mvc(PERSON2, session=session)
     rng = np.random.default_rng(21)
     n = clean.time.size
@@ -401,14 +395,8 @@ def test_joint_fit_correlates_within_each_trial_only(session):
     assert 0.8 < fit.residual_correlation < 0.95
     assert any(is_correlation_note(w) for w in fit.warnings)
     # About (1 + rho) / (1 - rho) = 19 times the variance of independent noise.
-    J = np.empty((t.size, 4))
     theta = np.array(fit.theta)
-    for i in range(4):
-        h = 1e-6 * theta[i]
-        up, down = theta.copy(), theta.copy()
-        up[i] += h
-        down[i] -= h
-        J[:, i] = (mvc_eq13(t, *up) - mvc_eq13(t, *down)) / (2 * h)
+    J = central_jacobian(mvc_eq13, t, theta, 1e-6)
     plain = r @ r / (t.size - 4) * np.linalg.inv(J.T @ J)
     ratio = fit.stderr["M_max"] ** 2 / plain[0, 0]
     rho = fit.residual_correlation
