@@ -26,7 +26,6 @@ untouched).
 import argparse
 from dataclasses import dataclass
 import hashlib
-import html
 import os
 import shutil
 import stat
@@ -175,39 +174,22 @@ def _libpython_record():
 
 
 def _documentation(folder, spec):
-    """Copy the FMU documentation and generate its variable table."""
+    """Copy the FMU documentation and render its self-contained
+    ``index.html`` (README with MathML equations, the reference result's
+    figure, the variable table; see :mod:`nrm.fmi.docpage`)."""
     import importlib
+    from nrm.fmi import docpage
     # Imported in the build process only.
     VARIABLES = importlib.import_module(spec.table_module).VARIABLES
-    MODEL_IDENTIFIER = spec.name
-    for f in (spec.folder_path / "documentation").glob("*"):
+    source = spec.folder_path / "documentation"
+    for f in source.glob("*"):
         if f.is_file():
             shutil.copy2(f, folder / f.name)
-    rows = []
-    for v in VARIABLES:
-        settable = v.kind in ("parameter", "input")
-        rng = v.allowed() if settable else ""
-        unit = "" if v.type != "Real" else v.unit
-        default = v.default if settable else ""
-        if v.type == "Boolean" and settable:
-            default = "true" if v.default else "false"
-        rows.append("<tr>" + "".join(f"<td>{html.escape(str(x))}</td>" for x in (
-            v.name, v.kind, v.type, unit, default, rng, v.description)) + "</tr>")
-    readme = (spec.folder_path / "documentation" / "README.md").read_text(encoding="utf-8")
-    page = f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>{MODEL_IDENTIFIER} FMU</title>
-<style>body{{font-family:sans-serif;max-width:70em;margin:auto}}
-td,th{{border:1px solid #999;padding:2px 6px;vertical-align:top}}
-table{{border-collapse:collapse}}</style></head><body>
-<h1>{MODEL_IDENTIFIER}</h1>
-<pre style="white-space:pre-wrap">{html.escape(readme)}</pre>
-<h2>Variables</h2>
-<table><tr><th>name</th><th>causality</th><th>type</th><th>unit</th>
-<th>default</th><th>allowed</th><th>description</th></tr>
-{chr(10).join(rows)}
-</table></body></html>
-"""
-    (folder / "index.html").write_text(page, encoding="utf-8")
+    readme = (source / "README.md").read_text(encoding="utf-8")
+    reference = source / "reference.csv"
+    reference = reference.read_text(encoding="utf-8") if reference.is_file() else None
+    (folder / "index.html").write_text(
+        docpage.page(spec.name, readme, VARIABLES, reference), encoding="utf-8")
 
 
 def archive_date_time():
