@@ -4,7 +4,9 @@ The build runs pythonfmu (FMI 2.0 co-simulation, no external tool, state
 handling and serialization enabled), replaces pythonfmu's Linux binary by
 our own native bridge compiled from ``fmu_src/native`` (it embeds Python
 and drives the slave class directly; see ``fmu_src/native/README.md``), and
-adds a ``documentation/`` folder with the equations and the variable table.
+adds a ``documentation/`` folder: the model's README and reference result,
+and ``index.html`` rendered from them with the equations, a figure and the
+variable table (:mod:`nrm.fmi.docpage`).
 
 Use ``python build_fmu.py`` (or ``python -m nrm.fmi.build``); Python code
 should call :func:`build_in_subprocess`, which keeps the FMU's modules out
@@ -16,7 +18,8 @@ name, all carry one time stamp (``SOURCE_DATE_EPOCH`` in UTC if set, else
 1980-01-01 00:00:00, the earliest a zip entry can hold), mode 0755 under
 ``binaries/`` and 0644 elsewhere, and are deflated at level 9; there is no
 ``__pycache__`` or byte code. Two builds of the same sources with the same
-pythonfmu, compiler and zlib give the same bytes. The FMU is written to a
+pythonfmu, compiler and zlib (and, for ``documentation/index.html``, the
+same Markdown, latex2mathml and matplotlib) give the same bytes. The FMU is written to a
 temporary file in the destination folder and moved into place with
 :func:`os.replace` only once it is complete and reads back intact: a failed
 build leaves the destination as it was (no partial file, an existing FMU

@@ -30,11 +30,15 @@ FIGURES = {
                        "required activation a_req, its running peak a_peak and the "
                        "fitness fit; a_req first reaches 1 once fatigue has lowered fit."),
     "TrainerDevice": (("M_load",), "M_load [N.m]",
-                      "The load moment M_load on the trunk over the reference motion "
-                      "of the reference result."),
+                      "A 47 kg stack on a cam with Coulomb and viscous friction, the "
+                      "stack's inertia on and a lever inertia, driven by the paper's "
+                      "exercise motion over two repetitions: the load moment M_load on "
+                      "the trunk, 0 while the stack rests below phi_rest (slack cable)."),
     "ActivationController": (("a", "a_ff", "fit_est"), "[1]",
-                             "The activation a, its feed-forward part a_ff and the "
-                             "controller's fitness estimate fit_est of the reference result."),
+                             "Person 2 at the paper's load moment for 39.5 kg, feed-forward "
+                             "only: the activation a (= a_ff) and the controller's fitness "
+                             "estimate fit_est; a_ff reaches 1 and the set ends by "
+                             "saturation, then a = 0."),
 }
 
 STYLE = """body{font-family:sans-serif;max-width:70em;margin:auto;padding:0 1em;line-height:1.4}
