@@ -83,7 +83,7 @@ def reference_figure_svg(csv_text, columns, ylabel):
 
     rows = list(csv.DictReader(io.StringIO(csv_text)))
     time = [float(r["time"]) for r in rows]
-    with rc_context({"svg.hashsalt": "nrm", "svg.fonttype": "none",
+    with rc_context({"svg.hashsalt": "nrm", "svg.fonttype": "none", "path.simplify": False,
                      "font.family": "sans-serif", "font.size": 10}):
         fig = Figure(figsize=(7.0, 3.2))
         FigureCanvasSVG(fig)
@@ -98,6 +98,7 @@ def reference_figure_svg(csv_text, columns, ylabel):
         out = io.StringIO()
         fig.savefig(out, format="svg", metadata={"Date": None})
     svg = out.getvalue()
+    svg = re.sub(r"\s*<metadata>.*?</metadata>", "", svg, flags=re.S)
     return svg[svg.index("<svg"):]
 
 
