@@ -24,6 +24,8 @@ nav:
   - Allowed values: limits.md
   - Bad inputs: bad-inputs.md
   - API reference: api.md
+extra_css:
+  - stylesheets/extra.css
 markdown_extensions:
   - tables
   - toc:
