@@ -1,0 +1,307 @@
+/* The ActivationController model in C: control law, stop criteria, stepping
+ * (see nrm_controller_model.h; the Python twin nrm_controller_model.py
+ * documents the model). Physics (eq. 6, 15, 16) from the LumbarExtensor's
+ * nrm_lumbar_physics.c. */
+#include <math.h>
+#include <stdio.h>
+
+#include "nrm_controller_model.h"
+#include "nrm_lumbar_physics.h"
+
+/* The scan for a_ff's peak and its first crossing of 1 over a step uses
+ * sub-intervals no longer than this many radians of the reference motion
+ * (or of the fitness time constant). */
+#define SCAN_ANGLE 0.25
+/* t_over until the set is over [s]. */
+#define NOT_OVER (-1.0)
+
+static double pymax(double a, double b) { return b > a ? b : a; }
+static double pymin(double a, double b) { return b < a ? b : a; }
+
+/* Tolerance for comparing the local time t with a point x [s] of the
+ * reference motion (communication points accumulate rounding). */
+static double close_tol(double t, double x)
+{
+    return 1e-9 * pymax(pymax(1.0, fabs(t)), fabs(x));
+}
+
+double ctl_effective_T_rec(const ctl_values *v)
+{
+    return v->T_rec > 0.0 ? v->T_rec : T_REC_PER_T_FAT * v->T_fat;
+}
+
+double ctl_gain(const ctl_values *v)
+{
+    return v->M_max * v->fl_bar * v->fv_bar;
+}
+
+double ctl_F(const ctl_values *v, double t, double M_resist, double *dF)
+{
+    double phi, omega, alpha, jerk;
+    reference_motion(t, v->A0, v->A1, v->Omega, &phi, &omega, &alpha, &jerk);
+    if (dF)
+        *dF = v->Theta * jerk / ctl_gain(v);
+    return required_f_fat(alpha, M_resist, v->Theta, v->M_max, v->fl_bar, v->fv_bar);
+}
+
+void ctl_rising_window(const ctl_values *v, long k, double *start, double *end)
+{
+    double T = TWO_PI / v->Omega;
+    *end = (double)(k - 1) * T + 0.25 * T;
+    *start = pymax(0.0, *end - 0.5 * T);
+}
+
+int ctl_rom_sample(const ctl_values *v, double t, double phi, ctl_state *s, double *end)
+{
+    double top, start, stop;
+    if (phi < v->A0 - v->A1 - v->rom_tolerance) {
+        *end = t;                       /* the trunk sinks below the range */
+        return 1;
+    }
+    if (phi > v->A0 + v->A1 + v->rom_tolerance) {
+        *end = t;                       /* or leaves it upwards */
+        return 1;
+    }
+    top = v->A0 + v->A1 - v->rom_tolerance;
+    for (;;) {
+        ctl_rising_window(v, s->rom_k, &start, &stop);
+        if (t < start - close_tol(t, start))
+            return 0;
+        if (phi >= top)
+            s->rom_hit = 1;
+        if (t < stop - close_tol(t, stop))
+            return 0;
+        /* First communication point at or after the top's time: judged. */
+        if (!s->rom_hit) {
+            *end = t;
+            return 1;
+        }
+        s->rom_k += 1;
+        s->rom_hit = 0;
+        s->rom_tops += 1;
+    }
+}
+
+double ctl_evaluate(const ctl_values *v, ctl_state *s, double t, double t_start,
+                    int commit, ctl_outputs *out)
+{
+    double phi_r, omega_r, alpha_r, jerk, fit, M, D, a_ff, command, a, t_count, end;
+    int over, cause, reps;
+    double t_over, peak;
+    ctl_state work = *s;                /* the rom bookkeeping, changed on a copy */
+    reference_motion(t, v->A0, v->A1, v->Omega, &phi_r, &omega_r, &alpha_r, &jerk);
+    fit = s->fit;
+    M = v->M_resist;
+    D = ctl_gain(v) * fit;
+    a_ff = ctl_F(v, t, M, NULL) / fit;
+    over = s->over;
+    cause = s->cause;
+    t_over = s->t_over;
+    peak = s->peak;
+    /* Until the first step: the motion the initialization set (frozen at
+     * fmi2ExitInitializationMode); then the prediction of the last step. */
+    command = a_ff + s->feedback / D;   /* not clipped */
+    if (!over) {
+        peak = pymax(peak, a_ff);
+        if (v->stop == CTL_SATURATION && (a_ff >= 1.0 || command >= 1.0)) {
+            over = 1;
+            cause = CTL_SATURATION;
+            t_over = t;
+        }
+    }
+    a = over ? 0.0 : pymin(pymax(command, 0.0), 1.0);
+    if (commit && !over && v->stop == CTL_ROM) {
+        /* The sample measured now ends the set from the next step on (the
+         * command of this step is already out). */
+        if (ctl_rom_sample(v, t, v->phi, &work, &end)) {
+            over = 1;
+            cause = CTL_ROM;
+            t_over = end;
+        }
+    }
+    if (commit) {
+        s->over = over;
+        s->cause = cause;
+        s->t_over = t_over;
+        s->rom_k = work.rom_k;
+        s->rom_hit = work.rom_hit;
+        s->rom_tops = work.rom_tops;
+        s->peak = peak;
+    }
+    t_count = over ? t_over : t;
+    reps = (int)floor(t_count * v->Omega / TWO_PI + 1e-9);
+    if (v->stop == CTL_ROM && (long)reps > work.rom_tops)
+        reps = (int)work.rom_tops;
+    if (out) {
+        out->a = a;
+        out->a_ff = a_ff;
+        out->a_ff_peak = peak;
+        out->phi_ref = phi_r;
+        out->omega_ref = omega_r;
+        out->alpha_ref = alpha_r;
+        out->fit_est = fit;
+        out->reps = reps;
+        out->set_over = over;
+        out->stop_cause = cause;
+        out->t_over = over ? t_start + t_over : NOT_OVER;
+    }
+    return a;
+}
+
+/* --- the scan over one step ------------------------------------------------ */
+
+typedef struct {
+    const ctl_values *v;
+    double t0, f0, k, fit_inf, M;
+} scan_ctx;
+
+static double scan_fit(const scan_ctx *c, double t, double *dfit)
+{
+    double e = (c->f0 - c->fit_inf) * exp(-c->k * (t - c->t0));
+    if (dfit)
+        *dfit = -c->k * e;
+    return c->fit_inf + e;
+}
+
+static double scan_ratio(const scan_ctx *c, double t)
+{
+    double F = ctl_F(c->v, t, c->M, NULL);
+    return F / scan_fit(c, t, NULL);
+}
+
+static double scan_slope(double t, void *ctx)       /* sign of d a_ff / dt */
+{
+    const scan_ctx *c = (const scan_ctx *)ctx;
+    double dF, df;
+    double F = ctl_F(c->v, t, c->M, &dF);
+    double f = scan_fit(c, t, &df);
+    return dF * f - F * df;
+}
+
+static double scan_excess(double t, void *ctx)      /* a_ff - 1, times fit */
+{
+    const scan_ctx *c = (const scan_ctx *)ctx;
+    return ctl_F(c->v, t, c->M, NULL) - scan_fit(c, t, NULL);
+}
+
+int ctl_scan(const ctl_values *v, const ctl_state *s, double t0, double h, double a,
+             double M, int crossing, double *peak_out, double *t_cross)
+{
+    scan_ctx c;
+    double n, i, u0, p0, r0, peak = -INFINITY;
+    c.v = v;
+    c.t0 = t0;
+    c.M = M;
+    isometric_fitness(a, v->fit_min, v->T_fat, v->T_rec_eff, &c.k, &c.fit_inf);
+    c.f0 = s->fit;
+    n = pymax(1.0, ceil(h * pymax(v->Omega, c.k) / SCAN_ANGLE));
+    u0 = t0;
+    p0 = scan_slope(t0, &c);
+    r0 = scan_ratio(&c, t0);
+    for (i = 1.0; i <= n; i += 1.0) {
+        double u1 = t0 + h * i / n;
+        double p1 = scan_slope(u1, &c), r1 = scan_ratio(&c, u1);
+        double best, at;
+        if (r0 >= r1) {
+            best = r0;
+            at = u0;
+        } else {
+            best = r1;
+            at = u1;
+        }
+        if (p0 > 0.0 && p1 < 0.0) {     /* interior maximum */
+            double um = regula_falsi(scan_slope, &c, u0, u1, p0, p1, 1e-13);
+            double rm = scan_ratio(&c, um);
+            if (rm > best) {
+                best = rm;
+                at = um;
+            }
+        }
+        if (crossing && best >= 1.0) {
+            /* a_ff rises to best at at (one maximum per sub-interval): it
+             * crosses 1 once before. */
+            double e0 = scan_excess(u0, &c);
+            if (e0 >= 0.0) {
+                *peak_out = pymax(peak, r0);
+                *t_cross = u0;
+                return 1;
+            }
+            *t_cross = regula_falsi(scan_excess, &c, u0, at, e0, scan_excess(at, &c), 1e-13);
+            *peak_out = pymax(peak, 1.0);
+            return 1;
+        }
+        peak = pymax(peak, best);
+        u0 = u1;
+        p0 = p1;
+        r0 = r1;
+    }
+    *peak_out = peak;
+    return 0;
+}
+
+/* --- initialization and stepping ------------------------------------------- */
+
+void ctl_initialize(ctl_values *v, ctl_state *s)
+{
+    v->T_rec_eff = ctl_effective_T_rec(v);
+    s->fit = 1.0;
+    s->over = 0;
+    s->cause = CTL_RUNNING;
+    s->t_over = 0.0;
+    s->rom_k = 1;
+    s->rom_hit = 0;
+    s->rom_tops = 0;
+    s->peak = -INFINITY;
+    s->feedback = ctl_feedback(v, 0.0, v->phi, v->omega);
+}
+
+double ctl_feedback(const ctl_values *v, double t, double phi, double omega)
+{
+    double wn = v->omega_n, phi_r, omega_r, alpha_r, jerk;
+    reference_motion(t, v->A0, v->A1, v->Omega, &phi_r, &omega_r, &alpha_r, &jerk);
+    return v->Theta * (wn * wn * (phi_r - phi) + 2.0 * v->zeta * wn * (omega_r - omega));
+}
+
+double ctl_predicted_feedback(const ctl_values *v, double tl, double h, double a,
+                              double fit)
+{
+    double alpha = (ctl_gain(v) * fit * a - v->M_resist) / v->Theta;
+    return ctl_feedback(v, tl + h, v->phi + v->omega * h + 0.5 * alpha * h * h,
+                        v->omega + alpha * h);
+}
+
+int ctl_advance(const ctl_values *v, ctl_state *s, double tl, double h,
+                char *msg, size_t size)
+{
+    double quarter = 0.25 * TWO_PI / v->Omega;
+    double a, fit_tl, k, fit_inf;
+    if (v->stop == CTL_ROM && h > quarter + close_tol(h, quarter)) {
+        /* A sample judges the window it closes only: with longer steps one
+         * sample would stand for the tops of several repetitions. */
+        char hr[40];
+        nrm_repr(h, hr, sizeof hr);
+        snprintf(msg, size, "communication step %s s is longer than a quarter period "
+                 "of the reference (%g s) allowed with stop = rom (the range is judged "
+                 "at the communication points)", hr, quarter);
+        return -1;
+    }
+    a = ctl_evaluate(v, s, tl, 0.0, 1, NULL);
+    fit_tl = s->fit;
+    if (h > 0.0) {
+        s->feedback = ctl_predicted_feedback(v, tl, h, a, fit_tl);
+        if (!s->over) {
+            double peak, t_cross;
+            int hit = ctl_scan(v, s, tl, h, a, v->M_resist, v->stop == CTL_SATURATION,
+                               &peak, &t_cross);
+            s->peak = pymax(s->peak, peak);
+            if (hit) {
+                s->over = 1;
+                s->cause = CTL_SATURATION;
+                s->t_over = t_cross;
+            }
+        }
+        isometric_fitness(a, v->fit_min, v->T_fat, v->T_rec_eff, &k, &fit_inf);
+        s->fit = fit_inf + (s->fit - fit_inf) * exp(-k * h);
+    }
+    return 0;
+}
