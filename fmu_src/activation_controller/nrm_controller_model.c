@@ -3,17 +3,17 @@
  * documents the model). Physics (eq. 6, 15, 16) from the LumbarExtensor's
  * nrm_lumbar_physics.c. */
 #include <math.h>
-#include <stdio.h>
 
+#include "nrm_model.h"
 #include "nrm_controller_model.h"
 #include "nrm_lumbar_physics.h"
 
 /* The scan for a_ff's peak and its first crossing of 1 over a step uses
  * sub-intervals no longer than this many radians of the reference motion
  * (or of the fitness time constant). */
-#define SCAN_ANGLE 0.25
+#define SCAN_ANGLE MODEL_SCAN_ANGLE
 /* t_over until the set is over [s]. */
-#define NOT_OVER (-1.0)
+#define NOT_OVER MODEL_NOT_OVER
 
 static double pymax(double a, double b) { return b > a ? b : a; }
 static double pymin(double a, double b) { return b < a ? b : a; }
@@ -27,7 +27,7 @@ static double close_tol(double t, double x)
 
 double ctl_effective_T_rec(const ctl_values *v)
 {
-    return v->T_rec > 0.0 ? v->T_rec : T_REC_PER_T_FAT * v->T_fat;
+    return v->T_rec > 0.0 ? v->T_rec : NRM_T_REC_PER_T_FAT * v->T_fat;
 }
 
 double ctl_gain(const ctl_values *v)
@@ -44,7 +44,7 @@ double ctl_F(const ctl_values *v, double t, double M_resist, double *dF)
     return required_f_fat(alpha, M_resist, v->Theta, v->M_max, v->fl_bar, v->fv_bar);
 }
 
-void ctl_rising_window(const ctl_values *v, long k, double *start, double *end)
+void ctl_rising_window(const ctl_values *v, long long k, double *start, double *end)
 {
     double T = TWO_PI / v->Omega;
     *end = (double)(k - 1) * T + 0.25 * T;
@@ -130,7 +130,7 @@ double ctl_evaluate(const ctl_values *v, ctl_state *s, double t, double t_start,
     }
     t_count = over ? t_over : t;
     reps = (int)floor(t_count * v->Omega / TWO_PI + 1e-9);
-    if (v->stop == CTL_ROM && (long)reps > work.rom_tops)
+    if (v->stop == CTL_ROM && (long long)reps > work.rom_tops)
         reps = (int)work.rom_tops;
     if (out) {
         out->a = a;
@@ -270,21 +270,17 @@ double ctl_predicted_feedback(const ctl_values *v, double tl, double h, double a
                         v->omega + alpha * h);
 }
 
-int ctl_advance(const ctl_values *v, ctl_state *s, double tl, double h,
-                char *msg, size_t size)
+int ctl_step_too_long(const ctl_values *v, double h, double *quarter)
 {
-    double quarter = 0.25 * TWO_PI / v->Omega;
+    *quarter = 0.25 * TWO_PI / v->Omega;
+    /* A sample judges the window it closes only: with longer steps one
+     * sample would stand for the tops of several repetitions. */
+    return v->stop == CTL_ROM && h > *quarter + close_tol(h, *quarter);
+}
+
+void ctl_advance(const ctl_values *v, ctl_state *s, double tl, double h)
+{
     double a, fit_tl, k, fit_inf;
-    if (v->stop == CTL_ROM && h > quarter + close_tol(h, quarter)) {
-        /* A sample judges the window it closes only: with longer steps one
-         * sample would stand for the tops of several repetitions. */
-        char hr[40];
-        nrm_repr(h, hr, sizeof hr);
-        snprintf(msg, size, "communication step %s s is longer than a quarter period "
-                 "of the reference (%g s) allowed with stop = rom (the range is judged "
-                 "at the communication points)", hr, quarter);
-        return -1;
-    }
     a = ctl_evaluate(v, s, tl, 0.0, 1, NULL);
     fit_tl = s->fit;
     if (h > 0.0) {
@@ -303,5 +299,184 @@ int ctl_advance(const ctl_values *v, ctl_state *s, double tl, double h,
         isometric_fitness(a, v->fit_min, v->T_fat, v->T_rec_eff, &k, &fit_inf);
         s->fit = fit_inf + (s->fit - fit_inf) * exp(-k * h);
     }
-    return 0;
 }
+
+/* --- the model of the FMU (nrm_model.h) ---------------------------------------
+ *
+ * The methods of ActivationControllerModel that the base calls, over the
+ * functions above: the values and slots go into ctl_values / ctl_state and
+ * back. */
+
+/* The slots of self.s (besides the clock), in this order. */
+enum { S_fit, S_over, S_cause, S_t_over, S_rom_k, S_rom_hit, S_rom_tops, S_peak,
+       S_feedback, N_SLOTS };
+
+static const nrm_slot slots[N_SLOTS] = {
+    {"fit", NRM_SLOT_REAL, 0},
+    {"over", NRM_SLOT_FLAG, 0},
+    {"cause", NRM_SLOT_WHOLE, 0},
+    {"t_over", NRM_SLOT_REAL, 0},
+    {"rom[0]", NRM_SLOT_WHOLE, 0},
+    {"rom[1]", NRM_SLOT_FLAG, 0},
+    {"rom[2]", NRM_SLOT_WHOLE, 0},
+    {"peak", NRM_SLOT_REAL, 0},         /* -inf (None) until the first step */
+    {"feedback", NRM_SLOT_REAL, 0},
+};
+
+static void get_values(const double *x, ctl_values *v)
+{
+    v->A0 = x[V_A0];
+    v->A1 = x[V_A1];
+    v->Omega = x[V_Omega];
+    v->M_max = x[V_M_max];
+    v->fit_min = x[V_fit_min];
+    v->T_fat = x[V_T_fat];
+    v->T_rec = x[V_T_rec];
+    v->Theta = x[V_Theta];
+    v->fl_bar = x[V_fl_bar];
+    v->fv_bar = x[V_fv_bar];
+    v->omega_n = x[V_omega_n];
+    v->zeta = x[V_zeta];
+    v->stop = (int)x[V_stop];
+    v->rom_tolerance = x[V_rom_tolerance];
+    v->phi = x[V_phi];
+    v->omega = x[V_omega];
+    v->M_resist = x[V_M_resist];
+    v->T_rec_eff = x[V_T_rec_eff];
+}
+
+static void get_state(const double *x, ctl_state *s)
+{
+    s->fit = x[S_fit];
+    s->over = x[S_over] != 0.0;
+    s->cause = (int)x[S_cause];
+    s->t_over = x[S_t_over];
+    s->rom_k = (long long)x[S_rom_k];
+    s->rom_hit = x[S_rom_hit] != 0.0;
+    s->rom_tops = (long long)x[S_rom_tops];
+    s->peak = x[S_peak];
+    s->feedback = x[S_feedback];
+}
+
+static void put_state(const ctl_state *s, double *x)
+{
+    x[S_fit] = s->fit;
+    x[S_over] = s->over ? 1.0 : 0.0;
+    x[S_cause] = (double)s->cause;
+    x[S_t_over] = s->t_over;
+    x[S_rom_k] = (double)s->rom_k;
+    x[S_rom_hit] = s->rom_hit ? 1.0 : 0.0;
+    x[S_rom_tops] = (double)s->rom_tops;
+    x[S_peak] = s->peak;
+    x[S_feedback] = s->feedback;
+}
+
+static int publish(nrm_instance *inst)
+{
+    ctl_values v;
+    ctl_state s;
+    ctl_outputs o;
+    double *x = inst->v;
+    get_values(x, &v);
+    get_state(inst->s, &s);
+    ctl_evaluate(&v, &s, inst->tl, inst->t_start, 0, &o);
+    x[V_a] = o.a;
+    x[V_a_ff] = o.a_ff;
+    x[V_a_ff_peak] = o.a_ff_peak;
+    x[V_phi_ref] = o.phi_ref;
+    x[V_omega_ref] = o.omega_ref;
+    x[V_alpha_ref] = o.alpha_ref;
+    x[V_fit_est] = o.fit_est;
+    x[V_reps] = (double)o.reps;
+    x[V_set_over] = o.set_over ? 1.0 : 0.0;
+    x[V_stop_cause] = (double)o.stop_cause;
+    x[V_t_over] = o.t_over;
+    x[V_valid] = inst->failed ? 0.0 : 1.0;
+    return NRM_OK;
+}
+
+static void after_set(nrm_instance *inst, int var)
+{
+    nrm_kind kind = inst->model->vars[var].kind;
+    if (kind == NRM_PARAMETER) {
+        ctl_values v;
+        get_values(inst->v, &v);
+        inst->v[V_T_rec_eff] = ctl_effective_T_rec(&v);
+    }
+    if (inst->initialized && kind == NRM_INPUT)
+        publish(inst);
+}
+
+static int initialize(nrm_instance *inst)
+{
+    ctl_values v;
+    ctl_state s;
+    get_values(inst->v, &v);
+    ctl_initialize(&v, &s);
+    inst->v[V_T_rec_eff] = v.T_rec_eff;
+    put_state(&s, inst->s);
+    return NRM_OK;
+}
+
+static int advance(nrm_instance *inst, double tl, double h)
+{
+    ctl_values v;
+    ctl_state s;
+    double quarter;
+    get_values(inst->v, &v);
+    if (ctl_step_too_long(&v, h, &quarter))
+        return nrm_fail(inst, "communication step %r s is longer than a quarter period "
+                        "of the reference (%g s) allowed with stop = rom (the range is "
+                        "judged at the communication points)", h, quarter);
+    get_state(inst->s, &s);
+    ctl_advance(&v, &s, tl, h);
+    put_state(&s, inst->s);
+    return NRM_OK;
+}
+
+/* _check_state: ranges and consistency of the saved slots. */
+static int check_state(nrm_instance *ref)
+{
+    ctl_values v;
+    ctl_state s;
+    const nrm_var *lim = &ref->model->vars[V_M_resist];
+    double tl = ref->tl, bound;
+    const char *flag[2] = {"False", "True"};
+    get_values(ref->v, &v);
+    get_state(ref->s, &s);
+    if (nrm_check_range(ref, "fit_est", s.fit, v.fit_min * (1.0 - 1e-6), 1.0, "1"))
+        return NRM_ERROR;
+    if (!(s.cause == CTL_RUNNING || s.cause == CTL_SATURATION || s.cause == CTL_ROM)
+        || s.over != (s.cause != CTL_RUNNING))
+        return nrm_fail(ref, "FMU state: stop_cause = %lld with set_over = %s is not "
+                        "allowed", (long long)ref->s[S_cause], flag[s.over]);
+    if (nrm_check_range(ref, "t_over", s.t_over, 0.0, tl + 1e-9 * pymax(1.0, tl), "s"))
+        return NRM_ERROR;
+    if (s.rom_k < 1 || !(0 <= s.rom_tops && s.rom_tops < s.rom_k))
+        return nrm_fail(ref, "FMU state: rom = [%lld, %s, %lld] is not [window >= 1, top "
+                        "reached, tops < window]", s.rom_k, flag[s.rom_hit], s.rom_tops);
+    if (v.stop == CTL_SATURATION && !(s.rom_k == 1 && !s.rom_hit && s.rom_tops == 0))
+        return nrm_fail(ref, "FMU state: rom = [%lld, %s, %lld] with stop = saturation",
+                        s.rom_k, flag[s.rom_hit], s.rom_tops);
+    if (v.stop == CTL_ROM && !s.over) {
+        double windows = tl * v.Omega / TWO_PI;
+        if (!((double)s.rom_k >= windows - 3.0 && (double)s.rom_k <= windows + 3.0))
+            return nrm_fail(ref, "FMU state: rom window = %lld is out of range; allowed: "
+                            "[%b, %b]", s.rom_k, windows - 3.0, windows + 3.0);
+    }
+    /* a_ff = (Theta alpha + M_resist) / (M_max fl_bar fv_bar fit_est) for
+     * any allowed M_resist; -inf (None) until the first step. */
+    bound = ((v.Theta * v.A1 * pow(v.Omega, 2.0) + pymax(fabs(lim->lo), fabs(lim->hi)))
+             / (ctl_gain(&v) * v.fit_min * (1.0 - 1e-6)));
+    if (s.peak == -INFINITY && ref->n == 0.0)
+        return NRM_OK;
+    return nrm_check_range(ref, "a_ff_peak", s.peak, -bound, bound, "1");
+}
+
+const nrm_model nrm_this_model = {
+    NRM_MODEL_NAME, NRM_GUID, nrm_vars, NRM_N_VARS,
+    slots, N_SLOTS,
+    0,
+    NULL, NULL, after_set, NULL, initialize, advance, publish,
+    NULL, check_state
+};

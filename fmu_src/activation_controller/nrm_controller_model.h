@@ -14,7 +14,10 @@
 
 #include <stddef.h>
 
-enum { CTL_RUNNING = 0, CTL_SATURATION = 1, CTL_ROM = 2 };
+#include "nrm_vars.h"
+
+/* stop and stop_cause: the Python module's RUNNING, SATURATION, ROM. */
+enum { CTL_RUNNING = MODEL_RUNNING, CTL_SATURATION = MODEL_SATURATION, CTL_ROM = MODEL_ROM };
 
 /* Parameters and inputs (the FMU variables of the same names). */
 typedef struct {
@@ -36,9 +39,9 @@ typedef struct {
     double fit;
     int over, cause;
     double t_over;
-    long rom_k;
+    long long rom_k;
     int rom_hit;
-    long rom_tops;
+    long long rom_tops;
     double peak;
     double feedback;
 } ctl_state;
@@ -54,7 +57,7 @@ double ctl_gain(const ctl_values *v);
 /* Required f_fat (eq. 16) along the reference at local t, and in *dF its
  * time derivative [1/s] (if dF is not NULL). */
 double ctl_F(const ctl_values *v, double t, double M_resist, double *dF);
-void ctl_rising_window(const ctl_values *v, long k, double *start, double *end);
+void ctl_rising_window(const ctl_values *v, long long k, double *start, double *end);
 /* Returns 1 with *end the local time the set is over, else 0; updates s's rom. */
 int ctl_rom_sample(const ctl_values *v, double t, double phi, ctl_state *s, double *end);
 /* Outputs at local t (t_start the host's start time); with commit the end of
@@ -69,9 +72,10 @@ double ctl_feedback(const ctl_values *v, double t, double phi, double omega);
 double ctl_predicted_feedback(const ctl_values *v, double tl, double h, double a,
                               double fit);
 void ctl_initialize(ctl_values *v, ctl_state *s);
-/* One communication step from local tl by h. Returns 0, or -1 with the
- * reason in msg (a ModelError of the Python twin). */
-int ctl_advance(const ctl_values *v, ctl_state *s, double tl, double h,
-                char *msg, size_t size);
+/* Whether a step of h s is refused (stop = rom, longer than a quarter
+ * period, which goes to *quarter [s]): the check of _advance. */
+int ctl_step_too_long(const ctl_values *v, double h, double *quarter);
+/* One communication step from local tl by h (after ctl_step_too_long). */
+void ctl_advance(const ctl_values *v, ctl_state *s, double tl, double h);
 
 #endif
