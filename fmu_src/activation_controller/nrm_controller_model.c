@@ -16,6 +16,20 @@
 #define NOT_OVER MODEL_NOT_OVER
 
 static double pymax(double a, double b) { return b > a ? b : a; }
+
+/* a / b where Python divides: a zero divisor raises ZeroDivisionError in
+ * the Python twin (the instance ends in fmi2Error, "internal error
+ * ZeroDivisionError: float division by zero"); here it sets the fault flag
+ * of the call, which the hook reports the same way. */
+static double pydiv(const ctl_values *v, double a, double b)
+{
+    if (b == 0.0) {
+        if (v->fault)
+            *v->fault = 1;
+        return NAN;
+    }
+    return a / b;
+}
 static double pymin(double a, double b) { return b < a ? b : a; }
 
 /* Tolerance for comparing the local time t with a point x [s] of the
@@ -38,9 +52,17 @@ double ctl_gain(const ctl_values *v)
 double ctl_F(const ctl_values *v, double t, double M_resist, double *dF)
 {
     double phi, omega, alpha, jerk;
+    double G;
     reference_motion(t, v->A0, v->A1, v->Omega, &phi, &omega, &alpha, &jerk);
+    G = ctl_gain(v);
+    if (G == 0.0) {                     /* required_f_fat divides by it */
+        pydiv(v, 1.0, 0.0);
+        if (dF)
+            *dF = NAN;
+        return NAN;
+    }
     if (dF)
-        *dF = v->Theta * jerk / ctl_gain(v);
+        *dF = v->Theta * jerk / G;
     return required_f_fat(alpha, M_resist, v->Theta, v->M_max, v->fl_bar, v->fv_bar);
 }
 
@@ -93,14 +115,14 @@ double ctl_evaluate(const ctl_values *v, ctl_state *s, double t, double t_start,
     fit = s->fit;
     M = v->M_resist;
     D = ctl_gain(v) * fit;
-    a_ff = ctl_F(v, t, M, NULL) / fit;
+    a_ff = pydiv(v, ctl_F(v, t, M, NULL), fit);
     over = s->over;
     cause = s->cause;
     t_over = s->t_over;
     peak = s->peak;
     /* Until the first step: the motion the initialization set (frozen at
      * fmi2ExitInitializationMode); then the prediction of the last step. */
-    command = a_ff + s->feedback / D;   /* not clipped */
+    command = a_ff + pydiv(v, s->feedback, D);   /* not clipped */
     if (!over) {
         peak = pymax(peak, a_ff);
         if (v->stop == CTL_SATURATION && (a_ff >= 1.0 || command >= 1.0)) {
@@ -166,7 +188,7 @@ static double scan_fit(const scan_ctx *c, double t, double *dfit)
 static double scan_ratio(const scan_ctx *c, double t)
 {
     double F = ctl_F(c->v, t, c->M, NULL);
-    return F / scan_fit(c, t, NULL);
+    return pydiv(c->v, F, scan_fit(c, t, NULL));
 }
 
 static double scan_slope(double t, void *ctx)       /* sign of d a_ff / dt */
@@ -323,8 +345,11 @@ static const nrm_slot slots[N_SLOTS] = {
     {"feedback", NRM_SLOT_REAL, 0},
 };
 
-static void get_values(const double *x, ctl_values *v)
+#define ZERO_DIVISION "internal error ZeroDivisionError: float division by zero"
+
+static void get_values(const double *x, ctl_values *v, int *fault)
 {
+    v->fault = fault;
     v->A0 = x[V_A0];
     v->A1 = x[V_A1];
     v->Omega = x[V_Omega];
@@ -377,9 +402,12 @@ static int publish(nrm_instance *inst)
     ctl_state s;
     ctl_outputs o;
     double *x = inst->v;
-    get_values(x, &v);
+    int fault = 0;
+    get_values(x, &v, &fault);
     get_state(inst->s, &s);
     ctl_evaluate(&v, &s, inst->tl, inst->t_start, 0, &o);
+    if (fault)
+        return nrm_fail(inst, ZERO_DIVISION);
     x[V_a] = o.a;
     x[V_a_ff] = o.a_ff;
     x[V_a_ff_peak] = o.a_ff_peak;
@@ -400,7 +428,7 @@ static void after_set(nrm_instance *inst, int var)
     nrm_kind kind = inst->model->vars[var].kind;
     if (kind == NRM_PARAMETER) {
         ctl_values v;
-        get_values(inst->v, &v);
+        get_values(inst->v, &v, NULL);
         inst->v[V_T_rec_eff] = ctl_effective_T_rec(&v);
     }
     if (inst->initialized && kind == NRM_INPUT)
@@ -411,7 +439,7 @@ static int initialize(nrm_instance *inst)
 {
     ctl_values v;
     ctl_state s;
-    get_values(inst->v, &v);
+    get_values(inst->v, &v, NULL);
     ctl_initialize(&v, &s);
     inst->v[V_T_rec_eff] = v.T_rec_eff;
     put_state(&s, inst->s);
@@ -423,7 +451,8 @@ static int advance(nrm_instance *inst, double tl, double h)
     ctl_values v;
     ctl_state s;
     double quarter;
-    get_values(inst->v, &v);
+    int fault = 0;
+    get_values(inst->v, &v, &fault);
     if (ctl_step_too_long(&v, h, &quarter))
         return nrm_fail(inst, "communication step %r s is longer than a quarter period "
                         "of the reference (%g s) allowed with stop = rom (the range is "
@@ -431,7 +460,7 @@ static int advance(nrm_instance *inst, double tl, double h)
     get_state(inst->s, &s);
     ctl_advance(&v, &s, tl, h);
     put_state(&s, inst->s);
-    return NRM_OK;
+    return fault ? nrm_fail(inst, ZERO_DIVISION) : NRM_OK;
 }
 
 /* _check_state: ranges and consistency of the saved slots. */
@@ -442,7 +471,8 @@ static int check_state(nrm_instance *ref)
     const nrm_var *lim = &ref->model->vars[V_M_resist];
     double tl = ref->tl, bound;
     const char *flag[2] = {"False", "True"};
-    get_values(ref->v, &v);
+    int fault = 0;
+    get_values(ref->v, &v, &fault);
     get_state(ref->s, &s);
     if (nrm_check_range(ref, "fit_est", s.fit, v.fit_min * (1.0 - 1e-6), 1.0, "1"))
         return NRM_ERROR;
@@ -466,8 +496,10 @@ static int check_state(nrm_instance *ref)
     }
     /* a_ff = (Theta alpha + M_resist) / (M_max fl_bar fv_bar fit_est) for
      * any allowed M_resist; -inf (None) until the first step. */
-    bound = ((v.Theta * v.A1 * pow(v.Omega, 2.0) + pymax(fabs(lim->lo), fabs(lim->hi)))
-             / (ctl_gain(&v) * v.fit_min * (1.0 - 1e-6)));
+    bound = pydiv(&v, v.Theta * v.A1 * pow(v.Omega, 2.0) + pymax(fabs(lim->lo), fabs(lim->hi)),
+                  ctl_gain(&v) * v.fit_min * (1.0 - 1e-6));
+    if (fault)
+        return nrm_fail(ref, ZERO_DIVISION);
     if (s.peak == -INFINITY && ref->n == 0.0)
         return NRM_OK;
     return nrm_check_range(ref, "a_ff_peak", s.peak, -bound, bound, "1");

@@ -29,6 +29,7 @@ typedef struct {
     double rom_tolerance;               /* rad */
     double phi, omega, M_resist;        /* inputs: rad, rad/s, N.m */
     double T_rec_eff;                   /* calculated: s */
+    int *fault;     /* set to 1 where the Python twin divides by zero (or NULL) */
 } ctl_values;
 
 /* The integrator state at a communication point (Python's self.s besides

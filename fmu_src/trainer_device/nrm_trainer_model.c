@@ -9,6 +9,7 @@
  * nrm_trainer_physics.c. Memoryless: no state slots besides the clock.
  */
 #include <math.h>
+#include <string.h>
 
 #include "nrm_model.h"
 #include "nrm_vars.h"
@@ -101,11 +102,13 @@ static int publish(nrm_instance *inst)
  * consistent (initialization reports what is not). */
 static void refresh(nrm_instance *inst)
 {
-    if (check_all(inst) != NRM_OK) {
-        inst->msg[0] = '\0';            /* not an error of the call */
-        return;
-    }
-    publish(inst);
+    char msg[NRM_MSG_SIZE];
+    int ok;
+    memcpy(msg, inst->msg, sizeof msg);  /* not an error of the call */
+    ok = check_all(inst) == NRM_OK;
+    memcpy(inst->msg, msg, sizeof msg);
+    if (ok)
+        publish(inst);
 }
 
 static void after_reset(nrm_instance *inst)
