@@ -216,6 +216,10 @@ void nrm_free(nrm_instance *inst);
 /* ModelBase.reset (fmi2Reset). */
 void nrm_reset(nrm_instance *inst);
 
+/* fmi2SetupExperiment's startTime [s] (ModelBase.t_start): the start
+ * preview follows it. */
+void nrm_set_start(nrm_instance *inst, double t_setup);
+
 /* ModelBase.invalidate: the first reason is kept; valid = false. */
 void nrm_invalidate(nrm_instance *inst, const char *why);
 
