@@ -22,6 +22,7 @@
 #include <string.h>
 
 #ifdef _WIN32
+#define WIN32_LEAN_AND_MEAN
 #include <windows.h>
 static SRWLOCK registry_lock = SRWLOCK_INIT;
 #define LOCK() AcquireSRWLockExclusive(&registry_lock)
@@ -347,7 +348,7 @@ fmi2Status fmi2CancelStep(fmi2Component p) {
 /* Values                                                             */
 /* ------------------------------------------------------------------ */
 
-enum { REAL, INTEGER, BOOLEAN, STRING };
+enum { K_REAL, K_INTEGER, K_BOOLEAN, K_STRING };
 static const char *const kind_name[] = {"Real", "Integer", "Boolean", "String"};
 
 static void fill_failed(int kind, void *values, size_t nvr, int integer_failed) {
@@ -355,9 +356,9 @@ static void fill_failed(int kind, void *values, size_t nvr, int integer_failed) 
     if (!values) return;
     for (i = 0; i < nvr; i++) {
         switch (kind) {
-        case REAL: ((fmi2Real *)values)[i] = (fmi2Real)NAN; break;
-        case INTEGER: ((fmi2Integer *)values)[i] = integer_failed; break;
-        case BOOLEAN: ((fmi2Boolean *)values)[i] = fmi2False; break;
+        case K_REAL: ((fmi2Real *)values)[i] = (fmi2Real)NAN; break;
+        case K_INTEGER: ((fmi2Integer *)values)[i] = integer_failed; break;
+        case K_BOOLEAN: ((fmi2Boolean *)values)[i] = fmi2False; break;
         default: ((fmi2String *)values)[i] = ""; break;
         }
     }
@@ -376,10 +377,10 @@ static int check_types(component *c, const char *what, int kind,
             return 0;
         }
     for (i = 0; i < nvr; i++) {
-        int actual = (int)m->vars[vr[i]].type;  /* REAL, INTEGER, BOOLEAN */
+        int actual = (int)m->vars[vr[i]].type;  /* K_REAL, K_INTEGER, K_BOOLEAN */
         if (actual != kind) {
             fail(c, "%s: %s (valueReference %u) is %s %s; use %.7s%s", what,
-                 m->vars[vr[i]].name, (unsigned)vr[i], actual == INTEGER ? "an" : "a",
+                 m->vars[vr[i]].name, (unsigned)vr[i], actual == K_INTEGER ? "an" : "a",
                  kind_name[actual], what, kind_name[actual]);
             return 0;
         }
@@ -405,8 +406,8 @@ static fmi2Status get_values(fmi2Component p, int kind, const fmi2ValueReference
     }
     for (i = 0; i < nvr; i++) {
         double x = nrm_value(c->m, (int)vr[i]);
-        if (kind == REAL) ((fmi2Real *)values)[i] = x;
-        else if (kind == INTEGER) ((fmi2Integer *)values)[i] = (fmi2Integer)x;
+        if (kind == K_REAL) ((fmi2Real *)values)[i] = x;
+        else if (kind == K_INTEGER) ((fmi2Integer *)values)[i] = (fmi2Integer)x;
         else ((fmi2Boolean *)values)[i] = x != 0.0 ? fmi2True : fmi2False;
     }
     return fmi2OK;
@@ -438,8 +439,8 @@ static fmi2Status set_values(fmi2Component p, int kind, const fmi2ValueReference
        logged and the rest are still set. */
     for (i = 0; i < nvr; i++) {
         double x;
-        if (kind == REAL) x = ((const fmi2Real *)values)[i];
-        else if (kind == INTEGER) x = ((const fmi2Integer *)values)[i];
+        if (kind == K_REAL) x = ((const fmi2Real *)values)[i];
+        else if (kind == K_INTEGER) x = ((const fmi2Integer *)values)[i];
         else x = ((const fmi2Boolean *)values)[i] != fmi2False;
         if (nrm_set(c->m, (int)vr[i], x) != NRM_OK) fail(c, "invalid value: %s", c->m->msg);
     }
@@ -448,43 +449,43 @@ static fmi2Status set_values(fmi2Component p, int kind, const fmi2ValueReference
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        fmi2Real value[]) {
-    return get_values(c, REAL, vr, nvr, value);
+    return get_values(c, K_REAL, vr, nvr, value);
 }
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Integer value[]) {
-    return get_values(c, INTEGER, vr, nvr, value);
+    return get_values(c, K_INTEGER, vr, nvr, value);
 }
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Boolean value[]) {
-    return get_values(c, BOOLEAN, vr, nvr, value);
+    return get_values(c, K_BOOLEAN, vr, nvr, value);
 }
 fmi2Status fmi2GetString(fmi2Component p, const fmi2ValueReference vr[], size_t nvr,
                          fmi2String value[]) {
     COMPONENT(p);
     if (nvr == 0) return fmi2OK;
-    fill_failed(STRING, value, nvr, 0);
+    fill_failed(K_STRING, value, nvr, 0);
     if (!vr || !value) fail(c, "fmi2GetString: NULL array for %lu values", (unsigned long)nvr);
-    else check_types(c, "fmi2GetString", STRING, vr, nvr);
+    else check_types(c, "fmi2GetString", K_STRING, vr, nvr);
     return fmi2Error;
 }
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        const fmi2Real value[]) {
-    return set_values(c, REAL, vr, nvr, value);
+    return set_values(c, K_REAL, vr, nvr, value);
 }
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[]) {
-    return set_values(c, INTEGER, vr, nvr, value);
+    return set_values(c, K_INTEGER, vr, nvr, value);
 }
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Boolean value[]) {
-    return set_values(c, BOOLEAN, vr, nvr, value);
+    return set_values(c, K_BOOLEAN, vr, nvr, value);
 }
 fmi2Status fmi2SetString(fmi2Component p, const fmi2ValueReference vr[], size_t nvr,
                          const fmi2String value[]) {
     COMPONENT(p);
     if (nvr == 0) return fmi2OK;
     if (!vr || !value) fail(c, "fmi2SetString: NULL array for %lu values", (unsigned long)nvr);
-    else if (not_failed(c, "fmi2SetString")) check_types(c, "fmi2SetString", STRING, vr, nvr);
+    else if (not_failed(c, "fmi2SetString")) check_types(c, "fmi2SetString", K_STRING, vr, nvr);
     return fmi2Error;
 }
 

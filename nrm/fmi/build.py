@@ -360,7 +360,14 @@ def main(argv=None):
                         help="then build the SSP packages (LumbarTraining.ssp, "
                              "LumbarInverse.ssp) from the FMUs in --dist with "
                              "ssp/make_ssp.py (source checkout only)")
+    parser.add_argument("--native", action="store_true",
+                        help="build the native C FMUs (no Python inside; linux64 and "
+                             "win64) into DIST/native/ instead, and with --ssp their "
+                             "SSP packages (see nrm/fmi/native_build.py)")
     args = parser.parse_args(argv)
+    if args.native:
+        from nrm.fmi.native_build import main_native
+        return main_native(Path(args.dist) / "native", args.fmu, args.ssp)
     if args.output is not None or args.fmu is not None:
         name = args.fmu or MODEL_IDENTIFIER
         output = args.output or f"{args.dist}/{name}.fmu"

@@ -1,0 +1,255 @@
+"""Build the native (C) FMUs: ``python build_fmu.py --native``.
+
+For every model with C sources in its ``fmu_src/<model>/`` folder
+(:data:`NATIVE_MODELS`), in turn:
+
+1. build its Python twin into a temporary folder (:func:`nrm.fmi.build.build_in_subprocess`)
+   and take its ``modelDescription.xml`` and ``documentation/``: the native
+   FMU has the same description (names, value references, causality,
+   variability, units, ranges, start values, dependencies, GUID); only the
+   implementation attribute ``generationTool`` differs;
+2. generate ``nrm_limits.h`` and the model's ``nrm_vars.h`` / ``nrm_vars.c``
+   from the Python tables (:mod:`nrm.fmi.native_gen`), so no bound or
+   constant is typed twice;
+3. compile ``fmu_src/native/nrm_model_base.c``, ``fmi2_api.c`` and the
+   model's C files for ``binaries/linux64`` (the system C compiler) and
+   ``binaries/win64`` (``x86_64-w64-mingw32-gcc``, libgcc linked
+   statically; the DLL imports KERNEL32 and msvcrt only);
+4. write ``<dist>/<model>.fmu`` like the Python FMUs (entries sorted, one
+   time stamp, atomic), with no Python file inside.
+
+The build is reproducible: the sources are compiled from one flat copy in
+a temporary folder by relative names (no build path in the binaries), the
+PE time stamp is left out, and the archive is written by
+:func:`nrm.fmi.build._write_archive`. Both binaries use strict IEEE
+arithmetic (``-ffp-contract=off``: no fused multiply-add), as Python does.
+"""
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from nrm.fmi import build as _build
+
+SOURCE_DIR = _build.SOURCE_DIR
+NATIVE_DIR = SOURCE_DIR / "native"
+#: The shared layer: the C mirror of ModelBase and the FMI 2.0 API file.
+SHARED_SOURCES = ("native/nrm_model_base.c", "native/fmi2_api.c")
+SHARED_HEADERS = ("native/nrm_model.h",)
+MINGW = "x86_64-w64-mingw32-gcc"
+MINGW_PACKAGE = "gcc-mingw-w64-x86-64"
+GENERATION_TOOL = "nrm native C build (fmu_src/native)"
+COMMON_FLAGS = ["-O2", "-std=c99", "-Wall", "-ffp-contract=off", "-fno-fast-math"]
+
+
+@dataclass(frozen=True)
+class NativeSpec:
+    """A native model: its FMU name, folder, the Python module holding its
+    ``VARIABLES`` and the C sources of other folders it needs."""
+
+    name: str
+    folder: str
+    table_module: str
+    extra_sources: tuple = ()
+
+    @property
+    def sources(self):
+        """The model's own C files (sorted) plus its extra ones."""
+        own = sorted(p.relative_to(SOURCE_DIR).as_posix()
+                     for p in (SOURCE_DIR / self.folder).glob("*.c"))
+        return tuple(own) + tuple(s for s in self.extra_sources if s not in own)
+
+    @property
+    def available(self):
+        return any((SOURCE_DIR / self.folder).glob("*.c"))
+
+
+NATIVE_MODELS = {spec.name: spec for spec in (
+    NativeSpec("LumbarExtensor", "lumbar_extensor", "nrm_lumbar_model"),
+    NativeSpec("TrainerDevice", "trainer_device", "nrm_trainer_model"),
+    NativeSpec("ActivationController", "activation_controller", "nrm_controller_model",
+               ("lumbar_extensor/nrm_lumbar_physics.c",)),
+)}
+
+
+class BuildError(RuntimeError):
+    """A native build cannot go on; the message says what to do."""
+
+
+def fmi_headers():
+    import fmpy
+    return Path(fmpy.__file__).parent / "c-code"
+
+
+def mingw():
+    """The path of the mingw-w64 compiler, or BuildError naming the package."""
+    path = shutil.which(os.environ.get("NRM_MINGW_CC", MINGW))
+    if not path:
+        raise BuildError(f"the native FMUs' Windows binaries need {MINGW}: install the "
+                         f"Debian package {MINGW_PACKAGE} (apt-get install {MINGW_PACKAGE})")
+    return path
+
+
+def native_description(xml):
+    """The Python twin's modelDescription.xml text with the native build's
+    implementation attributes."""
+    out, n = re.subn(r'generationTool="[^"]*"', f'generationTool="{GENERATION_TOOL}"', xml,
+                     count=1)
+    if n != 1:
+        raise BuildError("the Python FMU's modelDescription.xml has no generationTool")
+    return out
+
+
+def guid_of(xml):
+    m = re.search(r'<fmiModelDescription[^>]*\sguid="([^"]+)"', xml)
+    if not m:
+        raise BuildError("the Python FMU's modelDescription.xml has no guid")
+    return m.group(1)
+
+
+def generate_sources(spec, guid, folder):
+    """Write the generated headers and table of ``spec`` into ``folder``."""
+    from nrm.fmi import native_gen
+    folder = Path(folder)
+    (folder / "nrm_limits.h").write_text(native_gen.limits_header(), encoding="utf-8")
+    head, body = native_gen.vars_files(spec.name, spec.table_module, guid)
+    (folder / "nrm_vars.h").write_text(head, encoding="utf-8")
+    (folder / "nrm_vars.c").write_text(body, encoding="utf-8")
+
+
+def _copy_sources(spec, folder):
+    """One flat copy of every C file and header the model is built from;
+    returns the C file names in compile order."""
+    names = []
+    for rel in SHARED_SOURCES + spec.sources:
+        shutil.copyfile(SOURCE_DIR / rel, folder / Path(rel).name)
+        names.append(Path(rel).name)
+    headers = list(SHARED_HEADERS)
+    for rel in spec.sources:
+        headers += [p.relative_to(SOURCE_DIR).as_posix()
+                    for p in (SOURCE_DIR / rel).parent.glob("*.h")]
+    for rel in sorted(set(headers)):
+        shutil.copyfile(SOURCE_DIR / rel, folder / Path(rel).name)
+    return names + ["nrm_vars.c"]
+
+
+def _run(cmd, cwd, what):
+    result = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
+    if result.returncode != 0:
+        raise BuildError(f"compiling {what} failed:\n{result.stderr.strip()}")
+
+
+def compile_linux(folder, sources, out_name):
+    cc = _build._compiler()
+    if cc is None:
+        raise BuildError("no C compiler found for the native Linux binaries (set CC)")
+    cmd = [cc, "-shared", "-fPIC", "-fvisibility=hidden", *COMMON_FLAGS,
+           f"-I{fmi_headers()}", "-I.", *sources, "-o", out_name, "-lm"]
+    _run(cmd, folder, f"{out_name} (linux64)")
+    return folder / out_name
+
+
+def compile_win64(folder, sources, out_name):
+    cmd = [mingw(), "-shared", *COMMON_FLAGS, "-D__USE_MINGW_ANSI_STDIO=1",
+           f"-I{fmi_headers()}", "-I.", *sources, "-o", out_name,
+           "-static-libgcc", "-Wl,--no-insert-timestamp", "-lm"]
+    _run(cmd, folder, f"{out_name} (win64)")
+    return folder / out_name
+
+
+NOTE = """Native build of {name} (C99, no Python inside)
+
+This FMU holds the model compiled from fmu_src/{folder}/*.c and the shared
+layer fmu_src/native/ (nrm_model_base.c, fmi2_api.c) of the nrm project:
+binaries/linux64/{name}.so needs only libc and libm, binaries/win64/{name}.dll
+only KERNEL32 and msvcrt. Its modelDescription.xml is the Python FMU's
+(same variables, value references, units, ranges, start values and GUID),
+and so is its behaviour: rejected values and calls give fmi2Error with a
+logged message, the instance is then invalid (Real outputs NaN) until
+fmi2Reset or the restore of a state saved while valid; FMU states are
+checked like input when deserialized (the native format differs from the
+Python FMU's, so a state moves only between FMUs of the same kind).
+
+Which FMU for whom: this native one for Simulink, Dymola, OpenModelica,
+dSPACE, real-time and locked-down hosts and for Windows; the Python FMU
+(linux64) for reading and changing the model. README.md and index.html
+beside this file describe the model and its variables.
+"""
+
+
+def build_native(spec, output, twin=None):
+    """Build the native FMU of ``spec`` into ``output``; return its path.
+
+    ``twin``: an already built Python FMU of the same sources to take the
+    description and documentation from (default: build one).
+    """
+    output = Path(output).resolve()
+    _build.archive_date_time()
+    with tempfile.TemporaryDirectory(prefix="nrm_native_") as tmp:
+        tmp = Path(tmp)
+        if twin is None:
+            twin = _build.build_in_subprocess(tmp / f"{spec.name}.python.fmu", name=spec.name)
+        with zipfile.ZipFile(twin) as z:
+            xml = z.read("modelDescription.xml").decode("utf-8")
+            docs = [(n, z.read(n)) for n in sorted(z.namelist())
+                    if n.startswith("documentation/") and not n.endswith("/")]
+        src = tmp / "src"
+        src.mkdir()
+        generate_sources(spec, guid_of(xml), src)
+        sources = _copy_sources(spec, src)
+        so = compile_linux(src, sources, f"{spec.name}.so")
+        dll = compile_win64(src, sources, f"{spec.name}.dll")
+        note = NOTE.format(name=spec.name, folder=spec.folder).encode("utf-8")
+        entries = sorted([("modelDescription.xml", native_description(xml).encode("utf-8")),
+                          (f"binaries/linux64/{spec.name}.so", so.read_bytes()),
+                          (f"binaries/win64/{spec.name}.dll", dll.read_bytes()),
+                          ("documentation/native.txt", note)] + docs)
+        _build._write_archive(entries, output)
+    return output
+
+
+def build_all(dist, names=None, twins=None):
+    """Build the native FMUs ``names`` (default: every model with C sources)
+    into ``dist``; returns ``(built paths, skipped names)``."""
+    dist = Path(dist)
+    built, skipped = [], []
+    for name, spec in NATIVE_MODELS.items():
+        if names and name not in names:
+            continue
+        if not spec.available:
+            skipped.append(name)
+            continue
+        twin = (twins or {}).get(name)
+        built.append(build_native(spec, dist / f"{name}.fmu", twin=twin))
+    return built, skipped
+
+
+def main_native(dist, fmu=None, ssp=False):
+    """``build_fmu.py --native``: exit code 0, or 2 with one line on stderr."""
+    try:
+        mingw()
+        built, skipped = build_all(dist, [fmu] if fmu else None)
+    except BuildError as e:
+        print(f"build_fmu.py: error: {str(e).splitlines()[0]}", file=sys.stderr)
+        detail = str(e).splitlines()[1:]
+        if detail:
+            print("\n".join(detail), file=sys.stderr)
+        return 2
+    for path in built:
+        print(path)
+    for name in skipped:
+        print(f"build_fmu.py: {name}: no C model in fmu_src/{NATIVE_MODELS[name].folder}/ "
+              "yet; its native FMU is not built", file=sys.stderr)
+    if ssp:
+        if skipped:
+            print("build_fmu.py: error: the SSP packages need all three native FMUs",
+                  file=sys.stderr)
+            return 2
+        return _build._build_ssp(str(dist))
+    return 0
