@@ -16,9 +16,12 @@ trio coupled by the project's master counts the same repetitions as the
 Python trio.
 """
 
+import json
 import math
 import random
 import struct
+import subprocess
+import sys
 import zipfile
 from xml.etree import ElementTree
 
@@ -42,10 +45,19 @@ HEAD = len(MAGIC) + 2 + 8 + 8
 # --- fixtures --------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def native_dir(tmp_path_factory):
-    from nrm.fmi.native_build import build_native
+def native_dir(tmp_path_factory, fmu_path, trainer_path, controller_path):
+    """The three native FMUs (``build_fmu.py --native``) built from the
+    working tree, with the session's Python FMUs as their twins; in a
+    subprocess, as the build imports the FMUs' Python modules."""
     out = tmp_path_factory.mktemp("native")
-    build_native(out, names=["LumbarExtensor", "TrainerDevice", "ActivationController"])
+    twins = {"LumbarExtensor": str(fmu_path), "TrainerDevice": str(trainer_path),
+             "ActivationController": str(controller_path)}
+    code = ("import sys, json; from nrm.fmi.native_build import build_all; "
+            "built, skipped = build_all(sys.argv[1], twins=json.loads(sys.argv[2])); "
+            "assert not skipped, skipped")
+    run = subprocess.run([sys.executable, "-c", code, str(out), json.dumps(twins)],
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-3000:]
     return out
 
 
