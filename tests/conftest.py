@@ -27,6 +27,15 @@ def controller_path(fmu_path):
 
 
 @pytest.fixture(scope="session")
+def native_fmu_path(fmu_path):
+    """The native (C) LumbarExtensor.fmu built from the working tree, with
+    ``fmu_path`` as its Python twin (``python build_fmu.py --native``)."""
+    from nrm.fmi.native_build import build_native_in_subprocess
+    return build_native_in_subprocess(fmu_path.parent / "native" / "LumbarExtensor.fmu",
+                                      "LumbarExtensor", twin=fmu_path)
+
+
+@pytest.fixture(scope="session")
 def session(fmu_path):
     """One extracted FMU and one instance for the whole test session."""
     s = FmuSession(fmu_path, instance_name="tests")

@@ -9,6 +9,7 @@
 #include "nrm_model.h"
 #include "nrm_limits.h"
 
+#include <fenv.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdint.h>
@@ -242,6 +243,24 @@ int nrm_validate(nrm_instance *inst, int var, double value, double *out) {
     return NRM_OK;
 }
 
+/* Python raises ZeroDivisionError where C divides by zero: a hook that
+   divided by zero fails with Python's message (the host's own floating-
+   point flags are kept). */
+typedef struct { fexcept_t saved; } fp_guard;
+
+static void fp_enter(fp_guard *g) {
+    fegetexceptflag(&g->saved, FE_DIVBYZERO);
+    feclearexcept(FE_DIVBYZERO);
+}
+
+static int fp_leave(nrm_instance *inst, fp_guard *g, int rc) {
+    int divided = fetestexcept(FE_DIVBYZERO) != 0;
+    fesetexceptflag(&g->saved, FE_DIVBYZERO);
+    if (divided)
+        return nrm_fail(inst, "internal error ZeroDivisionError: float division by zero");
+    return rc;
+}
+
 /* ------------------------------------------------------------------ */
 /* Instances                                                          */
 /* ------------------------------------------------------------------ */
@@ -394,12 +413,23 @@ int nrm_initialize(nrm_instance *inst, double t_start) {
     if (!(isfinite(t_start) && t_start >= 0.0))
         return nrm_fail(inst, "startTime = %r s is not allowed; allowed: %s", t_start,
                         COMMON_START_TIMES);
-    if (check_all(inst) != NRM_OK) return NRM_ERROR;
-    clear_clock(inst);
-    inst->t = inst->t_start = t_start;
-    if (m->initialize(inst) != NRM_OK) return NRM_ERROR;
-    inst->initialized = 1;
-    return m->publish(inst);
+    {
+        fp_guard g;
+        int rc;
+        fp_enter(&g);
+        rc = check_all(inst);
+        if (rc == NRM_OK) {
+            clear_clock(inst);
+            inst->t = inst->t_start = t_start;
+            rc = m->initialize(inst);
+        }
+        rc = fp_leave(inst, &g, rc);
+        if (rc != NRM_OK) return NRM_ERROR;
+        inst->initialized = 1;
+        fp_enter(&g);
+        rc = m->publish(inst);
+        return fp_leave(inst, &g, rc);
+    }
 }
 
 int nrm_step(nrm_instance *inst, double t, double h) {
@@ -419,11 +449,19 @@ int nrm_step(nrm_instance *inst, double t, double h) {
                         "communication steps (fmu_run_time, fmu_steps); the step from %r "
                         "s by %r s goes past them: start a new run (fmi2Reset)",
                         (double)COMMON_MAX_RUN_TIME, (long long)COMMON_MAX_STEPS, tl, h);
-    if (inst->model->advance(inst, tl, h) != NRM_OK) return NRM_ERROR;
-    inst->n = n;
-    inst->tl = tl + h;
-    inst->t = inst->t_start + inst->tl;
-    return inst->model->publish(inst);
+    {
+        fp_guard g;
+        int rc;
+        fp_enter(&g);
+        rc = inst->model->advance(inst, tl, h);
+        if (fp_leave(inst, &g, rc) != NRM_OK) return NRM_ERROR;
+        inst->n = n;
+        inst->tl = tl + h;
+        inst->t = inst->t_start + inst->tl;
+        fp_enter(&g);
+        rc = inst->model->publish(inst);
+        return fp_leave(inst, &g, rc);
+    }
 }
 
 /* ------------------------------------------------------------------ */
@@ -467,6 +505,14 @@ nrm_state *nrm_state_save(const nrm_instance *inst, int terminated) {
     return st;
 }
 
+static int publish_guarded(nrm_instance *inst) {
+    fp_guard g;
+    int rc;
+    fp_enter(&g);
+    rc = inst->model->publish(inst);
+    return fp_leave(inst, &g, rc);
+}
+
 int nrm_state_restore(nrm_instance *inst, const nrm_state *st, int *terminated) {
     const nrm_model *m = inst->model;
     nrm_state *old;
@@ -482,7 +528,7 @@ int nrm_state_restore(nrm_instance *inst, const nrm_state *st, int *terminated) 
     inst->t_setup = st->t_setup;
     inst->priv->preview = 0;
     if (inst->priv->valid_var >= 0) inst->v[inst->priv->valid_var] = !inst->failed;
-    if (inst->initialized && !inst->failed && m->publish(inst) != NRM_OK) {
+    if (inst->initialized && !inst->failed && publish_guarded(inst) != NRM_OK) {
         char msg[NRM_MSG_SIZE];
         memcpy(msg, inst->msg, sizeof msg);
         nrm_state_restore(inst, old, terminated);   /* all or nothing */
@@ -668,9 +714,15 @@ static int check_slots(nrm_instance *ref, const nrm_state *st, nrm_instance *ins
                             "(%r)", k->name, x, want);
     }
     memcpy(ref->s, st->s, sizeof(double) * (size_t)m->n_slots);
-    if (m->check_state && m->check_state(ref) != NRM_OK) {
-        memcpy(inst->msg, ref->msg, sizeof inst->msg);
-        return NRM_ERROR;
+    if (m->check_state) {
+        fp_guard g;
+        int rc;
+        fp_enter(&g);
+        rc = fp_leave(ref, &g, m->check_state(ref));
+        if (rc != NRM_OK) {
+            memcpy(inst->msg, ref->msg, sizeof inst->msg);
+            return NRM_ERROR;
+        }
     }
     return NRM_OK;
 }

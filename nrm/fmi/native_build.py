@@ -253,3 +253,22 @@ def main_native(dist, fmu=None, ssp=False):
             return 2
         return _build._build_ssp(str(dist))
     return 0
+
+
+def build_native_in_subprocess(output, name="LumbarExtensor", twin=None):
+    """Build native FMU ``name`` in a fresh Python process (the generator
+    imports the FMU's Python modules); return its path."""
+    code = ("import sys; from pathlib import Path; "
+            "from nrm.fmi.native_build import NATIVE_MODELS, build_native; "
+            "twin = Path(sys.argv[3]) if sys.argv[3] else None; "
+            "build_native(NATIVE_MODELS[sys.argv[1]], sys.argv[2], twin=twin)")
+    root = str(SOURCE_DIR.parent)
+    env = dict(os.environ)
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    result = subprocess.run([sys.executable, "-c", code, name, str(output),
+                             str(twin) if twin else ""], capture_output=True, text=True,
+                            env=env, cwd=root)
+    if result.returncode != 0:
+        lines = result.stderr.strip().splitlines() or ["(no message)"]
+        raise RuntimeError(f"building the native FMU failed: {lines[-1]}")
+    return Path(output)
