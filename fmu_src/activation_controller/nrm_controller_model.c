@@ -20,7 +20,11 @@ static double pymax(double a, double b) { return b > a ? b : a; }
 /* a / b where Python divides: a zero divisor raises ZeroDivisionError in
  * the Python twin (the instance ends in fmi2Error, "internal error
  * ZeroDivisionError: float division by zero"); here it sets the fault flag
- * of the call, which the hook reports the same way. */
+ * of the call, which the hook reports the same way. The base's guard
+ * (FE_DIVBYZERO) sees x / 0 only; 0 / 0 raises FE_INVALID, as do
+ * operations Python lets pass (inf - inf), so the divisions that can meet
+ * a zero are checked here: the nominal gain M_max fl_bar fv_bar and
+ * fit_est, which underflow to 0 at the bottom of the table's box. */
 static double pydiv(const ctl_values *v, double a, double b)
 {
     if (b == 0.0) {
