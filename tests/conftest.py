@@ -36,6 +36,24 @@ def native_fmu_path(fmu_path):
 
 
 @pytest.fixture(scope="session")
+def native_trainer_path(native_fmu_path, trainer_path):
+    """The native TrainerDevice.fmu beside ``native_fmu_path``, with
+    ``trainer_path`` as its Python twin."""
+    from nrm.fmi.native_build import build_native_in_subprocess
+    return build_native_in_subprocess(native_fmu_path.parent / "TrainerDevice.fmu",
+                                      "TrainerDevice", twin=trainer_path)
+
+
+@pytest.fixture(scope="session")
+def native_controller_path(native_fmu_path, controller_path):
+    """The native ActivationController.fmu beside ``native_fmu_path``, with
+    ``controller_path`` as its Python twin."""
+    from nrm.fmi.native_build import build_native_in_subprocess
+    return build_native_in_subprocess(native_fmu_path.parent / "ActivationController.fmu",
+                                      "ActivationController", twin=controller_path)
+
+
+@pytest.fixture(scope="session")
 def session(fmu_path):
     """One extracted FMU and one instance for the whole test session."""
     s = FmuSession(fmu_path, instance_name="tests")

@@ -16,12 +16,9 @@ trio coupled by the project's master counts the same repetitions as the
 Python trio.
 """
 
-import json
 import math
 import random
 import struct
-import subprocess
-import sys
 import zipfile
 from xml.etree import ElementTree
 
@@ -43,38 +40,6 @@ HEAD = len(MAGIC) + 2 + 8 + 8
 
 
 # --- fixtures --------------------------------------------------------------------
-
-@pytest.fixture(scope="module")
-def native_dir(tmp_path_factory, fmu_path, trainer_path, controller_path):
-    """The three native FMUs (``build_fmu.py --native``) built from the
-    working tree, with the session's Python FMUs as their twins; in a
-    subprocess, as the build imports the FMUs' Python modules."""
-    out = tmp_path_factory.mktemp("native")
-    twins = {"LumbarExtensor": str(fmu_path), "TrainerDevice": str(trainer_path),
-             "ActivationController": str(controller_path)}
-    code = ("import sys, json; from nrm.fmi.native_build import build_all; "
-            "built, skipped = build_all(sys.argv[1], twins=json.loads(sys.argv[2])); "
-            "assert not skipped, skipped")
-    run = subprocess.run([sys.executable, "-c", code, str(out), json.dumps(twins)],
-                         capture_output=True, text=True, timeout=600)
-    assert run.returncode == 0, run.stderr[-3000:]
-    return out
-
-
-@pytest.fixture(scope="module")
-def native_trainer_path(native_dir):
-    return native_dir / "TrainerDevice.fmu"
-
-
-@pytest.fixture(scope="module")
-def native_controller_path(native_dir):
-    return native_dir / "ActivationController.fmu"
-
-
-@pytest.fixture(scope="module")
-def native_lumbar_path(native_dir):
-    return native_dir / "LumbarExtensor.fmu"
-
 
 @pytest.fixture(scope="module")
 def paths(trainer_path, controller_path, native_trainer_path, native_controller_path):
@@ -600,17 +565,16 @@ def _loop(lumbar, trainer, controller, m=39.5):
                           stop_when=lambda row: row[("controller", "set_over")])
 
 
-def test_closed_loop_native_trio_counts_the_same_repetitions(fmu_path, trainer_path,
-                                                              controller_path, native_dir):
+def test_closed_loop_native_trio_counts_the_same_repetitions(
+        fmu_path, trainer_path, controller_path, native_fmu_path, native_trainer_path,
+        native_controller_path):
     """LumbarExtensor (mode 1) + TrainerDevice + ActivationController coupled
     by the project's master: the native trio and the Python trio end the set
     on the same communication point with the same repetitions; with only the
     trainer and controller native, the trajectories agree too."""
     python = _loop(fmu_path, trainer_path, controller_path)
-    mixed = _loop(fmu_path, native_dir / "TrainerDevice.fmu",
-                  native_dir / "ActivationController.fmu")
-    native = _loop(native_dir / "LumbarExtensor.fmu", native_dir / "TrainerDevice.fmu",
-                   native_dir / "ActivationController.fmu")
+    mixed = _loop(fmu_path, native_trainer_path, native_controller_path)
+    native = _loop(native_fmu_path, native_trainer_path, native_controller_path)
     assert python.stopped_early and mixed.stopped_early and native.stopped_early
     for res in (mixed, native):
         assert len(res.time) == len(python.time)
