@@ -16,10 +16,16 @@ trio coupled by the project's master counts the same repetitions as the
 Python trio.
 """
 
+import json
 import math
 import random
+import re
+import shutil
 import struct
+import subprocess
+import sys
 import zipfile
+from pathlib import Path
 from xml.etree import ElementTree
 
 import pytest
@@ -35,6 +41,7 @@ BOUND = 1e-9
 #: Accepted random parameter sets per model (rejected ones are compared too).
 SETS = 20
 
+FOLDERS = ("common", "lumbar_extensor", "trainer_device", "activation_controller")
 MAGIC = b"nrm-fmu-state\n"
 HEAD = len(MAGIC) + 2 + 8 + 8
 
@@ -98,10 +105,64 @@ def test_fmpy_validates_the_native_fmu(paths, name):
 
 
 @pytest.mark.parametrize("name", ["TrainerDevice", "ActivationController"])
-def test_no_python_inside(paths, name):
+def test_no_python_inside_and_only_the_c_runtime(paths, name, tmp_path):
+    """Both binaries, no Python; the .so needs libc and libm only, the DLL
+    KERNEL32 and msvcrt only (objdump)."""
     _, names = _md(paths[name][1])
-    assert not [n for n in names if n.endswith((".py", ".pyc"))]
-    assert f"binaries/linux64/{name}.so" in names
+    assert not [n for n in names if n.endswith((".py", ".pyc")) or n.startswith("resources/")]
+    assert {f"binaries/linux64/{name}.so", f"binaries/win64/{name}.dll",
+            "documentation/index.html", "documentation/native.txt"} <= set(names)
+    with zipfile.ZipFile(paths[name][1]) as z:
+        z.extractall(tmp_path)
+    for tool, binary, pattern, allowed in [
+            ("objdump", f"linux64/{name}.so", r"NEEDED\s+(\S+)", {"libc.so.6", "libm.so.6"}),
+            ("x86_64-w64-mingw32-objdump", f"win64/{name}.dll", r"DLL Name:\s+(\S+)",
+             {"kernel32.dll", "msvcrt.dll"})]:
+        if not shutil.which(tool):
+            continue
+        out = subprocess.run([tool, "-p", str(tmp_path / "binaries" / binary)],
+                             capture_output=True, text=True, check=True).stdout
+        found = {d.lower() for d in re.findall(pattern, out)}
+        assert found and found <= allowed, (binary, found)
+
+
+@pytest.mark.parametrize("name", ["TrainerDevice", "ActivationController"])
+def test_rebuild_is_byte_identical(paths, name, tmp_path):
+    from nrm.fmi.native_build import build_native_in_subprocess
+    again = build_native_in_subprocess(tmp_path / f"{name}.fmu", name, twin=paths[name][0])
+    assert again.read_bytes() == paths[name][1].read_bytes()
+
+
+def test_no_c_source_types_a_bound_of_the_table():
+    """The trainer's and controller's C take every bound, default and
+    constant from the generated headers: no literal in them equals a
+    (non-trivial) bound or default of the table or a constant of the
+    models' Python modules."""
+    root = Path(__file__).resolve().parents[1] / "fmu_src"
+    table = set()
+    for module in ("nrm_limits", "nrm_trainer_model", "nrm_controller_model"):
+        code = (f"import sys, json, math; sys.path[:0] = {[str(root / d) for d in FOLDERS]!r}; "
+                f"import {module} as m; import nrm_limits as L; "
+                "xs = [getattr(m, n) for n in dir(m) if n.isupper()]; "
+                "xs += [x for e in L.LIMITS.values() for x in (e.lo, e.hi, e.default)]; "
+                "xs += [x for v in getattr(m, 'VARIABLES', ()) for x in (v.lo, v.hi, v.default)]; "
+                "print(json.dumps([float(x) for x in xs if isinstance(x, (int, float)) "
+                "and not isinstance(x, bool) and math.isfinite(x)]))")
+        run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        assert run.returncode == 0, run.stderr
+        table |= set(json.loads(run.stdout))
+    # Numbers of the equations themselves (Python's 1e-9 tolerances, 1/3,
+    # the quarter period) are not bounds of the table.
+    trivial = {0.0, 1.0, 2.0, 3.0, 0.5, 0.25, 1e-6, 1e-9, 1e-13}
+    literal = re.compile(r"(?<![\w.])(\d+\.\d*(?:[eE][-+]?\d+)?|\d+[eE][-+]?\d+)(?![\w.])")
+    typed = {}
+    for folder in ("trainer_device", "activation_controller"):
+        for path in sorted((root / folder).glob("*.[ch]")):
+            text = re.sub(r"/\*.*?\*/", "", path.read_text(), flags=re.S)
+            for lit in literal.findall(text):
+                if float(lit) in table - trivial:
+                    typed.setdefault(path.name, []).append(lit)
+    assert typed == {}
 
 
 def _canonical(element):
@@ -304,7 +365,10 @@ INCONSISTENT = {
     "TrainerDevice": [dict(cam_slope=-2.0), dict(cam_curvature=-3.0),
                       dict(cam_slope=4.0, cam_curvature=4.0, phi_min=-0.9),
                       dict(phi_min=0.5, phi_max=0.5), dict(phi_rest=0.7), dict(phi=0.75)],
-    "ActivationController": [],
+    # The nominal gain M_max fl_bar fv_bar underflows to 0: the Python twin
+    # divides by it (ZeroDivisionError), the C model fails alike.
+    "ActivationController": [dict(fl_bar=5e-324, fv_bar=5e-324),
+                             dict(fl_bar=5e-324, fv_bar=5e-324, omega_n=0.0)],
 }
 PROBE = {"TrainerDevice": ["M_load", "r_arm", "valid"],
          "ActivationController": ["a", "a_ff", "reps", "stop_cause", "valid"]}
@@ -343,8 +407,8 @@ def test_rejected_values_give_the_python_twins_fmi2error(twins, name):
             assert got[0][0][0] == fmi2Error and var in got[0][0][1]
             assert got[0][2] is not None and "error state" in got[0][2][1]
     for values in INCONSISTENT[name]:
-        got = [_outcome(s, lambda: s.start(values)) for s in pair]
-        assert got[0] == got[1] and got[0][0] == fmi2Error, values
+        got = [(_outcome(s, lambda: s.start(values)), repr(s.get(PROBE[name]))) for s in pair]
+        assert got[0] == got[1] and got[0][0][0] == fmi2Error, values
 
 
 @pytest.mark.parametrize("name", ["TrainerDevice", "ActivationController"])
