@@ -411,6 +411,22 @@ def test_rejected_values_give_the_python_twins_fmi2error(twins, name):
         assert got[0] == got[1] and got[0][0][0] == fmi2Error, values
 
 
+def test_trainer_refuses_phi_outside_the_device_range_while_running_like_the_twin(twins):
+    """phi in [-pi, pi] but outside [phi_min, phi_max]: accepted while
+    initializing (initialization reports it), refused once running."""
+    got = []
+    for s in twins["TrainerDevice"]:
+        s.enter_initialization({"phi_min": -0.2, "phi_max": 0.4})
+        early = _outcome(s, lambda: s.set({"phi": 0.75}))
+        s.set({"phi": 0.1})
+        s.exit_initialization()
+        s.step(0.1)
+        late = _outcome(s, lambda: s.set({"phi": 0.75}))
+        got.append((early, late, repr(s.get(PROBE["TrainerDevice"]))))
+    assert got[0] == got[1] and got[0][0] is None
+    assert got[0][1][0] == fmi2Error and "phi = 0.75 rad is outside" in got[0][1][1]
+
+
 @pytest.mark.parametrize("name", ["TrainerDevice", "ActivationController"])
 def test_outputs_in_initialization_mode_equal_the_python_twins(twins, name):
     pair = twins[name]
