@@ -200,6 +200,8 @@ OUTPUTS = ["phi", "omega", "alpha", "fit", "M_m", "F_m", "M_meas", "M_load", "M_
            "f_fat", "a_req", "a_peak", "exhausted", "reps", "t_exhausted", "valid",
            "Theta_total", "r_load_eff", "T_rec_eff"]
 EVENTS = ("exhausted", "reps", "valid")
+#: Accepted random parameter sets per mode.
+SETS = 40
 
 
 def _uniform(rng, name, log=False):
@@ -245,7 +247,7 @@ def random_set(rng, mode):
     p["omega0"] = rng.uniform(-2.0, 2.0) if rng.random() < 0.5 else 0.0
     r = p["r_load"] or 0.22 * p["h_S"]
     scale = p["M_max"] / (r * p["g"])
-    inputs = {"m": min(1000.0, rng.uniform(0.0, 1.2) * scale),
+    inputs = {"m": min(1000.0, rng.choice([0.3, 0.6, 1.2]) * rng.random() * scale),
               "M_ext": rng.choice([0.0, rng.uniform(-0.3, 0.3) * p["M_max"]])}
     if mode != 3:
         inputs["a"] = rng.choice([1.0, rng.random()])
@@ -317,7 +319,7 @@ def test_outputs_equal_python_fmu_for_random_sets(python_fmu, native_fmu, mode):
     rng = random.Random(1600 + mode)
     accepted = refused = 0
     events = set()
-    for trial in range(80):
+    for trial in range(150):
         p, inputs = random_set(rng, mode)
         a = trajectory(python_fmu, p, inputs)
         b = trajectory(native_fmu, p, inputs)
@@ -328,9 +330,10 @@ def test_outputs_equal_python_fmu_for_random_sets(python_fmu, native_fmu, mode):
         accepted += 1
         events |= {k for k in ("exhausted", "reps") if any(
             isinstance(r, dict) and r[k] for r in a)}
-        if accepted >= 20 and (mode == 2 or events >= ({"exhausted"} if mode == 3 else set())):
+        if accepted >= SETS and (mode == 2 or events == {"exhausted", "reps"}):
             break
-    assert accepted >= 20, (accepted, refused)
+    assert accepted >= SETS, (accepted, refused)
+    assert mode == 2 or events == {"exhausted", "reps"}
 
 
 # --- rejected values and calls ---------------------------------------------------

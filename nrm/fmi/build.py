@@ -3,8 +3,9 @@
 The build runs pythonfmu (FMI 2.0 co-simulation, no external tool, state
 handling and serialization enabled), replaces pythonfmu's Linux binary by
 our own native bridge compiled from ``fmu_src/native`` (it embeds Python
-and drives the slave class directly; see ``fmu_src/native/README.md``), and
-adds a ``documentation/`` folder with the equations and the variable table.
+and drives the slave class directly; see ``fmu_src/native/README.md``),
+leaves out pythonfmu's Windows binary (the Python FMUs ship for linux64
+only; Windows users take the native FMUs, ``--native``), and adds a ``documentation/`` folder with the equations and the variable table.
 
 Use ``python build_fmu.py`` (or ``python -m nrm.fmi.build``); Python code
 should call :func:`build_in_subprocess`, which keeps the FMU's modules out
@@ -84,6 +85,10 @@ FMUS = {spec.name: spec for spec in (
 #: finding and starting libpython).
 BRIDGE_SOURCES = ("native/fmi2_python_bridge.c", "native/bridge_libpython.c")
 LIBPYTHON_RECORD = "resources/libpython.txt"     # read by the bridge
+#: Not shipped: pythonfmu's stock Windows binary imports python3.dll and the
+#: MSVC runtime and has never run here; Windows users take the native FMUs
+#: (nrm/fmi/native_build.py).
+WINDOWS_BINARIES = ("binaries/win64/", "binaries/win32/")
 SOURCE_DIR = Path(fmu_src.__file__).resolve().parent
 ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)      # earliest time stamp a zip entry can hold
 ZIP_LAST = (2107, 12, 31, 23, 59, 58)  # latest one
@@ -311,6 +316,8 @@ def build(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
                 partial, "w", zipfile.ZIP_DEFLATED) as dst:
             for item in src.infolist():
                 data = src.read(item.filename)
+                if item.filename.startswith(WINDOWS_BINARIES):
+                    continue  # pythonfmu's win64 DLL cannot load without python3.dll
                 if with_bridge and item.filename == spec.linux_binary:
                     dst.write(bridge_path, spec.linux_binary)
                 elif "__pycache__" not in item.filename:
