@@ -548,3 +548,42 @@ def test_missing_mingw_is_one_clear_line(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "gcc-mingw-w64-x86-64" in lines[0], r.stderr
     assert "Traceback" not in r.stderr
+
+
+# --- SSP packages over the native FMUs ---------------------------------------------
+
+def test_ssp_packages_over_the_native_fmus(fmu_path, trainer_path, controller_path, tmp_path):
+    """``build_fmu.py --native --ssp`` writes LumbarTraining.ssp and
+    LumbarInverse.ssp over the native FMUs: here the three native FMUs are
+    built with the session's Python FMUs as twins and ssp/make_ssp.py packs
+    them; the packages pass ``nrm ssp check`` and hold no Python file."""
+    import os
+    from nrm.fmi.native_build import NATIVE_MODELS, build_native_in_subprocess
+    from nrm.fmi.native_gen import SOURCE_DIR
+    missing = [n for n, spec in NATIVE_MODELS.items() if not spec.available]
+    if missing:
+        pytest.skip(f"no C model yet for {', '.join(missing)}")
+    twins = {"LumbarExtensor": fmu_path, "TrainerDevice": trainer_path,
+             "ActivationController": controller_path}
+    for name, twin in twins.items():
+        build_native_in_subprocess(tmp_path / f"{name}.fmu", name, twin=twin)
+    env = dict(os.environ, PYTHONPATH=str(SOURCE_DIR.parent))
+    r = subprocess.run([sys.executable, str(SOURCE_DIR.parent / "ssp" / "make_ssp.py"),
+                        "--dist", str(tmp_path)], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    from nrm.experiments import ssp
+    for package in ("LumbarTraining", "LumbarInverse"):
+        path = tmp_path / f"{package}.ssp"
+        ssp.read_package(path)              # the reader's checks, FMU files included
+        with zipfile.ZipFile(path) as z:
+            fmus = [n for n in z.namelist() if n.endswith(".fmu")]
+            assert fmus
+            for n in fmus:
+                inner = zipfile.ZipFile(__import__("io").BytesIO(z.read(n)))
+                assert not [e for e in inner.namelist() if e.endswith(".py")], n
+                assert 'generationTool="nrm native C build' in \
+                    inner.read("modelDescription.xml").decode()
+        out = subprocess.run([sys.executable, "-c", "import sys; from nrm.frontends.cli import main; "
+                              "sys.exit(main(sys.argv[1:]))", "ssp", "check", str(path)],
+                             capture_output=True, text=True, env=env)
+        assert out.returncode == 0, out.stderr
