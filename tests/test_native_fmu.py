@@ -267,11 +267,11 @@ def run_length(p):
     return 20.0, 0.25
 
 
-def trajectory(session, p, inputs):
+def trajectory(session, p, inputs, start_time=0.0):
     """The outputs at every communication point, or the rejection."""
     T, h = run_length(p)
     try:
-        session.start(p, inputs)
+        session.start(p, inputs, start_time=start_time)
     except FmuError as e:
         return ("refused", e.status, str(e))
     rows = [session.get(OUTPUTS)]
@@ -321,9 +321,10 @@ def test_outputs_equal_python_fmu_for_random_sets(python_fmu, native_fmu, mode):
     events = set()
     for trial in range(150):
         p, inputs = random_set(rng, mode)
-        a = trajectory(python_fmu, p, inputs)
-        b = trajectory(native_fmu, p, inputs)
-        assert_equal_runs(a, b, (mode, trial, p, inputs))
+        start = rng.choice([0.0, rng.uniform(0.0, 1e4)])     # the host's clock
+        a = trajectory(python_fmu, p, inputs, start)
+        b = trajectory(native_fmu, p, inputs, start)
+        assert_equal_runs(a, b, (mode, trial, start, p, inputs))
         if isinstance(a, tuple):
             refused += 1
             continue
