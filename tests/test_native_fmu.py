@@ -200,6 +200,8 @@ OUTPUTS = ["phi", "omega", "alpha", "fit", "M_m", "F_m", "M_meas", "M_load", "M_
            "f_fat", "a_req", "a_peak", "exhausted", "reps", "t_exhausted", "valid",
            "Theta_total", "r_load_eff", "T_rec_eff"]
 EVENTS = ("exhausted", "reps", "valid")
+#: Accepted random parameter sets per mode.
+SETS = 40
 
 
 def _uniform(rng, name, log=False):
@@ -245,7 +247,7 @@ def random_set(rng, mode):
     p["omega0"] = rng.uniform(-2.0, 2.0) if rng.random() < 0.5 else 0.0
     r = p["r_load"] or 0.22 * p["h_S"]
     scale = p["M_max"] / (r * p["g"])
-    inputs = {"m": min(1000.0, rng.uniform(0.0, 1.2) * scale),
+    inputs = {"m": min(1000.0, rng.choice([0.3, 0.6, 1.2]) * rng.random() * scale),
               "M_ext": rng.choice([0.0, rng.uniform(-0.3, 0.3) * p["M_max"]])}
     if mode != 3:
         inputs["a"] = rng.choice([1.0, rng.random()])
@@ -265,11 +267,11 @@ def run_length(p):
     return 20.0, 0.25
 
 
-def trajectory(session, p, inputs):
+def trajectory(session, p, inputs, start_time=0.0):
     """The outputs at every communication point, or the rejection."""
     T, h = run_length(p)
     try:
-        session.start(p, inputs)
+        session.start(p, inputs, start_time=start_time)
     except FmuError as e:
         return ("refused", e.status, str(e))
     rows = [session.get(OUTPUTS)]
@@ -317,20 +319,22 @@ def test_outputs_equal_python_fmu_for_random_sets(python_fmu, native_fmu, mode):
     rng = random.Random(1600 + mode)
     accepted = refused = 0
     events = set()
-    for trial in range(80):
+    for trial in range(150):
         p, inputs = random_set(rng, mode)
-        a = trajectory(python_fmu, p, inputs)
-        b = trajectory(native_fmu, p, inputs)
-        assert_equal_runs(a, b, (mode, trial, p, inputs))
+        start = rng.choice([0.0, rng.uniform(0.0, 1e4)])     # the host's clock
+        a = trajectory(python_fmu, p, inputs, start)
+        b = trajectory(native_fmu, p, inputs, start)
+        assert_equal_runs(a, b, (mode, trial, start, p, inputs))
         if isinstance(a, tuple):
             refused += 1
             continue
         accepted += 1
         events |= {k for k in ("exhausted", "reps") if any(
             isinstance(r, dict) and r[k] for r in a)}
-        if accepted >= 20 and (mode == 2 or events >= ({"exhausted"} if mode == 3 else set())):
+        if accepted >= SETS and (mode == 2 or events == {"exhausted", "reps"}):
             break
-    assert accepted >= 20, (accepted, refused)
+    assert accepted >= SETS, (accepted, refused)
+    assert mode == 2 or events == {"exhausted", "reps"}
 
 
 # --- rejected values and calls ---------------------------------------------------
@@ -545,3 +549,42 @@ def test_missing_mingw_is_one_clear_line(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "gcc-mingw-w64-x86-64" in lines[0], r.stderr
     assert "Traceback" not in r.stderr
+
+
+# --- SSP packages over the native FMUs ---------------------------------------------
+
+def test_ssp_packages_over_the_native_fmus(fmu_path, trainer_path, controller_path, tmp_path):
+    """``build_fmu.py --native --ssp`` writes LumbarTraining.ssp and
+    LumbarInverse.ssp over the native FMUs: here the three native FMUs are
+    built with the session's Python FMUs as twins and ssp/make_ssp.py packs
+    them; the packages pass ``nrm ssp check`` and hold no Python file."""
+    import os
+    from nrm.fmi.native_build import NATIVE_MODELS, build_native_in_subprocess
+    from nrm.fmi.native_gen import SOURCE_DIR
+    missing = [n for n, spec in NATIVE_MODELS.items() if not spec.available]
+    if missing:
+        pytest.skip(f"no C model yet for {', '.join(missing)}")
+    twins = {"LumbarExtensor": fmu_path, "TrainerDevice": trainer_path,
+             "ActivationController": controller_path}
+    for name, twin in twins.items():
+        build_native_in_subprocess(tmp_path / f"{name}.fmu", name, twin=twin)
+    env = dict(os.environ, PYTHONPATH=str(SOURCE_DIR.parent))
+    r = subprocess.run([sys.executable, str(SOURCE_DIR.parent / "ssp" / "make_ssp.py"),
+                        "--dist", str(tmp_path)], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    from nrm.experiments import ssp
+    for package in ("LumbarTraining", "LumbarInverse"):
+        path = tmp_path / f"{package}.ssp"
+        ssp.read_package(path)              # the reader's checks, FMU files included
+        with zipfile.ZipFile(path) as z:
+            fmus = [n for n in z.namelist() if n.endswith(".fmu")]
+            assert fmus
+            for n in fmus:
+                inner = zipfile.ZipFile(__import__("io").BytesIO(z.read(n)))
+                assert not [e for e in inner.namelist() if e.endswith(".py")], n
+                assert 'generationTool="nrm native C build' in \
+                    inner.read("modelDescription.xml").decode()
+        out = subprocess.run([sys.executable, "-c", "import sys; from nrm.frontends.cli import main; "
+                              "sys.exit(main(sys.argv[1:]))", "ssp", "check", str(path)],
+                             capture_output=True, text=True, env=env)
+        assert out.returncode == 0, out.stderr
