@@ -588,6 +588,15 @@ def test_native_controller_state_round_trip_and_garbage(twins):
         e["s"][slots.index("rom0")] = float(int(tl * 1.5707963267948966 / (2 * math.pi)))
         return _encode(e)
 
+    # A state moves only between FMUs of the same kind: each format is
+    # refused by the other twin with a message, the run unchanged.
+    py.start({"stop": 2}, {"M_resist": 20.0})
+    py.step(0.1)
+    python_state = py.get_state()
+    python_raw = py.serialize_state(python_state)
+    py.free_state(python_state)
+    _refused(py, raw, "serialized state format 2 is not supported; allowed: 1", names)
+    _refused(nat, python_raw, "serialized state format 1 is not supported; allowed: 2", names)
     other = dict(d, name=b"TrainerDevice")
     for bad, match in [
             (bytes(64), "no header"), (raw[:len(raw) // 2], "cut or padded"),
@@ -667,3 +676,49 @@ def test_closed_loop_native_trio_counts_the_same_repetitions(
     print(f"\nclosed loop: {python['controller', 'reps'][-1]} repetitions, set over at "
           f"{python['controller', 't_over'][-1]:.6f} s (Python), "
           f"{native['controller', 't_over'][-1]:.6f} s (native)")
+
+
+# --- threads ---------------------------------------------------------------------------
+
+def test_threads_with_their_own_instances_match_serial_runs(native_trainer_path,
+                                                                native_controller_path):
+    """Two controllers and a trainer, each thread its own instance (fmpy
+    releases the GIL in the FMU's calls, so they run at once): the outputs
+    are bit-identical to the same runs one after the other."""
+    import threading
+
+    def run(path, inputs, names, out):
+        s = FmuSession(path, instance_name=f"thread-{threading.get_ident()}")
+        try:
+            s.start({}, inputs(0.0))
+            rows = []
+            for i in range(1, 1501):
+                s.step(0.01)
+                s.set(inputs(0.01 * i))
+                rows.append(tuple(s.get(names).values()))
+            out.append(rows)
+        finally:
+            s.close()
+
+    jobs = [(native_controller_path,
+             lambda t: {"phi": 0.3 * math.sin(1.5 * t), "omega": 0.45 * math.cos(1.5 * t),
+                        "M_resist": 58.0}, CONTROLLER_REAL + CONTROLLER_EVENTS),
+            (native_controller_path,
+             lambda t: {"phi": 0.2 * math.sin(1.5 * t), "omega": 0.3 * math.cos(1.5 * t),
+                        "M_resist": 40.0}, CONTROLLER_REAL + CONTROLLER_EVENTS),
+            (native_trainer_path,
+             lambda t: {"phi": 0.6 * math.sin(t), "omega": 0.6 * math.cos(t),
+                        "alpha": -0.6 * math.sin(t)}, TRAINER_OUT)]
+    serial = []
+    for job in jobs:
+        out = []
+        run(*job, out)
+        serial.append(out[0])
+    results = [[] for _ in jobs]
+    threads = [threading.Thread(target=run, args=(*job, results[i]))
+               for i, job in enumerate(jobs)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert [r[0] for r in results] == serial
