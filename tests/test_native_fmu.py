@@ -588,3 +588,27 @@ def test_ssp_packages_over_the_native_fmus(fmu_path, trainer_path, controller_pa
                               "sys.exit(main(sys.argv[1:]))", "ssp", "check", str(path)],
                              capture_output=True, text=True, env=env)
         assert out.returncode == 0, out.stderr
+
+
+class _Log:
+    def __init__(self):
+        self.messages = []
+
+
+@pytest.mark.parametrize("guid", ["not-the-guid", ""])
+def test_the_guid_is_checked_as_in_the_python_twin(fmu_path, native_fmu_path, guid):
+    """fmi2Instantiate with another build's GUID (or none) fails with the
+    Python twin's message."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    results = []
+    for path in (fmu_path, native_fmu_path):
+        log = _Log()
+        callbacks = FmuSession._make_callbacks(log)
+        md = read_model_description(str(path))
+        fmu = FMU2Slave(guid=guid, unzipDirectory=extract(str(path)),
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName="guid")
+        with pytest.raises(Exception):
+            fmu.instantiate(callbacks=callbacks)
+        results.append([m for _, _, m in log.messages])
+    assert results[0] and results[1] == results[0]

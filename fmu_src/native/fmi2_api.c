@@ -213,8 +213,9 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
         refuse(c, "fmi2Instantiate: fmuGUID is %s; pass the guid of the FMU's "
                "modelDescription.xml", fmuGUID ? "empty" : "NULL");
     } else if (strcmp(fmuGUID, model->guid) != 0) {
-        refuse(c, "fmi2Instantiate: fmuGUID %.300s does not match this FMU's GUID %s: "
-               "the host read the modelDescription.xml of another build", fmuGUID,
+        refuse(c, "fmi2Instantiate: fmuGUID %.300s does not match this FMU's GUID %s (its "
+               "modelDescription.xml): the host read the modelDescription.xml of another "
+               "build", fmuGUID,
                model->guid);
     } else if (!(c->m = nrm_new(model)) || !register_component(c)) {
         refuse(c, "fmi2Instantiate: out of memory");
