@@ -378,7 +378,30 @@ BAD = [
     ("output set", lambda s: s._fmu.setReal([s.variables["fit"].valueReference], [0.5])),
     ("unknown value reference", lambda s: s._fmu.getReal([999])),
     ("Real read as Integer", lambda s: s._fmu.getInteger([s.variables["M_max"].valueReference])),
+    ("Integer set as Boolean", lambda s: s._fmu.setBoolean([s.variables["mode"].valueReference],
+                                                           [True])),
+    ("a String read", lambda s: s._fmu.getString([0])),
+    ("NULL array read", lambda s: s._fmu.fmi2GetReal(s._fmu.component, None, 2, None)),
+    ("NULL array set", lambda s: s._fmu.fmi2SetReal(s._fmu.component, None, 2, None)),
+    ("cancel step", lambda s: s._fmu.cancelStep()),
+    ("directional derivative", lambda s: s._fmu.fmi2GetDirectionalDerivative(
+        s._fmu.component, None, 0, None, 0, None, None)),
+    ("stop before start", lambda s: s._fmu.setupExperiment(startTime=5.0, stopTime=1.0)),
+    ("negative start", lambda s: s._fmu.setupExperiment(startTime=-1.0)),
+    ("unknown FMU state", lambda s: s._fmu.setFMUstate(__import__("ctypes").c_void_p(4096))),
+    ("bytes that are no state", lambda s: s._fmu.deSerializeFMUstate(b"xyz")),
+    ("step after a rejected step", lambda s: (s.exit_initialization(),
+                                              _swallow_fmi(lambda: s._fmu.doStep(0.0, -1.0)),
+                                              s._fmu.doStep(0.0, 1.0))),
 ]
+
+
+def _swallow_fmi(call):
+    from fmpy.fmi1 import FMICallException
+    try:
+        call()
+    except FMICallException:
+        pass
 
 
 def _swallow(call):
@@ -406,8 +429,9 @@ def test_rejections_give_the_python_twins_error(python_fmu, native_fmu, what, ac
     for s in (python_fmu, native_fmu):
         s.enter_initialization({"mode": 3})
         result = _wrap(s, action)
-        after = s.get(["valid", "fit"])
-        results.append((result, after["valid"], math.isnan(after["fit"])))
+        after = s.get(["valid", "fit", "a_req", "Theta_total"])
+        results.append((result, after["valid"], math.isnan(after["fit"]),
+                        repr(after["a_req"]), after["Theta_total"]))
     assert results[0][0][0] == "error", results[0]
     assert results[1] == results[0]
 
@@ -612,3 +636,17 @@ def test_the_guid_is_checked_as_in_the_python_twin(fmu_path, native_fmu_path, gu
             fmu.instantiate(callbacks=callbacks)
         results.append([m for _, _, m in log.messages])
     assert results[0] and results[1] == results[0]
+
+
+def test_outputs_before_initialization_are_the_start_preview(python_fmu, native_fmu):
+    """In initialization mode the outputs and calculated parameters are
+    those the values set so far give at the start (as the Python twin)."""
+    got = []
+    for s in (python_fmu, native_fmu):
+        s.enter_initialization({"mode": 3, "Theta": 3.0, "r_load": 0.2}, {"m": 40.0},
+                               start_time=12.5)
+        got.append(s.get(OUTPUTS))
+        s.set({"m": 10.0})
+        got.append(s.get(OUTPUTS))
+    assert got[0]["a_req"] > 0.0 and got[0] != got[1]
+    assert got[2:] == got[:2]
