@@ -650,3 +650,62 @@ def test_outputs_before_initialization_are_the_start_preview(python_fmu, native_
         got.append(s.get(OUTPUTS))
     assert got[0]["a_req"] > 0.0 and got[0] != got[1]
     assert got[2:] == got[:2]
+
+
+def _state_script(s, mode):
+    """FMU-state operations a master does, with what is read after each."""
+    inputs = {"m": 25.0} if mode == 3 else {"m": 5.0, "a": 0.8}
+    seen = []
+
+    def read(tag):
+        seen.append((tag, s.get(OUTPUTS)))
+
+    s.start({"mode": mode, "fl_curve": True, "fv_curve": mode != 2}, inputs, start_time=3.0)
+    s.step(2.5)
+    good = s.get_state()
+    s.step(2.5)
+    read("after 5 s")
+    seen.append(("bad value", _attempt(s, lambda x: x.set({"m": -1.0}))))
+    read("invalid")
+    bad = s.get_state()
+    s.set_state(good)
+    s.time = 5.5
+    read("restored")
+    s.step(2.5)
+    read("stepped again")
+    s.set_state(bad)
+    read("invalid again")
+    seen.append(("step while invalid", _attempt(s, lambda x: x.step(1.0))))
+    data = s.serialize_state(good)
+    copy = s.deserialize_state(data)
+    s.set_state(copy)
+    s.time = 5.5
+    s.step(2.5)
+    read("from bytes")
+    s._fmu.terminate()
+    ended = s.get_state()
+    s.set_state(good)
+    s.time = 5.5
+    s.set_state(ended)
+    seen.append(("step after terminated state", _attempt(s, lambda x: x.step(1.0))))
+    for st in (good, bad, copy, ended):
+        s.free_state(st)
+    return seen
+
+
+@pytest.mark.parametrize("mode", [1, 2, 3])
+def test_fmu_states_behave_as_in_the_python_twin(python_fmu, native_fmu, mode):
+    a = _state_script(python_fmu, mode)
+    b = _state_script(native_fmu, mode)
+    assert [t for t, _ in a] == [t for t, _ in b]
+    for (tag, x), (_, y) in zip(a, b):
+        if isinstance(x, dict):
+            for name in OUTPUTS:
+                if isinstance(x[name], float) and math.isnan(x[name]):
+                    assert math.isnan(y[name]), (tag, name)
+                else:
+                    assert x[name] == y[name], (tag, name, x[name], y[name])
+        else:
+            assert x == y, tag
+    assert dict(a)["invalid again"]["valid"] is False
+    assert dict(a)["from bytes"] == dict(a)["stepped again"]
