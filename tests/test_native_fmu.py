@@ -378,7 +378,30 @@ BAD = [
     ("output set", lambda s: s._fmu.setReal([s.variables["fit"].valueReference], [0.5])),
     ("unknown value reference", lambda s: s._fmu.getReal([999])),
     ("Real read as Integer", lambda s: s._fmu.getInteger([s.variables["M_max"].valueReference])),
+    ("Integer set as Boolean", lambda s: s._fmu.setBoolean([s.variables["mode"].valueReference],
+                                                           [True])),
+    ("a String read", lambda s: s._fmu.getString([0])),
+    ("NULL array read", lambda s: s._fmu.fmi2GetReal(s._fmu.component, None, 2, None)),
+    ("NULL array set", lambda s: s._fmu.fmi2SetReal(s._fmu.component, None, 2, None)),
+    ("cancel step", lambda s: s._fmu.cancelStep()),
+    ("directional derivative", lambda s: s._fmu.fmi2GetDirectionalDerivative(
+        s._fmu.component, None, 0, None, 0, None, None)),
+    ("stop before start", lambda s: s._fmu.setupExperiment(startTime=5.0, stopTime=1.0)),
+    ("negative start", lambda s: s._fmu.setupExperiment(startTime=-1.0)),
+    ("unknown FMU state", lambda s: s._fmu.setFMUstate(__import__("ctypes").c_void_p(4096))),
+    ("bytes that are no state", lambda s: s._fmu.deSerializeFMUstate(b"xyz")),
+    ("step after a rejected step", lambda s: (s.exit_initialization(),
+                                              _swallow_fmi(lambda: s._fmu.doStep(0.0, -1.0)),
+                                              s._fmu.doStep(0.0, 1.0))),
 ]
+
+
+def _swallow_fmi(call):
+    from fmpy.fmi1 import FMICallException
+    try:
+        call()
+    except FMICallException:
+        pass
 
 
 def _swallow(call):
@@ -406,8 +429,9 @@ def test_rejections_give_the_python_twins_error(python_fmu, native_fmu, what, ac
     for s in (python_fmu, native_fmu):
         s.enter_initialization({"mode": 3})
         result = _wrap(s, action)
-        after = s.get(["valid", "fit"])
-        results.append((result, after["valid"], math.isnan(after["fit"])))
+        after = s.get(["valid", "fit", "a_req", "Theta_total"])
+        results.append((result, after["valid"], math.isnan(after["fit"]),
+                        repr(after["a_req"]), after["Theta_total"]))
     assert results[0][0][0] == "error", results[0]
     assert results[1] == results[0]
 
@@ -588,3 +612,100 @@ def test_ssp_packages_over_the_native_fmus(fmu_path, trainer_path, controller_pa
                               "sys.exit(main(sys.argv[1:]))", "ssp", "check", str(path)],
                              capture_output=True, text=True, env=env)
         assert out.returncode == 0, out.stderr
+
+
+class _Log:
+    def __init__(self):
+        self.messages = []
+
+
+@pytest.mark.parametrize("guid", ["not-the-guid", ""])
+def test_the_guid_is_checked_as_in_the_python_twin(fmu_path, native_fmu_path, guid):
+    """fmi2Instantiate with another build's GUID (or none) fails with the
+    Python twin's message."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    results = []
+    for path in (fmu_path, native_fmu_path):
+        log = _Log()
+        callbacks = FmuSession._make_callbacks(log)
+        md = read_model_description(str(path))
+        fmu = FMU2Slave(guid=guid, unzipDirectory=extract(str(path)),
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName="guid")
+        with pytest.raises(Exception):
+            fmu.instantiate(callbacks=callbacks)
+        results.append([m for _, _, m in log.messages])
+    assert results[0] and results[1] == results[0]
+
+
+def test_outputs_before_initialization_are_the_start_preview(python_fmu, native_fmu):
+    """In initialization mode the outputs and calculated parameters are
+    those the values set so far give at the start (as the Python twin)."""
+    got = []
+    for s in (python_fmu, native_fmu):
+        s.enter_initialization({"mode": 3, "Theta": 3.0, "r_load": 0.2}, {"m": 40.0},
+                               start_time=12.5)
+        got.append(s.get(OUTPUTS))
+        s.set({"m": 10.0})
+        got.append(s.get(OUTPUTS))
+    assert got[0]["a_req"] > 0.0 and got[0] != got[1]
+    assert got[2:] == got[:2]
+
+
+def _state_script(s, mode):
+    """FMU-state operations a master does, with what is read after each."""
+    inputs = {"m": 25.0} if mode == 3 else {"m": 5.0, "a": 0.8}
+    seen = []
+
+    def read(tag):
+        seen.append((tag, s.get(OUTPUTS)))
+
+    s.start({"mode": mode, "fl_curve": True, "fv_curve": mode != 2}, inputs, start_time=3.0)
+    s.step(2.5)
+    good = s.get_state()
+    s.step(2.5)
+    read("after 5 s")
+    seen.append(("bad value", _attempt(s, lambda x: x.set({"m": -1.0}))))
+    read("invalid")
+    bad = s.get_state()
+    s.set_state(good)
+    s.time = 5.5
+    read("restored")
+    s.step(2.5)
+    read("stepped again")
+    s.set_state(bad)
+    read("invalid again")
+    seen.append(("step while invalid", _attempt(s, lambda x: x.step(1.0))))
+    data = s.serialize_state(good)
+    copy = s.deserialize_state(data)
+    s.set_state(copy)
+    s.time = 5.5
+    s.step(2.5)
+    read("from bytes")
+    s._fmu.terminate()
+    ended = s.get_state()
+    s.set_state(good)
+    s.time = 5.5
+    s.set_state(ended)
+    seen.append(("step after terminated state", _attempt(s, lambda x: x.step(1.0))))
+    for st in (good, bad, copy, ended):
+        s.free_state(st)
+    return seen
+
+
+@pytest.mark.parametrize("mode", [1, 2, 3])
+def test_fmu_states_behave_as_in_the_python_twin(python_fmu, native_fmu, mode):
+    a = _state_script(python_fmu, mode)
+    b = _state_script(native_fmu, mode)
+    assert [t for t, _ in a] == [t for t, _ in b]
+    for (tag, x), (_, y) in zip(a, b):
+        if isinstance(x, dict):
+            for name in OUTPUTS:
+                if isinstance(x[name], float) and math.isnan(x[name]):
+                    assert math.isnan(y[name]), (tag, name)
+                else:
+                    assert x[name] == y[name], (tag, name, x[name], y[name])
+        else:
+            assert x == y, tag
+    assert dict(a)["invalid again"]["valid"] is False
+    assert dict(a)["from bytes"] == dict(a)["stepped again"]
