@@ -16,6 +16,7 @@ trio coupled by the project's master counts the same repetitions as the
 Python trio.
 """
 
+import hashlib
 import json
 import math
 import random
@@ -614,6 +615,96 @@ def test_native_controller_state_round_trip_and_garbage(twins):
             (edit("v", "stop", 3.0), "stop = 3 is unknown"),
             (late(_decode(raw)), r"tl = 1e\+18 s is out of range")]:
         _refused(nat, bad, match, names)
+
+
+def _py_decode(data):
+    """A Python twin's serialized state (format 1: JSON behind a SHA-256)."""
+    head = len(MAGIC) + 10 + 32
+    return json.loads(data[head:])
+
+
+def _py_encode(outer):
+    payload = json.dumps(outer).encode()
+    return (MAGIC + struct.pack(">HQ", 1, len(payload)) + hashlib.sha256(payload).digest()
+            + payload)
+
+
+#: The controller's state slots: the native index and the Python key / kind.
+CONTROLLER_SLOTS = {"fit": (0, "fit", float), "over": (1, "over", bool),
+                    "cause": (2, "cause", int), "t_over": (3, "t_over", float),
+                    "rom0": (4, ("rom", 0), int), "rom1": (5, ("rom", 1), bool),
+                    "rom2": (6, ("rom", 2), int), "peak": (7, "peak", float),
+                    "feedback": (8, "feedback", float)}
+
+
+@pytest.mark.parametrize("edits", [
+    [], [("s", "fit", 7.0)], [("s", "fit", 0.5799)], [("s", "fit", 0.58)],
+    [("s", "cause", 9)], [("s", "cause", 1)], [("s", "over", True), ("s", "cause", 2)],
+    [("s", "over", True), ("s", "cause", 2), ("s", "t_over", 0.5)],
+    [("s", "t_over", -1.0)], [("s", "over", True), ("s", "cause", 1), ("s", "t_over", 5.0)],
+    [("s", "rom0", 100)], [("s", "rom0", 0)], [("s", "rom0", 3)], [("s", "rom1", True)],
+    [("s", "rom2", 5)], [("s", "rom2", 1), ("s", "rom0", 2)], [("s", "peak", 1e300)],
+    [("s", "peak", -1e300)], [("s", "peak", 0.5)], [("s", "feedback", 1e10)],
+    [("v", "fit_min", 7.0)], [("v", "Omega", 1e6)], [("v", "stop", 3)], [("v", "stop", 1)],
+    [("v", "M_resist", 1e6)], [("v", "phi", 4.0)], [("v", "T_rec", 0.0)],
+    [("v", "T_fat", 0.001)], [("v", "a", 0.75)], [("v", "T_rec_eff", 3.0)],
+    [("clock", "tl", 1e8)], [("clock", "tl", 0.5)], [("clock", "n", 0)],
+    [("clock", "n", 3)], [("clock", "t_start", 2.0)]],
+    ids=lambda e: ",".join(f"{k}={v}" for _, k, v in e) or "unchanged")
+def test_controller_states_are_checked_like_the_python_twins(twins, edits):
+    """The same edit of a saved state (1 s into a stop = rom set) is accepted
+    or refused by both twins alike, with the same message; an accepted
+    state steps on to the same outputs."""
+    py, nat = twins["ActivationController"]
+    names = ["a", "a_ff", "a_ff_peak", "fit_est", "reps", "set_over", "stop_cause", "t_over"]
+    raw = {}
+    for s in (py, nat):
+        s.start({"stop": 2}, {"M_resist": 20.0})
+        for _ in range(10):
+            s.step(0.1)
+        state = s.get_state()
+        raw[s] = s.serialize_state(state)
+        s.free_state(state)
+    outer = _py_decode(raw[py])
+    model = outer["state"]["model"]
+    native = _decode(raw[nat])
+    clock = {"t": 1, "t_start": 2, "tl": 3, "n": 4}
+    for part, key, value in edits:
+        if part == "s":
+            index, where, kind = CONTROLLER_SLOTS[key]
+            if isinstance(where, tuple):
+                model["s"][where[0]][where[1]] = kind(value)
+            else:
+                model["s"][where] = kind(value)
+            native["s"][index] = float(value)
+        elif part == "v":
+            var = py.variables[key]
+            model["v"][key] = {"Real": float, "Integer": int, "Boolean": bool}[var.type](value)
+            native["v"][var.valueReference] = float(value)
+        else:
+            model["s"][key] = value
+            native["clock"][clock[key]] = float(value)
+            if key == "t_start":
+                outer["state"]["t_start"] = value
+                native["clock"][0] = float(value)
+            if key in ("tl", "t_start"):
+                model["s"]["t"] = model["s"]["t_start"] + model["s"]["tl"]
+                native["clock"][1] = native["clock"][2] + native["clock"][3]
+    got = []
+    for s, data in ((py, _py_encode(outer)), (nat, _encode(native))):
+        try:
+            state = s.deserialize_state(data)
+        except FmuError as e:
+            assert e.status == fmi2Error and s.get(["valid"])["valid"] is True
+            got.append(str(e))
+            continue
+        s.set_state(state)
+        s.free_state(state)
+        s.time = model["s"]["t"]
+        row = s.get(names)
+        s.step(0.1)
+        got.append((row, s.get(names)))
+    assert got[0] == got[1]
 
 
 def test_native_trainer_state_round_trip_and_garbage(twins):

@@ -684,10 +684,14 @@ static int check_slots(nrm_instance *ref, const nrm_state *st, nrm_instance *ins
     if (st->t != st->t_start + st->tl)
         return nrm_fail(inst, "FMU state: time t = %r s is not t_start + tl = %r s", st->t,
                         st->t_start + st->tl);
-    if (!whole(st->n) || st->n < (st->tl > 0.0 ? 1.0 : 0.0) || st->n > COMMON_MAX_STEPS)
-        return nrm_fail(inst, "FMU state: step count n = %r must be a whole number in "
-                        "%s..%lld at local time tl = %r s", st->n, st->tl > 0.0 ? "1" : "0",
+    if (!whole(st->n) || st->n < (st->tl > 0.0 ? 1.0 : 0.0) || st->n > COMMON_MAX_STEPS) {
+        char n_text[40];        /* Python's n is an int: 3, not 3.0 */
+        if (whole(st->n)) snprintf(n_text, sizeof n_text, "%lld", (long long)st->n);
+        else nrm_repr(st->n, n_text);
+        return nrm_fail(inst, "FMU state: step count n = %s must be a whole number in "
+                        "%s..%lld at local time tl = %r s", n_text, st->tl > 0.0 ? "1" : "0",
                         (long long)COMMON_MAX_STEPS, st->tl);
+    }
     if (m->state_reference && m->state_reference(ref, st->s) != NRM_OK) {
         memcpy(inst->msg, ref->msg, sizeof inst->msg);
         return NRM_ERROR;
