@@ -655,11 +655,35 @@ def test_controller_states_are_checked_like_the_python_twins(twins, edits):
     """The same edit of a saved state (1 s into a stop = rom set) is accepted
     or refused by both twins alike, with the same message; an accepted
     state steps on to the same outputs."""
-    py, nat = twins["ActivationController"]
-    names = ["a", "a_ff", "a_ff_peak", "fit_est", "reps", "set_over", "stop_cause", "t_over"]
+    got = _edited_state_outcomes(
+        twins["ActivationController"], ({"stop": 2}, {"M_resist": 20.0}), edits,
+        ["a", "a_ff", "a_ff_peak", "fit_est", "reps", "set_over", "stop_cause", "t_over"])
+    assert got[0] == got[1]
+
+
+@pytest.mark.parametrize("edits", [
+    [], [("v", "m_stack", -5.0)], [("v", "phi", 0.9)], [("v", "cam_slope", -2.0)],
+    [("v", "phi_rest", 0.8)], [("v", "stack_inertia", True)], [("v", "M_load", 1e9)],
+    [("v", "g", 0.0)], [("clock", "tl", 1e8)], [("clock", "tl", 0.05)],
+    [("clock", "n", 0)], [("clock", "n", 5.5)], [("clock", "t_start", 2.0)]],
+    ids=lambda e: ",".join(f"{k}={v}" for _, k, v in e) or "unchanged")
+def test_trainer_states_are_checked_like_the_python_twins(twins, edits):
+    got = _edited_state_outcomes(
+        twins["TrainerDevice"], ({"m_stack": 30.0, "cam_slope": 0.2}, {"phi": 0.1}), edits,
+        TRAINER_OUT)
+    assert got[0] == got[1]
+
+
+def _edited_state_outcomes(pair, start, edits, names):
+    """Both twins started with ``start`` (parameters, inputs) and stepped to
+    1 s, their states saved, edited alike by ``edits`` ((part, key, value):
+    part "s" a state slot, "v" a variable, "clock" t_start/tl/n) and
+    deserialized: per twin the message of the refusal, or the outputs
+    after the restore and one more step."""
+    py, nat = pair
     raw = {}
     for s in (py, nat):
-        s.start({"stop": 2}, {"M_resist": 20.0})
+        s.start(*start)
         for _ in range(10):
             s.step(0.1)
         state = s.get_state()
@@ -704,7 +728,7 @@ def test_controller_states_are_checked_like_the_python_twins(twins, edits):
         row = s.get(names)
         s.step(0.1)
         got.append((row, s.get(names)))
-    assert got[0] == got[1]
+    return got
 
 
 def test_native_trainer_state_round_trip_and_garbage(twins):
