@@ -169,8 +169,7 @@ def test_no_c_source_types_a_bound_of_the_table():
     literal in the C sources equals a (non-trivial) bound or default of
     the table, and no generated file is kept beside the sources."""
     from nrm.fmi.native_gen import SOURCE_DIR
-    sources = sorted(SOURCE_DIR.glob("native/*.[ch]")) + sorted(
-        SOURCE_DIR.glob("lumbar_extensor/*.[ch]"))
+    sources = sorted(SOURCE_DIR.glob("*/*.[ch]"))      # the shared layer and every model
     assert not [p for p in SOURCE_DIR.rglob("nrm_limits.h")]
     assert not [p for p in SOURCE_DIR.rglob("nrm_vars.[ch]")]
     # Numbers the equations themselves use (Table 2's 0.26 and 0.22, RK4's
