@@ -134,19 +134,18 @@ def test_rebuild_is_byte_identical(paths, name, tmp_path):
     assert again.read_bytes() == paths[name][1].read_bytes()
 
 
-def test_no_c_source_types_a_bound_of_the_table():
-    """The trainer's and controller's C take every bound, default and
-    constant from the generated headers: no literal in them equals a
-    (non-trivial) bound or default of the table or a constant of the
-    models' Python modules."""
+def test_no_c_source_types_a_bound_of_the_models_tables():
+    """Beside the table's entries (test_native_fmu.py), the trainer's and
+    controller's C take their variables' own bounds and defaults and their
+    Python modules' constants from the generated nrm_vars.h: no literal in
+    them equals a (non-trivial) one."""
     root = Path(__file__).resolve().parents[1] / "fmu_src"
     table = set()
-    for module in ("nrm_limits", "nrm_trainer_model", "nrm_controller_model"):
+    for module in ("nrm_trainer_model", "nrm_controller_model"):
         code = (f"import sys, json, math; sys.path[:0] = {[str(root / d) for d in FOLDERS]!r}; "
-                f"import {module} as m; import nrm_limits as L; "
+                f"import {module} as m; "
                 "xs = [getattr(m, n) for n in dir(m) if n.isupper()]; "
-                "xs += [x for e in L.LIMITS.values() for x in (e.lo, e.hi, e.default)]; "
-                "xs += [x for v in getattr(m, 'VARIABLES', ()) for x in (v.lo, v.hi, v.default)]; "
+                "xs += [x for v in m.VARIABLES for x in (v.lo, v.hi, v.default)]; "
                 "print(json.dumps([float(x) for x in xs if isinstance(x, (int, float)) "
                 "and not isinstance(x, bool) and math.isfinite(x)]))")
         run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
