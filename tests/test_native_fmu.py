@@ -576,21 +576,16 @@ def test_missing_mingw_is_one_clear_line(tmp_path):
 
 # --- SSP packages over the native FMUs ---------------------------------------------
 
-def test_ssp_packages_over_the_native_fmus(fmu_path, trainer_path, controller_path, tmp_path):
+def test_ssp_packages_over_the_native_fmus(native_fmu_path, native_trainer_path,
+                                           native_controller_path, tmp_path):
     """``build_fmu.py --native --ssp`` writes LumbarTraining.ssp and
-    LumbarInverse.ssp over the native FMUs: here the three native FMUs are
-    built with the session's Python FMUs as twins and ssp/make_ssp.py packs
-    them; the packages pass ``nrm ssp check`` and hold no Python file."""
+    LumbarInverse.ssp over the native FMUs: here ssp/make_ssp.py packs the
+    session's three native FMUs; the packages pass the reader's checks and
+    ``nrm ssp check`` and hold no Python file."""
     import os
-    from nrm.fmi.native_build import NATIVE_MODELS, build_native_in_subprocess
     from nrm.fmi.native_gen import SOURCE_DIR
-    missing = [n for n, spec in NATIVE_MODELS.items() if not spec.available]
-    if missing:
-        pytest.skip(f"no C model yet for {', '.join(missing)}")
-    twins = {"LumbarExtensor": fmu_path, "TrainerDevice": trainer_path,
-             "ActivationController": controller_path}
-    for name, twin in twins.items():
-        build_native_in_subprocess(tmp_path / f"{name}.fmu", name, twin=twin)
+    for path in (native_fmu_path, native_trainer_path, native_controller_path):
+        shutil.copyfile(path, tmp_path / path.name)
     env = dict(os.environ, PYTHONPATH=str(SOURCE_DIR.parent))
     r = subprocess.run([sys.executable, str(SOURCE_DIR.parent / "ssp" / "make_ssp.py"),
                         "--dist", str(tmp_path)], capture_output=True, text=True, env=env)
@@ -607,10 +602,16 @@ def test_ssp_packages_over_the_native_fmus(fmu_path, trainer_path, controller_pa
                 assert not [e for e in inner.namelist() if e.endswith(".py")], n
                 assert 'generationTool="nrm native C build' in \
                     inner.read("modelDescription.xml").decode()
-        out = subprocess.run([sys.executable, "-c", "import sys; from nrm.frontends.cli import main; "
-                              "sys.exit(main(sys.argv[1:]))", "ssp", "check", str(path)],
-                             capture_output=True, text=True, env=env)
+        cli = [sys.executable, "-c",
+               "import sys; from nrm.frontends.cli import main; sys.exit(main(sys.argv[1:]))"]
+        out = subprocess.run(cli + ["ssp", "check", str(path)], capture_output=True,
+                             text=True, env=env)
         assert out.returncode == 0, out.stderr
+        csv = tmp_path / f"{package}.csv"
+        out = subprocess.run(cli + ["ssp", "run", str(path), "--stop-time", "4",
+                                    "-o", str(csv)], capture_output=True, text=True, env=env)
+        assert out.returncode == 0, out.stderr
+        assert len(csv.read_text().splitlines()) > 100
 
 
 class _Log:
