@@ -3,9 +3,11 @@
 The build runs pythonfmu (FMI 2.0 co-simulation, no external tool, state
 handling and serialization enabled), replaces pythonfmu's Linux binary by
 our own native bridge compiled from ``fmu_src/native`` (it embeds Python
-and drives the slave class directly; see ``fmu_src/native/README.md``), and
-adds a ``documentation/`` folder: the model's README and reference result,
-and ``index.html`` rendered from them with the equations, a figure and the
+and drives the slave class directly; see ``fmu_src/native/README.md``),
+leaves out pythonfmu's Windows binary (the Python FMUs ship for linux64
+only; Windows users take the native FMUs, ``--native``), and adds a
+``documentation/`` folder: the model's README and reference result, and
+``index.html`` rendered from them with the equations, a figure and the
 variable table (:mod:`nrm.fmi.docpage`).
 
 Use ``python build_fmu.py`` (or ``python -m nrm.fmi.build``); Python code
@@ -86,6 +88,10 @@ FMUS = {spec.name: spec for spec in (
 #: finding and starting libpython).
 BRIDGE_SOURCES = ("native/fmi2_python_bridge.c", "native/bridge_libpython.c")
 LIBPYTHON_RECORD = "resources/libpython.txt"     # read by the bridge
+#: Not shipped: pythonfmu's stock Windows binary imports python3.dll and the
+#: MSVC runtime and has never run here; Windows users take the native FMUs
+#: (nrm/fmi/native_build.py).
+WINDOWS_BINARIES = ("binaries/win64/", "binaries/win32/")
 SOURCE_DIR = Path(fmu_src.__file__).resolve().parent
 ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)      # earliest time stamp a zip entry can hold
 ZIP_LAST = (2107, 12, 31, 23, 59, 58)  # latest one
@@ -296,6 +302,8 @@ def build(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
                 partial, "w", zipfile.ZIP_DEFLATED) as dst:
             for item in src.infolist():
                 data = src.read(item.filename)
+                if item.filename.startswith(WINDOWS_BINARIES):
+                    continue  # pythonfmu's win64 DLL cannot load without python3.dll
                 if with_bridge and item.filename == spec.linux_binary:
                     dst.write(bridge_path, spec.linux_binary)
                 elif "__pycache__" not in item.filename:
@@ -345,7 +353,14 @@ def main(argv=None):
                         help="then build the SSP packages (LumbarTraining.ssp, "
                              "LumbarInverse.ssp) from the FMUs in --dist with "
                              "ssp/make_ssp.py (source checkout only)")
+    parser.add_argument("--native", action="store_true",
+                        help="build the native C FMUs (no Python inside; linux64 and "
+                             "win64) into DIST/native/ instead, and with --ssp their "
+                             "SSP packages (see nrm/fmi/native_build.py)")
     args = parser.parse_args(argv)
+    if args.native:
+        from nrm.fmi.native_build import main_native
+        return main_native(Path(args.dist) / "native", args.fmu, args.ssp)
     if args.output is not None or args.fmu is not None:
         name = args.fmu or MODEL_IDENTIFIER
         output = args.output or f"{args.dist}/{name}.fmu"
