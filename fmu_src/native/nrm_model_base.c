@@ -91,11 +91,19 @@ char *nrm_repr(double x, char *buf) {
     return buf;
 }
 
+/* A number printed under a host's locale (LC_NUMERIC may give "0,58") with
+   Python's decimal point. */
+static void decimal_point(char *s) {
+    for (; *s; s++)
+        if (*s == ',') *s = '.';
+}
+
 /* fmt_bound: %.6g, inf and -inf. */
 static char *fmt_bound(double x, char *buf) {
     if (x == INFINITY) strcpy(buf, "inf");
     else if (x == -INFINITY) strcpy(buf, "-inf");
     else snprintf(buf, 32, "%.6g", x);
+    decimal_point(buf);
     return buf;
 }
 
@@ -132,7 +140,9 @@ static void format_message(char *out, size_t size, const char *format, va_list a
                 else snprintf(piece, sizeof piece, spec, va_arg(args, int));
                 break;
             case 'g': case 'e': case 'f': case 'G': case 'E':
-                snprintf(piece, sizeof piece, spec, va_arg(args, double)); break;
+                snprintf(piece, sizeof piece, spec, va_arg(args, double));
+                decimal_point(piece);
+                break;
             default: piece[0] = '\0'; break;
             }
             p++;
