@@ -577,19 +577,26 @@ def test_missing_mingw_is_one_clear_line(tmp_path):
 # --- SSP packages over the native FMUs ---------------------------------------------
 
 def test_ssp_packages_over_the_native_fmus(native_fmu_path, native_trainer_path,
-                                           native_controller_path, tmp_path):
+                                           native_controller_path, fmu_path, trainer_path,
+                                           controller_path, tmp_path):
     """``build_fmu.py --native --ssp`` writes LumbarTraining.ssp and
     LumbarInverse.ssp over the native FMUs: here ssp/make_ssp.py packs the
     session's three native FMUs; the packages pass the reader's checks and
-    ``nrm ssp check`` and hold no Python file."""
+    ``nrm ssp check``, hold no Python file, and ``nrm ssp run`` gives the
+    Python packages' results (to the equality bound of the FMUs)."""
     import os
     from nrm.fmi.native_gen import SOURCE_DIR
-    for path in (native_fmu_path, native_trainer_path, native_controller_path):
-        shutil.copyfile(path, tmp_path / path.name)
     env = dict(os.environ, PYTHONPATH=str(SOURCE_DIR.parent))
-    r = subprocess.run([sys.executable, str(SOURCE_DIR.parent / "ssp" / "make_ssp.py"),
-                        "--dist", str(tmp_path)], capture_output=True, text=True, env=env)
-    assert r.returncode == 0, r.stderr
+    python_dir = tmp_path / "python"
+    python_dir.mkdir()
+    for folder, paths in ((tmp_path, (native_fmu_path, native_trainer_path,
+                                      native_controller_path)),
+                          (python_dir, (fmu_path, trainer_path, controller_path))):
+        for path in paths:
+            shutil.copyfile(path, folder / path.name)
+        r = subprocess.run([sys.executable, str(SOURCE_DIR.parent / "ssp" / "make_ssp.py"),
+                            "--dist", str(folder)], capture_output=True, text=True, env=env)
+        assert r.returncode == 0, r.stderr
     from nrm.experiments import ssp
     for package in ("LumbarTraining", "LumbarInverse"):
         path = tmp_path / f"{package}.ssp"
@@ -611,7 +618,23 @@ def test_ssp_packages_over_the_native_fmus(native_fmu_path, native_trainer_path,
         out = subprocess.run(cli + ["ssp", "run", str(path), "--stop-time", "4",
                                     "-o", str(csv)], capture_output=True, text=True, env=env)
         assert out.returncode == 0, out.stderr
-        assert len(csv.read_text().splitlines()) > 100
+        twin_csv = python_dir / f"{package}.csv"
+        out = subprocess.run(cli + ["ssp", "run", str(python_dir / f"{package}.ssp"),
+                                    "--stop-time", "4", "-o", str(twin_csv)],
+                             capture_output=True, text=True, env=env)
+        assert out.returncode == 0, out.stderr
+        native, python = (_csv_columns(p) for p in (csv, twin_csv))
+        assert native.keys() == python.keys() and len(native["time [s]"]) > 100
+        for name, xs in python.items():
+            span = max(xs) - min(xs)
+            assert all(abs(x - y) <= REL_BOUND * span for x, y in zip(xs, native[name])), name
+
+
+def _csv_columns(path):
+    import csv
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    return {name: [float(r[i]) for r in rows[1:]] for i, name in enumerate(rows[0])}
 
 
 class _Log:
