@@ -6,7 +6,9 @@
  * (validation, error state, clock, FMU states) from nrm_model_base.c.
  *
  * Python's self.s becomes the slot array inst->s (S_<key>); a Python
- * method self._name(...) becomes the static function name(inst, ...). */
+ * method self._name(...) becomes the static function name(inst, ...).
+ * Python's x ** 2 is libm's pow(x, 2.0), which differs from x * x by an ulp
+ * for about one x in a thousand: it is written pow(x, 2.0) here too. */
 #include "nrm_model.h"
 #include "nrm_vars.h"
 #include "nrm_limits.h"
@@ -71,7 +73,7 @@ static double pmax(double a, double b) { return b > a ? b : a; }   /* Python's m
 static void derived_parameters(double *v, double *theta_total, double *r_load_eff) {
     double theta, r_load;
     v[V_T_rec_eff] = v[V_T_rec] > 0.0 ? v[V_T_rec] : NRM_T_REC_PER_T_FAT * v[V_T_fat];
-    theta = v[V_Theta] > 0.0 ? v[V_Theta] : 0.26 * v[V_m_P] * (v[V_h_S] * v[V_h_S]);
+    theta = v[V_Theta] > 0.0 ? v[V_Theta] : 0.26 * v[V_m_P] * pow(v[V_h_S], 2.0);
     r_load = v[V_r_load] > 0.0 ? v[V_r_load] : 0.22 * v[V_h_S];
     *theta_total = theta + v[V_Theta_device];
     *r_load_eff = r_load;
@@ -227,7 +229,7 @@ static void start_segment(nrm_instance *inst, double t0, double fit0, double M_m
     if (s[S_const] != 0.0) {
         s[S_c0] = required_f_fat(0.0, s[S_M_resist], v[V_Theta_total], v[V_M_max],
                                  v[V_fl_bar], v[V_fv_bar]);
-        s[S_c1] = required_f_fat(-v[V_A1] * (v[V_Omega] * v[V_Omega]), 0.0,
+        s[S_c1] = required_f_fat(-v[V_A1] * pow(v[V_Omega], 2.0), 0.0,
                                  v[V_Theta_total], v[V_M_max], v[V_fl_bar], v[V_fv_bar]);
         s[S_w] = v[V_Omega];
     }
@@ -460,7 +462,7 @@ static int integrate_to(nrm_instance *inst, double t, int commit, inverse_out *o
 static double lag_at(const nrm_instance *inst, double t) {
     const double *v = inst->v, *s = inst->s;
     double c = s[S_M_resist];
-    double b = -v[V_Theta_total] * v[V_A1] * (v[V_Omega] * v[V_Omega]);
+    double b = -v[V_Theta_total] * v[V_A1] * pow(v[V_Omega], 2.0);
     return sinusoid_lag(t, s[S_t_M], s[S_M0], c, b, v[V_Omega], v[V_T_s]);
 }
 
@@ -797,7 +799,7 @@ static int check_inverse_state(nrm_instance *ref, double late, double fit_lo, do
         if (fabs(got[i] - want[i]) > 1e-6 * (1.0 + fabs(want[i])))
             return nrm_fail(ref, "FMU state: %s = %r does not follow from the state (%r)",
                             names[i], got[i], want[i]);
-    b = v[V_Theta_total] * v[V_A1] * (v[V_Omega] * v[V_Omega]);
+    b = v[V_Theta_total] * v[V_A1] * pow(v[V_Omega], 2.0);
     if (nrm_check_range(ref, "M0", s[S_M0], -(B_r + b), B_r + b, "N.m") != NRM_OK)
         return NRM_ERROR;
     first = s[S_k] == 0.0 && s[S_tc] == s[S_tg] && s[S_peak] == s[S_Fc] / s[S_fitc];

@@ -22,7 +22,8 @@ The build is reproducible: the sources are compiled from one flat copy in
 a temporary folder by relative names (no build path in the binaries), the
 PE time stamp is left out, and the archive is written by
 :func:`nrm.fmi.build._write_archive`. Both binaries use strict IEEE
-arithmetic (``-ffp-contract=off``: no fused multiply-add), as Python does.
+arithmetic (``-ffp-contract=off``: no fused multiply-add), as Python does,
+and call libm's ``pow`` where Python's ``**`` does (``-fno-builtin-pow``).
 """
 
 import os
@@ -45,7 +46,10 @@ SHARED_HEADERS = ("native/nrm_model.h",)
 MINGW = "x86_64-w64-mingw32-gcc"
 MINGW_PACKAGE = "gcc-mingw-w64-x86-64"
 GENERATION_TOOL = "nrm native C build (fmu_src/native)"
-COMMON_FLAGS = ["-O2", "-std=c99", "-Wall", "-ffp-contract=off", "-fno-fast-math"]
+#: -fno-builtin-pow: GCC folds pow(x, 2.0) into x * x, but Python's x ** 2 is
+#: libm's pow, which differs from x * x by an ulp for about one x in a thousand.
+COMMON_FLAGS = ["-O2", "-std=c99", "-Wall", "-ffp-contract=off", "-fno-fast-math",
+                "-fno-builtin-pow"]
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,125 @@
+"""Checks of the native (C) FMUs that the equality tests' bound lets pass.
+
+* Bit for bit on linux64: the C does the Python twin's double operations in
+  the same order and calls the same libm, so the outputs are equal, not just
+  within 1e-9 of their range; an order-of-operation difference (one ulp
+  somewhere) shows here and nowhere else. In particular Python's ``x ** 2``
+  is libm's ``pow(x, 2.0)``, which differs from ``x * x`` by an ulp for
+  about one x in a thousand.
+"""
+
+import math
+import random
+
+import pytest
+
+from nrm.fmi.session import FmuSession
+from fmu_src.common import nrm_limits
+from test_native_fmu import random_set, trajectory
+
+
+@pytest.fixture(scope="module")
+def twins(fmu_path, native_fmu_path):
+    pair = (FmuSession(fmu_path, instance_name="python-review"),
+            FmuSession(native_fmu_path, instance_name="native-review"))
+    yield pair
+    for s in pair:
+        s.close()
+
+
+def _same(x, y):
+    if isinstance(x, float) and math.isnan(x):
+        return isinstance(y, float) and math.isnan(y)
+    return x == y and (not isinstance(x, float) or math.copysign(1.0, x) ==
+                       math.copysign(1.0, y))
+
+
+def _first_difference(a, b):
+    """``None`` if the two runs are equal bit for bit, else where they differ."""
+    if isinstance(a, tuple) or isinstance(b, tuple):
+        return None if a == b else (a, b)
+    if len(a) != len(b):
+        return ("length", len(a), len(b))
+    for i, (ra, rb) in enumerate(zip(a, b)):
+        if isinstance(ra, tuple) or isinstance(rb, tuple):
+            if ra != rb:
+                return (i, ra, rb)
+            continue
+        for name in ra:
+            if not _same(ra[name], rb[name]):
+                return (i, name, ra[name], rb[name])
+    return None
+
+
+# --- squares as Python takes them ------------------------------------------------
+
+def _square_differs(x):
+    return x ** 2 != x * x
+
+
+def test_x_squared_is_pow_and_differs_from_x_times_x_somewhere():
+    """The premise: Python's float ``x ** 2`` is not always ``x * x``."""
+    rng = random.Random(5)
+    assert any(_square_differs(rng.uniform(0.3, 1.5)) for _ in range(100000))
+
+
+def test_theta_total_from_h_S_squared_equals_the_python_twins(twins):
+    """Theta_total = 0.26 m_P h_S ** 2 (Theta = 0): equal to the last bit
+    for an h_S where h_S ** 2 and h_S * h_S differ in the result."""
+    rng = random.Random(16)
+    e = nrm_limits.limit("h_S")
+    m_P = 60.0
+    found = []
+    while len(found) < 3:
+        h = rng.uniform(e.lo, e.hi)
+        if 0.26 * m_P * h ** 2 != 0.26 * m_P * (h * h):
+            found.append(h)
+    for h in found:
+        got = []
+        for s in twins:
+            s.enter_initialization({"mode": 3, "Theta": 0.0, "m_P": m_P, "h_S": h})
+            got.append(s.get(["Theta_total"])["Theta_total"])
+        assert got[0] == 0.26 * m_P * h ** 2
+        assert got[1] == got[0], (h, got)
+
+
+def test_mode_3_with_an_Omega_whose_square_is_not_Omega_times_Omega(twins):
+    """Mode 3's c1 = -A1 Omega ** 2 Theta_total / (M_max fl_bar fv_bar) and
+    the sensor's b = -Theta_total A1 Omega ** 2: the run equals the Python
+    twin's bit for bit for an Omega where Omega ** 2 != Omega * Omega."""
+    rng = random.Random(17)
+    omegas = []
+    while len(omegas) < 3:
+        w = rng.uniform(0.5, 4.0)
+        if _square_differs(w):
+            omegas.append(w)
+    for w in omegas:
+        p = {"mode": 3, "Omega": w, "Theta": 2.0}
+        runs = []
+        for s in twins:
+            s.start(p, {"m": 20.0})
+            rows = [s.get(["a_req", "f_fat", "M_meas", "a_peak"])]
+            for _ in range(8):
+                s.step(0.35)
+                rows.append(s.get(["a_req", "f_fat", "M_meas", "a_peak"]))
+            runs.append(rows)
+        assert _first_difference(*runs) is None, (w, _first_difference(*runs))
+
+
+@pytest.mark.parametrize("mode", [1, 2, 3])
+def test_outputs_equal_the_python_twins_bit_for_bit_on_linux(twins, mode):
+    """The random parameter sets of test_native_fmu.py (other seeds), every
+    output at every communication point equal to the last bit."""
+    rng = random.Random(7100 + mode)
+    accepted = 0
+    for trial in range(60):
+        p, inputs = random_set(rng, mode)
+        start = rng.choice([0.0, rng.uniform(0.0, 1e4)])
+        a = trajectory(twins[0], p, inputs, start)
+        b = trajectory(twins[1], p, inputs, start)
+        assert _first_difference(a, b) is None, (mode, trial, p, inputs,
+                                                 _first_difference(a, b))
+        accepted += not isinstance(a, tuple)
+        if accepted >= 12:
+            break
+    assert accepted >= 12
