@@ -6,14 +6,23 @@
   somewhere) shows here and nowhere else. In particular Python's ``x ** 2``
   is libm's ``pow(x, 2.0)``, which differs from ``x * x`` by an ulp for
   about one x in a thousand.
+* Messages under a host's LC_NUMERIC: a host (Simulink, Dymola, any GUI that
+  calls setlocale(LC_ALL, "")) may run with a decimal comma; the FMU's
+  messages are the Python twin's, which never depend on the locale.
 """
 
+import json
 import math
+import os
 import random
+import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
-from nrm.fmi.session import FmuSession
+from nrm.fmi.session import FmuError, FmuSession
 from fmu_src.common import nrm_limits
 from test_native_fmu import random_set, trajectory
 
@@ -123,3 +132,70 @@ def test_outputs_equal_the_python_twins_bit_for_bit_on_linux(twins, mode):
         if accepted >= 12:
             break
     assert accepted >= 12
+
+
+# --- messages under the host's LC_NUMERIC ----------------------------------------
+
+LOCALE = "de_DE.UTF-8"
+
+#: (parameters, values set, call) whose messages print bounds and numbers
+#: with %g (fmt_bound, the mode 1 sub-step and the run-limit messages).
+CASES = [
+    ({"mode": 3}, {"r_L": -1.0}, None),
+    ({"mode": 3}, {"T_rec": 0.001}, None),
+    ({"mode": 3}, {"phi0": 1.0}, "init"),
+    ({"mode": 1, "fv_curve": True, "M_max": 5000.0, "v_m": 0.01, "Theta": 0.01}, {}, "init"),
+    ({"mode": 2}, {}, "long step"),
+]
+
+SCRIPT = r"""
+import json, locale, sys
+from nrm.fmi.session import FmuError, FmuSession
+if sys.argv[2]:
+    locale.setlocale(locale.LC_NUMERIC, sys.argv[2])
+s = FmuSession(sys.argv[1], instance_name="locale")
+out = []
+for parameters, values, call in json.loads(sys.argv[3]):
+    try:
+        s.enter_initialization(parameters)
+        s.set(values)
+        if call:
+            s.exit_initialization()
+        if call == "long step":
+            s.step(2e7)
+        out.append(None)
+    except FmuError as e:
+        out.append(str(e))
+s.close()
+print(json.dumps({"numeric": locale.setlocale(locale.LC_NUMERIC), "messages": out}))
+"""
+
+
+def _messages(path, env, locale_name):
+    r = subprocess.run([sys.executable, "-c", SCRIPT, str(path), locale_name,
+                        json.dumps(CASES)], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+@pytest.fixture(scope="module")
+def comma_locale(tmp_path_factory):
+    """A compiled de_DE.UTF-8 locale (decimal comma) in a private LOCPATH."""
+    if not shutil.which("localedef") or not Path("/usr/share/i18n/locales/de_DE").exists():
+        pytest.skip("needs localedef and the glibc locale sources (Debian package locales)")
+    folder = tmp_path_factory.mktemp("locale")
+    subprocess.run(["localedef", "-i", "de_DE", "-f", "UTF-8", str(folder / LOCALE)],
+                   check=True, capture_output=True)
+    return folder
+
+
+def test_messages_do_not_follow_the_hosts_decimal_comma(fmu_path, native_fmu_path,
+                                                         comma_locale):
+    from nrm.fmi.native_gen import SOURCE_DIR
+    env = dict(os.environ, LOCPATH=str(comma_locale),
+               PYTHONPATH=str(SOURCE_DIR.parent))
+    want = _messages(fmu_path, env, "")["messages"]
+    assert all(want) and any("." in m for m in want)
+    got = _messages(native_fmu_path, env, LOCALE)
+    assert got["numeric"] == LOCALE          # the host's locale is in force
+    assert got["messages"] == want

@@ -10,6 +10,7 @@
 #include "nrm_limits.h"
 
 #include <fenv.h>
+#include <locale.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdint.h>
@@ -91,11 +92,26 @@ char *nrm_repr(double x, char *buf) {
     return buf;
 }
 
+/* A number printed by snprintf with the decimal point of the C locale: the
+   host may run with another LC_NUMERIC (a decimal comma), the Python twin's
+   messages never do. */
+static void c_decimal_point(char *text) {
+    const char *dp = localeconv()->decimal_point;
+    size_t n;
+    char *p;
+    if (!dp || !*dp || strcmp(dp, ".") == 0) return;
+    n = strlen(dp);
+    while ((p = strstr(text, dp)) != NULL) {
+        *p = '.';
+        memmove(p + 1, p + n, strlen(p + n) + 1);
+    }
+}
+
 /* fmt_bound: %.6g, inf and -inf. */
 static char *fmt_bound(double x, char *buf) {
     if (x == INFINITY) strcpy(buf, "inf");
     else if (x == -INFINITY) strcpy(buf, "-inf");
-    else snprintf(buf, 32, "%.6g", x);
+    else { snprintf(buf, 32, "%.6g", x); c_decimal_point(buf); }
     return buf;
 }
 
@@ -132,7 +148,9 @@ static void format_message(char *out, size_t size, const char *format, va_list a
                 else snprintf(piece, sizeof piece, spec, va_arg(args, int));
                 break;
             case 'g': case 'e': case 'f': case 'G': case 'E':
-                snprintf(piece, sizeof piece, spec, va_arg(args, double)); break;
+                snprintf(piece, sizeof piece, spec, va_arg(args, double));
+                c_decimal_point(piece);
+                break;
             default: piece[0] = '\0'; break;
             }
             p++;
