@@ -25,6 +25,9 @@ import pytest
 from nrm.fmi.session import FmuError, FmuSession
 from fmu_src.common import nrm_limits
 from test_native_fmu import random_set, trajectory
+from test_native_trainer_controller import (
+    CONTROLLER_EVENTS, CONTROLLER_REAL, TRAINER_OUT, _box, _controller_inputs, _draw,
+    _start_both, _trainer_parameters)
 
 
 @pytest.fixture(scope="module")
@@ -132,6 +135,79 @@ def test_outputs_equal_the_python_twins_bit_for_bit_on_linux(twins, mode):
         if accepted >= 12:
             break
     assert accepted >= 12
+
+
+@pytest.fixture(scope="module")
+def device_twins(trainer_path, controller_path, native_trainer_path, native_controller_path):
+    pairs = {}
+    for name, py, nat in (("TrainerDevice", trainer_path, native_trainer_path),
+                          ("ActivationController", controller_path, native_controller_path)):
+        pairs[name] = (FmuSession(py, instance_name=f"py-review-{name}"),
+                       FmuSession(nat, instance_name=f"c-review-{name}"))
+    yield pairs
+    for pair in pairs.values():
+        for s in pair:
+            s.close()
+
+
+def test_trainer_equals_its_python_twin_bit_for_bit_on_linux(device_twins):
+    pair = device_twins["TrainerDevice"]
+    box = _box(pair[0])
+    rng = random.Random(7200)
+    accepted = 0
+    for _ in range(200):
+        if accepted >= 15:
+            break
+        p = _trainer_parameters(rng, box)
+        lo, hi = p["phi_min"], p["phi_max"]
+        if _start_both(pair, p, {"phi": min(max(0.0, lo), hi) if lo < hi else 0.0}):
+            continue
+        accepted += 1
+        scale = rng.choice([1e-3, 1.0, 30.0])
+        for _ in range(20):
+            x = {"phi": rng.uniform(lo, hi),
+                 "omega": max(-100.0, min(100.0, rng.gauss(0.0, scale))),
+                 "alpha": rng.gauss(0.0, 50.0 * scale)}
+            for s in pair:
+                s.set(x)
+            py, nat = (s.get(TRAINER_OUT + ["valid"]) for s in pair)
+            assert _first_difference([py], [nat]) is None, (p, x, py, nat)
+            for s in pair:
+                s.step(0.01)
+    assert accepted >= 15
+
+
+def test_controller_equals_its_python_twin_bit_for_bit_on_linux(device_twins):
+    pair = device_twins["ActivationController"]
+    box = _box(pair[0])
+    rng = random.Random(7300)
+    accepted = 0
+    for k in range(100):
+        if accepted >= 10:
+            break
+        p = {n: _draw(rng, *spec) for n, spec in box.items()}
+        p["stop"] = 1 + k % 2
+        p.update(Omega=rng.uniform(0.5, 4.0), A1=rng.uniform(0.05, 0.6),
+                 T_fat=rng.uniform(3.0, 60.0), fit_min=rng.uniform(0.1, 0.9),
+                 rom_tolerance=rng.uniform(0.02, 0.3))
+        level = rng.uniform(0.3, 1.05) * p["M_max"] * p["fl_bar"] * p["fv_bar"]
+        period = 2 * math.pi / p["Omega"]
+        h = min(0.02, period / 4 * rng.uniform(0.3, 1.0))
+        n = min(600, int(3.0 * period / h) + 1)
+        if _start_both(pair, p, _controller_inputs(rng, p, 0.0, level)) is not None:
+            continue
+        accepted += 1
+        for i in range(n + 1):
+            py, nat = (s.get(CONTROLLER_REAL + CONTROLLER_EVENTS) for s in pair)
+            assert _first_difference([py], [nat]) is None, (k, i, p, py, nat)
+            if i == n:
+                break
+            for s in pair:
+                s.step(h)
+            x = _controller_inputs(rng, p, (i + 1) * h, level)
+            for s in pair:
+                s.set(x)
+    assert accepted >= 10
 
 
 # --- messages under the host's LC_NUMERIC ----------------------------------------
