@@ -240,7 +240,8 @@ fmi2Status fmi2SetDebugLogging(fmi2Component p, fmi2Boolean loggingOn,
     char **copy = NULL;
     COMPONENT(p);
     if (nCategories > 0 && !categories) {
-        fail(c, "fmi2SetDebugLogging: %lu categories but no array", (unsigned long)nCategories);
+        fail(c, "fmi2SetDebugLogging: %llu categories but no array",
+             (unsigned long long)nCategories);
         return fmi2Error;
     }
     if (nCategories > 0) {
@@ -398,7 +399,7 @@ static fmi2Status get_values(fmi2Component p, int kind, const fmi2ValueReference
     if (nvr == 0) return fmi2OK;
     if (!vr || !values) {
         fill_failed(kind, values, nvr, 0);
-        fail(c, "%s: NULL array for %lu values", what, (unsigned long)nvr);
+        fail(c, "%s: NULL array for %llu values", what, (unsigned long long)nvr);
         return fmi2Error;
     }
     if (!check_types(c, what, kind, vr, nvr)) {
@@ -424,7 +425,7 @@ static fmi2Status set_values(fmi2Component p, int kind, const fmi2ValueReference
     snprintf(what, sizeof what, "fmi2Set%s", kind_name[kind]);
     if (nvr == 0) return fmi2OK;
     if (!vr || !values) {
-        fail(c, "%s: NULL array for %lu values", what, (unsigned long)nvr);
+        fail(c, "%s: NULL array for %llu values", what, (unsigned long long)nvr);
         return fmi2Error;
     }
     if (!not_failed(c, what) || !check_types(c, what, kind, vr, nvr)) return fmi2Error;
@@ -465,7 +466,8 @@ fmi2Status fmi2GetString(fmi2Component p, const fmi2ValueReference vr[], size_t 
     COMPONENT(p);
     if (nvr == 0) return fmi2OK;
     fill_failed(K_STRING, value, nvr, 0);
-    if (!vr || !value) fail(c, "fmi2GetString: NULL array for %lu values", (unsigned long)nvr);
+    if (!vr || !value)
+        fail(c, "fmi2GetString: NULL array for %llu values", (unsigned long long)nvr);
     else check_types(c, "fmi2GetString", K_STRING, vr, nvr);
     return fmi2Error;
 }
@@ -485,7 +487,8 @@ fmi2Status fmi2SetString(fmi2Component p, const fmi2ValueReference vr[], size_t 
                          const fmi2String value[]) {
     COMPONENT(p);
     if (nvr == 0) return fmi2OK;
-    if (!vr || !value) fail(c, "fmi2SetString: NULL array for %lu values", (unsigned long)nvr);
+    if (!vr || !value)
+        fail(c, "fmi2SetString: NULL array for %llu values", (unsigned long long)nvr);
     else if (not_failed(c, "fmi2SetString")) check_types(c, "fmi2SetString", K_STRING, vr, nvr);
     return fmi2Error;
 }
@@ -603,9 +606,9 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component p, fmi2FMUstate state, fmi2Byte b
     if (!(s = known_state(c, "fmi2SerializeFMUstate", state))) return fmi2Error;
     n = nrm_state_size(s->state);
     if (n > size || !bytes) {
-        refuse(c, "fmi2SerializeFMUstate: the state needs %lu bytes, the buffer has %lu (ask "
+        refuse(c, "fmi2SerializeFMUstate: the state needs %llu bytes, the buffer has %llu (ask "
                "fmi2SerializedFMUstateSize); nothing written, the instance is unchanged",
-               (unsigned long)n, (unsigned long)(bytes ? size : 0));
+               (unsigned long long)n, (unsigned long long)(bytes ? size : 0));
         return fmi2Error;
     }
     nrm_state_encode(s->state, (unsigned char *)bytes);
