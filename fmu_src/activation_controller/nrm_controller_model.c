@@ -378,7 +378,9 @@ static void get_state(const double *x, ctl_state *s)
 {
     s->fit = x[S_fit];
     s->over = x[S_over] != 0.0;
-    s->cause = (int)x[S_cause];
+    /* a restored state's cause is any whole number up to 2^53: converted to
+     * int only when it is one (else -1, refused by check_state) */
+    s->cause = fabs(x[S_cause]) <= 2.0 ? (int)x[S_cause] : -1;
     s->t_over = x[S_t_over];
     s->rom_k = (long long)x[S_rom_k];
     s->rom_hit = x[S_rom_hit] != 0.0;
