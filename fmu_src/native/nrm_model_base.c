@@ -10,7 +10,6 @@
 #include "nrm_limits.h"
 
 #include <fenv.h>
-#include <locale.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdint.h>
@@ -94,13 +93,17 @@ char *nrm_repr(double x, char *buf) {
 
 /* A number printed by snprintf with the decimal point of the C locale: the
    host may run with another LC_NUMERIC (a decimal comma), the Python twin's
-   messages never do. */
+   messages never do. The locale's decimal point is read off snprintf's own
+   0.5 (localeconv writes a static struct: not for two threads at once). */
 static void c_decimal_point(char *text) {
-    const char *dp = localeconv()->decimal_point;
+    char probe[16], dp[8];
     size_t n;
     char *p;
-    if (!dp || !*dp || strcmp(dp, ".") == 0) return;
-    n = strlen(dp);
+    snprintf(probe, sizeof probe, "%.1f", 0.5);
+    n = strlen(probe) - 2;              /* "0" decimal point "5" */
+    if (n == 0 || n >= sizeof dp || (n == 1 && probe[1] == '.')) return;
+    memcpy(dp, probe + 1, n);
+    dp[n] = '\0';
     while ((p = strstr(text, dp)) != NULL) {
         *p = '.';
         memmove(p + 1, p + n, strlen(p + n) + 1);
