@@ -210,6 +210,24 @@ def test_controller_equals_its_python_twin_bit_for_bit_on_linux(device_twins):
     assert accepted >= 10
 
 
+# --- numbers in messages as Python's repr ----------------------------------------
+
+@pytest.mark.parametrize("x", [2.0 ** -24, 2.0 ** -44, 2.0 ** 89, -2.0 ** 122, 0.1, 1e-06])
+def test_rejected_values_are_printed_as_pythons_repr(twins, x):
+    """At a power of two the doubles below lie twice as close as those above:
+    the shortest round trip (Python's repr) can then be the digits one unit
+    above the nearest ones (2^-24 is 5.960464477539063e-08, not the 17
+    digits 5.9604644775390625e-08)."""
+    got = []
+    for s in twins:
+        s.enter_initialization({"mode": 3})
+        with pytest.raises(FmuError) as e:
+            s.set({"M_max": x})
+        got.append(str(e.value))
+    assert f"M_max = {x!r} N.m is out of range" in got[0]
+    assert got[1] == got[0]
+
+
 # --- messages under the host's LC_NUMERIC ----------------------------------------
 
 LOCALE = "de_DE.UTF-8"

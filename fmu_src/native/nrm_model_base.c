@@ -49,16 +49,38 @@ double nrm_ulp(double x) {
     return nextafter(x, INFINITY) - x;
 }
 
+/* The mantissa of tmp ([-]d[.ddd]e[+-]XX) one unit up in its last digit;
+   0 if that carries out of its first digit. */
+static int digit_up(char *tmp) {
+    char *q = strpbrk(tmp, "eE");
+    if (!q) return 0;
+    while (--q >= tmp) {
+        if (*q < '0' || *q > '9') continue;
+        if (*q != '9') { (*q)++; return 1; }
+        *q = '0';
+    }
+    return 0;
+}
+
 char *nrm_repr(double x, char *buf) {
     char tmp[48], digits[24];
-    int p, nd = 0, e = 0, i, pos = 0;
+    int p, nd = 0, e = 0, i, pos = 0, e2;
     const char *q;
     if (isnan(x)) { strcpy(buf, "nan"); return buf; }
     if (isinf(x)) { strcpy(buf, x > 0 ? "inf" : "-inf"); return buf; }
     if (x == 0.0) { strcpy(buf, signbit(x) ? "-0.0" : "0.0"); return buf; }
     for (p = 1; p <= 17; p++) {
+        double y;
         snprintf(tmp, sizeof tmp, "%.*e", p - 1, x);
-        if (strtod(tmp, NULL) == x) break;
+        y = strtod(tmp, NULL);
+        if (y == x) break;
+        /* At a power of two the doubles below lie twice as close as those
+           above: the nearest p digits (below x) may read back as the double
+           below while p digits one unit up read back as x, which Python's
+           repr then takes (2^-24: 5.960464477539063e-08). */
+        if (fabs(y) < fabs(x) && frexp(x, &e2) == (x < 0 ? -0.5 : 0.5) && digit_up(tmp) &&
+            strtod(tmp, NULL) == x)
+            break;
     }
     /* tmp: [-]d[.ddd]e[+-]XX (any decimal point character) */
     for (q = tmp; *q && *q != 'e' && *q != 'E'; q++)
