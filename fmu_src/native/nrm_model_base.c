@@ -78,8 +78,8 @@ char *nrm_repr(double x, char *buf) {
            above: the nearest p digits (below x) may read back as the double
            below while p digits one unit up read back as x, which Python's
            repr then takes (2^-24: 5.960464477539063e-08). */
-        if (fabs(y) < fabs(x) && frexp(x, &e2) == (x < 0 ? -0.5 : 0.5) && digit_up(tmp) &&
-            strtod(tmp, NULL) == x)
+        if (p < 17 && fabs(y) < fabs(x) && frexp(x, &e2) == (x < 0 ? -0.5 : 0.5) &&
+            digit_up(tmp) && strtod(tmp, NULL) == x)
             break;
     }
     /* tmp: [-]d[.ddd]e[+-]XX (any decimal point character) */
