@@ -49,16 +49,38 @@ double nrm_ulp(double x) {
     return nextafter(x, INFINITY) - x;
 }
 
+/* The mantissa of tmp ([-]d[.ddd]e[+-]XX) one unit up in its last digit;
+   0 if that carries out of its first digit. */
+static int digit_up(char *tmp) {
+    char *q = strpbrk(tmp, "eE");
+    if (!q) return 0;
+    while (--q >= tmp) {
+        if (*q < '0' || *q > '9') continue;
+        if (*q != '9') { (*q)++; return 1; }
+        *q = '0';
+    }
+    return 0;
+}
+
 char *nrm_repr(double x, char *buf) {
     char tmp[48], digits[24];
-    int p, nd = 0, e = 0, i, pos = 0;
+    int p, nd = 0, e = 0, i, pos = 0, e2;
     const char *q;
     if (isnan(x)) { strcpy(buf, "nan"); return buf; }
     if (isinf(x)) { strcpy(buf, x > 0 ? "inf" : "-inf"); return buf; }
     if (x == 0.0) { strcpy(buf, signbit(x) ? "-0.0" : "0.0"); return buf; }
     for (p = 1; p <= 17; p++) {
+        double y;
         snprintf(tmp, sizeof tmp, "%.*e", p - 1, x);
-        if (strtod(tmp, NULL) == x) break;
+        y = strtod(tmp, NULL);
+        if (y == x) break;
+        /* At a power of two the doubles below lie twice as close as those
+           above: the nearest p digits (below x) may read back as the double
+           below while p digits one unit up read back as x, which Python's
+           repr then takes (2^-24: 5.960464477539063e-08). */
+        if (p < 17 && fabs(y) < fabs(x) && frexp(x, &e2) == (x < 0 ? -0.5 : 0.5) &&
+            digit_up(tmp) && strtod(tmp, NULL) == x)
+            break;
     }
     /* tmp: [-]d[.ddd]e[+-]XX (any decimal point character) */
     for (q = tmp; *q && *q != 'e' && *q != 'E'; q++)
@@ -91,19 +113,30 @@ char *nrm_repr(double x, char *buf) {
     return buf;
 }
 
-/* A number printed under a host's locale (LC_NUMERIC may give "0,58") with
-   Python's decimal point. */
-static void decimal_point(char *s) {
-    for (; *s; s++)
-        if (*s == ',') *s = '.';
+/* A number printed by snprintf with the decimal point of the C locale: the
+   host may run with another LC_NUMERIC (a decimal comma), the Python twin's
+   messages never do. The locale's decimal point is read off snprintf's own
+   0.5 (localeconv writes a static struct: not for two threads at once). */
+static void c_decimal_point(char *text) {
+    char probe[16], dp[8];
+    size_t n;
+    char *p;
+    snprintf(probe, sizeof probe, "%.1f", 0.5);
+    n = strlen(probe) - 2;              /* "0" decimal point "5" */
+    if (n == 0 || n >= sizeof dp || (n == 1 && probe[1] == '.')) return;
+    memcpy(dp, probe + 1, n);
+    dp[n] = '\0';
+    while ((p = strstr(text, dp)) != NULL) {
+        *p = '.';
+        memmove(p + 1, p + n, strlen(p + n) + 1);
+    }
 }
 
 /* fmt_bound: %.6g, inf and -inf. */
 static char *fmt_bound(double x, char *buf) {
     if (x == INFINITY) strcpy(buf, "inf");
     else if (x == -INFINITY) strcpy(buf, "-inf");
-    else snprintf(buf, 32, "%.6g", x);
-    decimal_point(buf);
+    else { snprintf(buf, 32, "%.6g", x); c_decimal_point(buf); }
     return buf;
 }
 
@@ -141,7 +174,7 @@ static void format_message(char *out, size_t size, const char *format, va_list a
                 break;
             case 'g': case 'e': case 'f': case 'G': case 'E':
                 snprintf(piece, sizeof piece, spec, va_arg(args, double));
-                decimal_point(piece);
+                c_decimal_point(piece);
                 break;
             default: piece[0] = '\0'; break;
             }
