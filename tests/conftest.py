@@ -27,6 +27,23 @@ def controller_path(fmu_path):
 
 
 @pytest.fixture(scope="session")
+def native_dir(fmu_path):
+    """The native FMUs (those with native sources) built from the working tree
+    into ``native/`` beside ``fmu_path``, as ``build_fmu.py --native`` lays out
+    dist/; skips where this tree has no native LumbarExtensor."""
+    from nrm.fmi.build import FMUS
+    from nrm.fmi.cache import build_fmu, native_available
+    if not native_available():
+        pytest.skip("no native LumbarExtensor in this tree")
+    folder = fmu_path.parent / "native"
+    folder.mkdir(exist_ok=True)
+    for name in FMUS:
+        if native_available(name) and not (folder / f"{name}.fmu").is_file():
+            build_fmu(folder / f"{name}.fmu", name, kind="native")
+    return folder
+
+
+@pytest.fixture(scope="session")
 def session(fmu_path):
     """One extracted FMU and one instance for the whole test session."""
     s = FmuSession(fmu_path, instance_name="tests")

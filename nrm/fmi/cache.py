@@ -1,26 +1,46 @@
 """Find the project's FMUs, building them into a cache when missing.
 
-The cache is keyed by the hash of each FMU's sources and the pythonfmu
-version, so an edited source tree or a new pythonfmu gives a new FMU and
-``pip install`` followed by ``nrm demo`` needs no separate build step.
+Two kinds of each FMU exist (see :data:`FMU_KINDS`): the **native** one
+(C, needs nothing but the C runtime; built with the system C compiler) and
+the **python** one (pythonfmu, the readable reference; needs this Python).
+The cache is keyed by the hash of each FMU's sources (and, for the Python
+FMU, the pythonfmu version; for the native one, the compiler), so an edited
+source tree gives a new FMU and ``pip install`` followed by ``nrm demo``
+needs no separate build step. No fall-back between kinds: when the native
+FMU cannot be built (no C compiler), the error says so in one line and
+names the Python FMU as the alternative.
 
 Environment variables
 ---------------------
+NRM_FMU_KIND
+    ``native`` (default where the native sources exist) or ``python``: the
+    kind of FMU nrm uses. A command's ``--fmu-kind`` option (or an API
+    call's ``fmu_kind``) takes precedence.
 NRM_FMU
-    Path of a LumbarExtensor FMU to use instead (e.g. ``dist/LumbarExtensor.fmu``).
+    Path of a LumbarExtensor FMU of either kind to use instead (e.g.
+    ``dist/native/LumbarExtensor.fmu``); its kind is read from the file.
+    With ``NRM_FMU_KIND`` naming the other kind it is an error; with an
+    explicit ``--fmu-kind`` of the other kind it is not used.
 NRM_FMU_DIR
-    A folder holding ``NAME.fmu`` for any of the FMUs (e.g. ``dist``);
-    an FMU missing there is built into the cache as usual.
+    A folder laid out as ``build_fmu.py`` writes ``dist/``: the Python
+    FMUs as ``NAME.fmu``, the native ones as ``native/NAME.fmu``. An FMU
+    missing there (or of the other kind) is built into the cache as usual.
 NRM_CACHE_DIR
     Cache folder (default: ``$XDG_CACHE_HOME/nrm`` or ``~/.cache/nrm``).
 """
 
 import os
+import shutil
 import uuid
 import zipfile
 from pathlib import Path
 
 from nrm.fmi.build import MODEL_IDENTIFIER, build_in_subprocess, source_hash, spec_of
+from nrm.fmi.kinds import FMU_KINDS, check_kind
+
+__all__ = ["FMU_KINDS", "build_fmu", "cache_dir", "fmu_path", "fmu_kind_of", "requested_kind",
+           "select_kind", "native_available", "fmu_problem", "c_compiler"]
+_selected = [None]          # the kind chosen in this process (select_kind)
 
 
 def cache_dir():
@@ -29,6 +49,54 @@ def cache_dir():
         return Path(os.environ["NRM_CACHE_DIR"])
     base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
     return Path(base) / "nrm"
+
+
+def select_kind(kind):
+    """Make ``kind`` (or None: back to ``NRM_FMU_KIND``) this process's FMU
+    kind, as a command's ``--fmu-kind`` does; it takes precedence over
+    ``NRM_FMU_KIND``."""
+    _selected[0] = None if kind is None else check_kind(kind)
+
+
+def _native_module():
+    try:
+        from nrm.fmi import native_build
+    except ImportError:
+        return None
+    return native_build
+
+
+def native_available(name=MODEL_IDENTIFIER):
+    """True if this installation has the native sources of FMU ``name``."""
+    module = _native_module()
+    if module is None:
+        return False
+    return bool(getattr(module, "has_native", lambda n: True)(name))
+
+
+def requested_kind(kind=None):
+    """``(kind, explicit)``: the FMU kind asked for and whether it was asked
+    for explicitly (``kind``, :func:`select_kind` or ``NRM_FMU_KIND``);
+    otherwise the default, native where its sources exist."""
+    if kind is not None:
+        return check_kind(kind), True
+    if _selected[0] is not None:
+        return _selected[0], True
+    env = os.environ.get("NRM_FMU_KIND", "").strip()
+    if env:
+        return check_kind(env, "NRM_FMU_KIND"), True
+    return ("native" if native_available() else "python"), False
+
+
+def fmu_kind_of(path):
+    """``"python"`` or ``"native"``: the kind of the FMU file ``path``.
+
+    A Python FMU (pythonfmu) carries its model as ``resources/*.py``; a
+    native one has no Python file at all.
+    """
+    with zipfile.ZipFile(path) as z:
+        names = z.namelist()
+    return "python" if any(n.endswith(".py") for n in names) else "native"
 
 
 def fmu_problem(path):
@@ -63,21 +131,65 @@ def _checked(path, origin):
     return path
 
 
-def fmu_path(name=MODEL_IDENTIFIER):
-    """Path of FMU ``name`` (default LumbarExtensor) built from the installed sources."""
+def _from_nrm_fmu(override, kind, explicit_arg):
+    """The ``NRM_FMU`` file if it is to be used for ``kind``, else None."""
+    path = Path(override)
+    if not path.is_file():
+        raise FileNotFoundError(f"NRM_FMU = {override} is not a file")
+    _checked(path, "NRM_FMU =")
+    actual = fmu_kind_of(path)
+    if kind is None or actual == kind:
+        return path
+    if explicit_arg:            # --fmu-kind beats the environment
+        return None
+    raise ValueError(f"NRM_FMU = {override} is a {actual} FMU but NRM_FMU_KIND = "
+                     f"{kind}; unset one of them or make them agree")
+
+
+def fmu_path(name=MODEL_IDENTIFIER, kind=None):
+    """Path of FMU ``name`` (default LumbarExtensor) of ``kind`` (``"native"``
+    or ``"python"``; default :func:`requested_kind`), built from the
+    installed sources into the cache when missing.
+
+    Raises
+    ------
+    ValueError
+        An unknown name or kind; ``NRM_FMU`` not an FMU, or of another
+        kind than ``NRM_FMU_KIND``.
+    FileNotFoundError
+        ``NRM_FMU`` names no file.
+    RuntimeError
+        The build failed, e.g. no C compiler for the native FMU (one line
+        saying what to install, or to choose the Python FMU).
+    """
     spec_of(name)
+    explicit_arg = kind is not None or _selected[0] is not None
+    wanted, explicit = requested_kind(kind)
     override = os.environ.get("NRM_FMU") if name == MODEL_IDENTIFIER else None
     if override:
-        path = Path(override)
-        if not path.is_file():
-            raise FileNotFoundError(f"NRM_FMU = {override} is not a file")
-        return _checked(path, "NRM_FMU =")
+        path = _from_nrm_fmu(override, wanted if explicit else None, explicit_arg)
+        if path is not None:
+            return path
+    if wanted == "native" and not native_available(name):
+        if name == MODEL_IDENTIFIER:
+            raise RuntimeError(f"this nrm has no native {name} FMU; use the Python one "
+                               "(NRM_FMU_KIND=python or --fmu-kind python)")
+        wanted = "python"       # an FMU without a native twin: its Python FMU
     if os.environ.get("NRM_FMU_DIR"):
-        path = Path(os.environ["NRM_FMU_DIR"]) / f"{name}.fmu"
-        if path.is_file():
-            return _checked(path, "NRM_FMU_DIR holds")
+        folder = Path(os.environ["NRM_FMU_DIR"])
+        path = (folder / "native" if wanted == "native" else folder) / f"{name}.fmu"
+        if path.is_file() and fmu_kind_of(_checked(path, "NRM_FMU_DIR holds")) == wanted:
+            return path
+    return _cached(name, wanted)
+
+
+def _cached(name, kind):
     folder = cache_dir()
-    path = folder / f"{name}-{source_hash(name)}.fmu"
+    if kind == "native":
+        native = _native_module()
+        path = folder / f"{name}-native-{native.native_source_hash(name)}.fmu"
+    else:
+        path = folder / f"{name}-{source_hash(name)}.fmu"
     if path.is_file() and fmu_problem(path) is not None:
         path.unlink(missing_ok=True)     # a damaged cache entry: build it again
     if not path.is_file():
@@ -85,6 +197,46 @@ def fmu_path(name=MODEL_IDENTIFIER):
         # Build under a unique name, then rename: concurrent builders never
         # see a half-written FMU.
         partial = folder / f".{path.name}.{uuid.uuid4().hex}.part"
-        build_in_subprocess(partial, name=name)
-        os.replace(partial, path)
+        try:
+            build_fmu(partial, name, kind)
+            os.replace(partial, path)
+        finally:
+            partial.unlink(missing_ok=True)
     return path
+
+
+def c_compiler():
+    """The system C compiler (``CC``, cc, gcc or clang), or None."""
+    for candidate in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if candidate and shutil.which(candidate.split()[0]):
+            return shutil.which(candidate.split()[0])
+    return None
+
+
+def build_fmu(output, name=MODEL_IDENTIFIER, kind="python"):
+    """Build FMU ``name`` of ``kind`` into the file ``output`` (in a fresh
+    process for the Python FMU); return its path."""
+    if check_kind(kind) == "native":
+        _build_native(output, name)
+    else:
+        build_in_subprocess(output, name=name)
+    return Path(output)
+
+
+def _build_native(output, name):
+    if c_compiler() is None:
+        raise RuntimeError(
+            f"the native {name} FMU is built on first use with the system C compiler, "
+            "and none was found (cc, gcc or clang; or set CC): install one (Debian: "
+            "apt install gcc) or use the Python FMU (NRM_FMU_KIND=python or "
+            "--fmu-kind python)")
+    _native_module().build_native(Path(output), name=name)
+
+
+def kind_key():
+    """What the default FMU's location depends on in this process (for the
+    shared session's cache)."""
+    return (_selected[0],) + tuple(os.environ.get(n) for n in (
+        "NRM_FMU_KIND", "NRM_FMU", "NRM_FMU_DIR", "NRM_CACHE_DIR"))
+
+

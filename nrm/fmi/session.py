@@ -436,29 +436,30 @@ class FmuSession:
 _shared = {}
 
 
-def _default_key():
+def _default_key(kind=None):
     """What the default FMU's location depends on (see nrm.fmi.cache)."""
-    import os
-    return ("default",) + tuple(os.environ.get(name) for name in
-                                ("NRM_FMU", "NRM_FMU_DIR", "NRM_CACHE_DIR"))
+    from nrm.fmi.cache import kind_key
+    return ("default", kind) + kind_key()
 
 
-def shared_session(fmu_path=None):
-    """The process-wide session for an FMU (default: the cached LumbarExtensor).
+def shared_session(fmu_path=None, kind=None):
+    """The process-wide session for an FMU (default: the cached LumbarExtensor
+    of the kind asked for, see :func:`nrm.fmi.cache.requested_kind`).
 
     Created on first use and reused afterwards: one unzip, one library load
     and one instance per process, shared by its threads (see the module
     notes on :attr:`FmuSession.lock`). The default FMU is located once (its
     sources are hashed to find the cached build) for the same environment.
+    ``kind`` (``"native"`` or ``"python"``) applies to the default FMU only.
     """
     alias = None
     if fmu_path is None:
-        alias = _default_key()
+        alias = _default_key(kind)
         session = _shared.get(alias)
         if session is not None and not session._closed:
             return session
         from nrm.fmi.cache import fmu_path as locate
-        fmu_path = locate()
+        fmu_path = locate(kind=kind)
     key = str(Path(fmu_path).resolve())
     with _shared_lock:          # two threads asking first get one session
         session = _shared.get(key)

@@ -1355,7 +1355,8 @@ def _chunks(todo, size):
 
 def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, output=None,
               resume=False, force=False, progress=False, fmu=None,
-              scheduler_timeout=SCHEDULER_TIMEOUT, recording_reader=None, summary=None):
+              scheduler_timeout=SCHEDULER_TIMEOUT, recording_reader=None, summary=None,
+              fmu_kind=None):
     """Predict the N-RM of every subject of a cohort, on a dask cluster.
 
     Parameters
@@ -1402,8 +1403,12 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
     progress : bool
         Show a progress bar on stderr if it is a terminal.
     fmu : str or Path, optional
-        The LumbarExtensor FMU (default: :func:`nrm.fmi.cache.fmu_path`,
-        i.e. ``NRM_FMU`` or the built cache); its bytes go to the workers.
+        The LumbarExtensor FMU, of either kind (default:
+        :func:`nrm.fmi.cache.fmu_path` of ``fmu_kind``, i.e. ``NRM_FMU`` or
+        the built cache); its bytes go to the workers.
+    fmu_kind : {"native", "python"}, optional
+        The kind of the default FMU (default ``NRM_FMU_KIND``, else
+        native); not with ``fmu``.
     scheduler_timeout : float
         How long the connection to ``scheduler`` may take in all (its answer,
         a worker, the version check) [s]. While the batch runs, a cluster
@@ -1455,6 +1460,12 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
     scheduler_timeout = limit("scheduler_timeout").check(scheduler_timeout, "scheduler_timeout")
     if resume and force:
         raise ValueError("resume and force exclude each other")
+    if fmu_kind is not None:
+        from nrm.fmi.kinds import check_kind
+        check_kind(fmu_kind)
+        if fmu is not None:
+            raise ValueError(f"fmu_kind = {fmu_kind!r}: the kind is the given fmu's; "
+                             "allowed: fmu_kind=None with fmu")
     items, has_fit = _load_cohort(cohort)
     if len(items) * len(reps) > MAX_ROWS:
         raise ValueError(f"{len(items)} subjects x {len(reps)} values of N = "
@@ -1505,7 +1516,7 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
                 import hashlib
                 if fmu is None:
                     from nrm.fmi.cache import fmu_path
-                    fmu = fmu_path()
+                    fmu = fmu_path(kind=fmu_kind)
                 data = Path(fmu).read_bytes()
                 sha = hashlib.sha256(data).hexdigest()
             if workers == 0:

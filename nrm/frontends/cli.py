@@ -499,7 +499,8 @@ def cmd_ssp_export(args):
 # --- parser -------------------------------------------------------------------
 
 def build_parser():
-    from nrm.frontends.mvc_options import add_mvc_options, add_recording_options
+    from nrm.frontends.mvc_options import (
+        add_fmu_kind_option, add_mvc_options, add_recording_options)
     parser = _Parser(prog="nrm", description=(
         "Predict a patient's individual N-repetition maximum (N-RM) for lumbar-extensor "
         "training from an isometric MVC, with the LumbarExtensor FMU. SI units throughout."))
@@ -517,6 +518,7 @@ def build_parser():
     p.add_argument("--fit-tilde", choices=("fit_min", "stationary"), default="fit_min",
                    help="corrected minimal fitness of eq. (21) (default fit_min, as the paper)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_fmu_kind_option(p)
     p.set_defaults(func=cmd_predict)
 
     mvc = sub.add_parser("mvc", help="emulate or fit an isometric MVC recording")
@@ -534,6 +536,7 @@ def build_parser():
                    default=None, help="noise seed")
     e.add_argument("-o", "--output", required=True, metavar="FILE.csv",
                    help="CSV to write, header time_s,moment_Nm ('-': standard output)")
+    add_fmu_kind_option(e)
     e.set_defaults(func=cmd_mvc_emulate)
     f = mvc_sub.add_parser("fit", help="fit eq. (13) to a recording")
     f.add_argument("file", metavar="FILE.csv", nargs="+",
@@ -560,6 +563,7 @@ def build_parser():
                    help="CSV to write: time_s,activation,fitness,phi_ref_rad")
     i.add_argument("--plot", metavar="FILE.png", help="write a figure like the paper's Fig. 4")
     i.add_argument("--json", action="store_true", help="print a JSON summary")
+    add_fmu_kind_option(i)
     i.set_defaults(func=cmd_invert)
 
     c = sub.add_parser("curve", help="N-RM for N = 1..max and the relation of eq. (22)")
@@ -571,16 +575,19 @@ def build_parser():
                    help="skip the iterative simulation")
     c.add_argument("--json", action="store_true", help="print one JSON object")
     c.add_argument("--plot", metavar="FILE.png", help="write a figure like the paper's Fig. 6")
+    add_fmu_kind_option(c)
     c.set_defaults(func=cmd_curve)
 
     d = sub.add_parser("demo", help="the whole method on the paper's person 2, with figures")
     d.add_argument("--out", default="nrm-demo", metavar="DIR",
                    help="folder for figures and summary (default ./nrm-demo); a new "
                         "folder appears only when complete, in a folder that exists")
+    add_fmu_kind_option(d)
     d.set_defaults(func=cmd_demo)
 
     q = sub.add_parser("paper", help="reproduce Table 1, Fig. 5's r and Fig. 6's relation")
     q.add_argument("--json", action="store_true", help="print one JSON object")
+    add_fmu_kind_option(q)
     q.set_defaults(func=cmd_paper)
 
     from nrm.frontends.virtual_cli import add_commands as add_virtual_test_commands
@@ -649,6 +656,7 @@ def build_parser():
     x.add_argument("-o", "--output", required=True, metavar="subject.ssv",
                    help="parameter set file to write")
     x.add_argument("--json", action="store_true", help="print one JSON object")
+    add_fmu_kind_option(x)
     x.set_defaults(func=cmd_ssp_export)
     return parser
 
@@ -695,8 +703,13 @@ def main(argv=None):
 
 
 def _main(parser, argv):
+    selected = False
     try:
         args = parser.parse_args(argv)
+        if getattr(args, "fmu_kind", None) is not None:
+            from nrm.fmi.cache import select_kind
+            select_kind(args.fmu_kind)      # for this command only (see finally)
+            selected = True
         args.func(args)
     except CliError as e:
         _check_terminated()
@@ -715,6 +728,10 @@ def _main(parser, argv):
         print(f"nrm: internal error: {type(e).__name__}: {' '.join(str(e).split())}",
               file=sys.stderr)
         return 2
+    finally:
+        if selected:
+            from nrm.fmi.cache import select_kind
+            select_kind(None)
     return getattr(args, "exit_status", 0)     # a command may set another (prescribe --strict)
 
 

@@ -1,4 +1,5 @@
-"""The MVC recording options shared by every command that fits a recording.
+"""The options shared by several commands: the MVC recording options of
+every command that fits a recording, and the FMU kind (:func:`add_fmu_kind_option`).
 
 ``nrm mvc fit FILE...`` and the commands taking ``--mvc FILE...``
 (``predict``, ``ssp export``, and any other through :func:`add_mvc_options`
@@ -11,6 +12,22 @@ from nrm.frontends.errors import CliError
 #: The theta options that conflict with --mvc (dest -> option).
 THETA_OPTIONS = {"m_max": "--m-max", "t_fat": "--t-fat", "fit_min": "--fit-min",
                  "t_s": "--t-s"}
+
+
+#: Help of --fmu-kind, the same for every command that runs the FMUs.
+FMU_KIND_HELP = (
+    "which LumbarExtensor FMU to run: native (C, needs only the C runtime; built on "
+    "first use with the system C compiler) or python (pythonfmu, the readable "
+    "reference); the same answers, the native one is several times faster. Default: "
+    "NRM_FMU_KIND, else native; beats NRM_FMU when that file is of the other kind")
+
+
+def add_fmu_kind_option(parser):
+    """Add ``--fmu-kind native|python`` (see :func:`nrm.fmi.cache.requested_kind`);
+    the CLI's main applies it with :func:`nrm.fmi.cache.select_kind`."""
+    from nrm.fmi.kinds import FMU_KINDS
+    parser.add_argument("--fmu-kind", choices=FMU_KINDS, default=None,
+                        help=FMU_KIND_HELP)
 
 
 def _unit_type(kind):

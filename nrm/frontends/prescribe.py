@@ -41,7 +41,7 @@ from nrm.formulas.population import (
     FORMULAS, INTENDED_MAX_REPS, population_loads, population_reps,
 )
 from nrm.frontends.cli import _add_body, _add_theta, _limit, _print_json
-from nrm.frontends.mvc_options import add_mvc_options
+from nrm.frontends.mvc_options import add_fmu_kind_option, add_mvc_options
 from nrm.frontends.errors import CliError
 from nrm.limits import is_number, is_whole, limit
 
@@ -872,6 +872,7 @@ def build_options(p):
                         "table unless closed-form")
     p.add_argument("--fit-tilde", choices=("fit_min", "stationary"), default="fit_min",
                    help="corrected minimal fitness of eq. (21) (default fit_min, as the paper)")
+    add_fmu_kind_option(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="FILE.png",
                    help="write the individual relation against the population curves")

@@ -9,6 +9,7 @@ from nrm.frontends.cli import (
     POSITIVE_REPS, _LazyParser, _add_body, _add_theta, _limit, _print_json, _subject,
 )
 from nrm.frontends.errors import CliError
+from nrm.frontends.mvc_options import add_fmu_kind_option
 from nrm.frontends.output import FIGURE_SUFFIXES, atomic_outputs, check_output
 
 
@@ -245,6 +246,7 @@ def _build_virtual_test(v):
     v.add_argument("--json", action="store_true", help="print one JSON object")
     v.add_argument("--plot", metavar="FIG.png",
                    help="write a figure of phi, phi_ref, a and fit over time")
+    add_fmu_kind_option(v)
     v.set_defaults(func=cmd_virtual_test)
 
 
@@ -274,4 +276,5 @@ def _build_device_study(d):
                    help="write the table, one row per grid point")
     d.add_argument("--plot", metavar="FIG.png", help="write the design-review figure")
     d.add_argument("--json", action="store_true", help="print one JSON object")
+    add_fmu_kind_option(d)
     d.set_defaults(func=cmd_device_study)
