@@ -129,6 +129,26 @@ def test_external_scheduler_and_workers_give_the_serial_results(cluster, tmp_pat
         [pairs[(r["id"], 10)] for r in rows[:4]]
 
 
+@pytest.mark.parametrize("kind", ["python", "native"])
+def test_both_fmu_kinds_on_the_cluster(cluster, kind, tmp_path, request):
+    """--fmu-kind picks the FMU whose bytes the workers get (NRM_FMU, the
+    Python test build, is not used for --fmu-kind native)."""
+    if kind == "native":
+        request.getfixturevalue("native_dir")
+    _, address, _, _ = cluster
+    rows = cohort(6, seed=24)
+    cohort_file = write(rows, tmp_path / "cohort.csv")
+    out = tmp_path / "results.csv"
+    done = subprocess.run(nrm_command("batch", cohort_file, "-o", out, "--scheduler", address,
+                                      "--method", "simulate", "--fmu-kind", kind),
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    got, ref = as_pairs(read_results(out)[1]), serial(rows, (10,), method="simulate")
+    assert got.keys() == ref.keys()
+    for key, (_, simulated) in ref.items():
+        assert got[key][1] == pytest.approx(simulated, abs=1e-6)
+
+
 def test_a_scheduler_without_workers_is_a_clear_error(tmp_path):
     sched, _, address = _scheduler(tmp_path)
     try:
