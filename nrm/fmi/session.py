@@ -105,6 +105,7 @@ class FmuSession:
         self._fresh = True
         self._initial = None       # (key, FMU state) of initial_state()
         self._plans = {}           # run_from's value references and array types
+        self._set_plans = {}       # initial_state's, per list of names
         self.time = 0.0
         self.unzip_dir = extract(str(self.path))
         try:
@@ -312,15 +313,73 @@ class FmuSession:
         frees) the state. With threads, hold :attr:`lock` from this call
         until the last run from the state: another thread's call for other
         values frees it.
+
+        A new set of values costs one reset, initialization and
+        fmi2GetFMUstate, made directly with value-reference arrays prepared
+        once per list of names (the N-RM search does this once per subject:
+        the per-call overhead of the generic path is what a native FMU's
+        search time would be made of). Raises as :meth:`start` does.
         """
-        key = (repr(sorted(parameters.items())), repr(sorted((inputs or {}).items())),
-               start_time)
+        values = dict(parameters)
+        values.update(inputs or {})
+        key = (tuple(values.items()), start_time)
         if self._initial is not None and self._initial[0] == key:
             return self._initial[1]
         self._drop_initial()
-        self.start(parameters, inputs, start_time)
-        self._initial = (key, self.get_state())
-        return self._initial[1]
+        self._fast_start(values, start_time)
+        state = ctypes.c_void_p()       # fmi2FMUstate
+        self._check("fmi2GetFMUstate", self._fmu._functions["fmi2GetFMUstate"](
+            self._fmu.component, ctypes.byref(state)), len(self.messages))
+        self._initial = (key, state)
+        return state
+
+    def _setters(self, names):
+        """The prepared set calls for ``names``: ``(function name, value
+        references, array type, positions in names, converter)`` per type."""
+        plan = self._set_plans.get(names)
+        if plan is None:
+            kinds = {"Real": ("fmi2SetReal", ctypes.c_double, float),
+                     "Integer": ("fmi2SetInteger", ctypes.c_int, int),
+                     "Boolean": ("fmi2SetBoolean", ctypes.c_int, bool)}
+            plan = []
+            for vtype, variables in self._by_type(names).items():
+                fname, ctype, convert = kinds[vtype]
+                vrs = [v.valueReference for v in variables]
+                plan.append((fname, (ctypes.c_uint * len(vrs))(*vrs), ctype * len(vrs),
+                             [names.index(v.name) for v in variables], convert))
+            self._set_plans[names] = plan
+        return plan
+
+    def _check(self, what, code, first, value_error=False):
+        """Raise as :meth:`_call` does if ``code`` is worse than fmi2Warning."""
+        if code > 1:
+            logged = [m for _, _, m in self.messages[first:]]
+            text = logged[-1] if logged else f"{what} failed with status {code}"
+            cls = FmuValueError if value_error else FmuError
+            raise cls(text, status=code, messages=logged)
+
+    def _fast_start(self, values, start_time):
+        """:meth:`start` with ``values`` (parameters and inputs), through the
+        prepared calls of :meth:`_setters`."""
+        names = tuple(values)
+        plan = self._setters(names)
+        functions, component = self._fmu._functions, self._fmu.component
+        if not self._fresh:
+            self._check("fmi2Reset", functions["fmi2Reset"](component), len(self.messages))
+        self._fresh = False
+        self.messages.clear()
+        self._check("fmi2SetupExperiment", functions["fmi2SetupExperiment"](
+            component, 0, 0.0, start_time, 0, 0.0), 0)
+        self._check("fmi2EnterInitializationMode",
+                    functions["fmi2EnterInitializationMode"](component), 0)
+        ordered = list(values.values())
+        for fname, vrs, array, positions, convert in plan:
+            data = array(*[convert(ordered[i]) for i in positions])
+            self._check("set", functions[fname](component, vrs, len(positions), data), 0,
+                        value_error=True)
+        self.time = start_time
+        self._check("fmi2ExitInitializationMode",
+                    functions["fmi2ExitInitializationMode"](component), 0, value_error=True)
 
     def _drop_initial(self):
         if self._initial is not None:
@@ -366,23 +425,22 @@ class FmuSession:
         first = len(self.messages)
         values = in_type(*[float(inputs[n]) for n in names])
         result = out_type()
-        for what, status, value_error in (
-                ("fmi2SetFMUstate", lambda: functions["fmi2SetFMUstate"](component, state),
-                 False),
-                ("set", lambda: functions["fmi2SetReal"](component, vr_in, n_in, values), True),
-                ("fmi2DoStep", lambda: functions["fmi2DoStep"](component, time, step_size, 1),
-                 False),
-                ("get", lambda: functions["fmi2GetReal"](component, vr_out, n_out, result),
-                 False)):
-            code = status()
-            if code > 1:            # worse than fmi2Warning
-                # The instance is in error until reset: the cached initial
-                # state must not be restored into it (restoring keeps the error).
-                self._drop_initial()
-                logged = [m for _, _, m in self.messages[first:]]
-                text = logged[-1] if logged else f"{what} failed with status {code}"
-                cls = FmuValueError if value_error else FmuError
-                raise cls(text, status=code, messages=logged)
+        code = functions["fmi2SetFMUstate"](component, state)
+        what, value_error = "fmi2SetFMUstate", False
+        if code <= 1:
+            code = functions["fmi2SetReal"](component, vr_in, n_in, values)
+            what, value_error = "set", True
+        if code <= 1:
+            code = functions["fmi2DoStep"](component, time, step_size, 1)
+            what, value_error = "fmi2DoStep", False
+        if code <= 1:
+            code = functions["fmi2GetReal"](component, vr_out, n_out, result)
+            what = "get"
+        if code > 1:                # worse than fmi2Warning
+            # The instance is in error until reset: the cached initial
+            # state must not be restored into it (restoring keeps the error).
+            self._drop_initial()
+            self._check(what, code, first, value_error)
         self.time = time + step_size
         return dict(zip(outputs, result))
 
