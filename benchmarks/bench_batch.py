@@ -137,6 +137,9 @@ def main():
     parser.add_argument("--repeat", type=int, default=5, help="rounds (default 5)")
     parser.add_argument("--subjects", type=int, default=2000, help="big batch (default 2000)")
     parser.add_argument("--small", type=int, default=400, help="small batch (default 400)")
+    parser.add_argument("--fmu-kind", choices=("native", "python"), default=None,
+                        help="the FMU kind of loop and batch (default: NRM_FMU_KIND, else "
+                             "native); NRM_FMU, if set, is used as it is")
     parser.add_argument("--dask-defaults", action="store_true",
                         help="run the local cluster with dask's default settings instead "
                              "of nrm's LOCAL_CLUSTER_CONFIG (to see what those gain)")
@@ -157,12 +160,15 @@ def main():
     from nrm.fmi.cache import fmu_path
     from nrm.subject import Subject
 
-    os.environ.setdefault("NRM_FMU", str(fmu_path()))     # built once, before timing
+    # Built once, before timing; loop and batch (its processes inherit this) use it.
+    os.environ.setdefault("NRM_FMU", str(fmu_path(kind=args.fmu_kind)))
     big, small = args.subjects, args.small
     rows = random_cohort(big, seed=SEED)
     subjects = [Subject(**{k: v for k, v in r.items() if k != "id"}) for r in rows]
     simulated_nrm(subjects[0], REPS)                        # warm the FMU session
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    from nrm.fmi.cache import fmu_kind_of
+    print(f"{fmu_kind_of(os.environ['NRM_FMU'])} FMU {os.environ['NRM_FMU']}")
     print(f"{big} random subjects in Table 1's ranges (seed {SEED}), simulated {REPS}-RM, "
           f"2 local workers ({'dask defaults' if args.dask_defaults else 'LOCAL_CLUSTER_CONFIG'}); "
           f"{cpus} CPUs, load average {os.getloadavg()[0]:.1f}")
