@@ -6,7 +6,7 @@ Run: ``python benchmarks/bench_batch.py [--repeat 5] [--subjects 2000] [--dask-d
 ``LOCAL_CLUSTER_CONFIG``, to see what those settings gain).
 
 2000 random subjects, uniform in Table 1's parameter ranges (seeded,
-:func:`nrm.frontends.batch.random_cohort`), simulated 10-RM. Each round
+:func:`nrm.frontends.batch_cohort.random_cohort`), simulated 10-RM. Each round
 times, one after the other so they share the machine's state:
 
 * the plain loop: :func:`~nrm.experiments.repetition_maximum.simulated_nrm`
@@ -45,7 +45,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from nrm.frontends.batch import random_cohort, run_batch, write_cohort  # noqa: E402
+from nrm.frontends.batch import run_batch  # noqa: E402
+from nrm.frontends.batch_cohort import random_cohort, write_cohort  # noqa: E402
 
 REPS = 10
 SEED = 2024
@@ -148,8 +149,8 @@ def main():
         return
     if args.child:
         if args.dask_defaults:
-            import nrm.frontends.batch as batch
-            batch.LOCAL_CLUSTER_CONFIG = {}
+            import nrm.frontends.batch_local as batch_local
+            batch_local.LOCAL_CLUSTER_CONFIG = {}
         child(*args.child)
         return
 

@@ -22,7 +22,9 @@ import psutil
 import pytest
 
 from nrm.experiments.mvc import emulate_mvc, fit_mvc
-from nrm.frontends import batch
+from nrm.frontends import (
+    batch, batch_cohort, batch_engine, batch_local, batch_remote, batch_rows,
+)
 from nrm.frontends.batch import (
     FIT_COLUMNS, RECORDING_COLUMNS, RESULT_COLUMNS, BatchRow, Progress, chunk_rows, parse_reps,
     run_batch,
@@ -42,7 +44,7 @@ from batch_support import (
 def client():
     """One two-process local cluster for the tests that do not test its start."""
     from dask.distributed import Client, LocalCluster
-    with batch._fast_worker_start():
+    with batch_local.fast_worker_start():
         cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=50,
                                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
@@ -199,7 +201,7 @@ def test_limits_are_named_and_enforced(monkeypatch):
     for bad in ("", "a", "5-3", 2.5, True, 0):
         with pytest.raises(ValueError, match="reps"):
             parse_reps(bad)
-    monkeypatch.setattr(batch, "MAX_SUBJECTS", 3)
+    monkeypatch.setattr(batch_cohort, "MAX_SUBJECTS", 3)
     with pytest.raises(ValueError, match="4 subjects; allowed: at most 3"):
         run_batch(cohort(4, seed=5), workers=0)
     monkeypatch.setattr(batch, "MAX_ROWS", 5)
@@ -233,7 +235,7 @@ def test_the_local_cluster_quiets_dasks_diagnostics_but_keeps_the_users_settings
     import distributed  # noqa: F401  (dask's distributed settings)
 
     before = dask.config.get("distributed.admin.tick.interval")
-    engine = batch._Dask(2, None, 5.0)
+    engine = batch_engine.Dask(2, None, 5.0)
     try:
         settings = engine.client.run(_worker_settings)
         stealing = engine.client.run_on_scheduler(
@@ -250,7 +252,7 @@ def test_the_local_cluster_quiets_dasks_diagnostics_but_keeps_the_users_settings
     assert dask.config.get("distributed.admin.tick.interval") == before
 
     with dask.config.set({"distributed.admin.tick.interval": "50ms"}):
-        engine = batch._Dask(1, None, 5.0)
+        engine = batch_engine.Dask(1, None, 5.0)
         try:
             settings = engine.client.run(_worker_settings)
         finally:
@@ -332,24 +334,24 @@ def test_an_interrupted_resume_leaves_only_complete_rows(tmp_path, monkeypatch):
     complete = out.read_bytes()
     lines = complete.split(b"\n")
     out.write_bytes(b"\n".join(lines[:3]) + b"\n" + lines[3][:9])   # 2 rows and a half
-    monkeypatch.setattr(batch, "MIN_CHUNK_ROWS", 2)
-    monkeypatch.setattr(batch, "CHUNKS_PER_WORKER", 100)
-    real, calls = batch._compute_chunk, []
+    monkeypatch.setattr(batch_engine, "MIN_CHUNK_ROWS", 2)
+    monkeypatch.setattr(batch_engine, "CHUNKS_PER_WORKER", 100)
+    real, calls = batch_engine.compute_chunk, []
 
     def interrupted(*args):
         calls.append(1)
         if len(calls) == 3:
             raise KeyboardInterrupt
         return real(*args)
-    monkeypatch.setattr(batch, "_compute_chunk", interrupted)
+    monkeypatch.setattr(batch_engine, "compute_chunk", interrupted)
     with pytest.raises(KeyboardInterrupt):
         run_batch(rows, reps=10, method="closed-form", workers=0, output=out, resume=True)
     # The half line is gone; two chunks of two rows were appended whole.
     text = out.read_bytes()
     assert text.startswith(b"\n".join(lines[:3]) + b"\n") and text.endswith(b"\n")
-    written, _ = batch._read_results(out, RESULT_COLUMNS)     # every line a whole row
+    written, _ = batch_rows.read_results(out, RESULT_COLUMNS)     # every line a whole row
     assert len(written) == 2 + 4 and all(r.status == "ok" for r in written)
-    monkeypatch.setattr(batch, "_compute_chunk", real)
+    monkeypatch.setattr(batch_engine, "compute_chunk", real)
     assert run_batch(rows, reps=10, method="closed-form", workers=0, output=out,
                      resume=True) == full
     assert out.read_bytes() == complete
@@ -382,7 +384,7 @@ def test_ctrl_c_before_any_row_says_so(tmp_path, monkeypatch, capsys):
 
     def interrupted(*args):
         raise KeyboardInterrupt
-    monkeypatch.setattr(batch, "_compute_chunk", interrupted)
+    monkeypatch.setattr(batch_engine, "compute_chunk", interrupted)
     assert main(["batch", str(cohort_file), "-o", str(out), "--workers", "0",
                  "--method", "closed-form"]) == 2
     err = capsys.readouterr().err
@@ -400,21 +402,21 @@ def test_a_ctrl_c_is_held_while_the_cluster_starts_and_a_third_goes_through():
 
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        with batch._held_interrupt() as deliver:
+        with batch_local.held_interrupt() as deliver:
             ctrl_c()
             ctrl_c()                     # held: no KeyboardInterrupt yet
             with pytest.raises(KeyboardInterrupt):
                 deliver()
             deliver()                    # nothing held any more
         with pytest.raises(KeyboardInterrupt):
-            with batch._held_interrupt():
+            with batch_local.held_interrupt():
                 ctrl_c()
                 ctrl_c()
                 ctrl_c()                 # the third: at once
                 pytest.fail("the third Ctrl-C was held")
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-        with batch._held_interrupt() as deliver:
+        with batch_local.held_interrupt() as deliver:
             ctrl_c()
             deliver()                    # ignored, as before
         assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
@@ -674,7 +676,7 @@ def test_an_unknown_scheduler_host_is_named_as_such(monkeypatch, tmp_path, capsy
     def no_such_host(address, timeout):
         raise OSError("Timed out trying to connect to tcp://nosuchhost.invalid:8786 after "
                       "3 s: [Errno -2] Name or service not known")
-    monkeypatch.setattr(batch, "_probe", no_such_host)
+    monkeypatch.setattr(batch_remote, "_probe", no_such_host)
     cohort_file = str(write(cohort(2, seed=9), tmp_path / "c.csv"))
     assert main(["batch", cohort_file, "-o", str(tmp_path / "r.csv"), "--scheduler",
                  "tcp://nosuchhost.invalid:8786", "--scheduler-timeout", "3"]) == 2
@@ -682,8 +684,8 @@ def test_an_unknown_scheduler_host_is_named_as_such(monkeypatch, tmp_path, capsy
     assert err.count("\n") == 1, err
     assert "the host of tcp://nosuchhost.invalid:8786 could not be resolved" in err, err
     assert "within 3 s (" not in err.split("could not be resolved")[0]
-    assert batch._unknown_host(socket_module.gaierror(-2, "Name or service not known"))
-    assert not batch._unknown_host(ConnectionRefusedError("connection refused"))
+    assert batch_remote.unknown_host(socket_module.gaierror(-2, "Name or service not known"))
+    assert not batch_remote.unknown_host(ConnectionRefusedError("connection refused"))
 
 
 def test_a_script_without_the_main_guard_gets_one_clear_error(tmp_path):
@@ -809,12 +811,12 @@ def test_resume_of_an_earlier_versions_results_says_so(tmp_path):
     """A results file written before the recording columns existed: one
     line saying it is an earlier nrm's, naming the missing columns."""
     from nrm.frontends.batch_rows import (
-        FIT_COLUMNS, RECORDING_COLUMNS, RESULT_COLUMNS, _read_results,
+        FIT_COLUMNS, RECORDING_COLUMNS, RESULT_COLUMNS, read_results,
     )
     out = tmp_path / "old.csv"
     old = RESULT_COLUMNS + FIT_COLUMNS
     out.write_text(",".join(old) + "\n" + ",".join(["p1", "10"] + [""] * (len(old) - 2)) + "\n")
     with pytest.raises(ValueError, match=r"written by an earlier nrm, without the columns "
                                          + RECORDING_COLUMNS[0]) as e:
-        _read_results(out, old + RECORDING_COLUMNS)
+        read_results(out, old + RECORDING_COLUMNS)
     assert "\n" not in str(e.value)

@@ -15,7 +15,7 @@ import time
 
 import pytest
 
-from nrm.frontends import batch
+from nrm.frontends import batch_engine, batch_local, batch_work
 from nrm.frontends.batch import FAILED_PREFIX, RESULT_COLUMNS, parse_reps, run_batch
 from nrm.frontends.cli import main
 
@@ -88,7 +88,7 @@ def test_a_signal_landing_inside_an_fmu_call_is_no_error_row(how, tmp_path, caps
     out = tmp_path / "results.csv"
     data = fmu_path().read_bytes()
     sha = hashlib.sha256(data).hexdigest()
-    batch._session_of(sha, data)            # the batch's session, so the slave is loaded
+    batch_work._session_of(sha, data)            # the batch's session, so the slave is loaded
     # The FMU's modules are private to its build (_nrm_fmu_<hash>.<name>):
     # patch the slave class of every build loaded in this process.
     slaves = [m.LumbarExtensor for n, m in list(sys.modules.items())
@@ -120,7 +120,7 @@ def test_a_signal_landing_inside_an_fmu_call_is_no_error_row(how, tmp_path, caps
             monkeypatch.setattr(slave, "do_step", real)
         assert main(args + ["--resume"]) == 0, capsys.readouterr().err
     finally:
-        session = batch._sessions.pop(sha, None)
+        session = batch_work._sessions.pop(sha, None)
         if session is not None:
             session.close()
     _, after = read_results(out)
@@ -170,10 +170,10 @@ def test_a_killed_worker_stops_the_batch_and_resume_recomputes(tmp_path, monkeyp
 
     rows = cohort(60, seed=24)
     out = tmp_path / "results.csv"
-    monkeypatch.setattr(batch, "MAX_CHUNK_ROWS", 20)    # one subject (20 rows) a chunk
+    monkeypatch.setattr(batch_engine, "MAX_CHUNK_ROWS", 20)    # one subject (20 rows) a chunk
     # No retries: the first death of a worker fails its task with KilledWorker.
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
-        with batch._fast_worker_start():
+        with batch_local.fast_worker_start():
             cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=50,
                                    scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
@@ -390,7 +390,7 @@ def test_a_lost_scheduler_stops_the_batch_with_no_error_rows(tmp_path):
 
     rows = cohort(80, seed=33)
     out = tmp_path / "results.csv"
-    with batch._fast_worker_start():
+    with batch_local.fast_worker_start():
         cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=50,
                                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})

@@ -4,9 +4,9 @@ the CLI: one line on stderr, exit code 2. dask is imported only when the
 command runs, so ``nrm --help`` stays fast.
 """
 
-from nrm.frontends.batch import (
-    COHORT_COLUMNS, MAX_REPS, METHODS, OPTIONAL_COLUMNS, SCHEDULER_TIMEOUT,
-)
+from nrm.frontends.batch import METHODS
+from nrm.frontends.batch_cohort import COHORT_COLUMNS, MAX_REPS, OPTIONAL_COLUMNS
+from nrm.frontends.batch_remote import SCHEDULER_TIMEOUT
 from nrm.frontends.cli import _limit, _Terminated
 from nrm.frontends.errors import CliError
 
@@ -61,11 +61,11 @@ def _check_outputs(args):
     a cohort that cannot is reported by the batch itself)."""
     from pathlib import Path
 
-    from nrm.frontends.batch import _read_cohort_file
+    from nrm.frontends.batch_cohort import read_cohort_file
     from nrm.frontends.output import check_output
     inputs = [("the cohort file", args.cohort)]
     try:
-        rows, base, has_mvc = _read_cohort_file(args.cohort)
+        rows, base, has_mvc = read_cohort_file(args.cohort)
     except (ValueError, OSError):
         rows, has_mvc = [], False
     if has_mvc:
@@ -79,7 +79,7 @@ def _check_outputs(args):
 
 
 def _reps(text):
-    from nrm.frontends.batch import parse_reps
+    from nrm.frontends.batch_cohort import parse_reps
     import argparse
     try:
         return parse_reps(text)

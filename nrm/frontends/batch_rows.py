@@ -1,5 +1,9 @@
 """Result rows of a cohort batch and their CSV file (written, resumed, sorted).
 
+The results file is appended as chunks arrive and, when the batch is
+complete, rewritten once in cohort order; :func:`check_resume` refuses to
+continue a file of another batch.
+
 One :class:`BatchRow` per subject and N. The file's columns are
 :data:`RESULT_COLUMNS`, plus, when the cohort has MVC recordings,
 :data:`FIT_COLUMNS` (the fitted theta) and :data:`RECORDING_COLUMNS`: the
@@ -75,14 +79,38 @@ class BatchRow:
         return asdict(self)
 
 
+#: A message cell is cut to this many characters.
+MAX_MESSAGE = 400
+
+
+def one_line(text, limit=MAX_MESSAGE):
+    """``text`` on one line (runs of white space as one blank), cut to ``limit``
+    characters (a message cell)."""
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def error_rows(ident, reps, message, fit=()):
+    """One error row per N of ``reps`` for subject ``ident`` (``fit``: the fitted
+    theta, if any, in :data:`FIT_COLUMNS` order)."""
+    fit = dict(zip(FIT_COLUMNS, fit)) if fit else {}
+    return [BatchRow(ident, n, None, None, "error", one_line(message), **fit) for n in reps]
+
+
+#: The message of a row whose computation raised (not a row-level error of the
+#: subject's values): such rows are computed again on resume.
+FAILED_PREFIX = "computing this subject failed:"
+
 
 # --- rows as CSV ---------------------------------------------------------------
 
-def _columns(has_fit):
+def result_columns(has_fit):
+    """The results file's columns (with the fit's when the cohort has recordings)."""
     return RESULT_COLUMNS + (FIT_COLUMNS + RECORDING_COLUMNS if has_fit else ())
 
 
-def _cell(value):
+def cell_text(value):
+    """A CSV cell: empty for None, floats exactly (by repr)."""
     if value is None:
         return ""
     if isinstance(value, float):
@@ -94,7 +122,7 @@ def _lines(rows, columns):
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     for row in rows:
-        writer.writerow([_cell(getattr(row, c)) for c in columns])
+        writer.writerow([cell_text(getattr(row, c)) for c in columns])
     return buf.getvalue()
 
 
@@ -112,7 +140,7 @@ def _row_of(cells, columns):
                     reliable=reliable, notes=values.get("notes", ""))
 
 
-def _read_results(path, columns):
+def read_results(path, columns):
     """Rows of an earlier run; drops a trailing partial line (truncating the
     file there). Returns ``(rows, valid_length)``; raises ValueError if the
     path is not a regular file, the header differs or a complete line is
@@ -160,7 +188,7 @@ def _read_results(path, columns):
     return rows, end
 
 
-class _Writer:
+class ResultWriter:
     """Appends whole chunks of rows to the results file: one write, one fsync."""
 
     def __init__(self, path, columns, fresh, truncate=False):
@@ -189,7 +217,7 @@ class _Writer:
             self.fd = None
 
 
-def _rewrite_sorted(path, columns, rows):
+def rewrite_sorted(path, columns, rows):
     """All rows in cohort order, atomically (:func:`nrm.frontends.output.atomic_outputs`:
     a temporary file with a random name in the same folder, fsync, rename,
     fsync of the folder, SIGINT/SIGTERM held during the rename). A symbolic
@@ -214,3 +242,49 @@ def _rewrite_sorted(path, columns, rows):
                 os.chmod(tmp, mode)
     except CliError as e:             # a full disk, a quota: the rows are in the old file
         raise OSError(str(e)) from None
+
+
+# --- resuming -------------------------------------------------------------------
+
+def ranges(numbers):
+    """Sorted ints as a --reps text: 1-3,7."""
+    out, numbers = [], sorted(numbers)
+    for n in numbers:
+        if out and n == out[-1][1] + 1:
+            out[-1][1] = n
+        else:
+            out.append([n, n])
+    return ",".join(f"{a}-{b}" if b > a else f"{a}" for a, b in out)
+
+
+def check_resume(output, existing, items, reps, method):
+    """Refuse to resume ``output`` if its rows come from another batch: ids not
+    in this cohort, N this batch does not ask for, or another method (seen in
+    the columns its ok rows fill). More N than before is fine: only they are
+    computed."""
+    what = []
+    ids = {it.id for it in items}
+    strangers = sorted({r.id for r in existing} - ids)
+    if strangers:
+        shown = ", ".join(strangers[:3]) + (f" and {len(strangers) - 3} more"
+                                            if len(strangers) > 3 else "")
+        what.append(f"it has rows of ids not in this cohort ({shown})")
+    other = {r.reps for r in existing} - set(reps)
+    if other:
+        what.append(f"it has N = {ranges(other)}, which this batch (reps {ranges(reps)}) "
+                    "does not ask for")
+    filled = {("closed-form" if r.simulated_kg is None else
+               "simulate" if r.closed_form_kg is None else "both")
+              for r in existing if r.status == "ok"}
+    if filled - {method}:
+        what.append(f"its rows were computed with method {', '.join(sorted(filled))}, this "
+                    f"batch asks for {method}")
+    if what:
+        raise ValueError(f"cannot resume {output}: {'; '.join(what)}; resume with the same "
+                         "cohort and options, or give another output file (or --force)")
+def same_file(a, b):
+    """Whether paths ``a`` and ``b`` name the same file."""
+    try:
+        return Path(a).resolve() == Path(b).resolve()
+    except OSError:
+        return False

@@ -1,5 +1,5 @@
 """The last module a local cluster's fork server imports (see
-``WORKER_PRELOAD`` in :mod:`nrm.frontends.batch`).
+``WORKER_PRELOAD`` in :mod:`nrm.frontends.batch_local`).
 
 The batch starts the fork server with SIGINT ignored, so that a Ctrl-C in
 the terminal (which reaches the whole process group) does not interrupt
@@ -9,7 +9,7 @@ libraries or of the user's code in the same process; this module puts
 Python's default handler back there when the process that started the
 fork server had it (the environment variable says so), before the fork
 server ignores SIGINT for itself. The cluster's workers ignore SIGINT
-anyway (``dask_setup`` in :mod:`nrm.frontends.batch`).
+anyway (``dask_setup`` in :mod:`nrm.frontends.batch_work`).
 """
 
 import os

@@ -1,0 +1,345 @@
+"""The cohort of a batch: its CSV file or API list, read and checked row by row.
+
+:func:`load_cohort` turns a cohort (a CSV path, or a list of dicts or
+:class:`~nrm.subject.Subject`) into :class:`Item` s, one per subject, each
+either ready to compute or carrying its row-level error (a cell out of the
+table of allowed values, a duplicate id); a bad file (header, encoding) is
+a ValueError at once. :func:`parse_reps` reads N. Units: M_max [N.m],
+T_fat, T_s, T_rec [s], shoulder height [m], body mass [kg].
+"""
+
+import csv
+import io
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from nrm.frontends.batch_rows import cell_text, one_line
+from nrm.limits import is_number, limit
+
+#: Largest cohort one batch takes [subjects] (the table's ``batch_subjects``).
+MAX_SUBJECTS = limit("batch_subjects").hi
+#: Largest number of repetitions N a batch computes (``batch_reps``); each
+#: subject's simulated runs must also stay within ``simulation_steps``.
+MAX_REPS = limit("batch_reps").hi
+
+COHORT_COLUMNS = ("id", "M_max", "T_fat", "fit_min", "shoulder_height", "body_mass")
+OPTIONAL_COLUMNS = ("T_s", "T_rec", "mvc_csv")
+THETA_COLUMNS = ("M_max", "T_fat", "fit_min", "T_s")
+UNITS = {"M_max": "N.m", "T_fat": "s", "fit_min": "", "T_s": "s", "shoulder_height": "m",
+         "body_mass": "kg", "T_rec": "s"}
+
+
+@dataclass(frozen=True)
+class Item:
+    """A subject ready to compute (or its row-level error)."""
+
+    order: int
+    id: str
+    subject: object = None        # Subject; None with a recording or an error
+    recording: object = None      # path of the MVC recording to fit first
+    body: tuple = ()              # (shoulder_height, body_mass, overrides) for the fit
+    error: str | None = None
+    line: int | None = None       # the cohort file's line (None: an API cohort)
+
+
+def read_recording(path):
+    """Read an MVC recording for the batch (the one place that does).
+
+    Parameters
+    ----------
+    path : str or Path
+        A device export or a ``time_s,moment_Nm`` CSV, read as ``nrm mvc
+        fit`` reads it (delimiter, decimal mark, columns and units from the
+        header; time [s], moment [N.m]).
+
+    Returns
+    -------
+    nrm.experiments.recording.RawRecording
+        The samples as recorded; the contraction is detected (onset,
+        baseline, release) and fitted on the worker.
+    """
+    from nrm.experiments.recording import read_recording as read
+    return read(path)
+
+
+#: Cohort column -> its entry in the table of allowed values.
+_ENTRY_OF = {"M_max": "M_max", "T_fat": "T_fat", "fit_min": "fit_min", "T_s": "T_s",
+             "T_rec": "T_rec", "shoulder_height": "h_S", "body_mass": "m_P"}
+#: The T_rec column replaces Table 2's 10 T_fat (an empty cell keeps it):
+#: the FMU's 0 = derive is no value here.
+_T_REC_EMPTY = " (an empty cell: Table 2's 10 T_fat)"
+
+
+def _column_range(name):
+    """(whether a number is allowed in cohort column ``name``, the allowed
+    values as text), from the table of allowed values."""
+    entry = limit(_ENTRY_OF[name])
+    if name == "T_rec":
+        return (lambda x: x != 0 and entry.contains(x),
+                entry.allowed().removeprefix("0 or ") + _T_REC_EMPTY)
+    return entry.contains, entry.allowed()
+
+
+def _number(row, name, required=True):
+    """The number in a cohort cell (None if empty and not ``required``);
+    ValueError with a row-level message naming the column and the table's
+    allowed values. A text cell is read as a float (``nan``, ``inf`` and
+    ``1e309`` too: the range check refuses them); a value from an API
+    dict is taken as :class:`~nrm.subject.Subject` takes it: any real
+    number (numpy's too, any size), not bool. The range is checked by
+    ``Subject`` (or here, for ``T_rec``), from the same table."""
+    value = row.get(name)
+    if isinstance(value, str):
+        value = value.strip()
+    if value is None or value == "":
+        if required:
+            raise ValueError(f"{name} is missing")
+        return None
+    contains, allowed = _column_range(name)
+    unit = limit(_ENTRY_OF[name]).unit_text()
+    if isinstance(value, str):
+        try:
+            number = float(value)
+        except ValueError:
+            raise ValueError(f"{name} = {one_line(value, 40)!r} is not a number; "
+                             f"allowed: {allowed}") from None
+        if not math.isfinite(number) or not contains(number):
+            # As typed: 1e309, not the inf it overflows to; -3, not -3.0.
+            raise ValueError(f"{name} = {one_line(value, 40)}{unit} is out of "
+                             f"range; allowed: {allowed}")
+        return number
+    if not is_number(value):
+        raise ValueError(f"{name} = {one_line(repr(value), 40)} is not a number; "
+                         f"allowed: {allowed}")
+    return value
+
+
+def _item_of(order, row, base):
+    """A cohort row (a dict of cells) -> an Item, never raising."""
+    from nrm.subject import Subject
+
+    ident = row.get("id")
+    ident = "" if ident is None else str(ident).strip()
+    try:
+        if ident == "":
+            raise ValueError("id is missing")
+        h = _number(row, "shoulder_height")
+        m = _number(row, "body_mass")
+        overrides = {}
+        t_rec = _number(row, "T_rec", required=False)
+        if t_rec is not None:
+            contains, allowed = _column_range("T_rec")
+            if not contains(t_rec):     # a number from an API cohort
+                raise ValueError(f"T_rec = {one_line(repr(t_rec), 40)} s is out of range; "
+                                 f"allowed: {allowed}")
+            overrides["T_rec"] = float(t_rec)
+        mvc = row.get("mvc_csv")
+        mvc = "" if mvc is None else str(mvc).strip()
+        if mvc:
+            given = [c for c in THETA_COLUMNS
+                     if row.get(c) is not None and str(row.get(c)).strip()]
+            if given:
+                raise ValueError(f"give either {', '.join(THETA_COLUMNS)} or mvc_csv, not "
+                                 f"both ({', '.join(given)} given with mvc_csv)")
+            # The anthropometrics are checked now, theta after the fit.
+            Subject(M_max=100.0, T_fat=10.0, fit_min=0.5, shoulder_height=h, body_mass=m,
+                    overrides=overrides)
+            path = Path(mvc)
+            if not path.is_absolute():
+                path = base / path
+            return Item(order, ident, recording=str(path), body=(h, m, overrides),
+                         line=row.get("_line"))
+        kwargs = {name: _number(row, name) for name in ("M_max", "T_fat", "fit_min")}
+        t_s = _number(row, "T_s", required=False)
+        if t_s is not None:
+            kwargs["T_s"] = t_s
+        subject = Subject(shoulder_height=h, body_mass=m, overrides=overrides, **kwargs)
+        return Item(order, ident, subject=subject)
+    except ValueError as e:
+        where = f"cohort line {row['_line']}: " if "_line" in row else ""
+        return Item(order, ident, error=one_line(f"{where}{e}"))
+
+
+def read_cohort_file(path):
+    """A cohort CSV -> (rows as dicts of cells with their ``_line``, the file's
+    folder, whether it has the ``mvc_csv`` column); ValueError for a file that
+    is no cohort (header, encoding, separator)."""
+    path = Path(path)
+    if path.suffix.lower() in (".xlsx", ".xls", ".xlsm", ".ods"):
+        raise ValueError(f"cohort {path} is a spreadsheet workbook; save the cohort as CSV "
+                         f"(comma-separated, header {','.join(COHORT_COLUMNS)}); its "
+                         "recordings (mvc_csv) may be .xlsx")
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as f:   # a spreadsheet's BOM
+            text = f.read()
+    except UnicodeDecodeError:
+        raise ValueError(f"cohort {path} is not UTF-8 text") from None
+    except OSError as e:
+        raise ValueError(f"cohort = {str(path)!r} cannot be read: {e.strerror}") from None
+    reader = csv.reader(io.StringIO(text, newline=""))   # \n, \r\n or \r line ends
+    try:
+        header = [c.strip() for c in next(reader)]
+    except StopIteration:
+        raise ValueError(f"cohort {path} is empty; it needs the header "
+                         f"{','.join(COHORT_COLUMNS)}") from None
+    except csv.Error as e:
+        raise ValueError(f"cohort {path}: {e}") from None
+    missing = [c for c in COHORT_COLUMNS if c not in header]
+    unknown = [c for c in header if c not in COHORT_COLUMNS + OPTIONAL_COLUMNS]
+    dup = sorted({c for c in header if header.count(c) > 1})
+    if len(header) == 1 and (";" in header[0] or "\t" in header[0]):
+        sep = "';'" if ";" in header[0] else "tabs"
+        raise ValueError(f"cohort {path}: its columns are separated by {sep}; the cohort "
+                         f"is comma-separated: {','.join(COHORT_COLUMNS)}")
+    if missing or unknown or dup:
+        what = "; ".join(x for x in (
+            f"missing column(s) {', '.join(missing)}" if missing else "",
+            f"unknown column(s) {', '.join(unknown)}" if unknown else "",
+            f"repeated column(s) {', '.join(dup)}" if dup else "") if x)
+        raise ValueError(f"cohort {path}: {what}; columns: {','.join(COHORT_COLUMNS)} "
+                         f"and optionally {','.join(OPTIONAL_COLUMNS)}")
+    rows = []
+    try:
+        for cells in reader:
+            if not any(c.strip() for c in cells):
+                continue                  # blank line
+            if len(cells) > len(header):
+                rows.append({"id": cells[0] if cells else "", "_error": f"cohort line "
+                             f"{reader.line_num}: {len(cells)} cells for {len(header)} columns"})
+                continue
+            rows.append(dict(zip(header, cells), _line=reader.line_num))
+    except csv.Error as e:
+        raise ValueError(f"cohort {path}, line {reader.line_num}: {e}") from None
+    return rows, path.parent, "mvc_csv" in header
+
+
+def load_cohort(cohort):
+    """Cohort (CSV path, or list of dicts or Subjects) -> (items in cohort order,
+    whether any subject has a recording)."""
+    from nrm.subject import Subject
+
+    if isinstance(cohort, (str, os.PathLike)):
+        rows, base, has_mvc = read_cohort_file(cohort)
+    else:
+        try:
+            entries = list(cohort)
+        except TypeError:
+            raise ValueError("cohort must be a CSV path or a list of dicts or Subjects") from None
+        rows, base, has_mvc = [], Path.cwd(), False
+        for i, entry in enumerate(entries):
+            if isinstance(entry, Subject):
+                rows.append({"id": str(i + 1), "_subject": entry})
+            elif isinstance(entry, dict):
+                row = dict(entry)
+                row.setdefault("id", str(i + 1))
+                unknown = [k for k in row if k not in COHORT_COLUMNS + OPTIONAL_COLUMNS]
+                if unknown:
+                    raise ValueError(f"cohort[{i}]: unknown key(s) {', '.join(map(str, unknown))}; "
+                                     f"keys: {','.join(COHORT_COLUMNS + OPTIONAL_COLUMNS)}")
+                has_mvc = has_mvc or bool(str(row.get("mvc_csv") or "").strip())
+                rows.append(row)
+            else:
+                raise ValueError(f"cohort[{i}] is a {type(entry).__name__}; allowed: a dict "
+                                 "of cohort columns or a Subject")
+    if len(rows) > MAX_SUBJECTS:
+        raise ValueError(f"the cohort has {len(rows)} subjects; allowed: at most {MAX_SUBJECTS}")
+    if not rows:
+        where = f"cohort {cohort}" if isinstance(cohort, (str, os.PathLike)) else "the cohort"
+        raise ValueError(f"{where} has no subjects; allowed: 1 to {MAX_SUBJECTS} rows "
+                         "under the header")
+    items = []
+    for order, row in enumerate(rows):
+        if "_subject" in row:
+            items.append(Item(order, row["id"], subject=row["_subject"]))
+        elif "_error" in row:
+            items.append(Item(order, str(row["id"]).strip(), error=row["_error"]))
+        else:
+            items.append(_item_of(order, row, base))
+    # Duplicate ids: every occurrence is an error, reported once per (id, N).
+    seen = {}
+    for item in items:
+        seen.setdefault(item.id, []).append(item)
+    out = []
+    for ident, group in seen.items():
+        if len(group) == 1:
+            out.append(group[0])
+            continue
+        where = ", ".join(f"#{g.order + 1}" for g in group)
+        what = "id is missing" if ident == "" else f"id {ident!r} is not unique"
+        out.append(Item(group[0].order, ident,
+                         error=f"{what}: cohort rows {where} (the rows are not computed)"))
+    out.sort(key=lambda it: it.order)
+    return out, has_mvc
+
+
+def parse_reps(reps):
+    """N as an int, a sequence of ints, or a text like ``"10"``, ``"1-20"`` or
+    ``"5,10,12-15"`` -> a sorted tuple of distinct ints in [1, MAX_REPS]."""
+    import numbers
+
+    allowed = f"whole numbers in [1, {MAX_REPS}], e.g. 10, 1-20 or 5,10,12-15"
+    if isinstance(reps, str):
+        values = set()
+        for part in reps.split(","):
+            lo, sep, hi = part.strip().partition("-")
+            try:
+                a = int(lo)
+                b = int(hi) if sep else a
+            except ValueError:
+                raise ValueError(f"reps = {reps!r} is not understood; allowed: {allowed}") from None
+            if b < a:
+                raise ValueError(f"reps = {reps!r}: {part.strip()} is an empty range; "
+                                 f"allowed: {allowed}")
+            # Bounds before expanding: "1-1000000000" must not build a huge list;
+            # a set holds at most MAX_REPS values however many parts repeat.
+            if a < 1 or b > MAX_REPS:
+                raise ValueError(f"reps = {reps!r} is out of range; allowed: {allowed}")
+            values.update(range(a, b + 1))
+    elif isinstance(reps, numbers.Integral):
+        values = [reps]
+    else:
+        try:
+            source = iter(reps)
+        except TypeError:
+            raise ValueError(f"reps = {reps!r} is not understood; allowed: {allowed}") from None
+        values = set()
+        for v in source:            # checked one by one: range(1, 10**9) stops early
+            if (isinstance(v, bool) or not isinstance(v, numbers.Integral)
+                    or not 1 <= v <= MAX_REPS):
+                raise ValueError(f"reps = {reps!r} is out of range; allowed: {allowed}")
+            values.add(int(v))
+    for v in values:
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or not 1 <= v <= MAX_REPS:
+            raise ValueError(f"reps = {reps!r} is out of range; allowed: {allowed}")
+    if not values:
+        raise ValueError(f"reps = {reps!r} is empty; allowed: {allowed}")
+    return tuple(sorted({int(v) for v in values}))
+
+
+#: Table 1's ranges of theta (the nine persons' extremes) and assumed ranges of
+#: the anthropometrics (``nrm paper``'s calibrated h_S span 0.60-0.72 m).
+TABLE1_RANGES = {"M_max": (42.69, 285.06), "T_fat": (1.77, 37.40), "fit_min": (0.05, 0.70),
+                 "shoulder_height": (0.58, 0.74), "body_mass": (50.0, 100.0)}
+
+
+def random_cohort(n, seed=0):
+    """``n`` random subjects, uniform in :data:`TABLE1_RANGES`, as cohort dicts
+    (ids ``s1``, ``s2``, ...; T_s = 0.11 s), reproducible by ``seed``."""
+    import random
+
+    rng = random.Random(seed)
+    return [dict({"id": f"s{i + 1}", "T_s": 0.11},
+                 **{k: rng.uniform(lo, hi) for k, (lo, hi) in TABLE1_RANGES.items()})
+            for i in range(n)]
+
+
+def write_cohort(rows, path):
+    """Write cohort dicts as a cohort CSV (floats exactly, by repr)."""
+    columns = [c for c in COHORT_COLUMNS + OPTIONAL_COLUMNS if any(c in r for r in rows)]
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(columns)
+        for r in rows:
+            writer.writerow([cell_text(r.get(c)) for c in columns])

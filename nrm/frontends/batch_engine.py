@@ -1,0 +1,237 @@
+"""The engines of a batch: this process, or a dask cluster (local or existing).
+
+An engine runs the chunks of a batch and hands each chunk's rows back as
+they arrive. Chunks: the pending rows (one per subject and N) are cut into
+chunks of whole subjects (:func:`chunk_rows`); with dask, at most ``2
+workers + 2`` chunks are in flight; a chunk that fails is rerun subject by
+subject, and a cluster's failure stops the batch (the finished rows are
+kept for a resume).
+"""
+
+import math
+import os
+import shutil
+import sys
+import tempfile
+import threading
+import time
+
+from nrm.frontends.batch_local import restore_dask_defaults, restore_main, start_local_cluster
+from nrm.frontends.batch_remote import connect
+from nrm.frontends.batch_rows import FAILED_PREFIX, error_rows, one_line
+from nrm.frontends.batch_work import (
+    compute_chunk, dask_teardown, describe, infrastructure, worker_version,
+)
+
+#: Chunk rule: about this many chunks per worker ...
+CHUNKS_PER_WORKER = 8
+#: ... of at least this many rows (subject x N) ...
+MIN_CHUNK_ROWS = 20
+#: ... and at most this many.
+MAX_CHUNK_ROWS = 500
+
+
+def default_workers():
+    """The local cluster's default size: the cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        return max(1, os.cpu_count() or 1)
+
+
+class Serial:
+    """In-process engine (``workers=0``): the chunks one after another."""
+
+    workers = 1
+
+    def run(self, chunks, method, fmu, on_rows, reader):
+        for work in chunks:
+            on_rows(compute_chunk(with_recordings(work, reader), method, *fmu))
+
+    def close(self):
+        pass
+
+
+class Dask:
+    """A dask.distributed client on a local cluster or an existing scheduler."""
+
+    def __init__(self, workers, scheduler, timeout):
+        restore_dask_defaults()
+        self.cluster = None
+        self.scratch = None
+        self.own_client = True
+        self.timeout = timeout
+        if scheduler is not None and not isinstance(scheduler, (str, os.PathLike)):
+            self.client = scheduler          # a Client of the caller's
+            self.own_client = False
+        elif scheduler is not None:
+            where = str(scheduler)
+            self.client = connect(where, timeout,
+                                  lambda client, left: self._check_workers(where, left, client))
+        else:
+            self.cluster, self.client, self.hidden_main = start_local_cluster(workers)
+            # The workers' FMU copies and extractions: deleted in close().
+            self.scratch = tempfile.mkdtemp(prefix="nrm-batch-")
+        try:
+            if self.cluster is None and not self.own_client:
+                self._check_workers("the scheduler", timeout)
+            self.workers = max(1, len(self.client.scheduler_info()["workers"]))
+        except BaseException:
+            self.close()
+            raise
+
+    def _check_workers(self, where, timeout, client=None):
+        client = self.client if client is None else client
+        try:
+            client.wait_for_workers(1, timeout=timeout)
+        except Exception:
+            raise RuntimeError(f"the dask scheduler at {where} has no workers after "
+                               f"{self.timeout:g} s; start some with 'dask worker "
+                               f"{client.scheduler.address}'") from None
+        import nrm
+        try:
+            versions = client.run(worker_version)
+        except Exception as e:
+            raise RuntimeError(f"the workers of {where} cannot run nrm (install nrm "
+                               f"{nrm.__version__} there): {describe(e)}") from None
+        other = sorted({v for v in versions.values() if v != nrm.__version__})
+        if other:
+            raise RuntimeError(f"the workers of {where} have nrm {', '.join(other)}, this "
+                               f"is nrm {nrm.__version__}; install the same version")
+
+    def run(self, chunks, method, fmu, on_rows, reader):
+        from dask.distributed import as_completed
+
+        window = 2 * self.workers + 2
+        pending = {}                   # future -> work
+        done = as_completed()
+        token = os.urandom(4).hex()
+        count = [0]
+
+        def submit(work):
+            count[0] += 1
+            future = self.client.submit(compute_chunk, work, method, *fmu, self.scratch,
+                                        pure=False, key=f"nrm-batch-{token}-{count[0]}")
+            pending[future] = work
+            done.add(future)
+
+        source = iter(chunks)
+        for work in source:
+            submit(with_recordings(work, reader))
+            if len(pending) >= window:
+                break
+        stop = threading.Event()
+        threading.Thread(target=self._watch, args=(stop,), name="nrm-batch-watch",
+                         daemon=True).start()
+        try:
+            for future in done:
+                work = pending.pop(future)
+                try:
+                    rows = future.result()
+                except Exception as e:
+                    # A lost connection or a cancelled task is nobody's subject; a
+                    # chunk whose workers died may hold one that kills them.
+                    lost = infrastructure(e) and type(e).__name__ != "KilledWorker"
+                    if len(work) > 1 and not lost:      # rerun subject by subject
+                        for single in work:
+                            submit([single])
+                        continue
+                    item, reps, _ = work[0]
+                    if infrastructure(e):   # not the subject's fault: stop, resume later
+                        which = f"subject {item.id!r}" + (" and others" if len(work) > 1 else "")
+                        raise RuntimeError(
+                            f"the dask cluster failed while computing {which} "
+                            f"({one_line(describe(e), 160)}); the finished rows are kept: "
+                            "continue with resume (--resume)") from None
+                    rows = error_rows(item.id, reps, f"{FAILED_PREFIX} {describe(e)}")
+                future.release()
+                on_rows(rows)
+                for work in source:
+                    submit(with_recordings(work, reader))
+                    break
+        finally:
+            stop.set()
+            for future in pending:
+                try:
+                    future.cancel()
+                except Exception:      # the client is gone with its scheduler
+                    break
+
+    def _watch(self, stop, poll=1.0):
+        """While the batch runs: when the cluster has had no worker for the
+        scheduler timeout, say so once on stderr (the batch keeps waiting for
+        one; the finished rows are safe); again after workers came back and
+        went."""
+        since, said = None, False
+        while not stop.wait(poll):
+            try:
+                count = len(self.client.nthreads())
+            except Exception:                   # closing, or the scheduler is gone
+                continue
+            if count:
+                since, said = None, False
+                continue
+            since = time.monotonic() if since is None else since
+            if not said and time.monotonic() - since >= self.timeout and not stop.is_set():
+                said = True
+                tty = getattr(sys.stderr, "isatty", lambda: False)()
+                sys.stderr.write(("\n" if tty else "")
+                                 + f"nrm batch: no workers for {self.timeout:g} s; waiting "
+                                 "\u2014 start a worker, or Ctrl-C and --resume later\n")
+                sys.stderr.flush()
+
+    def close(self):
+        restore_main(getattr(self, "hidden_main", None))
+        if self.cluster is None:     # an existing cluster's workers: free the FMU sessions
+            try:                     # (a local cluster's teardown hook does it there)
+                self.client.run(dask_teardown, None, on_error="ignore", callback_timeout=5)
+            except Exception:
+                pass
+        try:
+            if self.own_client:
+                self.client.close()
+        finally:
+            try:
+                if self.cluster is not None:
+                    self.cluster.close()
+            finally:
+                if self.scratch is not None:
+                    shutil.rmtree(self.scratch, ignore_errors=True)
+
+
+def with_recordings(work, reader):
+    """Read each subject's recording on the client, so workers need no files;
+    an unreadable one becomes its message."""
+    out = []
+    for item, reps in work:
+        recording = None
+        if item.recording is not None and not item.error:
+            try:
+                recording = reader(item.recording)
+            except Exception as e:   # one bad recording never stops the batch
+                text = (e.strerror if isinstance(e, OSError) and e.strerror else str(e)
+                        if isinstance(e, (OSError, ValueError)) else
+                        f"{type(e).__name__}: {e} (an unexpected error reading it)")
+                recording = f"mvc_csv {item.recording} cannot be read: {text}"
+        out.append((item, reps, recording))
+    return out
+
+
+def chunk_rows(rows, workers):
+    """The chunk size rule: about ``CHUNKS_PER_WORKER`` chunks per worker,
+    each of ``MIN_CHUNK_ROWS`` to ``MAX_CHUNK_ROWS`` rows (subject x N)."""
+    target = math.ceil(rows / (CHUNKS_PER_WORKER * max(1, workers)))
+    return max(MIN_CHUNK_ROWS, min(MAX_CHUNK_ROWS, target))
+
+
+def chunks_of(todo, size):
+    """``todo`` ((item, reps) pairs) in chunks of whole subjects of about ``size`` rows."""
+    work, n = [], 0
+    for item, reps in todo:
+        work.append((item, reps))
+        n += len(reps)
+        if n >= size:
+            yield work
+            work, n = [], 0
+    if work:
+        yield work

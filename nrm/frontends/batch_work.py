@@ -1,0 +1,210 @@
+"""The work of a batch on a worker: one chunk of subjects, their rows.
+
+Each worker process keeps one FMU session per FMU (by its bytes' sha256),
+created on first use and reused for every subject it computes, one subject
+at a time (:func:`compute_chunk`). The module is also the local cluster's
+dask preload (:func:`dask_setup`, :func:`dask_teardown`).
+"""
+
+import contextlib
+import shutil
+import sys
+import tempfile
+import threading
+from pathlib import Path
+
+from nrm.frontends.batch_rows import FIT_COLUMNS, BatchRow, error_rows, one_line
+
+_subject_lock = threading.Lock()
+_sessions = {}          # FMU sha256 -> FmuSession, one per worker process
+
+
+def _session_of(sha, data, scratch=None):
+    """This process's FMU session for the FMU with these bytes (created once).
+
+    ``scratch``: a folder for the FMU's copy and extraction (a local
+    cluster's, which the command deletes after the cluster has stopped);
+    default: the system's temporary folder (deleted as the session closes).
+    """
+    session = _sessions.get(sha)
+    if session is None:
+        from nrm.fmi.session import FmuSession
+        folder = tempfile.mkdtemp(prefix="nrm-batch-fmu-", dir=scratch)
+        previous = tempfile.tempdir
+        try:
+            path = Path(folder) / "LumbarExtensor.fmu"
+            path.write_bytes(data)
+            if scratch is not None:
+                tempfile.tempdir = scratch      # fmpy extracts with mkdtemp()
+            session = FmuSession(path, instance_name="nrm-batch")
+        finally:         # the session has extracted the archive: the file can go
+            tempfile.tempdir = previous
+            shutil.rmtree(folder, ignore_errors=True)
+        _sessions[sha] = session
+    return session
+
+def infrastructure(e):
+    """Whether a chunk's exception is the cluster's failure, not the subject's:
+    a worker killed (dask's KilledWorker), a cancelled task, a lost
+    connection or scheduler (OSError: CommClosedError, TimeoutError), no memory."""
+    from concurrent.futures import CancelledError
+    return (isinstance(e, (CancelledError, OSError, MemoryError))
+            or type(e).__name__ in ("KilledWorker", "FutureCancelledError",
+                                    "FuturesCancelledError", "CommClosedError"))
+
+
+def describe(e):
+    """An exception as one message: a ValueError's text, else its type and text."""
+    if isinstance(e, ValueError):
+        return str(e)
+    return f"{type(e).__name__}: {e}"
+
+
+def _compute_item(item, reps, method, fmu, recording):
+    """The rows of one subject for the given N (never raises)."""
+    from nrm.prediction import predict
+    from nrm.subject import Subject
+
+    if item.error:
+        return error_rows(item.id, reps, item.error)
+    subject, fit, mvc_duration, notes = item.subject, (), 20.0, []
+    if recording is not None:
+        where = f"cohort line {item.line}: " if item.line else ""
+        if isinstance(recording, str):          # the recording could not be read
+            return error_rows(item.id, reps, where + recording)
+        from nrm.experiments.recording import fit_recording
+        try:
+            fitted = fit_recording(recording)   # detection, fit, plausibility
+        except Exception as e:
+            _raise_if_interrupted()
+            return error_rows(item.id, reps, f"{where}MVC fit of {item.recording} failed: "
+                               f"{describe(e)}")
+        result = fitted.fit
+        fit = result.theta
+        notes = [f"fit: {w}" for w in fitted.warnings]
+        mvc_duration = round(fitted.duration, 2)     # the contraction [s]
+        h, m, overrides = item.body
+        try:
+            subject = Subject(M_max=result.M_max, T_fat=result.T_fat, fit_min=result.fit_min,
+                              T_s=result.T_s, shoulder_height=h, body_mass=m,
+                              overrides=overrides)
+        except ValueError as e:
+            return error_rows(item.id, reps, f"{where}fitted parameters: {e}", fit)
+    session = None
+    if method != "closed-form":
+        try:
+            session = _session_of(*fmu)
+        except Exception as e:
+            _raise_if_interrupted()
+            return error_rows(item.id, reps, f"the FMU could not be loaded: {describe(e)}",
+                               fit)
+    fitted_cells = dict(zip(FIT_COLUMNS, fit)) if fit else {}
+    rows = []
+    for n in reps:
+        try:
+            p = predict(subject, n, method=method, mvc_duration=mvc_duration, session=session,
+                        fit=result if fit else None)
+        except Exception as e:
+            _raise_if_interrupted()      # a Ctrl-C/SIGTERM inside the FMU is no row
+            rows.append(BatchRow(item.id, n, None, None, "error", one_line(describe(e)),
+                                 **fitted_cells))
+            continue
+        extra = {} if not fit else dict(
+            reliable=not (notes or p.warnings), notes=one_line("; ".join(fitted.notes)),
+            **{f"{k}_{end}_kg": None if ci is None else ci[i] for k, ci in (
+                ("closed_form", p.closed_form_kg_ci), ("simulated", p.simulated_kg_ci))
+               for i, end in enumerate(("lo", "hi"))})
+        rows.append(BatchRow(item.id, n, p.closed_form_kg, p.simulated_kg, "ok",
+                             one_line("; ".join(notes + list(p.warnings))), **fitted_cells,
+                             **extra))
+    return rows
+
+
+def compute_chunk(work, method, sha, data, scratch=None):
+    """Run on a worker: ``work`` is a list of (item, reps, recording).
+
+    In the main thread (``workers=0``) a Ctrl-C or SIGTERM is watched: one
+    that lands inside an FMU call comes back as that call's ``FmuError``,
+    which must stop the batch, not become the subject's error row."""
+    fmu = (sha, data, scratch)
+    rows = []
+    with _watch_signals():
+        for item, reps, recording in work:
+            with _subject_lock:         # one subject at a time per process
+                rows.extend(_compute_item(item, reps, method, fmu, recording))
+            _raise_if_interrupted()
+    return rows
+
+
+#: What the SIGINT/SIGTERM handlers raised while a chunk ran in the main thread.
+_interrupts = []
+
+
+@contextlib.contextmanager
+def _watch_signals():
+    """Wrap the Python handlers of SIGINT and SIGTERM (the CLI's raises its
+    ``_Terminated``) so that a signal is remembered even when the exception
+    its handler raised was swallowed by an FMU call. Main thread only."""
+    import signal
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {}
+    for number in (signal.SIGINT, signal.SIGTERM):
+        handler = signal.getsignal(number)
+        if callable(handler):
+
+            def remember(signum, frame, handler=handler):
+                try:
+                    handler(signum, frame)
+                except BaseException as e:      # KeyboardInterrupt, _Terminated
+                    _interrupts.append(e)
+                    raise
+            previous[number] = signal.signal(number, remember)
+    _interrupts.clear()
+    try:
+        yield
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+        _interrupts.clear()
+
+
+def _raise_if_interrupted():
+    """Raise the exception of a signal caught meanwhile (KeyboardInterrupt,
+    the CLI's termination) instead of going on."""
+    cli = sys.modules.get("nrm.frontends.cli")
+    if cli is not None and getattr(cli, "_TERMINATED", None):
+        cli._check_terminated()
+    if _interrupts:
+        raise _interrupts[0].with_traceback(None)
+
+
+def dask_setup(worker):
+    """dask's preload hook, run as each worker of the local cluster starts: the
+    worker ignores SIGINT. A Ctrl-C in the terminal reaches the whole process
+    group; the command then stops the cluster itself, instead of every worker
+    printing its own KeyboardInterrupt."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def dask_teardown(worker):
+    """dask's hook as a local cluster's worker closes: free its FMU sessions and
+    delete their extraction folders (workers forked from the fork server
+    leave without running ``atexit``)."""
+    if not _subject_lock.acquire(timeout=5.0):    # a subject is still being computed
+        return
+    try:
+        while _sessions:
+            _, session = _sessions.popitem()
+            session.close()
+    finally:
+        _subject_lock.release()
+
+
+def worker_version():
+    """This worker's nrm version (checked against the client's)."""
+    import nrm
+    return nrm.__version__
