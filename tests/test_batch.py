@@ -216,6 +216,11 @@ def test_chunk_rule():
     assert chunk_rows(2000, 2) == 125
     assert chunk_rows(100, 2) == 20
     assert chunk_rows(10 ** 6, 4) == 500
+    # Rows six times cheaper (the native FMU's): chunks of six times the rows
+    # at the bounds, so that scheduling does not outweigh the work.
+    assert chunk_rows(100, 2, cost=1 / 6) == 120
+    assert chunk_rows(10 ** 6, 4, cost=1 / 6) == 3000
+    assert chunk_rows(2000, 2, cost=1 / 6) == 125
     assert batch.CHUNKS_PER_WORKER == 8
 
 

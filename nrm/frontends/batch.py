@@ -303,6 +303,16 @@ def _fmu_bytes(method, fmu, fmu_kind):
     return hashlib.sha256(data).hexdigest(), data
 
 
+def _row_cost(method, data):
+    """A row's relative compute time (``ROW_COST``) for the FMU bytes ``data``."""
+    from nrm.frontends.batch_engine import ROW_COST
+    if data is None:
+        return ROW_COST["closed-form"]
+    import io
+    from nrm.fmi.cache import fmu_kind_of
+    return ROW_COST[fmu_kind_of(io.BytesIO(data))]
+
+
 def _engine(workers, scheduler, timeout, bar):
     """This process (``workers=0``) or a dask cluster, saying on the bar what starts."""
     if workers == 0:
@@ -328,7 +338,7 @@ def _compute(todo, bad, new_rows, method, fmu, workers, scheduler, timeout, prog
         if todo:          # first the FMU and the cluster: a failure leaves no file
             fmu = _fmu_bytes(method, *fmu)
             engine = _engine(workers, scheduler, timeout, bar)
-            engine.chunk = chunk_rows(total, engine.workers)
+            engine.chunk = chunk_rows(total, engine.workers, _row_cost(method, fmu[1]))
             bar.begin()
         if output is not None and (todo or bad or fresh):
             writer = ResultWriter(output, columns, fresh, truncate=force)

@@ -27,8 +27,16 @@ from nrm.frontends.batch_work import (
 CHUNKS_PER_WORKER = 8
 #: ... of at least this many rows (subject x N) ...
 MIN_CHUNK_ROWS = 20
-#: ... and at most this many.
+#: ... and at most this many: bounds for rows of the Python FMU's cost (a
+#: simulated 10-RM, about 2 ms); cheaper rows make proportionally larger
+#: chunks (ROW_COST), so that a chunk's fixed cost (scheduling, transfer)
+#: stays small against its work.
 MAX_CHUNK_ROWS = 500
+#: A row's compute time relative to a simulated row through the Python FMU,
+#: by the FMU kind simulating it ("closed-form": no FMU). Measured
+#: (benchmarks/bench_fmu_kinds.py): the native FMU's 10-RM takes about a
+#: sixth of the Python FMU's, the closed form about a hundredth.
+ROW_COST = {"python": 1.0, "native": 1 / 6, "closed-form": 1 / 100}
 
 
 def default_workers():
@@ -217,11 +225,13 @@ def with_recordings(work, reader):
     return out
 
 
-def chunk_rows(rows, workers):
+def chunk_rows(rows, workers, cost=1.0):
     """The chunk size rule: about ``CHUNKS_PER_WORKER`` chunks per worker,
-    each of ``MIN_CHUNK_ROWS`` to ``MAX_CHUNK_ROWS`` rows (subject x N)."""
+    each of ``MIN_CHUNK_ROWS / cost`` to ``MAX_CHUNK_ROWS / cost`` rows
+    (subject x N), where ``cost`` is a row's compute time relative to the
+    Python FMU's (see :data:`ROW_COST`)."""
     target = math.ceil(rows / (CHUNKS_PER_WORKER * max(1, workers)))
-    return max(MIN_CHUNK_ROWS, min(MAX_CHUNK_ROWS, target))
+    return max(math.ceil(MIN_CHUNK_ROWS / cost), min(math.ceil(MAX_CHUNK_ROWS / cost), target))
 
 
 def chunks_of(todo, size):
