@@ -27,19 +27,25 @@ def controller_path(fmu_path):
 
 
 @pytest.fixture(scope="session")
-def native_dir(fmu_path):
-    """The native FMUs (those with native sources) built from the working tree
-    into ``native/`` beside ``fmu_path``, as ``build_fmu.py --native`` lays out
-    dist/; skips where this tree has no native LumbarExtensor."""
-    from nrm.fmi.build import FMUS
-    from nrm.fmi.cache import build_fmu, native_available
-    if not native_available():
-        pytest.skip("no native LumbarExtensor in this tree")
-    folder = fmu_path.parent / "native"
-    folder.mkdir(exist_ok=True)
-    for name in FMUS:
+def native_fmu_path(fmu_path):
+    """The native (C) LumbarExtensor.fmu built from the working tree, with
+    ``fmu_path`` as its Python twin (``python build_fmu.py --native``)."""
+    from nrm.fmi.native_build import build_native_in_subprocess
+    return build_native_in_subprocess(fmu_path.parent / "native" / "LumbarExtensor.fmu",
+                                      "LumbarExtensor", twin=fmu_path)
+
+
+@pytest.fixture(scope="session")
+def native_dir(native_fmu_path, fmu_path, trainer_path, controller_path):
+    """``native/`` beside ``fmu_path`` with every native FMU this tree has,
+    laid out as ``build_fmu.py --native`` lays out dist/ (for NRM_FMU_DIR)."""
+    from nrm.fmi.cache import native_available
+    from nrm.fmi.native_build import build_native_in_subprocess
+    folder = native_fmu_path.parent
+    twins = {"TrainerDevice": trainer_path, "ActivationController": controller_path}
+    for name, twin in twins.items():
         if native_available(name) and not (folder / f"{name}.fmu").is_file():
-            build_fmu(folder / f"{name}.fmu", name, kind="native")
+            build_native_in_subprocess(folder / f"{name}.fmu", name, twin=twin)
     return folder
 
 

@@ -30,7 +30,6 @@ NRM_CACHE_DIR
 """
 
 import os
-import shutil
 import uuid
 import zipfile
 from pathlib import Path
@@ -59,19 +58,33 @@ def select_kind(kind):
 
 
 def _native_module():
-    try:
-        from nrm.fmi import native_build
-    except ImportError:
-        return None
+    from nrm.fmi import native_build
     return native_build
 
 
 def native_available(name=MODEL_IDENTIFIER):
-    """True if this installation has the native sources of FMU ``name``."""
-    module = _native_module()
-    if module is None:
-        return False
-    return bool(getattr(module, "has_native", lambda n: True)(name))
+    """True if this installation has the C sources of FMU ``name``."""
+    spec = _native_module().NATIVE_MODELS.get(name)
+    return spec is not None and spec.available
+
+
+def native_source_hash(name=MODEL_IDENTIFIER):
+    """Hash of everything native FMU ``name`` is built from (hex, 16 chars):
+    its Python twin's sources (the description and the generated tables
+    come from them), the C sources and headers, the build and generator
+    modules, and the C compiler's identity."""
+    import hashlib
+    from nrm.fmi.build import SOURCE_DIR, _compiler
+    native = _native_module()
+    spec = native.NATIVE_MODELS[name]
+    digest = hashlib.sha256(f"twin {source_hash(name)}\ncc {_compiler()}\n".encode())
+    files = [SOURCE_DIR / f for f in native.SHARED_SOURCES + native.SHARED_HEADERS
+             + spec.sources]
+    files += sorted({h for f in spec.sources for h in (SOURCE_DIR / f).parent.glob("*.h")})
+    files += [Path(native.__file__), Path(native.__file__).with_name("native_gen.py")]
+    for f in files:
+        digest.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
 
 
 def requested_kind(kind=None):
@@ -186,8 +199,7 @@ def fmu_path(name=MODEL_IDENTIFIER, kind=None):
 def _cached(name, kind):
     folder = cache_dir()
     if kind == "native":
-        native = _native_module()
-        path = folder / f"{name}-native-{native.native_source_hash(name)}.fmu"
+        path = folder / f"{name}-native-{native_source_hash(name)}.fmu"
     else:
         path = folder / f"{name}-{source_hash(name)}.fmu"
     if path.is_file() and fmu_problem(path) is not None:
@@ -205,32 +217,31 @@ def _cached(name, kind):
     return path
 
 
-def c_compiler():
-    """The system C compiler (``CC``, cc, gcc or clang), or None."""
-    for candidate in (os.environ.get("CC"), "cc", "gcc", "clang"):
-        if candidate and shutil.which(candidate.split()[0]):
-            return shutil.which(candidate.split()[0])
-    return None
-
-
 def build_fmu(output, name=MODEL_IDENTIFIER, kind="python"):
     """Build FMU ``name`` of ``kind`` into the file ``output`` (in a fresh
-    process for the Python FMU); return its path."""
+    process); return its path. The native FMU built here has the binary of
+    this machine only (``binaries/linux64``; ``build_fmu.py --native``
+    builds the partners' FMUs with win64 too) and its Python twin's
+    description, taken from the cached Python FMU."""
     if check_kind(kind) == "native":
-        _build_native(output, name)
+        if c_compiler() is None:
+            raise RuntimeError(
+                f"the native {name} FMU is built on first use with the system C compiler, "
+                "and none was found (cc, gcc or clang; or set CC): install one (Debian: "
+                "apt install gcc) or use the Python FMU (NRM_FMU_KIND=python or "
+                "--fmu-kind python)")
+        twin = _cached(name, "python")
+        _native_module().build_native_in_subprocess(output, name, twin=twin, win64=False)
     else:
         build_in_subprocess(output, name=name)
     return Path(output)
 
 
-def _build_native(output, name):
-    if c_compiler() is None:
-        raise RuntimeError(
-            f"the native {name} FMU is built on first use with the system C compiler, "
-            "and none was found (cc, gcc or clang; or set CC): install one (Debian: "
-            "apt install gcc) or use the Python FMU (NRM_FMU_KIND=python or "
-            "--fmu-kind python)")
-    _native_module().build_native(Path(output), name=name)
+def c_compiler():
+    """The system C compiler the native build uses (``CC``, cc, gcc or
+    clang), or None."""
+    from nrm.fmi.build import _compiler
+    return _compiler()
 
 
 def kind_key():
