@@ -3,23 +3,40 @@
 import subprocess
 import sys
 
+import pytest
+
 from nrm.fmi import cache as fmu_cache
 from nrm.fmi.build import source_files, source_hash
 
 
-def test_cache_builds_once_and_reuses(tmp_path, monkeypatch):
+@pytest.mark.parametrize("kind", ["native", "python"])
+def test_cache_builds_once_and_reuses(kind, tmp_path, monkeypatch):
     monkeypatch.delenv("NRM_FMU", raising=False)
     monkeypatch.delenv("NRM_FMU_DIR", raising=False)   # set by conftest for the session
+    monkeypatch.delenv("NRM_FMU_KIND", raising=False)
     monkeypatch.setenv("NRM_CACHE_DIR", str(tmp_path / "cache"))
-    path = fmu_cache.fmu_path()
-    assert path.is_file() and source_hash() in path.name
+    if kind == "python":
+        monkeypatch.setenv("NRM_FMU_KIND", "python")
+    path = fmu_cache.fmu_path()             # the default kind is native
+    digest = source_hash() if kind == "python" else fmu_cache.native_source_hash()
+    assert path.is_file() and digest in path.name and fmu_cache.fmu_kind_of(path) == kind
     stamp = path.stat().st_mtime_ns
     assert fmu_cache.fmu_path() == path and path.stat().st_mtime_ns == stamp
-    assert [p.name for p in (tmp_path / "cache").iterdir()] == [path.name]
+    # The native FMU takes its description from the cached Python twin.
+    names = sorted(p.name for p in (tmp_path / "cache").iterdir())
+    twin = f"LumbarExtensor-{source_hash()}.fmu"
+    assert names == ([path.name] if kind == "python" else [twin, path.name])
     # The cached FMU validates and runs in a fresh process.
     out = subprocess.run([sys.executable, "-m", "fmpy", "validate", str(path)],
                          capture_output=True, text=True)
     assert "No problems found" in out.stdout
+
+
+def test_native_hash_covers_the_c_sources_and_the_twin(monkeypatch):
+    before = fmu_cache.native_source_hash()
+    import nrm.fmi.cache as cache_module
+    monkeypatch.setattr(cache_module, "source_hash", lambda name: "other twin")
+    assert fmu_cache.native_source_hash() != before
 
 
 def test_hash_covers_the_sources():

@@ -268,16 +268,19 @@ def test_ssp_run(kind, capsys, tmp_path, python_package):
 
 
 @pytest.mark.parametrize("workers", ["0", "2"])
-def test_batch_local(kind, workers, capsys, tmp_path):
+def test_batch_local(kind, workers, capsys, tmp_path, monkeypatch, fmu_path):
     from batch_support import as_pairs, cohort, read_results, serial, write
     rows = cohort(6, seed=31)
+    with monkeypatch.context() as m:        # the reference: the Python FMU
+        m.setenv("NRM_FMU", str(fmu_path))
+        ref = serial(rows, (10,))
     cohort_file = write(rows, tmp_path / "cohort.csv")
     out = tmp_path / "results.csv"
     code, _, err = run(capsys, "batch", cohort_file, "-o", out, "--workers", workers,
                        "--fmu-kind", kind)
     assert code == 0, err
     _, written = read_results(out)
-    got, ref = as_pairs(written), serial(rows, (10,))
+    got = as_pairs(written)
     assert got.keys() == ref.keys()
     for key, (closed, simulated) in ref.items():
         assert got[key][0] == closed
