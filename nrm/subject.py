@@ -135,10 +135,20 @@ class Subject:
 
     def parameter(self, name):
         """One FMU parameter of this subject (SI units), e.g. ``"Theta"``."""
-        return self.fmu_parameters()[name]
+        cached = self.__dict__.get("_fmu_parameters")
+        return (cached if cached is not None else self.fmu_parameters())[name]
 
     def fmu_parameters(self):
-        """FMU parameters for this subject (without ``mode``)."""
+        """FMU parameters for this subject (without ``mode``): a new dict
+        each call (computed once per subject; the N-RM search asks a few
+        times per subject)."""
+        cached = self.__dict__.get("_fmu_parameters")
+        if cached is None:
+            cached = self._compute_fmu_parameters()
+            object.__setattr__(self, "_fmu_parameters", cached)
+        return dict(cached)
+
+    def _compute_fmu_parameters(self):
         p = {"M_max": self.M_max, "T_fat": self.T_fat, "fit_min": self.fit_min,
              "T_s": self.T_s, "T_rec": T_REC_PER_T_FAT * self.T_fat,
              "Theta": 0.26 * self.body_mass * self.shoulder_height ** 2,

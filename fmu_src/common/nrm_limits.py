@@ -65,12 +65,16 @@ def _show(value):
 def is_number(value):
     """True for a real number: int, float, numpy's floats and integers;
     not bool (nor numpy's bool), not strings."""
+    if type(value) is float or type(value) is int:     # the common case, without the ABCs
+        return True
     return isinstance(value, numbers.Real) and not isinstance(value, bool) \
         and type(value).__name__ not in ("bool_", "bool")
 
 
 def is_whole(value):
     """True for a whole number given as an integer type (int, numpy int)."""
+    if type(value) is int:
+        return True
     return is_number(value) and isinstance(value, numbers.Integral)
 
 

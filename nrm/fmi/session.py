@@ -446,7 +446,8 @@ class FmuSession:
 
     @_locked
     def free_state(self, state):
-        self._call("fmi2FreeFMUstate", self._fmu.freeFMUstate, state)
+        self._check("fmi2FreeFMUstate", self._fmu._functions["fmi2FreeFMUstate"](
+            self._fmu.component, ctypes.byref(state)), len(self.messages))
 
     @_locked
     def serialize_state(self, state):
