@@ -19,9 +19,18 @@ ever overlap, which crashed the process in ``fmi2Reset``), the one-call runs
 whole run, and a caller that makes a run of several calls holds it around
 them (``with session.lock: ...``), as :func:`nrm.experiments.repetition_maximum.simulated_nrm`
 does for its whole search. A lock rather than one session per thread: the
-model runs in Python under the interpreter's global lock, so threads could
-not run two instances at once anyway, and every further instance would cost
-its own initialization and cache.
+Python FMU's model runs under the interpreter's global lock, so threads
+could not run two of its instances at once anyway, and every further
+instance would cost its own initialization and cache. A native FMU (C)
+runs without that lock: threads that each open their own
+:class:`FmuSession` of it run in parallel.
+
+Either kind of FMU works here (see :mod:`nrm.fmi.kinds`): the session
+drives the FMI 2.0 API and never looks inside the model. Per-call overhead
+matters for the native FMU, whose model runs in microseconds: the runs of
+the N-RM search (:meth:`FmuSession.run_from`) and a new subject's
+initialization (:meth:`FmuSession.initial_state`) call the FMI functions
+directly with value-reference arrays prepared once per list of names.
 """
 
 import atexit
