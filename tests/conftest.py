@@ -36,17 +36,28 @@ def native_fmu_path(fmu_path):
 
 
 @pytest.fixture(scope="session")
-def native_dir(native_fmu_path, fmu_path, trainer_path, controller_path):
-    """``native/`` beside ``fmu_path`` with every native FMU this tree has,
-    laid out as ``build_fmu.py --native`` lays out dist/ (for NRM_FMU_DIR)."""
-    from nrm.fmi.cache import native_available
+def native_trainer_path(native_fmu_path, trainer_path):
+    """The native TrainerDevice.fmu beside ``native_fmu_path``, with
+    ``trainer_path`` as its Python twin."""
     from nrm.fmi.native_build import build_native_in_subprocess
-    folder = native_fmu_path.parent
-    twins = {"TrainerDevice": trainer_path, "ActivationController": controller_path}
-    for name, twin in twins.items():
-        if native_available(name) and not (folder / f"{name}.fmu").is_file():
-            build_native_in_subprocess(folder / f"{name}.fmu", name, twin=twin)
-    return folder
+    return build_native_in_subprocess(native_fmu_path.parent / "TrainerDevice.fmu",
+                                      "TrainerDevice", twin=trainer_path)
+
+
+@pytest.fixture(scope="session")
+def native_controller_path(native_fmu_path, controller_path):
+    """The native ActivationController.fmu beside ``native_fmu_path``, with
+    ``controller_path`` as its Python twin."""
+    from nrm.fmi.native_build import build_native_in_subprocess
+    return build_native_in_subprocess(native_fmu_path.parent / "ActivationController.fmu",
+                                      "ActivationController", twin=controller_path)
+
+
+@pytest.fixture(scope="session")
+def native_dir(native_fmu_path, native_trainer_path, native_controller_path):
+    """``native/`` beside ``fmu_path`` with the three native FMUs, laid out
+    as ``build_fmu.py --native`` lays out dist/ (for NRM_FMU_DIR)."""
+    return native_fmu_path.parent
 
 
 @pytest.fixture(scope="session")
@@ -60,9 +71,12 @@ def session(fmu_path):
 @pytest.fixture(scope="session", autouse=True)
 def use_test_fmu(fmu_path, trainer_path, controller_path):
     """Make nrm's own FMU lookup (CLI, shared session, ``nrm.fmi.cache.fmu_path``
-    for every FMU) use the test builds."""
+    for every FMU) use the test builds: the Python FMUs, which the tests
+    were written against (tests/test_fmu_kinds.py runs every command on
+    both kinds, and the native FMUs are held equal to these)."""
     import os
-    new = {"NRM_FMU": str(fmu_path), "NRM_FMU_DIR": str(fmu_path.parent)}
+    new = {"NRM_FMU": str(fmu_path), "NRM_FMU_DIR": str(fmu_path.parent),
+           "NRM_FMU_KIND": "python"}
     old = {name: os.environ.get(name) for name in new}
     os.environ.update(new)
     yield

@@ -169,8 +169,7 @@ def test_no_c_source_types_a_bound_of_the_table():
     literal in the C sources equals a (non-trivial) bound or default of
     the table, and no generated file is kept beside the sources."""
     from nrm.fmi.native_gen import SOURCE_DIR
-    sources = sorted(SOURCE_DIR.glob("native/*.[ch]")) + sorted(
-        SOURCE_DIR.glob("lumbar_extensor/*.[ch]"))
+    sources = sorted(SOURCE_DIR.glob("*/*.[ch]"))      # the shared layer and every model
     assert not [p for p in SOURCE_DIR.rglob("nrm_limits.h")]
     assert not [p for p in SOURCE_DIR.rglob("nrm_vars.[ch]")]
     # Numbers the equations themselves use (Table 2's 0.26 and 0.22, RK4's
@@ -378,7 +377,30 @@ BAD = [
     ("output set", lambda s: s._fmu.setReal([s.variables["fit"].valueReference], [0.5])),
     ("unknown value reference", lambda s: s._fmu.getReal([999])),
     ("Real read as Integer", lambda s: s._fmu.getInteger([s.variables["M_max"].valueReference])),
+    ("Integer set as Boolean", lambda s: s._fmu.setBoolean([s.variables["mode"].valueReference],
+                                                           [True])),
+    ("a String read", lambda s: s._fmu.getString([0])),
+    ("NULL array read", lambda s: s._fmu.fmi2GetReal(s._fmu.component, None, 2, None)),
+    ("NULL array set", lambda s: s._fmu.fmi2SetReal(s._fmu.component, None, 2, None)),
+    ("cancel step", lambda s: s._fmu.cancelStep()),
+    ("directional derivative", lambda s: s._fmu.fmi2GetDirectionalDerivative(
+        s._fmu.component, None, 0, None, 0, None, None)),
+    ("stop before start", lambda s: s._fmu.setupExperiment(startTime=5.0, stopTime=1.0)),
+    ("negative start", lambda s: s._fmu.setupExperiment(startTime=-1.0)),
+    ("unknown FMU state", lambda s: s._fmu.setFMUstate(__import__("ctypes").c_void_p(4096))),
+    ("bytes that are no state", lambda s: s._fmu.deSerializeFMUstate(b"xyz")),
+    ("step after a rejected step", lambda s: (s.exit_initialization(),
+                                              _swallow_fmi(lambda: s._fmu.doStep(0.0, -1.0)),
+                                              s._fmu.doStep(0.0, 1.0))),
 ]
+
+
+def _swallow_fmi(call):
+    from fmpy.fmi1 import FMICallException
+    try:
+        call()
+    except FMICallException:
+        pass
 
 
 def _swallow(call):
@@ -406,8 +428,9 @@ def test_rejections_give_the_python_twins_error(python_fmu, native_fmu, what, ac
     for s in (python_fmu, native_fmu):
         s.enter_initialization({"mode": 3})
         result = _wrap(s, action)
-        after = s.get(["valid", "fit"])
-        results.append((result, after["valid"], math.isnan(after["fit"])))
+        after = s.get(["valid", "fit", "a_req", "Theta_total"])
+        results.append((result, after["valid"], math.isnan(after["fit"]),
+                        repr(after["a_req"]), after["Theta_total"]))
     assert results[0][0][0] == "error", results[0]
     assert results[1] == results[0]
 
@@ -553,21 +576,16 @@ def test_missing_mingw_is_one_clear_line(tmp_path):
 
 # --- SSP packages over the native FMUs ---------------------------------------------
 
-def test_ssp_packages_over_the_native_fmus(fmu_path, trainer_path, controller_path, tmp_path):
+def test_ssp_packages_over_the_native_fmus(native_fmu_path, native_trainer_path,
+                                           native_controller_path, tmp_path):
     """``build_fmu.py --native --ssp`` writes LumbarTraining.ssp and
-    LumbarInverse.ssp over the native FMUs: here the three native FMUs are
-    built with the session's Python FMUs as twins and ssp/make_ssp.py packs
-    them; the packages pass ``nrm ssp check`` and hold no Python file."""
+    LumbarInverse.ssp over the native FMUs: here ssp/make_ssp.py packs the
+    session's three native FMUs; the packages pass the reader's checks and
+    ``nrm ssp check`` and hold no Python file."""
     import os
-    from nrm.fmi.native_build import NATIVE_MODELS, build_native_in_subprocess
     from nrm.fmi.native_gen import SOURCE_DIR
-    missing = [n for n, spec in NATIVE_MODELS.items() if not spec.available]
-    if missing:
-        pytest.skip(f"no C model yet for {', '.join(missing)}")
-    twins = {"LumbarExtensor": fmu_path, "TrainerDevice": trainer_path,
-             "ActivationController": controller_path}
-    for name, twin in twins.items():
-        build_native_in_subprocess(tmp_path / f"{name}.fmu", name, twin=twin)
+    for path in (native_fmu_path, native_trainer_path, native_controller_path):
+        shutil.copyfile(path, tmp_path / path.name)
     env = dict(os.environ, PYTHONPATH=str(SOURCE_DIR.parent))
     r = subprocess.run([sys.executable, str(SOURCE_DIR.parent / "ssp" / "make_ssp.py"),
                         "--dist", str(tmp_path)], capture_output=True, text=True, env=env)
@@ -584,7 +602,110 @@ def test_ssp_packages_over_the_native_fmus(fmu_path, trainer_path, controller_pa
                 assert not [e for e in inner.namelist() if e.endswith(".py")], n
                 assert 'generationTool="nrm native C build' in \
                     inner.read("modelDescription.xml").decode()
-        out = subprocess.run([sys.executable, "-c", "import sys; from nrm.frontends.cli import main; "
-                              "sys.exit(main(sys.argv[1:]))", "ssp", "check", str(path)],
-                             capture_output=True, text=True, env=env)
+        cli = [sys.executable, "-c",
+               "import sys; from nrm.frontends.cli import main; sys.exit(main(sys.argv[1:]))"]
+        out = subprocess.run(cli + ["ssp", "check", str(path)], capture_output=True,
+                             text=True, env=env)
         assert out.returncode == 0, out.stderr
+        csv = tmp_path / f"{package}.csv"
+        out = subprocess.run(cli + ["ssp", "run", str(path), "--stop-time", "4",
+                                    "-o", str(csv)], capture_output=True, text=True, env=env)
+        assert out.returncode == 0, out.stderr
+        assert len(csv.read_text().splitlines()) > 100
+
+
+class _Log:
+    def __init__(self):
+        self.messages = []
+
+
+@pytest.mark.parametrize("guid", ["not-the-guid", ""])
+def test_the_guid_is_checked_as_in_the_python_twin(fmu_path, native_fmu_path, guid):
+    """fmi2Instantiate with another build's GUID (or none) fails with the
+    Python twin's message."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    results = []
+    for path in (fmu_path, native_fmu_path):
+        log = _Log()
+        callbacks = FmuSession._make_callbacks(log)
+        md = read_model_description(str(path))
+        fmu = FMU2Slave(guid=guid, unzipDirectory=extract(str(path)),
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName="guid")
+        with pytest.raises(Exception):
+            fmu.instantiate(callbacks=callbacks)
+        results.append([m for _, _, m in log.messages])
+    assert results[0] and results[1] == results[0]
+
+
+def test_outputs_before_initialization_are_the_start_preview(python_fmu, native_fmu):
+    """In initialization mode the outputs and calculated parameters are
+    those the values set so far give at the start (as the Python twin)."""
+    got = []
+    for s in (python_fmu, native_fmu):
+        s.enter_initialization({"mode": 3, "Theta": 3.0, "r_load": 0.2}, {"m": 40.0},
+                               start_time=12.5)
+        got.append(s.get(OUTPUTS))
+        s.set({"m": 10.0})
+        got.append(s.get(OUTPUTS))
+    assert got[0]["a_req"] > 0.0 and got[0] != got[1]
+    assert got[2:] == got[:2]
+
+
+def _state_script(s, mode):
+    """FMU-state operations a master does, with what is read after each."""
+    inputs = {"m": 25.0} if mode == 3 else {"m": 5.0, "a": 0.8}
+    seen = []
+
+    def read(tag):
+        seen.append((tag, s.get(OUTPUTS)))
+
+    s.start({"mode": mode, "fl_curve": True, "fv_curve": mode != 2}, inputs, start_time=3.0)
+    s.step(2.5)
+    good = s.get_state()
+    s.step(2.5)
+    read("after 5 s")
+    seen.append(("bad value", _attempt(s, lambda x: x.set({"m": -1.0}))))
+    read("invalid")
+    bad = s.get_state()
+    s.set_state(good)
+    s.time = 5.5
+    read("restored")
+    s.step(2.5)
+    read("stepped again")
+    s.set_state(bad)
+    read("invalid again")
+    seen.append(("step while invalid", _attempt(s, lambda x: x.step(1.0))))
+    data = s.serialize_state(good)
+    copy = s.deserialize_state(data)
+    s.set_state(copy)
+    s.time = 5.5
+    s.step(2.5)
+    read("from bytes")
+    s._fmu.terminate()
+    ended = s.get_state()
+    s.set_state(good)
+    s.time = 5.5
+    s.set_state(ended)
+    seen.append(("step after terminated state", _attempt(s, lambda x: x.step(1.0))))
+    for st in (good, bad, copy, ended):
+        s.free_state(st)
+    return seen
+
+
+@pytest.mark.parametrize("mode", [1, 2, 3])
+def test_fmu_states_behave_as_in_the_python_twin(python_fmu, native_fmu, mode):
+    a = _state_script(python_fmu, mode)
+    b = _state_script(native_fmu, mode)
+    assert [t for t, _ in a] == [t for t, _ in b]
+    for (tag, x), (_, y) in zip(a, b):
+        if isinstance(x, dict):
+            for name in OUTPUTS:
+                if isinstance(x[name], float) and math.isnan(x[name]):
+                    assert math.isnan(y[name]), (tag, name)
+                else:
+                    assert x[name] == y[name], (tag, name, x[name], y[name])
+        else:
+            assert x == y, tag
+    assert dict(a)["invalid again"]["valid"] is False
+    assert dict(a)["from bytes"] == dict(a)["stepped again"]
