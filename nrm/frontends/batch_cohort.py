@@ -9,6 +9,7 @@ T_fat, T_s, T_rec [s], shoulder height [m], body mass [kg].
 """
 
 import csv
+import functools
 import io
 import math
 import os
@@ -72,9 +73,11 @@ _ENTRY_OF = {"M_max": "M_max", "T_fat": "T_fat", "fit_min": "fit_min", "T_s": "T
 _T_REC_EMPTY = " (an empty cell: Table 2's 10 T_fat)"
 
 
+@functools.lru_cache(maxsize=None)
 def _column_range(name):
     """(whether a number is allowed in cohort column ``name``, the allowed
-    values as text), from the table of allowed values."""
+    values as text), from the table of allowed values (once per column: a
+    cohort has up to 100 000 rows)."""
     entry = limit(_ENTRY_OF[name])
     if name == "T_rec":
         return (lambda x: x != 0 and entry.contains(x),
@@ -98,7 +101,6 @@ def _number(row, name, required=True):
             raise ValueError(f"{name} is missing")
         return None
     contains, allowed = _column_range(name)
-    unit = limit(_ENTRY_OF[name]).unit_text()
     if isinstance(value, str):
         try:
             number = float(value)
@@ -107,6 +109,7 @@ def _number(row, name, required=True):
                              f"allowed: {allowed}") from None
         if not math.isfinite(number) or not contains(number):
             # As typed: 1e309, not the inf it overflows to; -3, not -3.0.
+            unit = limit(_ENTRY_OF[name]).unit_text()
             raise ValueError(f"{name} = {one_line(value, 40)}{unit} is out of "
                              f"range; allowed: {allowed}")
         return number
