@@ -1,9 +1,13 @@
 """Benchmark: batch throughput on a 2-worker local dask cluster against the
 single-process API loop, and the cluster's fixed start-up cost.
 
-Run: ``python benchmarks/bench_batch.py [--repeat 5] [--subjects 2000] [--dask-defaults]``
-(the last: the local cluster with dask's default settings, without
-``LOCAL_CLUSTER_CONFIG``, to see what those settings gain).
+Run: ``python benchmarks/bench_batch.py [--repeat 5] [--subjects 2000]
+[--fmu-kind native|python] [--dask-defaults]`` (the last: the local cluster
+with dask's default settings, without ``LOCAL_CLUSTER_CONFIG``, to see what
+those settings gain). The FMU kind is nrm's default (native) unless given:
+with the native FMU a subject costs about a sixth of the Python FMU's, so
+the batch's fixed costs per chunk weigh more, and the chunks grow by the
+rows' cost (``ROW_COST`` in :mod:`nrm.frontends.batch_engine`).
 
 2000 random subjects, uniform in Table 1's parameter ranges (seeded,
 :func:`nrm.frontends.batch_cohort.random_cohort`), simulated 10-RM. Each round
