@@ -341,6 +341,7 @@ def test_an_interrupted_resume_leaves_only_complete_rows(tmp_path, monkeypatch):
     out.write_bytes(b"\n".join(lines[:3]) + b"\n" + lines[3][:9])   # 2 rows and a half
     monkeypatch.setattr(batch_engine, "MIN_CHUNK_ROWS", 2)
     monkeypatch.setattr(batch_engine, "CHUNKS_PER_WORKER", 100)
+    monkeypatch.setitem(batch_engine.ROW_COST, "closed-form", 1.0)   # no larger chunks
     real, calls = batch_engine.compute_chunk, []
 
     def interrupted(*args):
