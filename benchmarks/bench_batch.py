@@ -1,12 +1,16 @@
 """Benchmark: batch throughput on a 2-worker local dask cluster against the
 single-process API loop, and the cluster's fixed start-up cost.
 
-Run: ``python benchmarks/bench_batch.py [--repeat 5] [--subjects 2000] [--dask-defaults]``
-(the last: the local cluster with dask's default settings, without
-``LOCAL_CLUSTER_CONFIG``, to see what those settings gain).
+Run: ``python benchmarks/bench_batch.py [--repeat 5] [--subjects 2000]
+[--fmu-kind native|python] [--dask-defaults]`` (the last: the local cluster
+with dask's default settings, without ``LOCAL_CLUSTER_CONFIG``, to see what
+those settings gain). The FMU kind is nrm's default (native) unless given:
+with the native FMU a subject costs about a sixth of the Python FMU's, so
+the batch's fixed costs per chunk weigh more, and the chunks grow by the
+rows' cost (``ROW_COST`` in :mod:`nrm.frontends.batch_engine`).
 
 2000 random subjects, uniform in Table 1's parameter ranges (seeded,
-:func:`nrm.frontends.batch.random_cohort`), simulated 10-RM. Each round
+:func:`nrm.frontends.batch_cohort.random_cohort`), simulated 10-RM. Each round
 times, one after the other so they share the machine's state:
 
 * the plain loop: :func:`~nrm.experiments.repetition_maximum.simulated_nrm`
@@ -45,7 +49,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from nrm.frontends.batch import random_cohort, run_batch, write_cohort  # noqa: E402
+from nrm.frontends.batch import run_batch  # noqa: E402
+from nrm.frontends.batch_cohort import random_cohort, write_cohort  # noqa: E402
 
 REPS = 10
 SEED = 2024
@@ -137,6 +142,9 @@ def main():
     parser.add_argument("--repeat", type=int, default=5, help="rounds (default 5)")
     parser.add_argument("--subjects", type=int, default=2000, help="big batch (default 2000)")
     parser.add_argument("--small", type=int, default=400, help="small batch (default 400)")
+    parser.add_argument("--fmu-kind", choices=("native", "python"), default=None,
+                        help="the FMU kind of loop and batch (default: NRM_FMU_KIND, else "
+                             "native); NRM_FMU, if set, is used as it is")
     parser.add_argument("--dask-defaults", action="store_true",
                         help="run the local cluster with dask's default settings instead "
                              "of nrm's LOCAL_CLUSTER_CONFIG (to see what those gain)")
@@ -148,8 +156,8 @@ def main():
         return
     if args.child:
         if args.dask_defaults:
-            import nrm.frontends.batch as batch
-            batch.LOCAL_CLUSTER_CONFIG = {}
+            import nrm.frontends.batch_local as batch_local
+            batch_local.LOCAL_CLUSTER_CONFIG = {}
         child(*args.child)
         return
 
@@ -157,12 +165,15 @@ def main():
     from nrm.fmi.cache import fmu_path
     from nrm.subject import Subject
 
-    os.environ.setdefault("NRM_FMU", str(fmu_path()))     # built once, before timing
+    # Built once, before timing; loop and batch (its processes inherit this) use it.
+    os.environ.setdefault("NRM_FMU", str(fmu_path(kind=args.fmu_kind)))
     big, small = args.subjects, args.small
     rows = random_cohort(big, seed=SEED)
     subjects = [Subject(**{k: v for k, v in r.items() if k != "id"}) for r in rows]
     simulated_nrm(subjects[0], REPS)                        # warm the FMU session
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    from nrm.fmi.cache import fmu_kind_of
+    print(f"{fmu_kind_of(os.environ['NRM_FMU'])} FMU {os.environ['NRM_FMU']}")
     print(f"{big} random subjects in Table 1's ranges (seed {SEED}), simulated {REPS}-RM, "
           f"2 local workers ({'dask defaults' if args.dask_defaults else 'LOCAL_CLUSTER_CONFIG'}); "
           f"{cpus} CPUs, load average {os.getloadavg()[0]:.1f}")

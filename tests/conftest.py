@@ -54,6 +54,13 @@ def native_controller_path(native_fmu_path, controller_path):
 
 
 @pytest.fixture(scope="session")
+def native_dir(native_fmu_path, native_trainer_path, native_controller_path):
+    """``native/`` beside ``fmu_path`` with the three native FMUs, laid out
+    as ``build_fmu.py --native`` lays out dist/ (for NRM_FMU_DIR)."""
+    return native_fmu_path.parent
+
+
+@pytest.fixture(scope="session")
 def session(fmu_path):
     """One extracted FMU and one instance for the whole test session."""
     s = FmuSession(fmu_path, instance_name="tests")
@@ -64,9 +71,12 @@ def session(fmu_path):
 @pytest.fixture(scope="session", autouse=True)
 def use_test_fmu(fmu_path, trainer_path, controller_path):
     """Make nrm's own FMU lookup (CLI, shared session, ``nrm.fmi.cache.fmu_path``
-    for every FMU) use the test builds."""
+    for every FMU) use the test builds: the Python FMUs, which the tests
+    were written against (tests/test_fmu_kinds.py runs every command on
+    both kinds, and the native FMUs are held equal to these)."""
     import os
-    new = {"NRM_FMU": str(fmu_path), "NRM_FMU_DIR": str(fmu_path.parent)}
+    new = {"NRM_FMU": str(fmu_path), "NRM_FMU_DIR": str(fmu_path.parent),
+           "NRM_FMU_KIND": "python"}
     old = {name: os.environ.get(name) for name in new}
     os.environ.update(new)
     yield

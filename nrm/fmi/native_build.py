@@ -187,11 +187,13 @@ beside this file describe the model and its variables.
 """
 
 
-def build_native(spec, output, twin=None):
+def build_native(spec, output, twin=None, win64=True):
     """Build the native FMU of ``spec`` into ``output``; return its path.
 
     ``twin``: an already built Python FMU of the same sources to take the
-    description and documentation from (default: build one).
+    description and documentation from (default: build one). ``win64``:
+    False leaves the Windows binary out (nrm's own cache on this machine
+    needs no mingw).
     """
     output = Path(output).resolve()
     _build.archive_date_time()
@@ -208,12 +210,13 @@ def build_native(spec, output, twin=None):
         generate_sources(spec, guid_of(xml), src)
         sources = _copy_sources(spec, src)
         so = compile_linux(src, sources, f"{spec.name}.so")
-        dll = compile_win64(src, sources, f"{spec.name}.dll")
+        binaries = [(f"binaries/linux64/{spec.name}.so", so.read_bytes())]
+        if win64:
+            dll = compile_win64(src, sources, f"{spec.name}.dll")
+            binaries.append((f"binaries/win64/{spec.name}.dll", dll.read_bytes()))
         note = NOTE.format(name=spec.name, folder=spec.folder).encode("utf-8")
         entries = sorted([("modelDescription.xml", native_description(xml).encode("utf-8")),
-                          (f"binaries/linux64/{spec.name}.so", so.read_bytes()),
-                          (f"binaries/win64/{spec.name}.dll", dll.read_bytes()),
-                          ("documentation/native.txt", note)] + docs)
+                          ("documentation/native.txt", note)] + binaries + docs)
         _build._write_archive(entries, output)
     return output
 
@@ -259,19 +262,21 @@ def main_native(dist, fmu=None, ssp=False):
     return 0
 
 
-def build_native_in_subprocess(output, name="LumbarExtensor", twin=None):
+def build_native_in_subprocess(output, name="LumbarExtensor", twin=None, win64=True):
     """Build native FMU ``name`` in a fresh Python process (the generator
-    imports the FMU's Python modules); return its path."""
+    imports the FMU's Python modules); return its path. ``win64`` as for
+    :func:`build_native`."""
     code = ("import sys; from pathlib import Path; "
             "from nrm.fmi.native_build import NATIVE_MODELS, build_native; "
             "twin = Path(sys.argv[3]) if sys.argv[3] else None; "
-            "build_native(NATIVE_MODELS[sys.argv[1]], sys.argv[2], twin=twin)")
+            "build_native(NATIVE_MODELS[sys.argv[1]], sys.argv[2], twin=twin, "
+            "win64=sys.argv[4] == '1')")
     root = str(SOURCE_DIR.parent)
     env = dict(os.environ)
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     result = subprocess.run([sys.executable, "-c", code, name, str(output),
-                             str(twin) if twin else ""], capture_output=True, text=True,
-                            env=env, cwd=root)
+                             str(twin) if twin else "", "1" if win64 else "0"],
+                            capture_output=True, text=True, env=env, cwd=root)
     if result.returncode != 0:
         lines = result.stderr.strip().splitlines() or ["(no message)"]
         raise RuntimeError(f"building the native FMU failed: {lines[-1]}")

@@ -4,11 +4,12 @@ the CLI: one line on stderr, exit code 2. dask is imported only when the
 command runs, so ``nrm --help`` stays fast.
 """
 
-from nrm.frontends.batch import (
-    COHORT_COLUMNS, MAX_REPS, METHODS, OPTIONAL_COLUMNS, SCHEDULER_TIMEOUT,
-)
+from nrm.frontends.batch import METHODS
+from nrm.frontends.batch_cohort import COHORT_COLUMNS, MAX_REPS, OPTIONAL_COLUMNS
+from nrm.frontends.batch_remote import SCHEDULER_TIMEOUT
 from nrm.frontends.cli import _limit, _Terminated
 from nrm.frontends.errors import CliError
+from nrm.frontends.mvc_options import add_fmu_kind_option
 
 
 def cmd_batch(args):
@@ -23,7 +24,8 @@ def cmd_batch(args):
         rows = run_batch(args.cohort, reps=args.reps, method=args.method, workers=args.workers,
                          scheduler=args.scheduler, output=args.output, resume=args.resume,
                          force=args.force, progress=True,
-                         scheduler_timeout=args.scheduler_timeout, summary=summary)
+                         scheduler_timeout=args.scheduler_timeout, summary=summary,
+                         fmu_kind=args.fmu_kind)
     except KeyboardInterrupt:
         raise CliError(f"nrm batch: interrupted; {_what_is_kept(args.output)}") from None
     except _Terminated:         # SIGTERM: exit 143, saying the same
@@ -61,11 +63,11 @@ def _check_outputs(args):
     a cohort that cannot is reported by the batch itself)."""
     from pathlib import Path
 
-    from nrm.frontends.batch import _read_cohort_file
+    from nrm.frontends.batch_cohort import read_cohort_file
     from nrm.frontends.output import check_output
     inputs = [("the cohort file", args.cohort)]
     try:
-        rows, base, has_mvc = _read_cohort_file(args.cohort)
+        rows, base, has_mvc = read_cohort_file(args.cohort)
     except (ValueError, OSError):
         rows, has_mvc = [], False
     if has_mvc:
@@ -79,7 +81,7 @@ def _check_outputs(args):
 
 
 def _reps(text):
-    from nrm.frontends.batch import parse_reps
+    from nrm.frontends.batch_cohort import parse_reps
     import argparse
     try:
         return parse_reps(text)
@@ -130,4 +132,5 @@ def add_commands(sub):
                    help="continue RESULTS.csv of an interrupted run: compute only the "
                         "missing rows (same cohort and options)")
     g.add_argument("--force", action="store_true", help="overwrite an existing RESULTS.csv")
+    add_fmu_kind_option(b)
     b.set_defaults(func=cmd_batch)
