@@ -1,0 +1,775 @@
+/*
+ * A scripted FMI 2.0 co-simulation host in C99: loads one FMU's binary
+ * (dlopen on Linux, LoadLibrary on Windows), runs the commands of a script
+ * and prints every result in full precision (%.17g), so that two builds of
+ * this host (linux64 and win64, the latter run under wine) and two FMUs
+ * (the native one and its Python twin) can be compared line by line.
+ *
+ * usage: fmu_script <extracted FMU dir> <model identifier> [script file]
+ *        (no script file: the script is read from stdin)
+ *
+ * One command a line, words separated by blanks, '#' starts a comment.
+ * Every FMI call prints "CALL <command> -> <status>[ name=value ...]",
+ * every message of the logger "LOG status=S category=C instance=I: text".
+ *
+ *   instantiate [NAME [GUID [RESOURCES [me|nocb|nolog|noalloc]]]]
+ *               GUID and RESOURCES: '-' the FMU's own, NULL, or the text;
+ *               prints ok or null
+ *   free | reset | terminate | enter | exit | cancel
+ *   setup START [STOP|-] [TOLERANCE|-]
+ *   debug on|off [CATEGORY...]
+ *   set SPEC VALUE [SPEC VALUE ...]   one setter call a pair
+ *   get SPEC [SPEC ...]               one getter call a variable
+ *   getnull SPEC                      the getter with a NULL values array
+ *   getall                            every variable, with its own getter
+ *   step H | stepat T H               fmi2DoStep from the host's time / T
+ *   run N H SPEC...                   N steps of H, the variables after each
+ *   getstate K | setstate K|NULL|GARBAGE | freestate K|NULL
+ *   getstatenull                      fmi2GetFMUstate(c, NULL)
+ *   serialize K [SMALL]               bytes of state K into buffer K
+ *   deserialize K [half|random N|flip I|zero N]  buffer K into state K
+ *   dirder OUT IN | inder SPEC ORDER VALUE | outder SPEC ORDER
+ *   version | types
+ *   unload | load
+ *   loadcycles N   N times: load, instantiate, one step, free, unload
+ *   instcycles N   N times: instantiate, one step, free
+ *   rss            the process's resident memory in KiB (0 if unknown)
+ *   threads N ... end   the block once serially, then in N threads at once
+ *                  (each with its own instance); prints whether every
+ *                  thread's output equals the serial one, then that output
+ *
+ * SPEC is a variable's name, TYPE@name (another type's call on that
+ * variable's valueReference, TYPE one of R I B S) or TYPE:VR (any value
+ * reference); TYPE:NULL passes a NULL valueReference array.  VALUE: a
+ * number, nan, inf, -inf, true, false, NULL (a NULL values array) or text.
+ * A command prefixed with @NULL or @GARBAGE passes a NULL or a garbage
+ * instance pointer instead of the instance.
+ */
+#ifdef _WIN32
+#define WIN32_LEAN_AND_MEAN
+#define PSAPI_VERSION 2
+#include <windows.h>
+#include <psapi.h>
+#else
+#define _POSIX_C_SOURCE 200809L
+#include <dlfcn.h>
+#include <pthread.h>
+#include <unistd.h>
+#endif
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+
+#ifdef _WIN32
+#define PLATFORM "win64"
+#define LIB_SUFFIX ".dll"
+typedef HMODULE Lib;
+static Lib lib_open(const char *path) { return LoadLibraryA(path); }
+static void *lib_symbol(Lib lib, const char *name) {
+    return (void *)(INT_PTR)GetProcAddress(lib, name);
+}
+static int lib_close(Lib lib) { return FreeLibrary(lib) ? 0 : -1; }
+static const char *lib_error(void) { return "LoadLibrary failed"; }
+#else
+#define PLATFORM "linux64"
+#define LIB_SUFFIX ".so"
+typedef void *Lib;
+static Lib lib_open(const char *path) { return dlopen(path, RTLD_NOW | RTLD_LOCAL); }
+static void *lib_symbol(Lib lib, const char *name) { return dlsym(lib, name); }
+static int lib_close(Lib lib) { return dlclose(lib); }
+static const char *lib_error(void) { return dlerror(); }
+#endif
+
+/* --- the FMU's functions ---------------------------------------------------- */
+
+#define FMI2_FUNCTIONS(X) X(fmi2GetTypesPlatform) X(fmi2GetVersion) X(fmi2SetDebugLogging) \
+    X(fmi2Instantiate) X(fmi2FreeInstance) X(fmi2SetupExperiment)                       \
+    X(fmi2EnterInitializationMode) X(fmi2ExitInitializationMode) X(fmi2Terminate)       \
+    X(fmi2Reset) X(fmi2GetReal) X(fmi2GetInteger) X(fmi2GetBoolean) X(fmi2GetString)    \
+    X(fmi2SetReal) X(fmi2SetInteger) X(fmi2SetBoolean) X(fmi2SetString)                 \
+    X(fmi2GetFMUstate) X(fmi2SetFMUstate) X(fmi2FreeFMUstate)                          \
+    X(fmi2SerializedFMUstateSize) X(fmi2SerializeFMUstate) X(fmi2DeSerializeFMUstate)  \
+    X(fmi2GetDirectionalDerivative) X(fmi2SetRealInputDerivatives)                      \
+    X(fmi2GetRealOutputDerivatives) X(fmi2DoStep) X(fmi2CancelStep)
+
+typedef struct {
+    Lib lib;
+#define FIELD(f) f##TYPE *f;
+    FMI2_FUNCTIONS(FIELD)
+#undef FIELD
+} Api;
+
+static char lib_path[4400], fmu_dir[4096], resources_uri[4200], guid[256];
+
+static int api_load(Api *api) {
+    memset(api, 0, sizeof *api);
+    api->lib = lib_open(lib_path);
+    if (!api->lib) {
+        printf("LOAD failed %s: %s\n", lib_path, lib_error());
+        return -1;
+    }
+#define LOOKUP(f)                                                  \
+    api->f = (f##TYPE *)lib_symbol(api->lib, #f);                  \
+    if (!api->f) { printf("LOAD missing %s\n", #f); return -1; }
+    FMI2_FUNCTIONS(LOOKUP)
+#undef LOOKUP
+    return 0;
+}
+
+/* --- the model description (a crude scan, enough for our own FMUs) ----------- */
+
+typedef struct {
+    char name[128];
+    fmi2ValueReference vr;
+    char type; /* R I B S */
+} Variable;
+
+static Variable *variables = NULL;
+static size_t n_variables = 0;
+
+static char *read_file(const char *path) {
+    FILE *f = fopen(path, "rb");
+    char *text;
+    long size;
+    if (!f) return NULL;
+    fseek(f, 0, SEEK_END);
+    size = ftell(f);
+    fseek(f, 0, SEEK_SET);
+    text = (char *)malloc((size_t)size + 1);
+    if (text && fread(text, 1, (size_t)size, f) != (size_t)size) { free(text); text = NULL; }
+    if (text) text[size] = '\0';
+    fclose(f);
+    return text;
+}
+
+static int attribute(const char *from, const char *end, const char *key, char *out,
+                     size_t size) {
+    const char *p = strstr(from, key), *q;
+    if (!p || (end && p > end)) return 0;
+    p += strlen(key);
+    q = strchr(p, '"');
+    if (!q || (size_t)(q - p) >= size) return 0;
+    memcpy(out, p, (size_t)(q - p));
+    out[q - p] = '\0';
+    return 1;
+}
+
+static int read_model_description(void) {
+    char path[4200], number[32];
+    char *text, *p;
+    snprintf(path, sizeof path, "%s/modelDescription.xml", fmu_dir);
+    text = read_file(path);
+    if (!text) { printf("no %s\n", path); return -1; }
+    if (!attribute(text, NULL, " guid=\"", guid, sizeof guid)) { free(text); return -1; }
+    for (p = strstr(text, "<ScalarVariable"); p; p = strstr(p + 1, "<ScalarVariable")) {
+        const char *close = strstr(p, "</ScalarVariable>");
+        Variable v;
+        const char *t;
+        if (!close) break;
+        memset(&v, 0, sizeof v);
+        if (!attribute(p, close, " name=\"", v.name, sizeof v.name) ||
+            !attribute(p, close, "valueReference=\"", number, sizeof number))
+            continue;
+        v.vr = (fmi2ValueReference)strtoul(number, NULL, 10);
+        for (t = p; t < close && *t; t++) {
+            if (*t != '<' || t == p) continue;
+            if (!strncmp(t, "<Real", 5)) v.type = 'R';
+            else if (!strncmp(t, "<Integer", 8) || !strncmp(t, "<Enumeration", 12)) v.type = 'I';
+            else if (!strncmp(t, "<Boolean", 8)) v.type = 'B';
+            else if (!strncmp(t, "<String", 7)) v.type = 'S';
+            if (v.type) break;
+        }
+        variables = (Variable *)realloc(variables, (n_variables + 1) * sizeof *variables);
+        variables[n_variables++] = v;
+    }
+    free(text);
+    return 0;
+}
+
+/* --- output: stdout, or a buffer per thread ------------------------------------ */
+
+typedef struct {
+    char *text;
+    size_t length, size;
+} Buffer;
+
+#define N_SLOTS 8
+
+typedef struct {
+    Api *api;
+    fmi2Component c;
+    fmi2FMUstate states[N_SLOTS];
+    fmi2Byte *bytes[N_SLOTS];
+    size_t n_bytes[N_SLOTS];
+    double t;
+    Buffer *out; /* NULL: stdout */
+    fmi2CallbackFunctions callbacks;
+} Context;
+
+static void say(Context *x, const char *format, ...) {
+    va_list args;
+    va_start(args, format);
+    if (x && x->out) {
+        Buffer *b = x->out;
+        char line[8192];
+        int n = vsnprintf(line, sizeof line, format, args);
+        size_t len = n < 0 ? 0 : (size_t)n >= sizeof line ? sizeof line - 1 : (size_t)n;
+        if (b->length + len + 1 > b->size) {
+            b->size = 2 * (b->length + len + 1);
+            b->text = (char *)realloc(b->text, b->size);
+        }
+        memcpy(b->text + b->length, line, len + 1);
+        b->length += len;
+    } else {
+        vprintf(format, args);
+        fflush(stdout);
+    }
+    va_end(args);
+}
+
+static void log_message(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
+                        fmi2String category, fmi2String message, ...) {
+    char text[4096];
+    va_list args;
+    va_start(args, message);
+    if (message) vsnprintf(text, sizeof text, message, args);
+    else snprintf(text, sizeof text, "(NULL message)");
+    va_end(args);
+    say((Context *)env, "LOG status=%d category=%s instance=%s: %s\n", (int)status,
+        category ? category : "(NULL)", name ? name : "(NULL)", text);
+}
+
+/* --- values ------------------------------------------------------------------- */
+
+static void format_real(char *out, size_t size, double v) {
+    if (isnan(v)) snprintf(out, size, "nan");
+    else if (isinf(v)) snprintf(out, size, v > 0 ? "inf" : "-inf");
+    else snprintf(out, size, "%.17g", v);
+}
+
+static double parse_real(const char *s) {
+    if (!strcmp(s, "nan")) return NAN;
+    if (!strcmp(s, "-nan")) return -NAN;
+    if (!strcmp(s, "inf")) return INFINITY;
+    if (!strcmp(s, "-inf")) return -INFINITY;
+    return strtod(s, NULL);
+}
+
+typedef struct {
+    char type;
+    int null_vr;
+    fmi2ValueReference vr;
+    const char *name;
+} Spec;
+
+static int parse_spec(const char *text, Spec *spec) {
+    size_t k;
+    const char *name = text;
+    memset(spec, 0, sizeof *spec);
+    spec->name = text;
+    if (text[0] && text[1] == ':') {
+        spec->type = text[0];
+        if (!strcmp(text + 2, "NULL")) spec->null_vr = 1;
+        else spec->vr = (fmi2ValueReference)strtoul(text + 2, NULL, 10);
+        return strchr("RIBS", spec->type) ? 0 : -1;
+    }
+    if (text[0] && text[1] == '@') {
+        spec->type = text[0];
+        name = text + 2;
+    }
+    for (k = 0; k < n_variables; k++)
+        if (!strcmp(variables[k].name, name)) {
+            spec->vr = variables[k].vr;
+            if (!spec->type) spec->type = variables[k].type;
+            return strchr("RIBS", spec->type) ? 0 : -1;
+        }
+    return -1;
+}
+
+static fmi2Status set_value(Context *x, fmi2Component c, const Spec *s, const char *value) {
+    const fmi2ValueReference *vr = s->null_vr ? NULL : &s->vr;
+    int null = !strcmp(value, "NULL");
+    fmi2Real r = parse_real(value);
+    fmi2Integer i = (fmi2Integer)strtol(value, NULL, 10);
+    fmi2Boolean b = !strcmp(value, "true") || !strcmp(value, "1");
+    fmi2String str = value;
+    switch (s->type) {
+    case 'R': return x->api->fmi2SetReal(c, vr, 1, null ? NULL : &r);
+    case 'I': return x->api->fmi2SetInteger(c, vr, 1, null ? NULL : &i);
+    case 'B': return x->api->fmi2SetBoolean(c, vr, 1, null ? NULL : &b);
+    default: return x->api->fmi2SetString(c, vr, 1, null ? NULL : &str);
+    }
+}
+
+/* The value as text into out (printed whatever the status). */
+static fmi2Status get_value(Context *x, fmi2Component c, const Spec *s, int null, char *out,
+                            size_t size) {
+    const fmi2ValueReference *vr = s->null_vr ? NULL : &s->vr;
+    fmi2Real r = -12345.0;
+    fmi2Integer i = -12345;
+    fmi2Boolean b = 77;
+    fmi2String str = NULL;
+    fmi2Status st;
+    switch (s->type) {
+    case 'R':
+        st = x->api->fmi2GetReal(c, vr, 1, null ? NULL : &r);
+        format_real(out, size, r);
+        break;
+    case 'I':
+        st = x->api->fmi2GetInteger(c, vr, 1, null ? NULL : &i);
+        snprintf(out, size, "%ld", (long)i);
+        break;
+    case 'B':
+        st = x->api->fmi2GetBoolean(c, vr, 1, null ? NULL : &b);
+        snprintf(out, size, "%d", (int)b);
+        break;
+    default:
+        st = x->api->fmi2GetString(c, vr, 1, null ? NULL : &str);
+        snprintf(out, size, "\"%s\"", str ? str : "(NULL)");
+        break;
+    }
+    if (st > fmi2Warning && !null) snprintf(out, size, "?");
+    return st;
+}
+
+/* --- commands ----------------------------------------------------------------- */
+
+static double garbage[64];
+
+static int instantiate(Context *x, int argc, char **argv) {
+    const char *name = argc > 1 ? argv[1] : "fmu_script";
+    const char *g = argc > 2 ? argv[2] : "-", *r = argc > 3 ? argv[3] : "-";
+    const char *how = argc > 4 ? argv[4] : "";
+    fmi2CallbackFunctions cb = x->callbacks;
+    fmi2Type type = strcmp(how, "me") ? fmi2CoSimulation : fmi2ModelExchange;
+    if (x->c) { say(x, "CALL instantiate -> host error: free the instance first\n"); return -1; }
+    if (!strcmp(how, "nolog")) cb.logger = NULL;
+    if (!strcmp(how, "noalloc")) cb.allocateMemory = NULL;
+    x->callbacks = cb;
+    x->c = x->api->fmi2Instantiate(
+        name, type, !strcmp(g, "NULL") ? NULL : !strcmp(g, "-") ? guid : g,
+        !strcmp(r, "NULL") ? NULL : !strcmp(r, "-") ? resources_uri : r,
+        strcmp(how, "nocb") ? &x->callbacks : NULL, fmi2False, fmi2False);
+    x->t = 0.0;
+    say(x, "-> %s\n", x->c ? "ok" : "null");
+    return 0;
+}
+
+static void free_slot(Context *x, int k) {
+    if (x->states[k] && x->c) x->api->fmi2FreeFMUstate(x->c, &x->states[k]);
+    x->states[k] = NULL;
+    free(x->bytes[k]);
+    x->bytes[k] = NULL;
+    x->n_bytes[k] = 0;
+}
+
+static int slot_of(const char *s) {
+    int k = s ? atoi(s) : 0;
+    return k >= 0 && k < N_SLOTS ? k : 0;
+}
+
+static int one_step_cycle(Context *x) {
+    x->c = x->api->fmi2Instantiate("cycle", fmi2CoSimulation, guid, resources_uri,
+                                   &x->callbacks, fmi2False, fmi2False);
+    if (!x->c) return -1;
+    x->api->fmi2SetupExperiment(x->c, fmi2False, 0, 0.0, fmi2False, 0);
+    x->api->fmi2EnterInitializationMode(x->c);
+    x->api->fmi2ExitInitializationMode(x->c);
+    if (x->api->fmi2DoStep(x->c, 0.0, 0.5, fmi2True) > fmi2Warning) return -1;
+    x->api->fmi2FreeInstance(x->c);
+    x->c = NULL;
+    return 0;
+}
+
+static long rss_kib(void) {
+#ifdef _WIN32
+    PROCESS_MEMORY_COUNTERS pmc;
+    if (!GetProcessMemoryInfo(GetCurrentProcess(), &pmc, sizeof pmc)) return 0;
+    return (long)(pmc.WorkingSetSize / 1024);
+#else
+    long pages = 0, resident = 0;
+    FILE *f = fopen("/proc/self/statm", "r");
+    if (!f) return 0;
+    if (fscanf(f, "%ld %ld", &pages, &resident) != 2) resident = 0;
+    fclose(f);
+    return resident * (sysconf(_SC_PAGESIZE) / 1024);
+#endif
+}
+
+static int command(Context *x, int argc, char **argv) {
+    const char *cmd = argv[0];
+    fmi2Component c = x->c;
+    fmi2Status st = fmi2OK;
+    Api *f = x->api;
+    char value[512];
+    int k;
+    if (!strcmp(cmd, "@NULL") || !strcmp(cmd, "@GARBAGE")) {
+        c = !strcmp(cmd, "@NULL") ? NULL : (fmi2Component)garbage;
+        argv++;
+        argc--;
+        if (argc < 1) return -1;
+        cmd = argv[0];
+    }
+    if (!strcmp(cmd, "instantiate")) return instantiate(x, argc, argv);
+    if (!strcmp(cmd, "free")) {
+        for (k = 0; k < N_SLOTS; k++) free_slot(x, k);
+        f->fmi2FreeInstance(c);
+        if (c == x->c) x->c = NULL;
+        say(x, "-> done\n");
+        return 0;
+    }
+    if (!strcmp(cmd, "version") || !strcmp(cmd, "types")) {
+        const char *s = !strcmp(cmd, "version") ? f->fmi2GetVersion() : f->fmi2GetTypesPlatform();
+        say(x, "-> \"%s\"\n", s ? s : "(NULL)");
+        return 0;
+    }
+    if (!strcmp(cmd, "reset")) st = f->fmi2Reset(c);
+    else if (!strcmp(cmd, "terminate")) st = f->fmi2Terminate(c);
+    else if (!strcmp(cmd, "enter")) st = f->fmi2EnterInitializationMode(c);
+    else if (!strcmp(cmd, "exit")) st = f->fmi2ExitInitializationMode(c);
+    else if (!strcmp(cmd, "cancel")) st = f->fmi2CancelStep(c);
+    else if (!strcmp(cmd, "setup") && argc >= 2) {
+        int has_stop = argc > 2 && strcmp(argv[2], "-");
+        int has_tol = argc > 3 && strcmp(argv[3], "-");
+        x->t = parse_real(argv[1]);
+        st = f->fmi2SetupExperiment(c, has_tol ? fmi2True : fmi2False,
+                                    has_tol ? parse_real(argv[3]) : 0.0, x->t,
+                                    has_stop ? fmi2True : fmi2False,
+                                    has_stop ? parse_real(argv[2]) : 0.0);
+    } else if (!strcmp(cmd, "debug") && argc >= 2) {
+        st = f->fmi2SetDebugLogging(c, !strcmp(argv[1], "on") ? fmi2True : fmi2False,
+                                    (size_t)(argc - 2),
+                                    argc > 2 ? (const fmi2String *)(argv + 2) : NULL);
+    } else if (!strcmp(cmd, "set")) {
+        for (k = 1; k + 1 < argc; k += 2) {
+            Spec s;
+            fmi2Status one;
+            if (parse_spec(argv[k], &s)) { say(x, "-> host error: no variable %s\n", argv[k]); return -1; }
+            one = set_value(x, c, &s, argv[k + 1]);
+            if (one > st) st = one;
+        }
+    } else if (!strcmp(cmd, "get") || !strcmp(cmd, "getnull") || !strcmp(cmd, "getall")) {
+        char line[16384] = "";
+        size_t used = 0;
+        int all = !strcmp(cmd, "getall"), n = all ? (int)n_variables : argc - 1;
+        for (k = 0; k < n; k++) {
+            Spec s;
+            fmi2Status one;
+            if (all) {
+                s.type = variables[k].type;
+                s.vr = variables[k].vr;
+                s.null_vr = 0;
+                s.name = variables[k].name;
+            } else if (parse_spec(argv[k + 1], &s)) {
+                say(x, "-> host error: no variable %s\n", argv[k + 1]);
+                return -1;
+            }
+            one = get_value(x, c, &s, !strcmp(cmd, "getnull"), value, sizeof value);
+            if (one > st) st = one;
+            used += (size_t)snprintf(line + used, sizeof line - used, " %s=%s", s.name, value);
+            if (used >= sizeof line) used = sizeof line - 1;
+        }
+        say(x, "-> %d%s\n", (int)st, line);
+        return 0;
+    } else if (!strcmp(cmd, "step") || !strcmp(cmd, "stepat")) {
+        int at = !strcmp(cmd, "stepat");
+        double t, h;
+        if (argc < (at ? 3 : 2)) return -1;
+        t = at ? parse_real(argv[1]) : x->t;
+        h = parse_real(argv[at ? 2 : 1]);
+        st = f->fmi2DoStep(c, t, h, fmi2True);
+        if (st <= fmi2Warning) x->t = t + h;
+    } else if (!strcmp(cmd, "run") && argc >= 3) {
+        int n = atoi(argv[1]), i;
+        double h = parse_real(argv[2]);
+        say(x, "-> begin\n");
+        for (i = 0; i < n; i++) {
+            char line[16384] = "";
+            size_t used = 0;
+            fmi2Status one;
+            st = f->fmi2DoStep(c, x->t, h, fmi2True);
+            if (st <= fmi2Warning) x->t += h;
+            for (k = 3; k < argc; k++) {
+                Spec s;
+                if (parse_spec(argv[k], &s)) { say(x, "host error: no variable %s\n", argv[k]); return -1; }
+                one = get_value(x, c, &s, 0, value, sizeof value);
+                if (one > fmi2Warning) st = one;
+                used += (size_t)snprintf(line + used, sizeof line - used, " %s=%s", argv[k], value);
+                if (used >= sizeof line) used = sizeof line - 1;
+            }
+            format_real(value, sizeof value, x->t);
+            say(x, "STEP t=%s -> %d%s\n", value, (int)st, line);
+            if (st > fmi2Warning) break;
+        }
+        return 0;
+    } else if (!strcmp(cmd, "getstate")) {
+        k = slot_of(argc > 1 ? argv[1] : NULL);
+        if (x->states[k]) f->fmi2FreeFMUstate(c, &x->states[k]);
+        x->states[k] = NULL;
+        st = f->fmi2GetFMUstate(c, &x->states[k]);
+    } else if (!strcmp(cmd, "getstatenull")) {
+        st = f->fmi2GetFMUstate(c, NULL);
+    } else if (!strcmp(cmd, "setstate") && argc >= 2) {
+        fmi2FMUstate s = !strcmp(argv[1], "NULL") ? NULL
+                         : !strcmp(argv[1], "GARBAGE") ? (fmi2FMUstate)(garbage + 3)
+                                                       : x->states[slot_of(argv[1])];
+        st = f->fmi2SetFMUstate(c, s);
+    } else if (!strcmp(cmd, "freestate") && argc >= 2) {
+        if (!strcmp(argv[1], "NULL")) st = f->fmi2FreeFMUstate(c, NULL);
+        else st = f->fmi2FreeFMUstate(c, &x->states[slot_of(argv[1])]);
+    } else if (!strcmp(cmd, "serialize") && argc >= 2) {
+        size_t size = 0;
+        k = slot_of(argv[1]);
+        st = f->fmi2SerializedFMUstateSize(c, x->states[k], &size);
+        if (st <= fmi2Warning) {
+            size_t want = argc > 2 && !strcmp(argv[2], "SMALL") ? size / 2 : size;
+            free(x->bytes[k]);
+            x->bytes[k] = (fmi2Byte *)malloc(size ? size : 1);
+            memset(x->bytes[k], 0, size ? size : 1);
+            x->n_bytes[k] = size;
+            st = f->fmi2SerializeFMUstate(c, x->states[k], x->bytes[k], want);
+        }
+        say(x, "-> %d size=%lu\n", (int)st, (unsigned long)size);
+        return 0;
+    } else if (!strcmp(cmd, "deserialize") && argc >= 2) {
+        const char *how = argc > 2 ? argv[2] : "";
+        size_t n = argc > 3 ? (size_t)atol(argv[3]) : 0, i;
+        fmi2Byte *bytes;
+        k = slot_of(argv[1]);
+        if (!strcmp(how, "random") || !strcmp(how, "zero")) {
+            free(x->bytes[k]);
+            x->bytes[k] = (fmi2Byte *)malloc(n ? n : 1);
+            x->n_bytes[k] = n;
+            srand(16);
+            for (i = 0; i < n; i++)
+                x->bytes[k][i] = !strcmp(how, "zero") ? 0 : (fmi2Byte)(rand() & 0xff);
+        }
+        bytes = (fmi2Byte *)malloc(x->n_bytes[k] ? x->n_bytes[k] : 1);
+        if (x->n_bytes[k]) memcpy(bytes, x->bytes[k], x->n_bytes[k]);
+        n = x->n_bytes[k];
+        if (!strcmp(how, "half")) n /= 2;
+        if (!strcmp(how, "flip") && argc > 3 && (size_t)atol(argv[3]) < n)
+            bytes[atol(argv[3])] ^= 0x5a;
+        if (x->states[k]) f->fmi2FreeFMUstate(c, &x->states[k]);
+        x->states[k] = NULL;
+        st = f->fmi2DeSerializeFMUstate(c, bytes, n, &x->states[k]);
+        free(bytes);
+        say(x, "-> %d state=%s\n", (int)st, x->states[k] ? "set" : "null");
+        return 0;
+    } else if (!strcmp(cmd, "dirder") && argc >= 3) {
+        Spec out, in;
+        fmi2Real seed = 1.0, d = 0.0;
+        if (parse_spec(argv[1], &out) || parse_spec(argv[2], &in)) return -1;
+        st = f->fmi2GetDirectionalDerivative(c, &out.vr, 1, &in.vr, 1, &seed, &d);
+    } else if (!strcmp(cmd, "inder") && argc >= 4) {
+        Spec s;
+        fmi2Integer order = atoi(argv[2]);
+        fmi2Real v = parse_real(argv[3]);
+        if (parse_spec(argv[1], &s)) return -1;
+        st = f->fmi2SetRealInputDerivatives(c, &s.vr, 1, &order, &v);
+    } else if (!strcmp(cmd, "outder") && argc >= 3) {
+        Spec s;
+        fmi2Integer order = atoi(argv[2]);
+        fmi2Real v = 0.0;
+        if (parse_spec(argv[1], &s)) return -1;
+        st = f->fmi2GetRealOutputDerivatives(c, &s.vr, 1, &order, &v);
+    } else if (!strcmp(cmd, "rss")) {
+        say(x, "-> %ld\n", rss_kib());
+        return 0;
+    } else if (!strcmp(cmd, "unload") || !strcmp(cmd, "load")) {
+        int load = !strcmp(cmd, "load");
+        if (x->c) { say(x, "-> host error: free the instance first\n"); return -1; }
+        if (load ? api_load(f) : lib_close(f->lib)) return -1;
+        if (!load) memset(f, 0, sizeof *f);
+        say(x, "-> done\n");
+        return 0;
+    } else if ((!strcmp(cmd, "loadcycles") || !strcmp(cmd, "instcycles")) && argc >= 2) {
+        int n = atoi(argv[1]), i, loads = !strcmp(cmd, "loadcycles");
+        long first = 0;
+        if (x->c) { say(x, "-> host error: free the instance first\n"); return -1; }
+        for (i = 0; i < n; i++) {
+            if (loads && (lib_close(f->lib) || api_load(f))) { say(x, "-> load failed\n"); return -1; }
+            if (one_step_cycle(x)) { say(x, "-> cycle %d failed\n", i); return -1; }
+            if (i == 9 || (n < 10 && i == 0)) first = rss_kib();
+        }
+        say(x, "-> done rss_after_10=%ld rss_end=%ld\n", first, rss_kib());
+        return 0;
+    } else {
+        say(x, "-> host error: unknown command\n");
+        return -1;
+    }
+    say(x, "-> %d\n", (int)st);
+    return 0;
+}
+
+/* --- scripts -------------------------------------------------------------------- */
+
+#define MAX_WORDS 64
+
+static int run_line(Context *x, const char *text) {
+    char line[4096], *words[MAX_WORDS], *p;
+    int n = 0;
+    snprintf(line, sizeof line, "%s", text);
+    if ((p = strchr(line, '#')) != NULL) *p = '\0';
+    for (p = strtok(line, " \t\r\n"); p && n < MAX_WORDS; p = strtok(NULL, " \t\r\n"))
+        words[n++] = p;
+    if (n == 0) return 0;
+    {
+        char echo[4096] = "";
+        size_t used = 0;
+        int k;
+        for (k = 0; k < n; k++) {
+            used += (size_t)snprintf(echo + used, sizeof echo - used, k ? " %s" : "%s", words[k]);
+            if (used >= sizeof echo) used = sizeof echo - 1;
+        }
+        say(x, "CALL %s\n", echo);
+    }
+    return command(x, n, words);
+}
+
+typedef struct {
+    Context context;
+    char **lines;
+    int n_lines;
+    int result;
+} Block;
+
+static void block_init(Block *b, Api *api, char **lines, int n, Buffer *out) {
+    memset(b, 0, sizeof *b);
+    b->context.api = api;
+    b->context.out = out;
+    b->context.callbacks.logger = log_message;
+    b->context.callbacks.allocateMemory = calloc;
+    b->context.callbacks.freeMemory = free;
+    b->context.callbacks.componentEnvironment = &b->context;
+    b->lines = lines;
+    b->n_lines = n;
+}
+
+static void block_end(Block *b) {
+    int k;
+    for (k = 0; k < N_SLOTS; k++) free_slot(&b->context, k);
+    if (b->context.c) b->context.api->fmi2FreeInstance(b->context.c);
+    b->context.c = NULL;
+}
+
+static void block_run(Block *b) {
+    int i;
+    b->result = 0;
+    for (i = 0; i < b->n_lines && b->result == 0; i++) b->result = run_line(&b->context, b->lines[i]);
+    block_end(b);
+}
+
+#ifdef _WIN32
+static DWORD WINAPI block_thread(LPVOID arg) { block_run((Block *)arg); return 0; }
+#else
+static void *block_thread(void *arg) { block_run((Block *)arg); return NULL; }
+#endif
+
+#define MAX_THREADS 16
+
+static int run_threads(Api *api, int n, char **lines, int n_lines) {
+    Buffer serial = {NULL, 0, 0}, outs[MAX_THREADS];
+    Block blocks[MAX_THREADS + 1];
+    int i, identical = 1, failed = 0;
+#ifdef _WIN32
+    HANDLE threads[MAX_THREADS];
+#else
+    pthread_t threads[MAX_THREADS];
+#endif
+    if (n < 1 || n > MAX_THREADS) return -1;
+    memset(outs, 0, sizeof outs);
+    block_init(&blocks[MAX_THREADS], api, lines, n_lines, &serial);
+    block_run(&blocks[MAX_THREADS]);
+    for (i = 0; i < n; i++) block_init(&blocks[i], api, lines, n_lines, &outs[i]);
+    for (i = 0; i < n; i++) {
+#ifdef _WIN32
+        threads[i] = CreateThread(NULL, 0, block_thread, &blocks[i], 0, NULL);
+        if (!threads[i]) return -1;
+#else
+        if (pthread_create(&threads[i], NULL, block_thread, &blocks[i])) return -1;
+#endif
+    }
+    for (i = 0; i < n; i++) {
+#ifdef _WIN32
+        WaitForSingleObject(threads[i], INFINITE);
+        CloseHandle(threads[i]);
+#else
+        pthread_join(threads[i], NULL);
+#endif
+        failed |= blocks[i].result;
+        if (!outs[i].text || !serial.text || strcmp(outs[i].text, serial.text)) identical = 0;
+    }
+    printf("-> %d identical=%d lines=%d\n", failed || blocks[MAX_THREADS].result ? 3 : 0,
+           identical, n_lines);
+    printf("%s", serial.text ? serial.text : "");
+    printf("END threads\n");
+    fflush(stdout);
+    free(serial.text);
+    for (i = 0; i < n; i++) {
+        if (!identical && outs[i].text) printf("THREAD %d OUTPUT\n%sEND thread\n", i, outs[i].text);
+        free(outs[i].text);
+    }
+    return failed;
+}
+
+int main(int argc, char **argv) {
+    Api api;
+    Block main_block;
+    char *text, **lines = NULL, *p;
+    int n_lines = 0, i, result = 0;
+    if (argc < 3) {
+        fprintf(stderr, "usage: fmu_script FMU_DIR MODEL_IDENTIFIER [SCRIPT]\n");
+        return 2;
+    }
+    snprintf(fmu_dir, sizeof fmu_dir, "%s", argv[1]);
+    snprintf(lib_path, sizeof lib_path, "%s/binaries/%s/%s%s", fmu_dir, PLATFORM, argv[2],
+             LIB_SUFFIX);
+    if (fmu_dir[0] == '/') snprintf(resources_uri, sizeof resources_uri, "file://%s/resources", fmu_dir);
+    else snprintf(resources_uri, sizeof resources_uri, "file:///%s/resources", fmu_dir);
+    for (p = resources_uri; *p; p++) if (*p == '\\') *p = '/';
+    memset(garbage, 0xA5, sizeof garbage);
+    if (read_model_description()) return 1;
+    if (argc > 3) text = read_file(argv[3]);
+    else {
+        size_t size = 0, cap = 65536, got;
+        text = (char *)malloc(cap);
+        while (text && (got = fread(text + size, 1, cap - size - 1, stdin)) > 0) {
+            size += got;
+            if (size + 1 >= cap) text = (char *)realloc(text, cap *= 2);
+        }
+        if (text) text[size] = '\0';
+    }
+    if (!text) { printf("no script\n"); return 1; }
+    for (p = strtok(text, "\n"); p; p = strtok(NULL, "\n")) {
+        lines = (char **)realloc(lines, (size_t)(n_lines + 1) * sizeof *lines);
+        lines[n_lines++] = p;
+    }
+    if (api_load(&api)) return 1;
+    printf("HOST %s %s\n", PLATFORM, argv[2]);
+    block_init(&main_block, &api, NULL, 0, NULL);
+    for (i = 0; i < n_lines && result == 0; i++) {
+        char first[32] = "";
+        int n;
+        if (sscanf(lines[i], "%31s %d", first, &n) == 2 && !strcmp(first, "threads")) {
+            int start = ++i;
+            while (i < n_lines && strncmp(lines[i], "end", 3)) i++;
+            if (main_block.context.c) { printf("threads: free the instance first\n"); result = 1; break; }
+            printf("CALL threads %d\n", n);
+            result = run_threads(&api, n, lines + start, i - start);
+            continue;
+        }
+        result = run_line(&main_block.context, lines[i]);
+    }
+    block_end(&main_block);
+    if (api.lib && lib_close(api.lib)) { printf("unload failed\n"); result = 1; }
+    printf("DONE %s\n", result ? "with a host error" : "ok");
+    free(lines);
+    free(text);
+    free(variables);
+    return result ? 1 : 0;
+}
