@@ -1,0 +1,456 @@
+"""The FMUs in the project's own C host (``c_host/fmu_script.c``), on Linux
+and on Windows (win64 build under wine), and how robust the native FMUs are
+in it: imports and exports of the binaries, valgrind, memory over many
+load/instantiate cycles, threads, and one table of bad FMI calls run
+against both implementations (native C and the Python twin).
+
+Needs a C compiler; the win64 part needs x86_64-w64-mingw32-gcc (Debian
+gcc-mingw-w64-x86-64) and wine (Debian wine64), valgrind its own; each
+part skips, saying what is missing.
+"""
+
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import fmu_script_host as fh
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux host")
+
+MODELS = ("LumbarExtensor", "TrainerDevice", "ActivationController")
+
+
+# --- fixtures -----------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def linux_host(tmp_path_factory):
+    exe = fh.build_linux_host(tmp_path_factory.mktemp("host_linux64"))
+    if exe is None:
+        pytest.skip("needs a C compiler (cc)")
+    return exe
+
+
+@pytest.fixture(scope="module")
+def windows_host(tmp_path_factory):
+    exe = fh.build_windows_host(tmp_path_factory.mktemp("host_win64"))
+    if exe is None:
+        pytest.skip(f"needs {fh.MINGW} (Debian package gcc-mingw-w64-x86-64)")
+    return exe
+
+
+@pytest.fixture(scope="module")
+def wine(tmp_path_factory, windows_host):
+    if not Path(fh.WINE).exists():
+        pytest.skip(f"needs wine ({fh.WINE}, Debian package wine64)")
+    w = fh.Wine(tmp_path_factory.mktemp("wineprefix"))
+    first = w.run(windows_host, "Z:\\", "none")   # initialises the prefix
+    if "usage" not in first.stdout + first.stderr and "no " not in first.stdout:
+        pytest.skip(f"wine does not run the win64 host: {first.stderr[-500:]}")
+    yield w
+    w.close()
+
+
+@pytest.fixture(scope="module")
+def native_fmus(tmp_path_factory):
+    """{model identifier: extracted native FMU folder}."""
+    try:
+        from nrm.fmi import native_build
+    except ImportError:
+        pytest.skip("this tree has no native FMU build (nrm.fmi.native_build)")
+    folder = tmp_path_factory.mktemp("native")
+    out = {}
+    for model in MODELS:
+        fmu = native_build.build_native(folder / f"{model}.fmu", name=model)
+        out[model] = fh.extract(fmu, folder / model)
+    return out
+
+
+@pytest.fixture(scope="module")
+def python_fmus(fmu_path, trainer_path, controller_path, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("python_fmus")
+    return {model: fh.extract(path, folder / model)
+            for model, path in zip(MODELS, (fmu_path, trainer_path, controller_path))}
+
+
+def _fmus(request, kind):
+    return request.getfixturevalue("native_fmus" if kind == "native" else "python_fmus")
+
+
+# --- scenarios ----------------------------------------------------------------------
+
+def _lines(*parts):
+    return "\n".join(parts) + "\n"
+
+
+LUMBAR_START = "instantiate {name}\nsetup 0\nenter\n"
+
+SCENARIOS = {
+    # isometric MVC: the measured moment, fitness and fatigue over a held and
+    # a partial contraction
+    ("LumbarExtensor", "mvc"): _lines(
+        LUMBAR_START.format(name="mvc") +
+        "set mode 2 M_max 150 fit_min 0.45 T_fat 12 T_s 0.2 a 1",
+        "exit", "getall",
+        "run 60 0.25 M_meas M_m F_m fit f_fat a_peak valid",
+        "set a 0.3", "run 20 0.25 M_meas M_m fit f_fat", "terminate", "free"),
+    # inverse: the required activation of the reference motion with a load
+    # until exhaustion, with the force-length and force-velocity curves
+    ("LumbarExtensor", "inverse"): _lines(
+        LUMBAR_START.format(name="inverse") +
+        "set mode 3 m 39 fl_curve true fv_curve true T_fat 9.5 fit_min 0.5",
+        "exit", "getall",
+        "run 80 0.5 a_req a_peak fit phi omega alpha M_m M_load reps exhausted t_exhausted valid",
+        "free",
+        LUMBAR_START.format(name="inverse2") + "set mode 3 m 20 h_S 0.9 m_P 95", "exit",
+        "run 40 1 a_req fit reps exhausted t_exhausted", "free"),
+    # forward (dynamic): an activation varying per step drives the trunk
+    ("LumbarExtensor", "forward"): _lines(
+        LUMBAR_START.format(name="forward") +
+        "set mode 1 m 25 fl_curve true fv_curve true phi0 -0.3 omega0 0.2",
+        "exit",
+        *[f"set a {0.55 + 0.45 * math.sin(k / 4.0):.17g}\n"
+          "run 1 0.05 phi omega alpha M_m M_stop M_load fit reps exhausted valid"
+          for k in range(120)],
+        "getall", "free"),
+    # FMU state: get, serialize, run on, restore, rerun (the same numbers),
+    # reset and restore a state of the earlier run
+    ("LumbarExtensor", "state"): _lines(
+        LUMBAR_START.format(name="state") + "set mode 3 m 35", "exit",
+        "run 5 1 fit a_req reps", "getstate 0", "serialize 0",
+        "run 5 1 fit a_req reps phi", "deserialize 0", "setstate 0", "get fit a_req reps",
+        "run 5 1 fit a_req reps phi", "getstate 1", "setstate 0", "setstate 1",
+        "get fit reps", "reset", "setstate 0", "run 3 1 fit a_req reps", "freestate 1",
+        "free"),
+    ("TrainerDevice", "run"): _lines(
+        "instantiate trainer", "setup 0", "enter", "set m_stack 30 stack_inertia true",
+        "exit", "getall",
+        *[f"set phi {0.6 * math.sin(k / 10.0):.17g} omega {0.6 * math.cos(k / 10.0) / 0.5:.17g}"
+          f" alpha {-0.6 * math.sin(k / 10.0) / 0.25:.17g}\n"
+          "run 1 0.05 M_load F_cable x_stack v_stack r_arm Theta_reflected valid"
+          for k in range(100)],
+        "getstate 0", "serialize 0", "deserialize 0", "setstate 0", "getall", "free"),
+    ("ActivationController", "run"): _lines(
+        "instantiate controller", "setup 0", "enter", "set M_max 140 T_fat 8", "exit",
+        "getall",
+        *[f"set phi {0.34 * math.sin(k / 12.5):.17g} omega {0.34 * math.cos(k / 12.5) / 0.625:.17g}"
+          f" M_resist {60 + 5 * math.sin(k / 3.0):.17g}\n"
+          "run 1 0.05 a a_ff a_ff_peak phi_ref omega_ref alpha_ref fit_est reps set_over "
+          "stop_cause t_over valid"
+          for k in range(200)],
+        "getstate 0", "serialize 0", "deserialize 0", "setstate 0", "getall", "free"),
+}
+
+
+# --- the table of bad FMI calls -------------------------------------------------------
+
+# Preludes: a fresh instance of the case, then these lines.
+FRESH = ()
+INIT = ("setup 0", "enter")
+RUNNING = ("setup 0", "enter", "exit", "step 1")
+SAVED = RUNNING + ("getstate 0", "serialize 0")
+
+LOGGED, SILENT = True, False   # whether the FMU can log (no instance: it cannot)
+
+#: (case, prelude, the bad call, its fmi2Status, whether a message is logged).
+#: The status is the Python twin's; both implementations must give it.
+BAD_CALLS = [
+    # NULL arguments
+    ("SetReal NULL values", INIT, "set m NULL", 3, LOGGED),
+    ("SetReal NULL value references", INIT, "set R:NULL 1", 3, LOGGED),
+    ("SetInteger NULL values", INIT, "set mode NULL", 3, LOGGED),
+    ("SetBoolean NULL values", INIT, "set fl_curve NULL", 3, LOGGED),
+    ("SetString NULL values", INIT, "set S:0 NULL", 3, LOGGED),
+    ("GetReal NULL values", RUNNING, "getnull fit", 3, LOGGED),
+    ("GetInteger NULL values", RUNNING, "getnull reps", 3, LOGGED),
+    ("GetBoolean NULL values", RUNNING, "getnull valid", 3, LOGGED),
+    ("GetReal NULL value references", RUNNING, "get R:NULL", 3, LOGGED),
+    ("GetFMUstate NULL", RUNNING, "getstatenull", 3, LOGGED),
+    ("SetFMUstate NULL", RUNNING, "setstate NULL", 3, LOGGED),
+    ("DoStep NULL instance", RUNNING, "@NULL step 1", 3, SILENT),
+    ("GetReal NULL instance", RUNNING, "@NULL get fit", 3, SILENT),
+    ("SetupExperiment NULL instance", FRESH, "@NULL setup 0", 3, SILENT),
+    ("Instantiate NULL GUID", None, "instantiate bad NULL", "null", LOGGED),
+    ("Instantiate NULL resources", None, "instantiate bad - NULL", "null", LOGGED),
+    # NaN and infinities
+    ("SetReal NaN parameter", INIT, "set M_max nan", 3, LOGGED),
+    ("SetReal NaN input", RUNNING, "set a nan", 3, LOGGED),
+    ("SetReal inf input", RUNNING, "set m inf", 3, LOGGED),
+    ("SetReal -inf parameter", INIT, "set T_fat -inf", 3, LOGGED),
+    ("SetupExperiment NaN start", FRESH, "setup nan", 3, LOGGED),
+    ("DoStep NaN step", RUNNING, "stepat 1 nan", 3, LOGGED),
+    ("DoStep NaN time", RUNNING, "stepat nan 1", 3, LOGGED),
+    # out of range
+    ("fit_min above 1", INIT, "set fit_min 1.5", 3, LOGGED),
+    ("M_max zero", INIT, "set M_max 0", 3, LOGGED),
+    ("T_fat zero", INIT, "set T_fat 0", 3, LOGGED),
+    ("mode unknown", INIT, "set mode 7", 3, LOGGED),
+    ("activation above 1", RUNNING, "set a 2", 3, LOGGED),
+    ("negative load", RUNNING, "set m -1", 3, LOGGED),
+    ("negative start time", FRESH, "setup -1", 3, LOGGED),
+    ("stop before start", FRESH, "setup 10 5", 3, LOGGED),
+    ("negative step", RUNNING, "step -1", 3, LOGGED),
+    # wrong call order
+    ("DoStep before initialization", FRESH, "step 1", 3, LOGGED),
+    ("DoStep in initialization mode", INIT, "step 1", 3, LOGGED),
+    ("DoStep after terminate", RUNNING + ("terminate",), "step 1", 3, LOGGED),
+    ("fixed parameter after initialization", RUNNING, "set fit_min 0.5", 3, LOGGED),
+    # wrong types, unknown value references, what FMI allows to be unsupported
+    ("SetInteger on a Real", INIT, "set I@M_max 3", 3, LOGGED),
+    ("GetInteger on a Real", RUNNING, "get I@fit", 3, LOGGED),
+    ("SetReal on an Integer", INIT, "set R@mode 2", 3, LOGGED),
+    ("SetBoolean on a Real", RUNNING, "set B@a 1", 3, LOGGED),
+    ("GetString on an Integer", RUNNING, "get S@mode", 3, LOGGED),
+    ("SetReal unknown value reference", INIT, "set R:9999 1", 3, LOGGED),
+    ("GetReal unknown value reference", RUNNING, "get R:9999", 3, LOGGED),
+    ("CancelStep", RUNNING, "cancel", 3, LOGGED),
+    ("GetDirectionalDerivative", RUNNING, "dirder fit a", 3, LOGGED),
+    ("SetRealInputDerivatives", RUNNING, "inder a 1 0.5", 3, LOGGED),
+    ("GetRealOutputDerivatives", RUNNING, "outder fit 1", 3, LOGGED),
+    # garbage states
+    ("SetFMUstate garbage pointer", RUNNING, "setstate GARBAGE", 3, LOGGED),
+    ("DeSerialize random bytes", SAVED, "deserialize 1 random 64", 3, LOGGED),
+    ("DeSerialize zero bytes", SAVED, "deserialize 1 zero 256", 3, LOGGED),
+    ("DeSerialize empty", SAVED, "deserialize 1 zero 0", 3, LOGGED),
+    ("DeSerialize half a state", SAVED, "deserialize 0 half", 3, LOGGED),
+    ("DeSerialize one byte changed", SAVED, "deserialize 0 flip 40", 3, LOGGED),
+    ("Serialize into a short buffer", SAVED, "serialize 0 SMALL", 3, LOGGED),
+    ("garbage instance DoStep", RUNNING, "@GARBAGE step 1", 3, SILENT),
+    ("garbage instance GetReal", RUNNING, "@GARBAGE get fit", 3, SILENT),
+    # wrong GUID, resource location, FMU type
+    ("wrong GUID", None, "instantiate bad 0000-not-this-guid", "null", LOGGED),
+    ("resources not a file URI", None, "instantiate bad - http://example.org/resources",
+     "null", LOGGED),
+    ("model exchange", None, "instantiate bad - - me", "null", LOGGED),
+]
+
+
+def bad_calls_script():
+    lines = []
+    for case, prelude, call, _, _ in BAD_CALLS:
+        lines.append(f"# CASE {case}")
+        if prelude is not None:
+            lines += ["instantiate case", *prelude]
+        lines += [call, "free"]
+    return _lines(*lines)
+
+
+def bad_call_results(out):
+    """{case: (the bad call's Call, the host finished the case)}: the calls
+    are matched to the table in order (the host echoes each command)."""
+    calls = iter(fh.parse(out))
+    results = {}
+    for case, prelude, call, _, _ in BAD_CALLS:
+        expected = ([] if prelude is None else ["instantiate case", *prelude]) + [call, "free"]
+        got = [next(calls, None) for _ in expected]
+        if any(c is None for c in got) or [c.command for c in got] != expected:
+            break
+        results[case] = got[-2]
+    return results
+
+
+# --- linux64 against win64 --------------------------------------------------------------
+
+def _windows_binary(folder, model):
+    path = Path(folder) / "binaries" / "win64" / f"{model}.dll"
+    if not path.is_file():
+        pytest.skip(f"the native {model} FMU has no binaries/win64 (build with mingw)")
+    return path
+
+
+WINDOWS_CASES = sorted(SCENARIOS) + [("LumbarExtensor", "bad calls")]
+
+
+@pytest.mark.parametrize("model,scenario", WINDOWS_CASES, ids=[f"{m}-{s}" for m, s in WINDOWS_CASES])
+def test_win64_under_wine_equals_linux64(model, scenario, linux_host, windows_host, wine,
+                                         native_fmus, tmp_path):
+    """The same script in the linux64 host on the .so and in the win64 host
+    (mingw, run by wine) on the DLL: the same calls, statuses and messages,
+    every number within 1e-12 (scaled by max(1, |value|)); the win64 C
+    runtime's libm (sin, exp, pow) may differ from glibc's in the last bit,
+    which a run of a few hundred steps does not amplify beyond that."""
+    folder = native_fmus[model]
+    _windows_binary(folder, model)
+    script = bad_calls_script() if scenario == "bad calls" else SCENARIOS[model, scenario]
+    code, linux = fh.run_script(linux_host, folder, model, script, tmp_path, name="linux")
+    assert code == 0 and "DONE ok" in linux, linux[-3000:]
+    code, windows = fh.run_script(windows_host, folder, model, script, tmp_path, wine=wine,
+                                  name="windows")
+    assert code == 0 and "DONE ok" in windows, windows[-3000:]
+    assert "HOST win64" in windows and "HOST linux64" in linux
+    worst, mismatches = fh.compare(linux, windows)
+    print(f"{model} {scenario}: worst scaled difference win64 - linux64 {worst:.3g}")
+    assert not mismatches, "\n".join(mismatches[:20])
+    assert len(fh.parse(linux)) > 5
+
+
+# --- what the binaries need and offer ------------------------------------------------
+
+ALLOWED_DLLS = ("kernel32.dll", "msvcrt.dll")
+ALLOWED_NEEDED = ("libc.so.6", "libm.so.6", "ld-linux-x86-64.so.2")
+
+
+def _objdump(*args):
+    tool = shutil.which("objdump") or shutil.which("x86_64-w64-mingw32-objdump")
+    if tool is None:
+        pytest.skip("needs objdump (binutils)")
+    return subprocess.run([tool, *args], capture_output=True, text=True, check=True).stdout
+
+
+def dll_imports_and_exports(path):
+    out = _objdump("-p", str(path))
+    imports = [line.split(":", 1)[1].strip() for line in out.splitlines()
+               if line.strip().startswith("DLL Name:")]
+    exports, in_table = [], False
+    for line in out.splitlines():
+        if "[Ordinal/Name Pointer] Table" in line:
+            in_table = True
+        elif in_table:
+            parts = line.split()
+            if len(parts) >= 2 and parts[0].startswith("[") and parts[0].endswith("]"):
+                exports.append(parts[-1])
+            elif line.strip() == "" and exports:
+                in_table = False
+    return imports, exports
+
+
+def so_needed_and_exports(path):
+    out = _objdump("-p", str(path))
+    needed = [line.split()[1] for line in out.splitlines() if line.strip().startswith("NEEDED")]
+    symbols = _objdump("-T", str(path))
+    exports = []
+    for line in symbols.splitlines():
+        parts = line.split()
+        # address flags section [alignment/size] [version] name; defined = not *UND*
+        if len(parts) >= 4 and "*UND*" not in line and (" g " in line or " w " in line) \
+                and (" DF " in line or " DO " in line or " D  " in line):
+            exports.append(parts[-1])
+    return needed, exports
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_the_dll_needs_only_kernel32_and_the_c_runtime(model, native_fmus):
+    imports, exports = dll_imports_and_exports(_windows_binary(native_fmus[model], model))
+    bad = [d for d in imports if d.lower() not in ALLOWED_DLLS
+           and not d.lower().startswith("api-ms-win-crt-")]
+    assert imports and not bad, imports
+    assert exports and all(e.startswith("fmi2") for e in exports), exports
+    assert "fmi2DoStep" in exports and "fmi2Instantiate" in exports
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_the_so_needs_only_libc_and_libm(model, native_fmus):
+    so = Path(native_fmus[model]) / "binaries" / "linux64" / f"{model}.so"
+    needed, exports = so_needed_and_exports(so)
+    assert needed and all(n in ALLOWED_NEEDED for n in needed), needed
+    assert exports and all(e.startswith("fmi2") for e in exports), sorted(exports)
+    assert "fmi2DoStep" in exports and "fmi2Instantiate" in exports
+
+
+def test_the_export_checks_can_fail(fmu_path, tmp_path):
+    """The Python FMU's Linux bridge needs more (libdl or libpython at run
+    time, at least its own helper symbols): the checks above see it."""
+    folder = fh.extract(fmu_path, tmp_path / "py")
+    needed, exports = so_needed_and_exports(folder / "binaries/linux64/LumbarExtensor.so")
+    assert needed and exports and "fmi2DoStep" in exports
+    imports, _ = dll_imports_and_exports(folder / "binaries/win64/LumbarExtensor.dll")
+    assert [d for d in imports if d.lower() not in ALLOWED_DLLS], imports
+
+
+# --- robustness in the C host ----------------------------------------------------------
+
+FULL_RUN = _lines(
+    "instantiate valgrind", "setup 0", "enter", "set mode 3 m 39 fl_curve true", "exit",
+    "run 30 1 fit a_req reps exhausted", "getstate 0", "serialize 0", "run 5 1 fit",
+    "deserialize 1", "setstate 0", "getstate 2", "deserialize 0", "setstate 0",
+    "run 5 1 fit", "freestate 1", "set a nan", "reset", "setup 0", "enter",
+    "set mode 1 a 1 m 10", "exit", "run 20 0.1 phi omega fit", "terminate", "free")
+
+
+def _valgrind():
+    tool = shutil.which("valgrind")
+    if tool is None:
+        pytest.skip("needs valgrind")
+    return (tool, "--error-exitcode=99", "--leak-check=full", "--errors-for-leak-kinds=definite",
+            "--track-origins=yes", "--num-callers=30")
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_valgrind_clean_in_the_c_host(model, linux_host, native_fmus, tmp_path):
+    """instantiate, steps, state get/set/serialize/deserialize, a rejected
+    value, reset, free, unload: memcheck finds no error (exit code 99 on
+    any), no definite leak."""
+    script = FULL_RUN if model == "LumbarExtensor" else _lines(
+        *SCENARIOS[model, "run"].splitlines()[:60], "getstate 1", "serialize 1",
+        "deserialize 1", "setstate 1", "deserialize 0 half", "setstate GARBAGE", "free")
+    code, out = fh.run_script(linux_host, native_fmus[model], model, script, tmp_path,
+                              wrapper=_valgrind())
+    assert code == 0, out[-6000:]
+    assert "DONE ok" in out and "ERROR SUMMARY: 0 errors" in out, out[-6000:]
+
+
+@pytest.mark.parametrize("kind,count", [("loadcycles", 1000), ("instcycles", 10000)])
+def test_memory_does_not_grow_over_cycles(kind, count, linux_host, native_fmus, tmp_path):
+    """1000 load/instantiate/step/free/unload cycles, 10 000
+    instantiate/step/free cycles: the resident memory after the last cycle
+    is less than 5 MB above that after the tenth."""
+    growth = {}
+    for model in MODELS:
+        code, out = fh.run_script(linux_host, native_fmus[model], model,
+                                  f"{kind} {count}\n", tmp_path)
+        assert code == 0 and "DONE ok" in out, out[-3000:]
+        early, end = fh.rss_growth(fh.parse(out)[0])
+        growth[model] = end - early
+    print(f"{kind} {count}: RSS growth KiB {growth}")
+    assert all(g < 5 * 1024 for g in growth.values()), growth
+
+
+def _threads_script(model):
+    body = SCENARIOS[model, "inverse" if model == "LumbarExtensor" else "run"]
+    return _lines("threads 2", body.rstrip("\n"), "end")
+
+
+@pytest.mark.parametrize("kind", ["native", "python"])
+@pytest.mark.parametrize("model", MODELS)
+def test_two_threads_are_bit_identical_to_a_serial_run(model, kind, linux_host, request,
+                                                       tmp_path):
+    """The host runs the scenario once serially, then in two threads at
+    once, each with its own instance; every thread's output (all values in
+    %.17g, the logged messages) is the serial one, character for
+    character."""
+    folder = _fmus(request, kind)[model]
+    code, out = fh.run_script(linux_host, folder, model, _threads_script(model), tmp_path)
+    assert code == 0 and "DONE ok" in out, out[-3000:]
+    first = fh.parse(out)[0]
+    assert first.command == "threads 2", out[:500]
+    assert first.result.startswith("0 identical=1"), out[-6000:]
+    assert out.count("STEP t=") > 20
+
+
+@pytest.mark.parametrize("kind", ["native", "python"])
+def test_the_table_of_bad_calls(kind, linux_host, request, tmp_path):
+    """Every bad call of BAD_CALLS on LumbarExtensor: the status the table
+    gives (the Python twin's: fmi2Error, or no instance), a message logged
+    in that call with that status where the FMU has an instance to log to,
+    and the host goes on to the next case (no crash, no hang)."""
+    folder = _fmus(request, kind)["LumbarExtensor"]
+    code, out = fh.run_script(linux_host, folder, "LumbarExtensor", bad_calls_script(),
+                              tmp_path, timeout=600)
+    results = bad_call_results(out)
+    missing = [case for case, *_ in BAD_CALLS if case not in results]
+    assert code == 0 and "DONE ok" in out and not missing, (missing[:1], out[-3000:])
+    wrong = []
+    for case, _, _, status, logged in BAD_CALLS:
+        call = results[case]
+        got = call.result.split(" ", 1)[0] if status == "null" else call.status
+        errors = [line for line in call.logs if line.startswith(("LOG status=3", "LOG status=2"))]
+        if got != status:
+            wrong.append(f"{case}: status {got}, expected {status} ({call.result})")
+        elif logged and not errors:
+            wrong.append(f"{case}: no message logged ({call.logs})")
+        elif not logged and call.logs:
+            wrong.append(f"{case}: a message without an instance? {call.logs}")
+    assert not wrong, "\n".join(wrong)
