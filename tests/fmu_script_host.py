@@ -8,7 +8,6 @@ that call (``LOG status=S category=C instance=I: text``), then the result
 Reals are printed with %.17g, so equal text is equal bits.
 """
 
-import math
 import os
 import re
 import shutil
@@ -130,16 +129,21 @@ def parse(out):
 NUMBER = re.compile(r"(?<![\w.])(-?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)(?![\w.])")
 
 
-def compare(reference, other):
+def compare(reference, other, tolerance=TOLERANCE):
     """(worst scaled difference, list of mismatches) of two outputs: the
-    same lines, the same text around the numbers, and every number within
-    TOLERANCE (scaled by max(1, |a|, |b|)) of the other's."""
+    same lines, the logged messages character for character, the same text
+    around the numbers elsewhere, and every number within ``tolerance``
+    (scaled by max(1, |a|, |b|)) of the other's."""
     a_lines = [l for l in reference.splitlines() if not l.startswith(("HOST ", "DONE "))]
     b_lines = [l for l in other.splitlines() if not l.startswith(("HOST ", "DONE "))]
     mismatches, worst = [], 0.0
     if len(a_lines) != len(b_lines):
         mismatches.append(f"{len(a_lines)} lines against {len(b_lines)}")
     for a, b in zip(a_lines, b_lines):
+        if a.startswith("LOG ") or b.startswith("LOG "):
+            if a != b:
+                mismatches.append(f"message differs:\n  {a}\n  {b}")
+            continue
         a_parts, b_parts = NUMBER.split(a), NUMBER.split(b)
         if len(a_parts) != len(b_parts) or a_parts[::2] != b_parts[::2]:
             mismatches.append(f"text differs:\n  {a}\n  {b}")
@@ -148,7 +152,7 @@ def compare(reference, other):
             fx, fy = float(x), float(y)
             scaled = abs(fx - fy) / max(1.0, abs(fx), abs(fy))
             worst = max(worst, scaled)
-            if not scaled <= TOLERANCE:
+            if not scaled <= tolerance:
                 mismatches.append(f"{x} against {y} ({scaled:.3g}):\n  {a}\n  {b}")
     return worst, mismatches
 
@@ -157,7 +161,3 @@ def rss_growth(call):
     """(RSS after the first 10 cycles, at the end) in KiB of a cycles call."""
     m = re.search(r"rss_after_10=(\d+) rss_end=(\d+)", call.result)
     return int(m.group(1)), int(m.group(2))
-
-
-def all_numbers_finite(out):
-    return all(math.isfinite(float(x)) for x in NUMBER.findall(out))

@@ -125,6 +125,21 @@ SCENARIOS = {
         "run 5 1 fit a_req reps phi", "getstate 1", "setstate 0", "setstate 1",
         "get fit reps", "reset", "setstate 0", "run 3 1 fit a_req reps", "freestate 1",
         "free"),
+    # a start time other than 0: the clock and the time outputs follow it
+    ("LumbarExtensor", "start time"): _lines(
+        "instantiate start", "setup 12.5", "enter", "set mode 3 m 45", "exit",
+        "run 12 2.5 fit reps exhausted t_exhausted a_req", "free",
+        "instantiate start2", "setup 3.25 40", "enter", "set mode 2 a 1", "exit",
+        "run 10 0.5 M_meas fit", "free"),
+    # a rejected call: valid false and the outputs NaN, the next step refused,
+    # then the two ways back: a state saved while valid, and fmi2Reset
+    ("LumbarExtensor", "recovery"): _lines(
+        LUMBAR_START.format(name="recovery") + "set mode 1 m 20 a 0.9", "exit",
+        "run 10 0.1 phi omega fit valid", "getstate 0", "set a 2",
+        "get valid phi omega fit M_m reps exhausted t_exhausted", "step 0.1",
+        "setstate 0", "get valid phi fit", "run 5 0.1 phi fit valid", "set m -3",
+        "get valid phi", "reset", "get valid fit", "setup 0", "enter", "exit",
+        "run 5 0.1 phi fit valid", "free"),
     ("TrainerDevice", "run"): _lines(
         "instantiate trainer", "setup 0", "enter", "set m_stack 30 stack_inertia true",
         "exit", "getall",
@@ -228,27 +243,32 @@ BAD_CALLS = [
 ]
 
 
+#: After each bad call: what the instance says and whether it runs on.
+AFTER = ("get valid fit reps t_exhausted", "step 1")
+
+
+def _case_lines(prelude, call):
+    return ([] if prelude is None else ["instantiate case", *prelude]) + [call, *AFTER, "free"]
+
+
 def bad_calls_script():
     lines = []
     for case, prelude, call, _, _ in BAD_CALLS:
-        lines.append(f"# CASE {case}")
-        if prelude is not None:
-            lines += ["instantiate case", *prelude]
-        lines += [call, "free"]
+        lines += [f"# CASE {case}", *_case_lines(prelude, call)]
     return _lines(*lines)
 
 
 def bad_call_results(out):
-    """{case: (the bad call's Call, the host finished the case)}: the calls
-    are matched to the table in order (the host echoes each command)."""
+    """{case: the bad call's Call} for the cases the host finished: the
+    calls are matched to the table in order (the host echoes each command)."""
     calls = iter(fh.parse(out))
     results = {}
     for case, prelude, call, _, _ in BAD_CALLS:
-        expected = ([] if prelude is None else ["instantiate case", *prelude]) + [call, "free"]
+        expected = _case_lines(prelude, call)
         got = [next(calls, None) for _ in expected]
         if any(c is None for c in got) or [c.command for c in got] != expected:
             break
-        results[case] = got[-2]
+        results[case] = got[-2 - len(AFTER)]
     return results
 
 
@@ -285,6 +305,33 @@ def test_win64_under_wine_equals_linux64(model, scenario, linux_host, windows_ho
     print(f"{model} {scenario}: worst scaled difference win64 - linux64 {worst:.3g}")
     assert not mismatches, "\n".join(mismatches[:20])
     assert len(fh.parse(linux)) > 5
+
+
+# --- native against the Python twin, in the same C host --------------------------------
+
+TWIN_CASES = sorted(SCENARIOS) + [("LumbarExtensor", "bad calls")]
+#: Native against Python: the bound of issue 16 (1e-9), here scaled by
+#: max(1, |value|) rather than by each output's range.
+TWIN_TOLERANCE = 1e-9
+
+
+@pytest.mark.parametrize("model,scenario", TWIN_CASES, ids=[f"{m}-{s}" for m, s in TWIN_CASES])
+def test_native_behaves_as_its_python_twin_in_a_c_host(model, scenario, linux_host,
+                                                       native_fmus, python_fmus, tmp_path):
+    """The same script in the C host on the native FMU and on the Python
+    one: the same calls and statuses, the same messages character for
+    character (rejections, the error state, the GUID and resource checks,
+    the state checks), valid false and the outputs NaN after a rejected
+    call, the same start time and recovery, and every number within 1e-9."""
+    script = bad_calls_script() if scenario == "bad calls" else SCENARIOS[model, scenario]
+    results = []
+    for fmus in (python_fmus, native_fmus):
+        code, out = fh.run_script(linux_host, fmus[model], model, script, tmp_path)
+        assert code == 0 and "DONE ok" in out, out[-3000:]
+        results.append(out)
+    worst, mismatches = fh.compare(*results, tolerance=TWIN_TOLERANCE)
+    print(f"{model} {scenario}: worst scaled difference native - Python {worst:.3g}")
+    assert not mismatches, "\n".join(mismatches[:20])
 
 
 # --- what the binaries need and offer ------------------------------------------------
