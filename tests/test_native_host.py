@@ -56,26 +56,12 @@ def wine(tmp_path_factory, windows_host):
 
 
 @pytest.fixture(scope="module")
-def native_fmus(fmu_path, trainer_path, controller_path, tmp_path_factory):
-    """{model identifier: extracted native FMU folder} for every model with
-    C sources, built once for the module in a subprocess (the build imports
-    the models' Python tables) from the Python twins the session built."""
-    try:
-        from nrm.fmi import native_build  # noqa: F401
-    except ImportError:
-        pytest.skip("this tree has no native FMU build (nrm.fmi.native_build)")
-    if shutil.which(fh.MINGW) is None:
-        pytest.skip(f"the native build needs {fh.MINGW} (Debian package gcc-mingw-w64-x86-64)")
+def native_fmus(native_fmu_path, native_trainer_path, native_controller_path,
+                tmp_path_factory):
+    """{model identifier: extracted native FMU folder} (the session's builds)."""
     folder = tmp_path_factory.mktemp("native")
-    twins = dict(zip(MODELS, map(str, (fmu_path, trainer_path, controller_path))))
-    code = ("import sys; from nrm.fmi import native_build as nb; "
-            f"built, _ = nb.build_all(sys.argv[1], twins={twins!r}); "
-            "print('\\n'.join(map(str, built)))")
-    run = subprocess.run([sys.executable, "-c", code, str(folder)], capture_output=True,
-                         text=True, cwd=Path(__file__).parent.parent)
-    assert run.returncode == 0, run.stderr[-3000:]
-    return {Path(p).stem: fh.extract(p, folder / Path(p).stem)
-            for p in run.stdout.split()}
+    return {model: fh.extract(path, folder / model) for model, path in
+            zip(MODELS, (native_fmu_path, native_trainer_path, native_controller_path))}
 
 
 def _native(native_fmus, model):
