@@ -48,8 +48,8 @@ def wine(tmp_path_factory, windows_host):
     if not Path(fh.WINE).exists():
         pytest.skip(f"needs wine ({fh.WINE}, Debian package wine64)")
     w = fh.Wine(tmp_path_factory.mktemp("wineprefix"))
-    first = w.run(windows_host, "Z:\\", "none")   # initialises the prefix
-    if "usage" not in first.stdout + first.stderr and "no " not in first.stdout:
+    first = w.run(windows_host)   # the first start initialises the prefix
+    if first.returncode != 2 or "usage: fmu_script" not in first.stderr:
         pytest.skip(f"wine does not run the win64 host: {first.stderr[-500:]}")
     yield w
     w.close()
@@ -242,6 +242,8 @@ BAD_CALLS = [
     ("wrong GUID", None, "instantiate bad 0000-not-this-guid", "null", LOGGED),
     ("resources not a file URI", None, "instantiate bad - http://example.org/resources",
      "null", LOGGED),
+    ("resources of no FMU", None, "instantiate bad - file:///nonexistent/resources",
+     "null", LOGGED),
     ("model exchange", None, "instantiate bad - - me", "null", LOGGED),
 ]
 
@@ -287,6 +289,9 @@ KNOWN_NATIVE_DIFFERENCES = {
         "the native fmi2Instantiate accepts fmuResourceLocation = NULL (the twin refuses it)",
     "resources not a file URI":
         "the native fmi2Instantiate accepts a non-file URI (http://...; the twin refuses it)",
+    "resources of no FMU":
+        "the native fmi2Instantiate accepts file:///nonexistent/resources (the twin refuses a "
+        "folder that is not its resources)",
     "wrong GUID":
         "the native GUID message lacks the twin's \"(its modelDescription.xml)\"",
     "DeSerialize one byte changed":
@@ -321,7 +326,8 @@ def _windows_binary(folder, model):
 WINDOWS_CASES = sorted(SCENARIOS) + [("LumbarExtensor", "bad calls")]
 
 
-@pytest.mark.parametrize("model,scenario", WINDOWS_CASES, ids=[f"{m}-{s}" for m, s in WINDOWS_CASES])
+@pytest.mark.parametrize("model,scenario", WINDOWS_CASES,
+                         ids=[f"{m}-{s}" for m, s in WINDOWS_CASES])
 def test_win64_under_wine_equals_linux64(model, scenario, linux_host, windows_host, wine,
                                          native_fmus, tmp_path):
     """The same script in the linux64 host on the .so and in the win64 host
@@ -465,14 +471,18 @@ def _valgrind():
             "--track-origins=yes", "--num-callers=30")
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", MODELS + ("bad calls",))
 def test_valgrind_clean_in_the_c_host(model, linux_host, native_fmus, tmp_path):
     """instantiate, steps, state get/set/serialize/deserialize, a rejected
-    value, reset, free, unload: memcheck finds no error (exit code 99 on
-    any), no definite leak."""
-    script = FULL_RUN if model == "LumbarExtensor" else _lines(
-        *SCENARIOS[model, "run"].splitlines()[:60], "getstate 1", "serialize 1",
-        "deserialize 1", "setstate 1", "deserialize 0 half", "setstate GARBAGE", "free")
+    value, reset, free, unload (and the table of bad calls on
+    LumbarExtensor): memcheck finds no error (exit code 99 on any), no
+    definite leak."""
+    if model == "bad calls":
+        model, script = "LumbarExtensor", bad_calls_script()
+    else:
+        script = FULL_RUN if model == "LumbarExtensor" else _lines(
+            *SCENARIOS[model, "run"].splitlines()[:60], "getstate 1", "serialize 1",
+            "deserialize 1", "setstate 1", "deserialize 0 half", "setstate GARBAGE", "free")
     code, out = fh.run_script(linux_host, _native(native_fmus, model), model, script,
                               tmp_path, wrapper=_valgrind())
     assert code == 0, out[-6000:]

@@ -9,8 +9,13 @@
  *        (no script file: the script is read from stdin)
  *
  * One command a line, words separated by blanks, '#' starts a comment.
- * Every FMI call prints "CALL <command> -> <status>[ name=value ...]",
- * every message of the logger "LOG status=S category=C instance=I: text".
+ * Each command prints "CALL <command>", then the messages the FMU logged
+ * during it ("LOG status=S category=C instance=I: text"), then its result
+ * ("-> <status>[ name=value ...]"; "STEP t=T -> ..." lines for run).
+ *
+ * tests/c_host/host.c is the other C host: the Python FMU's Linux bridge
+ * only (libpython, the GIL, a logger that calls back); this one is for any
+ * FMU of the project, native or Python, on linux64 and win64.
  *
  *   instantiate [NAME [GUID [RESOURCES [me|nocb|nolog|noalloc]]]]
  *               GUID and RESOURCES: '-' the FMU's own, NULL, or the text;
@@ -400,210 +405,303 @@ static long rss_kib(void) {
 #endif
 }
 
-static int command(Context *x, int argc, char **argv) {
-    const char *cmd = argv[0];
-    fmi2Component c = x->c;
-    fmi2Status st = fmi2OK;
-    Api *f = x->api;
-    char value[512];
+/* Each command's handler: `c` is the instance the call gets (the context's,
+   or NULL/garbage after @NULL/@GARBAGE). Returns 0, or -1 for a host error
+   (the script stops). */
+typedef int Handler(Context *x, fmi2Component c, int argc, char **argv);
+
+static int status_line(Context *x, fmi2Status st) {
+    say(x, "-> %d\n", (int)st);
+    return 0;
+}
+
+static int no_variable(Context *x, const char *name) {
+    say(x, "-> host error: no variable %s\n", name);
+    return -1;
+}
+
+static int h_instantiate(Context *x, fmi2Component c, int argc, char **argv) {
+    (void)c;
+    return instantiate(x, argc, argv);
+}
+
+static int h_free(Context *x, fmi2Component c, int argc, char **argv) {
     int k;
-    if (!strcmp(cmd, "@NULL") || !strcmp(cmd, "@GARBAGE")) {
-        c = !strcmp(cmd, "@NULL") ? NULL : (fmi2Component)garbage;
+    (void)argc; (void)argv;
+    if (c == x->c)
+        for (k = 0; k < N_SLOTS; k++) free_slot(x, k);
+    x->api->fmi2FreeInstance(c);
+    if (c == x->c) x->c = NULL;
+    say(x, "-> done\n");
+    return 0;
+}
+
+static int h_strings(Context *x, fmi2Component c, int argc, char **argv) {
+    const char *s = !strcmp(argv[0], "version") ? x->api->fmi2GetVersion()
+                                                 : x->api->fmi2GetTypesPlatform();
+    (void)c; (void)argc;
+    say(x, "-> \"%s\"\n", s ? s : "(NULL)");
+    return 0;
+}
+
+static int h_simple(Context *x, fmi2Component c, int argc, char **argv) {
+    const char *cmd = argv[0];
+    Api *f = x->api;
+    (void)argc;
+    if (!strcmp(cmd, "reset")) return status_line(x, f->fmi2Reset(c));
+    if (!strcmp(cmd, "terminate")) return status_line(x, f->fmi2Terminate(c));
+    if (!strcmp(cmd, "enter")) return status_line(x, f->fmi2EnterInitializationMode(c));
+    if (!strcmp(cmd, "exit")) return status_line(x, f->fmi2ExitInitializationMode(c));
+    return status_line(x, f->fmi2CancelStep(c));
+}
+
+static int h_setup(Context *x, fmi2Component c, int argc, char **argv) {
+    int has_stop = argc > 2 && strcmp(argv[2], "-");
+    int has_tol = argc > 3 && strcmp(argv[3], "-");
+    if (argc < 2) return -1;
+    x->t = parse_real(argv[1]);
+    return status_line(x, x->api->fmi2SetupExperiment(
+        c, has_tol ? fmi2True : fmi2False, has_tol ? parse_real(argv[3]) : 0.0, x->t,
+        has_stop ? fmi2True : fmi2False, has_stop ? parse_real(argv[2]) : 0.0));
+}
+
+static int h_debug(Context *x, fmi2Component c, int argc, char **argv) {
+    if (argc < 2) return -1;
+    return status_line(x, x->api->fmi2SetDebugLogging(
+        c, !strcmp(argv[1], "on") ? fmi2True : fmi2False, (size_t)(argc - 2),
+        argc > 2 ? (const fmi2String *)(argv + 2) : NULL));
+}
+
+static int h_set(Context *x, fmi2Component c, int argc, char **argv) {
+    fmi2Status st = fmi2OK;
+    int k;
+    for (k = 1; k + 1 < argc; k += 2) {
+        Spec s;
+        fmi2Status one;
+        if (parse_spec(argv[k], &s)) return no_variable(x, argv[k]);
+        one = set_value(x, c, &s, argv[k + 1]);
+        if (one > st) st = one;
+    }
+    return status_line(x, st);
+}
+
+/* " name=value" for the specs argv[0..n-1] (all variables if all) into
+   line; the worst status. */
+static int values_text(Context *x, fmi2Component c, int n, char **argv, int all, int null,
+                       char *line, size_t size, fmi2Status *worst) {
+    size_t used = 0;
+    int k;
+    char value[512];
+    line[0] = '\0';
+    for (k = 0; k < n; k++) {
+        Spec s;
+        fmi2Status one;
+        if (all) {
+            s.type = variables[k].type;
+            s.vr = variables[k].vr;
+            s.null_vr = 0;
+            s.name = variables[k].name;
+        } else if (parse_spec(argv[k], &s)) {
+            return no_variable(x, argv[k]);
+        }
+        one = get_value(x, c, &s, null, value, sizeof value);
+        if (one > *worst) *worst = one;
+        used += (size_t)snprintf(line + used, size - used, " %s=%s", s.name, value);
+        if (used >= size) used = size - 1;
+    }
+    return 0;
+}
+
+static int h_get(Context *x, fmi2Component c, int argc, char **argv) {
+    char line[16384];
+    fmi2Status st = fmi2OK;
+    int all = !strcmp(argv[0], "getall");
+    if (values_text(x, c, all ? (int)n_variables : argc - 1, argv + 1, all,
+                    !strcmp(argv[0], "getnull"), line, sizeof line, &st))
+        return -1;
+    say(x, "-> %d%s\n", (int)st, line);
+    return 0;
+}
+
+static int h_step(Context *x, fmi2Component c, int argc, char **argv) {
+    int at = !strcmp(argv[0], "stepat");
+    double t, h;
+    fmi2Status st;
+    if (argc < (at ? 3 : 2)) return -1;
+    t = at ? parse_real(argv[1]) : x->t;
+    h = parse_real(argv[at ? 2 : 1]);
+    st = x->api->fmi2DoStep(c, t, h, fmi2True);
+    if (st <= fmi2Warning) x->t = t + h;
+    return status_line(x, st);
+}
+
+static int h_run(Context *x, fmi2Component c, int argc, char **argv) {
+    int n, i;
+    double h;
+    if (argc < 3) return -1;
+    n = atoi(argv[1]);
+    h = parse_real(argv[2]);
+    say(x, "-> begin\n");
+    for (i = 0; i < n; i++) {
+        char line[16384], t[64];
+        fmi2Status st = x->api->fmi2DoStep(c, x->t, h, fmi2True), got = fmi2OK;
+        if (st <= fmi2Warning) x->t += h;
+        if (values_text(x, c, argc - 3, argv + 3, 0, 0, line, sizeof line, &got)) return -1;
+        if (got > fmi2Warning) st = got;
+        format_real(t, sizeof t, x->t);
+        say(x, "STEP t=%s -> %d%s\n", t, (int)st, line);
+        if (st > fmi2Warning) break;
+    }
+    return 0;
+}
+
+static int h_state(Context *x, fmi2Component c, int argc, char **argv) {
+    const char *cmd = argv[0];
+    Api *f = x->api;
+    int k = slot_of(argc > 1 ? argv[1] : NULL);
+    if (!strcmp(cmd, "getstatenull")) return status_line(x, f->fmi2GetFMUstate(c, NULL));
+    if (!strcmp(cmd, "getstate")) {
+        if (x->states[k]) f->fmi2FreeFMUstate(c, &x->states[k]);
+        x->states[k] = NULL;
+        return status_line(x, f->fmi2GetFMUstate(c, &x->states[k]));
+    }
+    if (argc < 2) return -1;
+    if (!strcmp(cmd, "setstate"))
+        return status_line(x, f->fmi2SetFMUstate(
+            c, !strcmp(argv[1], "NULL") ? NULL
+               : !strcmp(argv[1], "GARBAGE") ? (fmi2FMUstate)(garbage + 3) : x->states[k]));
+    if (!strcmp(argv[1], "NULL")) return status_line(x, f->fmi2FreeFMUstate(c, NULL));
+    return status_line(x, f->fmi2FreeFMUstate(c, &x->states[k]));
+}
+
+static int h_serialize(Context *x, fmi2Component c, int argc, char **argv) {
+    size_t size = 0;
+    int k;
+    fmi2Status st;
+    if (argc < 2) return -1;
+    k = slot_of(argv[1]);
+    st = x->api->fmi2SerializedFMUstateSize(c, x->states[k], &size);
+    if (st <= fmi2Warning) {
+        size_t want = argc > 2 && !strcmp(argv[2], "SMALL") ? size / 2 : size;
+        free(x->bytes[k]);
+        x->bytes[k] = (fmi2Byte *)calloc(size ? size : 1, 1);
+        x->n_bytes[k] = size;
+        st = x->api->fmi2SerializeFMUstate(c, x->states[k], x->bytes[k], want);
+    }
+    say(x, "-> %d size=%lu\n", (int)st, (unsigned long)size);
+    return 0;
+}
+
+/* The bytes of buffer K (or made up: random N, zero N; cut: half; one byte
+   changed: flip I) into state K. */
+static int h_deserialize(Context *x, fmi2Component c, int argc, char **argv) {
+    const char *how = argc > 2 ? argv[2] : "";
+    size_t n = argc > 3 ? (size_t)atol(argv[3]) : 0, i;
+    fmi2Byte *bytes;
+    fmi2Status st;
+    int k;
+    if (argc < 2) return -1;
+    k = slot_of(argv[1]);
+    if (!strcmp(how, "random") || !strcmp(how, "zero")) {
+        free(x->bytes[k]);
+        x->bytes[k] = (fmi2Byte *)malloc(n ? n : 1);
+        x->n_bytes[k] = n;
+        srand(16);
+        for (i = 0; i < n; i++)
+            x->bytes[k][i] = !strcmp(how, "zero") ? 0 : (fmi2Byte)(rand() & 0xff);
+    }
+    n = x->n_bytes[k];
+    bytes = (fmi2Byte *)malloc(n ? n : 1);
+    if (n) memcpy(bytes, x->bytes[k], n);
+    if (!strcmp(how, "half")) n /= 2;
+    if (!strcmp(how, "flip") && argc > 3 && (size_t)atol(argv[3]) < n) bytes[atol(argv[3])] ^= 0x5a;
+    if (x->states[k]) x->api->fmi2FreeFMUstate(c, &x->states[k]);
+    x->states[k] = NULL;
+    st = x->api->fmi2DeSerializeFMUstate(c, bytes, n, &x->states[k]);
+    free(bytes);
+    say(x, "-> %d state=%s\n", (int)st, x->states[k] ? "set" : "null");
+    return 0;
+}
+
+static int h_derivatives(Context *x, fmi2Component c, int argc, char **argv) {
+    const char *cmd = argv[0];
+    Spec a, b;
+    fmi2Real seed = 1.0, d = 0.0;
+    fmi2Integer order;
+    if (argc < 3 || parse_spec(argv[1], &a)) return -1;
+    if (!strcmp(cmd, "dirder")) {
+        if (parse_spec(argv[2], &b)) return -1;
+        return status_line(x, x->api->fmi2GetDirectionalDerivative(c, &a.vr, 1, &b.vr, 1,
+                                                                   &seed, &d));
+    }
+    order = atoi(argv[2]);
+    if (!strcmp(cmd, "outder"))
+        return status_line(x, x->api->fmi2GetRealOutputDerivatives(c, &a.vr, 1, &order, &d));
+    if (argc < 4) return -1;
+    d = parse_real(argv[3]);
+    return status_line(x, x->api->fmi2SetRealInputDerivatives(c, &a.vr, 1, &order, &d));
+}
+
+static int h_rss(Context *x, fmi2Component c, int argc, char **argv) {
+    (void)c; (void)argc; (void)argv;
+    say(x, "-> %ld\n", rss_kib());
+    return 0;
+}
+
+static int h_library(Context *x, fmi2Component c, int argc, char **argv) {
+    int load = !strcmp(argv[0], "load");
+    (void)c; (void)argc;
+    if (x->c) { say(x, "-> host error: free the instance first\n"); return -1; }
+    if (load ? api_load(x->api) : lib_close(x->api->lib)) return -1;
+    if (!load) memset(x->api, 0, sizeof *x->api);
+    say(x, "-> done\n");
+    return 0;
+}
+
+static int h_cycles(Context *x, fmi2Component c, int argc, char **argv) {
+    int n, i, loads = !strcmp(argv[0], "loadcycles");
+    long first = 0;
+    (void)c;
+    if (argc < 2) return -1;
+    if (x->c) { say(x, "-> host error: free the instance first\n"); return -1; }
+    n = atoi(argv[1]);
+    for (i = 0; i < n; i++) {
+        if (loads && (lib_close(x->api->lib) || api_load(x->api))) {
+            say(x, "-> load failed\n");
+            return -1;
+        }
+        if (one_step_cycle(x)) { say(x, "-> cycle %d failed\n", i); return -1; }
+        if (i == 9 || (n < 10 && i == 0)) first = rss_kib();
+    }
+    say(x, "-> done rss_after_10=%ld rss_end=%ld\n", first, rss_kib());
+    return 0;
+}
+
+static const struct { const char *name; Handler *handler; } COMMANDS[] = {
+    {"instantiate", h_instantiate}, {"free", h_free}, {"version", h_strings},
+    {"types", h_strings}, {"reset", h_simple}, {"terminate", h_simple}, {"enter", h_simple},
+    {"exit", h_simple}, {"cancel", h_simple}, {"setup", h_setup}, {"debug", h_debug},
+    {"set", h_set}, {"get", h_get}, {"getnull", h_get}, {"getall", h_get}, {"step", h_step},
+    {"stepat", h_step}, {"run", h_run}, {"getstate", h_state}, {"getstatenull", h_state},
+    {"setstate", h_state}, {"freestate", h_state}, {"serialize", h_serialize},
+    {"deserialize", h_deserialize}, {"dirder", h_derivatives}, {"inder", h_derivatives},
+    {"outder", h_derivatives}, {"rss", h_rss}, {"load", h_library}, {"unload", h_library},
+    {"loadcycles", h_cycles}, {"instcycles", h_cycles},
+};
+
+static int command(Context *x, int argc, char **argv) {
+    fmi2Component c = x->c;
+    size_t k;
+    if (!strcmp(argv[0], "@NULL") || !strcmp(argv[0], "@GARBAGE")) {
+        c = !strcmp(argv[0], "@NULL") ? NULL : (fmi2Component)garbage;
         argv++;
         argc--;
         if (argc < 1) return -1;
-        cmd = argv[0];
     }
-    if (!strcmp(cmd, "instantiate")) return instantiate(x, argc, argv);
-    if (!strcmp(cmd, "free")) {
-        for (k = 0; k < N_SLOTS; k++) free_slot(x, k);
-        f->fmi2FreeInstance(c);
-        if (c == x->c) x->c = NULL;
-        say(x, "-> done\n");
-        return 0;
-    }
-    if (!strcmp(cmd, "version") || !strcmp(cmd, "types")) {
-        const char *s = !strcmp(cmd, "version") ? f->fmi2GetVersion() : f->fmi2GetTypesPlatform();
-        say(x, "-> \"%s\"\n", s ? s : "(NULL)");
-        return 0;
-    }
-    if (!strcmp(cmd, "reset")) st = f->fmi2Reset(c);
-    else if (!strcmp(cmd, "terminate")) st = f->fmi2Terminate(c);
-    else if (!strcmp(cmd, "enter")) st = f->fmi2EnterInitializationMode(c);
-    else if (!strcmp(cmd, "exit")) st = f->fmi2ExitInitializationMode(c);
-    else if (!strcmp(cmd, "cancel")) st = f->fmi2CancelStep(c);
-    else if (!strcmp(cmd, "setup") && argc >= 2) {
-        int has_stop = argc > 2 && strcmp(argv[2], "-");
-        int has_tol = argc > 3 && strcmp(argv[3], "-");
-        x->t = parse_real(argv[1]);
-        st = f->fmi2SetupExperiment(c, has_tol ? fmi2True : fmi2False,
-                                    has_tol ? parse_real(argv[3]) : 0.0, x->t,
-                                    has_stop ? fmi2True : fmi2False,
-                                    has_stop ? parse_real(argv[2]) : 0.0);
-    } else if (!strcmp(cmd, "debug") && argc >= 2) {
-        st = f->fmi2SetDebugLogging(c, !strcmp(argv[1], "on") ? fmi2True : fmi2False,
-                                    (size_t)(argc - 2),
-                                    argc > 2 ? (const fmi2String *)(argv + 2) : NULL);
-    } else if (!strcmp(cmd, "set")) {
-        for (k = 1; k + 1 < argc; k += 2) {
-            Spec s;
-            fmi2Status one;
-            if (parse_spec(argv[k], &s)) { say(x, "-> host error: no variable %s\n", argv[k]); return -1; }
-            one = set_value(x, c, &s, argv[k + 1]);
-            if (one > st) st = one;
-        }
-    } else if (!strcmp(cmd, "get") || !strcmp(cmd, "getnull") || !strcmp(cmd, "getall")) {
-        char line[16384] = "";
-        size_t used = 0;
-        int all = !strcmp(cmd, "getall"), n = all ? (int)n_variables : argc - 1;
-        for (k = 0; k < n; k++) {
-            Spec s;
-            fmi2Status one;
-            if (all) {
-                s.type = variables[k].type;
-                s.vr = variables[k].vr;
-                s.null_vr = 0;
-                s.name = variables[k].name;
-            } else if (parse_spec(argv[k + 1], &s)) {
-                say(x, "-> host error: no variable %s\n", argv[k + 1]);
-                return -1;
-            }
-            one = get_value(x, c, &s, !strcmp(cmd, "getnull"), value, sizeof value);
-            if (one > st) st = one;
-            used += (size_t)snprintf(line + used, sizeof line - used, " %s=%s", s.name, value);
-            if (used >= sizeof line) used = sizeof line - 1;
-        }
-        say(x, "-> %d%s\n", (int)st, line);
-        return 0;
-    } else if (!strcmp(cmd, "step") || !strcmp(cmd, "stepat")) {
-        int at = !strcmp(cmd, "stepat");
-        double t, h;
-        if (argc < (at ? 3 : 2)) return -1;
-        t = at ? parse_real(argv[1]) : x->t;
-        h = parse_real(argv[at ? 2 : 1]);
-        st = f->fmi2DoStep(c, t, h, fmi2True);
-        if (st <= fmi2Warning) x->t = t + h;
-    } else if (!strcmp(cmd, "run") && argc >= 3) {
-        int n = atoi(argv[1]), i;
-        double h = parse_real(argv[2]);
-        say(x, "-> begin\n");
-        for (i = 0; i < n; i++) {
-            char line[16384] = "";
-            size_t used = 0;
-            fmi2Status one;
-            st = f->fmi2DoStep(c, x->t, h, fmi2True);
-            if (st <= fmi2Warning) x->t += h;
-            for (k = 3; k < argc; k++) {
-                Spec s;
-                if (parse_spec(argv[k], &s)) { say(x, "host error: no variable %s\n", argv[k]); return -1; }
-                one = get_value(x, c, &s, 0, value, sizeof value);
-                if (one > fmi2Warning) st = one;
-                used += (size_t)snprintf(line + used, sizeof line - used, " %s=%s", argv[k], value);
-                if (used >= sizeof line) used = sizeof line - 1;
-            }
-            format_real(value, sizeof value, x->t);
-            say(x, "STEP t=%s -> %d%s\n", value, (int)st, line);
-            if (st > fmi2Warning) break;
-        }
-        return 0;
-    } else if (!strcmp(cmd, "getstate")) {
-        k = slot_of(argc > 1 ? argv[1] : NULL);
-        if (x->states[k]) f->fmi2FreeFMUstate(c, &x->states[k]);
-        x->states[k] = NULL;
-        st = f->fmi2GetFMUstate(c, &x->states[k]);
-    } else if (!strcmp(cmd, "getstatenull")) {
-        st = f->fmi2GetFMUstate(c, NULL);
-    } else if (!strcmp(cmd, "setstate") && argc >= 2) {
-        fmi2FMUstate s = !strcmp(argv[1], "NULL") ? NULL
-                         : !strcmp(argv[1], "GARBAGE") ? (fmi2FMUstate)(garbage + 3)
-                                                       : x->states[slot_of(argv[1])];
-        st = f->fmi2SetFMUstate(c, s);
-    } else if (!strcmp(cmd, "freestate") && argc >= 2) {
-        if (!strcmp(argv[1], "NULL")) st = f->fmi2FreeFMUstate(c, NULL);
-        else st = f->fmi2FreeFMUstate(c, &x->states[slot_of(argv[1])]);
-    } else if (!strcmp(cmd, "serialize") && argc >= 2) {
-        size_t size = 0;
-        k = slot_of(argv[1]);
-        st = f->fmi2SerializedFMUstateSize(c, x->states[k], &size);
-        if (st <= fmi2Warning) {
-            size_t want = argc > 2 && !strcmp(argv[2], "SMALL") ? size / 2 : size;
-            free(x->bytes[k]);
-            x->bytes[k] = (fmi2Byte *)malloc(size ? size : 1);
-            memset(x->bytes[k], 0, size ? size : 1);
-            x->n_bytes[k] = size;
-            st = f->fmi2SerializeFMUstate(c, x->states[k], x->bytes[k], want);
-        }
-        say(x, "-> %d size=%lu\n", (int)st, (unsigned long)size);
-        return 0;
-    } else if (!strcmp(cmd, "deserialize") && argc >= 2) {
-        const char *how = argc > 2 ? argv[2] : "";
-        size_t n = argc > 3 ? (size_t)atol(argv[3]) : 0, i;
-        fmi2Byte *bytes;
-        k = slot_of(argv[1]);
-        if (!strcmp(how, "random") || !strcmp(how, "zero")) {
-            free(x->bytes[k]);
-            x->bytes[k] = (fmi2Byte *)malloc(n ? n : 1);
-            x->n_bytes[k] = n;
-            srand(16);
-            for (i = 0; i < n; i++)
-                x->bytes[k][i] = !strcmp(how, "zero") ? 0 : (fmi2Byte)(rand() & 0xff);
-        }
-        bytes = (fmi2Byte *)malloc(x->n_bytes[k] ? x->n_bytes[k] : 1);
-        if (x->n_bytes[k]) memcpy(bytes, x->bytes[k], x->n_bytes[k]);
-        n = x->n_bytes[k];
-        if (!strcmp(how, "half")) n /= 2;
-        if (!strcmp(how, "flip") && argc > 3 && (size_t)atol(argv[3]) < n)
-            bytes[atol(argv[3])] ^= 0x5a;
-        if (x->states[k]) f->fmi2FreeFMUstate(c, &x->states[k]);
-        x->states[k] = NULL;
-        st = f->fmi2DeSerializeFMUstate(c, bytes, n, &x->states[k]);
-        free(bytes);
-        say(x, "-> %d state=%s\n", (int)st, x->states[k] ? "set" : "null");
-        return 0;
-    } else if (!strcmp(cmd, "dirder") && argc >= 3) {
-        Spec out, in;
-        fmi2Real seed = 1.0, d = 0.0;
-        if (parse_spec(argv[1], &out) || parse_spec(argv[2], &in)) return -1;
-        st = f->fmi2GetDirectionalDerivative(c, &out.vr, 1, &in.vr, 1, &seed, &d);
-    } else if (!strcmp(cmd, "inder") && argc >= 4) {
-        Spec s;
-        fmi2Integer order = atoi(argv[2]);
-        fmi2Real v = parse_real(argv[3]);
-        if (parse_spec(argv[1], &s)) return -1;
-        st = f->fmi2SetRealInputDerivatives(c, &s.vr, 1, &order, &v);
-    } else if (!strcmp(cmd, "outder") && argc >= 3) {
-        Spec s;
-        fmi2Integer order = atoi(argv[2]);
-        fmi2Real v = 0.0;
-        if (parse_spec(argv[1], &s)) return -1;
-        st = f->fmi2GetRealOutputDerivatives(c, &s.vr, 1, &order, &v);
-    } else if (!strcmp(cmd, "rss")) {
-        say(x, "-> %ld\n", rss_kib());
-        return 0;
-    } else if (!strcmp(cmd, "unload") || !strcmp(cmd, "load")) {
-        int load = !strcmp(cmd, "load");
-        if (x->c) { say(x, "-> host error: free the instance first\n"); return -1; }
-        if (load ? api_load(f) : lib_close(f->lib)) return -1;
-        if (!load) memset(f, 0, sizeof *f);
-        say(x, "-> done\n");
-        return 0;
-    } else if ((!strcmp(cmd, "loadcycles") || !strcmp(cmd, "instcycles")) && argc >= 2) {
-        int n = atoi(argv[1]), i, loads = !strcmp(cmd, "loadcycles");
-        long first = 0;
-        if (x->c) { say(x, "-> host error: free the instance first\n"); return -1; }
-        for (i = 0; i < n; i++) {
-            if (loads && (lib_close(f->lib) || api_load(f))) { say(x, "-> load failed\n"); return -1; }
-            if (one_step_cycle(x)) { say(x, "-> cycle %d failed\n", i); return -1; }
-            if (i == 9 || (n < 10 && i == 0)) first = rss_kib();
-        }
-        say(x, "-> done rss_after_10=%ld rss_end=%ld\n", first, rss_kib());
-        return 0;
-    } else {
-        say(x, "-> host error: unknown command\n");
-        return -1;
-    }
-    say(x, "-> %d\n", (int)st);
-    return 0;
+    for (k = 0; k < sizeof COMMANDS / sizeof COMMANDS[0]; k++)
+        if (!strcmp(argv[0], COMMANDS[k].name)) return COMMANDS[k].handler(x, c, argc, argv);
+    say(x, "-> host error: unknown command\n");
+    return -1;
 }
 
 /* --- scripts -------------------------------------------------------------------- */
@@ -660,7 +758,8 @@ static void block_end(Block *b) {
 static void block_run(Block *b) {
     int i;
     b->result = 0;
-    for (i = 0; i < b->n_lines && b->result == 0; i++) b->result = run_line(&b->context, b->lines[i]);
+    for (i = 0; i < b->n_lines && b->result == 0; i++)
+        b->result = run_line(&b->context, b->lines[i]);
     block_end(b);
 }
 
@@ -729,8 +828,9 @@ int main(int argc, char **argv) {
     snprintf(fmu_dir, sizeof fmu_dir, "%s", argv[1]);
     snprintf(lib_path, sizeof lib_path, "%s/binaries/%s/%s%s", fmu_dir, PLATFORM, argv[2],
              LIB_SUFFIX);
-    if (fmu_dir[0] == '/') snprintf(resources_uri, sizeof resources_uri, "file://%s/resources", fmu_dir);
-    else snprintf(resources_uri, sizeof resources_uri, "file:///%s/resources", fmu_dir);
+    /* file:///abs/path/resources, or file:///Z:/path/resources for a drive path */
+    snprintf(resources_uri, sizeof resources_uri, "file://%s%s/resources",
+             fmu_dir[0] == '/' ? "" : "/", fmu_dir);
     for (p = resources_uri; *p; p++) if (*p == '\\') *p = '/';
     memset(garbage, 0xA5, sizeof garbage);
     if (read_model_description()) return 1;
@@ -758,7 +858,11 @@ int main(int argc, char **argv) {
         if (sscanf(lines[i], "%31s %d", first, &n) == 2 && !strcmp(first, "threads")) {
             int start = ++i;
             while (i < n_lines && strncmp(lines[i], "end", 3)) i++;
-            if (main_block.context.c) { printf("threads: free the instance first\n"); result = 1; break; }
+            if (main_block.context.c) {
+                printf("threads: free the instance first\n");
+                result = 1;
+                break;
+            }
             printf("CALL threads %d\n", n);
             result = run_threads(&api, n, lines + start, i - start);
             continue;

@@ -3,6 +3,8 @@
  * LumbarExtensor FMU runs outside Python (no LD_PRELOAD: the FMU's binary
  * finds libpython itself) and that a C host sees fmi2Error with a
  * formatted, logged message. It unloads the FMU's binary at the end.
+ * (fmu_script.c beside it is the scripted host for any FMU of the project,
+ * native or Python, built for linux64 and win64.)
  *
  * usage: host <extracted FMU dir> [GUID to pass instead of the model's, or -]
  *             [scenario]
