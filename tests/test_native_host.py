@@ -505,9 +505,11 @@ def test_memory_does_not_grow_over_cycles(kind, count, linux_host, native_fmus, 
     assert all(g < 5 * 1024 for g in growth.values()), growth
 
 
-def _threads_script(model):
+def _threads_script(model, repeat=5):
+    """The model's scenario, ``repeat`` times over (long enough for the two
+    threads to overlap), as a threads block."""
     body = SCENARIOS[model, "inverse" if model == "LumbarExtensor" else "run"]
-    return _lines("threads 2", body.rstrip("\n"), "end")
+    return _lines("threads 2", *[body.rstrip("\n")] * repeat, "end")
 
 
 @pytest.mark.parametrize("kind", ["native", "python"])
