@@ -16,10 +16,16 @@ trio coupled by the project's master counts the same repetitions as the
 Python trio.
 """
 
+import json
 import math
 import random
+import re
+import shutil
 import struct
+import subprocess
+import sys
 import zipfile
+from pathlib import Path
 from xml.etree import ElementTree
 
 import pytest
@@ -35,6 +41,7 @@ BOUND = 1e-9
 #: Accepted random parameter sets per model (rejected ones are compared too).
 SETS = 20
 
+FOLDERS = ("common", "lumbar_extensor", "trainer_device", "activation_controller")
 MAGIC = b"nrm-fmu-state\n"
 HEAD = len(MAGIC) + 2 + 8 + 8
 
@@ -98,10 +105,64 @@ def test_fmpy_validates_the_native_fmu(paths, name):
 
 
 @pytest.mark.parametrize("name", ["TrainerDevice", "ActivationController"])
-def test_no_python_inside(paths, name):
+def test_no_python_inside_and_only_the_c_runtime(paths, name, tmp_path):
+    """Both binaries, no Python; the .so needs libc and libm only, the DLL
+    KERNEL32 and msvcrt only (objdump)."""
     _, names = _md(paths[name][1])
-    assert not [n for n in names if n.endswith((".py", ".pyc"))]
-    assert f"binaries/linux64/{name}.so" in names
+    assert not [n for n in names if n.endswith((".py", ".pyc")) or n.startswith("resources/")]
+    assert {f"binaries/linux64/{name}.so", f"binaries/win64/{name}.dll",
+            "documentation/index.html", "documentation/native.txt"} <= set(names)
+    with zipfile.ZipFile(paths[name][1]) as z:
+        z.extractall(tmp_path)
+    for tool, binary, pattern, allowed in [
+            ("objdump", f"linux64/{name}.so", r"NEEDED\s+(\S+)", {"libc.so.6", "libm.so.6"}),
+            ("x86_64-w64-mingw32-objdump", f"win64/{name}.dll", r"DLL Name:\s+(\S+)",
+             {"kernel32.dll", "msvcrt.dll"})]:
+        if not shutil.which(tool):
+            continue
+        out = subprocess.run([tool, "-p", str(tmp_path / "binaries" / binary)],
+                             capture_output=True, text=True, check=True).stdout
+        found = {d.lower() for d in re.findall(pattern, out)}
+        assert found and found <= allowed, (binary, found)
+
+
+@pytest.mark.parametrize("name", ["TrainerDevice", "ActivationController"])
+def test_rebuild_is_byte_identical(paths, name, tmp_path):
+    from nrm.fmi.native_build import build_native_in_subprocess
+    again = build_native_in_subprocess(tmp_path / f"{name}.fmu", name, twin=paths[name][0])
+    assert again.read_bytes() == paths[name][1].read_bytes()
+
+
+def test_no_c_source_types_a_bound_of_the_table():
+    """The trainer's and controller's C take every bound, default and
+    constant from the generated headers: no literal in them equals a
+    (non-trivial) bound or default of the table or a constant of the
+    models' Python modules."""
+    root = Path(__file__).resolve().parents[1] / "fmu_src"
+    table = set()
+    for module in ("nrm_limits", "nrm_trainer_model", "nrm_controller_model"):
+        code = (f"import sys, json, math; sys.path[:0] = {[str(root / d) for d in FOLDERS]!r}; "
+                f"import {module} as m; import nrm_limits as L; "
+                "xs = [getattr(m, n) for n in dir(m) if n.isupper()]; "
+                "xs += [x for e in L.LIMITS.values() for x in (e.lo, e.hi, e.default)]; "
+                "xs += [x for v in getattr(m, 'VARIABLES', ()) for x in (v.lo, v.hi, v.default)]; "
+                "print(json.dumps([float(x) for x in xs if isinstance(x, (int, float)) "
+                "and not isinstance(x, bool) and math.isfinite(x)]))")
+        run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        assert run.returncode == 0, run.stderr
+        table |= set(json.loads(run.stdout))
+    # Numbers of the equations themselves (Python's 1e-9 tolerances, 1/3,
+    # the quarter period) are not bounds of the table.
+    trivial = {0.0, 1.0, 2.0, 3.0, 0.5, 0.25, 1e-6, 1e-9, 1e-13}
+    literal = re.compile(r"(?<![\w.])(\d+\.\d*(?:[eE][-+]?\d+)?|\d+[eE][-+]?\d+)(?![\w.])")
+    typed = {}
+    for folder in ("trainer_device", "activation_controller"):
+        for path in sorted((root / folder).glob("*.[ch]")):
+            text = re.sub(r"/\*.*?\*/", "", path.read_text(), flags=re.S)
+            for lit in literal.findall(text):
+                if float(lit) in table - trivial:
+                    typed.setdefault(path.name, []).append(lit)
+    assert typed == {}
 
 
 def _canonical(element):
@@ -304,7 +365,10 @@ INCONSISTENT = {
     "TrainerDevice": [dict(cam_slope=-2.0), dict(cam_curvature=-3.0),
                       dict(cam_slope=4.0, cam_curvature=4.0, phi_min=-0.9),
                       dict(phi_min=0.5, phi_max=0.5), dict(phi_rest=0.7), dict(phi=0.75)],
-    "ActivationController": [],
+    # The nominal gain M_max fl_bar fv_bar underflows to 0: the Python twin
+    # divides by it (ZeroDivisionError), the C model fails alike.
+    "ActivationController": [dict(fl_bar=5e-324, fv_bar=5e-324),
+                             dict(fl_bar=5e-324, fv_bar=5e-324, omega_n=0.0)],
 }
 PROBE = {"TrainerDevice": ["M_load", "r_arm", "valid"],
          "ActivationController": ["a", "a_ff", "reps", "stop_cause", "valid"]}
@@ -343,8 +407,24 @@ def test_rejected_values_give_the_python_twins_fmi2error(twins, name):
             assert got[0][0][0] == fmi2Error and var in got[0][0][1]
             assert got[0][2] is not None and "error state" in got[0][2][1]
     for values in INCONSISTENT[name]:
-        got = [_outcome(s, lambda: s.start(values)) for s in pair]
-        assert got[0] == got[1] and got[0][0] == fmi2Error, values
+        got = [(_outcome(s, lambda: s.start(values)), repr(s.get(PROBE[name]))) for s in pair]
+        assert got[0] == got[1] and got[0][0][0] == fmi2Error, values
+
+
+def test_trainer_refuses_phi_outside_the_device_range_while_running_like_the_twin(twins):
+    """phi in [-pi, pi] but outside [phi_min, phi_max]: accepted while
+    initializing (initialization reports it), refused once running."""
+    got = []
+    for s in twins["TrainerDevice"]:
+        s.enter_initialization({"phi_min": -0.2, "phi_max": 0.4})
+        early = _outcome(s, lambda: s.set({"phi": 0.75}))
+        s.set({"phi": 0.1})
+        s.exit_initialization()
+        s.step(0.1)
+        late = _outcome(s, lambda: s.set({"phi": 0.75}))
+        got.append((early, late, repr(s.get(PROBE["TrainerDevice"]))))
+    assert got[0] == got[1] and got[0][0] is None
+    assert got[0][1][0] == fmi2Error and "phi = 0.75 rad is outside" in got[0][1][1]
 
 
 @pytest.mark.parametrize("name", ["TrainerDevice", "ActivationController"])
@@ -508,6 +588,15 @@ def test_native_controller_state_round_trip_and_garbage(twins):
         e["s"][slots.index("rom0")] = float(int(tl * 1.5707963267948966 / (2 * math.pi)))
         return _encode(e)
 
+    # A state moves only between FMUs of the same kind: each format is
+    # refused by the other twin with a message, the run unchanged.
+    py.start({"stop": 2}, {"M_resist": 20.0})
+    py.step(0.1)
+    python_state = py.get_state()
+    python_raw = py.serialize_state(python_state)
+    py.free_state(python_state)
+    _refused(py, raw, "serialized state format 2 is not supported; allowed: 1", names)
+    _refused(nat, python_raw, "serialized state format 1 is not supported; allowed: 2", names)
     other = dict(d, name=b"TrainerDevice")
     for bad, match in [
             (bytes(64), "no header"), (raw[:len(raw) // 2], "cut or padded"),
@@ -587,3 +676,49 @@ def test_closed_loop_native_trio_counts_the_same_repetitions(
     print(f"\nclosed loop: {python['controller', 'reps'][-1]} repetitions, set over at "
           f"{python['controller', 't_over'][-1]:.6f} s (Python), "
           f"{native['controller', 't_over'][-1]:.6f} s (native)")
+
+
+# --- threads ---------------------------------------------------------------------------
+
+def test_threads_with_their_own_instances_match_serial_runs(native_trainer_path,
+                                                                native_controller_path):
+    """Two controllers and a trainer, each thread its own instance (fmpy
+    releases the GIL in the FMU's calls, so they run at once): the outputs
+    are bit-identical to the same runs one after the other."""
+    import threading
+
+    def run(path, inputs, names, out):
+        s = FmuSession(path, instance_name=f"thread-{threading.get_ident()}")
+        try:
+            s.start({}, inputs(0.0))
+            rows = []
+            for i in range(1, 1501):
+                s.step(0.01)
+                s.set(inputs(0.01 * i))
+                rows.append(tuple(s.get(names).values()))
+            out.append(rows)
+        finally:
+            s.close()
+
+    jobs = [(native_controller_path,
+             lambda t: {"phi": 0.3 * math.sin(1.5 * t), "omega": 0.45 * math.cos(1.5 * t),
+                        "M_resist": 58.0}, CONTROLLER_REAL + CONTROLLER_EVENTS),
+            (native_controller_path,
+             lambda t: {"phi": 0.2 * math.sin(1.5 * t), "omega": 0.3 * math.cos(1.5 * t),
+                        "M_resist": 40.0}, CONTROLLER_REAL + CONTROLLER_EVENTS),
+            (native_trainer_path,
+             lambda t: {"phi": 0.6 * math.sin(t), "omega": 0.6 * math.cos(t),
+                        "alpha": -0.6 * math.sin(t)}, TRAINER_OUT)]
+    serial = []
+    for job in jobs:
+        out = []
+        run(*job, out)
+        serial.append(out[0])
+    results = [[] for _ in jobs]
+    threads = [threading.Thread(target=run, args=(*job, results[i]))
+               for i, job in enumerate(jobs)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert [r[0] for r in results] == serial
