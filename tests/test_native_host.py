@@ -280,22 +280,21 @@ def bad_call_results(out):
 
 BAD = -2 - len(AFTER)
 
-#: Where the native FMU does not (yet) do what its Python twin does: these
-#: cases are left out of the checks below and held by
-#: test_known_differences_of_the_native_fmu (marked xfail, strict: it fails
-#: the suite once a difference is fixed, so the entry is removed).
-KNOWN_NATIVE_DIFFERENCES = {
+#: Where the native FMU differs from its Python twin by design (its
+#: documentation, "Differences from the Python FMUs" in
+#: fmu_src/native/README.md, which says `why`): (why, the native bad call's
+#: result, a text its message has). Left out of the comparisons below and held by
+#: test_the_documented_differences_of_the_native_fmu.
+DOCUMENTED_NATIVE_DIFFERENCES = {
     "Instantiate NULL resources":
-        "the native fmi2Instantiate accepts fmuResourceLocation = NULL (the twin refuses it)",
+        ("fmuResourceLocation is not used: the native FMUs need no resources", "ok", None),
     "resources not a file URI":
-        "the native fmi2Instantiate accepts a non-file URI (http://...; the twin refuses it)",
+        ("fmuResourceLocation is not used: the native FMUs need no resources", "ok", None),
     "resources of no FMU":
-        "the native fmi2Instantiate accepts file:///nonexistent/resources (the twin refuses a "
-        "folder that is not its resources)",
-    "wrong GUID":
-        "the native GUID message lacks the twin's \"(its modelDescription.xml)\"",
+        ("fmuResourceLocation is not used: the native FMUs need no resources", "ok", None),
     "DeSerialize one byte changed":
-        "the native message says \"checksum\" where the twin's says \"SHA-256\"",
+        ("the checksum of a serialized state is FNV-1a 64", "3 state=null",
+         "the serialized state is damaged (its checksum does not match)"),
 }
 
 
@@ -376,7 +375,7 @@ def test_native_behaves_as_its_python_twin_in_a_c_host(model, scenario, linux_ho
         python, native = (bad_call_results(out) for out in results)
         assert len(python) == len(native) == len(BAD_CALLS)
         results = ["\n".join(_case_text(r[case]) for case, *_ in BAD_CALLS
-                             if case not in KNOWN_NATIVE_DIFFERENCES)
+                             if case not in DOCUMENTED_NATIVE_DIFFERENCES)
                    for r in (python, native)]
     worst, mismatches = fh.compare(*map(_state_sizes_masked, results),
                                    tolerance=TWIN_TOLERANCE)
@@ -441,16 +440,25 @@ def test_the_so_needs_only_libc_and_libm(model, native_fmus):
 
 
 def test_the_export_checks_can_fail(fmu_path, tmp_path):
-    """The checks above see what the Python FMU's binaries need and offer:
-    its Linux bridge needs libdl, pythonfmu's win64 wrapper needs
-    python3.dll and the MSVC runtime and exports its C++ internals."""
+    """The checks above see a binary that needs more or exports more: the
+    Python FMU's Linux bridge (it needs libdl), and a DLL built here that
+    calls into USER32 and exports a helper."""
     folder = fh.extract(fmu_path, tmp_path / "py")
     needed, exports = so_needed_and_exports(folder / "binaries/linux64/LumbarExtensor.so")
     assert [n for n in needed if n not in ALLOWED_NEEDED], needed
     assert "fmi2DoStep" in exports
-    imports, exports = dll_imports_and_exports(folder / "binaries/win64/LumbarExtensor.dll")
-    assert "python3.dll" in imports, imports
-    assert [e for e in exports if not e.startswith("fmi2")] and "fmi2DoStep" in exports
+    if shutil.which(fh.MINGW) is None:
+        pytest.skip(f"needs {fh.MINGW} for the DLL half")
+    source = tmp_path / "other.c"
+    source.write_text("#include <windows.h>\n"
+                      "__declspec(dllexport) int fmi2DoStep(void) { return 0; }\n"
+                      "__declspec(dllexport) int helper(void) "
+                      "{ return MessageBoxA(0, \"\", \"\", 0); }\n")
+    dll = tmp_path / "other.dll"
+    subprocess.run([fh.MINGW, "-shared", str(source), "-o", str(dll), "-luser32"], check=True)
+    imports, exports = dll_imports_and_exports(dll)
+    assert "USER32.dll" in imports, imports
+    assert sorted(exports) == ["fmi2DoStep", "helper"], exports
 
 
 # --- robustness in the C host ----------------------------------------------------------
@@ -543,7 +551,7 @@ def test_the_table_of_bad_calls(kind, linux_host, request, tmp_path):
     assert code == 0 and "DONE ok" in out and not missing, (missing[:1], out[-3000:])
     wrong = []
     for case, _, _, status, logged in BAD_CALLS:
-        if kind == "native" and case in KNOWN_NATIVE_DIFFERENCES:
+        if kind == "native" and case in DOCUMENTED_NATIVE_DIFFERENCES:
             continue
         call = results[case][BAD]
         got = call.result.split(" ", 1)[0] if status == "null" else call.status
@@ -557,18 +565,27 @@ def test_the_table_of_bad_calls(kind, linux_host, request, tmp_path):
     assert not wrong, "\n".join(wrong)
 
 
-@pytest.mark.xfail(strict=True, reason="known differences of the native FMU from its Python "
-                   "twin: " + "; ".join(KNOWN_NATIVE_DIFFERENCES.values()))
-def test_known_differences_of_the_native_fmu(linux_host, native_fmus, python_fmus, tmp_path):
-    """The cases of KNOWN_NATIVE_DIFFERENCES: the native FMU's calls, status
-    and messages are the Python twin's."""
+@pytest.fixture(scope="module")
+def bad_calls_both(linux_host, native_fmus, python_fmus, tmp_path_factory):
+    """(Python twin's, native's) bad_call_results of the whole table."""
+    tmp = tmp_path_factory.mktemp("bad_calls")
     outs = []
     for folder in (python_fmus["LumbarExtensor"], _native(native_fmus, "LumbarExtensor")):
-        code, out = fh.run_script(linux_host, folder, "LumbarExtensor",
-                                  bad_calls_script(), tmp_path)
+        code, out = fh.run_script(linux_host, folder, "LumbarExtensor", bad_calls_script(), tmp)
         assert code == 0 and "DONE ok" in out, out[-3000:]
         outs.append(bad_call_results(out))
-    differ = [case for case in KNOWN_NATIVE_DIFFERENCES
-              if _case_text(outs[0][case]) != _case_text(outs[1][case])]
-    assert not differ, "\n\n".join(f"{case}:\n{_case_text(outs[0][case])}\n--- native:\n"
-                                    f"{_case_text(outs[1][case])}" for case in differ)
+    return outs
+
+
+@pytest.mark.parametrize("case", sorted(DOCUMENTED_NATIVE_DIFFERENCES))
+def test_the_documented_differences_of_the_native_fmu(case, bad_calls_both):
+    """A case of DOCUMENTED_NATIVE_DIFFERENCES: the native FMU does what its
+    documentation says, and the Python twin does otherwise."""
+    python, native = (r[case][BAD] for r in bad_calls_both)
+    why, result, message = DOCUMENTED_NATIVE_DIFFERENCES[case]
+    assert native.result == result, (why, native)
+    if message:
+        assert any(message in line for line in native.logs), (why, native.logs)
+    assert _case_text([python]) != _case_text([native])
+    readme = (Path(__file__).parent.parent / "fmu_src" / "native" / "README.md").read_text()
+    assert why.lower() in " ".join(readme.replace("`", "").split()).lower()
