@@ -129,16 +129,28 @@ def parse(out):
 NUMBER = re.compile(r"(?<![\w.])(-?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)(?![\w.])")
 
 
+PROTOCOL = ("CALL ", "LOG ", "-> ", "STEP ", "END ", "THREAD ")
+
+
+def protocol_lines(out):
+    """The host's own lines of an output (not what the loader, wine or
+    valgrind may add on stderr)."""
+    return [line for line in out.splitlines() if line.startswith(PROTOCOL)]
+
+
 def compare(reference, other, tolerance=TOLERANCE):
     """(worst scaled difference, list of mismatches) of two outputs: the
     same lines, the logged messages character for character, the same text
     around the numbers elsewhere, and every number within ``tolerance``
     (scaled by max(1, |a|, |b|)) of the other's."""
-    a_lines = [l for l in reference.splitlines() if not l.startswith(("HOST ", "DONE "))]
-    b_lines = [l for l in other.splitlines() if not l.startswith(("HOST ", "DONE "))]
+    a_lines, b_lines = protocol_lines(reference), protocol_lines(other)
     mismatches, worst = [], 0.0
     if len(a_lines) != len(b_lines):
-        mismatches.append(f"{len(a_lines)} lines against {len(b_lines)}")
+        first = next((i for i, (a, b) in enumerate(zip(a_lines, b_lines)) if a != b),
+                     min(len(a_lines), len(b_lines)))
+        mismatches.append(f"{len(a_lines)} lines against {len(b_lines)}, from line {first}:\n"
+                          + "\n".join(a_lines[first:first + 3]) + "\n--- against:\n"
+                          + "\n".join(b_lines[first:first + 3]))
     for a, b in zip(a_lines, b_lines):
         if a.startswith("LOG ") or b.startswith("LOG "):
             if a != b:

@@ -174,40 +174,42 @@ SAVED = RUNNING + ("getstate 0", "serialize 0")
 LOGGED, SILENT = True, False   # whether the FMU can log (no instance: it cannot)
 
 #: (case, prelude, the bad call, its fmi2Status, whether a message is logged).
-#: The status is the Python twin's; both implementations must give it.
+#: The status is the Python twin's; both implementations must give it. The
+#: calls name the variables by role ({input}, {param_bad}, ...: NAMES); a
+#: case whose role a model does not have is left out for that model.
 BAD_CALLS = [
     # NULL arguments
-    ("SetReal NULL values", INIT, "set m NULL", 3, LOGGED),
+    ("SetReal NULL values", INIT, "set {input} NULL", 3, LOGGED),
     ("SetReal NULL value references", INIT, "set R:NULL 1", 3, LOGGED),
-    ("SetInteger NULL values", INIT, "set mode NULL", 3, LOGGED),
-    ("SetBoolean NULL values", INIT, "set fl_curve NULL", 3, LOGGED),
+    ("SetInteger NULL values", INIT, "set {int_param} NULL", 3, LOGGED),
+    ("SetBoolean NULL values", INIT, "set {bool_param} NULL", 3, LOGGED),
     ("SetString NULL values", INIT, "set S:0 NULL", 3, LOGGED),
-    ("GetReal NULL values", RUNNING, "getnull fit", 3, LOGGED),
-    ("GetInteger NULL values", RUNNING, "getnull reps", 3, LOGGED),
+    ("GetReal NULL values", RUNNING, "getnull {output}", 3, LOGGED),
+    ("GetInteger NULL values", RUNNING, "getnull {int_output}", 3, LOGGED),
     ("GetBoolean NULL values", RUNNING, "getnull valid", 3, LOGGED),
     ("GetReal NULL value references", RUNNING, "get R:NULL", 3, LOGGED),
     ("GetFMUstate NULL", RUNNING, "getstatenull", 3, LOGGED),
     ("SetFMUstate NULL", RUNNING, "setstate NULL", 3, LOGGED),
     ("DoStep NULL instance", RUNNING, "@NULL step 1", 3, SILENT),
-    ("GetReal NULL instance", RUNNING, "@NULL get fit", 3, SILENT),
+    ("GetReal NULL instance", RUNNING, "@NULL get {output}", 3, SILENT),
     ("SetupExperiment NULL instance", FRESH, "@NULL setup 0", 3, SILENT),
     ("Instantiate NULL GUID", None, "instantiate bad NULL", "null", LOGGED),
     ("Instantiate NULL resources", None, "instantiate bad - NULL", "null", LOGGED),
     # NaN and infinities
-    ("SetReal NaN parameter", INIT, "set M_max nan", 3, LOGGED),
-    ("SetReal NaN input", RUNNING, "set a nan", 3, LOGGED),
-    ("SetReal inf input", RUNNING, "set m inf", 3, LOGGED),
-    ("SetReal -inf parameter", INIT, "set T_fat -inf", 3, LOGGED),
+    ("SetReal NaN parameter", INIT, "set {param} nan", 3, LOGGED),
+    ("SetReal NaN input", RUNNING, "set {input} nan", 3, LOGGED),
+    ("SetReal inf input", RUNNING, "set {input2} inf", 3, LOGGED),
+    ("SetReal -inf parameter", INIT, "set {param3} -inf", 3, LOGGED),
     ("SetupExperiment NaN start", FRESH, "setup nan", 3, LOGGED),
     ("DoStep NaN step", RUNNING, "stepat 1 nan", 3, LOGGED),
     ("DoStep NaN time", RUNNING, "stepat nan 1", 3, LOGGED),
     # out of range
-    ("fit_min above 1", INIT, "set fit_min 1.5", 3, LOGGED),
-    ("M_max zero", INIT, "set M_max 0", 3, LOGGED),
-    ("T_fat zero", INIT, "set T_fat 0", 3, LOGGED),
-    ("mode unknown", INIT, "set mode 7", 3, LOGGED),
-    ("activation above 1", RUNNING, "set a 2", 3, LOGGED),
-    ("negative load", RUNNING, "set m -1", 3, LOGGED),
+    ("second parameter out of range", INIT, "set {param2} {param2_bad}", 3, LOGGED),
+    ("parameter out of range", INIT, "set {param} {param_bad}", 3, LOGGED),
+    ("third parameter out of range", INIT, "set {param3} {param3_bad}", 3, LOGGED),
+    ("Integer parameter out of range", INIT, "set {int_param} {int_bad}", 3, LOGGED),
+    ("input out of range", RUNNING, "set {input} {input_bad}", 3, LOGGED),
+    ("second input out of range", RUNNING, "set {input2} {input2_bad}", 3, LOGGED),
     ("negative start time", FRESH, "setup -1", 3, LOGGED),
     ("stop before start", FRESH, "setup 10 5", 3, LOGGED),
     ("negative step", RUNNING, "step -1", 3, LOGGED),
@@ -215,19 +217,19 @@ BAD_CALLS = [
     ("DoStep before initialization", FRESH, "step 1", 3, LOGGED),
     ("DoStep in initialization mode", INIT, "step 1", 3, LOGGED),
     ("DoStep after terminate", RUNNING + ("terminate",), "step 1", 3, LOGGED),
-    ("fixed parameter after initialization", RUNNING, "set fit_min 0.5", 3, LOGGED),
+    ("fixed parameter after initialization", RUNNING, "set {param2} {param2_ok}", 3, LOGGED),
     # wrong types, unknown value references, what FMI allows to be unsupported
-    ("SetInteger on a Real", INIT, "set I@M_max 3", 3, LOGGED),
-    ("GetInteger on a Real", RUNNING, "get I@fit", 3, LOGGED),
-    ("SetReal on an Integer", INIT, "set R@mode 2", 3, LOGGED),
-    ("SetBoolean on a Real", RUNNING, "set B@a 1", 3, LOGGED),
-    ("GetString on an Integer", RUNNING, "get S@mode", 3, LOGGED),
+    ("SetInteger on a Real", INIT, "set I@{param} 3", 3, LOGGED),
+    ("GetInteger on a Real", RUNNING, "get I@{output}", 3, LOGGED),
+    ("SetReal on an Integer", INIT, "set R@{int_param} 2", 3, LOGGED),
+    ("SetBoolean on a Real", RUNNING, "set B@{input} 1", 3, LOGGED),
+    ("GetString on a Real", RUNNING, "get S@{output}", 3, LOGGED),
     ("SetReal unknown value reference", INIT, "set R:9999 1", 3, LOGGED),
     ("GetReal unknown value reference", RUNNING, "get R:9999", 3, LOGGED),
     ("CancelStep", RUNNING, "cancel", 3, LOGGED),
-    ("GetDirectionalDerivative", RUNNING, "dirder fit a", 3, LOGGED),
-    ("SetRealInputDerivatives", RUNNING, "inder a 1 0.5", 3, LOGGED),
-    ("GetRealOutputDerivatives", RUNNING, "outder fit 1", 3, LOGGED),
+    ("GetDirectionalDerivative", RUNNING, "dirder {output} {input}", 3, LOGGED),
+    ("SetRealInputDerivatives", RUNNING, "inder {input} 1 0.5", 3, LOGGED),
+    ("GetRealOutputDerivatives", RUNNING, "outder {output} 1", 3, LOGGED),
     # garbage states
     ("SetFMUstate garbage pointer", RUNNING, "setstate GARBAGE", 3, LOGGED),
     ("DeSerialize random bytes", SAVED, "deserialize 1 random 64", 3, LOGGED),
@@ -237,7 +239,7 @@ BAD_CALLS = [
     ("DeSerialize one byte changed", SAVED, "deserialize 0 flip 40", 3, LOGGED),
     ("Serialize into a short buffer", SAVED, "serialize 0 SMALL", 3, LOGGED),
     ("garbage instance DoStep", RUNNING, "@GARBAGE step 1", 3, SILENT),
-    ("garbage instance GetReal", RUNNING, "@GARBAGE get fit", 3, SILENT),
+    ("garbage instance GetReal", RUNNING, "@GARBAGE get {output}", 3, SILENT),
     # wrong GUID, resource location, FMU type
     ("wrong GUID", None, "instantiate bad 0000-not-this-guid", "null", LOGGED),
     ("resources not a file URI", None, "instantiate bad - http://example.org/resources",
@@ -248,37 +250,60 @@ BAD_CALLS = [
 ]
 
 
+#: Each model's variables for the roles of BAD_CALLS, and values out of
+#: their ranges (from the modelDescription.xml).
+NAMES = {
+    "LumbarExtensor": dict(
+        param="M_max", param_bad="0", param2="fit_min", param2_bad="1.5", param2_ok="0.5",
+        param3="T_fat", param3_bad="0", int_param="mode", int_bad="7", bool_param="fl_curve",
+        input="a", input_bad="2", input2="m", input2_bad="-1", output="fit",
+        int_output="reps"),
+    "TrainerDevice": dict(
+        param="m_stack", param_bad="-1", param2="r0", param2_bad="0", param2_ok="0.2",
+        param3="v_eps", param3_bad="0", bool_param="stack_inertia", input="phi",
+        input_bad="4", input2="omega", input2_bad="200", output="M_load"),
+    "ActivationController": dict(
+        param="M_max", param_bad="0", param2="fit_min", param2_bad="1.5", param2_ok="0.5",
+        param3="T_fat", param3_bad="0", int_param="stop", int_bad="3", input="phi",
+        input_bad="4", input2="omega", input2_bad="200", output="a", int_output="reps"),
+}
+
 #: After each bad call: what the instance says and whether it runs on.
-AFTER = ("get valid fit reps t_exhausted", "step 1")
+AFTER = ("get valid {output}", "step 1")
 
 
-def _case_lines(prelude, call):
-    return ([] if prelude is None else ["instantiate case", *prelude]) + [call, *AFTER, "free"]
+def bad_cases(model):
+    """BAD_CALLS for ``model``: (case, the case's lines, its bad call's index,
+    status, logged), the roles filled in."""
+    out = []
+    for case, prelude, call, status, logged in BAD_CALLS:
+        start = [] if prelude is None else ["instantiate case", *prelude]
+        try:
+            lines = [line.format(**NAMES[model]) for line in (*start, call, *AFTER)]
+        except KeyError:
+            continue
+        out.append((case, lines + ["free"], len(start), status, logged))
+    return out
 
 
-def bad_calls_script():
-    lines = []
-    for case, prelude, call, _, _ in BAD_CALLS:
-        lines += [f"# CASE {case}", *_case_lines(prelude, call)]
-    return _lines(*lines)
+def bad_calls_script(model="LumbarExtensor"):
+    return _lines(*[line for case, lines, *_ in bad_cases(model)
+                    for line in (f"# CASE {case}", *lines)])
 
 
-def bad_call_results(out):
+def bad_call_results(out, model="LumbarExtensor"):
     """{case: the case's calls} for the cases the host finished (the bad
-    call is ``calls[BAD]``): the calls are matched to the table in order
+    call is ``calls[index]`` of bad_cases): matched to the table in order
     (the host echoes each command)."""
     calls = iter(fh.parse(out))
     results = {}
-    for case, prelude, call, _, _ in BAD_CALLS:
-        expected = _case_lines(prelude, call)
-        got = [next(calls, None) for _ in expected]
-        if any(c is None for c in got) or [c.command for c in got] != expected:
+    for case, lines, *_ in bad_cases(model):
+        got = [next(calls, None) for _ in lines]
+        if any(c is None for c in got) or [c.command for c in got] != lines:
             break
         results[case] = got
     return results
 
-
-BAD = -2 - len(AFTER)
 
 #: Where the native FMU differs from its Python twin by design (its
 #: documentation, "Differences from the Python FMUs" in
@@ -322,7 +347,7 @@ def _windows_binary(folder, model):
     return path
 
 
-WINDOWS_CASES = sorted(SCENARIOS) + [("LumbarExtensor", "bad calls")]
+WINDOWS_CASES = sorted(SCENARIOS) + [(model, "bad calls") for model in MODELS]
 
 
 @pytest.mark.parametrize("model,scenario", WINDOWS_CASES,
@@ -336,7 +361,7 @@ def test_win64_under_wine_equals_linux64(model, scenario, linux_host, windows_ho
     which a run of a few hundred steps does not amplify beyond that."""
     folder = _native(native_fmus, model)
     _windows_binary(folder, model)
-    script = bad_calls_script() if scenario == "bad calls" else SCENARIOS[model, scenario]
+    script = bad_calls_script(model) if scenario == "bad calls" else SCENARIOS[model, scenario]
     code, linux = fh.run_script(linux_host, folder, model, script, tmp_path, name="linux")
     assert code == 0 and "DONE ok" in linux, linux[-3000:]
     code, windows = fh.run_script(windows_host, folder, model, script, tmp_path, wine=wine,
@@ -351,7 +376,7 @@ def test_win64_under_wine_equals_linux64(model, scenario, linux_host, windows_ho
 
 # --- native against the Python twin, in the same C host --------------------------------
 
-TWIN_CASES = sorted(SCENARIOS) + [("LumbarExtensor", "bad calls")]
+TWIN_CASES = sorted(SCENARIOS) + [(model, "bad calls") for model in MODELS]
 #: Native against Python: the bound of issue 16 (1e-9), here scaled by
 #: max(1, |value|) rather than by each output's range.
 TWIN_TOLERANCE = 1e-9
@@ -365,16 +390,16 @@ def test_native_behaves_as_its_python_twin_in_a_c_host(model, scenario, linux_ho
     character (rejections, the error state, the GUID and resource checks,
     the state checks), valid false and the outputs NaN after a rejected
     call, the same start time and recovery, and every number within 1e-9."""
-    script = bad_calls_script() if scenario == "bad calls" else SCENARIOS[model, scenario]
+    script = bad_calls_script(model) if scenario == "bad calls" else SCENARIOS[model, scenario]
     results = []
     for folder in (python_fmus[model], _native(native_fmus, model)):
         code, out = fh.run_script(linux_host, folder, model, script, tmp_path)
         assert code == 0 and "DONE ok" in out, out[-3000:]
         results.append(out)
     if scenario == "bad calls":
-        python, native = (bad_call_results(out) for out in results)
-        assert len(python) == len(native) == len(BAD_CALLS)
-        results = ["\n".join(_case_text(r[case]) for case, *_ in BAD_CALLS
+        python, native = (bad_call_results(out, model) for out in results)
+        assert len(python) == len(native) == len(bad_cases(model))
+        results = ["\n".join(_case_text(r[case]) for case, *_ in bad_cases(model)
                              if case not in DOCUMENTED_NATIVE_DIFFERENCES)
                    for r in (python, native)]
     worst, mismatches = fh.compare(*map(_state_sizes_masked, results),
@@ -538,22 +563,25 @@ def test_two_threads_are_bit_identical_to_a_serial_run(model, kind, linux_host, 
 
 
 @pytest.mark.parametrize("kind", ["native", "python"])
-def test_the_table_of_bad_calls(kind, linux_host, request, tmp_path):
-    """Every bad call of BAD_CALLS on LumbarExtensor: the status the table
-    gives (the Python twin's: fmi2Error, or no instance), a message logged
-    in that call with that status where the FMU has an instance to log to,
-    and the host goes on to the next case (no crash, no hang)."""
-    folder = _fmus(request, kind, "LumbarExtensor")
-    code, out = fh.run_script(linux_host, folder, "LumbarExtensor", bad_calls_script(),
-                              tmp_path, timeout=600)
-    results = bad_call_results(out)
-    missing = [case for case, *_ in BAD_CALLS if case not in results]
+@pytest.mark.parametrize("model", MODELS)
+def test_the_table_of_bad_calls(model, kind, linux_host, request, tmp_path):
+    """Every bad call of BAD_CALLS the model has roles for: the status the
+    table gives (the Python twin's: fmi2Error, or no instance), a message
+    logged in that call with that status where the FMU has an instance to
+    log to, and the host goes on to the next case (no crash, no hang)."""
+    folder = _fmus(request, kind, model)
+    code, out = fh.run_script(linux_host, folder, model, bad_calls_script(model), tmp_path,
+                              timeout=600)
+    results = bad_call_results(out, model)
+    cases = bad_cases(model)
+    missing = [case for case, *_ in cases if case not in results]
     assert code == 0 and "DONE ok" in out and not missing, (missing[:1], out[-3000:])
+    assert len(cases) >= 45
     wrong = []
-    for case, _, _, status, logged in BAD_CALLS:
+    for case, _, index, status, logged in cases:
         if kind == "native" and case in DOCUMENTED_NATIVE_DIFFERENCES:
             continue
-        call = results[case][BAD]
+        call = results[case][index]
         got = call.result.split(" ", 1)[0] if status == "null" else call.status
         errors = [line for line in call.logs if line.startswith(("LOG status=3", "LOG status=2"))]
         if got != status:
@@ -577,11 +605,16 @@ def bad_calls_both(linux_host, native_fmus, python_fmus, tmp_path_factory):
     return outs
 
 
+def _bad_call(results, case):
+    index = next(i for c, _, i, *_ in bad_cases("LumbarExtensor") if c == case)
+    return results[case][index]
+
+
 @pytest.mark.parametrize("case", sorted(DOCUMENTED_NATIVE_DIFFERENCES))
 def test_the_documented_differences_of_the_native_fmu(case, bad_calls_both):
     """A case of DOCUMENTED_NATIVE_DIFFERENCES: the native FMU does what its
     documentation says, and the Python twin does otherwise."""
-    python, native = (r[case][BAD] for r in bad_calls_both)
+    python, native = (_bad_call(r, case) for r in bad_calls_both)
     why, result, message = DOCUMENTED_NATIVE_DIFFERENCES[case]
     assert native.result == result, (why, native)
     if message:
