@@ -576,25 +576,27 @@ def test_missing_mingw_is_one_clear_line(tmp_path):
 
 # --- SSP packages over the native FMUs ---------------------------------------------
 
-def test_ssp_packages_over_the_native_fmus(fmu_path, trainer_path, controller_path, tmp_path):
+def test_ssp_packages_over_the_native_fmus(native_fmu_path, native_trainer_path,
+                                           native_controller_path, fmu_path, trainer_path,
+                                           controller_path, tmp_path):
     """``build_fmu.py --native --ssp`` writes LumbarTraining.ssp and
-    LumbarInverse.ssp over the native FMUs: here the three native FMUs are
-    built with the session's Python FMUs as twins and ssp/make_ssp.py packs
-    them; the packages pass ``nrm ssp check`` and hold no Python file."""
+    LumbarInverse.ssp over the native FMUs: here ssp/make_ssp.py packs the
+    session's three native FMUs; the packages pass the reader's checks and
+    ``nrm ssp check``, hold no Python file, and ``nrm ssp run`` gives the
+    Python packages' results (to the equality bound of the FMUs)."""
     import os
-    from nrm.fmi.native_build import NATIVE_MODELS, build_native_in_subprocess
     from nrm.fmi.native_gen import SOURCE_DIR
-    missing = [n for n, spec in NATIVE_MODELS.items() if not spec.available]
-    if missing:
-        pytest.skip(f"no C model yet for {', '.join(missing)}")
-    twins = {"LumbarExtensor": fmu_path, "TrainerDevice": trainer_path,
-             "ActivationController": controller_path}
-    for name, twin in twins.items():
-        build_native_in_subprocess(tmp_path / f"{name}.fmu", name, twin=twin)
     env = dict(os.environ, PYTHONPATH=str(SOURCE_DIR.parent))
-    r = subprocess.run([sys.executable, str(SOURCE_DIR.parent / "ssp" / "make_ssp.py"),
-                        "--dist", str(tmp_path)], capture_output=True, text=True, env=env)
-    assert r.returncode == 0, r.stderr
+    python_dir = tmp_path / "python"
+    python_dir.mkdir()
+    for folder, paths in ((tmp_path, (native_fmu_path, native_trainer_path,
+                                      native_controller_path)),
+                          (python_dir, (fmu_path, trainer_path, controller_path))):
+        for path in paths:
+            shutil.copyfile(path, folder / path.name)
+        r = subprocess.run([sys.executable, str(SOURCE_DIR.parent / "ssp" / "make_ssp.py"),
+                            "--dist", str(folder)], capture_output=True, text=True, env=env)
+        assert r.returncode == 0, r.stderr
     from nrm.experiments import ssp
     for package in ("LumbarTraining", "LumbarInverse"):
         path = tmp_path / f"{package}.ssp"
@@ -607,10 +609,32 @@ def test_ssp_packages_over_the_native_fmus(fmu_path, trainer_path, controller_pa
                 assert not [e for e in inner.namelist() if e.endswith(".py")], n
                 assert 'generationTool="nrm native C build' in \
                     inner.read("modelDescription.xml").decode()
-        out = subprocess.run([sys.executable, "-c", "import sys; from nrm.frontends.cli import main; "
-                              "sys.exit(main(sys.argv[1:]))", "ssp", "check", str(path)],
+        cli = [sys.executable, "-c",
+               "import sys; from nrm.frontends.cli import main; sys.exit(main(sys.argv[1:]))"]
+        out = subprocess.run(cli + ["ssp", "check", str(path)], capture_output=True,
+                             text=True, env=env)
+        assert out.returncode == 0, out.stderr
+        csv = tmp_path / f"{package}.csv"
+        out = subprocess.run(cli + ["ssp", "run", str(path), "--stop-time", "4",
+                                    "-o", str(csv)], capture_output=True, text=True, env=env)
+        assert out.returncode == 0, out.stderr
+        twin_csv = python_dir / f"{package}.csv"
+        out = subprocess.run(cli + ["ssp", "run", str(python_dir / f"{package}.ssp"),
+                                    "--stop-time", "4", "-o", str(twin_csv)],
                              capture_output=True, text=True, env=env)
         assert out.returncode == 0, out.stderr
+        native, python = (_csv_columns(p) for p in (csv, twin_csv))
+        assert native.keys() == python.keys() and len(native["time [s]"]) > 100
+        for name, xs in python.items():
+            span = max(xs) - min(xs)
+            assert all(abs(x - y) <= REL_BOUND * span for x, y in zip(xs, native[name])), name
+
+
+def _csv_columns(path):
+    import csv
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    return {name: [float(r[i]) for r in rows[1:]] for i, name in enumerate(rows[0])}
 
 
 class _Log:
