@@ -374,6 +374,31 @@ def test_win64_under_wine_equals_linux64(model, scenario, linux_host, windows_ho
     assert len(fh.parse(linux)) > 5
 
 
+GERMAN = "German_Germany.1252"   # a locale with a decimal comma, known to wine
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_win64_messages_keep_the_decimal_point_in_a_german_locale(
+        model, linux_host, windows_host, wine, native_fmus, tmp_path):
+    """A host application that sets a locale with a decimal comma
+    (setlocale(LC_ALL, "German_Germany.1252") in the win64 host): the DLL's
+    messages and values are those of linux64 in the C locale, "1.5" and not
+    "1,5"."""
+    folder = _native(native_fmus, model)
+    _windows_binary(folder, model)
+    script = bad_calls_script(model) + SCENARIOS[
+        model, "recovery" if model == "LumbarExtensor" else "run"]
+    code, linux = fh.run_script(linux_host, folder, model, script, tmp_path, name="linux")
+    assert code == 0 and "DONE ok" in linux, linux[-3000:]
+    code, windows = fh.run_script(windows_host, folder, model, f"locale {GERMAN}\n" + script,
+                                  tmp_path, wine=wine, name="windows")
+    assert code == 0 and "DONE ok" in windows, windows[-3000:]
+    lines = fh.protocol_lines(windows)
+    assert lines[:2] == [f"CALL locale {GERMAN}", "-> ok decimal_point=,"], lines[:2]
+    worst, mismatches = fh.compare(linux, "\n".join(lines[2:]))
+    assert not mismatches, "\n".join(mismatches[:20])
+
+
 # --- native against the Python twin, in the same C host --------------------------------
 
 TWIN_CASES = sorted(SCENARIOS) + [(model, "bad calls") for model in MODELS]

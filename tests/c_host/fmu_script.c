@@ -39,6 +39,8 @@
  *   loadcycles N   N times: load, instantiate, one step, free, unload
  *   instcycles N   N times: instantiate, one step, free
  *   rss            the process's resident memory in KiB (0 if unknown)
+ *   locale NAME    setlocale(LC_ALL, NAME), as a host application may; the
+ *                  host's own numbers keep '.', the FMU's messages must too
  *   threads N ... end   the block once serially, then in N threads at once
  *                  (each with its own instance); prints whether every
  *                  thread's output equals the serial one, then that output
@@ -61,6 +63,7 @@
 #include <pthread.h>
 #include <unistd.h>
 #endif
+#include <locale.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -250,18 +253,30 @@ static void log_message(fmi2ComponentEnvironment env, fmi2String name, fmi2Statu
 
 /* --- values ------------------------------------------------------------------- */
 
+/* The host's own numbers use '.' whatever locale the script sets (the
+   locale command is there to see whether the FMU's messages do too). */
+static char decimal_point(void) {
+    const char *p = localeconv()->decimal_point;
+    return p && p[0] ? p[0] : '.';
+}
+
 static void format_real(char *out, size_t size, double v) {
+    char point = decimal_point(), *p;
     if (isnan(v)) snprintf(out, size, "nan");
     else if (isinf(v)) snprintf(out, size, v > 0 ? "inf" : "-inf");
     else snprintf(out, size, "%.17g", v);
+    if (point != '.' && (p = strchr(out, point)) != NULL) *p = '.';
 }
 
 static double parse_real(const char *s) {
+    char text[128], *p;
     if (!strcmp(s, "nan")) return NAN;
     if (!strcmp(s, "-nan")) return -NAN;
     if (!strcmp(s, "inf")) return INFINITY;
     if (!strcmp(s, "-inf")) return -INFINITY;
-    return strtod(s, NULL);
+    snprintf(text, sizeof text, "%s", s);
+    if ((p = strchr(text, '.')) != NULL) *p = decimal_point();
+    return strtod(text, NULL);
 }
 
 typedef struct {
@@ -642,6 +657,15 @@ static int h_derivatives(Context *x, fmi2Component c, int argc, char **argv) {
     return status_line(x, x->api->fmi2SetRealInputDerivatives(c, &a.vr, 1, &order, &d));
 }
 
+static int h_locale(Context *x, fmi2Component c, int argc, char **argv) {
+    const char *set;
+    (void)c;
+    if (argc < 2) return -1;
+    set = setlocale(LC_ALL, argv[1]);
+    say(x, "-> %s decimal_point=%c\n", set ? "ok" : "failed", decimal_point());
+    return 0;
+}
+
 static int h_rss(Context *x, fmi2Component c, int argc, char **argv) {
     (void)c; (void)argc; (void)argv;
     say(x, "-> %ld\n", rss_kib());
@@ -685,7 +709,8 @@ static const struct { const char *name; Handler *handler; } COMMANDS[] = {
     {"stepat", h_step}, {"run", h_run}, {"getstate", h_state}, {"getstatenull", h_state},
     {"setstate", h_state}, {"freestate", h_state}, {"serialize", h_serialize},
     {"deserialize", h_deserialize}, {"dirder", h_derivatives}, {"inder", h_derivatives},
-    {"outder", h_derivatives}, {"rss", h_rss}, {"load", h_library}, {"unload", h_library},
+    {"outder", h_derivatives}, {"locale", h_locale}, {"rss", h_rss}, {"load", h_library},
+    {"unload", h_library},
     {"loadcycles", h_cycles}, {"instcycles", h_cycles},
 };
 
