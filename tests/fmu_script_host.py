@@ -83,15 +83,17 @@ class Wine:
 
 
 def run_script(host, fmu_dir, model, script, tmp_path, wine=None, wrapper=(), timeout=900,
-               name="script"):
-    """Run ``script`` (text) in ``host`` on the extracted FMU; (exit code, output)."""
+               name="script", env=None):
+    """Run ``script`` (text) in ``host`` on the extracted FMU (``env``: more
+    environment variables); (exit code, output)."""
     path = Path(tmp_path) / f"{name}.txt"
     path.write_text(script)
     if wine is not None:
         run = wine.run(host, windows_path(fmu_dir), model, windows_path(path), timeout=timeout)
     else:
         run = subprocess.run([*wrapper, str(host), str(fmu_dir), model, str(path)],
-                             capture_output=True, text=True, timeout=timeout)
+                             capture_output=True, text=True, timeout=timeout,
+                             env=dict(os.environ, **(env or {})))
     return run.returncode, run.stdout.replace("\r\n", "\n") + run.stderr.replace("\r\n", "\n")
 
 
