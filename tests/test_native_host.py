@@ -523,7 +523,7 @@ def test_the_so_needs_only_libc_and_libm(model, native_fmus):
 def test_the_export_checks_can_fail(fmu_path, tmp_path):
     """The checks above see a binary that needs more or exports more: the
     Python FMU's Linux bridge (it needs libdl), and a DLL built here that
-    calls into USER32 and exports a helper."""
+    calls into USER32 and exports another function."""
     folder = fh.extract(fmu_path, tmp_path / "py")
     needed, exports = so_needed_and_exports(folder / "binaries/linux64/LumbarExtensor.so")
     assert [n for n in needed if n not in ALLOWED_NEEDED], needed
@@ -533,13 +533,13 @@ def test_the_export_checks_can_fail(fmu_path, tmp_path):
     source = tmp_path / "other.c"
     source.write_text("#include <windows.h>\n"
                       "__declspec(dllexport) int fmi2DoStep(void) { return 0; }\n"
-                      "__declspec(dllexport) int helper(void) "
+                      "__declspec(dllexport) int other(void) "
                       "{ return MessageBoxA(0, \"\", \"\", 0); }\n")
     dll = tmp_path / "other.dll"
     subprocess.run([fh.MINGW, "-shared", str(source), "-o", str(dll), "-luser32"], check=True)
     imports, exports = dll_imports_and_exports(dll)
     assert "USER32.dll" in imports, imports
-    assert sorted(exports) == ["fmi2DoStep", "helper"], exports
+    assert sorted(exports) == ["fmi2DoStep", "other"], exports
 
 
 # --- robustness in the C host ----------------------------------------------------------
