@@ -574,3 +574,49 @@ def test_a_dip_that_comes_back_is_not_the_release():
     r = fit_recording(RawRecording(t, m))
     assert abs(r.detection.release - release) < 0.06
     assert r.detection.duration > 24.0
+
+
+def _ten_rm(theta):
+    """The closed-form 10-RM [kg] of theta = (M_max, T_s, fit_min, T_fat) (eq. 21)."""
+    from nrm.formulas.analytic import closed_form_nrm
+    from nrm.subject import Subject
+    M_max, T_s, fit_min, T_fat = theta
+    return closed_form_nrm(Subject(M_max=M_max, T_fat=T_fat, fit_min=fit_min, T_s=T_s),
+                           10).load_kg
+
+
+TRUE_10RM_THETA = (TRUTH["M_max"], TRUTH["T_s"], TRUTH["fit_min"], TRUTH["T_fat"])
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_a_triggered_recording_takes_its_baseline_after_the_release(seed):
+    """A recording that starts at the contraction's onset (a trigger) with
+    a +5 N.m offset: the level after the release is removed (the 10-RM was
+    7.5 % high, marked reliable), with a note; cut before the release has
+    settled (neither baseline), it is unreliable and says why."""
+    t, m, _, release = recording(seed=seed, pre=0.0)
+    r = fit_recording(RawRecording(t, m))
+    assert r.detection.baseline == pytest.approx(5.0, abs=0.3)
+    assert not r.detection.baseline_before and r.reliable
+    assert abs(_ten_rm(r.theta) / _ten_rm(TRUE_10RM_THETA) - 1) < 0.01
+    assert any("no baseline before the onset" in n for n in r.notes)
+    keep = t < release + 0.3
+    r = fit_recording(RawRecording(t[keep], m[keep]))
+    assert not r.reliable and any(w.startswith("no baseline:") for w in r.warnings)
+
+
+@pytest.mark.parametrize("pre", [2.0, 0.0])
+def test_a_slow_relaxation_after_the_release_is_no_baseline(pre):
+    """A relaxation with a 0.6 s time constant (still falling 1-2 s after
+    the release): not taken as a settled baseline (the line through it
+    moved the 10-RM by -3.7 %), a note says so; without a baseline before
+    the onset either, the prediction is unreliable."""
+    t, m, _, _ = recording(seed=1, pre=pre, post=2.0, release_tau=0.6)
+    r = fit_recording(RawRecording(t, m))
+    assert any("does not settle" in n for n in r.notes)
+    if pre:
+        assert r.reliable and r.detection.drift == 0.0
+        assert abs(_ten_rm(r.theta) / _ten_rm(TRUE_10RM_THETA) - 1) < 0.005
+    else:
+        assert not r.reliable and any(w.startswith("no baseline:") for w in r.warnings)
+

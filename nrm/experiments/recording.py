@@ -53,6 +53,9 @@ MAX_CONTRACTION = limit("recording_duration").hi
 #: Largest share of data rows with a bad cell (blank, text, NaN, inf) that
 #: are dropped with a warning (table entry recording_bad_rows); more is an error.
 MAX_BAD_ROWS = limit("recording_bad_rows").hi
+#: Shortest settled stretch after the release that is a baseline [s]: a
+#: shorter one cannot show that a slow relaxation has ended.
+MIN_POST_BASELINE = 0.5
 #: A return to the baseline longer than this [s] inside the detected window
 #: separates two contractions.
 MIN_REST = 1.0
@@ -536,6 +539,13 @@ class Contraction:
         Standard error of the removed baseline at the onset [N.m] (0 without
         a baseline), widened by sqrt((1 + rho) / (1 - rho)) for the baseline
         noise's lag-1 autocorrelation rho (filtered signals).
+    notes : tuple of str
+        What the detection noted without making the fit unreliable (a
+        relaxation still falling after the release, a baseline taken from
+        after the release only).
+    baseline_before : bool
+        The removed baseline includes samples before the onset (False: from
+        after the release only, or none).
     """
 
     onset: float
@@ -548,6 +558,8 @@ class Contraction:
     warnings: tuple = ()
     onset_sd: float = 0.0
     baseline_sd: float = 0.0
+    notes: tuple = ()
+    baseline_before: bool = True
 
     @property
     def duration(self):
@@ -560,7 +572,8 @@ class Contraction:
                 "drift_Nm_per_s": self.drift, "duration_s": self.duration,
                 "onset_sd_s": self.onset_sd, "baseline_sd_Nm": self.baseline_sd,
                 "samples": int(self.recording.time.size), "has_baseline": self.has_baseline,
-                "warnings": list(self.warnings)}
+                "baseline_before_onset": self.baseline_before,
+                "warnings": list(self.warnings), "notes": list(self.notes)}
 
 
 def _level(t, y):
@@ -653,7 +666,10 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
       by the end of the recording (it ends during the contraction).
     * **Drift**: when the recording has a baseline after the release too
       (>= ``min_baseline`` samples from 0.25 s after the moment has settled
-      within half a noise SD of its final level), one straight line through both
+      within half a noise SD of its final level, and settled: no slope
+      significantly different from the baseline's before the onset, else
+      its start moves on, and a relaxation still falling at the end is no
+      baseline, with a note), one straight line through both
       baselines is removed (a linear drift); with only the baseline before
       the onset, its level at the onset is removed as a constant and a
       warning says so if that baseline has a significant slope (a drift
@@ -669,8 +685,12 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
       rise, or a "baseline" that changes by more than ``k`` SDs over its
       length, i.e. the rise itself, as in nrm's own emulated files, which
       start at t = 1/rate): the
-      onset is the first sample's time minus one sample interval, nothing
-      is removed and the noise is unknown (None).
+      onset is the first sample's time minus one sample interval. The
+      settled level after the release, when there is one, is removed as a
+      constant baseline (with a note); without it nothing is removed, the
+      noise is unknown (None) and a warning says a device offset could not
+      be removed, except for a clock that starts one sample after 0 (nrm's
+      own baseline-free files).
 
     Parameters
     ----------
@@ -759,6 +779,9 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
     if base is not None and (peak - (base[0] + base[1] * t[base[4]])) <= k * base[2]:
         raise NoContractionError(f"{source}: no contraction found: the peak {peak:.3g} N.m is within "
                          f"{k:g} noise SDs ({base[2]:.3g} N.m) of the baseline{hint}")
+    # nrm's own files start at the contraction with the clock at its onset
+    # (the first sample one interval after 0) and the baseline removed.
+    own_clock = bool(abs(float(t[0]) - float(t[1] - t[0])) <= 1e-6 * float(t[1] - t[0]))
     if base is None:
         # No baseline: the recording starts at the contraction.
         dt = float(t[1] - t[0])
@@ -822,6 +845,15 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
             settled = np.nonzero(sy[i_steep:] <= tail + 0.5 * sigma)[0]
             guard = max(2 * h, int(round(0.25 / dt_med)))
             i_post = i_steep + int(settled[0]) + guard if settled.size else n
+            i_post = max(i_post, _relaxed(t, y, i_steep, sigma))
+    notes = []
+    if release is not None:
+        # The moment after the release is a baseline only once it has settled.
+        i_settled = (_settled_start(t, m, i_post, b_slope, min_baseline)
+                     if n - i_post >= min_baseline else None)
+        if i_settled is None and t[-1] - release > 2 * MIN_POST_BASELINE:
+            notes.append(_tail_note(release, float(t[-1])))
+        i_post = n if i_settled is None else i_settled
     if has_baseline:
         if release is not None and n - i_post >= min_baseline:
             # A baseline after the release too: one line through both (linear drift).
@@ -831,6 +863,17 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
             # Only the baseline before the onset: its level at the onset, as a constant.
             warnings.append(_drift_warning(b_slope))
             b_level, b_slope = b_level + b_slope * onset, 0.0
+    elif release is not None and n - i_post >= min_baseline:
+        # No baseline before the onset (a triggered recording): the level
+        # after the release, as a constant (a drift needs both baselines).
+        used = np.arange(i_post, n)
+        b_level, b_slope, has_baseline = float(np.mean(m[used])), 0.0, True
+        noise = float(np.std(m[used], ddof=1))
+        notes.append(f"no baseline before the onset (the recording starts in the "
+                     f"contraction): the level after the release, {b_level:.3g} N.m, was "
+                     "removed as the baseline")
+    elif not own_clock:
+        warnings.append(_no_baseline_warning(release))
     baseline_at_onset = b_level + b_slope * onset
     baseline_sd = 0.0
     if used is not None:
@@ -866,7 +909,8 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
                        noise=None if noise is None else float(noise), drift=float(b_slope),
                        recording=MvcRecording(tt, mm), has_baseline=has_baseline,
                        warnings=tuple(warnings), onset_sd=float(onset_sd),
-                       baseline_sd=float(baseline_sd))
+                       baseline_sd=float(baseline_sd), notes=tuple(notes),
+                       baseline_before=used is not None and used.size > 0 and used[0] < i_first)
 
 
 class NoContractionError(ValueError):
@@ -920,6 +964,65 @@ class SeveralContractionsError(ValueError):
     def __init__(self, message, spans):
         super().__init__(message)
         self.spans = spans
+
+
+def _settled_start(t, m, i, slope, min_baseline):
+    """The first index from ``i`` on after which the moment is settled: a
+    straight line through the rest, and one through its first half (where
+    a decaying tail falls most), has no slope significantly different
+    from ``slope`` [N.m/s] (the baseline's drift before the onset, 0 without
+    it; :func:`_level`'s test, AR(1)-widened); tried from ``i`` on, each
+    step a fifth of what remains later. None when fewer than
+    ``min_baseline`` samples or :data:`MIN_POST_BASELINE` s remain settled (a relaxation still falling at
+    the end of the recording)."""
+    n = t.size
+    while n - i >= min_baseline and t[-1] - t[i] >= MIN_POST_BASELINE:
+        tt, y = t[i:], m[i:] - slope * t[i:]
+        half = (n - i) // 2
+        if _level(tt, y)[1] == 0.0 and _level(tt[:half], y[:half])[1] == 0.0:
+            return i
+        i += max(1, (n - i) // 5)
+    return None
+
+
+def _relaxed(t, y, i, sigma):
+    """The first index where the relaxation after the release has decayed
+    to a tenth of the noise SD ``sigma`` [N.m]: c + A exp(-(t - t_i)/tau)
+    fitted to the samples from ``i`` (the steepest drop) to the end; the
+    end of the recording (``t.size``) when it has not decayed by then, ``i``
+    when the fit fails."""
+    tt, yy = t[i:] - t[i], y[i:]
+    if tt.size < 8:
+        return i
+
+    def resid(x):
+        c, a, tau = x
+        return c + a * np.exp(-tt / tau) - yy
+    a0 = max(float(yy[0] - yy[-1]), 1e-9)
+    try:
+        r = least_squares(resid, [float(yy[-1]), a0, min(0.1, 0.5 * float(tt[-1]))],
+                          bounds=([-np.inf, 0.0, 1e-4], [np.inf, np.inf, 10.0]))
+    except (ValueError, np.linalg.LinAlgError):
+        return i
+    if not r.success:
+        return i
+    _, a, tau = r.x
+    if a <= 0.1 * sigma:
+        return i
+    return i + int(np.searchsorted(tt, tau * math.log(a / (0.1 * sigma))))
+
+
+def _tail_note(start, end):
+    return (f"the moment after the release ({start:.2f}-{end:.2f} s) does not settle (a slow "
+            "relaxation, still falling at the end): not used as a baseline")
+
+
+def _no_baseline_warning(release):
+    after = ("the recording ends in the contraction" if release is None else
+             "the moment after the release does not settle")
+    return ("no baseline: the recording starts in the contraction and " + after + ", so a "
+            "device offset cannot be removed (it biases M_max and fit_min); record 1-2 s at "
+            "rest before the contraction or after the release")
 
 
 def _drift_warning(slope):
@@ -1182,7 +1285,8 @@ def fit_recording(source, model="eq13", time_column=None, moment_column=None,
     adequacy, check = adequacy_warnings(fitted, fit)
     clip_warnings, clip_notes = clipping_messages(t, found, detection.onset, detection.release)
     fit_warnings = [w for w in fit.warnings if not is_correlation_note(w)]
-    notes = (list(raw.warnings) + [n for n in [artefact_note(t, found)] if n] + clip_notes
+    notes = (list(raw.warnings) + list(detection.notes)
+             + [n for n in [artefact_note(t, found)] if n] + clip_notes
              + [w for w in fit.warnings if is_correlation_note(w)]
              + ([filter_note(filter_hz, raw)] if filter_hz is not None else []))
     warnings = (list(detection.warnings) + clip_warnings

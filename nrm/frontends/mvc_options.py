@@ -166,7 +166,8 @@ def describe(result):
         release = "none (the recording ends in the contraction)" if d.release is None \
             else f"{d.release:.3f} s"
         if d.has_baseline:
-            base = (f"baseline {d.baseline:.3f} N.m (removed"
+            base = (f"baseline {d.baseline:.3f} N.m"
+                    f"{'' if d.baseline_before else ' after the release'} (removed"
                     f"{f', drift {d.drift:.3g} N.m/s' if d.drift else ''}), noise SD "
                     f"{d.noise:.3f} N.m")
         else:
