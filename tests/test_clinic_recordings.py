@@ -620,3 +620,17 @@ def test_a_slow_relaxation_after_the_release_is_no_baseline(pre):
     else:
         assert not r.reliable and any(w.startswith("no baseline:") for w in r.warnings)
 
+
+def test_a_dropout_at_the_release_does_not_move_it():
+    """Three samples read as 0 at (or just before) the release of a 100 Hz
+    recording: the release within 35 ms (3.5 samples) of the truth at every
+    position and seed (the steepest drop's window started before the
+    dropout: 45-65 ms early), the 10-RM within 0.5 %."""
+    true = _ten_rm(TRUE_10RM_THETA)
+    for seed in range(4):
+        for at in (24.96, 24.98, 25.0, 25.01):
+            t, m, _, release = recording(rate=100, dropouts=[(at, 3)], seed=seed)
+            r = fit_recording(RawRecording(t, m))
+            assert abs(r.detection.release - release) < 0.035, (seed, at)
+            assert abs(_ten_rm(r.theta) / true - 1) < 0.005, (seed, at)
+

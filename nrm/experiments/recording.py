@@ -660,8 +660,9 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
     * **Release**: the start of the final drop: found as the steepest
       descent (5-sample moving median) after the last sample above half-way
       between the end level and the peak (an earlier dip that comes back is
-      no release), then moved back to the last sample still within max(3 SD,
-      2 %) of the level over the 1.0-0.3 s before it (a slow release is
+      no release), then moved to the last sample still within max(3 SD,
+      2 %) of the level over the 1.0-0.3 s before it (on, when the drop is
+      sudden, as a dropout at the release; back, for a slow release) (a slow release is
       found a few samples late). None when the moment has not fallen below half that level
       by the end of the recording (it ends during the contraction).
     * **Drift**: when the recording has a baseline after the release too
@@ -837,6 +838,10 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
         if tail < 0.5 * level:
             tol = max(3 * sigma, 0.02 * abs(level))
             i = i_steep
+            # The steepest window may start before a sudden drop (a
+            # dropout at the release): on to the last sample still at the level.
+            while i < i_steep + h and i + 1 < n and sy[i + 1] >= level - tol:
+                i += 1
             while i > ip and sy[i] < level - tol:
                 i -= 1
             i_rel = i
