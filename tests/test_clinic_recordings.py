@@ -634,3 +634,15 @@ def test_a_dropout_at_the_release_does_not_move_it():
             assert abs(r.detection.release - release) < 0.035, (seed, at)
             assert abs(_ten_rm(r.theta) / true - 1) < 0.005, (seed, at)
 
+
+def test_no_artefact_on_the_rise_or_edges_of_a_clipped_recording():
+    """A saturated sensor (clipped at 80, 100 or 105 N.m) at 100 Hz-1 kHz:
+    the noise of a window mostly at the clip level is that of its live
+    samples, so no sample of the rise or beside the plateau is an artefact
+    (56 of 150 recordings had some)."""
+    for rate in (100, 250, 1000):
+        for seed in range(5):
+            for clip in (80.0, 100.0, 105.0):
+                t, m, _, _ = recording(seed=seed, rate=rate, clip=clip)
+                r = fit_recording(RawRecording(t, m))
+                assert r.artefacts.clipped_high and not r.artefacts.spikes, (rate, seed, clip)

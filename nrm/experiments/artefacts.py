@@ -142,7 +142,9 @@ def local_noise(m, resid, dt):
     outlier) and 1.4826 median |d| / sqrt(6) of the second differences d_i =
     m_(i+1) - 2 m_i + m_(i-1) (the median follows a steep rise exactly,
     leaving no residual, but a rise cancels in d; for white noise of SD s
-    their SD is sqrt(6) s); each window the largest of itself and the
+    their SD is sqrt(6) s), both over the samples not held at a
+    neighbour's value (a clipped plateau; a window held throughout takes
+    the nearest other window's level); each window the largest of itself and the
     smaller of its neighbours (so an artefact's or edge's own window is
     judged with the noise around it)."""
     n = resid.size
@@ -151,8 +153,24 @@ def local_noise(m, resid, dt):
     w = max(20, int(round(NOISE_WINDOW / dt)))
     blocks = max(1, n // w)
     edges = np.linspace(0, n, blocks + 1).astype(int)
-    level = np.array([1.4826 * max(float(np.median(r[lo:hi])), float(np.median(d[lo:hi])))
-                      for lo, hi in zip(edges[:-1], edges[1:])])
+    # Samples held at their neighbour's value (a clipped plateau) carry no
+    # noise: a window judged by them would call the noise on the rise to
+    # the plateau or just off it outliers.
+    held = np.r_[False, m[1:] == m[:-1]] | np.r_[m[:-1] == m[1:], False]
+    level = np.full(blocks, np.nan)
+    for k, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
+        live = ~held[lo:hi]
+        if np.count_nonzero(live) >= 10:
+            level[k] = 1.4826 * max(float(np.median(r[lo:hi][live])),
+                                    float(np.median(d[lo:hi][live])))
+    if np.isnan(level).all():
+        level = np.array([1.4826 * max(float(np.median(r[lo:hi])), float(np.median(d[lo:hi])))
+                          for lo, hi in zip(edges[:-1], edges[1:])])
+    elif np.isnan(level).any():
+        # A window held throughout: the noise of the nearest window that is not.
+        good = np.nonzero(~np.isnan(level))[0]
+        nearest = good[np.abs(np.arange(blocks)[:, None] - good[None, :]).argmin(axis=1)]
+        level = level[nearest]
     if blocks > 2:
         level = np.maximum(level, np.minimum(np.r_[level[1:], level[-1]],
                                              np.r_[level[0], level[:-1]]))
