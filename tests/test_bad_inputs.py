@@ -73,7 +73,8 @@ def _csv_rows(cmd, extra=()):
     files = [
         ("empty", "empty file (0 bytes)", "the file is empty", None, ""),
         ("header-only", "header line only", "no rows of numbers found", None, ""),
-        ("garbage", "binary garbage (all 256 byte values)", "garbage.csv", None, ""),
+        ("garbage", "binary garbage (all 256 byte values)", "garbage.csv: not a text file",
+         None, ""),
         ("latin1", "not UTF-8 (a Latin-1 byte)", "latin1.csv", None, ""),
         ("long-line", "one 2 MB line", "long-line.csv", None, ""),
         ("nan", "a NaN moment", "non-finite", None, ""),

@@ -255,11 +255,38 @@ def test_hostile_files(tmp_path):
         read_recording(big)
     t, m, _, _ = recording(seed=9)
     m[500] = 1e301
+    m[700] = np.inf
     path = write(tmp_path / "huge.csv", t, m)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        with pytest.raises(ValueError, match=r"line 502: moment_Nm 1e\+301 is beyond"):
-            fit_recording(path)
+        # One absurd and one infinite sample: the same kind of bad sample,
+        # both dropped with one note naming their lines.
+        r = fit_recording(path)
+        assert r.reliable and r.raw.dropped_lines == (502, 702)
+        assert any("dropped 2 of" in n and "absurd" in n and "502, 702" in n for n in r.notes)
+        m[100:200] = 1e301
+        with pytest.raises(ValueError, match=r"line 102: moment_Nm 1e\+301 is beyond "
+                                             r"\+-1e\+09 \(recording_value\).*102 of "):
+            fit_recording(write(tmp_path / "huger.csv", t, m))
+
+
+@pytest.mark.parametrize("junk", [bytes(range(256)) * 40, b"\x00" * 5000,
+                                  b"time_s,moment_Nm\n" + bytes(range(1, 32)) * 300])
+def test_binary_junk_is_not_a_text_file(tmp_path, junk):
+    """Binary data under a .csv name: one line saying it is not a text file
+    (it was parsed, giving an error about delimiters or numbers)."""
+    path = tmp_path / "junk.csv"
+    path.write_bytes(junk)
+    with pytest.raises(ValueError, match=r"junk.csv: not a text file \(\d+ control bytes"):
+        read_recording(path)
+
+
+def test_a_utf16_export_is_read(tmp_path):
+    t, m, _, _ = recording(seed=9)
+    text = "time_s\tmoment_Nm\n" + "".join(f"{a:.6f}\t{b:.5f}\n" for a, b in zip(t, m))
+    path = tmp_path / "utf16.csv"
+    path.write_bytes(text.encode("utf-16"))
+    assert np.allclose(read_recording(path).moment, m, atol=1e-5)
 
 
 def _nrm(*args, cwd):

@@ -50,7 +50,7 @@ MIN_BASELINE_SAMPLES = 10
 #: the time column is almost surely in ms under a header saying s.
 MAX_SAMPLE_INTERVAL = limit("recording_sample_interval").hi
 MAX_CONTRACTION = limit("recording_duration").hi
-#: Largest share of data rows with a bad cell (blank, text, NaN, inf) that
+#: Largest share of data rows with a bad cell (blank, text, NaN, inf, absurd) that
 #: are dropped with a warning (table entry recording_bad_rows); more is an error.
 MAX_BAD_ROWS = limit("recording_bad_rows").hi
 #: Shortest settled stretch after the release that is a baseline [s]: a
@@ -206,8 +206,8 @@ def read_recording(path, time_column=None, moment_column=None, time_unit=None,
                    moment_unit=None, sheet=None):
     """Read an MVC recording exported by a device (or written by nrm).
 
-    The file is text (UTF-8, with or without a byte-order mark; else
-    Latin-1) with a header line naming the columns, then one row per
+    The file is text (UTF-8, with or without a byte-order mark; UTF-16
+    with one; else Latin-1; a binary file is refused as "not a text file") with a header line naming the columns, then one row per
     sample. Lines before the header that are not numbers (a device's
     metadata) and blank lines are skipped; the header is the last
     non-numeric line before the first row of numbers.
@@ -225,8 +225,9 @@ def read_recording(path, time_column=None, moment_column=None, time_unit=None,
       the error says which argument to give.
     * Time stamps: any origin (e.g. session time from 100 s, negative
       pre-trigger times) and uneven spacing; they must increase strictly.
-    * Bad cells: a row with a missing, blank, text or non-finite (NaN,
-      inf) time or moment is dropped with a warning naming its line, as
+    * Bad cells: a row with a missing, blank, text, non-finite (NaN,
+      inf) or absurd (beyond +-1e9 as written, table entry
+      ``recording_value``) time or moment is dropped with a note naming its line, as
       long as at most 1 % of the rows are (table entry
       ``recording_bad_rows``); more is an error naming the first bad line.
       Lines after the last row whose time is a number (a device's summary,
@@ -283,6 +284,11 @@ def read_recording(path, time_column=None, moment_column=None, time_unit=None,
         text_lines = workbook_lines(source, data, sheet)
     elif sheet is not None:
         raise ValueError(f"{source}: sheet = {sheet!r} is only for .xlsx workbooks")
+    elif data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        try:
+            text_lines = data.decode("utf-16").splitlines()
+        except UnicodeDecodeError:
+            raise ValueError(f"{source}: not UTF-16 text after its byte-order mark") from None
     else:
         try:
             text_lines = data.decode("utf-8-sig").splitlines()
@@ -391,7 +397,7 @@ def read_recording(path, time_column=None, moment_column=None, time_unit=None,
     mu = unit_of(im, moment_unit, _MOMENT_SPELLINGS, "moment", "moment_unit (--moment-unit)",
                  "Nm, kNm, ftlb")
 
-    # Samples. A row with a bad cell (missing, blank, text, NaN, inf) is
+    # Samples. A row with a bad cell (missing, blank, text, NaN, inf, beyond 1e9) is
     # dropped with a warning while they are few (MAX_BAD_ROWS of the rows);
     # lines after the last row of numbers whose time is no number (a
     # device's summary, "Mittelwert;80,3") are dropped with a warning.
@@ -400,6 +406,7 @@ def read_recording(path, time_column=None, moment_column=None, time_unit=None,
                 if len(cells) > it and _finite(cells[it], decimal)), default=len(data_rows) - 1)
     trailer = [no for no, _ in data_rows[last + 1:]]
     t, m, good_lines, bad = [], [], [], []
+    most = limit("recording_value").hi
     for no, cells in data_rows[:last + 1]:
         why = None
         if len(cells) <= max(it, im):
@@ -414,6 +421,10 @@ def read_recording(path, time_column=None, moment_column=None, time_unit=None,
             else:
                 if not (math.isfinite(tv) and math.isfinite(mv)):
                     why = f"{cells[it].strip()!r}, {cells[im].strip()!r} holds a non-finite value"
+                elif abs(tv) > most or abs(mv) > most:
+                    name, v = (headers[it], tv) if abs(tv) > most else (headers[im], mv)
+                    why = (f"{name} {v:.4g} is beyond +-{most:g} (recording_value): not a "
+                           f"{'time' if v is tv else 'moment'} in its unit")
         if why is None:
             t.append(tv)
             m.append(mv)
@@ -428,12 +439,12 @@ def read_recording(path, time_column=None, moment_column=None, time_unit=None,
                          "dropped")
     warnings = []
     if bad:
-        warnings.append(f"{source}: dropped {len(bad)} of {n_rows} rows with a blank, text or "
-                        f"non-finite cell: line(s) {_lines_text([no for no, _ in bad])}")
+        warnings.append(f"{source}: dropped {len(bad)} of {n_rows} rows with a blank, text, "
+                        f"non-finite or absurd (beyond +-{most:g}) cell, as bad samples: "
+                        f"line(s) {_lines_text([no for no, _ in bad])}")
     if trailer:
         warnings.append(f"{source}: dropped {len(trailer)} line(s) after the data that are not "
                         f"samples (a summary?): line(s) {_lines_text(trailer)}")
-    _check_magnitudes(source, t, m, good_lines, headers[it], headers[im])
     t = np.array(t, dtype=float) * TIME_UNITS[tu]
     m = np.array(m, dtype=float) * MOMENT_UNITS[mu]
     steps = np.diff(t)
@@ -447,21 +458,6 @@ def read_recording(path, time_column=None, moment_column=None, time_unit=None,
                         moment_unit=mu, bom=bom, how=how,
                         dropped_lines=tuple(sorted([no for no, _ in bad] + trailer)),
                         warnings=tuple(warnings))
-
-
-def _check_magnitudes(source, t, m, lines, time_name, moment_name):
-    """ValueError naming the first line whose time or moment, as written,
-    is beyond the table's ``recording_value`` (1e9): such a column is not a
-    time or a moment (and its squares would overflow the fit)."""
-    most = limit("recording_value").hi
-    for values, name in ((t, time_name), (m, moment_name)):
-        big = np.nonzero(np.abs(np.asarray(values, dtype=float)) > most)[0]
-        if big.size:
-            i = int(big[0])
-            what = "time" if values is t else "moment"
-            raise ValueError(f"{source}: line {lines[i]}: {name} {values[i]:.4g} is beyond "
-                             f"+-{most:g} (recording_value; {big.size} such value(s)): not a "
-                             f"{what} in its unit; check the {what} column")
 
 
 def _finite(text, decimal):

@@ -21,6 +21,10 @@ REFUSED = {".xls": "an Excel 97-2003 workbook", ".xlsm": "a macro-enabled workbo
 _MAGIC = ((b"PK\x03\x04", "a zip container (an .xlsx or .ods saved under another name?)"),
           (b"\xd0\xcf\x11\xe0", "an Excel 97-2003 (.xls) or other OLE file"),
           (b"%PDF", "a PDF document"))
+#: A file whose first 64 kB hold a NUL byte, or more than this share of
+#: other control bytes (not tab, line feed, form feed or carriage return),
+#: is binary, not a text export.
+BINARY_SHARE = 0.01
 EXPORT_HINT = "export the recording as CSV (comma, semicolon or tab) or as .xlsx"
 #: Columns of a sheet that are read (a recording needs two; more only
 #: widen every row).
@@ -34,7 +38,8 @@ UNPACKED_FACTOR = 8.0
 
 def refused_format(path, data):
     """The one-line reason a file is not read (its suffix or its first
-    bytes name a format other than CSV text or .xlsx), or None."""
+    bytes name a format other than CSV text or .xlsx, or they are binary:
+    a NUL byte or more than :data:`BINARY_SHARE` control bytes), or None."""
     suffix = Path(path).suffix.lower()
     if suffix in REFUSED:
         return f"{path}: {REFUSED[suffix]} ({suffix}) cannot be read; {EXPORT_HINT}"
@@ -43,6 +48,13 @@ def refused_format(path, data):
     for magic, what in _MAGIC:
         if data.startswith(magic):
             return f"{path}: the file is {what}, not text; {EXPORT_HINT}"
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        return None             # UTF-16 text (its byte-order mark)
+    head = data[:65536]
+    control = sum(head.count(bytes([c])) for c in range(32) if c not in (9, 10, 12, 13))
+    if b"\0" in head or control > BINARY_SHARE * max(len(head), 1):
+        return (f"{path}: not a text file ({control} control bytes in its first "
+                f"{len(head)}); {EXPORT_HINT}")
     return None
 
 
