@@ -673,3 +673,20 @@ def test_no_artefact_on_the_rise_or_edges_of_a_clipped_recording():
                 t, m, _, _ = recording(seed=seed, rate=rate, clip=clip)
                 r = fit_recording(RawRecording(t, m))
                 assert r.artefacts.clipped_high and not r.artefacts.spikes, (rate, seed, clip)
+
+
+def test_a_workbook_with_the_recording_on_its_second_sheet_names_its_sheets(tmp_path):
+    """The first sheet holds only notes: the message names the workbook's
+    sheets and --sheet (it spoke of delimiters); --sheet MVC reads it."""
+    from openpyxl import load_workbook
+    t, m, _, _ = recording(seed=8)
+    path = write(tmp_path / "rec.xlsx", t, m, "xlsx")
+    book = load_workbook(path)
+    book.move_sheet("Notes", offset=-1)
+    book.save(path)
+    with pytest.raises(ValueError) as e:
+        read_recording(path)
+    text = str(e.value)
+    assert "sheet 'Notes' holds no rows of numbers" in text and "'Notes', 'MVC'" in text
+    assert "--sheet NAME" in text and "delimiter" not in text
+    assert read_recording(path, sheet="MVC").time.size == t.size

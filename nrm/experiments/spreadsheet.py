@@ -119,9 +119,10 @@ def workbook_lines(path, data, sheet=None):
     finally:
         book.close()
     rows = sum(1 for line in lines if line)
+    others = ", ".join(repr(n) for n in names)
     if rows == 0:
-        raise ValueError(f"{path}: the sheet {title!r} is empty; choose another with --sheet "
-                         f"or {EXPORT_HINT}")
+        raise ValueError(f"{path}: the sheet {title!r} is empty; the workbook's sheets: "
+                         f"{others}; choose one with sheet=NAME (--sheet NAME) or {EXPORT_HINT}")
     if dates > rows // 2:
         raise ValueError(f"{path}: the sheet {title!r} holds Excel dates or times in its first "
                          f"column ({dates} of {rows} rows), not seconds: format the time "
@@ -131,7 +132,23 @@ def workbook_lines(path, data, sheet=None):
                          "(saved by a program that does not calculate them; "
                          f"{holes} empty cells in rows of numbers): open and save it in Excel, "
                          f"or {EXPORT_HINT}")
+    if not any(_numeric_cells(line) >= 2 for line in lines):
+        raise ValueError(f"{path}: the sheet {title!r} holds no rows of numbers (a recording "
+                         f"needs a time and a moment column); the workbook's sheets: {others}; "
+                         "choose the one with the recording with sheet=NAME (--sheet NAME)")
     return lines
+
+
+def _numeric_cells(line):
+    """How many of a sheet line's cells are numbers."""
+    count = 0
+    for cell in line.split("\t"):
+        try:
+            float(cell)
+        except ValueError:
+            continue
+        count += 1
+    return count
 
 
 def _check_unpacked(path, data):
