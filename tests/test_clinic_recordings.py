@@ -627,6 +627,7 @@ def test_a_triggered_recording_takes_its_baseline_after_the_release(seed):
     assert not r.detection.baseline_before and r.reliable
     assert abs(_ten_rm(r.theta) / _ten_rm(TRUE_10RM_THETA) - 1) < 0.01
     assert any("no baseline before the onset" in n for n in r.notes)
+    assert json.loads(json.dumps(r.as_dict()))["detection"]["baseline_before_onset"] is False
     keep = t < release + 0.3
     r = fit_recording(RawRecording(t[keep], m[keep]))
     assert not r.reliable and any(w.startswith("no baseline:") for w in r.warnings)

@@ -911,7 +911,7 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
                        recording=MvcRecording(tt, mm), has_baseline=has_baseline,
                        warnings=tuple(warnings), onset_sd=float(onset_sd),
                        baseline_sd=float(baseline_sd), notes=tuple(notes),
-                       baseline_before=used is not None and used.size > 0 and used[0] < i_first)
+                       baseline_before=bool(used is not None and used.size and used[0] < i_first))
 
 
 class NoContractionError(ValueError):
