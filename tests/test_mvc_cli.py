@@ -397,6 +397,8 @@ def test_unreliable_says_what_the_warnings_are_about(capsys, tmp_path, mvc):
     assert code == 0, err
     line = next(x for x in out.splitlines() if x.startswith("UNRELIABLE"))
     assert "body" in line and "MVC" not in line, line
+    # The warning named (its text up to the first colon), not "1 warning(s)".
+    assert "warning(s)" not in line and "1 warning above, on the body data: 'body_mass" in line
     knm = tmp_path / "knm.csv"
     MvcRecording(mvc.time, mvc.moment / 1000.0).to_csv(knm)
     code, out, err = run(capsys, "predict", "--mvc", knm, *BODY, "--reps", "10",

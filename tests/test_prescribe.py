@@ -513,8 +513,9 @@ def test_unreliable_prescription_is_flagged_in_text_json_report_and_strict(
     assert code == 0, err
     lines = out.splitlines()
     assert sum(l.startswith("UNRELIABLE: ") for l in lines) == 1
-    assert "warning(s) on the recording, its fit" in next(l for l in lines
-                                                           if l.startswith("UNRELIABLE"))
+    line = next(l for l in lines if l.startswith("UNRELIABLE"))
+    # Each warning named (its text up to the first colon), not only counted.
+    assert f"{len(data['warnings'])} warning(s): '" in line and "trials disagree" in line
     # --strict: exit 3, and still every output written (the report to review).
     report.unlink()
     code, out, err = run(capsys, *argv, "--strict", "-o", str(report))

@@ -218,13 +218,36 @@ def unreliable_line(mvc_warnings, warnings):
                 if any(x in w for x in words):
                     topic, tip = name, hint
                     break
-        topics[topic] = topics.get(topic, 0) + 1
+        topics.setdefault(topic, []).append(w)
         if tip and tip not in advice:
             advice.append(tip)
-    about = ", ".join(f"{n} on {topic}" for topic, n in topics.items())
+    about = "; ".join(f"on {topic}: {warning_names(ws)}" for topic, ws in topics.items())
     check = f"check {' and '.join(advice)} before using the load" if advice else \
         "read them before using the load"
-    return f"UNRELIABLE: {len(warnings)} warning(s) above ({about}); {check}"
+    return f"UNRELIABLE: {_count(len(warnings))} above, {about}; {check}"
+
+
+def _count(n):
+    return f"{n} warning{'s' if n != 1 else ''}"
+
+
+def warning_name(text, most=90):
+    """A warning's short name: its text up to the first colon (the rest is
+    the detail and the advice), at most ``most`` characters (cut at a word)."""
+    head = " ".join(str(text).split()).split(": ")[0].rstrip(" .;")
+    if len(head) <= most:
+        return head
+    return head[:most].rsplit(" ", 1)[0] + " ..."
+
+
+def warning_names(warnings):
+    """The short names of ``warnings`` (:func:`warning_name`) in quotes, joined."""
+    names = []
+    for w in warnings:
+        name = warning_name(w)
+        if name not in names:
+            names.append(name)
+    return "; ".join(f"'{n}'" for n in names)
 
 
 def note_lines(result):

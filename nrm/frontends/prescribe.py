@@ -200,8 +200,8 @@ class Prescription:
         from nrm.prediction import EXTRAPOLATION_FACTOR
         why = []
         if self.warnings:
-            why.append(f"{len(self.warnings)} warning(s) on the recording, its fit, the "
-                       "predictions or their intervals")
+            from nrm.frontends.mvc_options import warning_names
+            why.append(f"{len(self.warnings)} warning(s): {warning_names(self.warnings)}")
         invalid = [r.reps for r in self.rows if r.intervals_valid is False]
         if invalid:
             why.append("no valid 95 % interval for N = " + ", ".join(map(str, invalid)))
