@@ -406,6 +406,16 @@ def test_batch_reads_xlsx_recordings(tmp_path):
                      method="closed-form", workers=0)
     assert rows[0].status == "ok" and rows[0].reliable is True, rows[0]
     assert "after the data" in rows[0].notes
+    # The notes in one format: none names the file (the row's mvc_csv does),
+    # each starts with its own words.
+    t, m, _, _ = recording(seed=15, spikes=[(10.0, [250.0, 400.0, 200.0])])
+    m[300] = np.inf
+    path = write(tmp_path / "p2.csv", t, m, "device", summary=True)
+    row, = run_batch([dict(id="p2", shoulder_height=0.68, body_mass=60.0, mvc_csv=path)],
+                     reps=10, method="closed-form", workers=0)
+    notes = row.notes.split("; ")
+    assert len(notes) == 3 and all(n.startswith(("dropped", "removed")) for n in notes), notes
+    assert "p2.csv" not in row.notes
     assert rows[0].M_max_fit == pytest.approx(fit_recording(tmp_path / "p1.xlsx").fit.M_max)
 
 

@@ -346,7 +346,7 @@ def artefact_note(t, found):
     count = sum(b - a + 1 for a, b in found.spikes)
     return (f"removed {len(found.spikes)} artefact(s) (spikes or dropouts, {count} "
             f"sample(s) far from their neighbours) at {_times(t, found.spikes)}: left out "
-            "of the fit; the onset and the release were found without them")
+            "of the fit, and the onset and the release were found without them")
 
 
 def clipping_messages(t, found, onset, release):

@@ -1286,7 +1286,11 @@ def fit_recording(source, model="eq13", time_column=None, moment_column=None,
     adequacy, check = adequacy_warnings(fitted, fit)
     clip_warnings, clip_notes = clipping_messages(t, found, detection.onset, detection.release)
     fit_warnings = [w for w in fit.warnings if not is_correlation_note(w)]
-    notes = (list(raw.warnings) + list(detection.notes)
+    # One format for every note: the recording is named once (by the
+    # caller), not in the reading's notes alone.
+    prefix = f"{raw.source}: "
+    read_notes = [w[len(prefix):] if w.startswith(prefix) else w for w in raw.warnings]
+    notes = (read_notes + list(detection.notes)
              + [n for n in [artefact_note(t, found)] if n] + clip_notes
              + [w for w in fit.warnings if is_correlation_note(w)]
              + ([filter_note(filter_hz, raw)] if filter_hz is not None else []))
