@@ -684,10 +684,11 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
       start at t = 1/rate): the
       onset is the first sample's time minus one sample interval. The
       settled level after the release, when there is one, is removed as a
-      constant baseline (with a note); without it nothing is removed, the
-      noise is unknown (None) and a warning says a device offset could not
-      be removed, except for a clock that starts one sample after 0 (nrm's
-      own baseline-free files).
+      constant baseline (with a note); without it nothing is removed and
+      the noise is unknown (None): a warning when the moment after the
+      release does not settle (a device offset could not be removed), a
+      note when the recording holds only the contraction (as nrm's own
+      baseline-free files).
 
     Parameters
     ----------
@@ -776,9 +777,6 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
     if base is not None and (peak - (base[0] + base[1] * t[base[4]])) <= k * base[2]:
         raise NoContractionError(f"{source}: no contraction found: the peak {peak:.3g} N.m is within "
                          f"{k:g} noise SDs ({base[2]:.3g} N.m) of the baseline{hint}")
-    # nrm's own files start at the contraction with the clock at its onset
-    # (the first sample one interval after 0) and the baseline removed.
-    own_clock = bool(abs(float(t[0]) - float(t[1] - t[0])) <= 1e-6 * float(t[1] - t[0]))
     if base is None:
         # No baseline: the recording starts at the contraction.
         dt = float(t[1] - t[0])
@@ -873,8 +871,12 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
         notes.append(f"no baseline before the onset (the recording starts in the "
                      f"contraction): the level after the release, {b_level:.3g} N.m, was "
                      "removed as the baseline")
-    elif not own_clock:
-        warnings.append(_no_baseline_warning(release))
+    elif release is not None:
+        # The recording goes on after the contraction but never settles.
+        warnings.append(_no_baseline_warning())
+    else:
+        # Only the contraction (as nrm's own baseline-free files): noted.
+        notes.append(_NO_BASELINE_NOTE)
     baseline_at_onset = b_level + b_slope * onset
     baseline_sd = 0.0
     if used is not None:
@@ -1018,12 +1020,15 @@ def _tail_note(start, end):
             "relaxation, still falling at the end): not used as a baseline")
 
 
-def _no_baseline_warning(release):
-    after = ("the recording ends in the contraction" if release is None else
-             "the moment after the release does not settle")
-    return ("no baseline: the recording starts in the contraction and " + after + ", so a "
-            "device offset cannot be removed (it biases M_max and fit_min); record 1-2 s at "
-            "rest before the contraction or after the release")
+def _no_baseline_warning():
+    return ("no baseline: the recording starts in the contraction and the moment after the "
+            "release does not settle, so a device offset cannot be removed (it biases M_max "
+            "and fit_min); record 1-2 s at rest before the contraction or after the release")
+
+
+_NO_BASELINE_NOTE = ("no baseline: the recording holds only the contraction, so its moment "
+                     "is taken as free of any device offset (as in nrm's own files); record "
+                     "1-2 s at rest before or after the contraction to have one removed")
 
 
 def _drift_warning(slope):
