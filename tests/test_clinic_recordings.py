@@ -701,3 +701,46 @@ def test_a_workbook_with_the_recording_on_its_second_sheet_names_its_sheets(tmp_
     assert "sheet 'Notes' holds no rows of numbers" in text and "'Notes', 'MVC'" in text
     assert "--sheet NAME" in text and "delimiter" not in text
     assert read_recording(path, sheet="MVC").time.size == t.size
+
+
+def test_batch_takes_the_choices_the_recording_messages_name(tmp_path, capsys):
+    """nrm batch --contraction K --sheet NAME --filter-hz HZ (the options the
+    recordings' messages suggest, which the batch lacked): two contractions
+    fit the K-th, an .xlsx is read from the named sheet, the filter is
+    noted; without --contraction the row's message names the option."""
+    import csv
+
+    from openpyxl import load_workbook
+
+    from nrm.frontends.cli import main
+    t, m, _, _ = recording(duration=20, second=(26.0, 20.0))
+    write(tmp_path / "two.csv", t, m)
+    t, m, _, _ = recording(seed=8, duration=20, second=(26.0, 20.0))
+    book_path = write(tmp_path / "rec.xlsx", t, m, "xlsx")
+    book = load_workbook(book_path)
+    book.move_sheet("Notes", offset=-1)
+    book.save(book_path)
+    cohort = tmp_path / "cohort.csv"
+    cohort.write_text("id,M_max,T_fat,fit_min,shoulder_height,body_mass,mvc_csv\n"
+                      "p1,,,,0.68,60,two.csv\np2,,,,0.68,60,rec.xlsx\n")
+
+    def rows(*options):
+        out = tmp_path / "out.csv"
+        code = main(["batch", str(cohort), "-o", str(out), "--workers", "0", "--method",
+                     "closed-form", "--force", *options])
+        assert code == 0, capsys.readouterr().err
+        with open(out) as f:
+            return {r["id"]: r for r in csv.DictReader(f)}
+    plain = rows()
+    assert plain["p1"]["status"] == "error" and "--contraction K" in plain["p1"]["message"]
+    assert plain["p2"]["status"] == "error" and "--sheet NAME" in plain["p2"]["message"]
+    chosen = rows("--contraction", "2", "--sheet", "MVC", "--filter-hz", "40")
+    for ident in ("p1", "p2"):
+        r = chosen[ident]
+        assert r["status"] == "ok" and r["reliable"].lower() == "true", r["message"]
+        assert float(r["M_max_fit"]) == pytest.approx(TRUTH["M_max"], rel=0.01)
+        assert "declared device filter: low-pass at 40 Hz" in r["notes"]
+    with pytest.raises(SystemExit):
+        main(["batch", "--help"])
+    text = capsys.readouterr().out
+    assert "--contraction K" in text and "of every mvc_csv recording" in text

@@ -117,6 +117,7 @@ class _Item:
     subject: object = None        # Subject; None with a recording or an error
     recording: object = None      # path of the MVC recording to fit first
     body: tuple = ()              # (shoulder_height, body_mass, overrides) for the fit
+    fit_options: tuple = ()       # (name, value) pairs for fit_recording
     error: str | None = None
     line: int | None = None       # the cohort file's line (None: an API cohort)
 
@@ -494,7 +495,7 @@ def _compute_item(item, reps, method, fmu, recording):
             return _error_rows(item.id, reps, where + recording)
         from nrm.experiments.recording import fit_recording
         try:
-            fitted = fit_recording(recording)   # detection, fit, plausibility
+            fitted = fit_recording(recording, **dict(item.fit_options))   # detection, fit
         except Exception as e:
             _raise_if_interrupted()
             return _error_rows(item.id, reps, f"{where}MVC fit of {item.recording} failed: "
@@ -1355,7 +1356,8 @@ def _chunks(todo, size):
 
 def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, output=None,
               resume=False, force=False, progress=False, fmu=None,
-              scheduler_timeout=SCHEDULER_TIMEOUT, recording_reader=None, summary=None):
+              scheduler_timeout=SCHEDULER_TIMEOUT, recording_reader=None, summary=None,
+              recording_options=None):
     """Predict the N-RM of every subject of a cohort, on a dask cluster.
 
     Parameters
@@ -1414,6 +1416,12 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
         :func:`read_recording`).
     summary : list, optional
         If given, a :class:`BatchSummary` is appended to it.
+    recording_options : dict, optional
+        For every ``mvc_csv`` recording, as ``nrm mvc fit`` takes them:
+        ``sheet`` (of the .xlsx workbooks; read by the default reader),
+        ``contraction`` (the K-th of several) and ``filter_hz`` (the
+        device's declared low-pass cut-off [Hz]); see
+        :func:`nrm.experiments.recording.fit_recording`.
 
     Returns
     -------
@@ -1461,6 +1469,20 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
                          f"{len(items) * len(reps)} rows; allowed: at most {MAX_ROWS}")
     columns = _columns(has_fit)
     reader = recording_reader or read_recording
+    options = dict(recording_options or {})
+    unknown = sorted(set(options) - {"sheet", "contraction", "filter_hz"})
+    if unknown:
+        raise ValueError(f"recording_options: unknown key(s) {', '.join(map(str, unknown))}; "
+                         "allowed: sheet, contraction, filter_hz")
+    if options.get("sheet") is not None and recording_reader is None:
+        def reader(path, sheet=options["sheet"]):      # of the workbooks only
+            from nrm.experiments.recording import read_recording as read
+            return read(path, sheet=sheet if str(path).lower().endswith(".xlsx") else None)
+    fit_options = tuple((k, options[k]) for k in ("contraction", "filter_hz")
+                        if options.get(k) is not None)
+    if fit_options:
+        from dataclasses import replace
+        items = [replace(it, fit_options=fit_options) if it.recording else it for it in items]
 
     existing = []
     fresh = True

@@ -9,6 +9,7 @@ from nrm.frontends.batch import (
 )
 from nrm.frontends.cli import _limit, _Terminated
 from nrm.frontends.errors import CliError
+from nrm.frontends.mvc_options import add_choice_options, choice_options
 
 
 def cmd_batch(args):
@@ -23,7 +24,8 @@ def cmd_batch(args):
         rows = run_batch(args.cohort, reps=args.reps, method=args.method, workers=args.workers,
                          scheduler=args.scheduler, output=args.output, resume=args.resume,
                          force=args.force, progress=True,
-                         scheduler_timeout=args.scheduler_timeout, summary=summary)
+                         scheduler_timeout=args.scheduler_timeout, summary=summary,
+                         recording_options=choice_options(args))
     except KeyboardInterrupt:
         raise CliError(f"nrm batch: interrupted; {_what_is_kept(args.output)}") from None
     except _Terminated:         # SIGTERM: exit 143, saying the same
@@ -130,4 +132,6 @@ def add_commands(sub):
                    help="continue RESULTS.csv of an interrupted run: compute only the "
                         "missing rows (same cohort and options)")
     g.add_argument("--force", action="store_true", help="overwrite an existing RESULTS.csv")
+    add_choice_options(b.add_argument_group("mvc_csv recordings"),
+                       each="of every mvc_csv recording")
     b.set_defaults(func=cmd_batch)

@@ -66,20 +66,36 @@ def add_recording_options(parser):
                         "header)")
     g.add_argument("--model", choices=("eq13", "exact-lag"), default="eq13",
                    help=MODEL_HELP)
+    add_choice_options(g)
+    return g
+
+
+def add_choice_options(g, each=""):
+    """``--sheet``, ``--contraction``, ``--filter-hz`` (the choices a
+    recording's messages point to) on the parser or group ``g``; ``each``:
+    words saying which recordings they apply to (e.g. "of every mvc_csv
+    recording")."""
+    for_each = f" ({each})" if each else ""
     g.add_argument("--sheet", metavar="NAME", default=None,
                    help="of an .xlsx workbook: the sheet's name or 1-based number (default: "
-                        "the first sheet)")
+                        f"the first sheet){for_each}")
     from nrm.frontends.cli import _limit
     g.add_argument("--contraction", metavar="K", type=_limit("recording_contraction"),
                    default=None,
                    help="of several contractions in one recording, fit the K-th (1-based; "
-                        f"{_allowed('recording_contraction')}; default: several are an error)")
+                        f"{_allowed('recording_contraction')}; default: several are an "
+                        f"error){for_each}")
     g.add_argument("--filter-hz", metavar="HZ", type=_limit("filter_hz"),
                    default=None,
                    help="the device's low-pass filter cut-off [Hz], below half the sampling "
                         "rate: noted with the fit (correlated residuals are then expected; "
-                        "the AR(1) intervals cover them)")
+                        f"the AR(1) intervals cover them){for_each}")
     return g
+
+
+def choice_options(args):
+    """The ``sheet``, ``contraction`` and ``filter_hz`` of parsed ``args``."""
+    return {name: getattr(args, name, None) for name in ("sheet", "contraction", "filter_hz")}
 
 
 def _allowed(name):
@@ -109,9 +125,7 @@ def read_options(args):
     """The column and unit arguments of :func:`nrm.experiments.recording.read_recording`."""
     return {"time_column": args.time_column, "moment_column": args.moment_column,
             "time_unit": args.time_unit, "moment_unit": args.moment_unit,
-            "sheet": getattr(args, "sheet", None),
-            "contraction": getattr(args, "contraction", None),
-            "filter_hz": getattr(args, "filter_hz", None)}
+            **choice_options(args)}
 
 
 def fit_files(files, args):
