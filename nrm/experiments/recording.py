@@ -687,8 +687,8 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
       constant baseline (with a note); without it nothing is removed and
       the noise is unknown (None): a warning when the moment after the
       release does not settle (a device offset could not be removed), a
-      note when the recording holds only the contraction (as nrm's own
-      baseline-free files).
+      note when the recording holds only the contraction (none for nrm's
+      own baseline-free files, whose clock starts one sample after 0).
 
     Parameters
     ----------
@@ -874,8 +874,9 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
     elif release is not None:
         # The recording goes on after the contraction but never settles.
         warnings.append(_no_baseline_warning())
-    else:
-        # Only the contraction (as nrm's own baseline-free files): noted.
+    elif abs(float(t[0]) - float(t[1] - t[0])) > 1e-6 * float(t[1] - t[0]):
+        # Only the contraction: noted, unless the clock starts one sample
+        # after 0 at the onset (nrm's own files, written baseline-free).
         notes.append(_NO_BASELINE_NOTE)
     baseline_at_onset = b_level + b_slope * onset
     baseline_sd = 0.0
