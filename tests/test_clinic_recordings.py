@@ -54,27 +54,37 @@ def _clip_variant(s):
     return t, m
 
 
+#: The rate table's recordings where the contraction's length is not what
+#: is judged: 11 s of contraction, two T_fat of 5 s (the fatigue levels
+#: off, as over 25 s with T_fat = 8 s), 1 s of baseline each side, at the
+#: kind's own rate: half the samples to fit.
+BRIEF = dict(duration=11.0, pre=1.0, post=1.0, theta=dict(TRUTH, T_fat=5.0))
+
+
 def _kinds():
     """name -> (seed -> (t [s], m [N.m]))."""
     def make(**kw):
         return lambda s: recording(seed=s, **kw)[:2]
     return {
-        "clean": lambda s: recording(seed=s, rate=(100, 200, 250, 500, 1000)[s % 5]
+        "clean": lambda s: recording(seed=s, **BRIEF, rate=(100, 200, 250, 500, 1000)[s % 5]
                                      if s % 8 == 0 else (100, 200, 250)[s % 3])[:2],
-        "filtered": lambda s: recording(seed=s, **[dict(moving_average=5 + s % 10, rate=250),
-                                                   dict(butterworth=(2, 10 + s % 11), rate=250),
-                                                   dict(butterworth=(4, 20), rate=500)][s % 3])[:2],
+        "filtered": lambda s: recording(seed=s, **BRIEF, **[
+            dict(moving_average=5 + s % 10, rate=250), dict(butterworth=(2, 10 + s % 11), rate=250),
+            dict(butterworth=(4, 20), rate=500)][s % 3])[:2],
         "filtered 1 kHz": lambda s: recording(seed=100 + s, **KHZ, **(
             dict(butterworth=(4, 10)) if s % 2 else dict(moving_average=20 + s % 31)))[:2],
-        "tremor": lambda s: recording(seed=s, noise=0.3, rate=(100, 250)[s % 2],
+        "tremor": lambda s: recording(seed=s, **BRIEF, noise=0.3, rate=(100, 250)[s % 2],
                                       tremor=((3.0, 10.0), (4.0, 8.0))[s // 2 % 2])[:2],
         "slow wavering": make(wavering=3.0),
-        "spike": lambda s: recording(seed=s, spikes=[(2 + 0.5 * s, [250, 400, 200])])[:2],
+        # A spike anywhere from the rise to the end of the contraction.
+        "spike": lambda s: recording(seed=s, **BRIEF,
+                                     spikes=[(0.5 + 0.25 * s, [250, 400, 200])])[:2],
         "long dropout": lambda s: recording(
             seed=s, dropouts=[(1 + 0.45 * (s % 20), (6, 20, 100)[s // 2 % 3])],
             **(dict(rate=100) if s % 2 else KHZ))[:2],
-        "clipping": lambda s: recording(seed=s, clip=100.0 + s % 10)[:2],
+        "clipping": lambda s: recording(seed=s, **BRIEF, clip=100.0 + s % 10)[:2],
         "clipping, not at the max": _clip_variant,
+        # The full 25 s: a drift is judged over the contraction's length.
         "drift": lambda s: recording(seed=s, drift=0.3 + 0.01 * s, post=0.0)[:2],
         "short": lambda s: recording(seed=s, duration=5 + s % 5)[:2],
         "two contractions": make(duration=12, second=(18.0, 12.0)),
