@@ -15,9 +15,9 @@ from scipy.signal import butter, lfilter
 
 from clinic_recordings import TRUTH, recording, write
 
-from nrm.experiments.recording import (
-    NoContractionError, RawRecording, detect_contraction, fit_recording, read_recording,
-)
+from nrm.experiments.detection import NoContractionError, detect_contraction
+from nrm.experiments.recording import fit_recording
+from nrm.experiments.recording_files import RawRecording, read_recording
 
 N = 40
 BODY = ["--shoulder-height", "0.68", "--body-mass", "60", "--reps", "10"]

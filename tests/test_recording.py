@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from nrm.experiments.mvc import MvcRecording, emulate_mvc, fit_mvc
-from nrm.experiments.recording import (
-    MOMENT_UNITS, RawRecording, detect_contraction, fit_recording, read_recording,
-)
+from nrm.experiments.detection import detect_contraction
+from nrm.experiments.recording import fit_recording
+from nrm.experiments.recording_files import RawRecording, read_recording
+from nrm.experiments.units import MOMENT_UNITS
 from nrm.experiments.trials import fit_trials
 from nrm.subject import PERSON2
 

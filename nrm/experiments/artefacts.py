@@ -61,7 +61,7 @@ CLIP_QUIET_QUANTUM = 2e-3
 ARTEFACT_MAX_RUN = 50
 #: Longest excursion away from the moment's level and back that is a gap
 #: (a dropout or a spike) [s]: the shortest rest between two contractions
-#: (recording.MIN_REST).
+#: (detection.MIN_REST).
 GAP_SECONDS = 1.0
 #: An outlier with more than this share of the samples around it (half a
 #: noise window each side) beyond half the threshold is the signal (a tremor).

@@ -2,7 +2,7 @@
 spreadsheet and binary formats refused with one line.
 
 :func:`workbook_lines` turns one sheet of an ``.xlsx`` file into the text
-lines the CSV reader of :mod:`nrm.experiments.recording` parses (cells
+lines the CSV reader of :mod:`nrm.experiments.recording_files` parses (cells
 joined by tabs, numbers written back exactly, ``repr``), so a workbook's
 header, metadata and unit rows are read exactly as a CSV's.
 """

@@ -14,12 +14,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.special import chdtri
 
+from nrm.experiments.adequacy import plausibility_warnings
+from nrm.experiments.detection import NoContractionError, with_detection_uncertainty
 from nrm.experiments.mvc import (
     PARAMETERS, MvcRecording, fit_mvc, fit_samples, is_correlation_note,
 )
-from nrm.experiments.recording import (
-    NoContractionError, fit_recording, plausibility_warnings, with_detection_uncertainty,
-)
+from nrm.experiments.recording import fit_recording
 
 #: Family-wise level of the agreement test (Bonferroni over its parameters).
 AGREEMENT_LEVEL = 0.01
