@@ -2,7 +2,7 @@
 spreadsheet and binary formats refused with one line.
 
 :func:`workbook_lines` turns one sheet of an ``.xlsx`` file into the text
-lines the CSV reader of :mod:`nrm.experiments.recording` parses (cells
+lines the CSV reader of :mod:`nrm.experiments.recording_files` parses (cells
 joined by tabs, numbers written back exactly, ``repr``), so a workbook's
 header, metadata and unit rows are read exactly as a CSV's.
 """
@@ -21,6 +21,10 @@ REFUSED = {".xls": "an Excel 97-2003 workbook", ".xlsm": "a macro-enabled workbo
 _MAGIC = ((b"PK\x03\x04", "a zip container (an .xlsx or .ods saved under another name?)"),
           (b"\xd0\xcf\x11\xe0", "an Excel 97-2003 (.xls) or other OLE file"),
           (b"%PDF", "a PDF document"))
+#: A file whose first 64 kB hold a NUL byte, or more than this share of
+#: other control bytes (not tab, line feed, form feed or carriage return),
+#: is binary, not a text export.
+BINARY_SHARE = 0.01
 EXPORT_HINT = "export the recording as CSV (comma, semicolon or tab) or as .xlsx"
 #: Columns of a sheet that are read (a recording needs two; more only
 #: widen every row).
@@ -34,7 +38,8 @@ UNPACKED_FACTOR = 8.0
 
 def refused_format(path, data):
     """The one-line reason a file is not read (its suffix or its first
-    bytes name a format other than CSV text or .xlsx), or None."""
+    bytes name a format other than CSV text or .xlsx, or they are binary:
+    a NUL byte or more than :data:`BINARY_SHARE` control bytes), or None."""
     suffix = Path(path).suffix.lower()
     if suffix in REFUSED:
         return f"{path}: {REFUSED[suffix]} ({suffix}) cannot be read; {EXPORT_HINT}"
@@ -43,6 +48,13 @@ def refused_format(path, data):
     for magic, what in _MAGIC:
         if data.startswith(magic):
             return f"{path}: the file is {what}, not text; {EXPORT_HINT}"
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        return None             # UTF-16 text (its byte-order mark)
+    head = data[:65536]
+    control = sum(head.count(bytes([c])) for c in range(32) if c not in (9, 10, 12, 13))
+    if b"\0" in head or control > BINARY_SHARE * max(len(head), 1):
+        return (f"{path}: not a text file ({control} control bytes in its first "
+                f"{len(head)}); {EXPORT_HINT}")
     return None
 
 
@@ -107,9 +119,10 @@ def workbook_lines(path, data, sheet=None):
     finally:
         book.close()
     rows = sum(1 for line in lines if line)
+    others = ", ".join(repr(n) for n in names)
     if rows == 0:
-        raise ValueError(f"{path}: the sheet {title!r} is empty; choose another with --sheet "
-                         f"or {EXPORT_HINT}")
+        raise ValueError(f"{path}: the sheet {title!r} is empty; the workbook's sheets: "
+                         f"{others}; choose one with sheet=NAME (--sheet NAME) or {EXPORT_HINT}")
     if dates > rows // 2:
         raise ValueError(f"{path}: the sheet {title!r} holds Excel dates or times in its first "
                          f"column ({dates} of {rows} rows), not seconds: format the time "
@@ -119,7 +132,23 @@ def workbook_lines(path, data, sheet=None):
                          "(saved by a program that does not calculate them; "
                          f"{holes} empty cells in rows of numbers): open and save it in Excel, "
                          f"or {EXPORT_HINT}")
+    if not any(_numeric_cells(line) >= 2 for line in lines):
+        raise ValueError(f"{path}: the sheet {title!r} holds no rows of numbers (a recording "
+                         f"needs a time and a moment column); the workbook's sheets: {others}; "
+                         "choose the one with the recording with sheet=NAME (--sheet NAME)")
     return lines
+
+
+def _numeric_cells(line):
+    """How many of a sheet line's cells are numbers."""
+    count = 0
+    for cell in line.split("\t"):
+        try:
+            float(cell)
+        except ValueError:
+            continue
+        count += 1
+    return count
 
 
 def _check_unpacked(path, data):

@@ -9,7 +9,7 @@ from nrm.frontends.batch_cohort import COHORT_COLUMNS, MAX_REPS, OPTIONAL_COLUMN
 from nrm.frontends.batch_remote import SCHEDULER_TIMEOUT
 from nrm.frontends.cli import _limit, _Terminated
 from nrm.frontends.errors import CliError
-from nrm.frontends.mvc_options import add_fmu_kind_option
+from nrm.frontends.mvc_options import add_choice_options, add_fmu_kind_option, choice_options
 
 
 def cmd_batch(args):
@@ -25,7 +25,7 @@ def cmd_batch(args):
                          scheduler=args.scheduler, output=args.output, resume=args.resume,
                          force=args.force, progress=True,
                          scheduler_timeout=args.scheduler_timeout, summary=summary,
-                         fmu_kind=args.fmu_kind)
+                         fmu_kind=args.fmu_kind, recording_options=choice_options(args))
     except KeyboardInterrupt:
         raise CliError(f"nrm batch: interrupted; {_what_is_kept(args.output)}") from None
     except _Terminated:         # SIGTERM: exit 143, saying the same
@@ -133,4 +133,6 @@ def add_commands(sub):
                         "missing rows (same cohort and options)")
     g.add_argument("--force", action="store_true", help="overwrite an existing RESULTS.csv")
     add_fmu_kind_option(b)
+    add_choice_options(b.add_argument_group("mvc_csv recordings"),
+                       each="of every mvc_csv recording")
     b.set_defaults(func=cmd_batch)

@@ -41,6 +41,7 @@ class Item:
     subject: object = None        # Subject; None with a recording or an error
     recording: object = None      # path of the MVC recording to fit first
     body: tuple = ()              # (shoulder_height, body_mass, overrides) for the fit
+    fit_options: tuple = ()       # (name, value) pairs for fit_recording
     error: str | None = None
     line: int | None = None       # the cohort file's line (None: an API cohort)
 

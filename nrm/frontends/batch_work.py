@@ -74,7 +74,7 @@ def _compute_item(item, reps, method, fmu, recording):
             return error_rows(item.id, reps, where + recording)
         from nrm.experiments.recording import fit_recording
         try:
-            fitted = fit_recording(recording)   # detection, fit, plausibility
+            fitted = fit_recording(recording, **dict(item.fit_options))   # detection, fit
         except Exception as e:
             _raise_if_interrupted()
             return error_rows(item.id, reps, f"{where}MVC fit of {item.recording} failed: "

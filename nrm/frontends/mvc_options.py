@@ -64,7 +64,8 @@ def add_recording_options(parser):
         "A text file with a header line naming the columns: comma, semicolon or tab "
         "delimiters; decimal commas (1,25) with semicolon or tab; a UTF-8 byte-order mark; "
         "device metadata lines before the header; any time origin and uneven sampling. "
-        "Rows with a blank, text or non-finite cell (up to 1 % of the rows) and summary "
+        "Rows with a blank, text, non-finite or absurd (beyond 1e9) cell (up to 1 % of "
+        "the rows) and summary "
         "lines after the data are dropped with a note. An .xlsx workbook is read like a "
         "CSV (its first sheet, or --sheet); export other formats (.xls, .ods) as CSV or "
         "xlsx. Spikes and dropouts are left out of the fit with a note; clipping in the "
@@ -82,20 +83,36 @@ def add_recording_options(parser):
                         "header)")
     g.add_argument("--model", choices=("eq13", "exact-lag"), default="eq13",
                    help=MODEL_HELP)
+    add_choice_options(g)
+    return g
+
+
+def add_choice_options(g, each=""):
+    """``--sheet``, ``--contraction``, ``--filter-hz`` (the choices a
+    recording's messages point to) on the parser or group ``g``; ``each``:
+    words saying which recordings they apply to (e.g. "of every mvc_csv
+    recording")."""
+    for_each = f" ({each})" if each else ""
     g.add_argument("--sheet", metavar="NAME", default=None,
                    help="of an .xlsx workbook: the sheet's name or 1-based number (default: "
-                        "the first sheet)")
+                        f"the first sheet){for_each}")
     from nrm.frontends.cli import _limit
     g.add_argument("--contraction", metavar="K", type=_limit("recording_contraction"),
                    default=None,
                    help="of several contractions in one recording, fit the K-th (1-based; "
-                        f"{_allowed('recording_contraction')}; default: several are an error)")
+                        f"{_allowed('recording_contraction')}; default: several are an "
+                        f"error){for_each}")
     g.add_argument("--filter-hz", metavar="HZ", type=_limit("filter_hz"),
                    default=None,
                    help="the device's low-pass filter cut-off [Hz], below half the sampling "
                         "rate: noted with the fit (correlated residuals are then expected; "
-                        "the AR(1) intervals cover them)")
+                        f"the AR(1) intervals cover them){for_each}")
     return g
+
+
+def choice_options(args):
+    """The ``sheet``, ``contraction`` and ``filter_hz`` of parsed ``args``."""
+    return {name: getattr(args, name, None) for name in ("sheet", "contraction", "filter_hz")}
 
 
 def _allowed(name):
@@ -125,9 +142,7 @@ def read_options(args):
     """The column and unit arguments of :func:`nrm.experiments.recording.read_recording`."""
     return {"time_column": args.time_column, "moment_column": args.moment_column,
             "time_unit": args.time_unit, "moment_unit": args.moment_unit,
-            "sheet": getattr(args, "sheet", None),
-            "contraction": getattr(args, "contraction", None),
-            "filter_hz": getattr(args, "filter_hz", None)}
+            **choice_options(args)}
 
 
 def fit_files(files, args):
@@ -183,7 +198,8 @@ def describe(result):
         release = "none (the recording ends in the contraction)" if d.release is None \
             else f"{d.release:.3f} s"
         if d.has_baseline:
-            base = (f"baseline {d.baseline:.3f} N.m (removed"
+            base = (f"baseline {d.baseline:.3f} N.m"
+                    f"{'' if d.baseline_before else ' after the release'} (removed"
                     f"{f', drift {d.drift:.3g} N.m/s' if d.drift else ''}), noise SD "
                     f"{d.noise:.3f} N.m")
         else:
@@ -233,13 +249,36 @@ def unreliable_line(mvc_warnings, warnings):
                 if any(x in w for x in words):
                     topic, tip = name, hint
                     break
-        topics[topic] = topics.get(topic, 0) + 1
+        topics.setdefault(topic, []).append(w)
         if tip and tip not in advice:
             advice.append(tip)
-    about = ", ".join(f"{n} on {topic}" for topic, n in topics.items())
+    about = "; ".join(f"on {topic}: {warning_names(ws)}" for topic, ws in topics.items())
     check = f"check {' and '.join(advice)} before using the load" if advice else \
         "read them before using the load"
-    return f"UNRELIABLE: {len(warnings)} warning(s) above ({about}); {check}"
+    return f"UNRELIABLE: {_count(len(warnings))} above, {about}; {check}"
+
+
+def _count(n):
+    return f"{n} warning{'s' if n != 1 else ''}"
+
+
+def warning_name(text, most=90):
+    """A warning's short name: its text up to the first colon (the rest is
+    the detail and the advice), at most ``most`` characters (cut at a word)."""
+    head = " ".join(str(text).split()).split(": ")[0].rstrip(" .;")
+    if len(head) <= most:
+        return head
+    return head[:most].rsplit(" ", 1)[0] + " ..."
+
+
+def warning_names(warnings):
+    """The short names of ``warnings`` (:func:`warning_name`) in quotes, joined."""
+    names = []
+    for w in warnings:
+        name = warning_name(w)
+        if name not in names:
+            names.append(name)
+    return "; ".join(f"'{n}'" for n in names)
 
 
 def note_lines(result):
