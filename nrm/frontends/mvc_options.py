@@ -16,9 +16,10 @@ THETA_OPTIONS = {"m_max": "--m-max", "t_fat": "--t-fat", "fit_min": "--fit-min",
 
 #: Help of --fmu-kind, the same for every command that runs the FMUs.
 FMU_KIND_HELP = (
-    "which LumbarExtensor FMU to run: native (C, needs only the C runtime; built on "
+    "the kind of FMU to run (the LumbarExtensor's, and the trainer's and controller's "
+    "where the command couples them): native (C, needs only the C runtime; built on "
     "first use with the system C compiler) or python (pythonfmu, the readable "
-    "reference); the same answers, the native one is several times faster. Default: "
+    "reference); the same answers, the native one several times faster. Default: "
     "NRM_FMU_KIND, else native; beats NRM_FMU when that file is of the other kind")
 
 
