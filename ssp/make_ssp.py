@@ -44,8 +44,23 @@ from nrm import __version__  # noqa: E402
 from nrm.experiments import ssp  # noqa: E402
 
 GENERATOR = f"nrm {__version__} ssp/make_ssp.py"
+#: The packages this script builds (their layouts: nrm.experiments.ssp).
+LAYOUTS = {layout.name: layout for layout in (ssp.TRAINING, ssp.INVERSE)}
+#: The Open Simulation Platform's namespace of the DefaultExperiment's
+#: annotation that carries the fixed step size (libcosim reads it).
+OSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 AUTHOR = "nrm project"
 LICENSE = "MIT"
+
+
+def require_si(units, where):
+    """Refuse units that are not coherent SI (base factor 1, offset 0): the
+    project's packages carry SI units only."""
+    for name, base in units.items():
+        if base and (base.get("factor", 1.0) != 1.0 or base.get("offset", 0.0) != 0.0):
+            raise ssp.SspError(f"{where}: unit {name!r} is {ssp.unit_text(base)}, not an SI unit "
+                           "(base factor 1, offset 0); the project's packages carry SI "
+                           "units only")
 
 
 def subjects(session=None):
@@ -91,10 +106,10 @@ def ssd_xml(layout, mds, bound):
     """The bytes of SystemStructure.ssd for ``layout``."""
     from lxml import etree
 
-    q = ssp._q
+    q = ssp.qname
     root = etree.Element(q("ssd", "SystemStructureDescription"),
                          nsmap={"ssd": ssp.NS["ssd"], "ssc": ssp.NS["ssc"],
-                                "osp": ssp.OSP_NS})
+                                "osp": OSP_NS})
     for k, v in (("version", ssp.SSP_VERSION), ("name", layout.name),
                  ("description", layout.description), ("author", AUTHOR),
                  ("license", LICENSE), ("generationTool", GENERATOR)):
@@ -121,7 +136,7 @@ def ssd_xml(layout, mds, bound):
                     k.set("description", v.description)
                 t = etree.SubElement(k, q("ssc", v.type))
                 if v.type == "Real":
-                    unit = ssp._variable_unit(v)
+                    unit = ssp.variable_unit(v)
                     if unit is None:
                         raise ssp.SspError(f"{model}.{v.name} has no unit")
                     t.set("unit", unit)
@@ -139,25 +154,25 @@ def ssd_xml(layout, mds, bound):
             if units_differ:
                 el.set("suppressUnitConversion", "true")
             etree.SubElement(el, q("ssc", "LinearTransformation"),
-                             factor=ssp._number(factor), offset=ssp._number(offset))
-    ssp.require_si(units, layout.name)
+                             factor=ssp.number_text(factor), offset=ssp.number_text(offset))
+    require_si(units, layout.name)
     units_el = etree.SubElement(root, q("ssd", "Units"))
     for name in sorted(units):
         ssp.unit_element(units_el, name, units[name])
     de = etree.SubElement(root, q("ssd", "DefaultExperiment"),
-                          startTime=ssp._number(0.0), stopTime=ssp._number(layout.stop_time))
+                          startTime=ssp.number_text(0.0), stopTime=ssp.number_text(layout.stop_time))
     a = etree.SubElement(etree.SubElement(de, q("ssd", "Annotations")), q("ssc", "Annotation"),
                          type=ssp.OSP_ANNOTATION)
-    etree.SubElement(etree.SubElement(a, f"{{{ssp.OSP_NS}}}Algorithm"),
-                     f"{{{ssp.OSP_NS}}}FixedStepAlgorithm", baseStepSize=ssp._number(layout.step))
-    return ssp._serialize(root)
+    etree.SubElement(etree.SubElement(a, f"{{{OSP_NS}}}Algorithm"),
+                     f"{{{OSP_NS}}}FixedStepAlgorithm", baseStepSize=ssp.number_text(layout.step))
+    return ssp.serialize(root)
 
 
 def _unit_of(layout, mds, instance, name):
     model = dict(layout.components)[instance]
     for v in mds[model].modelVariables:
         if v.name == name:
-            return ssp._variable_unit(v)
+            return ssp.variable_unit(v)
     raise ssp.SspError(f"{layout.name}: {instance} ({model}) has no variable {name!r}")
 
 
@@ -183,19 +198,19 @@ def build_package(layout, fmus, output, sets=None, bound=ssp.DEFAULT_SET):
 def main(argv=None):
     parser = argparse.ArgumentParser(
         prog="make_ssp.py", description="Build the SSP 1.0 packages "
-        f"({', '.join(f'{n}.ssp' for n in ssp.LAYOUTS)}) from the FMUs in --dist.")
+        f"({', '.join(f'{n}.ssp' for n in LAYOUTS)}) from the FMUs in --dist.")
     parser.add_argument("--dist", default=str(ROOT / "dist"),
                         help="folder holding the FMUs (default: the project's dist/)")
     parser.add_argument("--output-dir", default=None,
                         help="folder for the packages (default: --dist)")
-    parser.add_argument("--package", choices=list(ssp.LAYOUTS), action="append",
+    parser.add_argument("--package", choices=list(LAYOUTS), action="append",
                         help="build only this package (repeatable; default: all)")
     args = parser.parse_args(argv)
     dist = Path(args.dist)
     out = Path(args.output_dir) if args.output_dir else dist
     try:
-        for name in args.package or ssp.LAYOUTS:
-            layout = ssp.LAYOUTS[name]
+        for name in args.package or LAYOUTS:
+            layout = LAYOUTS[name]
             fmus = {model: dist / f"{model}.fmu" for _, model in layout.components}
             print(build_package(layout, fmus, out / f"{name}.ssp"))
     except (ssp.SspError, OSError, RuntimeError) as e:

@@ -25,10 +25,10 @@ def fmus(fmu_path, trainer_path, controller_path):
 
 def build(folder, fmu_map, names=("LumbarTraining", "LumbarInverse")):
     """``{name: path}`` of the project's packages built into ``folder``."""
-    from nrm.experiments import ssp
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    return {name: make_ssp().build_package(ssp.LAYOUTS[name], fmu_map, folder / f"{name}.ssp")
+    builder = make_ssp()
+    return {name: builder.build_package(builder.LAYOUTS[name], fmu_map, folder / f"{name}.ssp")
             for name in names}
 
 

@@ -250,7 +250,7 @@ def _zip_info(name, date_time):
     return info
 
 
-def _write_archive(entries, output):
+def write_archive(entries, output):
     """Write ``entries`` as the zip ``output``, atomically.
 
     The archive goes to a temporary file beside ``output`` and replaces it
@@ -317,7 +317,7 @@ def build(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
                     dst.writestr(item, data)
             if libpython:
                 dst.writestr(LIBPYTHON_RECORD, libpython + "\n")
-        _write_archive(_archive_entries(partial), output)
+        write_archive(_archive_entries(partial), output)
     return output
 
 
