@@ -272,14 +272,14 @@ def test_invert_checks_both_paths_before_computing(tmp_path, capsys, monkeypatch
 def test_an_interrupt_while_writing_leaves_nothing(tmp_path, capsys, monkeypatch,
                                                    stop, code_expected, text):
     import nrm.experiments.mvc as mvc
-    from nrm.frontends import cli
+    from nrm.frontends import termination
     csv = tmp_path / "mvc.csv"
     csv.write_bytes(GOOD)
 
     def interrupted(self, path):
         Path(path).write_text("time_s,moment_Nm\n0.01,")
         if stop == "sigterm":
-            cli._on_sigterm(15, None)
+            termination.on_sigterm(15, None)
         raise stop()
     monkeypatch.setattr(mvc.MvcRecording, "to_csv", interrupted)
     code, _, err = run(capsys, "mvc", "emulate", *THETA, "-o", csv)

@@ -17,7 +17,8 @@ from nrm.experiments.mvc import emulate_mvc
 from nrm.frontends.cli import main
 from nrm.frontends.paper import TABLE1, subject_for_row
 from nrm.prediction import predict
-from nrm.formulas.relation import fit_relation, load_repetition_curve
+from nrm.experiments.load_repetition import load_repetition_curve
+from nrm.formulas.relation import fit_relation
 from nrm.experiments.repetition_maximum import simulated_nrm
 from nrm.subject import PERSON2, Subject
 from reference import (closed_form_by_integration, inverse_peak, inverse_reference,

@@ -48,7 +48,7 @@ NOISE_FLOOR_FRACTION = 1e-3
 LINEARITY_LEVEL = 0.01
 
 
-def _duration(seconds):
+def duration_text(seconds):
     """A duration as text: ``0.01 s``, ``20.00 s``, ``5.2 min``, ``3.3 h``."""
     if seconds < 1.0:
         return f"{seconds:.3g} s"
@@ -59,7 +59,8 @@ def _duration(seconds):
     return f"{seconds / 3600:.1f} h"
 
 
-def _moving_median(y, w=5):
+def moving_median(y, w=5):
+    """The running median of ``y`` over ``w`` samples (``y`` itself if shorter)."""
     if y.size < w:
         return y.copy()
     h = w // 2
@@ -162,14 +163,14 @@ def duration_warnings(duration, fit):
     need = max(MIN_FATIGUE_SPANS * fit.T_fat, MIN_CONTRACTION)
     if duration >= need:
         return []
-    why = (f"{MIN_FATIGUE_SPANS:g} T_fat = {_duration(MIN_FATIGUE_SPANS * fit.T_fat)}"
-           if MIN_FATIGUE_SPANS * fit.T_fat >= MIN_CONTRACTION else _duration(MIN_CONTRACTION))
-    return [f"the contraction lasts {_duration(duration)}, shorter than {why}: fit_min and "
+    why = (f"{MIN_FATIGUE_SPANS:g} T_fat = {duration_text(MIN_FATIGUE_SPANS * fit.T_fat)}"
+           if MIN_FATIGUE_SPANS * fit.T_fat >= MIN_CONTRACTION else duration_text(MIN_CONTRACTION))
+    return [f"the contraction lasts {duration_text(duration)}, shorter than {why}: fit_min and "
             "T_fat are poorly identified (the fatigue has not levelled off); record a longer "
             "MVC"]
 
 
-def _merge_linear(fit_warnings, adequacy):
+def merge_linear(fit_warnings, adequacy):
     """One warning about a linear decline: when the linearity test says so,
     the fit's "fit_min ended at its lower bound: ... declines almost
     linearly ..." keeps only its first part."""
@@ -242,7 +243,7 @@ def linearity_check(recording, fit):
     from nrm.formulas.analytic import mvc_moment, mvc_moment_exact_lag
     t, m = recording.time, recording.moment
     curve = mvc_moment if fit.model == "eq13" else mvc_moment_exact_lag
-    start = max(5 * fit.T_s, float(t[int(np.argmax(_moving_median(m)))]))
+    start = max(5 * fit.T_s, float(t[int(np.argmax(moving_median(m)))]))
     phase = t >= start
     n = int(np.count_nonzero(phase))
     if n < 6:
@@ -384,3 +385,8 @@ def pattern_warnings(recording, fit):
             f"{check.largest:.3g} N.m, more than {100 * PATTERN_FLOOR:g} % of M_max): eq. (13) "
             "does not describe this curve (a drift, clipping, a second effort?); check the "
             "recording"]
+
+
+# The names nrm.experiments.recording imported before they were public
+# (to go once it imports the public ones).
+_duration, _merge_linear, _moving_median = duration_text, merge_linear, moving_median

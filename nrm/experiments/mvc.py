@@ -137,7 +137,7 @@ def is_correlation_note(text):
     return CORRELATION_NOTE in text
 
 
-def _set_samples(record, what, stamps):
+def set_samples(record, what, stamps):
     """Store ``record.time`` [s] and ``record.moment`` [N.m] of a frozen
     recording as float arrays and check them: 1-D, equal length, at least
     8 samples, finite, time stamps strictly increasing. ``what`` and
@@ -167,7 +167,7 @@ class MvcRecording:
     moment: np.ndarray
 
     def __post_init__(self):
-        _set_samples(self, "an MVC recording", "MVC time stamps")
+        set_samples(self, "an MVC recording", "MVC time stamps")
 
     def to_csv(self, path):
         """Write ``time_s,moment_Nm`` with a header line to a file name or an
@@ -526,3 +526,8 @@ def _better(new, old):
 def _positive(name, value, unit):
     if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
         raise ValueError(f"{name} = {value!r} is out of range; allowed: (0, inf) {unit}")
+
+
+# The names nrm.experiments.recording imported before they were public
+# (to go once it imports the public ones).
+_set_samples = set_samples

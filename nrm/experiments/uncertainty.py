@@ -61,7 +61,7 @@ from scipy.special import ndtri
 from nrm.experiments.mvc import BOUNDS, PARAMETERS
 from nrm.limits import is_number
 from nrm.experiments.repetition_maximum import simulated_nrm
-from nrm.formulas.analytic import _eq21, check_reps, closed_form_nrm
+from nrm.formulas.analytic import check_reps, closed_form_nrm, eq21
 
 LEVEL = 0.95
 #: Monte Carlo draws for the closed form's interval, and their seed.
@@ -218,7 +218,7 @@ def _nrm_function(subject, reps, method, fit_tilde, session, tolerance):
                      fl=p["fl_bar"], fv=p["fv_bar"], g=p["g"])
 
         def f(theta):
-            return _eq21(reps, float(theta[0]), float(theta[3]), float(theta[2]), **const)[1]
+            return eq21(reps, float(theta[0]), float(theta[3]), float(theta[2]), **const)[1]
     elif method == "closed-form":
         def f(theta):
             return closed_form_nrm(subject.with_theta(*theta), reps, fit_tilde=fit_tilde).load_kg

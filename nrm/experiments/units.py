@@ -11,9 +11,9 @@ TIME_UNITS = {"s": 1.0, "ms": 1e-3}
 MOMENT_UNITS = {"Nm": 1.0, "kNm": 1e3, "ftlb": 0.3048 * 4.4482216152605}
 
 # Spellings in headers -> canonical unit.
-_TIME_SPELLINGS = {"s": "s", "sec": "s", "secs": "s", "second": "s", "seconds": "s",
+TIME_SPELLINGS = {"s": "s", "sec": "s", "secs": "s", "second": "s", "seconds": "s",
                    "ms": "ms", "msec": "ms", "millisecond": "ms", "milliseconds": "ms"}
-_MOMENT_SPELLINGS = {"nm": "Nm", "n.m": "Nm", "n*m": "Nm", "n m": "Nm", "n·m": "Nm",
+MOMENT_SPELLINGS = {"nm": "Nm", "n.m": "Nm", "n*m": "Nm", "n m": "Nm", "n·m": "Nm",
                      "n-m": "Nm", "newtonmeter": "Nm", "newton meter": "Nm",
                      "knm": "kNm", "kn.m": "kNm", "kn*m": "kNm", "kn m": "kNm",
                      "kn·m": "kNm", "kn-m": "kNm",
@@ -23,7 +23,8 @@ _MOMENT_SPELLINGS = {"nm": "Nm", "n.m": "Nm", "n*m": "Nm", "n m": "Nm", "n·m": 
                      "lbf.ft": "ftlb", "lbf-ft": "ftlb", "lbf·ft": "ftlb", "lbfft": "ftlb"}
 
 
-def _canonical_unit(text, spellings):
+def canonical_spelling(text, spellings):
+    """The unit ``text`` names in ``spellings`` (case and blanks ignored), or None."""
     key = text.strip().lower().replace(" ", " ")
     if key in spellings:
         return spellings[key]
@@ -38,11 +39,17 @@ def canonical_unit(text, kind):
     (also N.m, N*m, N m, N-m, N·m), kNm (kN.m, ...), ftlb (ft.lbf, ft-lb,
     ftlb, lbf.ft, lb-ft, ...).
     """
-    spellings = _TIME_SPELLINGS if kind == "time" else _MOMENT_SPELLINGS
-    return _canonical_unit(str(text), spellings)
+    spellings = TIME_SPELLINGS if kind == "time" else MOMENT_SPELLINGS
+    return canonical_spelling(str(text), spellings)
 
 
 #: Spellings accepted for a given unit (help texts and messages).
 TIME_UNIT_HELP = "s, ms (also sec, msec; any case)"
 MOMENT_UNIT_HELP = ("Nm (also N.m, N·m, N-m), kNm (kN.m), ftlb (ft.lbf, ft-lb, ft.lb, "
                     "lbf.ft, lb-ft); any case")
+
+
+# The names nrm.experiments.recording imported before they were public
+# (to go once it imports the public ones).
+_TIME_SPELLINGS, _MOMENT_SPELLINGS = TIME_SPELLINGS, MOMENT_SPELLINGS
+_canonical_unit = canonical_spelling

@@ -702,7 +702,17 @@ def virtual_nrm(subject, reps, stop="saturation", rom_tolerance_deg=5.0, trainer
                 dm = tolerance if ok else -tolerance
             prev = (m, g)
             m = min(max(m + dm, 0.0), MAX_LOAD)
-    # Narrow the bracket: the secant through the last two trials where it
+    lo, hi = _narrow(lo, hi, trials, excess, tolerance, stop)
+    return done(lo[0], hi[0], True,
+                f"virtual {reps}-RM = {lo[0]:.2f} kg ({stop}; bracket "
+                f"{lo[0]:.3f}-{hi[0]:.3f} kg, {len(trials)} sets)")
+
+
+def _narrow(lo, hi, trials, excess, tolerance, stop):
+    """The bracket ``(lo, hi)`` of :func:`virtual_nrm` ((load, excess) that
+    reaches / does not reach N) narrowed to ``tolerance`` [kg] by trials
+    ``excess(m) -> (reached, excess)``."""
+    # The secant through the last two trials where it
     # falls inside the bracket (the excess is nearly linear in the load,
     # measured exactly on the reaching side), else regula falsi between
     # the bracket's ends, bisection when four trials (rom: two) have not
@@ -727,6 +737,4 @@ def virtual_nrm(subject, reps, stop="saturation", rom_tolerance_deg=5.0, trainer
         else:
             hi = (float(x), g)
         width.append(hi[0] - lo[0])
-    return done(lo[0], hi[0], True,
-                f"virtual {reps}-RM = {lo[0]:.2f} kg ({stop}; bracket "
-                f"{lo[0]:.3f}-{hi[0]:.3f} kg, {len(trials)} sets)")
+    return lo, hi

@@ -95,10 +95,10 @@ class ClosedFormNRM:
     eta_abs: float
 
 
-def _log_K(fit_tilde):
+def _log_K(fit_tilde, log1p=math.log1p):
     """log K of eq. (21), K = (1 - f) exp(1/f - 1), without overflow
-    (exp(1/f - 1) overflows for f < 0.00141)."""
-    return math.log1p(-fit_tilde) + (1.0 / fit_tilde - 1.0)
+    (exp(1/f - 1) overflows for f < 0.00141); ``log1p``: numpy's for arrays."""
+    return log1p(-fit_tilde) + (1.0 / fit_tilde - 1.0)
 
 
 #: Eq. (21) evaluates fit~ below this at this value: 1/fit~ and t_m/tau would
@@ -107,18 +107,35 @@ def _log_K(fit_tilde):
 FIT_TILDE_FLOOR = 1e-300
 
 
-def _eq21(reps, M_max, T_fat, fit_tilde, Theta, r_load, A1, Omega, fl, fv, g):
+def paper_groups(M_max, T_fat, fit_tilde, Theta, r_load, A1, Omega, fl, fv, g):
+    """The paper's dimensionless groups of eqs. (19)-(21), the one place they
+    are written: ``(per_kg, eta, tau)`` with lambda = ``per_kg`` m for a load
+    m [kg] (lambda = r_load m g / (M_max fl fv), so ``per_kg`` in 1/kg),
+    |eta| = Theta A1 Omega^2 / (M_max fl fv) and tau = T_fat fit~ [s].
+    Floats or numpy arrays (broadcast)."""
+    scale = M_max * fl * fv
+    return r_load * g / scale, Theta * A1 * Omega * Omega / scale, T_fat * fit_tilde
+
+
+def _eq21_lambda(t_m, T_fat, f, eta, tau, log, log1p, lambertw_of_exp):
+    """lambda at the N-RM, eq. (21): tau/(T_fat + t_m) W(z) + fit~ - |eta|,
+    with W(z) from log z (K and z would overflow for small fit~). The
+    functions ``log``, ``log1p`` and ``lambertw_of_exp`` are math's or
+    numpy's (arrays)."""
+    log_z = log((T_fat + t_m) / tau) + _log_K(f, log1p) - (f - eta) * t_m / tau
+    return tau / (T_fat + t_m) * lambertw_of_exp(log_z) + (f - eta)
+
+
+def eq21(reps, M_max, T_fat, fit_tilde, Theta, r_load, A1, Omega, fl, fv, g):
+    """Eq. (21) for one subject: ``(t_m [s], N-RM [kg], lambda, |eta|)`` (the
+    parameters as :func:`paper_groups` takes them; no range checks)."""
     fit_tilde = max(fit_tilde, FIT_TILDE_FLOOR)
     t_m = reps * 2.0 * math.pi / Omega
-    scale = M_max * fl * fv
-    eta = Theta * A1 * Omega ** 2 / scale
-    tau = T_fat * fit_tilde
-    # W(z) with z given by log z: K and z would overflow for small fit_tilde.
-    log_z = (math.log((T_fat + t_m) / tau) + _log_K(fit_tilde)
-             - (fit_tilde - eta) * t_m / tau)
-    f_w = _lambertw_of_exp(log_z)
-    lam = tau / (T_fat + t_m) * f_w + (fit_tilde - eta)
-    return t_m, lam * scale / (r_load * g), lam, eta
+    per_kg, eta, tau = paper_groups(M_max, T_fat, fit_tilde, Theta, r_load, A1, Omega, fl, fv,
+                                    g)
+    lam = _eq21_lambda(t_m, T_fat, fit_tilde, eta, tau, math.log, math.log1p,
+                       _lambertw_of_exp)
+    return t_m, lam / per_kg, lam, eta
 
 
 def _lambertw_of_exp(log_z):
@@ -217,7 +234,7 @@ def closed_form_nrm(subject, reps, fit_tilde="fit_min"):
         value = p["fit_min"]
         if fit_tilde == "stationary":
             for _ in range(100):
-                _, _, lam, _ = _eq21(reps, fit_tilde=value, **args)
+                _, _, lam, _ = eq21(reps, fit_tilde=value, **args)
                 new = stationary_fitness(max(lam, 0.0), p["fit_min"], p["T_fat"], p["T_rec"])
                 if abs(new - value) < 1e-13:
                     break
@@ -226,7 +243,7 @@ def closed_form_nrm(subject, reps, fit_tilde="fit_min"):
         value = float(fit_tilde)
         if not 0.0 < value < 1.0:
             raise ValueError(f"fit_tilde = {fit_tilde!r} is out of range; allowed: (0, 1)")
-    t_m, load, lam, eta = _eq21(reps, fit_tilde=value, **args)
+    t_m, load, lam, eta = eq21(reps, fit_tilde=value, **args)
     return ClosedFormNRM(reps=reps, load_kg=load, t_m=t_m, fit_tilde=value,
                          lam=lam, eta_abs=eta)
 
@@ -258,18 +275,21 @@ def load_repetition_relation(n, b0, b1, b2):
     return b0 + b1 * np.exp(-b2 * np.asarray(n, dtype=float))
 
 
+def _subject_groups(subject, fit_tilde=None):
+    """(fit~, :func:`paper_groups` of ``subject``); fit~ defaults to fit_min."""
+    p = subject.fmu_parameters()
+    f = p["fit_min"] if fit_tilde is None else float(fit_tilde)
+    return f, paper_groups(p["M_max"], p["T_fat"], f, p["Theta"], p["r_load"], p["A1"],
+                           p["Omega"], p["fl_bar"], p["fv_bar"], p["g"])
+
+
 def top_envelope_log_slope(subject, load_kg, t, fit_tilde=None):
     """d ln a_top / d m at ``load_kg`` [1/kg]: how fast eq. (20)'s envelope
     at time ``t`` [s] grows with the load, relative to its value.
 
     Scalar and without scipy; used by the N-RM search for its second trial.
     """
-    p = subject.fmu_parameters()
-    f = p["fit_min"] if fit_tilde is None else float(fit_tilde)
-    scale = p["M_max"] * p["fl_bar"] * p["fv_bar"]
-    per_kg = p["r_load"] * p["g"] / scale          # d lambda / d m
-    eta = p["Theta"] * p["A1"] * p["Omega"] ** 2 / scale
-    tau = p["T_fat"] * f
+    f, (per_kg, eta, tau) = _subject_groups(subject, fit_tilde)   # per_kg: d lambda / d m
     base = _log_K(f) - math.log(f)
 
     def log_top(lam):
@@ -287,12 +307,8 @@ def top_envelope(subject, load_kg, t, fit_tilde=None):
     in closed form (Lambert W). ``t`` in s (array), ``load_kg`` in kg;
     ``fit_tilde`` defaults to fit_min.
     """
-    p = subject.fmu_parameters()
-    f = p["fit_min"] if fit_tilde is None else float(fit_tilde)
-    scale = p["M_max"] * p["fl_bar"] * p["fv_bar"]
-    lam = p["r_load"] * load_kg * p["g"] / scale
-    eta = p["Theta"] * p["A1"] * p["Omega"] ** 2 / scale
-    tau = p["T_fat"] * f
+    f, (per_kg, eta, tau) = _subject_groups(subject, fit_tilde)
+    lam = per_kg * load_kg
     # fit~ = f + D exp(-W(D/f)) with D = K exp(-lam t/tau); as W e^W = z this
     # is f (1 + W(D/f)), evaluated from log(D/f) so that K cannot overflow.
     log_z = _log_K(f) - lam * np.asarray(t, dtype=float) / tau - math.log(f)
@@ -300,8 +316,8 @@ def top_envelope(subject, load_kg, t, fit_tilde=None):
     return (lam + eta) / fit_mean
 
 
-def closed_form_nrm_array(M_max, T_fat, fit_min, Theta, r_load, reps=10, A1=20.0 * math.pi / 180.0,
-                          Omega=math.pi / 2.0, fl_bar=1.0, fv_bar=0.9, g=9.81):
+def closed_form_nrm_array(M_max, T_fat, fit_min, Theta, r_load, reps=10, A1=None, Omega=None,
+                          fl_bar=None, fv_bar=None, g=None):
     """Eq. (21) for many subjects at once (numpy arrays, broadcast).
 
     The vectorised form of :func:`closed_form_nrm` with ``fit_tilde =
@@ -324,7 +340,7 @@ def closed_form_nrm_array(M_max, T_fat, fit_min, Theta, r_load, reps=10, A1=20.0
     A1, Omega, fl_bar, fv_bar, g : array_like
         Amplitude [rad] and angular frequency [rad/s] of the motion, the
         constant force-length and force-velocity factors, gravity [m/s2]
-        (defaults: Table 2).
+        (None: Table 2's, the defaults of the table of allowed values).
 
     Returns
     -------
@@ -337,6 +353,9 @@ def closed_form_nrm_array(M_max, T_fat, fit_min, Theta, r_load, reps=10, A1=20.0
     ValueError
         Naming the first argument with a value out of its range.
     """
+    from nrm.limits import default
+    A1, Omega, fl_bar, fv_bar, g = (default(name) if x is None else x for name, x in (
+        ("A1", A1), ("Omega", Omega), ("fl_bar", fl_bar), ("fv_bar", fv_bar), ("g", g)))
     M_max, T_fat, f, Theta, r_load, reps, A1, Omega, fl_bar, fv_bar, g = (
         np.asarray(x, dtype=float) for x in
         (M_max, T_fat, fit_min, Theta, r_load, reps, A1, Omega, fl_bar, fv_bar, g))
@@ -355,12 +374,8 @@ def closed_form_nrm_array(M_max, T_fat, fit_min, Theta, r_load, reps=10, A1=20.0
         if np.any(bad):
             value = x[bad].flat[0] if x.ndim else float(x)
             raise ValueError(f"{name} = {value!r} is out of range; allowed: {allowed}")
-    f = np.maximum(f, FIT_TILDE_FLOOR)           # as _eq21: no overflow for subnormal f
+    f = np.maximum(f, FIT_TILDE_FLOOR)           # as eq21: no overflow for subnormal f
     t_m = reps * (2.0 * math.pi) / Omega
-    scale = M_max * fl_bar * fv_bar
-    eta = Theta * A1 * Omega * Omega / scale
-    tau = T_fat * f
-    log_z = (np.log((T_fat + t_m) / tau) + np.log1p(-f) + (1.0 / f - 1.0)
-             - (f - eta) * t_m / tau)
-    lam = tau / (T_fat + t_m) * _lambertw_of_exp_array(log_z) + (f - eta)
-    return lam * scale / (r_load * g)
+    per_kg, eta, tau = paper_groups(M_max, T_fat, f, Theta, r_load, A1, Omega, fl_bar, fv_bar, g)
+    return _eq21_lambda(t_m, T_fat, f, eta, tau, np.log, np.log1p,
+                        _lambertw_of_exp_array) / per_kg

@@ -1,9 +1,8 @@
 """The load-repetition relation, eq. (22): m(N)/m1 = b0 + b1 exp(-b2 N).
 
-:func:`load_repetition_curve` predicts the N-RM for N = 1..N_max by the
-closed form (eq. 21) and, optionally, by the iterative simulation, and
-fits eq. (22) to the closed-form values with m1 the 1-RM, as the paper
-does for its Figure 6.
+:func:`fit_relation` fits eq. (22) to N-RMs [kg] with m1 the 1-RM, as the
+paper does for its Figure 6 (the curve of a subject, by the closed form
+and the simulation: :func:`nrm.experiments.load_repetition.load_repetition_curve`).
 """
 
 import warnings
@@ -12,8 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import OptimizeWarning, curve_fit
 
-from nrm.formulas.analytic import closed_form_nrm, load_repetition_relation
-from nrm.experiments.repetition_maximum import simulated_nrm
+from nrm.formulas.analytic import load_repetition_relation
 
 
 @dataclass(frozen=True)
@@ -36,32 +34,6 @@ class RelationFit:
                 "rms_percent": 100.0 * self.rms}
 
 
-@dataclass(frozen=True)
-class CurvePoint:
-    """N-RM for one N [kg] by both methods (``simulated_kg`` may be None)."""
-
-    reps: int
-    closed_form_kg: float
-    simulated_kg: float | None
-
-
-@dataclass(frozen=True)
-class LoadRepetitionCurve:
-    """N-RM for N = 1..N_max and the fitted relation (eq. 22)."""
-
-    points: list
-    relation: RelationFit
-    relation_simulated: RelationFit | None
-
-    def percent_table(self):
-        """Rows ``(N, closed-form %1RM, simulated %1RM or None)``."""
-        cf1 = self.points[0].closed_form_kg
-        sim1 = self.points[0].simulated_kg
-        return [(p.reps, 100.0 * p.closed_form_kg / cf1,
-                 None if p.simulated_kg is None or not sim1 else 100.0 * p.simulated_kg / sim1)
-                for p in self.points]
-
-
 def fit_relation(reps, loads_kg):
     """Fit eq. (22) to N-RMs ``loads_kg`` at ``reps`` (first entry: N = 1)."""
     reps = np.asarray(reps, dtype=float)
@@ -80,30 +52,3 @@ def fit_relation(reps, loads_kg):
                                     bounds=([0.0, 0.0, 1e-4], [2.0, 5.0, 10.0]), maxfev=20000)
     rms = float(np.sqrt(np.mean((load_repetition_relation(reps, b0, b1, b2) - ratio) ** 2)))
     return RelationFit(float(b0), float(b1), float(b2), rms)
-
-
-def load_repetition_curve(subject, max_reps=12, simulate=True, session=None):
-    """N-RMs for N = 1..``max_reps`` and the relation of eq. (22).
-
-    Parameters
-    ----------
-    subject : nrm.subject.Subject
-    max_reps : int
-        Largest N (>= 3).
-    simulate : bool
-        Also run the iterative search for every N (one FMU search each).
-    """
-    if isinstance(max_reps, bool) or not isinstance(max_reps, int) or not 3 <= max_reps <= 200:
-        raise ValueError(f"max_reps = {max_reps!r} is out of range; allowed: whole numbers 3..200")
-    points = []
-    for n in range(1, max_reps + 1):
-        cf = closed_form_nrm(subject, n)
-        sim = None
-        if simulate:
-            result = simulated_nrm(subject, n, start_kg=cf.load_kg, session=session)
-            sim = result.load_kg if result.feasible else 0.0
-        points.append(CurvePoint(n, cf.load_kg, sim))
-    reps = [p.reps for p in points]
-    relation = fit_relation(reps, [p.closed_form_kg for p in points])
-    relation_sim = fit_relation(reps, [p.simulated_kg for p in points]) if simulate else None
-    return LoadRepetitionCurve(points, relation, relation_sim)

@@ -7,8 +7,9 @@ command runs, so ``nrm --help`` stays fast.
 from nrm.frontends.batch import METHODS
 from nrm.frontends.batch_cohort import COHORT_COLUMNS, MAX_REPS, OPTIONAL_COLUMNS
 from nrm.frontends.batch_remote import SCHEDULER_TIMEOUT
-from nrm.frontends.cli import _limit, _Terminated
 from nrm.frontends.errors import CliError
+from nrm.frontends.options import limit_type
+from nrm.frontends.termination import Terminated
 
 
 def cmd_batch(args):
@@ -26,8 +27,8 @@ def cmd_batch(args):
                          scheduler_timeout=args.scheduler_timeout, summary=summary)
     except KeyboardInterrupt:
         raise CliError(f"nrm batch: interrupted; {_what_is_kept(args.output)}") from None
-    except _Terminated:         # SIGTERM: exit 143, saying the same
-        raise _Terminated(_what_is_kept(args.output)) from None
+    except Terminated:         # SIGTERM: exit 143, saying the same
+        raise Terminated(_what_is_kept(args.output)) from None
     except (ValueError, OSError, RuntimeError) as e:
         raise CliError(f"nrm batch: {' '.join(str(e).split())}") from None
     s = summary[0]
@@ -111,7 +112,7 @@ def add_commands(sub):
     b.add_argument("--method", choices=METHODS, default="both",
                    help="closed form eq. (21), iterative simulation, or both (default)")
     b.add_argument("--workers",
-                   type=_limit("batch_workers"),
+                   type=limit_type("batch_workers"),
                    default=None, metavar="N",
                    help="worker processes of the local cluster (default: one per core; 0: "
                         "compute in this process without dask)")
@@ -119,7 +120,7 @@ def add_commands(sub):
                    help="run on an existing dask cluster: tcp://HOST:PORT of a 'dask "
                         "scheduler', or its --scheduler-file; its workers need nrm "
                         "installed (the FMU and recordings are sent to them)")
-    b.add_argument("--scheduler-timeout", type=_limit("scheduler_timeout"),
+    b.add_argument("--scheduler-timeout", type=limit_type("scheduler_timeout"),
                    default=SCHEDULER_TIMEOUT, metavar="S",
                    help=f"give up when the scheduler does not answer, or has no worker, "
                         f"within S seconds (default {SCHEDULER_TIMEOUT:g}); while the batch "

@@ -8,12 +8,12 @@ dask preload (:func:`dask_setup`, :func:`dask_teardown`).
 
 import contextlib
 import shutil
-import sys
 import tempfile
 import threading
 from pathlib import Path
 
 from nrm.frontends.batch_rows import FIT_COLUMNS, BatchRow, error_rows, one_line
+from nrm.frontends.termination import check_terminated
 
 _subject_lock = threading.Lock()
 _sessions = {}          # FMU sha256 -> FmuSession, one per worker process
@@ -143,7 +143,7 @@ _interrupts = []
 @contextlib.contextmanager
 def _watch_signals():
     """Wrap the Python handlers of SIGINT and SIGTERM (the CLI's raises its
-    ``_Terminated``) so that a signal is remembered even when the exception
+    ``Terminated``) so that a signal is remembered even when the exception
     its handler raised was swallowed by an FMU call. Main thread only."""
     import signal
 
@@ -174,9 +174,7 @@ def _watch_signals():
 def _raise_if_interrupted():
     """Raise the exception of a signal caught meanwhile (KeyboardInterrupt,
     the CLI's termination) instead of going on."""
-    cli = sys.modules.get("nrm.frontends.cli")
-    if cli is not None and getattr(cli, "_TERMINATED", None):
-        cli._check_terminated()
+    check_terminated()
     if _interrupts:
         raise _interrupts[0].with_traceback(None)
 

@@ -7,114 +7,22 @@ atomically (:mod:`nrm.frontends.output`); docs/bad-inputs.md lists what
 each kind of bad input gives.
 """
 
-import argparse
-import json
-import math
 import sys
 from pathlib import Path
 
 from nrm import __version__
 from nrm.frontends.errors import CliError
+from nrm.frontends.options import (
+    POSITIVE_REPS, LazyParser, Parser, add_body, add_theta, limit_type, print_json,
+    subject_from_args,
+)
 from nrm.frontends.output import FIGURE_SUFFIXES, atomic_outputs, check_output
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        # One line: which command, what is wrong and what is allowed.
-        raise CliError(f"{self.prog}: {message} (see '{self.prog} --help')")
-
-
-class _LazyParser(_Parser):
-    """A sub-command's parser whose options are added when it is first used
-    (parsed or asked for help), by its ``builder``: ``nrm --help`` and the
-    other commands then never import that command's modules (numpy, scipy)."""
-
-    builder = None
-
-    def _build(self):
-        builder, self.builder = self.builder, None
-        if builder is not None:
-            builder(self)
-
-    def parse_known_args(self, *args, **kwargs):
-        self._build()
-        return super().parse_known_args(*args, **kwargs)
-
-    def format_help(self):
-        self._build()
-        return super().format_help()
-
-    def format_usage(self):
-        self._build()
-        return super().format_usage()
+from nrm.frontends.termination import TERMINATED, Terminated, check_terminated, on_sigterm
 
 
 def _add_prescribe_options(p):
-    from nrm.frontends.prescribe import build_options
+    from nrm.frontends.prescribe_cli import build_options
     build_options(p)
-
-
-def _number(lo, hi, open_lo=True, open_hi=False, unit="", integer=False):
-    """An argparse type for a number in a range (prefer :func:`_limit`,
-    which takes the range from the table of :mod:`nrm.limits`)."""
-    from nrm.limits import Limit
-    return _parse_with(Limit("value", unit, lo, hi, None, "", "cli", open_lo=open_lo,
-                             open_hi=open_hi, integer=integer))
-
-
-def _limit(name):
-    """An argparse type for the quantity ``name`` of the table of allowed
-    values: its range, its message ("allowed: ...")."""
-    from nrm.limits import limit
-    return _parse_with(limit(name))
-
-
-def _parse_with(entry):
-    allowed = entry.allowed()
-
-    def parse(text):
-        try:
-            value = int(text) if entry.integer else float(text)
-        except ValueError:
-            try:
-                value = float(text)
-            except ValueError:
-                raise argparse.ArgumentTypeError(
-                    f"{text!r} is not a number; allowed: {allowed}") from None
-        if entry.integer and isinstance(value, float):
-            if not math.isfinite(value):
-                raise argparse.ArgumentTypeError(f"{text} is out of range; allowed: {allowed}")
-            if not value.is_integer():   # 1e3 is 1000; 2.5 is no count
-                raise argparse.ArgumentTypeError(
-                    f"{text} is not a whole number; allowed: {allowed}")
-            value = int(value)
-        if not entry.contains(value):
-            raise argparse.ArgumentTypeError(f"{text} is out of range; allowed: {allowed}")
-        return value
-    return parse
-
-
-POSITIVE_REPS = _limit("reps")
-
-
-def _add_theta(p, required=True):
-    g = p.add_argument_group("MVC parameters (theta of eq. 13)")
-    g.add_argument("--m-max", type=_limit("M_max"), required=required,
-                   help="maximum isometric moment M_max [N.m]")
-    g.add_argument("--t-fat", type=_limit("T_fat"), required=required,
-                   help="fatigue time constant T_fat [s]")
-    g.add_argument("--fit-min", type=_limit("fit_min"), required=required,
-                   help="minimal fitness fit_min, in (0, 1)")
-    g.add_argument("--t-s", type=_limit("T_s"), default=0.11,
-                   help="sensor time constant T_s [s] (default 0.11)")
-
-
-def _add_body(p):
-    g = p.add_argument_group("anthropometrics (Table 2)")
-    g.add_argument("--shoulder-height", type=_limit("h_S"), required=True,
-                   help="sitting shoulder height h_S, seat to shoulder [m]")
-    g.add_argument("--body-mass", type=_limit("m_P"), required=True,
-                   help="body mass m_P [kg]")
 
 
 def _check_work(name, count, what, noun):
@@ -124,30 +32,6 @@ def _check_work(name, count, what, noun):
     most = limit(name).hi
     if count > most:
         raise CliError(f"{what} gives {count:.6g} {noun}; allowed: at most {most} ({name})")
-
-
-def _subject(args, theta=None):
-    from nrm.subject import Subject
-    if theta is None:
-        theta = (args.m_max, args.t_s, args.fit_min, args.t_fat)
-    M_max, T_s, fit_min, T_fat = theta
-    return Subject(M_max=M_max, T_fat=T_fat, fit_min=fit_min, T_s=T_s,
-                   shoulder_height=args.shoulder_height, body_mass=args.body_mass)
-
-
-def _print_json(obj):
-    print(json.dumps(obj, indent=2, default=_jsonable))
-
-
-def _jsonable(x):
-    np = sys.modules.get("numpy")     # not imported: x is no numpy object
-    if np is not None and isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if np is not None and isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, tuple):
-        return list(x)
-    raise TypeError(f"not JSON serializable: {type(x).__name__}")
 
 
 def _kg(x):
@@ -163,7 +47,7 @@ def cmd_predict(args):
     mvc = fit_from_args(args, "predict")
     fit = None if mvc is None else mvc.fit
     mvc_duration = 20.0 if mvc is None else round(mvc.duration, 2)   # the contraction [s]
-    subject = _subject(args, None if mvc is None else mvc.theta)
+    subject = subject_from_args(args, None if mvc is None else mvc.theta)
     result = predict(subject, args.reps, method=args.method, mvc_duration=mvc_duration,
                      fit_tilde=args.fit_tilde, fit=fit)
     out = result.as_dict()
@@ -182,7 +66,7 @@ def cmd_predict(args):
         # Any warning on the recording, its fit or the extrapolation: unreliable.
         out["reliable"] = not out["warnings"]
     if args.json:
-        _print_json(out)
+        print_json(out)
         return
     if mvc is not None:
         from nrm.frontends.mvc_options import describe, fit_summary
@@ -249,7 +133,7 @@ def cmd_mvc_fit(args):
         with atomic_outputs([plot]) as (tmp,):
             plot_mvc(result, None, tmp)
     if args.json:
-        _print_json(result.as_dict())
+        print_json(result.as_dict())
         return
     for line in describe(result):
         print(line)
@@ -286,7 +170,7 @@ def cmd_invert(args):
 
     output = check_output(args.output, "-o")
     plot = check_output(args.plot, "--plot", others=[("-o", output)], suffixes=FIGURE_SUFFIXES)
-    subject = _subject(args)
+    subject = subject_from_args(args)
     inv = invert(subject, args.load, reps=args.reps, sample_interval=args.interval)
     # Both files to temporaries first, then both into place: a failing
     # figure leaves no CSV either.
@@ -305,7 +189,7 @@ def cmd_invert(args):
                "exhausted": inv.exhausted, "t_exhausted_s": inv.t_exhausted,
                "reps_completed": inv.reps_completed, "output": str(args.output)}
     if args.json:
-        _print_json(summary)
+        print_json(summary)
         return
     state = (f"a(t) first reaches 1 at {inv.t_exhausted:.2f} s, after {inv.reps_completed} "
              "complete repetitions" if inv.exhausted else
@@ -315,10 +199,10 @@ def cmd_invert(args):
 
 
 def cmd_curve(args):
-    from nrm.formulas.relation import load_repetition_curve
+    from nrm.experiments.load_repetition import load_repetition_curve
 
     plot = check_output(args.plot, "--plot", suffixes=FIGURE_SUFFIXES)
-    subject = _subject(args)
+    subject = subject_from_args(args)
     if not args.closed_form_only:
         _check_work("curve_steps", sum(subject.simulation_steps(n)
                                        for n in range(1, args.max_reps + 1)),
@@ -335,7 +219,7 @@ def cmd_curve(args):
            "relation_simulated": curve.relation_simulated.as_dict()
            if curve.relation_simulated else None}
     if args.json:
-        _print_json(out)
+        print_json(out)
         return
     table = curve.percent_table()
     print(f"{'N':>3}  {'closed form':>12}  {'% 1-RM':>7}  {'simulated':>12}  {'% 1-RM':>7}")
@@ -358,7 +242,7 @@ def cmd_paper(args):
 
     rep = reproduce()
     if args.json:
-        _print_json(rep.as_dict())
+        print_json(rep.as_dict())
         return
     print(f"Table 1 (10-RM); assumed m_P = {rep.body_mass:g} kg for everyone, h_S chosen per "
           "person so that eq. (21) gives the published m~; T_s = 0.11 s")
@@ -403,7 +287,7 @@ def cmd_ssp_run(args):
                "stop_time_s": run.stop_time, "step_s": run.step, "rows": int(run.time.size),
                "outputs": len(run.columns), "output": str(args.output), "final": final}
     if args.json:
-        _print_json(summary)
+        print_json(summary)
         return
     print(f"wrote {args.output}: {run.time.size} rows of time and {len(run.columns)} outputs, "
           f"{run.start_time:g}-{run.stop_time:g} s in steps of {run.step:g} s, parameter set "
@@ -429,7 +313,7 @@ def cmd_ssp_check(args):
            "start_time_s": pkg.start_time, "stop_time_s": pkg.stop_time, "step_s": pkg.step,
            "bound_parameter_set": pkg.bound, "parameter_sets": list(pkg.parameter_sets)}
     if args.json:
-        _print_json(out)
+        print_json(out)
         return
     print(f"{pkg.path.name}: SSP 1.0 system {pkg.name!r}, valid (schemas, engine subset, FMUs)")
     for c in pkg.components.values():
@@ -468,7 +352,7 @@ def cmd_ssp_export(args):
                          + [("the --package", args.package)])
     mvc = fit_from_args(args, "ssp export")
     fit = mvc.fit
-    subject = _subject(args, mvc.theta)
+    subject = subject_from_args(args, mvc.theta)
     pset, m_stack, data = parameter_set_data(subject, output, package=args.package,
                                              m_stack=args.stack_mass, reps=args.reps,
                                              name=args.name)
@@ -480,7 +364,7 @@ def cmd_ssp_export(args):
            "package": args.package, "warnings": list(mvc.warnings),
            "notes": list(mvc.notes)}
     if args.json:
-        _print_json(out)
+        print_json(out)
         return
     for line in describe(mvc):
         print(line)
@@ -499,17 +383,37 @@ def cmd_ssp_export(args):
 # --- parser -------------------------------------------------------------------
 
 def build_parser():
-    from nrm.frontends.mvc_options import add_mvc_options, add_recording_options
-    parser = _Parser(prog="nrm", description=(
+    parser = Parser(prog="nrm", description=(
         "Predict a patient's individual N-repetition maximum (N-RM) for lumbar-extensor "
         "training from an isometric MVC, with the LumbarExtensor FMU. SI units throughout."))
     parser.add_argument("--version", action="version", version=f"nrm {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
 
+    _add_predict(sub)
+    _add_mvc(sub)
+    _add_invert_curve_demo_paper(sub)
+    from nrm.frontends.virtual_cli import add_commands as add_virtual_test_commands
+    add_virtual_test_commands(sub)      # virtual-test, device-study
+    parser_class, sub._parser_class = sub._parser_class, LazyParser
+    try:                                # prescribe: its options when it is used
+        pr = sub.add_parser("prescribe", help="training-load table from the individual "
+                            "N-RM, beside Epley, Brzycki and Mayhew; patient report")
+    finally:
+        sub._parser_class = parser_class
+    pr.builder = _add_prescribe_options
+    from nrm.frontends.batch_cli import add_commands as add_batch_commands
+    add_batch_commands(sub)             # batch
+
+    _add_ssp(sub)
+    return parser
+
+
+def _add_predict(sub):
+    from nrm.frontends.mvc_options import add_mvc_options
     p = sub.add_parser("predict", help="predict the N-RM [kg] from theta or an MVC recording")
-    _add_theta(p, required=False)
-    _add_body(p)
+    add_theta(p, required=False)
+    add_body(p)
     add_mvc_options(p)
     p.add_argument("--reps", type=POSITIVE_REPS, required=True, help="repetitions N")
     p.add_argument("--method", choices=("both", "closed-form", "simulate"), default="both",
@@ -519,18 +423,21 @@ def build_parser():
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_predict)
 
+
+def _add_mvc(sub):
+    from nrm.frontends.mvc_options import add_recording_options
     mvc = sub.add_parser("mvc", help="emulate or fit an isometric MVC recording")
-    mvc_sub = mvc.add_subparsers(dest="mvc_command", metavar="ACTION", parser_class=_Parser)
+    mvc_sub = mvc.add_subparsers(dest="mvc_command", metavar="ACTION", parser_class=Parser)
     mvc_sub.required = True
     e = mvc_sub.add_parser("emulate", help="emulate an MVC with the FMU (isometric mode)")
-    _add_theta(e)
-    e.add_argument("--duration", type=_limit("mvc_duration"), default=20.0,
+    add_theta(e)
+    e.add_argument("--duration", type=limit_type("mvc_duration"), default=20.0,
                    help="recording length [s] (default 20)")
-    e.add_argument("--rate", type=_limit("mvc_rate"), default=100.0,
+    e.add_argument("--rate", type=limit_type("mvc_rate"), default=100.0,
                    help="sampling rate [Hz] (default 100)")
-    e.add_argument("--noise", type=_limit("mvc_noise"), default=0.0,
+    e.add_argument("--noise", type=limit_type("mvc_noise"), default=0.0,
                    help="Gaussian noise SD [N.m] (default 0)")
-    e.add_argument("--seed", type=_limit("seed"),
+    e.add_argument("--seed", type=limit_type("seed"),
                    default=None, help="noise seed")
     e.add_argument("-o", "--output", required=True, metavar="FILE.csv",
                    help="CSV to write, header time_s,moment_Nm ('-': standard output)")
@@ -547,14 +454,16 @@ def build_parser():
                         "the fit (like the paper's Fig. 3)")
     f.set_defaults(func=cmd_mvc_fit)
 
+
+def _add_invert_curve_demo_paper(sub):
     i = sub.add_parser("invert", help="required activation a(t) for a load (model inversion)")
-    _add_theta(i)
-    _add_body(i)
-    i.add_argument("--load", type=_limit("m"), required=True,
+    add_theta(i)
+    add_body(i)
+    i.add_argument("--load", type=limit_type("m"), required=True,
                    help="training load [kg]")
     i.add_argument("--reps", type=POSITIVE_REPS, default=12,
                    help="repetitions to simulate (default 12)")
-    i.add_argument("--interval", type=_limit("invert_interval"), default=0.02,
+    i.add_argument("--interval", type=limit_type("invert_interval"), default=0.02,
                    help="output sampling interval [s] (default 0.02)")
     i.add_argument("-o", "--output", required=True, metavar="FILE.csv",
                    help="CSV to write: time_s,activation,fitness,phi_ref_rad")
@@ -563,9 +472,9 @@ def build_parser():
     i.set_defaults(func=cmd_invert)
 
     c = sub.add_parser("curve", help="N-RM for N = 1..max and the relation of eq. (22)")
-    _add_theta(c)
-    _add_body(c)
-    c.add_argument("--max-reps", type=_limit("curve_max_reps"), default=12,
+    add_theta(c)
+    add_body(c)
+    c.add_argument("--max-reps", type=limit_type("curve_max_reps"), default=12,
                    help="largest N (default 12)")
     c.add_argument("--closed-form-only", action="store_true",
                    help="skip the iterative simulation")
@@ -583,21 +492,12 @@ def build_parser():
     q.add_argument("--json", action="store_true", help="print one JSON object")
     q.set_defaults(func=cmd_paper)
 
-    from nrm.frontends.virtual_cli import add_commands as add_virtual_test_commands
-    add_virtual_test_commands(sub)      # virtual-test, device-study
-    parser_class, sub._parser_class = sub._parser_class, _LazyParser
-    try:                                # prescribe: its options when it is used
-        pr = sub.add_parser("prescribe", help="training-load table from the individual "
-                            "N-RM, beside Epley, Brzycki and Mayhew; patient report")
-    finally:
-        sub._parser_class = parser_class
-    pr.builder = _add_prescribe_options
-    from nrm.frontends.batch_cli import add_commands as add_batch_commands
-    add_batch_commands(sub)             # batch
 
+def _add_ssp(sub):
+    from nrm.frontends.mvc_options import add_mvc_options
     s = sub.add_parser("ssp", help="run, check and parametrize SSP 1.0 packages "
                        "(LumbarTraining.ssp, LumbarInverse.ssp)")
-    s_sub = s.add_subparsers(dest="ssp_command", metavar="ACTION", parser_class=_Parser)
+    s_sub = s.add_subparsers(dest="ssp_command", metavar="ACTION", parser_class=Parser)
     s_sub.required = True
     r = s_sub.add_parser("run", help="run a package with nrm's fixed-step master; CSV of "
                          "every output connector")
@@ -607,9 +507,9 @@ def build_parser():
                         "default: the one its ParameterBindings name)")
     r.add_argument("--parameter-set-file", metavar="FILE.ssv",
                    help="use this parameter set file instead (e.g. from 'nrm ssp export')")
-    r.add_argument("--stop-time", type=_limit("ssp_stop_time"), default=None, metavar="S",
+    r.add_argument("--stop-time", type=limit_type("ssp_stop_time"), default=None, metavar="S",
                    help="stop time [s] (default: the package's DefaultExperiment stopTime)")
-    r.add_argument("--step", type=_limit("ssp_step"), default=None, metavar="S",
+    r.add_argument("--step", type=limit_type("ssp_step"), default=None, metavar="S",
                    help="communication step [s] (default: the package's fixed step, "
                         "DefaultExperiment annotation com.opensimulationplatform); keep "
                         "it at 0.1 s or below for the closed loop, where coarser steps let "
@@ -633,7 +533,7 @@ def build_parser():
     x = s_sub.add_parser("export", help="write a new patient's parameter set (.ssv) from "
                          "an MVC recording")
     add_mvc_options(x, required=True)
-    _add_body(x)
+    add_body(x)
     x.add_argument("--package", metavar="FILE.ssp", default=None,
                    help="write the set for this package: its bound set with the patient's "
                         "values, checked against it (default: the LumbarTraining layout "
@@ -642,7 +542,7 @@ def build_parser():
                    help="weight stack for N repetitions (default 10): the midpoint "
                         "of the patient's simulated N-RM and (N+1)-RM, or the N-RM less "
                         "0.5 %% where they lie within 0.4 %%, rounded down to 0.01 kg")
-    x.add_argument("--stack-mass", type=_limit("m_stack"), default=None, metavar="KG",
+    x.add_argument("--stack-mass", type=limit_type("m_stack"), default=None, metavar="KG",
                    help="weight stack m_stack [kg] instead of the simulated N-RM")
     x.add_argument("--name", metavar="NAME", default=None,
                    help="ssv:ParameterSet name (default: the output file name without .ssv)")
@@ -650,42 +550,19 @@ def build_parser():
                    help="parameter set file to write")
     x.add_argument("--json", action="store_true", help="print one JSON object")
     x.set_defaults(func=cmd_ssp_export)
-    return parser
-
-
-class _Terminated(BaseException):
-    """SIGTERM, turned into an exception so that the FMU sessions' clean-up
-    (instances freed, extraction folders deleted) runs as on Ctrl-C. A
-    command may raise it again with a text saying what was kept (printed
-    after "nrm: terminated; ")."""
-
-
-_TERMINATED = []
-
-
-def _on_sigterm(signum, frame):
-    _TERMINATED.append(signum)
-    raise _Terminated()
-
-
-def _check_terminated():
-    """A SIGTERM that landed inside an FMU call comes back as that call's
-    error: report it as the termination it is."""
-    if _TERMINATED:
-        raise _Terminated()
 
 
 def main(argv=None):
     import signal
-    _TERMINATED.clear()
+    TERMINATED.clear()
     parser = build_parser()
     try:
-        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+        previous = signal.signal(signal.SIGTERM, on_sigterm)
     except ValueError:            # not the main thread: leave signals alone
         previous = None
     try:
         return _main(parser, argv)
-    except _Terminated as e:
+    except Terminated as e:
         detail = " ".join(str(e).split())
         print(f"nrm: terminated{'; ' + detail if detail else ''}", file=sys.stderr)
         return 143
@@ -699,11 +576,11 @@ def _main(parser, argv):
         args = parser.parse_args(argv)
         args.func(args)
     except CliError as e:
-        _check_terminated()
+        check_terminated()
         print(f"error: {e}", file=sys.stderr)
         return 2
     except (ValueError, OSError, RuntimeError) as e:
-        _check_terminated()
+        check_terminated()
         text = " ".join(str(e).split()) or type(e).__name__
         print(f"nrm: error: {text}", file=sys.stderr)
         return 2
@@ -711,7 +588,7 @@ def _main(parser, argv):
         print("nrm: interrupted", file=sys.stderr)
         return 2
     except Exception as e:  # a bug, but still no traceback for the user
-        _check_terminated()
+        check_terminated()
         print(f"nrm: internal error: {type(e).__name__}: {' '.join(str(e).split())}",
               file=sys.stderr)
         return 2

@@ -13,7 +13,7 @@ from nrm.experiments.inversion import invert
 from nrm.experiments.mvc import emulate_mvc, fit_mvc
 from nrm.frontends.plots import plot_inversion, plot_mvc, plot_relation
 from nrm.prediction import predict
-from nrm.formulas.relation import load_repetition_curve
+from nrm.experiments.load_repetition import load_repetition_curve
 from nrm.subject import PERSON2
 
 NOISE_SD = 2.0   # N.m, about 2 % of M_max

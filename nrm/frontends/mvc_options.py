@@ -7,6 +7,7 @@ units, the model, one file or several trials. SI units: time [s], moment [N.m].
 """
 
 from nrm.frontends.errors import CliError
+from nrm.frontends.options import limit_type
 
 #: The theta options that conflict with --mvc (dest -> option).
 THETA_OPTIONS = {"m_max": "--m-max", "t_fat": "--t-fat", "fit_min": "--fit-min",
@@ -68,12 +69,11 @@ def add_recording_options(parser):
     g.add_argument("--sheet", metavar="NAME", default=None,
                    help="of an .xlsx workbook: the sheet's name or 1-based number (default: "
                         "the first sheet)")
-    from nrm.frontends.cli import _limit
-    g.add_argument("--contraction", metavar="K", type=_limit("recording_contraction"),
+    g.add_argument("--contraction", metavar="K", type=limit_type("recording_contraction"),
                    default=None,
                    help="of several contractions in one recording, fit the K-th (1-based; "
                         f"{_allowed('recording_contraction')}; default: several are an error)")
-    g.add_argument("--filter-hz", metavar="HZ", type=_limit("filter_hz"),
+    g.add_argument("--filter-hz", metavar="HZ", type=limit_type("filter_hz"),
                    default=None,
                    help="the device's low-pass filter cut-off [Hz], below half the sampling "
                         "rate: noted with the fit (correlated residuals are then expected; "

@@ -19,7 +19,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from nrm.formulas.analytic import closed_form_nrm
-from nrm.formulas.relation import load_repetition_curve
+from nrm.experiments.load_repetition import load_repetition_curve
 from nrm.experiments.repetition_maximum import simulated_nrm
 from nrm.limits import limit
 from nrm.subject import Subject

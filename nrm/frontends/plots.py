@@ -5,7 +5,8 @@ import numpy as np
 from nrm.formulas.analytic import mvc_moment
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot with the Agg backend (files only, no window)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -24,7 +25,7 @@ def plot_mvc(recording, fit, path, title="Isometric MVC"):
     release) shaded, the fit and M_max drawn, the legend outside the axes
     and, when the fit has warnings, a short note on the figure.
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig = mvc_figure(recording, fit, title)
     try:
         fig.savefig(path, dpi=120, bbox_inches="tight")
@@ -36,7 +37,7 @@ def mvc_figure(recording, fit, title="Isometric MVC"):
     """The figure of :func:`plot_mvc` (a matplotlib Figure, not saved)."""
     if hasattr(recording, "detection") or hasattr(recording, "trials"):
         return _recordings_figure(recording, title)
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot(recording.time, recording.moment, ".", ms=2, color="0.55", label="measured")
     t = np.linspace(0.0, recording.time[-1], 1000)
@@ -98,7 +99,7 @@ def _s(x):
 def _recordings_figure(result, title):
     """Recording(s) with the baseline removed, the detected windows and the
     fit (one panel per trial); legend outside; a warning note."""
-    plt = _pyplot()
+    plt = pyplot()
     trials = list(getattr(result, "trials", None) or [result])
     fit = result.fit
     note = warning_note(result.warnings, getattr(result, "notes", ()))
@@ -110,7 +111,7 @@ def _recordings_figure(result, title):
         base = d.baseline + d.drift * (raw.time - d.onset)
         y = raw.moment - base
         ax.plot(raw.time, y, ".", ms=2, color="0.55", label="recording, baseline removed")
-        _mark_artefacts(ax, raw.time, y, getattr(r, "artefacts", None), fit.M_max)
+        mark_artefacts(ax, raw.time, y, getattr(r, "artefacts", None), fit.M_max)
         end = d.release if d.release is not None else float(raw.time[-1])
         ax.axvspan(d.onset, end, color="C0", alpha=0.08, label="detected contraction")
         ax.axvline(d.onset, color="C0", lw=1, ls="--", label="onset")
@@ -139,7 +140,7 @@ def _recordings_figure(result, title):
     return fig
 
 
-def _mark_artefacts(ax, t, y, found, top):
+def mark_artefacts(ax, t, y, found, top):
     """Spikes and dropouts (crosses, drawn at the axis' edge when beyond it;
     the axis spans the other samples and ``top``, the fitted M_max [N.m])
     and clipped runs (orange, shaded) of a recording (time [s], moment [N.m])."""
@@ -164,7 +165,7 @@ def _mark_artefacts(ax, t, y, found, top):
 def plot_inversion(inversion, path, envelope=None, repetition_time=None, title=None):
     """Figure 4: required activation a(t), fitness fit(t) and, if given, the
     approximate top envelope a_top(t) of eq. (20) (callable of t [s])."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True,
                                   gridspec_kw={"height_ratios": [3, 1.3]})
     t = inversion.time
@@ -195,7 +196,7 @@ def plot_inversion(inversion, path, envelope=None, repetition_time=None, title=N
 
 def plot_relation(curve, path, title="Load-repetition relation"):
     """Figure 6: N-RM [kg] against N by eq. (21), simulation and eq. (22)."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     reps = np.array([p.reps for p in curve.points])
     cf = np.array([p.closed_form_kg for p in curve.points])

@@ -15,14 +15,8 @@ from datetime import timezone
 import numpy as np
 
 from nrm.formulas.population import FORMULAS, LABELS
+from nrm.frontends.plots import mark_artefacts, pyplot
 from nrm.prediction import EXTRAPOLATION_FACTOR
-
-
-def _pyplot():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
 
 
 def _png(fig):
@@ -32,7 +26,7 @@ def _png(fig):
         fig.savefig(buf, format="png", dpi=110)
         return buf.getvalue()
     finally:
-        _pyplot().close(fig)
+        pyplot().close(fig)
 
 
 def anchor_caption(rx):
@@ -67,7 +61,7 @@ def relation_figure(rx, size=(6.4, 3.6)):
     matplotlib.figure.Figure
         The caller closes it (:func:`relation_png` does).
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=size)
     try:
         _draw_relation(ax, rx)
@@ -156,7 +150,7 @@ def trials_figure(trials, fit, average=None, size=(6.4, 2.8)):
         The caller closes it (:func:`trials_png` does).
     """
     from nrm.formulas.analytic import mvc_moment, mvc_moment_exact_lag
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=size)
     try:
         end = 0.0
@@ -191,11 +185,10 @@ def recording_png(recording, fit, window=None, baseline=0.0, size=(6.4, 2.8),
     raised by the removed ``baseline`` offset [N.m] to the raw scale; the
     ``artefacts`` (spikes, dropouts, clipping) marked when given."""
     from nrm.formulas.analytic import mvc_moment, mvc_moment_exact_lag
-    from nrm.frontends.plots import _mark_artefacts
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=size)
     ax.plot(recording.time, recording.moment, ".", ms=1.5, color="0.55", label="recording")
-    _mark_artefacts(ax, recording.time, recording.moment, artefacts, baseline + fit.M_max)
+    mark_artefacts(ax, recording.time, recording.moment, artefacts, baseline + fit.M_max)
     onset, release = (0.0, float(recording.time[-1])) if window is None else window
     if window is not None:
         ax.axvspan(onset, release, color="C0", alpha=0.08, label="detected contraction")
@@ -291,18 +284,33 @@ def patient_report_html(rx, recording=None, window=None, warnings=None, title=No
     str
     """
     import datetime
-    from nrm.experiments.uncertainty import CONSERVATIVE_LABEL, CONSERVATIVE_NOTE
-    from nrm.frontends.prescribe import MODEL_NOTE, POPULATION_NOTE
-    esc = html.escape
-    s, fit = rx.subject, rx.fit
     if warnings is None:
         warnings = list(rx.warnings)
     title = title or "Individual training load (N-repetition maximum)"
     date = date or datetime.date.today().isoformat()
-    now = datetime.datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    from nrm import __version__
     trials = () if source is None else source.trials
     files = () if source is None else source.files
+    parts = _header(rx, title, patient_id, date, files)
+    parts += _fit_section(rx, trials, window, baseline)
+    parts.append(_figures(rx, trials, source, recording, window, baseline))
+    parts.append("<h2>Warnings</h2>")
+    if warnings:
+        parts.append("<ul class=\"warn\">" + "".join(f"<li>{html.escape(w)}</li>"
+                                                    for w in warnings) + "</ul>")
+    else:
+        parts.append("<p>None.</p>")
+    parts += _prescription_section(rx)
+    parts.append("</body>\n</html>\n")
+    return "\n".join(parts)
+
+
+def _header(rx, title, patient_id, date, files):
+    """The page's head, its title, the patient line and, when unreliable, the banner."""
+    import datetime
+
+    from nrm import __version__
+    esc, s = html.escape, rx.subject
+    now = datetime.datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     page_title = " - ".join(x for x in (title, patient_id, date) if x)
     parts = [f"<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
              f"<title>{esc(page_title)}</title>\n<style>{CSS}</style>\n</head>\n<body>",
@@ -326,7 +334,13 @@ def patient_report_html(rx, recording=None, window=None, warnings=None, title=No
                      + "".join(f"<li>{esc(r)}</li>" for r in rx.unreliable_reasons)
                      + ("<li>the warnings are listed below</li>" if rx.warnings else "")
                      + "</ul></div>")
+    return parts
 
+
+def _fit_section(rx, trials, window, baseline):
+    """The MVC's parameters (with their 95 % intervals after a fit) and the trials."""
+    esc, s, fit = html.escape, rx.subject, rx.fit
+    parts = []
     parts.append("<h2>Isometric MVC and fitted parameters</h2>")
     names = (("M_max", "M<sub>max</sub>", "N&middot;m", 2), ("T_s", "T<sub>s</sub>", "s", 3),
              ("fit_min", "fit<sub>min</sub>", "", 3), ("T_fat", "T<sub>fat</sub>", "s", 2))
@@ -374,6 +388,12 @@ def patient_report_html(rx, recording=None, window=None, warnings=None, title=No
         parts.append("<p class=\"meta\">Each trial detected and fitted alone:</p>"
                      "<table>" + head + "".join(body) + "</table>")
 
+    return parts
+
+
+def _figures(rx, trials, source, recording, window, baseline):
+    """The recording (or the trials) with the fit, and the load-repetition relation."""
+    fit = rx.fit
     figs = []
     if len(trials) > 1:
         figs.append(_img(trials_png(trials, fit, getattr(source.result, "average_recording",
@@ -384,15 +404,16 @@ def patient_report_html(rx, recording=None, window=None, warnings=None, title=No
         figs.append(_img(recording_png(recording, fit, window, baseline, artefacts=found),
                          "MVC recording and fit"))
     figs.append(_img(relation_png(rx), "load-repetition relation"))
-    parts.append("<div class=\"figs\">" + "".join(figs) + "</div>")
+    return "<div class=\"figs\">" + "".join(figs) + "</div>"
 
-    parts.append("<h2>Warnings</h2>")
-    if warnings:
-        parts.append("<ul class=\"warn\">" + "".join(f"<li>{esc(w)}</li>" for w in warnings)
-                     + "</ul>")
-    else:
-        parts.append("<p>None.</p>")
 
+
+def _prescription_section(rx):
+    """The recommendation, the target, the notes and the load table."""
+    from nrm.experiments.uncertainty import CONSERVATIVE_LABEL, CONSERVATIVE_NOTE
+    from nrm.frontends.prescribe import MODEL_NOTE, POPULATION_NOTE
+    esc, fit = html.escape, rx.fit
+    parts = []
     parts.append("<h2>Prescription (loads in kg)</h2>")
     parts.append(f"<p class=\"advice\">{esc(rx.recommendation()['text'])}</p>")
     which = "simulated" if rx.anchor == "simulate" else "closed-form"
@@ -446,5 +467,4 @@ def patient_report_html(rx, recording=None, window=None, warnings=None, title=No
     if notes:
         parts.append("<p>" + " ".join(esc(n[0].upper() + n[1:]) + "." for n in notes)
                      + "</p>")
-    parts.append("</body>\n</html>\n")
-    return "\n".join(parts)
+    return parts

@@ -5,24 +5,24 @@ of the CLI: one line on stderr, exit code 2; files are written only when
 complete (a temporary file beside the target, renamed into place).
 """
 
-from nrm.frontends.cli import (
-    POSITIVE_REPS, _LazyParser, _add_body, _add_theta, _limit, _print_json, _subject,
-)
 from nrm.frontends.errors import CliError
+from nrm.frontends.options import (
+    POSITIVE_REPS, LazyParser, add_body, add_theta, limit_type, print_json, subject_from_args,
+)
 from nrm.frontends.output import FIGURE_SUFFIXES, atomic_outputs, check_output
 
 
 def _add_subject(p):
     from nrm.frontends.mvc_options import add_mvc_options
-    _add_theta(p, required=False)
-    _add_body(p)
+    add_theta(p, required=False)
+    add_body(p)
     add_mvc_options(p)
 
 
 def _subject_of(args):
     from nrm.frontends.mvc_options import fit_from_args
     mvc = fit_from_args(args, args.command)
-    return _subject(args, None if mvc is None else mvc.theta)
+    return subject_from_args(args, None if mvc is None else mvc.theta)
 
 
 #: trainer option -> TrainerDevice parameter
@@ -35,25 +35,25 @@ def _add_trainer(p):
     g = p.add_argument_group(
         "trainer (TrainerDevice parameters; default: the ideal trainer, the paper's "
         "constant load moment r_load m g)")
-    g.add_argument("--r0", type=_limit("r0"), metavar="M",
+    g.add_argument("--r0", type=limit_type("r0"), metavar="M",
                    help="load arm of the cam at phi = 0 [m] (default: the subject's "
                         "r_load = 0.22 h_S)")
-    g.add_argument("--cam-slope", type=_limit("cam_slope"),
+    g.add_argument("--cam-slope", type=limit_type("cam_slope"),
                    metavar="K",
                    help="cam slope: arm r(phi) = r0 (1 + K phi + C phi^2) [1/rad]; "
                         "negative: the arm shrinks as the trunk extends (default 0)")
-    g.add_argument("--cam-curvature", type=_limit("cam_curvature"),
+    g.add_argument("--cam-curvature", type=limit_type("cam_curvature"),
                    metavar="C",
                    help="cam curvature C [1/rad2] (default 0)")
-    g.add_argument("--friction", type=_limit("F_coulomb"), metavar="N",
+    g.add_argument("--friction", type=limit_type("F_coulomb"), metavar="N",
                    help="Coulomb friction of the stack guide, smoothed [N] (default 0)")
-    g.add_argument("--viscous", type=_limit("c_visc"),
+    g.add_argument("--viscous", type=limit_type("c_visc"),
                    metavar="C",
                    help="viscous friction of the stack guide [N.s/m] (default 0)")
     g.add_argument("--stack-inertia", action="store_true",
                    help="include the stack's inertia m_stack (r alpha + r' omega^2) in "
                         "the cable force (default: the stack is a weight only)")
-    g.add_argument("--lever-inertia", type=_limit("Theta_lever"),
+    g.add_argument("--lever-inertia", type=limit_type("Theta_lever"),
                    metavar="KG.M2",
                    help="inertia of the lever and pad about the joint [kg.m2] (default 0)")
 
@@ -72,14 +72,14 @@ def _add_run_options(p, step_default):
                    help="end of the set: saturation (the activation the motion needs "
                         "reaches 1, the paper's criterion, default) or rom (the trunk "
                         "misses the range of motion, the therapist's)")
-    p.add_argument("--rom-tolerance", type=_limit("rom_tolerance_deg"),
+    p.add_argument("--rom-tolerance", type=limit_type("rom_tolerance_deg"),
                    default=5.0, metavar="DEG",
                    help="--stop rom: how far the trunk may miss the range [deg] (default 5)")
-    p.add_argument("--step", type=_limit("virtual_step"), default=step_default,
+    p.add_argument("--step", type=limit_type("virtual_step"), default=step_default,
                    metavar="S",
                    help=f"coupling step of the co-simulation [s] (default {step_default:g}; "
                         f"at most {MAX_STEP:g})")
-    p.add_argument("--tolerance", type=_limit("search_tolerance"),
+    p.add_argument("--tolerance", type=limit_type("search_tolerance"),
                    default=0.02, metavar="KG", help="width of the N-RM search's final bracket [kg] "
                                       "(default 0.02)")
 
@@ -147,7 +147,7 @@ def cmd_virtual_test(args):
     if plot is not None:
         out["plot"] = str(plot)
     if args.json:
-        _print_json(out)
+        print_json(out)
         return
     if search is not None:
         hi = "-" if search.bracket[1] is None else f"{search.bracket[1]:.3f}"
@@ -198,7 +198,7 @@ def cmd_device_study(args):
     if args.json:
         out = study.as_dict()
         out.update(output=str(table) if table else None, plot=str(plot) if plot else None)
-        _print_json(out)
+        print_json(out)
         return
     cols = study.columns()
     print("  ".join(f"{c:>12}" for c in cols))
@@ -216,7 +216,7 @@ def cmd_device_study(args):
 
 def add_commands(sub):
     """Add ``virtual-test`` and ``device-study`` to the subparsers ``sub``."""
-    parser_class, sub._parser_class = sub._parser_class, _LazyParser
+    parser_class, sub._parser_class = sub._parser_class, LazyParser
     try:
         v = sub.add_parser("virtual-test",
                            help="virtual N-RM test: trunk, trainer and controller FMUs coupled")
@@ -232,11 +232,11 @@ def _build_virtual_test(v):
     from nrm.experiments.virtual_test import DEFAULT_MAX_REPS, DEFAULT_STEP, MAX_REPS
 
     _add_subject(v)
-    v.add_argument("--load", type=_limit("m_stack"), metavar="KG",
+    v.add_argument("--load", type=limit_type("m_stack"), metavar="KG",
                    help="stack mass of the set [kg] (with --find-nrm: the first trial)")
     v.add_argument("--find-nrm", type=POSITIVE_REPS, metavar="N",
                    help="search the virtual N-RM [kg] for N repetitions")
-    v.add_argument("--max-reps", type=_limit("virtual_max_reps"),
+    v.add_argument("--max-reps", type=limit_type("virtual_max_reps"),
                    default=DEFAULT_MAX_REPS, metavar="N",
                    help=f"end the set after this many repetitions (default "
                         f"{DEFAULT_MAX_REPS})")
@@ -255,7 +255,7 @@ def _build_device_study(d):
     _add_subject(d)
     d.add_argument("--reps", type=POSITIVE_REPS, metavar="N",
                    help="N: the study's virtual N-RM [kg]")
-    d.add_argument("--load", type=_limit("m_stack"), metavar="KG",
+    d.add_argument("--load", type=limit_type("m_stack"), metavar="KG",
                    help="instead of --reps: the repetitions reached at this load [kg]")
     d.add_argument("--vary", action="append", required=True,
                    metavar="PARAM=START:STOP:COUNT",
@@ -264,7 +264,7 @@ def _build_device_study(d):
                         f"over COUNT (1..{MAX_COUNT}) values from START to STOP in SI "
                         f"units; repeat for a grid (at most {MAX_POINTS} points); not g, "
                         "v_eps, phi_min, phi_max or phi_rest (no design parameters)")
-    d.add_argument("--max-reps", type=_limit("virtual_max_reps"),
+    d.add_argument("--max-reps", type=limit_type("virtual_max_reps"),
                    default=DEFAULT_MAX_REPS, metavar="N",
                    help=f"with --load: end each set after this many repetitions (default "
                         f"{DEFAULT_MAX_REPS})")

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from nrm.frontends.plots import _pyplot
+from nrm.frontends.plots import pyplot
 
 
 def plot_virtual_test(result, path, title=None):
@@ -10,7 +10,7 @@ def plot_virtual_test(result, path, title=None):
     feed-forward a_ff [1], the fitness fit and the controller's fit_est [1]
     over time [s], with the end of the set marked. The format follows the
     file name's suffix (png, pdf, svg). Returns per axes the labels shown."""
-    plt = _pyplot()
+    plt = pyplot()
     tr = result.trajectories
     fig, (ax1, ax2, ax3) = plt.subplots(3, 1, figsize=(8, 7), sharex=True,
                                         gridspec_kw={"height_ratios": [1.3, 1, 1]})
@@ -50,7 +50,7 @@ def _describe(fig):
 def _save(fig, path):
     """Lay out, save (PNG/PDF/SVG by ``path``'s suffix, 120 dpi) and close
     ``fig``, closed also when saving fails; returns :func:`_describe`'s list."""
-    plt = _pyplot()
+    plt = pyplot()
     fig.tight_layout()
     try:
         fig.savefig(path, dpi=120)
@@ -68,7 +68,7 @@ def plot_device_study(study, path, title=None):
     value (combination) of the others, with the ideal trainer as a dashed
     reference and, for the N-RM, its change against it [%] on the right.
     Returns per axes the labels shown."""
-    plt = _pyplot()
+    plt = pyplot()
     first, others = study.parameters[0], study.parameters[1:]
     fig, ax = plt.subplots(figsize=(8, 5))
     groups = {}
