@@ -9,7 +9,7 @@ paper's Table 2 as defaults.
 import math
 from dataclasses import asdict, dataclass, field, replace
 
-from nrm.limits import LIMITS, SUBJECT_FIELDS, T_REC_PER_T_FAT, is_number, limit
+from nrm.limits import LIMITS, SUBJECT_FIELDS, is_number, limit, table2_parameters
 
 #: LumbarExtensor parameters that ``overrides`` may set: the table's
 #: LumbarExtensor entries except the Subject's own fields (theta, h_S, m_P)
@@ -139,13 +139,11 @@ class Subject:
 
     def fmu_parameters(self):
         """FMU parameters for this subject (without ``mode``)."""
+        t2 = table2_parameters(self.T_fat, self.shoulder_height, self.body_mass)
         p = {"M_max": self.M_max, "T_fat": self.T_fat, "fit_min": self.fit_min,
-             "T_s": self.T_s, "T_rec": T_REC_PER_T_FAT * self.T_fat,
-             "Theta": 0.26 * self.body_mass * self.shoulder_height ** 2,
-             "r_load": 0.22 * self.shoulder_height, "r_L": 0.065,
-             "A0": 0.0, "A1": 20.0 * math.pi / 180.0, "Omega": math.pi / 2.0,
-             "fl_bar": 1.0, "fv_bar": 0.9, "fl_curve": False, "fv_curve": False,
-             "g": 9.81}
+             "T_s": self.T_s, **{k: t2[k] for k in ("T_rec", "Theta", "r_load", "r_L")},
+             "A0": 0.0, **{k: t2[k] for k in ("A1", "Omega", "fl_bar", "fv_bar")},
+             "fl_curve": False, "fv_curve": False, "g": t2["g"]}
         p.update(self.overrides)
         return p
 

@@ -35,14 +35,31 @@ INF = math.inf
 GRID_PER_REPETITION = 16
 GRID_PER_TIME_CONSTANT = 20
 
-#: Table 2 of the paper: T_rec = 10 T_fat (an FMU's T_rec = 0 means this).
+# Table 2 of the paper, the one place of its rules (its constants -- A1,
+# Omega, r_L, fl_bar, fv_bar, g -- are the defaults of their entries below).
+#: T_rec = 10 T_fat (an FMU's T_rec = 0 means this).
 T_REC_PER_T_FAT = 10.0
+#: Theta = 0.26 m_P h_S^2: the trunk's inertia about the joint [kg.m2].
+THETA_PER_M_P_H_S2 = 0.26
+#: r_load = 0.22 h_S: the moment arm of the own load [m].
+R_LOAD_PER_H_S = 0.22
 
 
 def effective_T_rec(T_fat, T_rec):
     """The recovery time constant [s] an FMU uses: ``T_rec`` [s], or where
     it is 0, Table 2's ``T_REC_PER_T_FAT`` times ``T_fat`` [s]."""
     return T_rec if T_rec > 0.0 else T_REC_PER_T_FAT * T_fat
+
+
+def table2_theta(m_P, h_S):
+    """Table 2's trunk inertia 0.26 m_P h_S^2 [kg.m2] (body mass [kg],
+    sitting shoulder height [m])."""
+    return THETA_PER_M_P_H_S2 * m_P * h_S ** 2
+
+
+def table2_r_load(h_S):
+    """Table 2's moment arm of the own load 0.22 h_S [m] (h_S [m])."""
+    return R_LOAD_PER_H_S * h_S
 
 
 def _fmt(x):
@@ -249,7 +266,7 @@ _ENTRIES = [
     Limit("m_stack", "kg", 0.0, 500.0, 39.0,
           "Weight stack of the trainer (virtual-test/device-study --load, "
           "ssp export --stack-mass)", T),
-    Limit("r0", "m", 0.01, 2.0, 0.22 * _H_S, "Load arm of the cam at phi = 0", T),
+    Limit("r0", "m", 0.01, 2.0, table2_r_load(_H_S), "Load arm of the cam at phi = 0", T),
     Limit("cam_slope", "1/rad", -20.0, 20.0, 0.0, "Relative slope of the cam", T),
     Limit("cam_curvature", "1/rad2", -50.0, 50.0, 0.0, "Relative curvature of the cam", T),
     Limit("F_coulomb", "N", 0.0, 1e4, 0.0, "Coulomb friction of the stack guide", T),
@@ -409,3 +426,18 @@ def steps_per_repetition(Omega, T_fat, T_rec):
     period = 2.0 * math.pi / Omega
     return max(GRID_PER_REPETITION, math.ceil(
         period * GRID_PER_TIME_CONSTANT / min(T_fat, effective_T_rec(T_fat, T_rec))))
+
+
+#: The FMU parameters Table 2 fixes as constants (their entries' defaults).
+TABLE2_CONSTANTS = ("r_L", "A1", "Omega", "fl_bar", "fv_bar", "g")
+
+
+def table2_parameters(T_fat, h_S, m_P):
+    """Table 2 for a subject: ``T_rec`` = 10 T_fat [s], ``Theta`` = 0.26 m_P
+    h_S^2 [kg.m2], ``r_load`` = 0.22 h_S [m] and the constants
+    :data:`TABLE2_CONSTANTS` (r_L [m], A1 [rad], Omega [rad/s], fl_bar,
+    fv_bar, g [m/s2])."""
+    p = {"T_rec": T_REC_PER_T_FAT * T_fat, "Theta": table2_theta(m_P, h_S),
+         "r_load": table2_r_load(h_S)}
+    p.update({name: default(name) for name in TABLE2_CONSTANTS})
+    return p

@@ -34,8 +34,15 @@ from nrm.limits import is_number
 
 #: Repetitions the formulas are meant and mostly used for (Brzycki: up to 10).
 INTENDED_MAX_REPS = 10
-#: Brzycki's relation reaches zero load at N = 37.
+#: Epley: 1RM = w (1 + N / EPLEY_REPS).
+EPLEY_REPS = 30.0
+#: Brzycki: 1RM = w BRZYCKI_SCALE / (BRZYCKI_LIMIT - N); zero load at N = 37.
 BRZYCKI_LIMIT = 37.0
+BRZYCKI_SCALE = 36.0
+#: Mayhew et al.: %1RM = MAYHEW_FLOOR + MAYHEW_SPAN exp(-MAYHEW_RATE N) [%].
+MAYHEW_FLOOR = 52.2
+MAYHEW_SPAN = 41.9
+MAYHEW_RATE = 0.055
 
 
 def _reps(reps, upper=None):
@@ -81,7 +88,7 @@ def epley_fraction(reps):
         w / 1-RM (dimensionless).
     """
     n = _reps(reps)
-    return _out(1.0 / (1.0 + n / 30.0), reps)
+    return _out(1.0 / (1.0 + n / EPLEY_REPS), reps)
 
 
 def brzycki_fraction(reps):
@@ -101,7 +108,7 @@ def brzycki_fraction(reps):
         w / 1-RM (dimensionless).
     """
     n = _reps(reps, upper=BRZYCKI_LIMIT)
-    return _out((BRZYCKI_LIMIT - n) / 36.0, reps)
+    return _out((BRZYCKI_LIMIT - n) / BRZYCKI_SCALE, reps)
 
 
 def mayhew_fraction(reps):
@@ -118,7 +125,7 @@ def mayhew_fraction(reps):
         w / 1-RM = 0.522 + 0.419 exp(-0.055 N) (dimensionless).
     """
     n = _reps(reps)
-    return _out((52.2 + 41.9 * np.exp(-0.055 * n)) / 100.0, reps)
+    return _out((MAYHEW_FLOOR + MAYHEW_SPAN * np.exp(-MAYHEW_RATE * n)) / 100.0, reps)
 
 
 #: name -> (fraction function, lowest N, highest N exclusive or None)
@@ -190,7 +197,7 @@ def population_reps(fraction):
     p = float(fraction)
     if not (math.isfinite(p) and 0.0 < p <= 1.0):
         raise ValueError(f"fraction = {fraction!r} is out of range; allowed: (0, 1]")
-    out = {"epley": 30.0 * (1.0 / p - 1.0), "brzycki": BRZYCKI_LIMIT - 36.0 * p,
-           "mayhew": (math.log(41.9 / (100.0 * p - 52.2)) / 0.055
-                      if 100.0 * p > 52.2 else None)}
+    out = {"epley": EPLEY_REPS * (1.0 / p - 1.0), "brzycki": BRZYCKI_LIMIT - BRZYCKI_SCALE * p,
+           "mayhew": (math.log(MAYHEW_SPAN / (100.0 * p - MAYHEW_FLOOR)) / MAYHEW_RATE
+                      if 100.0 * p > MAYHEW_FLOOR else None)}
     return {k: (v if v is not None and v >= 1.0 else None) for k, v in out.items()}
