@@ -93,7 +93,8 @@ def test_capabilities_structure_and_documentation(fmu_path):
     for topic in ("## Equations", "## Modes", "## Sign conventions", "libpython"):
         assert topic in text
     # The model's Python sources are inside the FMU: a partner needs no nrm code.
-    for module in ("nrm_lumbar_extensor.py", "nrm_lumbar_model.py", "nrm_lumbar_physics.py"):
+    for module in ("nrm_lumbar_extensor.py", "nrm_lumbar_model.py", "nrm_lumbar_states.py",
+                   "nrm_lumbar_physics.py"):
         assert f"resources/{module}" in names
 
 
@@ -101,8 +102,8 @@ def test_fmu_sources_use_only_the_standard_library(fmu_path):
     """Every import in the FMU's Python (parsed, so docstrings do not count)
     is the standard library, pythonfmu (shipped inside) or the FMU's own."""
     import sys
-    own = {"pythonfmu", "nrm_fmi_common", "nrm_limits", "nrm_lumbar_model",
-           "nrm_lumbar_physics"}
+    own = {"pythonfmu", "nrm_fmi_common", "nrm_fmi_slave", "nrm_limits", "nrm_lumbar_model",
+           "nrm_lumbar_states", "nrm_lumbar_physics"}
     imports = shipped_imports(fmu_path)
     assert len(imports) >= 4
     for name, roots in imports.items():

@@ -374,10 +374,10 @@ def test_reference_result_with_plain_simulate_fmu(trainer_path, tmp_path):
 # --- packaging -------------------------------------------------------------------
 
 @pytest.mark.parametrize("which, own", [
-    ("trainer", {"nrm_fmi_common", "nrm_limits", "nrm_trainer_device", "nrm_trainer_model",
-                 "nrm_trainer_physics"}),
-    ("controller", {"nrm_fmi_common", "nrm_limits", "nrm_activation_controller", "nrm_controller_model",
-                    "nrm_lumbar_physics"}),
+    ("trainer", {"nrm_fmi_common", "nrm_fmi_slave", "nrm_limits", "nrm_trainer_device",
+                 "nrm_trainer_model", "nrm_trainer_physics"}),
+    ("controller", {"nrm_fmi_common", "nrm_fmi_slave", "nrm_limits", "nrm_activation_controller",
+                    "nrm_controller_model", "nrm_lumbar_physics"}),
 ])
 def test_fmu_sources_use_only_the_standard_library(trainer_path, controller_path, which, own):
     """Every import in the FMU's Python is the standard library, pythonfmu

@@ -3,7 +3,7 @@
 A thin layer: variables, validation and stepping live in
 :mod:`nrm_controller_model`; the equations it shares with the
 LumbarExtensor FMU in :mod:`nrm_lumbar_physics` (shipped with this FMU, the
-physics lives once); the FMI plumbing in :mod:`nrm_fmi_common`.
+physics lives once); the FMI plumbing in :mod:`nrm_fmi_common` and :mod:`nrm_fmi_slave`.
 """
 
 from pythonfmu.default_experiment import DefaultExperiment
@@ -11,7 +11,7 @@ from pythonfmu.default_experiment import DefaultExperiment
 import nrm_controller_model
 import nrm_limits
 import nrm_lumbar_physics
-from nrm_fmi_common import ModelSlave
+from nrm_fmi_slave import ModelSlave
 from nrm_controller_model import VARIABLES, ActivationControllerModel
 
 #: The class the FMU's native bridge instantiates.

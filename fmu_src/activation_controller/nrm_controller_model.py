@@ -37,11 +37,12 @@ the LumbarExtensor's :mod:`nrm_lumbar_physics`, shipped with this FMU.
 
 import math
 
-from nrm_limits import T_REC_PER_T_FAT, effective_T_rec
+from nrm_limits import T_REC_PER_T_FAT, effective_T_rec, table2_theta
 from nrm_limits import default as _default, fmu_range as _range, limit as _limit
 from nrm_fmi_common import ModelBase, ModelError, Var, check_range
 from nrm_lumbar_physics import (
     TWO_PI, isometric_fitness, reference_motion, regula_falsi, required_f_fat,
+    trunk_acceleration,
 )
 
 SATURATION, ROM = 1, 2
@@ -75,7 +76,7 @@ VARIABLES = [
     Var("T_rec", P, "Real", _default("T_rec"), "s",
         "Nominal recovery time constant, eq. (6); 0: 10 T_fat (Table 2), see T_rec_eff",
         **_range("T_rec")),
-    Var("Theta", P, "Real", 0.26 * _M_P * _H_S ** 2, "kg.m2",
+    Var("Theta", P, "Real", table2_theta(_M_P, _H_S), "kg.m2",
         "Nominal total inertia the muscle moves besides what M_resist "
         "carries: the trunk's (default 0.26 m_P h_S^2 for 60 kg, 0.68 m) plus "
         "LumbarExtensor.Theta_device; not a trainer inertia already in M_resist",
@@ -330,7 +331,7 @@ class ActivationControllerModel(ModelBase):
         nominal model with the activation ``a`` held and the fitness ``fit``
         at ``tl``: Theta alpha = M_max fl_bar fv_bar fit a - M_resist."""
         v = self.v
-        alpha = (self._gain() * fit * a - v["M_resist"]) / v["Theta"]
+        alpha = trunk_acceleration(self._gain() * fit * a, v["M_resist"], 0.0, v["Theta"])
         return self._feedback(tl + h, v["phi"] + v["omega"] * h + 0.5 * alpha * h * h,
                               v["omega"] + alpha * h)
 

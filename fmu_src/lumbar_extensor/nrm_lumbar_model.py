@@ -27,17 +27,17 @@ the reference motion, repetitions and the mode 3 grid count from there, and
 
 import math
 
-from nrm_limits import T_REC_PER_T_FAT, effective_T_rec
+from nrm_limits import T_REC_PER_T_FAT, effective_T_rec, table2_r_load, table2_theta
 from nrm_limits import default as _default, fmu_range as _range, limit as _limit
-from nrm_fmi_common import ModelBase, ModelError, Var, check_range, fmt_bound as _fmt
+from nrm_fmi_common import ModelBase, ModelError, Var, fmt_bound as _fmt
+from nrm_lumbar_states import DYNAMIC, INVERSE, ISOMETRIC, MIN_SUBSTEP, LumbarStateChecks
 from nrm_lumbar_physics import (
     TWO_PI, force_length, force_length_slope, force_velocity,
     force_velocity_slope, hermite, inverse_fitness_rate, isometric_fitness,
     isometric_step, load_moment, muscle_moment, quadratic_lag_step,
-    reference_motion, regula_falsi, required_f_fat, sinusoid_lag,
+    reference_motion, regula_falsi, required_f_fat, sinusoid_lag, trunk_acceleration,
 )
 
-DYNAMIC, ISOMETRIC, INVERSE = 1, 2, 3
 MODES = {DYNAMIC: "dynamic", ISOMETRIC: "isometric MVC", INVERSE: "inverse"}
 #: Mode 3 integrates eq. (17) with RK4 on at least this many grid steps per
 #: repetition (peak error about 2e-9 relative for Table 1's subjects) ...
@@ -48,15 +48,11 @@ GRID_PER_TIME_CONSTANT = 20
 #: Mode 1 keeps h times the fastest mechanical rate (force-velocity damping,
 #: force-length stiffness) at or below this.
 MECHANICAL_STEP_FACTOR = 0.1
-#: Mode 1 refuses parameter sets that would need sub-steps below this [s].
-MIN_SUBSTEP = 1e-4
 #: Mode 1 refuses a communication step that needs more sub-steps than this.
 MAX_SUBSTEPS_PER_STEP = 1e7
 #: Mode 3 refuses a communication step of more grid steps than this (the
 #: table's fmu_grid_steps).
 MAX_GRID_STEPS_PER_STEP = _limit("fmu_grid_steps").hi
-#: An fmi2Integer holds at most this.
-INT_MAX = 2 ** 31 - 1
 #: t_exhausted until exhaustion (or failure) [s].
 NOT_EXHAUSTED = -1.0
 
@@ -172,9 +168,9 @@ VARIABLES = [
         "Largest internal RK4 step in mode 1 (smaller where the force-"
         "velocity or force-length curve needs it; mode 2 is exact, mode 3 "
         "has its own grid)", **_range("dt_max")),
-    Var("Theta_total", C, "Real", 0.26 * _M_P * _H_S ** 2, "kg.m2",
+    Var("Theta_total", C, "Real", table2_theta(_M_P, _H_S), "kg.m2",
         "Inertia used by the model: Theta (or 0.26 m_P h_S^2) + Theta_device"),
-    Var("r_load_eff", C, "Real", 0.22 * _H_S, "m",
+    Var("r_load_eff", C, "Real", table2_r_load(_H_S), "m",
         "Moment arm used for the own load m: r_load, or 0.22 h_S"),
     Var("a", I, "Real", _default("a"), "1",
         "Muscle activation (modes 1 and 2; set 1 for an MVC); 0, rest, until set; "
@@ -233,12 +229,12 @@ def derived_parameters(v):
     """Theta_total [kg.m2] and r_load_eff [m] from the parameter values ``v``
     (and, set in ``v``, T_rec_eff [s])."""
     v["T_rec_eff"] = effective_T_rec(v["T_fat"], v["T_rec"])
-    theta = v["Theta"] if v["Theta"] > 0.0 else 0.26 * v["m_P"] * v["h_S"] ** 2
-    r_load = v["r_load"] if v["r_load"] > 0.0 else 0.22 * v["h_S"]
+    theta = v["Theta"] if v["Theta"] > 0.0 else table2_theta(v["m_P"], v["h_S"])
+    r_load = v["r_load"] if v["r_load"] > 0.0 else table2_r_load(v["h_S"])
     return theta + v["Theta_device"], r_load
 
 
-class LumbarExtensorModel(ModelBase):
+class LumbarExtensorModel(LumbarStateChecks, ModelBase):
     """State machine of the FMU: values, initialization and stepping.
 
     Values, validity, the clock and the FMU state come from
@@ -432,11 +428,12 @@ class LumbarExtensorModel(ModelBase):
         holds the trunk (acceleration 0, reaction minus the net moment)."""
         v = self.v
         M_m = muscle_moment(v["M_max"], v["a"], fit, self._fl(phi), self._fv(omega))
-        net = M_m - load_moment(v["m"], v["r_load_eff"], v["g"]) - v["M_ext"]
+        M_load = load_moment(v["m"], v["r_load_eff"], v["g"])
+        net = M_m - M_load - v["M_ext"]
         if (phi >= v["phi_max"] and omega >= 0.0 and net > 0.0) or (
                 phi <= v["phi_min"] and omega <= 0.0 and net < 0.0):
             return 0.0, -net
-        return net / v["Theta_total"], 0.0
+        return trunk_acceleration(M_m, M_load, v["M_ext"], v["Theta_total"]), 0.0
 
     def _step_dynamic(self, t0, H):
         """Mode 1 over ``H`` s from local time ``t0``: RK4 for phi and omega
@@ -479,17 +476,17 @@ class LumbarExtensorModel(ModelBase):
 
         phi, omega, fit, M_meas = s["x"]
         Mm0 = moment(phi, omega, fit)
-        acc0 = (Mm0 - M_resist) / theta
+        acc0 = trunk_acceleration(Mm0, M_resist, 0.0, theta)
         stop = s["stop"]
         for i in range(n):
             fit_m = fit_inf + (fit - fit_inf) * E_half
             fit1 = fit_inf + (fit_m - fit_inf) * E_half
             om2 = omega + 0.5 * h * acc0
-            acc2 = (moment(phi + 0.5 * h * omega, om2, fit_m) - M_resist) / theta
+            acc2 = trunk_acceleration(moment(phi + 0.5 * h * omega, om2, fit_m), M_resist, 0.0, theta)
             om3 = omega + 0.5 * h * acc2
-            acc3 = (moment(phi + 0.5 * h * om2, om3, fit_m) - M_resist) / theta
+            acc3 = trunk_acceleration(moment(phi + 0.5 * h * om2, om3, fit_m), M_resist, 0.0, theta)
             om4 = omega + h * acc3
-            acc4 = (moment(phi + h * om3, om4, fit1) - M_resist) / theta
+            acc4 = trunk_acceleration(moment(phi + h * om3, om4, fit1), M_resist, 0.0, theta)
             phi1 = phi + h / 6.0 * (omega + 2.0 * om2 + 2.0 * om3 + om4)
             omega1 = omega + h / 6.0 * (acc0 + 2.0 * acc2 + 2.0 * acc3 + acc4)
             # The end stops are rigid and inelastic: the trunk stops there.
@@ -499,7 +496,7 @@ class LumbarExtensorModel(ModelBase):
             elif phi1 <= lo:
                 phi1, omega1, at_stop = lo, max(omega1, 0.0), -1
             Mm1 = moment(phi1, omega1, fit1)
-            acc1 = (Mm1 - M_resist) / theta
+            acc1 = trunk_acceleration(Mm1, M_resist, 0.0, theta)
             stop = 0.0
             if (at_stop == 1 and acc1 > 0.0) or (at_stop == -1 and acc1 < 0.0):
                 stop = -(Mm1 - M_resist)     # the stop holds the trunk
@@ -741,15 +738,14 @@ class LumbarExtensorModel(ModelBase):
     def _integrate_const(self, points, commit):
         """:meth:`_integrate` for constant f_fl and f_fv (F = c0 + c1 sin(w t)).
 
-        The same RK4 step and the same arithmetic as :meth:`_rk4` with
-        :func:`inverse_fitness_rate`, written out in one loop: the bulk of
-        a mode 3 run, and the N-RM search's cost. ``points`` gives each
+        The same RK4 step as :meth:`_rk4` with :func:`inverse_fitness_rate`,
+        in one loop: the bulk of a mode 3 run, and the N-RM search's cost. ``points`` gives each
         step's end time and F at its midpoint and end (:meth:`_points`,
         :meth:`_grid_points`).
         """
         s = self.s
         fm, Tf, Tr = s["fit_min"], s["T_fat"], s["T_rec"]
-        isfinite = math.isfinite
+        isfinite, rate = math.isfinite, inverse_fitness_rate
         tc, fit0, F0, dF0, d0 = s["tc"], s["fitc"], s["Fc"], s["dFc"], s["dfitc"]
         peak, exh, t_exh = s["peak"], s["exh"], s["t_exh"]
         scan = self._scan
@@ -758,39 +754,15 @@ class LumbarExtensorModel(ModelBase):
             dt = t1 - tc
             half = 0.5 * dt
             # k2, k3, k4 and the end rate: eq. (17), a = F/fit held in [0, 1]
-            f = fit0 + half * d0
-            a = Fm / f
-            if a > 1.0:
-                a = 1.0
-            elif a < 0.0:
-                a = 0.0
-            k2 = (fm - f) * a / Tf + (1.0 - f) * (1.0 - a) / Tr
-            f = fit0 + half * k2
-            a = Fm / f
-            if a > 1.0:
-                a = 1.0
-            elif a < 0.0:
-                a = 0.0
-            k3 = (fm - f) * a / Tf + (1.0 - f) * (1.0 - a) / Tr
-            f = fit0 + dt * k3
-            a = F1 / f
-            if a > 1.0:
-                a = 1.0
-            elif a < 0.0:
-                a = 0.0
-            k4 = (fm - f) * a / Tf + (1.0 - f) * (1.0 - a) / Tr
+            k2 = rate(fit0 + half * d0, Fm, fm, Tf, Tr)
+            k3 = rate(fit0 + half * k2, Fm, fm, Tf, Tr)
+            k4 = rate(fit0 + dt * k3, F1, fm, Tf, Tr)
             fit1 = fit0 + dt / 6.0 * (d0 + 2.0 * k2 + 2.0 * k3 + k4)
             if not (fit1 > 0.0 and isfinite(fit1)):
                 raise ModelError(f"numerical failure in mode 3 near t = "
                                  f"{s['t_start'] + tc + dt!r} s: fitness {fit1}")
             a1 = F1 / fit1
-            if a1 > 1.0:
-                a = 1.0
-            elif a1 < 0.0:
-                a = 0.0
-            else:
-                a = a1
-            d1 = (fm - fit1) * a / Tf + (1.0 - fit1) * (1.0 - a) / Tr
+            d1 = rate(fit1, F1, fm, Tf, Tr)
             if a1 > peak:
                 peak = a1
             g1 = dF1 * fit1 - F1 * d1          # sign of da/dt at t1
@@ -843,97 +815,6 @@ class LumbarExtensorModel(ModelBase):
         if t - s["tc"] > 1e-12 * max(1.0, abs(t)):
             return self._integrate([t], commit=False)
         return s["fitc"], s["Fc"], s["peak"], s["exh"], s["t_exh"]
-
-    # --- state checks ----------------------------------------------------
-
-    STATE_FIXED = ("mode", "h", "n_per", "h1", "fit_min", "T_fat", "T_rec", "const",
-                   "c0", "c1", "w", "M_resist", "m_in", "Mext_in", "t0")
-
-    def _state_reference(self, ref, s):
-        # Mode 3's segment constants follow from the inputs it began with.
-        for name, key in (("m", "m_in"), ("M_ext", "Mext_in")):
-            if key in s:
-                try:
-                    ref.v[name] = self._by_name[name].validate(s[key])
-                except (ModelError, TypeError, ValueError) as e:
-                    raise ModelError(f"FMU state: {key}: {e}") from None
-
-    def _moment_bounds(self):
-        """``(B_m, B_r)``: bounds [N.m] of |M_m| (any angle, velocity,
-        activation and fitness: f_fl <= 1, |f_fv| <= |a0| + |a1| pi/2) and of
-        |M_resist| (any allowed m and M_ext) for the state checks."""
-        v = self.v
-        fv = (abs(v["fv_a0"]) + abs(v["fv_a1"]) * 0.5 * math.pi if v["fv_curve"]
-              else v["fv_bar"])
-        m, M_ext = self._by_name["m"], self._by_name["M_ext"]
-        B_r = load_moment(max(abs(m.lo), abs(m.hi)), v["r_load_eff"], v["g"]) + max(
-            abs(M_ext.lo), abs(M_ext.hi))
-        return v["M_max"] * fv, B_r
-
-    def _check_state(self, s):
-        v = self.v
-        tl = s["tl"]
-        late = tl + 1e-9 * max(1.0, tl)          # rounding of the clock
-        fit_lo = v["fit_min"] * (1.0 - 1e-6)
-        B_m, B_r = self._moment_bounds()
-        if s["mode"] == INVERSE:
-            h = s["h"]
-            check_range("tc", s["tc"], 0.0, late, "s")
-            check_range("tg", s["tg"], 0.0, s["tc"], "s")
-            check_range("t_M", s["t_M"], 0.0, late, "s")
-            if s["k"] < 0 or abs(s["tg"] + s["k"] * h - s["tc"]) > 1e-9 * max(1.0, tl):
-                raise ModelError(f"FMU state: grid step k = {s['k']!r} does not match "
-                                 f"tc = {s['tc']!r} s, tg = {s['tg']!r} s, h = {h!r} s")
-            if tl - s["tc"] > 2.0 * h:
-                raise ModelError(f"FMU state: the committed time tc = {s['tc']!r} s "
-                                 f"lags the FMU time {tl!r} s by more than a grid step")
-            check_range("fitc", s["fitc"], fit_lo, 1.0, "1")
-            F, dF = self._F(s["tc"])
-            d = self._rate(s["fitc"], s["Fc"])
-            for key, x, want in (("Fc", s["Fc"], F), ("dFc", s["dFc"], dF),
-                                 ("dfitc", s["dfitc"], d)):
-                if abs(x - want) > 1e-6 * (1.0 + abs(want)):
-                    raise ModelError(f"FMU state: {key} = {x!r} does not follow from "
-                                     f"the state ({want!r})")
-            # The sensor lags the true moment c + b sin(Omega t) of each
-            # segment: |M| <= |M_resist| + Theta_total A1 Omega^2.
-            b = v["Theta_total"] * v["A1"] * v["Omega"] ** 2
-            check_range("M0", s["M0"], -(B_r + b), B_r + b, "N.m")
-            # Not exhausted: a has stayed below 1 (reaching it is the
-            # exhaustion), but for the start value before the first step.
-            first = s["k"] == 0 and s["tc"] == s["tg"] and s["peak"] == s["Fc"] / s["fitc"]
-            if not s["exh"] and not first:
-                check_range("a_peak", s["peak"], -math.inf, 1.0 + 1e-9, "1")
-            elif s["exh"]:
-                check_range("a_peak", s["peak"], 1.0 - 1e-6, math.inf, "1")
-        else:
-            phi, omega, fit, _ = s["x"]
-            if s["mode"] == ISOMETRIC and (phi, omega) != (v["phi0"], 0.0):
-                raise ModelError(f"FMU state: the locked trunk is at phi = {phi!r} rad, "
-                                 f"omega = {omega!r} rad/s, not phi0 = {v['phi0']!r} rad")
-            check_range("phi", phi, v["phi_min"], v["phi_max"], "rad")
-            lim = self._by_name["omega0"]
-            check_range("omega", omega, lim.lo, lim.hi, "rad/s")
-            check_range("fit", fit, fit_lo, 1.0, "1")
-            check_range("a_peak", s["peak"], 0.0, 1.0, "1")
-            # One repetition per RK4 sub-step at most; a step of H s takes
-            # at most H / MIN_SUBSTEP + 1 of them.
-            check_range("reps", s["reps"], 0, 0 if s["mode"] == ISOMETRIC else min(
-                INT_MAX, s["n"] + int(tl / MIN_SUBSTEP)))
-            # The sensor lags M_m (mode 1: through parabolas, whose values
-            # stay within 1.25 times the bound of their three points).
-            check_range("M_meas", s["x"][3], -2.0 * B_m, 2.0 * B_m, "N.m")
-            check_range("M_stop", s["stop"], -(B_m + B_r), B_m + B_r, "N.m")
-            check_range("alpha", s["alpha"], -(B_m + B_r) / v["Theta_total"],
-                        (B_m + B_r) / v["Theta_total"], "rad/s2")
-            if s["stop"] != 0.0 and (s["alpha"] != 0.0 or phi not in (v["phi_min"],
-                                                                       v["phi_max"])):
-                raise ModelError(f"FMU state: an end-stop moment {s['stop']!r} N.m needs "
-                                 f"the trunk at a stop (phi = {phi!r} rad) and alpha = 0 "
-                                 f"(alpha = {s['alpha']!r} rad/s2)")
-            if s["sat_since"] is not None:
-                check_range("sat_since", s["sat_since"], 0.0, late, "s")
-        check_range("t_exhausted", s["t_exh"], 0.0, late, "s")
 
     # --- outputs ---------------------------------------------------------
 

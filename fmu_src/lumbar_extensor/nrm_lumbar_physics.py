@@ -160,7 +160,7 @@ def inverse_fitness_rate(fit, f_fat, fit_min, T_fat, T_rec):
         a = 1.0
     elif a < 0.0:
         a = 0.0
-    return (fit_min - fit) * a / T_fat + (1.0 - fit) * (1.0 - a) / T_rec
+    return fitness_rate(fit, a, fit_min, T_fat, T_rec)
 
 
 def required_f_fat(alpha, M_resist, Theta, M_max, f_fl, f_fv):
@@ -174,11 +174,6 @@ def required_f_fat(alpha, M_resist, Theta, M_max, f_fl, f_fv):
 
 
 # --- measurement -------------------------------------------------------------
-
-def sensor_rate(M_true, M_meas, T_s):
-    """First-order lag of the moment measurement, eq. (12) [N.m/s]."""
-    return (M_true - M_meas) / T_s
-
 
 def _exp_difference(k, T_s, h):
     """``(exp(-k h) - exp(-h/T_s)) / (1/T_s - k)``, without cancellation."""

@@ -2,7 +2,7 @@
 
 A thin layer: variables, validation and outputs live in
 :mod:`nrm_trainer_model` (equations in :mod:`nrm_trainer_physics`), the FMI
-plumbing shared by all nrm FMUs in :mod:`nrm_fmi_common`. Module names are
+plumbing shared by all nrm FMUs in :mod:`nrm_fmi_common` and :mod:`nrm_fmi_slave`. Module names are
 unique across the project's FMUs on purpose (one process may load several).
 """
 
@@ -11,7 +11,7 @@ from pythonfmu.default_experiment import DefaultExperiment
 import nrm_trainer_model
 import nrm_limits
 import nrm_trainer_physics
-from nrm_fmi_common import ModelSlave
+from nrm_fmi_slave import ModelSlave
 from nrm_trainer_model import VARIABLES, TrainerDeviceModel
 
 #: The class the FMU's native bridge instantiates.

@@ -63,21 +63,25 @@ class FmuSpec:
 
 
 COMMON = "common/nrm_fmi_common.py"
+#: The pythonfmu slave every FMU wraps its model in.
+SLAVE = "common/nrm_fmi_slave.py"
 #: The table of allowed values: every FMU takes its variables' ranges from it.
 LIMITS = "common/nrm_limits.py"
 LUMBAR_PHYSICS = "lumbar_extensor/nrm_lumbar_physics.py"
 MODEL_IDENTIFIER = "LumbarExtensor"
 FMUS = {spec.name: spec for spec in (
     FmuSpec("LumbarExtensor", "lumbar_extensor", "nrm_lumbar_extensor.py",
-            (COMMON, LIMITS, "lumbar_extensor/nrm_lumbar_model.py", LUMBAR_PHYSICS),
+            (COMMON, SLAVE, LIMITS, "lumbar_extensor/nrm_lumbar_model.py",
+             "lumbar_extensor/nrm_lumbar_states.py", LUMBAR_PHYSICS),
             "nrm_lumbar_model"),
     FmuSpec("TrainerDevice", "trainer_device", "nrm_trainer_device.py",
-            (COMMON, LIMITS, "trainer_device/nrm_trainer_model.py",
+            (COMMON, SLAVE, LIMITS, "trainer_device/nrm_trainer_model.py",
              "trainer_device/nrm_trainer_physics.py"),
             "nrm_trainer_model"),
     FmuSpec("ActivationController", "activation_controller",
             "nrm_activation_controller.py",
-            (COMMON, LIMITS, "activation_controller/nrm_controller_model.py", LUMBAR_PHYSICS),
+            (COMMON, SLAVE, LIMITS, "activation_controller/nrm_controller_model.py",
+             LUMBAR_PHYSICS),
             "nrm_controller_model"),
 )}
 #: The native bridge's C sources, relative to SOURCE_DIR (the FMI functions;
