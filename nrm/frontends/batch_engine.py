@@ -56,6 +56,8 @@ class Dask:
     """A dask.distributed client on a local cluster or an existing scheduler."""
 
     def __init__(self, workers, scheduler, timeout):
+        import dask.distributed  # noqa: F401  (imported before the connection's clock starts)
+
         restore_dask_defaults()
         self.cluster = None
         self.scratch = None
