@@ -1,5 +1,5 @@
 """The options shared by several commands: the MVC recording options of
-every command that fits a recording, and the FMU kind (:func:`add_fmu_kind_option`).
+every command that fits a recording (the FMU kind is in :mod:`nrm.frontends.options`).
 
 ``nrm mvc fit FILE...`` and the commands taking ``--mvc FILE...``
 (``predict``, ``ssp export``, and any other through :func:`add_mvc_options`
@@ -8,6 +8,7 @@ units, the model, one file or several trials. SI units: time [s], moment [N.m].
 """
 
 from nrm.frontends.errors import CliError
+from nrm.frontends.options import limit_type
 
 #: The theta options that conflict with --mvc (dest -> option).
 THETA_OPTIONS = {"m_max": "--m-max", "t_fat": "--t-fat", "fit_min": "--fit-min",
@@ -15,22 +16,6 @@ THETA_OPTIONS = {"m_max": "--m-max", "t_fat": "--t-fat", "fit_min": "--fit-min",
 
 
 #: Help of --fmu-kind, the same for every command that runs the FMUs.
-FMU_KIND_HELP = (
-    "the kind of FMU to run (the LumbarExtensor's, and the trainer's and controller's "
-    "where the command couples them): native (C, needs only the C runtime; built on "
-    "first use with the system C compiler) or python (pythonfmu, the readable "
-    "reference); the same answers, the native one several times faster. Default: "
-    "NRM_FMU_KIND, else native; beats NRM_FMU when that file is of the other kind")
-
-
-def add_fmu_kind_option(parser):
-    """Add ``--fmu-kind native|python`` (see :func:`nrm.fmi.cache.requested_kind`);
-    the CLI's main applies it with :func:`nrm.fmi.cache.select_kind`."""
-    from nrm.fmi.kinds import FMU_KINDS
-    parser.add_argument("--fmu-kind", choices=FMU_KINDS, default=None,
-                        help=FMU_KIND_HELP)
-
-
 def _unit_type(kind):
     """An argparse type: a unit spelling (any case) -> its canonical name."""
     import argparse
@@ -97,13 +82,12 @@ def add_choice_options(g, each=""):
     g.add_argument("--sheet", metavar="NAME", default=None,
                    help="of an .xlsx workbook: the sheet's name or 1-based number (default: "
                         f"the first sheet){for_each}")
-    from nrm.frontends.cli import _limit
-    g.add_argument("--contraction", metavar="K", type=_limit("recording_contraction"),
+    g.add_argument("--contraction", metavar="K", type=limit_type("recording_contraction"),
                    default=None,
                    help="of several contractions in one recording, fit the K-th (1-based; "
                         f"{_allowed('recording_contraction')}; default: several are an "
                         f"error){for_each}")
-    g.add_argument("--filter-hz", metavar="HZ", type=_limit("filter_hz"),
+    g.add_argument("--filter-hz", metavar="HZ", type=limit_type("filter_hz"),
                    default=None,
                    help="the device's low-pass filter cut-off [Hz], below half the sampling "
                         "rate: noted with the fit (correlated residuals are then expected; "
