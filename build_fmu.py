@@ -6,7 +6,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from nrm.fmi.build import main  # noqa: E402
+from nrm.fmi.build_cli import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -354,7 +354,7 @@ def other_build(tmp_path_factory):
     model.write_text(text.replace(*CHANGED_LINE))
     fmu = root / "LumbarExtensor.fmu"
     env = dict(os.environ, PYTHONPATH=str(root))
-    subprocess.run([sys.executable, "-m", "nrm.fmi.build", "--fmu", "LumbarExtensor",
+    subprocess.run([sys.executable, "-m", "nrm.fmi.build_cli", "--fmu", "LumbarExtensor",
                     "--output", str(fmu)], cwd=root, env=env, check=True,
                    capture_output=True)
     zipfile.ZipFile(fmu).extractall(root / "unzipped")

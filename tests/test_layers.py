@@ -32,18 +32,7 @@ LAYERS = {"limits": 0, "subject": 1, "fmi": 2, "formulas": 2, "experiments": 3,
 
 #: Private names a module still imports from another, each with the reason;
 #: to be removed as the importing module is changed.
-PENDING_PRIVATE = {
-    # nrm.experiments.recording is reworked elsewhere: the public names
-    # exist (duration_text, merge_linear, moving_median, set_samples,
-    # TIME_SPELLINGS, MOMENT_SPELLINGS, canonical_spelling).
-    ("nrm.experiments.recording", "nrm.experiments.adequacy", "_duration"),
-    ("nrm.experiments.recording", "nrm.experiments.adequacy", "_merge_linear"),
-    ("nrm.experiments.recording", "nrm.experiments.adequacy", "_moving_median"),
-    ("nrm.experiments.recording", "nrm.experiments.mvc", "_set_samples"),
-    ("nrm.experiments.recording", "nrm.experiments.units", "_MOMENT_SPELLINGS"),
-    ("nrm.experiments.recording", "nrm.experiments.units", "_TIME_SPELLINGS"),
-    ("nrm.experiments.recording", "nrm.experiments.units", "_canonical_unit"),
-}
+PENDING_PRIVATE = set()
 
 
 def module_name(path, root=ROOT):

@@ -385,8 +385,3 @@ def pattern_warnings(recording, fit):
             f"{check.largest:.3g} N.m, more than {100 * PATTERN_FLOOR:g} % of M_max): eq. (13) "
             "does not describe this curve (a drift, clipping, a second effort?); check the "
             "recording"]
-
-
-# The names nrm.experiments.recording imported before they were public
-# (to go once it imports the public ones).
-_duration, _merge_linear, _moving_median = duration_text, merge_linear, moving_median

@@ -67,7 +67,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from nrm.experiments.adequacy import _duration, _moving_median
+from nrm.experiments.adequacy import duration_text, moving_median
 from nrm.experiments.mvc import MvcRecording
 from nrm.limits import limit
 
@@ -263,11 +263,11 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
     n = t.size
     dt_med = float(np.median(np.diff(t)))
     if dt_med > MAX_SAMPLE_INTERVAL:
-        raise ValueError(f"{source}: sample interval {_duration(dt_med)}, recording "
-                         f"{_duration(float(t[-1] - t[0]))}: {_unit_hint(raw)}; allowed: a "
+        raise ValueError(f"{source}: sample interval {duration_text(dt_med)}, recording "
+                         f"{duration_text(float(t[-1] - t[0]))}: {_unit_hint(raw)}; allowed: a "
                          f"median sample interval of at most {MAX_SAMPLE_INTERVAL:g} s "
                          "(recording_sample_interval)")
-    s = _moving_median(m)
+    s = moving_median(m)
     ip = int(np.argmax(s))
     peak = float(s[ip])
     start = float(np.median(m[:min(5, n)]))
@@ -314,7 +314,7 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
         raise NoContractionError(f"{source}: no contraction found: only {tt.size} samples "
                                  "between the onset and the release (at least 8 needed)")
     if tt[-1] > MAX_CONTRACTION:
-        raise ValueError(f"{source}: contraction {_duration(float(tt[-1]))} long: "
+        raise ValueError(f"{source}: contraction {duration_text(float(tt[-1]))} long: "
                          f"{_unit_hint(raw)}; allowed: at most {MAX_CONTRACTION:g} s "
                          "(recording_duration)")
     return Contraction(onset=float(onset), release=release, baseline=float(baseline_at_onset),
@@ -407,7 +407,7 @@ def _release(t, y, ip, onset, sigma):
     """(release [s] or None, its index, the first index after the drop) of
     the baseline-free moment ``y``; ``ip``: the peak's index."""
     n = t.size
-    sy = _moving_median(y)
+    sy = moving_median(y)
     release, i_rel, i_post = None, n - 1, n
     dt_med = float(np.median(np.diff(t)))
     h = max(1, int(round(0.05 / dt_med)))
@@ -527,7 +527,7 @@ def _check_single_contraction(source, t, y, onset, sigma, k):
     peak) reaching a quarter of the peak, separated by returns below it
     longer than MIN_REST s."""
     after = t >= onset
-    tt, yy = t[after], _moving_median(y[after])
+    tt, yy = t[after], moving_median(y[after])
     if tt.size < 3:
         return
     top = float(np.max(yy))

@@ -526,8 +526,3 @@ def _better(new, old):
 def _positive(name, value, unit):
     if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
         raise ValueError(f"{name} = {value!r} is out of range; allowed: (0, inf) {unit}")
-
-
-# The names nrm.experiments.recording imported before they were public
-# (to go once it imports the public ones).
-_set_samples = set_samples

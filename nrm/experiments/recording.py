@@ -22,7 +22,7 @@ import numpy as np
 
 from nrm.experiments.adequacy import (  # noqa: F401  (re-exported)
     LINEARITY_LEVEL, MIN_CONTRACTION, MIN_FATIGUE_SPANS, NOISE_FLOOR_FRACTION, PLAUSIBLE,
-    RESIDUAL_NOISE_FACTOR, LinearityCheck, _merge_linear, adequacy_warnings,
+    RESIDUAL_NOISE_FACTOR, LinearityCheck, merge_linear, adequacy_warnings,
     duration_warnings, linearity_check, pattern_warnings, plausibility_warnings,
 )
 from nrm.experiments.detection import (  # noqa: F401  (re-exported)
@@ -227,7 +227,7 @@ def fit_recording(source, model="eq13", time_column=None, moment_column=None,
              + [w for w in fit.warnings if is_correlation_note(w)]
              + ([filter_note(filter_hz, raw)] if filter_hz is not None else []))
     warnings = (list(detection.warnings) + clip_warnings
-                + _merge_linear(fit_warnings, adequacy)
+                + merge_linear(fit_warnings, adequacy)
                 + plausibility_warnings(fit, detection.noise, fitted, filter_hz)
                 + pattern_warnings(fitted, fit)
                 # A linear decline already says fit_min and T_fat are unreliable.

@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from nrm.experiments.mvc import _set_samples
+from nrm.experiments.mvc import set_samples
 from nrm.experiments.units import (
-    MOMENT_UNIT_HELP, MOMENT_UNITS, TIME_UNIT_HELP, TIME_UNITS, _MOMENT_SPELLINGS,
-    _TIME_SPELLINGS, _canonical_unit, canonical_unit,
+    MOMENT_UNIT_HELP, MOMENT_UNITS, TIME_UNIT_HELP, TIME_UNITS, MOMENT_SPELLINGS,
+    TIME_SPELLINGS, canonical_spelling, canonical_unit,
 )
 from nrm.limits import limit
 
@@ -86,7 +86,7 @@ class RawRecording:
     warnings: tuple = ()
 
     def __post_init__(self):
-        _set_samples(self, f"{self.source}: the recording", f"{self.source}: time stamps")
+        set_samples(self, f"{self.source}: the recording", f"{self.source}: time stamps")
 
     @classmethod
     def of(cls, recording):
@@ -121,8 +121,8 @@ def _split_name(header):
     if m:
         return m.group(1).strip(), m.group(2)
     m = re.match(r"^(.*?)\s*[_/ ]\s*([^_/ ]+)$", h)
-    if m and (_canonical_unit(m.group(2), _TIME_SPELLINGS)
-              or _canonical_unit(m.group(2), _MOMENT_SPELLINGS)):
+    if m and (canonical_spelling(m.group(2), TIME_SPELLINGS)
+              or canonical_spelling(m.group(2), MOMENT_SPELLINGS)):
         return m.group(1).strip(), m.group(2)
     return h, None
 
@@ -131,8 +131,8 @@ def _classify(header):
     """'time', 'moment' or None, and the canonical unit found (or None)."""
     base, unit_text = _split_name(header)
     b = base.lower()
-    t_unit = _canonical_unit(unit_text, _TIME_SPELLINGS) if unit_text else None
-    m_unit = _canonical_unit(unit_text, _MOMENT_SPELLINGS) if unit_text else None
+    t_unit = canonical_spelling(unit_text, TIME_SPELLINGS) if unit_text else None
+    m_unit = canonical_spelling(unit_text, MOMENT_SPELLINGS) if unit_text else None
     if b in _TIME_NAMES or "time" in b:
         return "time", t_unit
     if b in _MOMENT_NAMES or any(w in b for w in _MOMENT_WORDS):
@@ -248,9 +248,9 @@ def read_recording(path, time_column=None, moment_column=None, time_unit=None,
                              time_unit, moment_unit)
     how = {}
     it, im = _columns(source, headers, time_column, moment_column, how)
-    tu = _unit_of(source, headers, it, time_unit, _TIME_SPELLINGS, "time",
+    tu = _unit_of(source, headers, it, time_unit, TIME_SPELLINGS, "time",
                   "time_unit (--time-unit)", "s, ms", how)
-    mu = _unit_of(source, headers, im, moment_unit, _MOMENT_SPELLINGS, "moment",
+    mu = _unit_of(source, headers, im, moment_unit, MOMENT_SPELLINGS, "moment",
                   "moment_unit (--moment-unit)", "Nm, kNm, ftlb", how)
     t, m, good_lines, dropped, warnings = _samples(source, rows[first:], it, im, headers,
                                                    decimal)
@@ -373,8 +373,8 @@ def _header(source, rows, decimal, delim, time_column, moment_column, time_unit,
                              "columns by number and both units")
     else:
         headers = [c.strip().strip('"').strip() for c in rows[first - 1][1]]
-        units = [_canonical_unit(h.strip("[]() "), _TIME_SPELLINGS)
-                 or _canonical_unit(h.strip("[]() "), _MOMENT_SPELLINGS) for h in headers]
+        units = [canonical_spelling(h.strip("[]() "), TIME_SPELLINGS)
+                 or canonical_spelling(h.strip("[]() "), MOMENT_SPELLINGS) for h in headers]
         if first >= 2 and any(units) and all(u or not h for u, h in zip(units, headers)):
             # A row of units under the row of names: "Time;Moment" then "s;Nm".
             names = [c.strip().strip('"').strip() for c in rows[first - 2][1]]
@@ -419,7 +419,7 @@ def _unit_of(source, headers, index, given, spellings, kind, option, allowed, ho
         how[f"{kind}_unit"] = "given"
         return given
     _, unit_text = _split_name(headers[index])
-    unit = _canonical_unit(unit_text, spellings) if unit_text else None
+    unit = canonical_spelling(unit_text, spellings) if unit_text else None
     if unit is None:
         said = f" ({unit_text!r} is not one)" if unit_text else ""
         raise ValueError(f"{source}: the unit of the {kind} column {headers[index]!r} is "

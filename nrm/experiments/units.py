@@ -47,9 +47,3 @@ def canonical_unit(text, kind):
 TIME_UNIT_HELP = "s, ms (also sec, msec; any case)"
 MOMENT_UNIT_HELP = ("Nm (also N.m, N·m, N-m), kNm (kN.m), ftlb (ft.lbf, ft-lb, ft.lb, "
                     "lbf.ft, lb-ft); any case")
-
-
-# The names nrm.experiments.recording imported before they were public
-# (to go once it imports the public ones).
-_TIME_SPELLINGS, _MOMENT_SPELLINGS = TIME_SPELLINGS, MOMENT_SPELLINGS
-_canonical_unit = canonical_spelling

@@ -10,7 +10,7 @@ only; Windows users take the native FMUs, ``--native``), and adds a
 ``index.html`` rendered from them with the equations, a figure and the
 variable table (:mod:`nrm.fmi.docpage`).
 
-Use ``python build_fmu.py`` (or ``python -m nrm.fmi.build``); Python code
+Use ``python build_fmu.py`` (or ``python -m nrm.fmi.build_cli``); Python code
 should call :func:`build_in_subprocess`, which keeps the FMU's modules out
 of the calling process (a process that imported them would run those
 instead of the ones inside the FMU).
@@ -28,7 +28,6 @@ build leaves the destination as it was (no partial file, an existing FMU
 untouched).
 """
 
-import argparse
 from dataclasses import dataclass
 import hashlib
 import os
@@ -127,7 +126,7 @@ def source_hash(name=MODEL_IDENTIFIER):
     return digest.hexdigest()[:16]
 
 
-def _compiler():
+def c_compiler():
     for candidate in (os.environ.get("CC"), "cc", "gcc", "clang"):
         if candidate and shutil.which(candidate):
             return shutil.which(candidate)
@@ -147,7 +146,7 @@ def _compile_bridge(out_path):
                       "pythonfmu's own binary and reports invalid input as "
                       "fmi2Discard", stacklevel=2)
         return False
-    cc = _compiler()
+    cc = c_compiler()
     if cc is None:
         warnings.warn("no C compiler found (set CC): the FMU is built with "
                       "pythonfmu's own Linux binary and reports invalid input as "
@@ -321,7 +320,7 @@ def build(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
 def build_in_subprocess(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
     """Build FMU ``name`` in a fresh Python process; return its path."""
     spec_of(name)
-    cmd = [sys.executable, "-m", "nrm.fmi.build", "--fmu", name, "--output", str(output)]
+    cmd = [sys.executable, "-m", "nrm.fmi.build_cli", "--fmu", name, "--output", str(output)]
     if pythonfmu_binary:
         cmd.append("--pythonfmu-binary")
     root = str(SOURCE_DIR.parent)
@@ -334,61 +333,3 @@ def build_in_subprocess(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
         lines = result.stderr.strip().splitlines() or ["(no message)"]
         raise RuntimeError(f"building the FMU failed: {lines[-1]}")
     return Path(output)
-
-
-def main(argv=None):
-    parser = argparse.ArgumentParser(
-        prog="build_fmu.py",
-        description="Build the project's FMI 2.0 co-simulation FMUs "
-                    f"({', '.join(FMUS)}) into dist/, or one of them with --fmu.")
-    parser.add_argument("--fmu", choices=list(FMUS), default=None,
-                        help="build only this FMU (default: all)")
-    parser.add_argument("--output", "-o", default=None,
-                        help="FMU file to write (with --fmu, or for LumbarExtensor "
-                             "alone; default: dist/NAME.fmu)")
-    parser.add_argument("--dist", default="dist",
-                        help="folder for the FMUs when building all (default: dist)")
-    parser.add_argument("--pythonfmu-binary", "--no-shim", action="store_true",
-                        dest="pythonfmu_binary",
-                        help="keep pythonfmu's own Linux binary instead of the "
-                             "native bridge (invalid input then gives "
-                             "fmi2Discard, not fmi2Error)")
-    parser.add_argument("--ssp", action="store_true",
-                        help="then build the SSP packages (LumbarTraining.ssp, "
-                             "LumbarInverse.ssp) from the FMUs in --dist with "
-                             "ssp/make_ssp.py (source checkout only)")
-    parser.add_argument("--native", action="store_true",
-                        help="build the native C FMUs (no Python inside; linux64 and "
-                             "win64) into DIST/native/ instead, and with --ssp their "
-                             "SSP packages (see nrm/fmi/native_build.py)")
-    args = parser.parse_args(argv)
-    if args.native:
-        from nrm.fmi.native_build import main_native
-        return main_native(Path(args.dist) / "native", args.fmu, args.ssp)
-    if args.output is not None or args.fmu is not None:
-        name = args.fmu or MODEL_IDENTIFIER
-        output = args.output or f"{args.dist}/{name}.fmu"
-        names = [(name, output)]
-    else:
-        names = [(name, f"{args.dist}/{name}.fmu") for name in FMUS]
-    for name, output in names:
-        path = build(output, pythonfmu_binary=args.pythonfmu_binary, name=name)
-        print(path)
-    if args.ssp:
-        return _build_ssp(args.dist)
-    return 0
-
-
-def _build_ssp(dist):
-    """Run ``ssp/make_ssp.py --dist DIST`` in a fresh process (this one has
-    imported the FMUs' modules, which would shadow those inside the FMUs)."""
-    script = SOURCE_DIR.parent / "ssp" / "make_ssp.py"
-    if not script.is_file():
-        print("build_fmu.py: error: --ssp needs the source tree (ssp/make_ssp.py)",
-              file=sys.stderr)
-        return 2
-    return subprocess.run([sys.executable, str(script), "--dist", str(dist)]).returncode
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -74,10 +74,10 @@ def native_source_hash(name=MODEL_IDENTIFIER):
     come from them), the C sources and headers, the build and generator
     modules, and the C compiler's identity."""
     import hashlib
-    from nrm.fmi.build import SOURCE_DIR, _compiler
+    from nrm.fmi.build import SOURCE_DIR, c_compiler as compiler
     native = _native_module()
     spec = native.NATIVE_MODELS[name]
-    digest = hashlib.sha256(f"twin {source_hash(name)}\ncc {_compiler()}\n".encode())
+    digest = hashlib.sha256(f"twin {source_hash(name)}\ncc {compiler()}\n".encode())
     files = [SOURCE_DIR / f for f in native.SHARED_SOURCES + native.SHARED_HEADERS
              + spec.sources]
     files += sorted({h for f in spec.sources for h in (SOURCE_DIR / f).parent.glob("*.h")})
@@ -240,8 +240,8 @@ def build_fmu(output, name=MODEL_IDENTIFIER, kind="python"):
 def c_compiler():
     """The system C compiler the native build uses (``CC``, cc, gcc or
     clang), or None."""
-    from nrm.fmi.build import _compiler
-    return _compiler()
+    from nrm.fmi.build import c_compiler as compiler
+    return compiler()
 
 
 def kind_key():

@@ -150,7 +150,7 @@ def _run(cmd, cwd, what):
 
 
 def compile_linux(folder, sources, out_name):
-    cc = _build._compiler()
+    cc = _build.c_compiler()
     if cc is None:
         raise BuildError("no C compiler found for the native Linux binaries (set CC)")
     cmd = [cc, "-shared", "-fPIC", "-fvisibility=hidden", *COMMON_FLAGS,

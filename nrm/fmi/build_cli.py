@@ -1,0 +1,70 @@
+"""The build's command line: ``python build_fmu.py`` (or ``python -m
+nrm.fmi.build_cli``) builds the Python FMUs (:mod:`nrm.fmi.build`), with
+``--native`` the native C FMUs (:mod:`nrm.fmi.native_build`), with
+``--ssp`` also the SSP packages. It stands above both builds, which do not
+import it."""
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+from nrm.fmi.build import FMUS, MODEL_IDENTIFIER, SOURCE_DIR, build
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(
+        prog="build_fmu.py",
+        description="Build the project's FMI 2.0 co-simulation FMUs "
+                    f"({', '.join(FMUS)}) into dist/, or one of them with --fmu.")
+    parser.add_argument("--fmu", choices=list(FMUS), default=None,
+                        help="build only this FMU (default: all)")
+    parser.add_argument("--output", "-o", default=None,
+                        help="FMU file to write (with --fmu, or for LumbarExtensor "
+                             "alone; default: dist/NAME.fmu)")
+    parser.add_argument("--dist", default="dist",
+                        help="folder for the FMUs when building all (default: dist)")
+    parser.add_argument("--pythonfmu-binary", "--no-shim", action="store_true",
+                        dest="pythonfmu_binary",
+                        help="keep pythonfmu's own Linux binary instead of the "
+                             "native bridge (invalid input then gives "
+                             "fmi2Discard, not fmi2Error)")
+    parser.add_argument("--ssp", action="store_true",
+                        help="then build the SSP packages (LumbarTraining.ssp, "
+                             "LumbarInverse.ssp) from the FMUs in --dist with "
+                             "ssp/make_ssp.py (source checkout only)")
+    parser.add_argument("--native", action="store_true",
+                        help="build the native C FMUs (no Python inside; linux64 and "
+                             "win64) into DIST/native/ instead, and with --ssp their "
+                             "SSP packages (see nrm/fmi/native_build.py)")
+    args = parser.parse_args(argv)
+    if args.native:
+        from nrm.fmi.native_build import main_native
+        return main_native(Path(args.dist) / "native", args.fmu, args.ssp)
+    if args.output is not None or args.fmu is not None:
+        name = args.fmu or MODEL_IDENTIFIER
+        output = args.output or f"{args.dist}/{name}.fmu"
+        names = [(name, output)]
+    else:
+        names = [(name, f"{args.dist}/{name}.fmu") for name in FMUS]
+    for name, output in names:
+        path = build(output, pythonfmu_binary=args.pythonfmu_binary, name=name)
+        print(path)
+    if args.ssp:
+        return _build_ssp(args.dist)
+    return 0
+
+
+def _build_ssp(dist):
+    """Run ``ssp/make_ssp.py --dist DIST`` in a fresh process (this one has
+    imported the FMUs' modules, which would shadow those inside the FMUs)."""
+    script = SOURCE_DIR.parent / "ssp" / "make_ssp.py"
+    if not script.is_file():
+        print("build_fmu.py: error: --ssp needs the source tree (ssp/make_ssp.py)",
+              file=sys.stderr)
+        return 2
+    return subprocess.run([sys.executable, str(script), "--dist", str(dist)]).returncode
+
+
+if __name__ == "__main__":
+    sys.exit(main())
