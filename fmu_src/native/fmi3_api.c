@@ -1,0 +1,1097 @@
+/* fmi3_api.c -- the FMI 3.0 functions, written once over any nrm model
+ * (nrm_model.h): the second API file beside fmi2_api.c, over the same
+ * models and the same base (nrm_model_base.c).
+ *
+ * Co-simulation behaves as the FMI 2.0 FMU does: every rejected call
+ * returns fmi3Error with a logged message (category logStatusError, passed
+ * to the logger even with logging off) and makes the instance invalid until
+ * fmi3Reset or the restore of a state saved while valid; the host's own
+ * mistakes with FMU states leave the instance as it was. Real variables
+ * are Float64, Integer ones Int32, Boolean ones Boolean.
+ *
+ * Compiled with -DNRM_WITH_ME for a model that also defines
+ * nrm_this_me_model (nrm_me.h): then fmi3InstantiateModelExchange gives an
+ * instance whose continuous states the host integrates (nrm_me_base.c);
+ * the derivatives and event indicators are the extra Float64 variables of
+ * the Model Exchange description (value references from n_vars on).
+ */
+#include "fmi3Functions.h"
+#include "nrm_model.h"
+#include "nrm_limits.h"
+#ifdef NRM_WITH_ME
+#include "nrm_me_base.h"
+#endif
+
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#ifdef _WIN32
+#include <windows.h>
+static SRWLOCK registry_lock = SRWLOCK_INIT;
+#define LOCK() AcquireSRWLockExclusive(&registry_lock)
+#define UNLOCK() ReleaseSRWLockExclusive(&registry_lock)
+#else
+#include <pthread.h>
+static pthread_mutex_t registry_lock = PTHREAD_MUTEX_INITIALIZER;
+#define LOCK() pthread_mutex_lock(&registry_lock)
+#define UNLOCK() pthread_mutex_unlock(&registry_lock)
+#endif
+
+#define INSTANCE_MAGIC 0x6e726d33u /* "nrm3" */
+
+typedef struct saved {
+    struct saved *next;
+    nrm_state *state;
+} saved;
+
+enum { CS = 0, ME = 1 };
+
+typedef struct {
+    unsigned magic;
+    int type;                /* CS or ME */
+    char *name;
+    fmi3LogMessageCallback logger;
+    fmi3InstanceEnvironment environment;
+    int logging_on;
+    nrm_instance *m;
+    int init_mode;           /* between fmi3EnterInitializationMode and Exit */
+    int terminated;
+    int status;
+    saved *states;
+#ifdef NRM_WITH_ME
+    nrm_me *me;
+    int event_mode;
+#endif
+} instance;
+
+/* --- registry of live instances ---------------------------------------- */
+
+static instance **registry = NULL;
+static size_t n_registry = 0, max_registry = 0;
+
+static int register_instance(instance *c) {
+    int ok = 1;
+    LOCK();
+    if (n_registry == max_registry) {
+        size_t max = max_registry ? 2 * max_registry : 16;
+        instance **grown = (instance **)realloc(registry, max * sizeof(instance *));
+        if (grown) { registry = grown; max_registry = max; }
+        else ok = 0;
+    }
+    if (ok) registry[n_registry++] = c;
+    UNLOCK();
+    return ok;
+}
+
+static int unregister_instance(const void *p) {
+    size_t i;
+    int found = 0;
+    LOCK();
+    for (i = 0; i < n_registry; i++)
+        if ((const void *)registry[i] == p) {
+            registry[i] = registry[--n_registry];
+            found = 1;
+            break;
+        }
+    if (n_registry == 0) {
+        free(registry);
+        registry = NULL;
+        max_registry = 0;
+    }
+    UNLOCK();
+    return found;
+}
+
+static instance *live(const void *p) {
+    size_t i;
+    instance *c = NULL;
+    if (!p) return NULL;
+    LOCK();
+    for (i = 0; i < n_registry; i++)
+        if ((const void *)registry[i] == p) { c = registry[i]; break; }
+    UNLOCK();
+    if (c && c->magic != INSTANCE_MAGIC) c = NULL;
+    return c;
+}
+
+/* --- messages ---------------------------------------------------------- */
+
+static char *dup_string(const char *s) {
+    size_t n = strlen(s) + 1;
+    char *d = (char *)malloc(n);
+    if (d) memcpy(d, s, n);
+    return d;
+}
+
+static void log_error(instance *c, const char *message) {
+    c->status = fmi3Error;
+    if (c->logger) c->logger(c->environment, fmi3Error, "logStatusError", message);
+}
+
+/* Log and make the instance invalid. */
+static void fail(instance *c, const char *format, ...) {
+    char message[NRM_MSG_SIZE + 256];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(message, sizeof message, format, args);
+    va_end(args);
+    nrm_invalidate(c->m, message);
+    log_error(c, message);
+}
+
+/* The host's mistake: fmi3Error with a message, the instance unchanged. */
+static void refuse(instance *c, const char *format, ...) {
+    char message[NRM_MSG_SIZE + 256];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(message, sizeof message, format, args);
+    va_end(args);
+    log_error(c, message);
+}
+
+static fmi3Status model_error(instance *c, const char *what) {
+    fail(c, "%s: %s", what, c->m->msg);
+    return fmi3Error;
+}
+
+static int not_failed(instance *c, const char *what) {
+    if (!c->m->failed) return 1;
+    fail(c, "%s: the FMU is in error state since an earlier call was rejected (%s); call "
+         "fmi3Reset or restore a state saved while valid", what, c->m->why);
+    return 0;
+}
+
+#define INSTANCE(p) instance *c = live(p); if (!c) return fmi3Error; c->status = fmi3OK
+
+/* --- creation ---------------------------------------------------------- */
+
+const char *fmi3GetVersion(void) { return fmi3Version; }
+
+static void free_instance(instance *c) {
+    saved *s, *next;
+    for (s = c->states; s; s = next) {
+        next = s->next;
+        nrm_state_free(s->state);
+        free(s);
+    }
+#ifdef NRM_WITH_ME
+    nrm_me_free(c->me);
+#endif
+    nrm_free(c->m);
+    free(c->name);
+    free(c);
+}
+
+static instance *instantiate(int type, fmi3String instanceName, fmi3String token,
+                             fmi3Boolean loggingOn, fmi3InstanceEnvironment environment,
+                             fmi3LogMessageCallback logMessage) {
+    const nrm_model *model = &nrm_this_model;
+    instance *c = (instance *)calloc(1, sizeof(instance));
+    if (c) {
+        c->logger = logMessage;
+        c->environment = environment;
+        c->type = type;
+        c->name = dup_string(instanceName ? instanceName : "");
+    }
+    if (!c || !c->name) {
+        if (logMessage)
+            logMessage(environment, fmi3Error, "logStatusError", "fmi3Instantiate: out of memory");
+        if (c) free(c);
+        return NULL;
+    }
+    c->logging_on = loggingOn;
+    if (!token || !*token) {
+        refuse(c, "fmi3Instantiate: instantiationToken is %s; pass the instantiationToken of "
+               "the FMU's modelDescription.xml", token ? "empty" : "NULL");
+    } else if (strcmp(token, model->guid) != 0) {
+        refuse(c, "fmi3Instantiate: instantiationToken %.300s does not match this FMU's %s: "
+               "the host read the modelDescription.xml of another build", token, model->guid);
+    } else if (!(c->m = nrm_new(model))) {
+        refuse(c, "fmi3Instantiate: out of memory");
+#ifdef NRM_WITH_ME
+    } else if (type == ME && !(c->me = nrm_me_new(c->m, &nrm_this_me_model))) {
+        refuse(c, "fmi3Instantiate: out of memory");
+#endif
+    } else if (!register_instance(c)) {
+        refuse(c, "fmi3Instantiate: out of memory");
+    } else {
+        c->magic = INSTANCE_MAGIC;
+        return c;
+    }
+    free_instance(c);
+    return NULL;
+}
+
+fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName,
+                                          fmi3String instantiationToken,
+                                          fmi3String resourcePath, fmi3Boolean visible,
+                                          fmi3Boolean loggingOn,
+                                          fmi3InstanceEnvironment instanceEnvironment,
+                                          fmi3LogMessageCallback logMessage) {
+    (void)resourcePath;
+    (void)visible;
+#ifdef NRM_WITH_ME
+    return instantiate(ME, instanceName, instantiationToken, loggingOn, instanceEnvironment,
+                       logMessage);
+#else
+    (void)instantiationToken; (void)loggingOn;
+    if (logMessage)
+        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                   "fmi3InstantiateModelExchange: this FMU supports co-simulation only");
+    (void)instanceName;
+    return NULL;
+#endif
+}
+
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName,
+                                         fmi3String instantiationToken,
+                                         fmi3String resourcePath, fmi3Boolean visible,
+                                         fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
+                                         fmi3Boolean earlyReturnAllowed,
+                                         const fmi3ValueReference requiredIntermediateVariables[],
+                                         size_t nRequiredIntermediateVariables,
+                                         fmi3InstanceEnvironment instanceEnvironment,
+                                         fmi3LogMessageCallback logMessage,
+                                         fmi3IntermediateUpdateCallback intermediateUpdate) {
+    instance *c;
+    (void)resourcePath; (void)visible; (void)earlyReturnAllowed;
+    (void)requiredIntermediateVariables; (void)intermediateUpdate;
+#ifdef NRM_WITH_ME
+    if (logMessage)
+        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                   "fmi3InstantiateCoSimulation: this FMU is the Model Exchange build; the "
+                   "co-simulation FMU of the same model is its own file");
+    (void)instanceName; (void)instantiationToken; (void)loggingOn; (void)eventModeUsed;
+    (void)nRequiredIntermediateVariables;
+    return NULL;
+#else
+    if (eventModeUsed || nRequiredIntermediateVariables > 0) {
+        if (logMessage)
+            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                       "fmi3InstantiateCoSimulation: event mode and intermediate variables "
+                       "are not supported (hasEventMode is false)");
+        return NULL;
+    }
+    c = instantiate(CS, instanceName, instantiationToken, loggingOn, instanceEnvironment,
+                    logMessage);
+    return c;
+#endif
+}
+
+fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName,
+                                               fmi3String instantiationToken,
+                                               fmi3String resourcePath, fmi3Boolean visible,
+                                               fmi3Boolean loggingOn,
+                                               fmi3InstanceEnvironment instanceEnvironment,
+                                               fmi3LogMessageCallback logMessage,
+                                               fmi3ClockUpdateCallback clockUpdate,
+                                               fmi3LockPreemptionCallback lockPreemption,
+                                               fmi3UnlockPreemptionCallback unlockPreemption) {
+    (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible;
+    (void)loggingOn; (void)clockUpdate; (void)lockPreemption; (void)unlockPreemption;
+    if (logMessage)
+        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                   "fmi3InstantiateScheduledExecution: not supported by this FMU");
+    return NULL;
+}
+
+void fmi3FreeInstance(fmi3Instance p) {
+    instance *c = live(p);
+    if (!c || !unregister_instance(c)) return;
+    c->magic = 0;
+    free_instance(c);
+}
+
+fmi3Status fmi3SetDebugLogging(fmi3Instance p, fmi3Boolean loggingOn, size_t nCategories,
+                               const fmi3String categories[]) {
+    INSTANCE(p);
+    if (nCategories > 0 && !categories) {
+        fail(c, "fmi3SetDebugLogging: %lu categories but no array", (unsigned long)nCategories);
+        return fmi3Error;
+    }
+    c->logging_on = loggingOn;
+    return fmi3OK;
+}
+
+/* --- the run ----------------------------------------------------------- */
+
+fmi3Status fmi3EnterInitializationMode(fmi3Instance p, fmi3Boolean toleranceDefined,
+                                       fmi3Float64 tolerance, fmi3Float64 startTime,
+                                       fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
+    char a[32], b[32];
+    INSTANCE(p);
+    (void)toleranceDefined; (void)tolerance;
+    if (!not_failed(c, "fmi3EnterInitializationMode")) return fmi3Error;
+    if (!(isfinite(startTime) && startTime >= 0.0)) {
+        nrm_fail(c->m, "startTime = %r s is not allowed; allowed: %s", startTime,
+                 COMMON_START_TIMES);
+        return model_error(c, "fmi3EnterInitializationMode");
+    }
+    if (stopTimeDefined && !(stopTime >= startTime)) {
+        fail(c, "fmi3EnterInitializationMode: stopTime = %s s is before startTime = %s s; "
+             "allowed: stopTime >= startTime (or stopTimeDefined = false)",
+             nrm_repr(stopTime, a), nrm_repr(startTime, b));
+        return fmi3Error;
+    }
+    nrm_set_start(c->m, startTime);
+    c->init_mode = 1;
+    return fmi3OK;
+}
+
+fmi3Status fmi3ExitInitializationMode(fmi3Instance p) {
+    INSTANCE(p);
+    c->init_mode = 0;
+    if (nrm_initialize(c->m, c->m->t_setup) != NRM_OK)
+        return model_error(c, "fmi3ExitInitializationMode");
+#ifdef NRM_WITH_ME
+    if (c->type == ME) {
+        if (nrm_me_start(c->me, c->m->t_setup) != NRM_OK)
+            return model_error(c, "fmi3ExitInitializationMode");
+        c->event_mode = 1;   /* ME: Event Mode follows initialization */
+    }
+#endif
+    return fmi3OK;
+}
+
+fmi3Status fmi3Terminate(fmi3Instance p) {
+    INSTANCE(p);
+    c->terminated = 1;
+    return fmi3OK;
+}
+
+fmi3Status fmi3Reset(fmi3Instance p) {
+    INSTANCE(p);
+    nrm_reset(c->m);
+#ifdef NRM_WITH_ME
+    if (c->me) nrm_me_reset(c->me);
+    c->event_mode = 0;
+#endif
+    c->terminated = 0;
+    c->init_mode = 0;
+    return fmi3OK;
+}
+
+fmi3Status fmi3EnterStepMode(fmi3Instance p) {
+    INSTANCE(p);
+    if (c->type != CS) {
+        fail(c, "fmi3EnterStepMode: not a co-simulation instance");
+        return fmi3Error;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3DoStep(fmi3Instance p, fmi3Float64 currentCommunicationPoint,
+                      fmi3Float64 communicationStepSize,
+                      fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                      fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
+                      fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
+    char what[64], t[32];
+    INSTANCE(p);
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (earlyReturn) *earlyReturn = fmi3False;
+    if (lastSuccessfulTime) *lastSuccessfulTime = c->m->t;
+    snprintf(what, sizeof what, "fmi3DoStep at t = %s s", nrm_repr(currentCommunicationPoint, t));
+    if (c->type != CS) {
+        fail(c, "%s: not a co-simulation instance", what);
+        return fmi3Error;
+    }
+    if (c->terminated) {
+        fail(c, "%s: the FMU was terminated (fmi3Terminate); call fmi3Reset to run again", what);
+        return fmi3Error;
+    }
+    if (!c->m->initialized) {
+        fail(c, "%s: the FMU is not initialized (fmi3ExitInitializationMode failed or was "
+             "not called)", what);
+        return fmi3Error;
+    }
+    if (nrm_step(c->m, currentCommunicationPoint, communicationStepSize) != NRM_OK)
+        return model_error(c, what);
+    if (lastSuccessfulTime) *lastSuccessfulTime = c->m->t;
+    return fmi3OK;
+}
+
+/* --- values ------------------------------------------------------------ */
+
+enum { T_FLOAT64, T_INT32, T_BOOLEAN, T_OTHER };
+static const char *const type_name[] = {"Float64", "Int32", "Boolean", "other"};
+
+/* The FMI 3.0 type of variable i (n_vars and above: the Model Exchange
+   extras, Float64). */
+static int var_type(const instance *c, size_t i) {
+    const nrm_model *m = c->m->model;
+    if (i < (size_t)m->n_vars) {
+        switch (m->vars[i].type) {
+        case NRM_REAL: return T_FLOAT64;
+        case NRM_INTEGER: return T_INT32;
+        default: return T_BOOLEAN;
+        }
+    }
+    return T_FLOAT64;
+}
+
+static size_t n_values(const instance *c) {
+    size_t n = (size_t)c->m->model->n_vars;
+#ifdef NRM_WITH_ME
+    if (c->me) n += (size_t)nrm_me_n_extra(c->me->mm);
+#endif
+    return n;
+}
+
+static const char *var_name(const instance *c, size_t i) {
+    const nrm_model *m = c->m->model;
+    if (i < (size_t)m->n_vars) return m->vars[i].name;
+    return "a derivative or event indicator";
+}
+
+static int check_types(instance *c, const char *what, int kind,
+                       const fmi3ValueReference vr[], size_t nvr) {
+    size_t i, n = n_values(c);
+    for (i = 0; i < nvr; i++)
+        if (vr[i] >= n) {
+            fail(c, "%s: valueReference %u is not a variable of this FMU", what,
+                 (unsigned)vr[i]);
+            return 0;
+        }
+    for (i = 0; i < nvr; i++) {
+        int actual = var_type(c, vr[i]);
+        if (actual != kind) {
+            fail(c, "%s: %s (valueReference %u) is %s; use fmi3Get%s/fmi3Set%s", what,
+                 var_name(c, vr[i]), (unsigned)vr[i], type_name[actual], type_name[actual],
+                 type_name[actual]);
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static void fill_failed(int kind, void *values, size_t n) {
+    size_t i;
+    if (!values) return;
+    for (i = 0; i < n; i++) {
+        if (kind == T_FLOAT64) ((fmi3Float64 *)values)[i] = (fmi3Float64)NAN;
+        else if (kind == T_INT32) ((fmi3Int32 *)values)[i] = -1;
+        else if (kind == T_BOOLEAN) ((fmi3Boolean *)values)[i] = fmi3False;
+    }
+}
+
+static fmi3Status get_values(fmi3Instance p, int kind, const fmi3ValueReference vr[],
+                             size_t nvr, void *values, size_t nValues) {
+    char what[32];
+    size_t i;
+    INSTANCE(p);
+    snprintf(what, sizeof what, "fmi3Get%s", type_name[kind]);
+    if (nvr == 0) return fmi3OK;
+    if (!vr || !values) {
+        fail(c, "%s: NULL array for %lu values", what, (unsigned long)nvr);
+        return fmi3Error;
+    }
+    if (nValues != nvr) {
+        fill_failed(kind, values, nValues < nvr ? nValues : nvr);
+        fail(c, "%s: %lu values for %lu value references (every variable is a scalar)",
+             what, (unsigned long)nValues, (unsigned long)nvr);
+        return fmi3Error;
+    }
+    if (kind == T_OTHER || !check_types(c, what, kind, vr, nvr)) {
+        fill_failed(kind, values, nvr);
+        return fmi3Error;
+    }
+#ifdef NRM_WITH_ME
+    if (c->me && !c->m->failed && nrm_me_refresh(c->me) != NRM_OK) {
+        fill_failed(kind, values, nvr);
+        return model_error(c, what);
+    }
+#endif
+    for (i = 0; i < nvr; i++) {
+        double x;
+        if (vr[i] >= (fmi3ValueReference)c->m->model->n_vars) {
+#ifdef NRM_WITH_ME
+            if (c->m->failed) x = NAN;
+            else if (nrm_me_extra(c->me, (int)vr[i], &x) != NRM_OK) {
+                fill_failed(kind, values, nvr);
+                return model_error(c, what);
+            }
+#else
+            x = NAN;
+#endif
+        } else {
+            x = nrm_value(c->m, (int)vr[i]);
+        }
+        if (kind == T_FLOAT64) ((fmi3Float64 *)values)[i] = x;
+        else if (kind == T_INT32) ((fmi3Int32 *)values)[i] = (fmi3Int32)x;
+        else ((fmi3Boolean *)values)[i] = x != 0.0;
+    }
+    return fmi3OK;
+}
+
+static fmi3Status set_values(fmi3Instance p, int kind, const fmi3ValueReference vr[],
+                             size_t nvr, const void *values, size_t nValues) {
+    char what[32];
+    size_t i;
+    const nrm_model *m;
+    INSTANCE(p);
+    m = c->m->model;
+    snprintf(what, sizeof what, "fmi3Set%s", type_name[kind]);
+    if (nvr == 0) return fmi3OK;
+    if (!vr || !values) {
+        fail(c, "%s: NULL array for %lu values", what, (unsigned long)nvr);
+        return fmi3Error;
+    }
+    if (nValues != nvr) {
+        fail(c, "%s: %lu values for %lu value references (every variable is a scalar)",
+             what, (unsigned long)nValues, (unsigned long)nvr);
+        return fmi3Error;
+    }
+    if (!not_failed(c, what) || kind == T_OTHER || !check_types(c, what, kind, vr, nvr))
+        return fmi3Error;
+    for (i = 0; i < nvr; i++) {
+        nrm_kind k = vr[i] < (fmi3ValueReference)m->n_vars ? m->vars[vr[i]].kind : NRM_OUTPUT;
+        if (k != NRM_PARAMETER && k != NRM_INPUT) {
+            fail(c, "%s: %s cannot be set (not a parameter or input)", what, var_name(c, vr[i]));
+            return fmi3Error;
+        }
+    }
+    for (i = 0; i < nvr; i++) {
+        double x;
+        if (kind == T_FLOAT64) x = ((const fmi3Float64 *)values)[i];
+        else if (kind == T_INT32) x = ((const fmi3Int32 *)values)[i];
+        else x = ((const fmi3Boolean *)values)[i] ? 1.0 : 0.0;
+        if (nrm_set(c->m, (int)vr[i], x) != NRM_OK) fail(c, "invalid value: %s", c->m->msg);
+    }
+#ifdef NRM_WITH_ME
+    if (c->me) c->me->dirty = 1;
+#endif
+    return (fmi3Status)c->status;
+}
+
+fmi3Status fmi3GetFloat64(fmi3Instance p, const fmi3ValueReference vr[], size_t nvr,
+                          fmi3Float64 values[], size_t nValues) {
+    return get_values(p, T_FLOAT64, vr, nvr, values, nValues);
+}
+fmi3Status fmi3GetInt32(fmi3Instance p, const fmi3ValueReference vr[], size_t nvr,
+                        fmi3Int32 values[], size_t nValues) {
+    return get_values(p, T_INT32, vr, nvr, values, nValues);
+}
+fmi3Status fmi3GetBoolean(fmi3Instance p, const fmi3ValueReference vr[], size_t nvr,
+                          fmi3Boolean values[], size_t nValues) {
+    return get_values(p, T_BOOLEAN, vr, nvr, values, nValues);
+}
+fmi3Status fmi3SetFloat64(fmi3Instance p, const fmi3ValueReference vr[], size_t nvr,
+                          const fmi3Float64 values[], size_t nValues) {
+    return set_values(p, T_FLOAT64, vr, nvr, values, nValues);
+}
+fmi3Status fmi3SetInt32(fmi3Instance p, const fmi3ValueReference vr[], size_t nvr,
+                        const fmi3Int32 values[], size_t nValues) {
+    return set_values(p, T_INT32, vr, nvr, values, nValues);
+}
+fmi3Status fmi3SetBoolean(fmi3Instance p, const fmi3ValueReference vr[], size_t nvr,
+                          const fmi3Boolean values[], size_t nValues) {
+    return set_values(p, T_BOOLEAN, vr, nvr, values, nValues);
+}
+
+/* The types this FMU has no variables of: every value reference is refused. */
+#define NO_VARIABLES_OF(Type, CType)                                                    \
+    fmi3Status fmi3Get##Type(fmi3Instance p, const fmi3ValueReference vr[], size_t nvr, \
+                             CType values[], size_t nValues) {                          \
+        (void)values; (void)nValues;                                                    \
+        return get_values(p, T_OTHER, vr, nvr, NULL, nvr);                              \
+    }                                                                                   \
+    fmi3Status fmi3Set##Type(fmi3Instance p, const fmi3ValueReference vr[], size_t nvr, \
+                             const CType values[], size_t nValues) {                    \
+        (void)values; (void)nValues;                                                    \
+        return set_values(p, T_OTHER, vr, nvr, vr, nvr);                                \
+    }
+NO_VARIABLES_OF(Float32, fmi3Float32)
+NO_VARIABLES_OF(Int8, fmi3Int8)
+NO_VARIABLES_OF(UInt8, fmi3UInt8)
+NO_VARIABLES_OF(Int16, fmi3Int16)
+NO_VARIABLES_OF(UInt16, fmi3UInt16)
+NO_VARIABLES_OF(UInt32, fmi3UInt32)
+NO_VARIABLES_OF(Int64, fmi3Int64)
+NO_VARIABLES_OF(UInt64, fmi3UInt64)
+NO_VARIABLES_OF(String, fmi3String)
+
+static fmi3Status no_variables(fmi3Instance p, const char *what, size_t nvr) {
+    INSTANCE(p);
+    if (nvr == 0) return fmi3OK;
+    fail(c, "%s: this FMU has no variables of that type", what);
+    return fmi3Error;
+}
+
+fmi3Status fmi3GetBinary(fmi3Instance p, const fmi3ValueReference vr[], size_t nvr,
+                         size_t valueSizes[], fmi3Binary values[], size_t nValues) {
+    (void)vr; (void)valueSizes; (void)values; (void)nValues;
+    return no_variables(p, "fmi3GetBinary", nvr);
+}
+fmi3Status fmi3SetBinary(fmi3Instance p, const fmi3ValueReference vr[], size_t nvr,
+                         const size_t valueSizes[], const fmi3Binary values[], size_t nValues) {
+    (void)vr; (void)valueSizes; (void)values; (void)nValues;
+    return no_variables(p, "fmi3SetBinary", nvr);
+}
+fmi3Status fmi3GetClock(fmi3Instance p, const fmi3ValueReference vr[], size_t nvr,
+                        fmi3Clock values[]) {
+    (void)vr; (void)values;
+    return no_variables(p, "fmi3GetClock", nvr);
+}
+fmi3Status fmi3SetClock(fmi3Instance p, const fmi3ValueReference vr[], size_t nvr,
+                        const fmi3Clock values[]) {
+    (void)vr; (void)values;
+    return no_variables(p, "fmi3SetClock", nvr);
+}
+
+/* --- FMU states (co-simulation) ---------------------------------------- */
+
+static saved *find_state(instance *c, const void *state, saved ***link) {
+    saved **q;
+    for (q = &c->states; *q; q = &(*q)->next)
+        if ((const void *)*q == state) {
+            if (link) *link = q;
+            return *q;
+        }
+    return NULL;
+}
+
+static fmi3Status store_state(instance *c, const char *what, fmi3FMUState *state,
+                              nrm_state *st, int lenient) {
+    saved *s = *state ? find_state(c, *state, NULL) : NULL;
+    if (*state && !s && !lenient) {
+        nrm_state_free(st);
+        refuse(c, "%s: *FMUState is not an FMU state of this instance (set it to NULL for a "
+               "new one)", what);
+        return fmi3Error;
+    }
+    if (!s) {
+        s = (saved *)calloc(1, sizeof(saved));
+        if (!s) {
+            nrm_state_free(st);
+            fail(c, "%s: out of memory", what);
+            return fmi3Error;
+        }
+        s->next = c->states;
+        c->states = s;
+    }
+    nrm_state_free(s->state);
+    s->state = st;
+    *state = (fmi3FMUState)s;
+    return fmi3OK;
+}
+
+static saved *known_state(instance *c, const char *what, fmi3FMUState state) {
+    saved *s = state ? find_state(c, state, NULL) : NULL;
+    if (!s) refuse(c, "%s: not an FMU state of this instance (the instance is unchanged)", what);
+    return s;
+}
+
+static int cs_only(instance *c, const char *what) {
+    if (c->type == CS) return 1;
+    refuse(c, "%s: FMU states are provided by the co-simulation FMU only "
+           "(canGetAndSetFMUState is false for Model Exchange)", what);
+    return 0;
+}
+
+fmi3Status fmi3GetFMUState(fmi3Instance p, fmi3FMUState *state) {
+    nrm_state *st;
+    INSTANCE(p);
+    if (!cs_only(c, "fmi3GetFMUState")) return fmi3Error;
+    if (!state) {
+        refuse(c, "fmi3GetFMUState: FMUState is NULL");
+        return fmi3Error;
+    }
+    st = nrm_state_save(c->m, c->terminated);
+    if (!st) {
+        fail(c, "fmi3GetFMUState: out of memory");
+        return fmi3Error;
+    }
+    return store_state(c, "fmi3GetFMUState", state, st, 0);
+}
+
+fmi3Status fmi3SetFMUState(fmi3Instance p, fmi3FMUState state) {
+    saved *s;
+    int terminated = 0;
+    INSTANCE(p);
+    if (!cs_only(c, "fmi3SetFMUState")) return fmi3Error;
+    if (!(s = known_state(c, "fmi3SetFMUState", state))) return fmi3Error;
+    if (nrm_state_restore(c->m, s->state, &terminated) != NRM_OK) {
+        refuse(c, "fmi3SetFMUState: the state is refused, the instance is unchanged: %s",
+               c->m->msg);
+        return fmi3Error;
+    }
+    c->terminated = terminated;
+    return fmi3OK;
+}
+
+fmi3Status fmi3FreeFMUState(fmi3Instance p, fmi3FMUState *state) {
+    saved *s, **link = NULL;
+    INSTANCE(p);
+    if (!state || !*state) return fmi3OK;
+    s = find_state(c, *state, &link);
+    if (!s) {
+        refuse(c, "fmi3FreeFMUState: not an FMU state of this instance");
+        return fmi3Error;
+    }
+    *link = s->next;
+    *state = NULL;
+    nrm_state_free(s->state);
+    free(s);
+    return fmi3OK;
+}
+
+fmi3Status fmi3SerializedFMUStateSize(fmi3Instance p, fmi3FMUState state, size_t *size) {
+    saved *s;
+    INSTANCE(p);
+    if (!(s = known_state(c, "fmi3SerializedFMUStateSize", state))) return fmi3Error;
+    if (!size) {
+        refuse(c, "fmi3SerializedFMUStateSize: size is NULL");
+        return fmi3Error;
+    }
+    *size = nrm_state_size(s->state);
+    return fmi3OK;
+}
+
+fmi3Status fmi3SerializeFMUState(fmi3Instance p, fmi3FMUState state, fmi3Byte bytes[],
+                                 size_t size) {
+    saved *s;
+    size_t n;
+    INSTANCE(p);
+    if (!(s = known_state(c, "fmi3SerializeFMUState", state))) return fmi3Error;
+    n = nrm_state_size(s->state);
+    if (n > size || !bytes) {
+        refuse(c, "fmi3SerializeFMUState: the state needs %lu bytes, the buffer has %lu (ask "
+               "fmi3SerializedFMUStateSize); nothing written, the instance is unchanged",
+               (unsigned long)n, (unsigned long)(bytes ? size : 0));
+        return fmi3Error;
+    }
+    nrm_state_encode(s->state, (unsigned char *)bytes);
+    return fmi3OK;
+}
+
+fmi3Status fmi3DeserializeFMUState(fmi3Instance p, const fmi3Byte serializedState[],
+                                   size_t size, fmi3FMUState *state) {
+    nrm_state *st;
+    INSTANCE(p);
+    if (!cs_only(c, "fmi3DeserializeFMUState")) return fmi3Error;
+    if (!state || (size > 0 && !serializedState)) {
+        refuse(c, "fmi3DeserializeFMUState: NULL argument");
+        return fmi3Error;
+    }
+    st = nrm_state_decode(c->m, (const unsigned char *)serializedState, size);
+    if (!st) {
+        refuse(c, "fmi3DeserializeFMUState: %s", c->m->msg);
+        return fmi3Error;
+    }
+    return store_state(c, "fmi3DeserializeFMUState", state, st, 1);
+}
+
+/* --- not supported ----------------------------------------------------- */
+
+static fmi3Status not_supported(fmi3Instance p, const char *what) {
+    INSTANCE(p);
+    fail(c, "%s: not supported by this FMU", what);
+    return fmi3Error;
+}
+
+fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance p, fmi3ValueReference vr,
+                                               size_t *n) {
+    (void)vr; (void)n;
+    return not_supported(p, "fmi3GetNumberOfVariableDependencies");
+}
+fmi3Status fmi3GetVariableDependencies(fmi3Instance p, fmi3ValueReference dependent,
+                                       size_t elementIndicesOfDependent[],
+                                       fmi3ValueReference independents[],
+                                       size_t elementIndicesOfIndependents[],
+                                       fmi3DependencyKind dependencyKinds[],
+                                       size_t nDependencies) {
+    (void)dependent; (void)elementIndicesOfDependent; (void)independents;
+    (void)elementIndicesOfIndependents; (void)dependencyKinds; (void)nDependencies;
+    return not_supported(p, "fmi3GetVariableDependencies");
+}
+fmi3Status fmi3GetAdjointDerivative(fmi3Instance p, const fmi3ValueReference unknowns[],
+                                    size_t nUnknowns, const fmi3ValueReference knowns[],
+                                    size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
+                                    fmi3Float64 sensitivity[], size_t nSensitivity) {
+    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed;
+    (void)sensitivity; (void)nSensitivity;
+    return not_supported(p, "fmi3GetAdjointDerivative");
+}
+fmi3Status fmi3EnterConfigurationMode(fmi3Instance p) {
+    return not_supported(p, "fmi3EnterConfigurationMode");
+}
+fmi3Status fmi3ExitConfigurationMode(fmi3Instance p) {
+    return not_supported(p, "fmi3ExitConfigurationMode");
+}
+fmi3Status fmi3GetIntervalDecimal(fmi3Instance p, const fmi3ValueReference vr[], size_t n,
+                                  fmi3Float64 intervals[], fmi3IntervalQualifier q[]) {
+    (void)vr; (void)n; (void)intervals; (void)q;
+    return not_supported(p, "fmi3GetIntervalDecimal");
+}
+fmi3Status fmi3GetIntervalFraction(fmi3Instance p, const fmi3ValueReference vr[], size_t n,
+                                   fmi3UInt64 counters[], fmi3UInt64 resolutions[],
+                                   fmi3IntervalQualifier q[]) {
+    (void)vr; (void)n; (void)counters; (void)resolutions; (void)q;
+    return not_supported(p, "fmi3GetIntervalFraction");
+}
+fmi3Status fmi3GetShiftDecimal(fmi3Instance p, const fmi3ValueReference vr[], size_t n,
+                               fmi3Float64 shifts[]) {
+    (void)vr; (void)n; (void)shifts;
+    return not_supported(p, "fmi3GetShiftDecimal");
+}
+fmi3Status fmi3GetShiftFraction(fmi3Instance p, const fmi3ValueReference vr[], size_t n,
+                                fmi3UInt64 counters[], fmi3UInt64 resolutions[]) {
+    (void)vr; (void)n; (void)counters; (void)resolutions;
+    return not_supported(p, "fmi3GetShiftFraction");
+}
+fmi3Status fmi3SetIntervalDecimal(fmi3Instance p, const fmi3ValueReference vr[], size_t n,
+                                  const fmi3Float64 intervals[]) {
+    (void)vr; (void)n; (void)intervals;
+    return not_supported(p, "fmi3SetIntervalDecimal");
+}
+fmi3Status fmi3SetIntervalFraction(fmi3Instance p, const fmi3ValueReference vr[], size_t n,
+                                   const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
+    (void)vr; (void)n; (void)counters; (void)resolutions;
+    return not_supported(p, "fmi3SetIntervalFraction");
+}
+fmi3Status fmi3SetShiftDecimal(fmi3Instance p, const fmi3ValueReference vr[], size_t n,
+                               const fmi3Float64 shifts[]) {
+    (void)vr; (void)n; (void)shifts;
+    return not_supported(p, "fmi3SetShiftDecimal");
+}
+fmi3Status fmi3SetShiftFraction(fmi3Instance p, const fmi3ValueReference vr[], size_t n,
+                                const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
+    (void)vr; (void)n; (void)counters; (void)resolutions;
+    return not_supported(p, "fmi3SetShiftFraction");
+}
+fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance p) {
+    INSTANCE(p);
+    return fmi3OK;
+}
+fmi3Status fmi3GetOutputDerivatives(fmi3Instance p, const fmi3ValueReference vr[], size_t nvr,
+                                    const fmi3Int32 orders[], fmi3Float64 values[],
+                                    size_t nValues) {
+    (void)vr; (void)nvr; (void)orders; (void)values; (void)nValues;
+    return not_supported(p, "fmi3GetOutputDerivatives");
+}
+fmi3Status fmi3ActivateModelPartition(fmi3Instance p, fmi3ValueReference clockReference,
+                                      fmi3Float64 activationTime) {
+    (void)clockReference; (void)activationTime;
+    return not_supported(p, "fmi3ActivateModelPartition");
+}
+
+/* --- Model Exchange ---------------------------------------------------- */
+
+#ifdef NRM_WITH_ME
+#define ME_INSTANCE(p, what)                                                  \
+    INSTANCE(p);                                                              \
+    if (c->type != ME || !c->me) {                                            \
+        fail(c, "%s: not a Model Exchange instance", what);                   \
+        return fmi3Error;                                                     \
+    }                                                                         \
+    if (!not_failed(c, what)) return fmi3Error;                               \
+    if (!c->me->started) {                                                    \
+        fail(c, "%s: the FMU is not initialized (fmi3ExitInitializationMode " \
+             "failed or was not called)", what);                              \
+        return fmi3Error;                                                     \
+    }
+
+fmi3Status fmi3EnterEventMode(fmi3Instance p) {
+    ME_INSTANCE(p, "fmi3EnterEventMode");
+    c->event_mode = 1;
+    return fmi3OK;
+}
+
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance p, fmi3Boolean *discreteStatesNeedUpdate,
+                                    fmi3Boolean *terminateSimulation,
+                                    fmi3Boolean *nominalsOfContinuousStatesChanged,
+                                    fmi3Boolean *valuesOfContinuousStatesChanged,
+                                    fmi3Boolean *nextEventTimeDefined,
+                                    fmi3Float64 *nextEventTime) {
+    int x_changed, terminate;
+    double next;
+    ME_INSTANCE(p, "fmi3UpdateDiscreteStates");
+    if (nrm_me_event(c->me, &x_changed, &terminate, &next) != NRM_OK)
+        return model_error(c, "fmi3UpdateDiscreteStates");
+    if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
+    if (terminateSimulation) *terminateSimulation = terminate ? fmi3True : fmi3False;
+    if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
+    if (valuesOfContinuousStatesChanged)
+        *valuesOfContinuousStatesChanged = x_changed ? fmi3True : fmi3False;
+    if (nextEventTimeDefined) *nextEventTimeDefined = isfinite(next) ? fmi3True : fmi3False;
+    if (nextEventTime) *nextEventTime = isfinite(next) ? next : 0.0;
+    return fmi3OK;
+}
+
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance p) {
+    ME_INSTANCE(p, "fmi3EnterContinuousTimeMode");
+    c->event_mode = 0;
+    return fmi3OK;
+}
+
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance p,
+                                       fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi3Boolean *enterEventMode,
+                                       fmi3Boolean *terminateSimulation) {
+    ME_INSTANCE(p, "fmi3CompletedIntegratorStep");
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (enterEventMode) *enterEventMode = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetTime(fmi3Instance p, fmi3Float64 time) {
+    ME_INSTANCE(p, "fmi3SetTime");
+    if (nrm_me_set_time(c->me, time) != NRM_OK) return model_error(c, "fmi3SetTime");
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetContinuousStates(fmi3Instance p, const fmi3Float64 x[], size_t nx) {
+    ME_INSTANCE(p, "fmi3SetContinuousStates");
+    if (nx > 0 && !x) {
+        fail(c, "fmi3SetContinuousStates: NULL array");
+        return fmi3Error;
+    }
+    if (nrm_me_set_states(c->me, x, nx) != NRM_OK)
+        return model_error(c, "fmi3SetContinuousStates");
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetContinuousStates(fmi3Instance p, fmi3Float64 x[], size_t nx) {
+    ME_INSTANCE(p, "fmi3GetContinuousStates");
+    if (nx != (size_t)c->me->mm->n_states || (nx > 0 && !x)) {
+        fail(c, "fmi3GetContinuousStates: %lu states asked for; this FMU has %d",
+             (unsigned long)nx, c->me->mm->n_states);
+        return fmi3Error;
+    }
+    memcpy(x, c->me->x, sizeof(double) * nx);
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance p, fmi3Float64 dx[], size_t nx) {
+    ME_INSTANCE(p, "fmi3GetContinuousStateDerivatives");
+    if (nx > 0 && !dx) {
+        fail(c, "fmi3GetContinuousStateDerivatives: NULL array");
+        return fmi3Error;
+    }
+    if (nrm_me_derivatives(c->me, dx, nx) != NRM_OK)
+        return model_error(c, "fmi3GetContinuousStateDerivatives");
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetEventIndicators(fmi3Instance p, fmi3Float64 z[], size_t nz) {
+    ME_INSTANCE(p, "fmi3GetEventIndicators");
+    if (nz > 0 && !z) {
+        fail(c, "fmi3GetEventIndicators: NULL array");
+        return fmi3Error;
+    }
+    if (nrm_me_indicators(c->me, z, nz) != NRM_OK)
+        return model_error(c, "fmi3GetEventIndicators");
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance p, fmi3Float64 nominals[],
+                                             size_t nx) {
+    INSTANCE(p);
+    if (c->type != ME || nx != (size_t)c->me->mm->n_states || (nx > 0 && !nominals)) {
+        fail(c, "fmi3GetNominalsOfContinuousStates: %lu states asked for", (unsigned long)nx);
+        return fmi3Error;
+    }
+    c->me->mm->nominals(c->m, nominals);
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance p, size_t *n) {
+    INSTANCE(p);
+    if (!n) return fmi3Error;
+    *n = c->type == ME ? (size_t)c->me->mm->n_indicators : 0;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance p, size_t *n) {
+    INSTANCE(p);
+    if (!n) return fmi3Error;
+    *n = c->type == ME ? (size_t)c->me->mm->n_states : 0;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance p, const fmi3ValueReference unknowns[],
+                                        size_t nUnknowns, const fmi3ValueReference knowns[],
+                                        size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
+                                        fmi3Float64 sensitivity[], size_t nSensitivity) {
+    ME_INSTANCE(p, "fmi3GetDirectionalDerivative");
+    if (nSeed != nKnowns || nSensitivity != nUnknowns || (nUnknowns && (!unknowns || !sensitivity))
+        || (nKnowns && (!knowns || !seed))) {
+        fail(c, "fmi3GetDirectionalDerivative: the arrays do not match (nSeed = nKnowns, "
+             "nSensitivity = nUnknowns)");
+        return fmi3Error;
+    }
+    if (nrm_me_refresh(c->me) != NRM_OK ||
+        nrm_me_directional(c->me, unknowns, nUnknowns, knowns, nKnowns, seed, sensitivity)
+            != NRM_OK)
+        return model_error(c, "fmi3GetDirectionalDerivative");
+    return fmi3OK;
+}
+
+#else /* co-simulation only */
+
+fmi3Status fmi3EnterEventMode(fmi3Instance p) {
+    return not_supported(p, "fmi3EnterEventMode");
+}
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance p, fmi3Boolean *a, fmi3Boolean *b,
+                                    fmi3Boolean *d, fmi3Boolean *e, fmi3Boolean *f,
+                                    fmi3Float64 *g) {
+    (void)a; (void)b; (void)d; (void)e; (void)f; (void)g;
+    return not_supported(p, "fmi3UpdateDiscreteStates");
+}
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance p) {
+    return not_supported(p, "fmi3EnterContinuousTimeMode");
+}
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance p, fmi3Boolean a, fmi3Boolean *b,
+                                       fmi3Boolean *d) {
+    (void)a; (void)b; (void)d;
+    return not_supported(p, "fmi3CompletedIntegratorStep");
+}
+fmi3Status fmi3SetTime(fmi3Instance p, fmi3Float64 time) {
+    (void)time;
+    return not_supported(p, "fmi3SetTime");
+}
+fmi3Status fmi3SetContinuousStates(fmi3Instance p, const fmi3Float64 x[], size_t nx) {
+    (void)x; (void)nx;
+    return not_supported(p, "fmi3SetContinuousStates");
+}
+fmi3Status fmi3GetContinuousStates(fmi3Instance p, fmi3Float64 x[], size_t nx) {
+    (void)x; (void)nx;
+    return not_supported(p, "fmi3GetContinuousStates");
+}
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance p, fmi3Float64 dx[], size_t nx) {
+    (void)dx; (void)nx;
+    return not_supported(p, "fmi3GetContinuousStateDerivatives");
+}
+fmi3Status fmi3GetEventIndicators(fmi3Instance p, fmi3Float64 z[], size_t nz) {
+    (void)z; (void)nz;
+    return not_supported(p, "fmi3GetEventIndicators");
+}
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance p, fmi3Float64 n[], size_t nx) {
+    (void)n; (void)nx;
+    return not_supported(p, "fmi3GetNominalsOfContinuousStates");
+}
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance p, size_t *n) {
+    INSTANCE(p);
+    if (n) *n = 0;
+    return fmi3OK;
+}
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance p, size_t *n) {
+    INSTANCE(p);
+    if (n) *n = 0;
+    return fmi3OK;
+}
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance p, const fmi3ValueReference unknowns[],
+                                        size_t nUnknowns, const fmi3ValueReference knowns[],
+                                        size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
+                                        fmi3Float64 sensitivity[], size_t nSensitivity) {
+    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed;
+    (void)sensitivity; (void)nSensitivity;
+    return not_supported(p, "fmi3GetDirectionalDerivative");
+}
+#endif
