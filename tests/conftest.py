@@ -36,6 +36,19 @@ def native_fmu_path(fmu_path):
 
 
 @pytest.fixture(scope="session")
+def native3_dir(fmu_path, trainer_path, controller_path):
+    """The FMI 3.0 co-simulation and the Model Exchange (FMI 2.0 and 3.0)
+    native FMUs built from the working tree, once per session: the folder
+    holding ``fmi3/``, ``me/`` and ``fmi3/me/`` as ``build_fmu.py --native``
+    writes them."""
+    from nrm.fmi.native_fmi3 import build_in_subprocess as build3
+    out = fmu_path.parent / "native3"
+    build3(out, twins={"LumbarExtensor": fmu_path, "TrainerDevice": trainer_path,
+                       "ActivationController": controller_path})
+    return out
+
+
+@pytest.fixture(scope="session")
 def session(fmu_path):
     """One extracted FMU and one instance for the whole test session."""
     s = FmuSession(fmu_path, instance_name="tests")

@@ -434,7 +434,9 @@ static int var_type(const instance *c, size_t i) {
     return T_FLOAT64;
 }
 
-static size_t n_values(const instance *c) {
+/* The value reference of the independent variable time (after the
+   model's variables and the Model Exchange extras). */
+static size_t time_vr(const instance *c) {
     size_t n = (size_t)c->m->model->n_vars;
 #ifdef NRM_WITH_ME
     if (c->me) n += (size_t)nrm_me_n_extra(c->me->mm);
@@ -442,9 +444,12 @@ static size_t n_values(const instance *c) {
     return n;
 }
 
+static size_t n_values(const instance *c) { return time_vr(c) + 1; }
+
 static const char *var_name(const instance *c, size_t i) {
     const nrm_model *m = c->m->model;
     if (i < (size_t)m->n_vars) return m->vars[i].name;
+    if (i == time_vr(c)) return "time";
     return "a derivative or event indicator";
 }
 
@@ -486,6 +491,10 @@ static fmi3Status get_values(fmi3Instance p, int kind, const fmi3ValueReference 
     INSTANCE(p);
     snprintf(what, sizeof what, "fmi3Get%s", type_name[kind]);
     if (nvr == 0) return fmi3OK;
+    if (kind == T_OTHER) {
+        fail(c, "%s: this FMU has no variables of that type", what);
+        return fmi3Error;
+    }
     if (!vr || !values) {
         fail(c, "%s: NULL array for %lu values", what, (unsigned long)nvr);
         return fmi3Error;
@@ -508,7 +517,13 @@ static fmi3Status get_values(fmi3Instance p, int kind, const fmi3ValueReference 
 #endif
     for (i = 0; i < nvr; i++) {
         double x;
-        if (vr[i] >= (fmi3ValueReference)c->m->model->n_vars) {
+        if (vr[i] == time_vr(c)) {
+#ifdef NRM_WITH_ME
+            x = c->me ? c->me->t : c->m->t;
+#else
+            x = c->m->t;
+#endif
+        } else if (vr[i] >= (fmi3ValueReference)c->m->model->n_vars) {
 #ifdef NRM_WITH_ME
             if (c->m->failed) x = NAN;
             else if (nrm_me_extra(c->me, (int)vr[i], &x) != NRM_OK) {
@@ -537,6 +552,10 @@ static fmi3Status set_values(fmi3Instance p, int kind, const fmi3ValueReference 
     m = c->m->model;
     snprintf(what, sizeof what, "fmi3Set%s", type_name[kind]);
     if (nvr == 0) return fmi3OK;
+    if (kind == T_OTHER) {
+        fail(c, "%s: this FMU has no variables of that type", what);
+        return fmi3Error;
+    }
     if (!vr || !values) {
         fail(c, "%s: NULL array for %lu values", what, (unsigned long)nvr);
         return fmi3Error;
@@ -594,16 +613,17 @@ fmi3Status fmi3SetBoolean(fmi3Instance p, const fmi3ValueReference vr[], size_t 
 }
 
 /* The types this FMU has no variables of: every value reference is refused. */
+static fmi3Status no_variables(fmi3Instance p, const char *what, size_t nvr);
 #define NO_VARIABLES_OF(Type, CType)                                                    \
     fmi3Status fmi3Get##Type(fmi3Instance p, const fmi3ValueReference vr[], size_t nvr, \
                              CType values[], size_t nValues) {                          \
-        (void)values; (void)nValues;                                                    \
-        return get_values(p, T_OTHER, vr, nvr, NULL, nvr);                              \
+        (void)vr; (void)values; (void)nValues;                                          \
+        return no_variables(p, "fmi3Get" #Type, nvr);                                   \
     }                                                                                   \
     fmi3Status fmi3Set##Type(fmi3Instance p, const fmi3ValueReference vr[], size_t nvr, \
                              const CType values[], size_t nValues) {                    \
-        (void)values; (void)nValues;                                                    \
-        return set_values(p, T_OTHER, vr, nvr, vr, nvr);                                \
+        (void)vr; (void)values; (void)nValues;                                          \
+        return no_variables(p, "fmi3Set" #Type, nvr);                                   \
     }
 NO_VARIABLES_OF(Float32, fmi3Float32)
 NO_VARIABLES_OF(Int8, fmi3Int8)

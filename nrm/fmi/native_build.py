@@ -235,6 +235,8 @@ def main_native(dist, fmu=None, ssp=False):
     try:
         mingw()
         built, skipped = build_all(dist, [fmu] if fmu else None)
+        from nrm.fmi import native_fmi3  # FMI 3.0 and Model Exchange beside them
+        built += native_fmi3.build_all(dist, [fmu] if fmu else None)
     except BuildError as e:
         print(f"build_fmu.py: error: {str(e).splitlines()[0]}", file=sys.stderr)
         detail = str(e).splitlines()[1:]

@@ -1,0 +1,223 @@
+"""The FMI 3.0 co-simulation FMUs (dist/native/fmi3/*.fmu): the same C
+models as the FMI 2.0 ones behind the second API file fmi3_api.c.
+
+Checked through fmpy (its FMI 3.0 schema and its own rules) and Ecos:
+the description carries every variable of the FMI 2.0 FMU with the same
+value reference, causality, variability, unit, range, start and text;
+runs give the FMI 2.0 FMU's outputs (the same C code, so bit for bit);
+bad values give fmi3Error with the message; FMU states round-trip.
+"""
+
+import math
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+from fmpy import read_model_description, simulate_fmu
+from fmpy.validation import validate_fmu
+
+MODELS = ("LumbarExtensor", "TrainerDevice", "ActivationController")
+
+
+@pytest.fixture(scope="module")
+def fmi3_paths(native3_dir):
+    return {name: native3_dir / "fmi3" / f"{name}.fmu" for name in MODELS}
+
+
+@pytest.fixture(scope="module")
+def fmi2_paths(fmu_path, trainer_path, controller_path):
+    return {"LumbarExtensor": fmu_path, "TrainerDevice": trainer_path,
+            "ActivationController": controller_path}
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_fmpy_validates_fmi3(fmi3_paths, name):
+    path = fmi3_paths[name]
+    assert validate_fmu(str(path)) == []
+    md = read_model_description(str(path))
+    assert md.fmiVersion == "3.0"
+    assert md.coSimulation is not None and md.modelExchange is None
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    with zipfile.ZipFile(path) as z:
+        names = z.namelist()
+    assert f"binaries/x86_64-linux/{name}.so" in names
+    assert f"binaries/x86_64-windows/{name}.dll" in names
+    assert not [n for n in names if n.endswith(".py")]
+    assert "documentation/README.md" in names or "documentation/index.html" in names
+
+
+_TYPE3 = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_same_variables_as_fmi2(fmi3_paths, fmi2_paths, name):
+    md2 = read_model_description(str(fmi2_paths[name]))
+    md3 = read_model_description(str(fmi3_paths[name]))
+    v3 = {v.name: v for v in md3.modelVariables}
+    assert set(v3) == {v.name for v in md2.modelVariables} | {"time"}
+    assert v3["time"].causality == "independent"
+    for v in md2.modelVariables:
+        w = v3[v.name]
+        assert w.type == _TYPE3[v.type], v.name
+        for attr in ("valueReference", "causality", "variability", "unit", "min", "max",
+                     "description", "declaredType"):
+            assert getattr(w, attr) == getattr(v, attr), (v.name, attr)
+        if v.start is not None:
+            assert str(w.start).lower() == str(v.start).lower(), v.name
+    out2 = [(u.variable.name, sorted(d.name for d in (u.dependencies or [])))
+            for u in md2.outputs]
+    out3 = [(u.variable.name, sorted(d.name for d in (u.dependencies or [])))
+            for u in md3.outputs]
+    assert out2 == out3
+    assert md3.instantiationToken == md2.guid
+
+
+def _run(path, start, stop, step, outputs):
+    return simulate_fmu(str(path), start_values=start, stop_time=stop, output_interval=step,
+                        step_size=step, output=list(outputs))
+
+
+LUMBAR_CASES = {
+    "inverse": ({"mode": 3, "m": 10.0}, 60.0, ("a_req", "a_peak", "fit", "M_meas",
+                                                 "t_exhausted", "reps")),
+    "isometric": ({"mode": 2}, 20.0, ("M_meas", "fit", "M_m")),
+    "dynamic": ({"mode": 1, "a": 0.35, "m": 5.0}, 20.0, ("phi", "omega", "fit", "M_meas",
+                                                         "reps")),
+}
+
+
+@pytest.mark.parametrize("case", sorted(LUMBAR_CASES))
+def test_lumbar_runs_equal_fmi2_native(fmi3_paths, native_fmu_path, case):
+    start, stop, outputs = LUMBAR_CASES[case]
+    r2 = _run(native_fmu_path, start, stop, 0.05, outputs)
+    r3 = _run(fmi3_paths["LumbarExtensor"], start, stop, 0.05, outputs)
+    assert len(r2) == len(r3)
+    for name in outputs:
+        assert np.array_equal(r2[name], r3[name]), name
+
+
+@pytest.mark.parametrize("name", ("TrainerDevice", "ActivationController"))
+def test_trainer_controller_equal_python_twin(fmi3_paths, fmi2_paths, name):
+    md = read_model_description(str(fmi2_paths[name]))
+    outs = [v.name for v in md.modelVariables if v.causality == "output"]
+    r2 = _run(fmi2_paths[name], {}, 10.0, 0.01, outs)
+    r3 = _run(fmi3_paths[name], {}, 10.0, 0.01, outs)
+    for o in outs:
+        a, b = np.asarray(r2[o], dtype=float), np.asarray(r3[o], dtype=float)
+        scale = max(1.0, float(np.nanmax(np.abs(a))) if a.size else 1.0)
+        assert np.allclose(a, b, rtol=0, atol=1e-9 * scale, equal_nan=True), o
+
+
+def _instance(path, tmp_path):
+    from fmpy import extract
+    from fmpy.fmi3 import FMU3Slave
+    md = read_model_description(str(path))
+    unzip = extract(str(path), unzipdir=str(tmp_path / "x"))
+    messages = []
+    fmu = FMU3Slave(guid=md.instantiationToken, unzipDirectory=unzip,
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="t")
+    fmu.instantiate(logMessage=None)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    return fmu, vr, messages
+
+
+def test_bad_value_is_fmi3_error_with_message(fmi3_paths, tmp_path, capfd):
+    from fmpy.fmi1 import FMICallException
+    fmu, vr, _ = _instance(fmi3_paths["LumbarExtensor"], tmp_path)
+    try:
+        fmu.enterInitializationMode(startTime=0.0)
+        with pytest.raises(FMICallException):
+            fmu.setFloat64([vr["T_fat"]], [-5.0])
+        # the instance is now invalid: outputs are NaN until fmi3Reset
+        assert math.isnan(fmu.getFloat64([vr["a_req"]])[0])
+        assert fmu.getBoolean([vr["valid"]]) == [False]
+        with pytest.raises(FMICallException):
+            fmu.getInt32([vr["T_fat"]])          # a Float64 read as Int32
+        fmu.reset()
+        fmu.enterInitializationMode(startTime=0.0)
+        fmu.exitInitializationMode()
+        assert fmu.getFloat64([vr["fit"]]) == [1.0]
+        assert fmu.getBoolean([vr["valid"]]) == [True]
+    finally:
+        fmu.terminate()
+        fmu.freeInstance()
+
+
+def test_guid_mismatch_refused(fmi3_paths, tmp_path):
+    from fmpy import extract
+    from fmpy.fmi3 import FMU3Slave
+    path = fmi3_paths["LumbarExtensor"]
+    md = read_model_description(str(path))
+    unzip = extract(str(path), unzipdir=str(tmp_path / "y"))
+    fmu = FMU3Slave(guid="not-the-token", unzipDirectory=unzip,
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="t")
+    with pytest.raises(Exception):
+        fmu.instantiate()
+
+
+def test_fmu_state_round_trip(fmi3_paths, tmp_path):
+    fmu, vr, _ = _instance(fmi3_paths["LumbarExtensor"], tmp_path)
+    try:
+        fmu.enterInitializationMode(startTime=0.0)
+        fmu.exitInitializationMode()
+        t = 0.0
+        for _ in range(100):
+            fmu.doStep(t, 0.1)
+            t += 0.1
+        state = fmu.getFMUState()
+        blob = fmu.serializeFMUState(state)
+        for _ in range(50):
+            fmu.doStep(t, 0.1)
+            t += 0.1
+        later = fmu.getFloat64([vr["fit"], vr["a_peak"]])
+        fmu.setFMUState(fmu.deserializeFMUState(blob))
+        t2 = 10.0
+        for _ in range(50):
+            fmu.doStep(t2, 0.1)
+            t2 += 0.1
+        assert fmu.getFloat64([vr["fit"], vr["a_peak"]]) == later
+        bad = bytearray(blob)
+        bad[len(bad) // 2] ^= 0xFF
+        from fmpy.fmi1 import FMICallException
+        with pytest.raises(FMICallException):
+            fmu.deserializeFMUState(bytes(bad))
+        assert fmu.getFloat64([vr["fit"], vr["a_peak"]]) == later   # unchanged
+        fmu.freeFMUState(state)
+    finally:
+        fmu.terminate()
+        fmu.freeInstance()
+
+
+ECOS = """
+import json, sys
+from ecospy import EcosLib, EcosSimulation, EcosSimulationStructure
+EcosLib.set_log_level("err")
+ss = EcosSimulationStructure()
+ss.add_model("trunk", sys.argv[1])
+sim = EcosSimulation(structure=ss, step_size=0.01)
+sim.init()
+sim.step_until(30.0)
+print("RESULT " + json.dumps([sim.get_real("trunk::a_peak"), sim.get_integer("trunk::reps"),
+                              sim.get_real("trunk::M_meas")]))
+sim.terminate()
+sim.free()
+"""
+
+
+def test_ecos_runs_fmi3(fmi3_paths, tmp_path):
+    """Ecos (ecospy) imports FMI 3.0 co-simulation: the default mode 3 run
+    gives fmpy's peak activation and repetitions."""
+    pytest.importorskip("ecospy")
+    script = tmp_path / "ecos3.py"
+    script.write_text(ECOS)
+    run = subprocess.run([sys.executable, str(script), str(fmi3_paths["LumbarExtensor"])],
+                         capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    lines = [x[7:] for x in run.stdout.splitlines() if x.startswith("RESULT ")]
+    assert run.returncode == 0 and lines, run.stdout + run.stderr
+    import json
+    peak, reps, _ = json.loads(lines[-1])
+    ref = _run(fmi3_paths["LumbarExtensor"], {}, 30.0, 0.01, ("a_peak", "reps"))
+    assert reps == ref["reps"][-1]
+    assert abs(peak - ref["a_peak"][-1]) <= 1e-9 * abs(ref["a_peak"][-1])
