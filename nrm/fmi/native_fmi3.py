@@ -85,6 +85,21 @@ ME_MODELS = {
 }
 
 
+#: SI base units of the derivatives' units the twins' descriptions may lack.
+DERIVATIVE_UNITS = {"1/s": {"s": "-1"}, "N.m/s": {"kg": "1", "m": "2", "s": "-3"},
+                    "rad/s": {"rad": "1", "s": "-1"}, "rad/s2": {"rad": "1", "s": "-2"}}
+
+
+def _add_units(units, me):
+    """Define the units of ``me``'s derivatives in the UnitDefinitions ``units``."""
+    have = {u.get("name") for u in units}
+    for _, unit in me.states:
+        if unit not in have:
+            u = ET.SubElement(units, "Unit", {"name": unit})
+            ET.SubElement(u, "BaseUnit", DERIVATIVE_UNITS[unit])
+            have.add(unit)
+
+
 def me_guid(guid):
     """The Model Exchange FMU's GUID, derived from the co-simulation one."""
     return str(uuid.uuid5(uuid.UUID(guid), "nrm Model Exchange"))
@@ -171,6 +186,8 @@ def fmi3_description(xml, me=None, guid=None):
             "needsCompletedIntegratorStep": "false"})
     units = src.find("UnitDefinitions")
     if units is not None:
+        if me is not None:
+            _add_units(units, me)
         root.append(units)
     cats = src.find("LogCategories")
     if cats is not None:
@@ -259,6 +276,7 @@ def fmi2_me_description(xml, me, guid):
         "canGetAndSetFMUstate": "false", "canSerializeFMUstate": "false",
         "providesDirectionalDerivative": "true"})
     root.insert(pos, mex)
+    _add_units(root.find("UnitDefinitions"), me)
     mv = root.find("ModelVariables")
     index = {sv.get("name"): i for i, sv in enumerate(mv, start=1)}
     n = len(mv)
