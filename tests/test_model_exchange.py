@@ -1,0 +1,273 @@
+"""Model Exchange builds of the native LumbarExtensor (dist/native/me/ for
+FMI 2.0, dist/native/fmi3/me/ for FMI 3.0).
+
+The host's solver integrates the trunk's states: here fmpy's CVode
+(``simulate_fmu(..., fmi_type="ModelExchange")``) against the co-simulation
+FMU, whose own integrators (exact fitness and sensor lag, RK4 sub-steps,
+mode 3's grid) are the reference:
+
+* mode 3: the time of exhaustion within 0.02 s;
+* mode 2: ``M_meas`` within 1e-4 relative to its peak at every output point;
+* mode 1: ``phi`` within 1e-3 rad over 2 s at a constant activation and load;
+
+plus the events (end stops, repetitions), directional derivatives against
+central finite differences of the FMU's own derivatives and outputs, and
+bad input giving an error with the message.
+"""
+
+import ctypes
+import math
+import zipfile
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
+
+STATES = ("phi", "omega", "fit", "M_meas")
+VERSIONS = ("2.0", "3.0")
+#: CVode's relative tolerance in the comparisons.
+RTOL = 1e-8
+
+
+@pytest.fixture(scope="module")
+def me_paths(native3_dir):
+    return {"2.0": native3_dir / "me" / "LumbarExtensor.fmu",
+            "3.0": native3_dir / "fmi3" / "me" / "LumbarExtensor.fmu"}
+
+
+def me_run(path, start, stop, outputs, interval=0.01):
+    return simulate_fmu(str(path), fmi_type="ModelExchange", start_values=start,
+                        stop_time=stop, output_interval=interval, relative_tolerance=RTOL,
+                        output=list(outputs))
+
+
+def on_grid(me, cs, name):
+    """``me[name]`` at ``cs``'s time points (fmpy adds rows at events: the
+    value after the event is taken)."""
+    t = me["time"]
+    idx = np.searchsorted(t, cs["time"], side="right") - 1
+    assert np.allclose(t[idx], cs["time"], rtol=0, atol=1e-9)
+    return me[name][idx]
+
+
+def cs_run(path, start, stop, outputs, step=0.01):
+    return simulate_fmu(str(path), start_values=start, stop_time=stop, output_interval=step,
+                        step_size=step, output=list(outputs))
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_description(me_paths, native_fmu_path, version):
+    path = me_paths[version]
+    assert validate_fmu(str(path)) == []
+    md = read_model_description(str(path))
+    assert md.fmiVersion == version
+    assert md.modelExchange is not None and md.coSimulation is None
+    if version == "2.0":
+        assert md.modelExchange.providesDirectionalDerivative
+    else:   # the FMI 3.0 schema's name (fmpy 0.3 reads the FMI 2.0 one)
+        with zipfile.ZipFile(path) as z:
+            assert 'providesDirectionalDerivatives="true"' in z.read(
+                "modelDescription.xml").decode()
+    assert [d.variable.name for d in md.derivatives] == [f"der({s})" for s in STATES]
+    assert [d.variable.derivative.name for d in md.derivatives] == list(STATES)
+    assert md.numberOfEventIndicators == 12
+    cs = read_model_description(str(native_fmu_path))
+    names = {v.name for v in md.modelVariables}
+    assert {v.name for v in cs.modelVariables} <= names
+    assert md.guid != cs.guid       # another description, another GUID
+
+
+# --- agreement with co-simulation ----------------------------------------------
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_mode3_exhaustion_time(me_paths, native_fmu_path, version):
+    start = {"mode": 3, "m": 40.0}
+    out = ("t_exhausted", "exhausted", "a_peak", "reps")
+    cs = cs_run(native_fmu_path, start, 80.0, out)
+    me = me_run(me_paths[version], start, 80.0, out, interval=0.05)
+    assert cs["exhausted"][-1] and me["exhausted"][-1]
+    t_cs, t_me = cs["t_exhausted"][-1], me["t_exhausted"][-1]
+    assert 5.0 < t_cs < 80.0
+    assert abs(t_me - t_cs) <= 0.02, (t_me, t_cs)
+    assert me["reps"][-1] == cs["reps"][-1]
+    assert abs(me["a_peak"][-1] - cs["a_peak"][-1]) <= 1e-4 * cs["a_peak"][-1]
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_mode2_measured_moment(me_paths, native_fmu_path, version):
+    start = {"mode": 2, "a": 1.0}
+    cs = cs_run(native_fmu_path, start, 30.0, ("M_meas", "fit"), step=0.05)
+    me = me_run(me_paths[version], start, 30.0, ("M_meas", "fit"), interval=0.05)
+    peak = np.max(np.abs(cs["M_meas"]))
+    assert peak > 10.0
+    assert np.max(np.abs(on_grid(me, cs, "M_meas") - cs["M_meas"])) <= 1e-4 * peak
+    assert np.max(np.abs(on_grid(me, cs, "fit") - cs["fit"])) <= 1e-6
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+@pytest.mark.parametrize("start", [{"mode": 1, "a": 0.3, "m": 10.0, "phi0": -0.3},
+                                   {"mode": 1, "a": 0.2, "m": 0.0, "fl_curve": True,
+                                    "fv_curve": True, "omega0": 0.5}])
+def test_mode1_angle(me_paths, native_fmu_path, version, start):
+    out = ("phi", "omega", "fit", "M_meas")
+    cs = cs_run(native_fmu_path, start, 2.0, out, step=0.01)
+    me = me_run(me_paths[version], start, 2.0, out, interval=0.01)
+    assert np.ptp(cs["phi"]) > 0.05                  # the trunk does move
+    assert np.max(np.abs(on_grid(me, cs, "phi") - cs["phi"])) <= 1e-3
+    assert np.max(np.abs(on_grid(me, cs, "fit") - cs["fit"])) <= 1e-6
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_end_stop_holds_the_trunk(me_paths, native_fmu_path, version):
+    """Strong activation: the trunk runs into phi_max and rests there with
+    omega = 0, the stop taking the surplus moment (M_stop = -(M_m - M_load -
+    M_ext) < 0), as in co-simulation."""
+    start = {"mode": 1, "a": 0.9, "m": 0.0}
+    out = ("phi", "omega", "M_stop", "alpha")
+    cs = cs_run(native_fmu_path, start, 3.0, out)
+    me = me_run(me_paths[version], start, 3.0, out)
+    md = read_model_description(str(me_paths[version]))
+    phi_max = float(next(v.start for v in md.modelVariables if v.name == "phi_max"))
+    assert me["phi"][-1] == phi_max and me["omega"][-1] == 0.0
+    assert np.all(me["phi"] <= phi_max)
+    assert me["M_stop"][-1] < 0 and me["alpha"][-1] == 0.0
+    assert cs["phi"][-1] == phi_max
+    assert abs(me["M_stop"][-1] - cs["M_stop"][-1]) <= 1e-4 * abs(cs["M_stop"][-1])
+
+
+# --- directional derivatives ----------------------------------------------------
+
+class LowLevel:
+    """One Model Exchange instance in continuous-time mode (fmpy's low-level API)."""
+
+    def __init__(self, path, version, start, tmp):
+        md = read_model_description(str(path))
+        self.md, self.version = md, version
+        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        unzip = extract(str(path), unzipdir=str(tmp))
+        kw = dict(unzipDirectory=unzip, modelIdentifier=md.modelExchange.modelIdentifier,
+                  instanceName="me")
+        if version == "2.0":
+            from fmpy.fmi2 import FMU2Model
+            self.fmu = FMU2Model(guid=md.guid, **kw)
+            self.fmu.instantiate()
+            self.fmu.setupExperiment(startTime=0.0)
+            self.fmu.enterInitializationMode()
+        else:
+            from fmpy.fmi3 import FMU3Model
+            self.fmu = FMU3Model(guid=md.instantiationToken, **kw)
+            self.fmu.instantiate()
+            self.fmu.enterInitializationMode(startTime=0.0)
+        for name, value in start.items():
+            self.set(name, value)
+        self.fmu.exitInitializationMode()
+        if version == "2.0":
+            self.fmu.newDiscreteStates()
+        else:
+            self.fmu.updateDiscreteStates()
+        self.fmu.enterContinuousTimeMode()
+        self.n = len(md.derivatives)
+
+    def set(self, name, value):
+        v = next(v for v in self.md.modelVariables if v.name == name)
+        if self.version == "2.0":
+            {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger,
+             "Boolean": self.fmu.setBoolean}[v.type]([v.valueReference], [value])
+        else:
+            {"Float64": self.fmu.setFloat64, "Int32": self.fmu.setInt32,
+             "Boolean": self.fmu.setBoolean}[v.type]([v.valueReference], [value])
+
+    def get(self, names):
+        vrs = [self.vr[n] for n in names]
+        return (self.fmu.getReal(vrs) if self.version == "2.0" else self.fmu.getFloat64(vrs))
+
+    def states(self, x=None):
+        arr = (ctypes.c_double * self.n)()
+        if x is None:
+            self.fmu.getContinuousStates(arr, self.n)
+            return list(arr)
+        arr[:] = list(x)
+        self.fmu.setContinuousStates(arr, self.n)
+
+    def derivatives(self):
+        arr = (ctypes.c_double * self.n)()
+        if self.version == "2.0":
+            self.fmu.getDerivatives(arr, self.n)
+        else:
+            self.fmu.getContinuousStateDerivatives(arr, self.n)
+        return list(arr)
+
+    def directional(self, unknowns, known):
+        u = [self.vr[n] for n in unknowns]
+        return list(self.fmu.getDirectionalDerivative(u, [self.vr[known]], [1.0]))
+
+    def close(self):
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+DD_OUTPUTS = ("M_m", "F_m", "alpha", "f_fat", "phi", "M_meas")
+DD_KNOWNS = ("phi", "omega", "fit", "M_meas", "a", "m", "M_ext")
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_directional_derivatives_central_differences(me_paths, version, tmp_path):
+    start = {"mode": 1, "a": 0.4, "m": 8.0, "M_ext": 3.0, "fl_curve": True,
+             "fv_curve": True, "phi0": 0.1, "omega0": 0.4}
+    fmu = LowLevel(me_paths[version], version, start, tmp_path / "x")
+    try:
+        x0 = [0.12, 0.37, 0.83, 41.0]
+        fmu.states(x0)
+        inputs = {"a": 0.4, "m": 8.0, "M_ext": 3.0}
+        unknowns = [f"der({s})" for s in STATES] + list(DD_OUTPUTS)
+        for known in DD_KNOWNS:
+            analytic = fmu.directional(unknowns, known)
+            base = x0[STATES.index(known)] if known in STATES else inputs[known]
+            h = 1e-6 * max(1.0, abs(base))
+
+            def evaluate(value):
+                if known in STATES:
+                    x = list(x0)
+                    x[STATES.index(known)] = value
+                    fmu.states(x)
+                else:
+                    fmu.set(known, value)
+                out = fmu.derivatives() + list(fmu.get(list(DD_OUTPUTS)))
+                fmu.states(x0)
+                fmu.set("a", inputs["a"]); fmu.set("m", inputs["m"])
+                fmu.set("M_ext", inputs["M_ext"])
+                return np.array(out)
+
+            fd = (evaluate(base + h) - evaluate(base - h)) / (2 * h)
+            for name, a, f in zip(unknowns, analytic, fd):
+                assert abs(a - f) <= 1e-6 * max(1.0, abs(f)), (name, known, a, f)
+        # the derivatives are not all trivial
+        assert abs(fmu.directional(["der(omega)"], "phi")[0]) > 1e-3
+        assert abs(fmu.directional(["der(omega)"], "omega")[0]) > 1e-3
+    finally:
+        fmu.close()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_directional_derivatives_refused_outside_mode_1(me_paths, version, tmp_path):
+    fmu = LowLevel(me_paths[version], version, {"mode": 3}, tmp_path / "y")
+    try:
+        with pytest.raises(FMICallException):
+            fmu.directional(["der(fit)"], "fit")
+    finally:
+        fmu.fmu.freeInstance()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_bad_input_is_an_error_with_nan_outputs(me_paths, version, tmp_path):
+    fmu = LowLevel(me_paths[version], version, {"mode": 1}, tmp_path / "z")
+    try:
+        with pytest.raises(FMICallException):
+            fmu.set("a", 1.5)
+        assert math.isnan(fmu.get(["M_m"])[0])
+        with pytest.raises(FMICallException):
+            fmu.derivatives()
+    finally:
+        fmu.fmu.freeInstance()
