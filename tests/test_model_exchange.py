@@ -271,3 +271,63 @@ def test_bad_input_is_an_error_with_nan_outputs(me_paths, version, tmp_path):
             fmu.derivatives()
     finally:
         fmu.fmu.freeInstance()
+
+
+# --- the acausal-style closed loop (tests/me_closed_loop.py) ------------------------
+
+#: The trainer with its stack's own mass: in co-simulation the TrainerDevice
+#: adds the stack's inertial force from the trunk's alpha, one step late.
+STACK = {"stack_inertia": True}
+
+
+@pytest.fixture(scope="module")
+def python_bench(fmu_path, trainer_path, controller_path):
+    from nrm.experiments.virtual_test import VirtualBench
+    bench = VirtualBench({"trunk": fmu_path, "trainer": trainer_path,
+                          "controller": controller_path})
+    yield bench
+    bench.close()
+
+
+def test_closed_loop_10rm_agrees_with_virtual_test(me_paths, python_bench, tmp_path):
+    """Trunk (ME) + stack mass on a stiff cable + the controller's law, one
+    solver: its 10-RM is that of ``nrm virtual-test`` (co-simulation at
+    10 ms with the stack's inertia in the trainer) within 1 %."""
+    from me_closed_loop import closed_loop_nrm
+    from nrm.experiments.virtual_test import virtual_nrm
+    from nrm.subject import PERSON2
+    cs = virtual_nrm(PERSON2, 10, trainer=STACK, tolerance=0.01, bench=python_bench)
+    me = closed_loop_nrm(me_paths["2.0"], PERSON2, 10, 0.5 * cs.load_kg, 1.5 * cs.load_kg,
+                         tmp_path, tolerance=0.01)
+    print(f"closed-loop ME 10-RM {me:.4f} kg, virtual-test {cs.load_kg:.4f} kg")
+    assert abs(me - cs.load_kg) <= 0.01 * cs.load_kg
+    # the stack's inertia matters at this precision: without it the 10-RM moves
+    plain = virtual_nrm(PERSON2, 10, tolerance=0.01, bench=python_bench)
+    assert plain.load_kg - cs.load_kg > 0.005 * cs.load_kg
+
+
+def test_closed_loop_stable_where_cosimulation_at_200ms_is_not(me_paths, python_bench,
+                                                             tmp_path):
+    """At 30 kg the co-simulated set completes its repetitions at 10 ms; at
+    200 ms (beyond the documented 150 ms limit) the one-step delay of the
+    inertia and the sampled feedback drop the trunk onto its end stop and
+    the set ends without a repetition. The Model Exchange loop, with solver
+    steps up to 200 ms, follows the reference motion."""
+    from me_closed_loop import closed_loop_set
+    from nrm.subject import PERSON2
+    outputs = [("trunk", "phi"), ("controller", "reps"), ("controller", "set_over")]
+
+    def cosim(step):
+        python_bench.system.parameters = python_bench.parameters(PERSON2, 30.0, trainer=STACK)
+        r = python_bench.system.run(16.0, step, outputs)
+        return r[("trunk", "phi")], r[("controller", "reps")][-1]
+
+    A1 = PERSON2.parameter("A1")
+    phi, reps = cosim(0.01)
+    assert reps == 4 and np.max(np.abs(phi)) <= A1 * 1.01
+    phi, reps = cosim(0.2)
+    assert reps == 0 and np.min(phi) <= PERSON2.parameter("A0") - 0.6   # on the end stop
+    reps, t_end, (lo, hi) = closed_loop_set(me_paths["2.0"], PERSON2, 30.0, 4, tmp_path / "s",
+                                            max_step=0.2)
+    assert reps == 4
+    assert abs(hi - A1) <= 0.01 * A1 and abs(lo + A1) <= 0.01 * A1
