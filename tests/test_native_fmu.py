@@ -169,8 +169,7 @@ def test_no_c_source_types_a_bound_of_the_table():
     literal in the C sources equals a (non-trivial) bound or default of
     the table, and no generated file is kept beside the sources."""
     from nrm.fmi.native_gen import SOURCE_DIR
-    sources = sorted(SOURCE_DIR.glob("native/*.[ch]")) + sorted(
-        SOURCE_DIR.glob("lumbar_extensor/*.[ch]"))
+    sources = sorted(SOURCE_DIR.glob("*/*.[ch]"))      # the shared layer and every model
     assert not [p for p in SOURCE_DIR.rglob("nrm_limits.h")]
     assert not [p for p in SOURCE_DIR.rglob("nrm_vars.[ch]")]
     # Numbers the equations themselves use (Table 2's 0.26 and 0.22, RK4's
@@ -200,6 +199,8 @@ OUTPUTS = ["phi", "omega", "alpha", "fit", "M_m", "F_m", "M_meas", "M_load", "M_
            "f_fat", "a_req", "a_peak", "exhausted", "reps", "t_exhausted", "valid",
            "Theta_total", "r_load_eff", "T_rec_eff"]
 EVENTS = ("exhausted", "reps", "valid")
+#: Accepted random parameter sets per mode.
+SETS = 40
 
 
 def _uniform(rng, name, log=False):
@@ -245,7 +246,7 @@ def random_set(rng, mode):
     p["omega0"] = rng.uniform(-2.0, 2.0) if rng.random() < 0.5 else 0.0
     r = p["r_load"] or 0.22 * p["h_S"]
     scale = p["M_max"] / (r * p["g"])
-    inputs = {"m": min(1000.0, rng.uniform(0.0, 1.2) * scale),
+    inputs = {"m": min(1000.0, rng.choice([0.3, 0.6, 1.2]) * rng.random() * scale),
               "M_ext": rng.choice([0.0, rng.uniform(-0.3, 0.3) * p["M_max"]])}
     if mode != 3:
         inputs["a"] = rng.choice([1.0, rng.random()])
@@ -265,11 +266,11 @@ def run_length(p):
     return 20.0, 0.25
 
 
-def trajectory(session, p, inputs):
+def trajectory(session, p, inputs, start_time=0.0):
     """The outputs at every communication point, or the rejection."""
     T, h = run_length(p)
     try:
-        session.start(p, inputs)
+        session.start(p, inputs, start_time=start_time)
     except FmuError as e:
         return ("refused", e.status, str(e))
     rows = [session.get(OUTPUTS)]
@@ -317,20 +318,22 @@ def test_outputs_equal_python_fmu_for_random_sets(python_fmu, native_fmu, mode):
     rng = random.Random(1600 + mode)
     accepted = refused = 0
     events = set()
-    for trial in range(80):
+    for trial in range(150):
         p, inputs = random_set(rng, mode)
-        a = trajectory(python_fmu, p, inputs)
-        b = trajectory(native_fmu, p, inputs)
-        assert_equal_runs(a, b, (mode, trial, p, inputs))
+        start = rng.choice([0.0, rng.uniform(0.0, 1e4)])     # the host's clock
+        a = trajectory(python_fmu, p, inputs, start)
+        b = trajectory(native_fmu, p, inputs, start)
+        assert_equal_runs(a, b, (mode, trial, start, p, inputs))
         if isinstance(a, tuple):
             refused += 1
             continue
         accepted += 1
         events |= {k for k in ("exhausted", "reps") if any(
             isinstance(r, dict) and r[k] for r in a)}
-        if accepted >= 20 and (mode == 2 or events >= ({"exhausted"} if mode == 3 else set())):
+        if accepted >= SETS and (mode == 2 or events == {"exhausted", "reps"}):
             break
-    assert accepted >= 20, (accepted, refused)
+    assert accepted >= SETS, (accepted, refused)
+    assert mode == 2 or events == {"exhausted", "reps"}
 
 
 # --- rejected values and calls ---------------------------------------------------
@@ -374,7 +377,30 @@ BAD = [
     ("output set", lambda s: s._fmu.setReal([s.variables["fit"].valueReference], [0.5])),
     ("unknown value reference", lambda s: s._fmu.getReal([999])),
     ("Real read as Integer", lambda s: s._fmu.getInteger([s.variables["M_max"].valueReference])),
+    ("Integer set as Boolean", lambda s: s._fmu.setBoolean([s.variables["mode"].valueReference],
+                                                           [True])),
+    ("a String read", lambda s: s._fmu.getString([0])),
+    ("NULL array read", lambda s: s._fmu.fmi2GetReal(s._fmu.component, None, 2, None)),
+    ("NULL array set", lambda s: s._fmu.fmi2SetReal(s._fmu.component, None, 2, None)),
+    ("cancel step", lambda s: s._fmu.cancelStep()),
+    ("directional derivative", lambda s: s._fmu.fmi2GetDirectionalDerivative(
+        s._fmu.component, None, 0, None, 0, None, None)),
+    ("stop before start", lambda s: s._fmu.setupExperiment(startTime=5.0, stopTime=1.0)),
+    ("negative start", lambda s: s._fmu.setupExperiment(startTime=-1.0)),
+    ("unknown FMU state", lambda s: s._fmu.setFMUstate(__import__("ctypes").c_void_p(4096))),
+    ("bytes that are no state", lambda s: s._fmu.deSerializeFMUstate(b"xyz")),
+    ("step after a rejected step", lambda s: (s.exit_initialization(),
+                                              _swallow_fmi(lambda: s._fmu.doStep(0.0, -1.0)),
+                                              s._fmu.doStep(0.0, 1.0))),
 ]
+
+
+def _swallow_fmi(call):
+    from fmpy.fmi1 import FMICallException
+    try:
+        call()
+    except FMICallException:
+        pass
 
 
 def _swallow(call):
@@ -402,8 +428,9 @@ def test_rejections_give_the_python_twins_error(python_fmu, native_fmu, what, ac
     for s in (python_fmu, native_fmu):
         s.enter_initialization({"mode": 3})
         result = _wrap(s, action)
-        after = s.get(["valid", "fit"])
-        results.append((result, after["valid"], math.isnan(after["fit"])))
+        after = s.get(["valid", "fit", "a_req", "Theta_total"])
+        results.append((result, after["valid"], math.isnan(after["fit"]),
+                        repr(after["a_req"]), after["Theta_total"]))
     assert results[0][0][0] == "error", results[0]
     assert results[1] == results[0]
 
@@ -545,3 +572,163 @@ def test_missing_mingw_is_one_clear_line(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "gcc-mingw-w64-x86-64" in lines[0], r.stderr
     assert "Traceback" not in r.stderr
+
+
+# --- SSP packages over the native FMUs ---------------------------------------------
+
+def test_ssp_packages_over_the_native_fmus(native_fmu_path, native_trainer_path,
+                                           native_controller_path, fmu_path, trainer_path,
+                                           controller_path, tmp_path):
+    """``build_fmu.py --native --ssp`` writes LumbarTraining.ssp and
+    LumbarInverse.ssp over the native FMUs: here ssp/make_ssp.py packs the
+    session's three native FMUs; the packages pass the reader's checks and
+    ``nrm ssp check``, hold no Python file, and ``nrm ssp run`` gives the
+    Python packages' results (to the equality bound of the FMUs)."""
+    import os
+    from nrm.fmi.native_gen import SOURCE_DIR
+    env = dict(os.environ, PYTHONPATH=str(SOURCE_DIR.parent))
+    python_dir = tmp_path / "python"
+    python_dir.mkdir()
+    for folder, paths in ((tmp_path, (native_fmu_path, native_trainer_path,
+                                      native_controller_path)),
+                          (python_dir, (fmu_path, trainer_path, controller_path))):
+        for path in paths:
+            shutil.copyfile(path, folder / path.name)
+        r = subprocess.run([sys.executable, str(SOURCE_DIR.parent / "ssp" / "make_ssp.py"),
+                            "--dist", str(folder)], capture_output=True, text=True, env=env)
+        assert r.returncode == 0, r.stderr
+    from nrm.experiments import ssp
+    for package in ("LumbarTraining", "LumbarInverse"):
+        path = tmp_path / f"{package}.ssp"
+        ssp.read_package(path)              # the reader's checks, FMU files included
+        with zipfile.ZipFile(path) as z:
+            fmus = [n for n in z.namelist() if n.endswith(".fmu")]
+            assert fmus
+            for n in fmus:
+                inner = zipfile.ZipFile(__import__("io").BytesIO(z.read(n)))
+                assert not [e for e in inner.namelist() if e.endswith(".py")], n
+                assert 'generationTool="nrm native C build' in \
+                    inner.read("modelDescription.xml").decode()
+        cli = [sys.executable, "-c",
+               "import sys; from nrm.frontends.cli import main; sys.exit(main(sys.argv[1:]))"]
+        out = subprocess.run(cli + ["ssp", "check", str(path)], capture_output=True,
+                             text=True, env=env)
+        assert out.returncode == 0, out.stderr
+        csv = tmp_path / f"{package}.csv"
+        out = subprocess.run(cli + ["ssp", "run", str(path), "--stop-time", "4",
+                                    "-o", str(csv)], capture_output=True, text=True, env=env)
+        assert out.returncode == 0, out.stderr
+        twin_csv = python_dir / f"{package}.csv"
+        out = subprocess.run(cli + ["ssp", "run", str(python_dir / f"{package}.ssp"),
+                                    "--stop-time", "4", "-o", str(twin_csv)],
+                             capture_output=True, text=True, env=env)
+        assert out.returncode == 0, out.stderr
+        native, python = (_csv_columns(p) for p in (csv, twin_csv))
+        assert native.keys() == python.keys() and len(native["time [s]"]) > 100
+        for name, xs in python.items():
+            span = max(xs) - min(xs)
+            assert all(abs(x - y) <= REL_BOUND * span for x, y in zip(xs, native[name])), name
+
+
+def _csv_columns(path):
+    import csv
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    return {name: [float(r[i]) for r in rows[1:]] for i, name in enumerate(rows[0])}
+
+
+class _Log:
+    def __init__(self):
+        self.messages = []
+
+
+@pytest.mark.parametrize("guid", ["not-the-guid", ""])
+def test_the_guid_is_checked_as_in_the_python_twin(fmu_path, native_fmu_path, guid):
+    """fmi2Instantiate with another build's GUID (or none) fails with the
+    Python twin's message."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    results = []
+    for path in (fmu_path, native_fmu_path):
+        log = _Log()
+        callbacks = FmuSession._make_callbacks(log)
+        md = read_model_description(str(path))
+        fmu = FMU2Slave(guid=guid, unzipDirectory=extract(str(path)),
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName="guid")
+        with pytest.raises(Exception):
+            fmu.instantiate(callbacks=callbacks)
+        results.append([m for _, _, m in log.messages])
+    assert results[0] and results[1] == results[0]
+
+
+def test_outputs_before_initialization_are_the_start_preview(python_fmu, native_fmu):
+    """In initialization mode the outputs and calculated parameters are
+    those the values set so far give at the start (as the Python twin)."""
+    got = []
+    for s in (python_fmu, native_fmu):
+        s.enter_initialization({"mode": 3, "Theta": 3.0, "r_load": 0.2}, {"m": 40.0},
+                               start_time=12.5)
+        got.append(s.get(OUTPUTS))
+        s.set({"m": 10.0})
+        got.append(s.get(OUTPUTS))
+    assert got[0]["a_req"] > 0.0 and got[0] != got[1]
+    assert got[2:] == got[:2]
+
+
+def _state_script(s, mode):
+    """FMU-state operations a master does, with what is read after each."""
+    inputs = {"m": 25.0} if mode == 3 else {"m": 5.0, "a": 0.8}
+    seen = []
+
+    def read(tag):
+        seen.append((tag, s.get(OUTPUTS)))
+
+    s.start({"mode": mode, "fl_curve": True, "fv_curve": mode != 2}, inputs, start_time=3.0)
+    s.step(2.5)
+    good = s.get_state()
+    s.step(2.5)
+    read("after 5 s")
+    seen.append(("bad value", _attempt(s, lambda x: x.set({"m": -1.0}))))
+    read("invalid")
+    bad = s.get_state()
+    s.set_state(good)
+    s.time = 5.5
+    read("restored")
+    s.step(2.5)
+    read("stepped again")
+    s.set_state(bad)
+    read("invalid again")
+    seen.append(("step while invalid", _attempt(s, lambda x: x.step(1.0))))
+    data = s.serialize_state(good)
+    copy = s.deserialize_state(data)
+    s.set_state(copy)
+    s.time = 5.5
+    s.step(2.5)
+    read("from bytes")
+    s._fmu.terminate()
+    ended = s.get_state()
+    s.set_state(good)
+    s.time = 5.5
+    s.set_state(ended)
+    seen.append(("step after terminated state", _attempt(s, lambda x: x.step(1.0))))
+    for st in (good, bad, copy, ended):
+        s.free_state(st)
+    return seen
+
+
+@pytest.mark.parametrize("mode", [1, 2, 3])
+def test_fmu_states_behave_as_in_the_python_twin(python_fmu, native_fmu, mode):
+    a = _state_script(python_fmu, mode)
+    b = _state_script(native_fmu, mode)
+    assert [t for t, _ in a] == [t for t, _ in b]
+    for (tag, x), (_, y) in zip(a, b):
+        if isinstance(x, dict):
+            for name in OUTPUTS:
+                if isinstance(x[name], float) and math.isnan(x[name]):
+                    assert math.isnan(y[name]), (tag, name)
+                else:
+                    assert x[name] == y[name], (tag, name, x[name], y[name])
+        else:
+            assert x == y, tag
+    assert dict(a)["invalid again"]["valid"] is False
+    assert dict(a)["from bytes"] == dict(a)["stepped again"]
