@@ -32,17 +32,18 @@ CABLE_OMEGA = 150.0
 CABLE_ZETA = 0.7
 
 
-class TrunkME:
-    """The LumbarExtensor Model Exchange FMU (FMI 2.0) as a right-hand side."""
+class MeInstance:
+    """A Model Exchange FMU (FMI 2.0) in continuous-time mode as a
+    right-hand side: inputs by name, states in the FMU's order."""
 
-    def __init__(self, path, params, unzipdir):
+    def __init__(self, path, params, unzipdir, inputs):
         md = read_model_description(str(path))
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
         types = {v.name: v.type for v in md.modelVariables}
         unzip = extract(str(path), unzipdir=str(unzipdir))
         self.fmu = FMU2Model(guid=md.guid, unzipDirectory=unzip,
                              modelIdentifier=md.modelExchange.modelIdentifier,
-                             instanceName="trunk")
+                             instanceName=md.modelName)
         self.fmu.instantiate()
         self.fmu.setupExperiment(startTime=0.0)
         self.fmu.enterInitializationMode()
@@ -53,21 +54,35 @@ class TrunkME:
         self.fmu.exitInitializationMode()
         self.fmu.newDiscreteStates()
         self.fmu.enterContinuousTimeMode()
-        self.n = 4
-        self._x = (ctypes.c_double * 4)()
-        self._dx = (ctypes.c_double * 4)()
-        self._in = [self.vr["a"], self.vr["M_ext"]]
-        self.fmu.getContinuousStates(self._x, 4)
+        self.n = len(md.derivatives)
+        self.nz = md.numberOfEventIndicators
+        self._x = (ctypes.c_double * self.n)()
+        self._dx = (ctypes.c_double * self.n)()
+        self._z = (ctypes.c_double * max(1, self.nz))()
+        self._in = [self.vr[name] for name in inputs]
+        self.fmu.getContinuousStates(self._x, self.n)
         self.x0 = list(self._x)
-        self.theta_total = self.fmu.getReal([self.vr["Theta_total"]])[0]
 
-    def derivatives(self, t, x, a, M_ext):
+    def _set(self, t, x, inputs):
         self.fmu.setTime(t)
-        self.fmu.setReal(self._in, [a, M_ext])
+        if inputs:
+            self.fmu.setReal(self._in, list(inputs))
         self._x[:] = list(x)
-        self.fmu.setContinuousStates(self._x, 4)
-        self.fmu.getDerivatives(self._dx, 4)
+        self.fmu.setContinuousStates(self._x, self.n)
+
+    def derivatives(self, t, x, inputs):
+        self._set(t, x, inputs)
+        self.fmu.getDerivatives(self._dx, self.n)
         return list(self._dx)
+
+    def outputs(self, t, x, inputs, names):
+        self._set(t, x, inputs)
+        return self.fmu.getReal([self.vr[n] for n in names])
+
+    def indicators(self, t, x, inputs):
+        self._set(t, x, inputs)
+        self.fmu.getEventIndicators(self._z, self.nz)
+        return list(self._z)[:self.nz]
 
     def close(self):
         self.fmu.terminate()
@@ -75,17 +90,26 @@ class TrunkME:
 
 
 def closed_loop_set(me_path, subject, load_kg, max_reps, unzipdir, omega_n=6.0, zeta=1.0,
-                    rtol=1e-8, max_step=0.05):
+                    rtol=1e-8, max_step=0.05, controller_me=None):
     """One set of the closed loop at stack mass ``load_kg`` [kg]: returns
-    ``(reps, t_end [s], phi range [rad])``."""
+    ``(reps, t_end [s], phi range [rad])``. ``controller_me``: the
+    ActivationController's Model Exchange FMU to take the law, fit_est and
+    the end of the set from (default: the law written out here)."""
     p = subject.fmu_parameters()
     r0 = p["r_load"]
     phi_min, phi_max = -0.7, 0.7
     trunk_params = dict(p, mode=1, phi0=p["A0"], omega0=p["A1"] * p["Omega"],
                         phi_min=phi_min, phi_max=phi_max, m=0.0)
-    trunk = TrunkME(me_path, trunk_params, unzipdir)
+    trunk = MeInstance(me_path, trunk_params, unzipdir / "trunk", ("a", "M_ext"))
+    ctl = None
     try:
-        theta = trunk.theta_total
+        theta = trunk.fmu.getReal([trunk.vr["Theta_total"]])[0]
+        if controller_me is not None:
+            ctl_params = {k: p[k] for k in ("A0", "A1", "Omega", "M_max", "fit_min", "T_fat",
+                                            "T_rec", "fl_bar", "fv_bar")}
+            ctl_params.update(Theta=theta, omega_n=omega_n, zeta=zeta)
+            ctl = MeInstance(controller_me, ctl_params, unzipdir / "controller",
+                             ("phi", "omega", "M_resist"))
         M_max, fl, fv, g = p["M_max"], p["fl_bar"], p["fv_bar"], p["g"]
         fit_min, T_fat, T_rec = p["fit_min"], p["T_fat"], p["T_rec"]
         A0, A1, W = p["A0"], p["A1"], p["Omega"]
@@ -113,16 +137,27 @@ def closed_loop_set(me_path, subject, load_kg, max_reps, unzipdir, omega_n=6.0, 
             return a_ff, a_fb, M_ext
 
         def rhs(t, y):
-            a_ff, a_fb, M_ext = control(t, y)
-            a = min(1.0, max(0.0, a_ff + a_fb))
-            dx = trunk.derivatives(t, y[:4], a, M_ext)
+            if ctl is None:
+                a_ff, a_fb, M_ext = control(t, y)
+                a = min(1.0, max(0.0, a_ff + a_fb))
+                fit_est = y[6]
+                dfit_est = ((fit_min - fit_est) * a / T_fat
+                            + (1.0 - fit_est) * (1.0 - a) / T_rec)
+            else:
+                M_ext = r0 * tension(y[0], y[1], y[4], y[5])
+                u = (y[0], y[1], M_ext)
+                a = ctl.outputs(t, y[6:7], u, ["a"])[0]
+                dfit_est = ctl.derivatives(t, y[6:7], u)[0]
+            dx = trunk.derivatives(t, y[:4], (a, M_ext))
             T = M_ext / r0
             acc_s = (T - m * g) / m if m > 0.0 else 0.0
-            fit_est = y[6]
-            dfit_est = (fit_min - fit_est) * a / T_fat + (1.0 - fit_est) * (1.0 - a) / T_rec
             return dx + [y[5], acc_s, dfit_est]
 
         def saturated(t, y):
+            if ctl is not None:      # the FMU's own indicators: saturation, command
+                M_ext = r0 * tension(y[0], y[1], y[4], y[5])
+                z = ctl.indicators(t, y[6:7], (y[0], y[1], M_ext))
+                return min(z[0], z[1])
             a_ff, a_fb, _ = control(t, y)
             return 1.0 - max(a_ff, a_ff + a_fb)
         saturated.terminal = True
@@ -142,16 +177,20 @@ def closed_loop_set(me_path, subject, load_kg, max_reps, unzipdir, omega_n=6.0, 
         return min(reps, max_reps), t_end, (float(phi.min()), float(phi.max()))
     finally:
         trunk.close()
+        if ctl is not None:
+            ctl.close()
 
 
-def closed_loop_nrm(me_path, subject, reps, lo, hi, unzipdir, tolerance=0.02):
+def closed_loop_nrm(me_path, subject, reps, lo, hi, unzipdir, tolerance=0.02,
+                    controller_me=None):
     """The heaviest stack mass [kg] in [lo, hi] whose closed-loop set
     reaches ``reps`` repetitions, by bisection to ``tolerance`` [kg]."""
     n = [0]
 
     def reaches(mass):
         n[0] += 1
-        r, _, _ = closed_loop_set(me_path, subject, mass, reps, unzipdir / f"r{n[0]}")
+        r, _, _ = closed_loop_set(me_path, subject, mass, reps, unzipdir / f"r{n[0]}",
+                                  controller_me=controller_me)
         return r >= reps
 
     assert reaches(lo) and not reaches(hi)

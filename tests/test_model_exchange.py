@@ -289,18 +289,34 @@ def python_bench(fmu_path, trainer_path, controller_path):
     bench.close()
 
 
-def test_closed_loop_10rm_agrees_with_virtual_test(me_paths, python_bench, tmp_path):
-    """Trunk (ME) + stack mass on a stiff cable + the controller's law, one
-    solver: its 10-RM is that of ``nrm virtual-test`` (co-simulation at
-    10 ms with the stack's inertia in the trainer) within 1 %."""
+@pytest.fixture(scope="module")
+def virtual_10rm(python_bench):
+    """``nrm virtual-test``'s 10-RM for Person 2 with the stack's inertia."""
+    from nrm.experiments.virtual_test import virtual_nrm
+    from nrm.subject import PERSON2
+    return virtual_nrm(PERSON2, 10, trainer=STACK, tolerance=0.01, bench=python_bench)
+
+
+@pytest.mark.parametrize("law", ["written out", "controller ME FMU"])
+def test_closed_loop_10rm_agrees_with_virtual_test(me_paths, native3_dir, virtual_10rm,
+                                                   python_bench, tmp_path, law):
+    """Trunk (ME) + stack mass on a stiff cable + the controller's law (as
+    the test writes it, or the ActivationController's own Model Exchange
+    FMU), one solver: its 10-RM is that of ``nrm virtual-test``
+    (co-simulation at 10 ms with the stack's inertia in the trainer) within
+    1 %."""
     from me_closed_loop import closed_loop_nrm
     from nrm.experiments.virtual_test import virtual_nrm
     from nrm.subject import PERSON2
-    cs = virtual_nrm(PERSON2, 10, trainer=STACK, tolerance=0.01, bench=python_bench)
+    cs = virtual_10rm
+    controller = (native3_dir / "me" / "ActivationController.fmu"
+                  if law == "controller ME FMU" else None)
     me = closed_loop_nrm(me_paths["2.0"], PERSON2, 10, 0.5 * cs.load_kg, 1.5 * cs.load_kg,
-                         tmp_path, tolerance=0.01)
-    print(f"closed-loop ME 10-RM {me:.4f} kg, virtual-test {cs.load_kg:.4f} kg")
+                         tmp_path, tolerance=0.01, controller_me=controller)
+    print(f"closed-loop ME 10-RM ({law}) {me:.4f} kg, virtual-test {cs.load_kg:.4f} kg")
     assert abs(me - cs.load_kg) <= 0.01 * cs.load_kg
+    if controller is not None:
+        return
     # the stack's inertia matters at this precision: without it the 10-RM moves
     plain = virtual_nrm(PERSON2, 10, tolerance=0.01, bench=python_bench)
     assert plain.load_kg - cs.load_kg > 0.005 * cs.load_kg
@@ -331,3 +347,29 @@ def test_closed_loop_stable_where_cosimulation_at_200ms_is_not(me_paths, python_
                                             max_step=0.2)
     assert reps == 4
     assert abs(hi - A1) <= 0.01 * A1 and abs(lo + A1) <= 0.01 * A1
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_controller_model_exchange(native3_dir, version, tmp_path):
+    """The ActivationController's Model Exchange FMU: fmpy validates it; its
+    state is fit_est; at a constant load and a motion on the reference its
+    set ends by saturation as the co-simulation FMU's (held inputs) does."""
+    path = native3_dir / ("me" if version == "2.0" else "fmi3/me") / "ActivationController.fmu"
+    assert validate_fmu(str(path)) == []
+    md = read_model_description(str(path))
+    assert [d.variable.derivative.name for d in md.derivatives] == ["fit_est"]
+    assert md.numberOfEventIndicators == 4
+    start = {"M_resist": 40.0}
+    out = ("set_over", "t_over", "reps", "fit_est", "a_ff_peak")
+    me = me_run(path, start, 60.0, out, interval=0.05)
+    cs = cs_run(native3_dir / "fmi3" / "ActivationController.fmu", start, 60.0, out,
+                step=0.001)
+    assert me["set_over"][-1] and cs["set_over"][-1]
+    assert abs(me["t_over"][-1] - cs["t_over"][-1]) <= 0.02
+    assert me["reps"][-1] == cs["reps"][-1]
+    # the rom criterion judges communication points: co-simulation only
+    fmu = None
+    with pytest.raises(FMICallException):
+        fmu = LowLevel(path, version, {"stop": 2}, tmp_path / "rom")
+    if fmu is not None:
+        fmu.close()

@@ -57,6 +57,7 @@ class MeSpec:
 
     states: tuple
     indicators: tuple
+    directional: bool = False
 
 
 ME_MODELS = {
@@ -81,6 +82,14 @@ ME_MODELS = {
             ("a_zero", "mode 3: the required f_fat reaches 0 (a is limited to >= 0)"),
             ("a_peak", "mode 3: the slope of the required activation changes sign "
                        "(its running peak)"),
+        ), directional=True),
+    "ActivationController": MeSpec(
+        states=(("fit_est", "1/s"),),
+        indicators=(
+            ("saturation", "a_ff reaches 1: the set is over (stop = 1)"),
+            ("command", "the unclipped command a_ff + a_fb reaches 1: the set is over"),
+            ("clip_zero", "the command reaches 0 (a is limited to [0, 1])"),
+            ("a_ff_peak", "the slope of a_ff changes sign (its running peak)"),
         )),
 }
 
@@ -182,7 +191,7 @@ def fmi3_description(xml, me=None, guid=None):
             "modelIdentifier": ident, "needsExecutionTool": "false",
             "canBeInstantiatedOnlyOncePerProcess": "false",
             "canGetAndSetFMUState": "false", "canSerializeFMUState": "false",
-            "providesDirectionalDerivatives": "true",
+            "providesDirectionalDerivatives": str(me.directional).lower(),
             "needsCompletedIntegratorStep": "false"})
     units = src.find("UnitDefinitions")
     if units is not None:
@@ -274,7 +283,7 @@ def fmi2_me_description(xml, me, guid):
         "canBeInstantiatedOnlyOncePerProcess": "false",
         "canNotUseMemoryManagementFunctions": "true",
         "canGetAndSetFMUstate": "false", "canSerializeFMUstate": "false",
-        "providesDirectionalDerivative": "true"})
+        "providesDirectionalDerivative": str(me.directional).lower()})
     root.insert(pos, mex)
     _add_units(root.find("UnitDefinitions"), me)
     mv = root.find("ModelVariables")
