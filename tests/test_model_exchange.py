@@ -373,3 +373,33 @@ def test_controller_model_exchange(native3_dir, version, tmp_path):
         fmu = LowLevel(path, version, {"stop": 2}, tmp_path / "rom")
     if fmu is not None:
         fmu.close()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_trainer_model_exchange(native3_dir, version, tmp_path):
+    """The TrainerDevice's Model Exchange FMU: no state, the outputs of the
+    co-simulation FMU for the same inputs, and its two event indicators
+    (cable slack at phi_rest, cable force at 0) where they change sign."""
+    path = native3_dir / ("me" if version == "2.0" else "fmi3/me") / "TrainerDevice.fmu"
+    assert validate_fmu(str(path)) == []
+    md = read_model_description(str(path))
+    assert md.derivatives == [] and md.numberOfEventIndicators == 2
+    out = ("M_load", "F_cable", "x_stack", "Theta_reflected")
+    cases = [{"phi": 0.2, "omega": 0.5, "alpha": -3.0, "stack_inertia": True},
+             {"phi": -0.4, "omega": -1.0, "alpha": 0.0, "phi_rest": -0.3},
+             {"phi": 0.1, "omega": 2.0, "alpha": 1.0, "F_coulomb": 30.0, "cam_slope": 0.2}]
+    for start in cases:
+        me = me_run(path, start, 0.2, out, interval=0.1)
+        cs = cs_run(native3_dir / "fmi3" / "TrainerDevice.fmu", start, 0.2, out, step=0.1)
+        for name in out:
+            assert me[name][-1] == cs[name][-1], (start, name)
+    from fmpy.fmi2 import FMU2Model  # noqa: F401  (the low-level API below)
+    for start, signs in (({"phi": -0.4, "phi_rest": -0.3}, (-1, 1)),
+                         ({"phi": 0.2, "alpha": -400.0, "stack_inertia": True}, (1, -1))):
+        fmu = LowLevel(path, version, start, tmp_path / f"z{len(start)}")
+        try:
+            z = (ctypes.c_double * 2)()
+            fmu.fmu.getEventIndicators(z, 2)
+            assert tuple(int(np.sign(v)) for v in z) == signs, list(z)
+        finally:
+            fmu.close()

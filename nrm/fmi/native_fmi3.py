@@ -91,6 +91,14 @@ ME_MODELS = {
             ("clip_zero", "the command reaches 0 (a is limited to [0, 1])"),
             ("a_ff_peak", "the slope of a_ff changes sign (its running peak)"),
         )),
+    "TrainerDevice": MeSpec(
+        states=(),
+        indicators=(
+            ("slack", "phi passes phi_rest: the stack lands on its bottom stop (the cable "
+                      "goes slack) or lifts off"),
+            ("push", "the cable force m g + friction + inertia reaches 0 (a cable cannot "
+                     "push)"),
+        )),
 }
 
 
@@ -122,12 +130,16 @@ def me_header(name):
              '#include "nrm_vars.h"', "", "enum {"]
     lines += [f"    X_{s} = {i}," for i, (s, _) in enumerate(spec.states)]
     lines += [f"    NRM_N_STATES = {len(spec.states)}", "};", "enum {"]
+    if not spec.states:     # no zero-length arrays in C
+        lines = lines[:-1] + ["#define nrm_state_vars ((const int *)0)",
+                              "#define nrm_state_names ((const char *const *)0)", "enum {"]
     lines += [f"    Z_{z} = {i}," for i, (z, _) in enumerate(spec.indicators)]
     lines += [f"    NRM_N_INDICATORS = {len(spec.indicators)}", "};", ""]
-    lines.append("static const int nrm_state_vars[NRM_N_STATES] = {"
-                 + ", ".join(f"V_{s}" for s, _ in spec.states) + "};")
-    lines.append("static const char *const nrm_state_names[NRM_N_STATES] = {"
-                 + ", ".join(f'"{s}"' for s, _ in spec.states) + "};")
+    if spec.states:
+        lines.append("static const int nrm_state_vars[NRM_N_STATES] = {"
+                     + ", ".join(f"V_{s}" for s, _ in spec.states) + "};")
+        lines.append("static const char *const nrm_state_names[NRM_N_STATES] = {"
+                     + ", ".join(f'"{s}"' for s, _ in spec.states) + "};")
     lines.append("static const char *const nrm_indicator_names[NRM_N_INDICATORS] = {"
                  + ", ".join(f'"{z}"' for z, _ in spec.indicators) + "};")
     lines.append("static const char *const nrm_indicator_docs[NRM_N_INDICATORS] = {"
@@ -304,10 +316,11 @@ def fmi2_me_description(xml, me, guid):
     outputs = ms.find("Outputs")
     for u in outputs:
         u.attrib.pop("dependencies", None)     # outputs depend on the inputs in ME
-    derivs = ET.Element("Derivatives")
-    for i in der_index:
-        ET.SubElement(derivs, "Unknown", {"index": str(i)})
-    ms.insert(list(ms).index(outputs) + 1, derivs)
+    if der_index:
+        derivs = ET.Element("Derivatives")
+        for i in der_index:
+            ET.SubElement(derivs, "Unknown", {"index": str(i)})
+        ms.insert(list(ms).index(outputs) + 1, derivs)
     initial = ms.find("InitialUnknowns")
     old = [int(u.get("index")) for u in initial]
     for u in list(initial):
