@@ -221,3 +221,42 @@ def test_ecos_runs_fmi3(fmi3_paths, tmp_path):
     ref = _run(fmi3_paths["LumbarExtensor"], {}, 30.0, 0.01, ("a_peak", "reps"))
     assert reps == ref["reps"][-1]
     assert abs(peak - ref["a_peak"][-1]) <= 1e-9 * abs(ref["a_peak"][-1])
+
+
+def _all_variants(native3_dir):
+    return sorted(native3_dir.rglob("*.fmu"))
+
+
+def test_binaries_need_only_the_c_runtime(native3_dir, tmp_path):
+    """Every FMI 3.0 and Model Exchange binary: the .so needs libc and libm,
+    the DLL KERNEL32 and msvcrt, nothing else."""
+    import re
+    import shutil
+    paths = _all_variants(native3_dir)
+    assert len(paths) == 3 + 2 * 3          # FMI 3.0 CS for three, ME 2.0/3.0 for three
+    for k, path in enumerate(paths):
+        with zipfile.ZipFile(path) as z:
+            z.extractall(tmp_path / str(k))
+        for so in (tmp_path / str(k)).rglob("*.so"):
+            if shutil.which("objdump"):
+                out = subprocess.run(["objdump", "-p", str(so)], capture_output=True,
+                                     text=True, check=True).stdout
+                needed = set(re.findall(r"NEEDED\s+(\S+)", out))
+                assert needed and needed <= {"libc.so.6", "libm.so.6"}, (path, needed)
+        dump = shutil.which("x86_64-w64-mingw32-objdump")
+        for dll in (tmp_path / str(k)).rglob("*.dll"):
+            if dump:
+                out = subprocess.run([dump, "-p", str(dll)], capture_output=True, text=True,
+                                     check=True).stdout
+                dlls = {d.lower() for d in re.findall(r"DLL Name:\s+(\S+)", out)}
+                assert dlls and dlls <= {"kernel32.dll", "msvcrt.dll"}, (path, dlls)
+
+
+def test_rebuild_is_byte_identical(native3_dir, fmu_path, tmp_path):
+    from nrm.fmi.native_fmi3 import build_in_subprocess
+    again = build_in_subprocess(tmp_path, names=["LumbarExtensor"],
+                                twins={"LumbarExtensor": fmu_path})
+    assert len(again) == 3
+    for path in again:
+        rel = path.relative_to(tmp_path)
+        assert path.read_bytes() == (native3_dir / rel).read_bytes(), rel
