@@ -41,10 +41,12 @@ from nrm.fmi import build as _build
 from nrm.fmi import native_build as _nb
 
 SOURCE_DIR = _build.SOURCE_DIR
-FMI3_SOURCES = ("native/nrm_model_base.c", "native/fmi3_api.c")
+FMI3_SOURCES = ("native/nrm_model_base.c", "native/fmi3_api.c", "native/fmi3_me.c")
 FMI2_ME_SOURCES = ("native/nrm_model_base.c", "native/nrm_me_base.c", "native/fmi2_me_api.c")
-FMI3_ME_SOURCES = ("native/nrm_model_base.c", "native/nrm_me_base.c", "native/fmi3_api.c")
-HEADERS = ("native/nrm_model.h", "native/nrm_me.h", "native/nrm_me_base.h")
+FMI3_ME_SOURCES = ("native/nrm_model_base.c", "native/nrm_me_base.c", "native/fmi3_api.c",
+                   "native/fmi3_me.c")
+HEADERS = ("native/nrm_model.h", "native/nrm_me.h", "native/nrm_me_base.h",
+           "native/fmi3_instance.h")
 GENERATION_TOOL = _nb.GENERATION_TOOL
 #: The binaries' folders: FMI 2.0 platform names, FMI 3.0 platform tuples.
 PLATFORMS = {2: ("linux64", "win64"), 3: ("x86_64-linux", "x86_64-windows")}
