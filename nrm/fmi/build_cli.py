@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from nrm.fmi import native_build, native_fmi3
 from nrm.fmi.build import FMUS, MODEL_IDENTIFIER, SOURCE_DIR, build
 
 
@@ -39,7 +40,6 @@ def main(argv=None):
                              "SSP packages (see nrm/fmi/native_build.py)")
     args = parser.parse_args(argv)
     if args.native:
-        from nrm.fmi.native_build import main_native
         return main_native(Path(args.dist) / "native", args.fmu, args.ssp)
     if args.output is not None or args.fmu is not None:
         name = args.fmu or MODEL_IDENTIFIER
@@ -64,6 +64,33 @@ def _build_ssp(dist):
               file=sys.stderr)
         return 2
     return subprocess.run([sys.executable, str(script), "--dist", str(dist)]).returncode
+
+
+def main_native(dist, fmu=None, ssp=False):
+    """``build_fmu.py --native``: exit code 0, or 2 with one line on stderr."""
+    try:
+        native_build.mingw()
+        built, skipped = native_build.build_all(dist, [fmu] if fmu else None)
+        # FMI 3.0 and Model Exchange beside them
+        built += native_fmi3.build_all(dist, [fmu] if fmu else None)
+    except native_build.BuildError as e:
+        print(f"build_fmu.py: error: {str(e).splitlines()[0]}", file=sys.stderr)
+        detail = str(e).splitlines()[1:]
+        if detail:
+            print("\n".join(detail), file=sys.stderr)
+        return 2
+    for path in built:
+        print(path)
+    for name in skipped:
+        print(f"build_fmu.py: {name}: no C model in fmu_src/{native_build.NATIVE_MODELS[name].folder}/ "
+              "yet; its native FMU is not built", file=sys.stderr)
+    if ssp:
+        if skipped:
+            print("build_fmu.py: error: the SSP packages need all three native FMUs",
+                  file=sys.stderr)
+            return 2
+        return _build_ssp(str(dist))
+    return 0
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ For every model with C sources in its ``fmu_src/<model>/`` folder
 The build is reproducible: the sources are compiled from one flat copy in
 a temporary folder by relative names (no build path in the binaries), the
 PE time stamp is left out, and the archive is written by
-:func:`nrm.fmi.build._write_archive`. Both binaries use strict IEEE
+:func:`nrm.fmi.build.write_archive`. Both binaries use strict IEEE
 arithmetic (``-ffp-contract=off``: no fused multiply-add), as Python does,
 and call libm's ``pow`` where Python's ``**`` does (``-fno-builtin-pow``).
 """
@@ -217,7 +217,7 @@ def build_native(spec, output, twin=None, win64=True):
         note = NOTE.format(name=spec.name, folder=spec.folder).encode("utf-8")
         entries = sorted([("modelDescription.xml", native_description(xml).encode("utf-8")),
                           ("documentation/native.txt", note)] + binaries + docs)
-        _build._write_archive(entries, output)
+        _build.write_archive(entries, output)
     return output
 
 
@@ -235,33 +235,6 @@ def build_all(dist, names=None, twins=None):
         twin = (twins or {}).get(name)
         built.append(build_native(spec, dist / f"{name}.fmu", twin=twin))
     return built, skipped
-
-
-def main_native(dist, fmu=None, ssp=False):
-    """``build_fmu.py --native``: exit code 0, or 2 with one line on stderr."""
-    try:
-        mingw()
-        built, skipped = build_all(dist, [fmu] if fmu else None)
-        from nrm.fmi import native_fmi3  # FMI 3.0 and Model Exchange beside them
-        built += native_fmi3.build_all(dist, [fmu] if fmu else None)
-    except BuildError as e:
-        print(f"build_fmu.py: error: {str(e).splitlines()[0]}", file=sys.stderr)
-        detail = str(e).splitlines()[1:]
-        if detail:
-            print("\n".join(detail), file=sys.stderr)
-        return 2
-    for path in built:
-        print(path)
-    for name in skipped:
-        print(f"build_fmu.py: {name}: no C model in fmu_src/{NATIVE_MODELS[name].folder}/ "
-              "yet; its native FMU is not built", file=sys.stderr)
-    if ssp:
-        if skipped:
-            print("build_fmu.py: error: the SSP packages need all three native FMUs",
-                  file=sys.stderr)
-            return 2
-        return _build._build_ssp(str(dist))
-    return 0
 
 
 def build_native_in_subprocess(output, name="LumbarExtensor", twin=None, win64=True):

@@ -422,7 +422,7 @@ def build_variant(spec, output, kind, twin=None):
                           (f"binaries/{linux}/{spec.name}.so", so.read_bytes()),
                           (f"binaries/{windows}/{spec.name}.dll", dll.read_bytes()),
                           ("documentation/native.txt", note)] + docs)
-        _build._write_archive(entries, output)
+        _build.write_archive(entries, output)
     return output
 
 

@@ -13,6 +13,7 @@ Imports the FMUs' Python modules: run it in a build process (see
 """
 
 import importlib
+import importlib.util
 import math
 import numbers
 import re
@@ -50,10 +51,15 @@ def c_string(s):
     return f'"{out}"'
 
 
-def _constants(module, prefix):
-    """``#define PREFIX_NAME value`` for the module's upper-case numbers and strings."""
+def _constants(module, prefix, also=()):
+    """``#define PREFIX_NAME value`` for the upper-case numbers and strings
+    of the module (and of the modules ``also``, where the module has no
+    such name)."""
+    names = {}
+    for m in (*also, module):
+        names.update(vars(m))
     lines = []
-    for name, value in sorted(vars(module).items()):
+    for name, value in sorted(names.items()):
         if not name.isupper() or name.startswith("_") or not _NAME.match(name):
             continue
         if isinstance(value, bool):
@@ -112,7 +118,13 @@ def vars_files(name, model_module, guid):
     head += [f"    V_{v.name} = {i}," for i, v in enumerate(variables)]
     head += [f"    NRM_N_VARS = {len(variables)}", "};", "",
              "extern const nrm_var nrm_vars[NRM_N_VARS];", ""]
-    head += _constants(module, "MODEL")
+    # A model's state checks may live in a module of their own
+    # (nrm_lumbar_states beside nrm_lumbar_model): their constants too.
+    states = model_module.replace("_model", "_states")
+    also = ()
+    if states != model_module and importlib.util.find_spec(states) is not None:
+        also = (_import(states),)
+    head += _constants(module, "MODEL", also)
     head += ["", "#endif", ""]
     body = [f"/* nrm_vars.c -- GENERATED for {name} from {model_module}.VARIABLES; "
             "do not edit. */", '#include "nrm_vars.h"', "#include <math.h>", ""]
