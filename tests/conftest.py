@@ -1,29 +1,135 @@
-"""Shared fixtures: the FMUs are built once per test session, in subprocesses,
-into one temporary folder (``NRM_FMU_DIR`` points there for the session)."""
+"""Shared fixtures: the FMUs are built once per test run, in subprocesses,
+into one temporary folder (``NRM_FMU_DIR`` points there for the run).
+
+The suite runs in parallel (pytest-xdist, see ``[tool.pytest.ini_options]``
+in pyproject.toml). What is expensive to make and only read afterwards (the
+built FMUs, and whatever a test module builds with :func:`built_once`) is
+made once for the whole run, by whichever worker asks first, under a file
+lock in a folder all workers share; the others wait and reuse it. Clusters
+and FMU instances stay per worker.
+"""
+
+import contextlib
+import os
+import signal
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
 from nrm.fmi.build import build_in_subprocess
 from nrm.fmi.session import FmuSession
 
+#: Module fixtures whose tests share state in file order (a cluster whose
+#: workers a test stops, say): those tests run on one worker, in that order,
+#: and the fixture starts once. ``(test file, fixture name)``.
+SHARED_IN_ORDER = {
+    ("test_batch.py", "client"),
+    ("test_batch_cluster.py", "cluster"),
+}
+
+#: The FMUs every test run needs, built side by side.
+FMU_NAMES = ("LumbarExtensor", "TrainerDevice", "ActivationController")
+
+
+def shared_folder(tmp_path_factory):
+    """A folder that all workers of this test run share (the run's own
+    temporary base; under xdist each worker's base is one level below it)."""
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent
+    folder = base / "shared"
+    folder.mkdir(exist_ok=True)
+    return folder
+
+
+@contextlib.contextmanager
+def _locked(path):
+    """An exclusive lock on file ``path`` across processes (POSIX ``flock``;
+    where that is missing no lock is taken: every maker writes atomically, so
+    parallel makers only repeat work)."""
+    try:
+        import fcntl
+    except ImportError:                 # pragma: no cover - not POSIX
+        yield
+        return
+    with open(path, "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def built_once(tmp_path_factory, key, make):
+    """The folder ``key`` in the run's shared folder, filled by ``make(folder)``
+    the first time any worker asks for it. ``make`` must not depend on the
+    worker; a failed ``make`` is retried by the next caller."""
+    shared = shared_folder(tmp_path_factory)
+    folder = shared / key
+    done = shared / f"{key}.done"
+    with _locked(shared / f"{key}.lock"):
+        if not done.exists():
+            folder.mkdir(exist_ok=True)
+            make(folder)
+            done.touch()
+    return folder
+
+
+@pytest.hookimpl(tryfirst=True)     # before xdist reads the groups
+def pytest_collection_modifyitems(config, items):
+    """Put the tests of each fixture in ``SHARED_IN_ORDER`` in one xdist group."""
+    for item in items:
+        for fixture in item.fixturenames:
+            if (item.path.name, fixture) in SHARED_IN_ORDER:
+                item.add_marker(pytest.mark.xdist_group(f"{item.path.name}::{fixture}"))
+
+
+@pytest.fixture(scope="session", autouse=True)
+def ctrl_c_as_on_a_terminal():
+    """SIGINT at Python's usual handler for the run, and so at its default
+    disposition in every child the tests start (a handled signal is reset to
+    the default on exec). A test run started in the background from a
+    non-interactive shell inherits SIGINT ignored, and Python keeps an
+    inherited ignored SIGINT ignored: a Ctrl-C sent by a test would then be
+    lost and the tests would check the calling shell, not nrm."""
+    previous = signal.getsignal(signal.SIGINT)
+    if previous is not signal.SIG_IGN:
+        yield
+        return
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    yield
+    signal.signal(signal.SIGINT, previous)
+
 
 @pytest.fixture(scope="session")
-def fmu_path(tmp_path_factory):
+def fmu_dir(tmp_path_factory):
+    """The three FMUs built from the working tree, once per test run, in
+    parallel subprocesses."""
+    def make(folder):
+        with ThreadPoolExecutor(max_workers=len(FMU_NAMES)) as pool:
+            list(pool.map(lambda name: build_in_subprocess(folder / f"{name}.fmu", name=name),
+                          FMU_NAMES))
+    return built_once(tmp_path_factory, "fmu", make)
+
+
+@pytest.fixture(scope="session")
+def fmu_path(fmu_dir):
     """dist-like FMU built from the working tree into a temporary folder."""
-    return build_in_subprocess(tmp_path_factory.mktemp("fmu") / "LumbarExtensor.fmu")
+    return fmu_dir / "LumbarExtensor.fmu"
 
 
 @pytest.fixture(scope="session")
-def trainer_path(fmu_path):
+def trainer_path(fmu_dir):
     """TrainerDevice.fmu built from the working tree beside ``fmu_path``."""
-    return build_in_subprocess(fmu_path.parent / "TrainerDevice.fmu", name="TrainerDevice")
+    return fmu_dir / "TrainerDevice.fmu"
 
 
 @pytest.fixture(scope="session")
-def controller_path(fmu_path):
+def controller_path(fmu_dir):
     """ActivationController.fmu built from the working tree beside ``fmu_path``."""
-    return build_in_subprocess(fmu_path.parent / "ActivationController.fmu",
-                               name="ActivationController")
+    return fmu_dir / "ActivationController.fmu"
 
 
 @pytest.fixture(scope="session")
@@ -38,7 +144,6 @@ def session(fmu_path):
 def use_test_fmu(fmu_path, trainer_path, controller_path):
     """Make nrm's own FMU lookup (CLI, shared session, ``nrm.fmi.cache.fmu_path``
     for every FMU) use the test builds."""
-    import os
     new = {"NRM_FMU": str(fmu_path), "NRM_FMU_DIR": str(fmu_path.parent)}
     old = {name: os.environ.get(name) for name in new}
     os.environ.update(new)
