@@ -3,8 +3,12 @@
 The build runs pythonfmu (FMI 2.0 co-simulation, no external tool, state
 handling and serialization enabled), replaces pythonfmu's Linux binary by
 our own native bridge compiled from ``fmu_src/native`` (it embeds Python
-and drives the slave class directly; see ``fmu_src/native/README.md``), and
-adds a ``documentation/`` folder with the equations and the variable table.
+and drives the slave class directly; see ``fmu_src/native/README.md``),
+leaves out pythonfmu's Windows binary (the Python FMUs ship for linux64
+only; Windows users take the native FMUs, ``--native``), and adds a
+``documentation/`` folder: the model's README and reference result, and
+``index.html`` rendered from them with the equations, a figure and the
+variable table (:mod:`nrm.fmi.docpage`).
 
 Use ``python build_fmu.py`` (or ``python -m nrm.fmi.build``); Python code
 should call :func:`build_in_subprocess`, which keeps the FMU's modules out
@@ -16,7 +20,8 @@ name, all carry one time stamp (``SOURCE_DATE_EPOCH`` in UTC if set, else
 1980-01-01 00:00:00, the earliest a zip entry can hold), mode 0755 under
 ``binaries/`` and 0644 elsewhere, and are deflated at level 9; there is no
 ``__pycache__`` or byte code. Two builds of the same sources with the same
-pythonfmu, compiler and zlib give the same bytes. The FMU is written to a
+pythonfmu, compiler and zlib (and, for ``documentation/index.html``, the
+same Markdown, latex2mathml and matplotlib) give the same bytes. The FMU is written to a
 temporary file in the destination folder and moved into place with
 :func:`os.replace` only once it is complete and reads back intact: a failed
 build leaves the destination as it was (no partial file, an existing FMU
@@ -26,7 +31,6 @@ untouched).
 import argparse
 from dataclasses import dataclass
 import hashlib
-import html
 import os
 import shutil
 import stat
@@ -84,6 +88,10 @@ FMUS = {spec.name: spec for spec in (
 #: finding and starting libpython).
 BRIDGE_SOURCES = ("native/fmi2_python_bridge.c", "native/bridge_libpython.c")
 LIBPYTHON_RECORD = "resources/libpython.txt"     # read by the bridge
+#: Not shipped: pythonfmu's stock Windows binary imports python3.dll and the
+#: MSVC runtime and has never run here; Windows users take the native FMUs
+#: (nrm/fmi/native_build.py).
+WINDOWS_BINARIES = ("binaries/win64/", "binaries/win32/")
 SOURCE_DIR = Path(fmu_src.__file__).resolve().parent
 ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)      # earliest time stamp a zip entry can hold
 ZIP_LAST = (2107, 12, 31, 23, 59, 58)  # latest one
@@ -175,39 +183,22 @@ def _libpython_record():
 
 
 def _documentation(folder, spec):
-    """Copy the FMU documentation and generate its variable table."""
+    """Copy the FMU documentation and render its self-contained
+    ``index.html`` (README with MathML equations, the reference result's
+    figure, the variable table; see :mod:`nrm.fmi.docpage`)."""
     import importlib
+    from nrm.fmi import docpage
     # Imported in the build process only.
     VARIABLES = importlib.import_module(spec.table_module).VARIABLES
-    MODEL_IDENTIFIER = spec.name
-    for f in (spec.folder_path / "documentation").glob("*"):
+    source = spec.folder_path / "documentation"
+    for f in source.glob("*"):
         if f.is_file():
             shutil.copy2(f, folder / f.name)
-    rows = []
-    for v in VARIABLES:
-        settable = v.kind in ("parameter", "input")
-        rng = v.allowed() if settable else ""
-        unit = "" if v.type != "Real" else v.unit
-        default = v.default if settable else ""
-        if v.type == "Boolean" and settable:
-            default = "true" if v.default else "false"
-        rows.append("<tr>" + "".join(f"<td>{html.escape(str(x))}</td>" for x in (
-            v.name, v.kind, v.type, unit, default, rng, v.description)) + "</tr>")
-    readme = (spec.folder_path / "documentation" / "README.md").read_text(encoding="utf-8")
-    page = f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>{MODEL_IDENTIFIER} FMU</title>
-<style>body{{font-family:sans-serif;max-width:70em;margin:auto}}
-td,th{{border:1px solid #999;padding:2px 6px;vertical-align:top}}
-table{{border-collapse:collapse}}</style></head><body>
-<h1>{MODEL_IDENTIFIER}</h1>
-<pre style="white-space:pre-wrap">{html.escape(readme)}</pre>
-<h2>Variables</h2>
-<table><tr><th>name</th><th>causality</th><th>type</th><th>unit</th>
-<th>default</th><th>allowed</th><th>description</th></tr>
-{chr(10).join(rows)}
-</table></body></html>
-"""
-    (folder / "index.html").write_text(page, encoding="utf-8")
+    readme = (source / "README.md").read_text(encoding="utf-8")
+    reference = source / "reference.csv"
+    reference = reference.read_text(encoding="utf-8") if reference.is_file() else None
+    (folder / "index.html").write_text(
+        docpage.page(spec.name, readme, VARIABLES, reference), encoding="utf-8")
 
 
 def archive_date_time():
@@ -311,6 +302,8 @@ def build(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
                 partial, "w", zipfile.ZIP_DEFLATED) as dst:
             for item in src.infolist():
                 data = src.read(item.filename)
+                if item.filename.startswith(WINDOWS_BINARIES):
+                    continue  # pythonfmu's win64 DLL cannot load without python3.dll
                 if with_bridge and item.filename == spec.linux_binary:
                     dst.write(bridge_path, spec.linux_binary)
                 elif "__pycache__" not in item.filename:
@@ -360,7 +353,14 @@ def main(argv=None):
                         help="then build the SSP packages (LumbarTraining.ssp, "
                              "LumbarInverse.ssp) from the FMUs in --dist with "
                              "ssp/make_ssp.py (source checkout only)")
+    parser.add_argument("--native", action="store_true",
+                        help="build the native C FMUs (no Python inside; linux64 and "
+                             "win64) into DIST/native/ instead, and with --ssp their "
+                             "SSP packages (see nrm/fmi/native_build.py)")
     args = parser.parse_args(argv)
+    if args.native:
+        from nrm.fmi.native_build import main_native
+        return main_native(Path(args.dist) / "native", args.fmu, args.ssp)
     if args.output is not None or args.fmu is not None:
         name = args.fmu or MODEL_IDENTIFIER
         output = args.output or f"{args.dist}/{name}.fmu"
