@@ -12,6 +12,7 @@ import re
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from nrm.experiments import ssp
@@ -62,10 +63,14 @@ def test_the_stacks_keep_a_margin_on_both_sides_of_the_knife_edge(packages):
     assert margin == 0.0015
     path = packages["LumbarInverse"]
     for stem in ssp.read_package(path).parameter_sets:
-        ten = ssp.run_package(path, parameter_set=stem, stop_time=40.0).final()
+        # One run to 44 s, read at 40 s too (a fixed-step run samples every
+        # step, and the first 40 s do not depend on the stop time).
+        run = ssp.run_package(path, parameter_set=stem, stop_time=44.0)
+        at_40 = int(np.flatnonzero(np.isclose(run.time, 40.0))[0])
+        ten = {f"{c}.{v}": values[at_40] for c, v, _, _, values in run.columns}
         assert ten["trunk.valid"] and ten["trunk.reps"] == 10, stem
         assert 0.94 < ten["trunk.a_peak"] <= 1.0 - margin, (stem, ten["trunk.a_peak"])
-        eleven = ssp.run_package(path, parameter_set=stem, stop_time=44.0).final()
+        eleven = run.final()
         if stem in ("person4", "person6", "person7", "person9"):
             assert eleven["trunk.reps"] == 11, stem
             assert eleven["trunk.a_peak"] <= 1.0 - margin, (stem, eleven["trunk.a_peak"])
