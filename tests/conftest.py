@@ -19,12 +19,14 @@ import pytest
 from nrm.fmi.build import build_in_subprocess
 from nrm.fmi.session import FmuSession
 
-#: Module fixtures whose tests share state in file order (a cluster whose
-#: workers a test stops, say): those tests run on one worker, in that order,
-#: and the fixture starts once. ``(test file, fixture name)``.
+#: Fixtures whose tests share state in file order (a cluster whose workers
+#: a test stops, say), or that are too costly to make on every worker (a
+#: fresh venv with pip): their tests run on one worker, in that order, and
+#: the fixture is made once. ``(test file, fixture name)``.
 SHARED_IN_ORDER = {
     ("test_batch.py", "client"),
     ("test_batch_cluster.py", "cluster"),
+    ("test_partner_machine.py", "partner_python"),
 }
 
 #: The FMUs every test run needs, built side by side.
@@ -61,18 +63,26 @@ def _locked(path):
 
 
 def built_once(tmp_path_factory, key, make):
-    """The folder ``key`` in the run's shared folder, filled by ``make(folder)``
-    the first time any worker asks for it. ``make`` must not depend on the
-    worker; a failed ``make`` is retried by the next caller."""
-    shared = shared_folder(tmp_path_factory)
-    folder = shared / key
-    done = shared / f"{key}.done"
-    with _locked(shared / f"{key}.lock"):
+    """The path ``key`` (relative) in the run's shared folder, made by
+    ``make(path)`` (a file or a folder) the first time any worker asks for
+    it. ``make`` must not depend on the worker; if it fails, the next caller
+    tries again."""
+    path = shared_folder(tmp_path_factory) / key
+    path.parent.mkdir(parents=True, exist_ok=True)
+    done = path.with_name(path.name + ".done")
+    with _locked(path.with_name(path.name + ".lock")):
         if not done.exists():
-            folder.mkdir(exist_ok=True)
-            make(folder)
+            make(path)
             done.touch()
-    return folder
+    return path
+
+
+@pytest.fixture(scope="session")
+def build_once(tmp_path_factory):
+    """``build_once(key, make) -> path``: :func:`built_once` for a test
+    module's own costly, read-only product (a compiled host, a prepared
+    prefix), made once per run for all workers."""
+    return lambda key, make: built_once(tmp_path_factory, key, make)
 
 
 @pytest.hookimpl(tryfirst=True)     # before xdist reads the groups
@@ -108,6 +118,7 @@ def fmu_dir(tmp_path_factory):
     """The three FMUs built from the working tree, once per test run, in
     parallel subprocesses."""
     def make(folder):
+        folder.mkdir(exist_ok=True)
         with ThreadPoolExecutor(max_workers=len(FMU_NAMES)) as pool:
             list(pool.map(lambda name: build_in_subprocess(folder / f"{name}.fmu", name=name),
                           FMU_NAMES))
@@ -132,31 +143,33 @@ def controller_path(fmu_dir):
     return fmu_dir / "ActivationController.fmu"
 
 
+def _native(tmp_path_factory, name, twin):
+    """The native (C) FMU ``name`` with the Python FMU ``twin``, built once
+    per run (``python build_fmu.py --native``); the three side by side."""
+    from nrm.fmi.native_build import build_native_in_subprocess
+    return built_once(tmp_path_factory, f"native/{name}.fmu",
+                      lambda path: build_native_in_subprocess(path, name, twin=twin))
+
+
 @pytest.fixture(scope="session")
-def native_fmu_path(fmu_path):
+def native_fmu_path(tmp_path_factory, fmu_path):
     """The native (C) LumbarExtensor.fmu built from the working tree, with
     ``fmu_path`` as its Python twin (``python build_fmu.py --native``)."""
-    from nrm.fmi.native_build import build_native_in_subprocess
-    return build_native_in_subprocess(fmu_path.parent / "native" / "LumbarExtensor.fmu",
-                                      "LumbarExtensor", twin=fmu_path)
+    return _native(tmp_path_factory, "LumbarExtensor", fmu_path)
 
 
 @pytest.fixture(scope="session")
-def native_trainer_path(native_fmu_path, trainer_path):
+def native_trainer_path(tmp_path_factory, native_fmu_path, trainer_path):
     """The native TrainerDevice.fmu beside ``native_fmu_path``, with
     ``trainer_path`` as its Python twin."""
-    from nrm.fmi.native_build import build_native_in_subprocess
-    return build_native_in_subprocess(native_fmu_path.parent / "TrainerDevice.fmu",
-                                      "TrainerDevice", twin=trainer_path)
+    return _native(tmp_path_factory, "TrainerDevice", trainer_path)
 
 
 @pytest.fixture(scope="session")
-def native_controller_path(native_fmu_path, controller_path):
+def native_controller_path(tmp_path_factory, native_fmu_path, controller_path):
     """The native ActivationController.fmu beside ``native_fmu_path``, with
     ``controller_path`` as its Python twin."""
-    from nrm.fmi.native_build import build_native_in_subprocess
-    return build_native_in_subprocess(native_fmu_path.parent / "ActivationController.fmu",
-                                      "ActivationController", twin=controller_path)
+    return _native(tmp_path_factory, "ActivationController", controller_path)
 
 
 @pytest.fixture(scope="session")
