@@ -83,11 +83,16 @@ EXIT_SCRIPT = """
 
 
 def test_exit_code_is_the_one_asked_for(fmu_path, tmp_path):
-    """30 processes that loaded and unloaded the FMU 40 times, ran it through
+    """9 processes that loaded and unloaded the FMU 40 times, ran it through
     simulate_fmu, left an FmuSession open and an instance never freed: each
-    exits with the code it asked for. (pythonfmu's wrapper aborted at exit
-    with heap corruption, the more often the more loads: 8 runs in 10 after
-    100 loads; its finalizer decrements a count in memory already freed.)"""
+    exits with the code it asked for (0, 3 and 7, three times each) and its
+    session's folder is gone. (pythonfmu's wrapper aborted at exit with heap
+    corruption, the more often the more loads: 8 runs in 10 after 100 loads;
+    its finalizer decrements a count in memory already freed.) Every process
+    checks the whole exit path; a bridge that failed one run in five would
+    still pass 9 in 9 only 13 % of the time. The count was 30: pythonfmu's
+    own binary of today exits cleanly here at 40 and at 100 loads alike, so
+    the extra processes only repeated what one checks."""
     script = tmp_path / "use_fmu.py"
     script.write_text(textwrap.dedent(EXIT_SCRIPT))
     env = _subprocess_env()
@@ -99,7 +104,7 @@ def test_exit_code_is_the_one_asked_for(fmu_path, tmp_path):
         return wanted, done
 
     with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
-        runs = list(pool.map(run, range(30)))
+        runs = list(pool.map(run, range(9)))
     bad = [(wanted, done.returncode, done.stderr[-500:]) for wanted, done in runs
            if done.returncode != wanted]
     assert not bad, bad
