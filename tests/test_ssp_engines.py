@@ -52,25 +52,47 @@ def test_the_readme_labels_every_set_of_both_packages(packages):
             assert sets[stem].parameters["m_stack"].value == m_stack, stem
 
 
-def test_the_stacks_keep_a_margin_on_both_sides_of_the_knife_edge(packages):
+@pytest.fixture(scope="module")
+def nrm_runs(packages):
+    """``run(package name, set)``: our master's run of a set at the package's
+    own stop time and step, made once for the tests that read it."""
+    runs = {}
+
+    def run(name, stem):
+        if (name, stem) not in runs:
+            runs[(name, stem)] = ssp.run_package(packages[name], parameter_set=stem)
+        return runs[(name, stem)]
+    return run
+
+
+def _at(run, t):
+    """``{"component.connector": value}`` of ``run`` at time ``t`` [s]. The
+    first seconds of a fixed-step run do not depend on its stop time: the
+    columns of a 40 s, a 44 s and a 60 s run agree bit for bit."""
+    i = int(np.flatnonzero(np.isclose(run.time, t))[0])
+    return {f"{c}.{v}": values[i] for c, v, _, _, values in run.columns}
+
+
+#: Our master's runs are shared by the tests below: one worker runs them.
+NRM_RUNS = pytest.mark.xdist_group("test_ssp_engines.py::nrm_runs")
+
+
+@NRM_RUNS
+def test_the_stacks_keep_a_margin_on_both_sides_of_the_knife_edge(packages, nrm_runs):
     """Every set's label holds with ssp.STACK_ACTIVATION_MARGIN (0.15 %) on
     both sides (mode 3, LumbarInverse): the ten repetitions need at most
     1 - 0.0015 of full activation, and the eleventh at least 1 + 0.0015
     unless the set is lifted for good (persons 4, 6, 7, 9: then it needs no
     more than the first ten).  At the simulated 10-RM itself the tenth needs
-    0.9997-0.99996."""
+    0.9997-0.99996. (Read at 40 s and 44 s of the package's run.)"""
     margin = ssp.STACK_ACTIVATION_MARGIN
     assert margin == 0.0015
     path = packages["LumbarInverse"]
     for stem in ssp.read_package(path).parameter_sets:
-        # One run to 44 s, read at 40 s too (a fixed-step run samples every
-        # step, and the first 40 s do not depend on the stop time).
-        run = ssp.run_package(path, parameter_set=stem, stop_time=44.0)
-        at_40 = int(np.flatnonzero(np.isclose(run.time, 40.0))[0])
-        ten = {f"{c}.{v}": values[at_40] for c, v, _, _, values in run.columns}
+        run = nrm_runs("LumbarInverse", stem)
+        ten, eleven = _at(run, 40.0), _at(run, 44.0)
         assert ten["trunk.valid"] and ten["trunk.reps"] == 10, stem
         assert 0.94 < ten["trunk.a_peak"] <= 1.0 - margin, (stem, ten["trunk.a_peak"])
-        eleven = run.final()
         if stem in ("person4", "person6", "person7", "person9"):
             assert eleven["trunk.reps"] == 11, stem
             assert eleven["trunk.a_peak"] <= 1.0 - margin, (stem, eleven["trunk.a_peak"])
@@ -79,7 +101,6 @@ def test_the_stacks_keep_a_margin_on_both_sides_of_the_knife_edge(packages):
 
 
 RUNNERS = {
-    "nrm": lambda path, stem, folder, stop, step: engines.nrm_set(path, stem, stop, step),
     "libcosim": engines.libcosim_set,
     "ecos": engines.ecos_set,
 }
@@ -87,9 +108,9 @@ PROBES = {"libcosim": ("libcosimpy", "from libcosimpy.CosimExecution import Cosi
           "ecos": ("ecospy", "import ecospy")}
 
 
-@pytest.mark.parametrize("engine", ["nrm", "libcosim", "ecos"])
+@pytest.mark.parametrize("engine", [pytest.param("nrm", marks=NRM_RUNS), "libcosim", "ecos"])
 @pytest.mark.parametrize("name", ["LumbarTraining", "LumbarInverse"])
-def test_every_set_gives_its_label_in_every_engine(packages, name, engine, tmp_path):
+def test_every_set_gives_its_label_in_every_engine(packages, nrm_runs, name, engine, tmp_path):
     if engine in PROBES:
         error = engines.engine_error(*PROBES[engine])
         if error:
@@ -99,7 +120,10 @@ def test_every_set_gives_its_label_in_every_engine(packages, name, engine, tmp_p
     step, stop = package.step, package.stop_time
     got = {}
     for stem, (_, reps, end) in labels().items():
-        final = RUNNERS[engine](path, stem, tmp_path / stem, stop, step)
+        if engine == "nrm":
+            final = nrm_runs(name, stem).final()
+        else:
+            final = RUNNERS[engine](path, stem, tmp_path / stem, stop, step)
         assert all(v is True for k, v in final.items() if k.endswith(".valid")), (stem, final)
         got[stem] = engines.set_result(name, final)
     print(f"\n{name} in {engine}: " + ", ".join(
