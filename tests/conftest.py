@@ -29,6 +29,23 @@ SHARED_IN_ORDER = {
     ("test_partner_machine.py", "partner_python"),
 }
 
+#: Tests that race a signal or a deadline against real processes or a
+#: cluster: each runs alone, as on an otherwise idle machine (the other
+#: workers finish their current test and wait). ``(test file, function)``.
+RUN_ALONE = {
+    ("test_batch.py", "test_the_local_cluster_quiets_dasks_diagnostics_but_keeps_the_users_settings"),
+    ("test_batch.py", "test_a_signal_while_the_local_cluster_starts_is_one_clean_line"),
+    ("test_batch.py", "test_interrupted_batch_resumes_with_no_row_lost_or_duplicated"),
+    ("test_batch.py", "test_a_dead_scheduler_address_is_a_clear_error_within_the_timeout"),
+    ("test_batch.py", "test_a_silent_server_is_a_clear_error_within_the_timeout"),
+    ("test_batch.py", "test_scheduler_addresses_that_cannot_work_are_named"),
+    ("test_batch_robust.py", "test_a_signal_in_process_stops_the_batch_and_resume_completes"),
+    ("test_batch_robust.py", "test_a_killed_worker_stops_the_batch_and_resume_recomputes"),
+    ("test_batch_robust.py", "test_a_huge_reps_range_is_refused_at_once"),
+    ("test_batch_robust.py", "test_a_lost_scheduler_stops_the_batch_with_no_error_rows"),
+    ("test_atomic_outputs.py", "test_a_real_sigterm_while_writing"),
+}
+
 #: The FMUs every test run needs, built side by side.
 FMU_NAMES = ("LumbarExtensor", "TrainerDevice", "ActivationController")
 
@@ -45,17 +62,17 @@ def shared_folder(tmp_path_factory):
 
 
 @contextlib.contextmanager
-def _locked(path):
-    """An exclusive lock on file ``path`` across processes (POSIX ``flock``;
-    where that is missing no lock is taken: every maker writes atomically, so
-    parallel makers only repeat work)."""
+def _locked(path, exclusive=True):
+    """A lock on file ``path`` across processes, exclusive or shared (POSIX
+    ``flock``; where that is missing no lock is taken: every maker writes
+    atomically, so parallel makers only repeat work)."""
     try:
         import fcntl
     except ImportError:                 # pragma: no cover - not POSIX
         yield
         return
     with open(path, "a") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
+        fcntl.flock(handle, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
         try:
             yield
         finally:
@@ -92,6 +109,18 @@ def pytest_collection_modifyitems(config, items):
         for fixture in item.fixturenames:
             if (item.path.name, fixture) in SHARED_IN_ORDER:
                 item.add_marker(pytest.mark.xdist_group(f"{item.path.name}::{fixture}"))
+
+
+@pytest.fixture(autouse=True)
+def alone_if_timed(request, tmp_path_factory):
+    """Under xdist, a test of ``RUN_ALONE`` holds the run's lock exclusively
+    and every other test holds it shared."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        yield
+        return
+    alone = (request.node.path.name, request.node.originalname) in RUN_ALONE
+    with _locked(shared_folder(tmp_path_factory) / "alone.lock", exclusive=alone):
+        yield
 
 
 @pytest.fixture(scope="session", autouse=True)
