@@ -11,10 +11,12 @@ import io
 import os
 import pty
 import select
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 
@@ -524,8 +526,10 @@ def test_interrupted_batch_resumes_with_no_row_lost_or_duplicated(how, tmp_path)
     total = 80 * 3
     # Its own process group, as a shell gives a command: Ctrl-C reaches the
     # whole group (the command and its workers).
-    scratch = tmp_path / "tmp"              # the command's temporary folder
-    scratch.mkdir()
+    # The command's temporary folder, short: the fork server's socket is made
+    # there (an AF_UNIX path has at most 107 bytes; under pytest-xdist a
+    # tmp_path is one folder deeper and the command said "path too long").
+    scratch = tempfile.mkdtemp(prefix="nrm-")
     env = dict(os.environ, TMPDIR=str(scratch))
     proc = start(nrm_command("batch", cohort_file, "-o", out, "--reps", "1-3",
                              "--workers", "2"), env=env, start_new_session=True)
@@ -576,6 +580,7 @@ def test_interrupted_batch_resumes_with_no_row_lost_or_duplicated(how, tmp_path)
     sample = rows[::23]
     assert {k: v for k, v in after.items() if k[0] in {r["id"] for r in sample}} == \
         serial(sample, (1, 2, 3))
+    shutil.rmtree(scratch, ignore_errors=True)
 
 
 # --- errors and the terminal ---------------------------------------------------------------
