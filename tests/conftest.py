@@ -174,9 +174,10 @@ def controller_path(fmu_dir):
 
 def _native(tmp_path_factory, name, twin):
     """The native (C) FMU ``name`` with the Python FMU ``twin``, built once
-    per run (``python build_fmu.py --native``); the three side by side."""
+    per run (``python build_fmu.py --native``); the three side by side in
+    ``native/`` beside the Python FMUs, as dist/ holds them."""
     from nrm.fmi.native_build import build_native_in_subprocess
-    return built_once(tmp_path_factory, f"native/{name}.fmu",
+    return built_once(tmp_path_factory, f"fmu/native/{name}.fmu",
                       lambda path: build_native_in_subprocess(path, name, twin=twin))
 
 
