@@ -1,0 +1,86 @@
+"""Failing checks from a device engineer's trial of the native (C) FMUs,
+used as a partner would: only the .fmu files, no nrm Python code.
+
+Each test states what the partner expected; it fails on the current build
+and passes once the finding is fixed.
+
+* The Linux binaries must load on the hosts the FMU documentation names
+  (glibc 2.14 or newer): ``objdump -T`` shows the symbol versions each
+  binary needs from glibc. The native LumbarExtensor and
+  ActivationController bind ``exp`` to GLIBC_2.29 (glibc 2019), so an
+  older long-term-support host (glibc 2.17 to 2.28) cannot load them,
+  although the Python FMU's bridge keeps to 2.14.
+* The documentation inside a native FMU must describe that FMU: its
+  ``documentation/index.html`` and ``README.md`` are the Python twin's,
+  which tell the reader that the FMU runs its model in Python, needs a
+  libpython and ships for linux64 only.
+* ``NRM_FMU`` pointing to the wrong one of the three FMUs must give one
+  line naming ``NRM_FMU`` and what it should be, not an internal error.
+"""
+
+import re
+import shutil
+import subprocess
+import sys
+import zipfile
+
+import pytest
+
+#: The oldest glibc the FMUs' documentation promises to load on.
+DOCUMENTED_GLIBC = (2, 14)
+
+NAMES = ("LumbarExtensor", "TrainerDevice", "ActivationController")
+
+
+@pytest.fixture(scope="module")
+def native_paths(native_fmu_path, native_trainer_path, native_controller_path):
+    return dict(zip(NAMES, (native_fmu_path, native_trainer_path, native_controller_path)))
+
+
+def glibc_versions(so_path):
+    """{symbol: (major, minor)} of every glibc-versioned dynamic symbol."""
+    dump = subprocess.run(["objdump", "-T", str(so_path)], capture_output=True, text=True,
+                          check=True).stdout
+    found = {}
+    for line in dump.splitlines():
+        m = re.search(r"\(?GLIBC_(\d+)\.(\d+)(?:\.\d+)?\)?\s+(\S+)\s*$", line)
+        if m:
+            found[m.group(3)] = (int(m.group(1)), int(m.group(2)))
+    return found
+
+
+@pytest.mark.skipif(shutil.which("objdump") is None, reason="objdump (binutils) missing")
+@pytest.mark.parametrize("name", NAMES)
+def test_native_linux_binary_loads_on_the_documented_glibc(native_paths, name, tmp_path):
+    with zipfile.ZipFile(native_paths[name]) as z:
+        z.extract(f"binaries/linux64/{name}.so", tmp_path)
+    versions = glibc_versions(tmp_path / f"binaries/linux64/{name}.so")
+    assert versions, "objdump found no glibc-versioned symbol"
+    too_new = {sym: "%d.%d" % v for sym, v in versions.items() if v > DOCUMENTED_GLIBC}
+    assert not too_new, (f"{name}.so needs a newer glibc than the documented "
+                         f"{DOCUMENTED_GLIBC[0]}.{DOCUMENTED_GLIBC[1]}: {too_new}")
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_native_fmu_documentation_describes_the_native_fmu(native_paths, name):
+    with zipfile.ZipFile(native_paths[name]) as z:
+        for doc in ("documentation/index.html", "documentation/README.md"):
+            text = z.read(doc).decode("utf-8")
+            for claim in ("runs its model in python", "this python fmu ships for linux64 only",
+                          "libpython shared library must be available"):
+                assert claim not in text.lower(), f"{name}.fmu {doc} says: '{claim}'"
+            assert "win64" in text, f"{name}.fmu {doc} does not mention its win64 binary"
+
+
+def test_nrm_fmu_pointing_to_another_fmu_is_named(native_paths, tmp_path):
+    env_code = ("import os, sys; os.environ['NRM_FMU'] = sys.argv[1]; "
+                "from nrm.frontends.cli import main; "
+                "sys.argv = ['nrm', 'predict', '--m-max', '119.82', '--t-fat', '6.99', "
+                "'--fit-min', '0.58', '--shoulder-height', '0.68', '--body-mass', '60', "
+                "'--reps', '10']; sys.exit(main())")
+    run = subprocess.run([sys.executable, "-c", env_code, str(native_paths["TrainerDevice"])],
+                         capture_output=True, text=True, cwd=tmp_path, timeout=600)
+    assert run.returncode == 2
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1, run.stderr
+    assert "internal error" not in lines[0] and "NRM_FMU" in lines[0], lines[0]
