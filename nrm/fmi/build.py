@@ -32,6 +32,7 @@ import argparse
 from dataclasses import dataclass
 import hashlib
 import os
+import re
 import shutil
 import stat
 import subprocess
@@ -93,6 +94,14 @@ LIBPYTHON_RECORD = "resources/libpython.txt"     # read by the bridge
 #: (nrm/fmi/native_build.py).
 WINDOWS_BINARIES = ("binaries/win64/", "binaries/win32/")
 SOURCE_DIR = Path(fmu_src.__file__).resolve().parent
+#: The oldest glibc every linux64 binary loads on (the Python FMU's bridge
+#: and the native FMUs alike): the documentation and the objdump tests read it
+#: from here.
+GLIBC_FLOOR = (2, 14)
+#: Marks a block of an FMU README that holds for the Python FMU only:
+#: ``<!-- python-fmu:KEY -->`` ... ``<!-- /python-fmu -->``. The native build
+#: puts its own text for KEY there (nrm.fmi.native_build.NATIVE_DOC_BLOCKS).
+PYTHON_ONLY_BLOCK = re.compile(r"<!-- python-fmu:(\w+) -->\n(.*?)<!-- /python-fmu -->\n", re.S)
 ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)      # earliest time stamp a zip entry can hold
 ZIP_LAST = (2107, 12, 31, 23, 59, 58)  # latest one
 
@@ -182,10 +191,13 @@ def _libpython_record():
     return None
 
 
-def _documentation(folder, spec):
+def _documentation(folder, spec, readme_filter=None):
     """Copy the FMU documentation and render its self-contained
     ``index.html`` (README with MathML equations, the reference result's
-    figure, the variable table; see :mod:`nrm.fmi.docpage`)."""
+    figure, the variable table; see :mod:`nrm.fmi.docpage`).
+
+    ``readme_filter``: a function of the README text giving the text to
+    ship instead (the native build's, :func:`nrm.fmi.native_build.native_readme`)."""
     import importlib
     from nrm.fmi import docpage
     # Imported in the build process only.
@@ -195,6 +207,9 @@ def _documentation(folder, spec):
         if f.is_file():
             shutil.copy2(f, folder / f.name)
     readme = (source / "README.md").read_text(encoding="utf-8")
+    if readme_filter is not None:
+        readme = readme_filter(readme)
+        (folder / "README.md").write_text(readme, encoding="utf-8")
     reference = source / "reference.csv"
     reference = reference.read_text(encoding="utf-8") if reference.is_file() else None
     (folder / "index.html").write_text(

@@ -42,7 +42,10 @@ SOURCE_DIR = _build.SOURCE_DIR
 NATIVE_DIR = SOURCE_DIR / "native"
 #: The shared layer: the C mirror of ModelBase and the FMI 2.0 API file.
 SHARED_SOURCES = ("native/nrm_model_base.c", "native/fmi2_api.c")
-SHARED_HEADERS = ("native/nrm_model.h",)
+SHARED_HEADERS = ("native/nrm_model.h", "native/nrm_glibc_compat.h")
+#: Force-included in the linux64 build only: binds libm's renewed symbols
+#: to their old versions (the glibc floor is nrm.fmi.build.GLIBC_FLOOR).
+GLIBC_COMPAT_HEADER = "nrm_glibc_compat.h"
 MINGW = "x86_64-w64-mingw32-gcc"
 MINGW_PACKAGE = "gcc-mingw-w64-x86-64"
 GENERATION_TOOL = "nrm native C build (fmu_src/native)"
@@ -154,7 +157,7 @@ def compile_linux(folder, sources, out_name):
     if cc is None:
         raise BuildError("no C compiler found for the native Linux binaries (set CC)")
     cmd = [cc, "-shared", "-fPIC", "-fvisibility=hidden", *COMMON_FLAGS,
-           f"-I{fmi_headers()}", "-I.", *sources, "-o", out_name, "-lm"]
+           f"-I{fmi_headers()}", "-I.", "-include", GLIBC_COMPAT_HEADER, *sources, "-o", out_name, "-lm"]
     _run(cmd, folder, f"{out_name} (linux64)")
     return folder / out_name
 
@@ -167,23 +170,61 @@ def compile_win64(folder, sources, out_name):
     return folder / out_name
 
 
+#: Which FMU suits whom: one sentence for the native FMU's documentation.
+WHICH_FMU = ("Which FMU for whom: this native FMU (C, no Python inside, linux64 and "
+             "win64) for Simulink, Dymola, OpenModelica, dSPACE, real-time and "
+             "locked-down hosts and for Windows; the Python FMU of the same name "
+             "(`python build_fmu.py`, in `dist/`; linux64) for reading and changing "
+             "the model, whose Python source it carries.")
+
+
+def platform_text(name):
+    """What a host needs for the native FMU ``name`` (Markdown)."""
+    glibc = "%d.%d" % _build.GLIBC_FLOOR
+    return (f"{WHICH_FMU}\n\nThis native FMU needs no Python: "
+            f"`binaries/linux64/{name}.so` needs only libc and libm (glibc {glibc} or "
+            f"newer), `binaries/win64/{name}.dll` only KERNEL32 and msvcrt (the C "
+            "runtime of every Windows; libgcc is linked in statically). It has the "
+            "Python FMU's modelDescription (same variables, value references, units, "
+            "ranges, start values and GUID) and behaviour.\n")
+
+
+#: The native build's text for each Python-only block of an FMU README
+#: (nrm.fmi.build.PYTHON_ONLY_BLOCK), by key; a function of the FMU name.
+NATIVE_DOC_BLOCKS = {
+    "platforms": platform_text,
+    "binaries": lambda name: ("Both binaries (`binaries/linux64`, `binaries/win64`) "
+                              "return fmi2Error as described.\n"),
+}
+
+
+def native_readme(name, text):
+    """The FMU README ``text`` of ``name`` as the native FMU ships it: every
+    Python-only block replaced by the native build's text for its key."""
+    def replace(match):
+        key = match.group(1)
+        if key not in NATIVE_DOC_BLOCKS:
+            raise BuildError(f"{name} README: no native text for the block '{key}'")
+        return NATIVE_DOC_BLOCKS[key](name)
+    out, n = _build.PYTHON_ONLY_BLOCK.subn(replace, text)
+    if not n:
+        raise BuildError(f"{name} README has no Python-only block to replace")
+    return out
+
+
 NOTE = """Native build of {name} (C99, no Python inside)
 
 This FMU holds the model compiled from fmu_src/{folder}/*.c and the shared
-layer fmu_src/native/ (nrm_model_base.c, fmi2_api.c) of the nrm project:
-binaries/linux64/{name}.so needs only libc and libm, binaries/win64/{name}.dll
-only KERNEL32 and msvcrt. Its modelDescription.xml is the Python FMU's
-(same variables, value references, units, ranges, start values and GUID),
-and so is its behaviour: rejected values and calls give fmi2Error with a
-logged message, the instance is then invalid (Real outputs NaN) until
-fmi2Reset or the restore of a state saved while valid; FMU states are
-checked like input when deserialized (the native format differs from the
-Python FMU's, so a state moves only between FMUs of the same kind).
+layer fmu_src/native/ (nrm_model_base.c, fmi2_api.c) of the nrm project.
+Its behaviour: rejected values and calls give fmi2Error with a logged
+message, the instance is then invalid (Real outputs NaN) until fmi2Reset or
+the restore of a state saved while valid; FMU states are checked like input
+when deserialized (the native format differs from the Python FMU's, so a
+state moves only between FMUs of the same kind).
 
-Which FMU for whom: this native one for Simulink, Dymola, OpenModelica,
-dSPACE, real-time and locked-down hosts and for Windows; the Python FMU
-(linux64) for reading and changing the model. README.md and index.html
-beside this file describe the model and its variables.
+{platforms}
+README.md and index.html beside this file describe the model and its
+variables.
 """
 
 
@@ -214,11 +255,25 @@ def build_native(spec, output, twin=None, win64=True):
         if win64:
             dll = compile_win64(src, sources, f"{spec.name}.dll")
             binaries.append((f"binaries/win64/{spec.name}.dll", dll.read_bytes()))
-        note = NOTE.format(name=spec.name, folder=spec.folder).encode("utf-8")
+        docs = _native_docs(spec, tmp / "documentation", docs)
+        note = NOTE.format(name=spec.name, folder=spec.folder,
+                           platforms=platform_text(spec.name)).encode("utf-8")
         entries = sorted([("modelDescription.xml", native_description(xml).encode("utf-8")),
                           ("documentation/native.txt", note)] + binaries + docs)
         _build._write_archive(entries, output)
     return output
+
+
+def _native_docs(spec, folder, twin_docs):
+    """The twin's documentation entries with README.md and index.html
+    rendered for the native FMU (same sources, :func:`native_readme`)."""
+    folder.mkdir()
+    _build._documentation(folder, _build.spec_of(spec.name),
+                          readme_filter=lambda text: native_readme(spec.name, text))
+    own = {f"documentation/{f.name}": f.read_bytes() for f in folder.iterdir()}
+    names = sorted(set(n for n, _ in twin_docs) | set(own))
+    twin = dict(twin_docs)
+    return [(n, own.get(n, twin.get(n))) for n in names]
 
 
 def build_all(dist, names=None, twins=None):

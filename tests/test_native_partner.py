@@ -1,8 +1,8 @@
-"""Failing checks from a device engineer's trial of the native (C) FMUs,
-used as a partner would: only the .fmu files, no nrm Python code.
+"""Checks from a device engineer's trial of the native (C) FMUs, used as a
+partner would: only the .fmu files, no nrm Python code.
 
-Each test states what the partner expected; it fails on the current build
-and passes once the finding is fixed.
+Each test states what the partner expected (each failed on the build the
+trial had).
 
 * The Linux binaries must load on the hosts the FMU documentation names
   (glibc 2.14 or newer): ``objdump -T`` shows the symbol versions each
@@ -26,8 +26,10 @@ import zipfile
 
 import pytest
 
+from nrm.fmi.build import GLIBC_FLOOR
+
 #: The oldest glibc the FMUs' documentation promises to load on.
-DOCUMENTED_GLIBC = (2, 14)
+DOCUMENTED_GLIBC = GLIBC_FLOOR
 
 NAMES = ("LumbarExtensor", "TrainerDevice", "ActivationController")
 
@@ -70,6 +72,30 @@ def test_native_fmu_documentation_describes_the_native_fmu(native_paths, name):
                           "libpython shared library must be available"):
                 assert claim not in text.lower(), f"{name}.fmu {doc} says: '{claim}'"
             assert "win64" in text, f"{name}.fmu {doc} does not mention its win64 binary"
+            assert "needs no Python" in text, f"{name}.fmu {doc}"
+            assert "glibc %d.%d or newer" % GLIBC_FLOOR in text, f"{name}.fmu {doc}"
+            assert "Simulink, Dymola, OpenModelica, dSPACE, real-time" in text
+            assert "for reading and changing" in text
+            assert "python-fmu:" not in text, f"{name}.fmu {doc}: a Python-only block is left"
+        for doc in ("documentation/index.html", "documentation/native.txt"):
+            assert "glibc %d.%d" % GLIBC_FLOOR in z.read(doc).decode("utf-8")
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_native_fmu_documentation_keeps_the_model_and_variables(native_paths, name):
+    """Only the platform text differs from the Python twin's README: the
+    equations and the variable table stay."""
+    with zipfile.ZipFile(native_paths[name]) as z:
+        page = z.read("documentation/index.html").decode("utf-8")
+    assert "<math" in page and "<h2>Variables</h2>" in page
+    assert page.count("<tr>") > 5
+
+
+def test_python_fmu_readme_states_the_glibc_floor():
+    """The Python FMU's README names the bridge's floor: the same value."""
+    from nrm.fmi.build import SOURCE_DIR
+    text = (SOURCE_DIR / "lumbar_extensor/documentation/README.md").read_text("utf-8")
+    assert "glibc %d.%d or newer" % GLIBC_FLOOR in text
 
 
 def test_nrm_fmu_pointing_to_another_fmu_is_named(native_paths, tmp_path):
