@@ -30,6 +30,7 @@ NRM_CACHE_DIR
 """
 
 import os
+import re
 import uuid
 import zipfile
 from pathlib import Path
@@ -136,6 +137,14 @@ def fmu_problem(path):
     return None
 
 
+def fmu_model_of(path):
+    """The ``modelIdentifier`` of the (checked) FMU file ``path``, or None."""
+    with zipfile.ZipFile(path) as z:
+        text = z.read("modelDescription.xml").decode("utf-8", "replace")
+    m = re.search(r'<CoSimulation[^>]*\smodelIdentifier="([^"]+)"', text)
+    return m.group(1) if m else None
+
+
 def _checked(path, origin):
     problem = fmu_problem(path)
     if problem is not None:
@@ -150,6 +159,11 @@ def _from_nrm_fmu(override, kind, explicit_arg):
     if not path.is_file():
         raise FileNotFoundError(f"NRM_FMU = {override} is not a file")
     _checked(path, "NRM_FMU =")
+    model = fmu_model_of(path)
+    if model != MODEL_IDENTIFIER:
+        raise ValueError(f"NRM_FMU = {override} is a {model or 'unknown'} FMU, not a "
+                         f"{MODEL_IDENTIFIER} FMU; give a {MODEL_IDENTIFIER}.fmu (native "
+                         "or Python, built by build_fmu.py), or unset it")
     actual = fmu_kind_of(path)
     if kind is None or actual == kind:
         return path
