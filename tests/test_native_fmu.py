@@ -92,17 +92,20 @@ def test_contents_no_python_both_binaries_documentation(native_fmu_path):
 def test_binaries_need_only_the_c_runtime(native_fmu_path, tmp_path):
     with zipfile.ZipFile(native_fmu_path) as z:
         z.extractall(tmp_path)
-    if shutil.which("objdump"):
-        out = subprocess.run(["objdump", "-p", str(tmp_path / f"binaries/linux64/{NAME}.so")],
-                             capture_output=True, text=True, check=True).stdout
-        needed = set(re.findall(r"NEEDED\s+(\S+)", out))
-        assert needed and needed <= {"libc.so.6", "libm.so.6"}, needed
+    if not shutil.which("objdump"):
+        pytest.skip("objdump (binutils) missing: the binaries' imports are not checked")
+    out = subprocess.run(["objdump", "-p", str(tmp_path / f"binaries/linux64/{NAME}.so")],
+                         capture_output=True, text=True, check=True).stdout
+    needed = set(re.findall(r"NEEDED\s+(\S+)", out))
+    assert needed and needed <= {"libc.so.6", "libm.so.6"}, needed
     dump = shutil.which("x86_64-w64-mingw32-objdump")
-    if dump:
-        out = subprocess.run([dump, "-p", str(tmp_path / f"binaries/win64/{NAME}.dll")],
-                             capture_output=True, text=True, check=True).stdout
-        dlls = {d.lower() for d in re.findall(r"DLL Name:\s+(\S+)", out)}
-        assert dlls and dlls <= {"kernel32.dll", "msvcrt.dll"}, dlls
+    if not dump:
+        pytest.skip("x86_64-w64-mingw32-objdump missing (Debian package binutils-mingw-w64-"
+                    "x86-64): the DLL's imports are not checked")
+    out = subprocess.run([dump, "-p", str(tmp_path / f"binaries/win64/{NAME}.dll")],
+                         capture_output=True, text=True, check=True).stdout
+    dlls = {d.lower() for d in re.findall(r"DLL Name:\s+(\S+)", out)}
+    assert dlls and dlls <= {"kernel32.dll", "msvcrt.dll"}, dlls
 
 
 # --- the generated C tables ---------------------------------------------------

@@ -120,7 +120,7 @@ def test_no_python_inside_and_only_the_c_runtime(paths, name, tmp_path):
             ("x86_64-w64-mingw32-objdump", f"win64/{name}.dll", r"DLL Name:\s+(\S+)",
              {"kernel32.dll", "msvcrt.dll"})]:
         if not shutil.which(tool):
-            continue
+            pytest.skip(f"{tool} missing: {binary}'s imports are not checked")
         out = subprocess.run([tool, "-p", str(tmp_path / "binaries" / binary)],
                              capture_output=True, text=True, check=True).stdout
         found = {d.lower() for d in re.findall(pattern, out)}
