@@ -17,7 +17,10 @@ per Table 1 subject (``resources/person1.ssv`` ... ``person9.ssv``, the
 subjects of ``nrm paper``: h_S calibrated so that eq. (21) gives the
 published m~, m_P = 60 kg) plus ``resources/default.ssv`` (person 2 as
 the FMUs' defaults: h_S = 0.68 m, m_P = 60 kg), which every component's
-single ParameterBinding names. The weight stack of each set is the
+first ParameterBinding names; the other sets follow in each component's
+bindings, so that Ecos, which applies a set only by the name its init
+gives and only among the bound ones, runs the set asked for. The weight
+stack of each set is the
 subject's stack by ``ssp.stack_mass`` (through the LumbarExtensor FMU of
 dist/): the midpoint of the simulated 10-RM and 11-RM (Table 1's m_sim),
 or the 10-RM less 0.5 % where the two lie within 0.4 %, rounded down to
@@ -87,8 +90,12 @@ def parameter_sets(layout, mds, session):
     return out
 
 
-def ssd_xml(layout, mds, bound):
-    """The bytes of SystemStructure.ssd for ``layout``."""
+def ssd_xml(layout, mds, bound, others=()):
+    """The bytes of SystemStructure.ssd for ``layout``: every component
+    binds ``bound`` first (the set libcosim and a plain run apply), then the
+    sets ``others`` (stems), so that Ecos finds any of them by the name its
+    ``init(parameter_set=...)`` gives instead of silently running the FMUs'
+    defaults."""
     from lxml import etree
 
     q = ssp._q
@@ -126,8 +133,9 @@ def ssd_xml(layout, mds, bound):
                         raise ssp.SspError(f"{model}.{v.name} has no unit")
                     t.set("unit", unit)
         bindings = etree.SubElement(comp, q("ssd", "ParameterBindings"))
-        etree.SubElement(bindings, q("ssd", "ParameterBinding"),
-                         source=f"resources/{bound}.ssv")
+        for stem in [bound] + [o for o in others if o != bound]:
+            etree.SubElement(bindings, q("ssd", "ParameterBinding"),
+                             source=f"resources/{stem}.ssv")
     connections = etree.SubElement(system, q("ssd", "Connections")) if layout.connections else None
     for c in layout.connections:
         src, out, dst, inp = c[:4]
@@ -174,7 +182,7 @@ def build_package(layout, fmus, output, sets=None, bound=ssp.DEFAULT_SET):
             sets = parameter_sets(layout, mds, session)
         finally:
             session.close()
-    entries = [(ssp.SSD_NAME, ssd_xml(layout, mds, bound))]
+    entries = [(ssp.SSD_NAME, ssd_xml(layout, mds, bound, [stem for stem, _ in sets]))]
     entries += [(f"resources/{model}.fmu", Path(fmus[model]).read_bytes()) for model in mds]
     entries += [(f"resources/{stem}.ssv", data) for stem, data in sets]
     return ssp.write_package(entries, output)

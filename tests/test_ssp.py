@@ -137,8 +137,10 @@ def test_packages_keep_to_the_engine_subset(packages, fmu_map):
                     assert types[0].get("unit") == v.unit and v.unit              # SI unit of the FMU
                     units[(c.get("name"), k.get("name"))] = v.unit
             bindings = c.findall("ssd:ParameterBindings/ssd:ParameterBinding", ns)
-            assert len(bindings) == 1                                             # exactly one
-            assert bindings[0].get("prefix") is None                              # no prefix
+            sources = [b.get("source") for b in bindings]
+            assert sources == ["resources/default.ssv"] + sorted(                # bound first,
+                n for n in files if n.endswith(".ssv") and n != "resources/default.ssv")
+            assert all(b.get("prefix") is None for b in bindings)                 # no prefix
             ssv = etree.fromstring(files[bindings[0].get("source")])
             set_names.add(ssv.get("name"))
         assert set_names == {"default"}                                           # one set name
@@ -565,7 +567,8 @@ BAD_PACKAGES = {
             '<ssd:ParameterBinding source="resources/default.ssv"/>',
             '<ssd:ParameterBinding source="resources/default.ssv"/>'
             '<ssd:ParameterBinding source="resources/person2.ssv"/>', 1)},
-        ["component 'trunk' has 2 ParameterBindings", "exactly one per component"]),
+        ["ParameterBindings name different files",
+         "trunk -> resources/default.ssv, resources/person2.ssv, resources/person1.ssv"]),
     "different_sets": (
         {"ssd": lambda t: t[::-1].replace('"vss.tluafed/secruoser"=ecruos',
                                           '"vss.2nosrep/secruoser"=ecruos', 1)[::-1]},

@@ -195,8 +195,9 @@ ECOS_READ = {"trunk::t_exhausted": "Real", "trunk::reps": "Integer", "trainer::m
 
 def test_ecos_applies_a_parameter_set_only_by_its_name(ecos, packages, tmp_path, capsys):
     """Ecos applies no parameter set unless init names one, by its
-    ssv:ParameterSet name (here "default"), and only among the sets the
-    bindings reference: a name it does not know silently gives the FMUs'
+    ssv:ParameterSet name, and only among the sets the bindings reference:
+    every set of the package is bound (the default first), so any of them
+    applies by its name; no name or an unknown one silently gives the FMUs'
     defaults."""
     package = packages["LumbarInverse"]
     ours = nrm_run(capsys, package, tmp_path, "--stop-time", 45)
@@ -210,14 +211,18 @@ def test_ecos_applies_a_parameter_set_only_by_its_name(ecos, packages, tmp_path,
         "m_stack"].value
     assert named["trunk::t_exhausted"] == pytest.approx(ours["trunk.t_exhausted"], rel=1e-9)
     assert named["trunk::reps"] == ours["trunk.reps"]
-    for name, folder in ((None, "unnamed"), ("person5", "unknown")):
+    for name, folder in ((None, "unnamed"), ("nobody", "unknown")):
         fmu_defaults = ecos_run(name, folder)
         assert fmu_defaults["trainer::m_stack"] == 39.0          # the FMU's own default
-    p5 = tmp_path / "person5.ssp"
-    assert main(["ssp", "select", str(package), "--parameter-set", "person5", "-o", str(p5)]) == 0
+    p5_ours = nrm_run(capsys, package, tmp_path, "--parameter-set", "person5", "--stop-time", 45)
+    p5 = ecos_run("person5", "person5")
+    assert p5["trainer::m_stack"] == ssp.read_package(package).parameter_sets[
+        "person5"].parameters["m_stack"].value
+    assert p5["trunk::t_exhausted"] == pytest.approx(p5_ours["trunk.t_exhausted"], rel=1e-9)
+    rebound_pkg = tmp_path / "person5.ssp"
+    assert main(["ssp", "select", str(package), "--parameter-set", "person5",
+                 "-o", str(rebound_pkg)]) == 0
     capsys.readouterr()
-    rebound = ecos_run("person5", "rebound", p5)
-    assert rebound["trunk::t_exhausted"] == pytest.approx(
-        nrm_run(capsys, package, tmp_path, "--parameter-set", "person5",
-                "--stop-time", 45)["trunk.t_exhausted"],
-        rel=1e-9)
+    rebound = ecos_run("person5", "rebound", rebound_pkg)
+    assert rebound["trunk::t_exhausted"] == pytest.approx(p5_ours["trunk.t_exhausted"],
+                                                          rel=1e-9)

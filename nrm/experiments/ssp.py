@@ -20,8 +20,10 @@ parameter bindings (only a parameter set passed as an argument), runs from
 0 to 1 s unless told otherwise, and looks for ``ssd:LinearTransformation``
 where SSP 1.0 puts ``ssc:LinearTransformation``.
 
-Parameter sets: every component has exactly one ParameterBinding, and all
-of them name the same ``.ssv`` file. The names in it are plain FMU variable
+Parameter sets: every component has the same list of ParameterBindings,
+each a ``.ssv`` file of the package; the first is the bound set (what
+libcosim and a plain run apply), the others let Ecos find a set by the name
+its ``init`` gives. The names in it are plain FMU variable
 names; each parameter is applied to every component that has a variable of
 that name (SSP 1.0: names without a matching variable are ignored), so one
 file holds a whole patient, exercise and device. A run selects another
@@ -87,8 +89,9 @@ ENGINE_RULES = (
     "every connection runs from an output (start) to an input (end) of the same "
     "type; where the units differ it has an ssc:LinearTransformation and "
     'suppressUnitConversion="true"',
-    "exactly one ParameterBinding per component, with a source .ssv in the package, "
-    "no prefix, no inline values; all of them name the same ssv:ParameterSet",
+    "every component has the same ParameterBindings, each a source .ssv in the package, "
+    "no prefix, no inline values, each set once; the first is the bound set, the same "
+    "ssv:ParameterSet for all",
     "parameters use plain FMU variable names and the FMU's exact types "
     "(ssv:Real, ssv:Integer, ssv:Boolean) and units",
 )
@@ -199,6 +202,7 @@ class Component:
     source: str                      # path of the FMU inside the package
     connectors: dict                 # name -> Connector, in SSD order
     binding: str                     # path of the bound .ssv inside the package
+    bindings: tuple = ()             # every binding's .ssv, the bound one first
     model_description: object = None
     variables: dict = field(default_factory=dict)
 
@@ -571,6 +575,7 @@ def read_package(path):
         raise SspError(f"{where}: the system has no components")
 
     bound = {c.binding for c in components.values()}
+    listed = {c.bindings for c in components.values()}
     stems = {}
     for name in sorted(entries):
         if name.endswith(".ssv"):
@@ -582,12 +587,21 @@ def read_package(path):
     sets = {stem: read_parameter_set(entries[name], f"{pkg}: {name}", name)
             for stem, name in stems.items()}
     names = {sets[PurePosixPath(b).stem].name for b in bound}
-    if len(bound) != 1:
-        listing = ", ".join(f"{c.name} -> {c.binding}" for c in components.values())
+    if len(bound) != 1 or len(listed) != 1:
+        listing = "; ".join(f"{c.name} -> {', '.join(c.bindings)}"
+                            for c in components.values())
         raise SspError(f"{where}: the components' ParameterBindings name different files "
                        f"({listing}); the engine subset wants one parameter set for all")
     if len(names) != 1:
         raise SspError(f"{where}: the bound parameter sets have different names {sorted(names)}")
+    order = listed.pop()
+    if len(set(order)) != len(order):
+        raise SspError(f"{where}: the ParameterBindings name a parameter set twice "
+                       f"({', '.join(order)})")
+    set_names = [sets[PurePosixPath(b).stem].name for b in order]
+    if len(set(set_names)) != len(set_names):
+        raise SspError(f"{where}: the bound parameter sets share a name ({set_names}); "
+                       "Ecos picks a set by its name")
 
     for c in components.values():
         _read_fmu(c, entries[c.source], f"{where}: component {c.name!r}")
@@ -680,11 +694,14 @@ def _component(el, where, units, entries):
             raise SspError(f"{khere} is declared twice")
         connectors[kname] = Connector(kname, kind, ktype, unit)
     bindings = el.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS)
-    if len(bindings) != 1:
-        raise SspError(f"{here} has {len(bindings)} ParameterBindings; the engine subset "
-                       "wants exactly one per component (engines disagree on which of "
-                       "several applies)")
-    b = bindings[0]
+    if not bindings:
+        raise SspError(f"{here} has no ParameterBinding; the engine subset wants at least one")
+    paths = tuple(_binding(b, where, name, entries) for b in bindings)
+    return Component(name, source, connectors, paths[0], paths)
+
+
+def _binding(b, where, name, entries):
+    """The package path of the ``.ssv`` that ParameterBinding ``b`` names."""
     bhere = f"{where} line {b.sourceline}: ParameterBinding of {name!r}"
     if b.get("prefix") is not None:
         raise SspError(f"{bhere}: prefix={b.get('prefix')!r}; use plain FMU variable names")
@@ -702,7 +719,7 @@ def _component(el, where, units, entries):
         raise SspError(f"{bhere}: source {binding} is not a .ssv file")
     if binding not in entries:
         raise SspError(f"{bhere}: its parameter set {binding} is missing from the package")
-    return Component(name, source, connectors, binding)
+    return binding
 
 
 def _variable_unit(v):
@@ -1442,7 +1459,10 @@ def retarget(path, output, name=None, file=None):
         pset, _ = choose_parameter_set(package, name=name)
         target = next(n for n in entries if n.endswith(".ssv") and PurePosixPath(n).stem == pset.stem)
     root = _parse_xml(package.entries[SSD_NAME], SSD_NAME)
-    for b in root.iterfind(".//ssd:ParameterBinding", NS):
-        b.set("source", target)
+    for group in root.iterfind(".//ssd:ParameterBindings", NS):
+        first, *others = group.findall("ssd:ParameterBinding", NS)
+        first.set("source", target)
+        for b in others:        # one set left: every engine applies it
+            group.remove(b)
     entries[SSD_NAME] = XML_DECLARATION + etree.tostring(root, encoding="UTF-8")
     return write_package(entries.items(), output)
