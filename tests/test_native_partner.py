@@ -135,3 +135,23 @@ def test_ecos_naming_a_shipped_parameter_set_of_the_inverse_package_is_not_silen
         ssp=str(packages["LumbarInverse"]), parameter_set="person9", read=read, step=0.01,
         stop=60.0), tmp_path_factory.mktemp("ecos"))
     assert out["trunk::valid"] is False or out["trunk::reps"] == 15, out
+
+
+@pytest.mark.parametrize("kind", ["native", "python"])
+def test_predict_json_names_the_fmu_kind_it_ran(native_paths, fmu_path, kind, tmp_path):
+    """``nrm predict --json`` says which kind of LumbarExtensor FMU it used
+    (here NRM_FMU names it), and None when it ran no FMU (the formula)."""
+    import json
+    fmu = native_paths["LumbarExtensor"] if kind == "native" else fmu_path
+    code = ("import os, sys; os.environ['NRM_FMU'] = sys.argv[1]; "
+            "from nrm.frontends.cli import main; "
+            "sys.argv = ['nrm', 'predict', '--m-max', '119.82', '--t-fat', '6.99', "
+            "'--fit-min', '0.58', '--shoulder-height', '0.68', '--body-mass', '60', "
+            "'--reps', '10', '--json', '--method', sys.argv[2]]; sys.exit(main())")
+    import os
+    env = {k: v for k, v in os.environ.items() if k != "NRM_FMU_KIND"}
+    for method, expected in (("simulate", kind), ("closed-form", None)):
+        run = subprocess.run([sys.executable, "-c", code, str(fmu), method], env=env,
+                             capture_output=True, text=True, cwd=tmp_path, timeout=600)
+        assert run.returncode == 0, run.stderr
+        assert json.loads(run.stdout)["fmu_kind"] == expected, method

@@ -510,6 +510,13 @@ def _default_key(kind=None):
     return ("default", kind) + kind_key()
 
 
+def default_fmu_used():
+    """The path of the default LumbarExtensor FMU if this process has a
+    shared session on it (for the current environment), else None."""
+    session = _shared.get(_default_key())
+    return None if session is None or session._closed else session.path
+
+
 def shared_session(fmu_path=None, kind=None):
     """The process-wide session for an FMU (default: the cached LumbarExtensor
     of the kind asked for, see :func:`nrm.fmi.cache.requested_kind`).

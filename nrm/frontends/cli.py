@@ -150,6 +150,15 @@ def _jsonable(x):
     raise TypeError(f"not JSON serializable: {type(x).__name__}")
 
 
+def _fmu_kind_used():
+    """``"native"`` or ``"python"``: the kind of the LumbarExtensor FMU this
+    command ran, or None if it ran none (a formula alone)."""
+    from nrm.fmi.cache import fmu_kind_of
+    from nrm.fmi.session import default_fmu_used
+    path = default_fmu_used()
+    return None if path is None else fmu_kind_of(path)
+
+
 def _kg(x):
     return "-" if x is None else f"{x:.2f} kg"
 
@@ -168,6 +177,7 @@ def cmd_predict(args):
                      fit_tilde=args.fit_tilde, fit=fit)
     out = result.as_dict()
     out["method"] = args.method
+    out["fmu_kind"] = _fmu_kind_used()
     out["subject"] = {"M_max": subject.M_max, "T_s": subject.T_s,
                       "fit_min": subject.fit_min, "T_fat": subject.T_fat,
                       "shoulder_height": subject.shoulder_height,
