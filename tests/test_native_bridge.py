@@ -222,7 +222,9 @@ def test_binary_needs_glibc_2_14_at_most_and_no_libpython(binary):
                            check=True).stdout
     versions = {tuple(int(x) for x in v)
                 for v in re.findall(r"\bGLIBC_(\d+)\.(\d+)(?:\.\d+)?\b", table)}
-    assert versions and max(versions) <= (2, 14), sorted(versions)
+    from nrm.fmi.build import GLIBC_FLOOR
+    assert GLIBC_FLOOR == (2, 14)
+    assert versions and max(versions) <= GLIBC_FLOOR, sorted(versions)
     # Built with _FORTIFY_SOURCE: the checked string functions are used.
     assert "__snprintf_chk" in table and "__vsnprintf_chk" in table, table
     undefined = [line.split()[-1] for line in table.splitlines() if "*UND*" in line]
