@@ -121,14 +121,13 @@ def libcosim_set(package, stem, folder, stop, step):
 
 
 def ecos_set(package, stem, folder, stop, step):
-    """The same from Ecos (``init(parameter_set=...)`` names the rebound set)."""
+    """The same from Ecos, on the package as shipped: ``init(parameter_set=...)``
+    names the set (every set of the project's packages is bound)."""
     from nrm.experiments import ssp
-    rebound = Path(folder) / f"{stem}.ssp"
     Path(folder).mkdir(parents=True, exist_ok=True)
-    ssp.retarget(package, rebound, name=stem)
-    pkg = ssp.read_package(rebound)
+    pkg = ssp.read_package(package)
     read = {f"{c}::{v}": t for c, v, t in SET_OUTPUTS[pkg.name]}
-    values = run_driver(ECOS, dict(ssp=str(rebound), parameter_set=pkg.default_set.name,
+    values = run_driver(ECOS, dict(ssp=str(package), parameter_set=pkg.parameter_sets[stem].name,
                                    read=read, step=step, stop=stop), Path(folder) / "ecos")
     return {k.replace("::", "."): x for k, x in values.items()}
 
