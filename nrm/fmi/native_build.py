@@ -7,7 +7,10 @@ For every model with C sources in its ``fmu_src/<model>/`` folder
    and take its ``modelDescription.xml`` and ``documentation/``: the native
    FMU has the same description (names, value references, causality,
    variability, units, ranges, start values, dependencies, GUID); only the
-   implementation attribute ``generationTool`` differs;
+   implementation attribute ``generationTool`` differs. Its README.md and
+   index.html are rendered again from the same sources
+   (:func:`nrm.fmi.build._documentation`), with the README's Python-only
+   blocks replaced by the native text (:data:`NATIVE_DOC_BLOCKS`);
 2. generate ``nrm_limits.h`` and the model's ``nrm_vars.h`` / ``nrm_vars.c``
    from the Python tables (:mod:`nrm.fmi.native_gen`), so no bound or
    constant is typed twice;
