@@ -20,8 +20,10 @@ parameter bindings (only a parameter set passed as an argument), runs from
 0 to 1 s unless told otherwise, and looks for ``ssd:LinearTransformation``
 where SSP 1.0 puts ``ssc:LinearTransformation``.
 
-Parameter sets: every component has exactly one ParameterBinding, and all
-of them name the same ``.ssv`` file. The names in it are plain FMU variable
+Parameter sets: every component has the same list of ParameterBindings,
+each a ``.ssv`` file of the package; the first is the bound set (what
+libcosim and a plain run apply), the others let Ecos find a set by the name
+its ``init`` gives. The names in it are plain FMU variable
 names; each parameter is applied to every component that has a variable of
 that name (SSP 1.0: names without a matching variable are ignored), so one
 file holds a whole patient, exercise and device. A run selects another
@@ -421,7 +423,10 @@ def retarget(path, output, name=None, file=None):
         pset, _ = choose_parameter_set(package, name=name)
         target = next(n for n in entries if n.endswith(".ssv") and PurePosixPath(n).stem == pset.stem)
     root = parse_xml(package.entries[SSD_NAME], SSD_NAME)
-    for b in root.iterfind(".//ssd:ParameterBinding", NS):
-        b.set("source", target)
+    for group in root.iterfind(".//ssd:ParameterBindings", NS):
+        first, *others = group.findall("ssd:ParameterBinding", NS)
+        first.set("source", target)
+        for b in others:        # one set left: every engine applies it
+            group.remove(b)
     entries[SSD_NAME] = XML_DECLARATION + etree.tostring(root, encoding="UTF-8")
     return write_package(entries.items(), output)

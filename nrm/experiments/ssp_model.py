@@ -136,6 +136,7 @@ class Component:
     source: str                      # path of the FMU inside the package
     connectors: dict                 # name -> Connector, in SSD order
     binding: str                     # path of the bound .ssv inside the package
+    bindings: tuple = ()             # every binding's .ssv, the bound one first
     model_description: object = None
     variables: dict = field(default_factory=dict)
 
