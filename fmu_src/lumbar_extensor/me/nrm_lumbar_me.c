@@ -397,8 +397,12 @@ static int partial(nrm_instance *inst, double t, const double *x, const void *dp
         *value = known == V_a ? fit : known == V_fit ? a : 0.0;
         return NRM_OK;
     }
+    if (unknown == V_M_load) { *value = known == V_m ? dres : 0.0; return NRM_OK; }
+    if (unknown == V_a_req) { *value = known == V_a; return NRM_OK; }
+    if (unknown == V_a_peak) { *value = known == V_a && a >= d->peak; return NRM_OK; }
+    if (unknown == V_t_exhausted) { *value = 0.0; return NRM_OK; }
     return nrm_fail(inst, "directional derivative of %s: provided for the state derivatives "
-                    "and the outputs phi, omega, fit, M_meas, M_m, F_m, alpha, M_stop, f_fat",
+                    "and the Real outputs",
                     unknown < n ? inst->model->vars[unknown].name : "?");
 }
 
