@@ -33,7 +33,7 @@ def test_every_real_output_has_directional_derivatives(me_paths, version, tmp_pa
              "fv_curve": True, "phi0": 0.1, "omega0": 0.4}
     fmu = LowLevel(me_paths[version], version, start, tmp_path / "x")
     try:
-        inputs = {"a": 0.5, "m": 8.0, "M_ext": 3.0}    # a above its peak so far (0.4)
+        inputs = {"a": 0.3, "m": 8.0, "M_ext": 3.0}    # a below its running peak (0.4)
         fmu.set("a", inputs["a"])
         x0 = [0.12, 0.37, 0.83, 41.0]
         fmu.states(x0)

@@ -338,7 +338,7 @@ static fmi2Status set_values(fmi2Component p, int kind, const fmi2ValueReference
         else x = ((const fmi2Boolean *)values)[i] != fmi2False;
         if (nrm_set(c->m, (int)vr[i], x) != NRM_OK) fail(c, "invalid value: %s", c->m->msg);
     }
-    c->me->dirty = 1;
+    nrm_me_inputs_set(c->me);
     return (fmi2Status)c->status;
 }
 

@@ -556,7 +556,7 @@ static fmi3Status set_values(fmi3Instance p, int kind, const fmi3ValueReference 
         if (nrm_set(c->m, (int)vr[i], x) != NRM_OK) fail(c, "invalid value: %s", c->m->msg);
     }
 #ifdef NRM_WITH_ME
-    if (c->me) c->me->dirty = 1;
+    if (c->me) nrm_me_inputs_set(c->me);
 #endif
     return (fmi3Status)c->status;
 }

@@ -68,6 +68,11 @@ typedef struct {
                    int known, double *value);
     /* Nominal magnitude of each state (for the host's error control). */
     void (*nominals)(const nrm_instance *inst, double *nominal);
+    /* Optional (NULL: none): the host set parameters or inputs after
+     * initialization (in Continuous-Time or Event Mode); the model may
+     * update d from the new values (a running peak of an input), as
+     * co-simulation does at every communication point. */
+    void (*inputs_set)(nrm_instance *inst, void *d);
 } nrm_me_model;
 
 /* The Model Exchange side of this binary's model. */

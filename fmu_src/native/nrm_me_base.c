@@ -77,6 +77,12 @@ int nrm_me_refresh(nrm_me *me) {
     return NRM_OK;
 }
 
+void nrm_me_inputs_set(nrm_me *me) {
+    if (me->started && !me->inst->failed && me->mm->inputs_set)
+        me->mm->inputs_set(me->inst, me->d);
+    me->dirty = 1;
+}
+
 int nrm_me_set_time(nrm_me *me, double t) {
     if (!isfinite(t))
         return nrm_fail(me->inst, "time %r s is not finite", t);

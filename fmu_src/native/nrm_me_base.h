@@ -23,6 +23,8 @@ void nrm_me_reset(nrm_me *me);
 int nrm_me_start(nrm_me *me, double t);
 /* The outputs for the current time, states and inputs, if not yet done. */
 int nrm_me_refresh(nrm_me *me);
+/* After the host set values: the model's inputs_set hook, then dirty. */
+void nrm_me_inputs_set(nrm_me *me);
 int nrm_me_set_time(nrm_me *me, double t);
 int nrm_me_set_states(nrm_me *me, const double *x, size_t n);
 int nrm_me_derivatives(nrm_me *me, double *dx, size_t n);

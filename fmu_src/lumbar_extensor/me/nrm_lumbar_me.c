@@ -406,6 +406,13 @@ static int partial(nrm_instance *inst, double t, const double *x, const void *dp
                     unknown < n ? inst->model->vars[unknown].name : "?");
 }
 
+/* The running peak of the input a (modes 1 and 2) takes every value the
+ * host sets, not only those at events. */
+static void inputs_set(nrm_instance *inst, void *dp) {
+    disc *d = (disc *)dp;
+    if (d->mode != INVERSE) d->peak = pmax(d->peak, inst->v[V_a]);
+}
+
 static void nominals(const nrm_instance *inst, double *nominal) {
     nominal[X_phi] = 1.0;
     nominal[X_omega] = 1.0;
@@ -417,5 +424,5 @@ const nrm_me_model nrm_this_me_model = {
     NRM_N_STATES, nrm_state_vars, nrm_state_names,
     NRM_N_INDICATORS, nrm_indicator_names, nrm_indicator_docs,
     sizeof(disc),
-    start, derivatives, indicators, event, outputs, partial, nominals,
+    start, derivatives, indicators, event, outputs, partial, nominals, inputs_set,
 };

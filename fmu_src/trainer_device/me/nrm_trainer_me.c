@@ -60,5 +60,5 @@ const nrm_me_model nrm_this_me_model = {
     NRM_N_STATES, nrm_state_vars, nrm_state_names,
     NRM_N_INDICATORS, nrm_indicator_names, nrm_indicator_docs,
     1,
-    start, derivatives, indicators, event, outputs, NULL, nominals,
+    start, derivatives, indicators, event, outputs, NULL, nominals, NULL,
 };
