@@ -397,9 +397,20 @@ static int partial(nrm_instance *inst, double t, const double *x, const void *dp
         *value = known == V_a ? fit : known == V_fit ? a : 0.0;
         return NRM_OK;
     }
+    if (unknown == V_M_load) { *value = known == V_m ? dres : 0.0; return NRM_OK; }
+    if (unknown == V_a_req) { *value = known == V_a; return NRM_OK; }
+    if (unknown == V_a_peak) { *value = known == V_a && a >= d->peak; return NRM_OK; }
+    if (unknown == V_t_exhausted) { *value = 0.0; return NRM_OK; }
     return nrm_fail(inst, "directional derivative of %s: provided for the state derivatives "
-                    "and the outputs phi, omega, fit, M_meas, M_m, F_m, alpha, M_stop, f_fat",
+                    "and the Real outputs",
                     unknown < n ? inst->model->vars[unknown].name : "?");
+}
+
+/* The running peak of the input a (modes 1 and 2) takes every value the
+ * host sets, not only those at events. */
+static void inputs_set(nrm_instance *inst, void *dp) {
+    disc *d = (disc *)dp;
+    if (d->mode != INVERSE) d->peak = pmax(d->peak, inst->v[V_a]);
 }
 
 static void nominals(const nrm_instance *inst, double *nominal) {
@@ -413,5 +424,5 @@ const nrm_me_model nrm_this_me_model = {
     NRM_N_STATES, nrm_state_vars, nrm_state_names,
     NRM_N_INDICATORS, nrm_indicator_names, nrm_indicator_docs,
     sizeof(disc),
-    start, derivatives, indicators, event, outputs, partial, nominals,
+    start, derivatives, indicators, event, outputs, partial, nominals, inputs_set,
 };
