@@ -32,16 +32,21 @@ def _write(path, t, m):
     return path
 
 
-@pytest.mark.parametrize("offset", [35.0, -10.0])
+@pytest.mark.parametrize("offset,pre_trigger", [(35.0, 0.0), (-10.0, 0.0), (35.0, 0.05)])
 def test_a_triggered_recording_with_a_device_offset_and_no_rest_is_not_reliable(
-        tmp_path, true_curve, offset):
+        tmp_path, true_curve, offset, pre_trigger):
     """A device that starts recording at its trigger and stops at the release
     leaves no rest to measure its offset (a zeroing error, the trunk's
     weight on the lever). The offset then enters M_max in full (+35 N.m
     gives M_max 185 instead of 150 N.m and a 10-RM 50 % too high), so the
     prediction must not be called reliable: the first sample of a recording
-    that starts at the onset should be near zero, here it is the offset."""
+    that starts at the onset should be near zero, here it is the offset.
+    With 50 ms of pre-trigger samples (too few for a baseline) it is the
+    same; with 0.5 s of rest after the release nrm does warn today."""
     t, m = true_curve
+    n_pre = int(round(pre_trigger * 1000))
+    t = np.concatenate([np.arange(1, n_pre + 1) / 1000.0, n_pre / 1000.0 + t])
+    m = np.concatenate([np.zeros(n_pre), m])
     rng = np.random.default_rng(0)
     path = _write(tmp_path / "triggered.csv", t, m + offset + 1.5 * rng.standard_normal(m.size))
     fit = fit_recording(path)
