@@ -83,6 +83,11 @@ MAX_CONTRACTION = limit("recording_duration").hi
 #: Shortest settled stretch after the release that is a baseline [s]: a
 #: shorter one cannot show that a slow relaxation has ended.
 MIN_POST_BASELINE = 0.5
+#: A recording without rest before the onset or after the release must
+#: start its rise from about 0 (the sensor's lag starts from 0 at the
+#: onset): a start level beyond max(k noise SDs, this fraction of the
+#: peak) is a device offset that cannot be removed (a warning).
+START_FRACTION = 0.03
 #: A return to the baseline longer than this [s] inside the detected window
 #: separates two contractions.
 MIN_REST = 1.0
@@ -303,6 +308,14 @@ def detect_contraction(raw, k=ONSET_K, min_baseline=MIN_BASELINE_SAMPLES):
     b_level, b_slope, noise, used, has_baseline, warnings, notes = _removed_baseline(
         t, m, onset, release, i_post, end, min_baseline, b_level, b_slope, noise, used,
         has_baseline, warnings)
+    if not has_baseline and release is None:
+        # Neither rest before the onset nor a settled rest after the release:
+        # the level the rise starts from is the only trace of an offset.
+        start_level = _start_level(t, m, peak)
+        if abs(start_level) > max(k * sigma, START_FRACTION * abs(peak)):
+            warnings.append(_start_offset_warning(float(np.median(m[:min(5, n)])),
+                                                  start_level))
+            notes = [x for x in notes if x != _NO_BASELINE_NOTE]
     baseline_at_onset = b_level + b_slope * onset
     baseline_sd = _baseline_sd(t, m, used, onset)
     i_stop = i_rel + 1 if release is not None else n
@@ -603,6 +616,43 @@ def _relaxed(t, y, i, sigma):
     if a <= 0.1 * sigma:
         return i
     return i + int(np.searchsorted(tt, tau * math.log(a / (0.1 * sigma))))
+
+
+def _start_level(t, m, peak):
+    """The level [N.m] a recording without a baseline starts its rise from:
+    c of c + A (1 - exp(-(t - t0)/tau)) fitted to the samples up to 63 %
+    of the way from the first sample to ``peak`` [N.m], with t0 the first
+    sample's time minus one sample interval (the onset such a recording is
+    given). The sensor's lag starts from 0 at the onset, so without a
+    device offset c is about 0 whatever the sampling rate; the first
+    sample's moment when fewer than 4 samples precede the 63 % point."""
+    dt = float(t[1] - t[0])
+    t0 = float(t[0]) - dt
+    sm = moving_median(m)
+    first = float(m[0])
+    i63 = int(np.argmax(sm >= first + 0.63 * (peak - first)))
+    tt, yy = t[:i63 + 1] - t0, m[:i63 + 1]
+    if tt.size < 4:
+        return first
+    span = max(abs(peak), abs(first), 1e-9)
+
+    def resid(x):
+        c, a, tau = x
+        return c + a * -np.expm1(-tt / tau) - yy
+    tau0 = min(max(float(tt[-1]), dt), 10.0 - 1e-9)
+    try:
+        r = least_squares(resid, [first, max(peak - first, 1e-9), tau0],
+                          bounds=([-2 * span, 0.0, 1e-4], [2 * span, 10 * span, 10.0]))
+    except (ValueError, np.linalg.LinAlgError):
+        return first
+    return float(r.x[0]) if r.success else first
+
+
+def _start_offset_warning(first, level):
+    return (f"the recording starts at {first:.3g} N.m (its rise starts from {level:.3g} N.m, "
+            "not from about 0) with no rest before or after: a device "
+            "offset cannot be removed (it biases M_max and fit_min); record 1-2 s at rest "
+            "before or after the contraction")
 
 
 def _tail_note(start, end):

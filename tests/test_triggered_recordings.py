@@ -1,4 +1,5 @@
-"""Recordings as a clinic exports them, from a user trial of issue 18.
+"""Triggered recordings (no rest before the onset) and slow relaxations,
+as a clinic's device exports them (from a user trial of issue 18).
 
 The true curve is the FMU's own MVC (person with M_max = 150 N.m,
 T_fat = 8 s, fit_min = 0.5, T_s = 0.11 s, emulated noise-free at 1 kHz for
@@ -33,7 +34,7 @@ def _write(path, t, m):
 
 
 @pytest.mark.parametrize("offset,pre_trigger", [(35.0, 0.0), (-10.0, 0.0), (35.0, 0.05)])
-def test_a_triggered_recording_with_a_device_offset_and_no_rest_is_not_reliable(
+def test_a_device_offset_without_rest_before_or_after_is_unreliable(
         tmp_path, true_curve, offset, pre_trigger):
     """A device that starts recording at its trigger and stops at the release
     leaves no rest to measure its offset (a zeroing error, the trunk's
@@ -54,6 +55,27 @@ def test_a_triggered_recording_with_a_device_offset_and_no_rest_is_not_reliable(
     assert abs(err) > 0.05  # the offset is in the fit (this is the premise)
     assert not fit.reliable, (
         f"M_max {fit.fit.M_max:.1f} N.m (true 150) marked reliable; notes: {fit.notes}")
+    # The warning names the level the recording starts at (the offset plus
+    # at most the first samples' rise, 150 N.m (1 - exp(-5 ms / 0.11 s)) = 7 N.m).
+    warning = next(w for w in fit.warnings if "a device offset cannot be removed" in w)
+    first = float(warning.split("starts at ")[1].split(" N.m")[0])
+    assert offset - 3 < first < offset + 10, warning
+
+
+@pytest.mark.parametrize("rate", [100.0, 1000.0])
+def test_a_triggered_recording_without_offset_stays_reliable(tmp_path, rate):
+    """nrm's own files (and a device without offset) start at the onset and
+    hold only the contraction; the sensor's lag starts from 0, so the first
+    samples are the start of the rise. At 100 Hz the fifth sample is already
+    150 N.m (1 - exp(-50 ms / 0.11 s)) = 55 N.m: a level alone would read as
+    an offset, the rise's start (about 0) does not."""
+    rec = emulate_mvc(Subject(**TRUE, shoulder_height=0.70, body_mass=75.0),
+                      duration=25.0, rate=rate, noise=1.5, seed=3)
+    t, m = np.asarray(rec.time), np.asarray(rec.moment)
+    assert np.median(m[:5]) > (30.0 if rate == 100.0 else 2.0)  # premise
+    fit = fit_recording(_write(tmp_path / "own.csv", t, m))
+    assert fit.reliable, fit.warnings
+    assert fit.fit.M_max == pytest.approx(TRUE["M_max"], rel=0.03)
 
 
 def test_a_slow_relaxation_does_not_move_the_release(tmp_path, true_curve):
