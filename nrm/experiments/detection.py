@@ -26,7 +26,10 @@ The rules:
   between the end level and the peak (an earlier dip that comes back is
   no release), then moved to the last sample still within max(3 SD,
   2 %) of the level over the 1.0-0.3 s before it (on, when the drop is
-  sudden, as a dropout at the release; back, for a slow release). None
+  sudden, as a dropout at the release; back, for a slow release). When
+  that point lies in a slow relaxation's tail (the 0.5 s before it falls
+  significantly and at least half as steeply as the 0.5 s after it), it
+  is walked back to where the relaxation starts. None
   when the moment has not fallen below half that level by the end of
   the recording (it ends during the contraction).
 * **Drift**: when the recording has a baseline after the release too
@@ -54,9 +57,13 @@ The rules:
   settled level after the release, when there is one, is removed as a
   constant baseline (with a note); without it nothing is removed and
   the noise is unknown (None): a warning when the moment after the
-  release does not settle (a device offset could not be removed), a
-  note when the recording holds only the contraction (none for nrm's
-  own baseline-free files, whose clock starts one sample after 0).
+  release does not settle (a device offset could not be removed). When
+  the recording holds only the contraction, the level its rise starts
+  from (c of c + A (1 - exp(-(t - onset)/tau)) up to 63 % of the peak)
+  must be about 0, since the sensor's lag starts from 0 at the onset:
+  beyond max(``k`` noise SDs, :data:`START_FRACTION` of the peak) it is a
+  device offset that cannot be removed, a warning; else a note (none for
+  nrm's own baseline-free files, whose clock starts one sample after 0).
 
 Units: time [s], moment [N.m].
 """
@@ -443,7 +450,7 @@ def _release(t, y, ip, onset, sigma):
                 i += 1
             while i > ip and sy[i] < level - tol:
                 i -= 1
-            i_rel = i
+            i_rel = _slow_release_start(t, y, sy, i, ip, dt_med, tol)
             release = float(t[i_rel])
             # End of the drop: settled within half a noise SD of the final level.
             settled = np.nonzero(sy[i_steep:] <= tail + 0.5 * sigma)[0]
@@ -451,6 +458,41 @@ def _release(t, y, ip, onset, sigma):
             i_post = i_steep + int(settled[0]) + guard if settled.size else n
             i_post = max(i_post, _relaxed(t, y, i_steep, sigma))
     return release, i_rel, i_post
+
+
+def _line_slope(t, y):
+    """(slope [N.m/s], its standard error) of a straight line through the samples."""
+    tc = t - t.mean()
+    sxx = float(tc @ tc)
+    b = float(tc @ (y - y.mean())) / sxx
+    r = y - y.mean() - b * tc
+    return b, math.sqrt(float(r @ r) / max(y.size - 2, 1) / sxx)
+
+
+def _slow_release_start(t, y, sy, i, ip, dt_med, tol):
+    """The start of a slow relaxation, when the release index ``i`` lies in
+    its tail: walked back (10 ms steps, not before the peak ``ip``) while
+    the 0.5 s before it falls significantly (3 SEs) and at least half as
+    steeply as the 0.5 s after it (a decaying relaxation falls faster the
+    earlier; a contraction before its release falls far more slowly), then
+    back to the last sample within ``tol`` [N.m] of the level 0.5-0.2 s
+    before that point. ``i`` itself when it is not in such a tail."""
+    w = max(5, int(round(0.5 / dt_med)))
+    step = max(1, int(round(0.01 / dt_med)))
+    j = i
+    while j - w - step > ip and j + w <= t.size:
+        before, se = _line_slope(t[j - w:j], y[j - w:j])
+        after, _ = _line_slope(t[j:j + w], y[j:j + w])
+        if not (before < -3 * se and before < 0.5 * after):
+            break
+        j -= step
+    if j == i:
+        return i
+    win = (t >= t[j] - 0.5) & (t <= t[j] - 0.2)
+    level = float(np.median(y[win])) if np.count_nonzero(win) >= 3 else float(sy[j])
+    while j > ip and sy[j] < level - tol:
+        j -= 1
+    return j
 
 
 def _removed_baseline(t, m, onset, release, i_post, end, min_baseline, b_level, b_slope,
