@@ -1,0 +1,91 @@
+"""Checks that guard the restructuring of the FMU sources and of the
+recording modules against what a move can silently break.
+
+* The native C models read their numeric constants from headers generated
+  from the Python models' module constants (``nrm/fmi/native_gen.py``): a
+  constant moved to another Python module disappears from the header and
+  the C build fails. Checked here without a compiler, for every model.
+* The arithmetic of the Python FMU's eq. (17) stage and the trunk's
+  acceleration is checked against the formulas written out here (the
+  native twin is compiled from the same formulas, bit for bit).
+"""
+
+import json
+import math
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+_GENERATED = r"""
+import json, re, sys
+from pathlib import Path
+from nrm.fmi import native_gen
+from nrm.fmi.native_build import NATIVE_MODELS, SHARED_SOURCES, SOURCE_DIR
+out = {}
+limits = native_gen.limits_header()
+for name, spec in NATIVE_MODELS.items():
+    head, body = native_gen.vars_files(name, spec.table_module, "guid")
+    defined = set(re.findall(r"#define\s+(\w+)", limits + head + body))
+    used = set()
+    for rel in tuple(SHARED_SOURCES) + tuple(spec.sources):
+        text = (SOURCE_DIR / rel).read_text(encoding="utf-8")
+        text = re.sub(r"/\*.*?\*/|//[^\n]*", " ", text, flags=re.S)   # not in comments
+        used |= set(re.findall(r"\b((?:MODEL|COMMON)_[A-Z0-9_]+)\b", text))
+        defined |= set(re.findall(r"#define\s+(\w+)", text))
+    for h in SOURCE_DIR.rglob("*.h"):
+        defined |= set(re.findall(r"#define\s+(\w+)", h.read_text(encoding="utf-8")))
+    out[name] = sorted(used - defined)
+print(json.dumps(out))
+"""
+
+
+def test_every_constant_the_c_models_use_is_generated_from_the_python_model():
+    """A MODEL_/COMMON_ constant used by a C model (e.g. MODEL_INT_MAX in
+    nrm_lumbar_model.c's state check) must come out of the generated
+    headers: moving INT_MAX from nrm_lumbar_model.py to another module
+    breaks the native build with 'MODEL_INT_MAX undeclared'."""
+    result = subprocess.run([sys.executable, "-c", _GENERATED], capture_output=True,
+                            text=True, cwd=ROOT)
+    assert result.returncode == 0, result.stderr[-2000:]
+    missing = json.loads(result.stdout)
+    assert missing == {name: [] for name in missing}, missing
+
+
+_ARITH = r"""
+import json, math, random, sys
+from nrm.fmi.native_gen import _import
+phys = _import("nrm_lumbar_physics")
+rng = random.Random(19)
+bad = []
+for _ in range(20000):
+    fit = rng.uniform(0.05, 1.0)
+    F = rng.uniform(-0.2, 1.5) * fit
+    fm, Tf, Tr = rng.uniform(0.05, 0.7), rng.uniform(1.0, 40.0), rng.uniform(10.0, 400.0)
+    a = F / fit
+    a = 1.0 if a > 1.0 else (0.0 if a < 0.0 else a)
+    want = (fm - fit) * a / Tf + (1.0 - fit) * (1.0 - a) / Tr
+    got = phys.inverse_fitness_rate(fit, F, fm, Tf, Tr)
+    if got != want and not (math.isnan(got) and math.isnan(want)):
+        bad.append(("eq17", fit, F, got, want))
+    M, R, E, th = (rng.uniform(-300, 300), rng.uniform(-300, 300), rng.uniform(-50, 50),
+                   rng.uniform(0.5, 20.0))
+    if phys.trunk_acceleration(M, R, E, th) != (M - R - E) / th:
+        bad.append(("eq10", M, R, E, th))
+    if phys.trunk_acceleration(M, R, 0.0, th) != (M - R) / th:
+        bad.append(("eq10-0", M, R, th))
+print(json.dumps(bad[:5]))
+"""
+
+
+def test_eq17_stage_and_trunk_acceleration_keep_the_written_out_arithmetic():
+    """Eq. (17)'s stage (a = F/fit held in [0, 1], then eq. 6) and eqs.
+    (1)/(10) bit for bit as the formulas the C twin writes out."""
+    result = subprocess.run([sys.executable, "-c", _ARITH], capture_output=True,
+                            text=True, cwd=ROOT)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert json.loads(result.stdout) == []
