@@ -15,9 +15,9 @@ from scipy.signal import butter, lfilter
 
 from clinic_recordings import TRUTH, recording, write
 
-from nrm.experiments.recording import (
-    NoContractionError, RawRecording, detect_contraction, fit_recording, read_recording,
-)
+from nrm.experiments.detection import NoContractionError, detect_contraction
+from nrm.experiments.recording import fit_recording
+from nrm.experiments.recording_files import RawRecording, read_recording
 
 N = 40
 BODY = ["--shoulder-height", "0.68", "--body-mass", "60", "--reps", "10"]
@@ -54,27 +54,37 @@ def _clip_variant(s):
     return t, m
 
 
+#: The rate table's recordings where the contraction's length is not what
+#: is judged: 11 s of contraction, two T_fat of 5 s (the fatigue levels
+#: off, as over 25 s with T_fat = 8 s), 1 s of baseline each side, at the
+#: kind's own rate: half the samples to fit.
+BRIEF = dict(duration=11.0, pre=1.0, post=1.0, theta=dict(TRUTH, T_fat=5.0))
+
+
 def _kinds():
     """name -> (seed -> (t [s], m [N.m]))."""
     def make(**kw):
         return lambda s: recording(seed=s, **kw)[:2]
     return {
-        "clean": lambda s: recording(seed=s, rate=(100, 200, 250, 500, 1000)[s % 5]
+        "clean": lambda s: recording(seed=s, **BRIEF, rate=(100, 200, 250, 500, 1000)[s % 5]
                                      if s % 8 == 0 else (100, 200, 250)[s % 3])[:2],
-        "filtered": lambda s: recording(seed=s, **[dict(moving_average=5 + s % 10, rate=250),
-                                                   dict(butterworth=(2, 10 + s % 11), rate=250),
-                                                   dict(butterworth=(4, 20), rate=500)][s % 3])[:2],
+        "filtered": lambda s: recording(seed=s, **BRIEF, **[
+            dict(moving_average=5 + s % 10, rate=250), dict(butterworth=(2, 10 + s % 11), rate=250),
+            dict(butterworth=(4, 20), rate=500)][s % 3])[:2],
         "filtered 1 kHz": lambda s: recording(seed=100 + s, **KHZ, **(
             dict(butterworth=(4, 10)) if s % 2 else dict(moving_average=20 + s % 31)))[:2],
-        "tremor": lambda s: recording(seed=s, noise=0.3, rate=(100, 250)[s % 2],
+        "tremor": lambda s: recording(seed=s, **BRIEF, noise=0.3, rate=(100, 250)[s % 2],
                                       tremor=((3.0, 10.0), (4.0, 8.0))[s // 2 % 2])[:2],
         "slow wavering": make(wavering=3.0),
-        "spike": lambda s: recording(seed=s, spikes=[(2 + 0.5 * s, [250, 400, 200])])[:2],
+        # A spike anywhere from the rise to the end of the contraction.
+        "spike": lambda s: recording(seed=s, **BRIEF,
+                                     spikes=[(0.5 + 0.25 * s, [250, 400, 200])])[:2],
         "long dropout": lambda s: recording(
             seed=s, dropouts=[(1 + 0.45 * (s % 20), (6, 20, 100)[s // 2 % 3])],
             **(dict(rate=100) if s % 2 else KHZ))[:2],
-        "clipping": lambda s: recording(seed=s, clip=100.0 + s % 10)[:2],
+        "clipping": lambda s: recording(seed=s, **BRIEF, clip=100.0 + s % 10)[:2],
         "clipping, not at the max": _clip_variant,
+        # The full 25 s: a drift is judged over the contraction's length.
         "drift": lambda s: recording(seed=s, drift=0.3 + 0.01 * s, post=0.0)[:2],
         "short": lambda s: recording(seed=s, duration=5 + s % 5)[:2],
         "two contractions": make(duration=12, second=(18.0, 12.0)),
@@ -255,11 +265,38 @@ def test_hostile_files(tmp_path):
         read_recording(big)
     t, m, _, _ = recording(seed=9)
     m[500] = 1e301
+    m[700] = np.inf
     path = write(tmp_path / "huge.csv", t, m)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        with pytest.raises(ValueError, match=r"line 502: moment_Nm 1e\+301 is beyond"):
-            fit_recording(path)
+        # One absurd and one infinite sample: the same kind of bad sample,
+        # both dropped with one note naming their lines.
+        r = fit_recording(path)
+        assert r.reliable and r.raw.dropped_lines == (502, 702)
+        assert any("dropped 2 of" in n and "absurd" in n and "502, 702" in n for n in r.notes)
+        m[100:200] = 1e301
+        with pytest.raises(ValueError, match=r"line 102: moment_Nm 1e\+301 is beyond "
+                                             r"\+-1e\+09 \(recording_value\).*102 of "):
+            fit_recording(write(tmp_path / "huger.csv", t, m))
+
+
+@pytest.mark.parametrize("junk", [bytes(range(256)) * 40, b"\x00" * 5000,
+                                  b"time_s,moment_Nm\n" + bytes(range(1, 32)) * 300])
+def test_binary_junk_is_not_a_text_file(tmp_path, junk):
+    """Binary data under a .csv name: one line saying it is not a text file
+    (it was parsed, giving an error about delimiters or numbers)."""
+    path = tmp_path / "junk.csv"
+    path.write_bytes(junk)
+    with pytest.raises(ValueError, match=r"junk.csv: not a text file \(\d+ control bytes"):
+        read_recording(path)
+
+
+def test_a_utf16_export_is_read(tmp_path):
+    t, m, _, _ = recording(seed=9)
+    text = "time_s\tmoment_Nm\n" + "".join(f"{a:.6f}\t{b:.5f}\n" for a, b in zip(t, m))
+    path = tmp_path / "utf16.csv"
+    path.write_bytes(text.encode("utf-16"))
+    assert np.allclose(read_recording(path).moment, m, atol=1e-5)
 
 
 def _nrm(*args, cwd):
@@ -379,6 +416,16 @@ def test_batch_reads_xlsx_recordings(tmp_path):
                      method="closed-form", workers=0)
     assert rows[0].status == "ok" and rows[0].reliable is True, rows[0]
     assert "after the data" in rows[0].notes
+    # The notes in one format: none names the file (the row's mvc_csv does),
+    # each starts with its own words.
+    t, m, _, _ = recording(seed=15, spikes=[(10.0, [250.0, 400.0, 200.0])])
+    m[300] = np.inf
+    path = write(tmp_path / "p2.csv", t, m, "device", summary=True)
+    row, = run_batch([dict(id="p2", shoulder_height=0.68, body_mass=60.0, mvc_csv=path)],
+                     reps=10, method="closed-form", workers=0)
+    notes = row.notes.split("; ")
+    assert len(notes) == 3 and all(n.startswith(("dropped", "removed")) for n in notes), notes
+    assert "p2.csv" not in row.notes
     assert rows[0].M_max_fit == pytest.approx(fit_recording(tmp_path / "p1.xlsx").fit.M_max)
 
 
@@ -574,3 +621,136 @@ def test_a_dip_that_comes_back_is_not_the_release():
     r = fit_recording(RawRecording(t, m))
     assert abs(r.detection.release - release) < 0.06
     assert r.detection.duration > 24.0
+
+
+def _ten_rm(theta):
+    """The closed-form 10-RM [kg] of theta = (M_max, T_s, fit_min, T_fat) (eq. 21)."""
+    from nrm.formulas.analytic import closed_form_nrm
+    from nrm.subject import Subject
+    M_max, T_s, fit_min, T_fat = theta
+    return closed_form_nrm(Subject(M_max=M_max, T_fat=T_fat, fit_min=fit_min, T_s=T_s),
+                           10).load_kg
+
+
+TRUE_10RM_THETA = (TRUTH["M_max"], TRUTH["T_s"], TRUTH["fit_min"], TRUTH["T_fat"])
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_a_triggered_recording_takes_its_baseline_after_the_release(seed):
+    """A recording that starts at the contraction's onset (a trigger) with
+    a +5 N.m offset: the level after the release is removed (the 10-RM was
+    7.5 % high, marked reliable), with a note; cut before the release has
+    settled (neither baseline), it is unreliable and says why."""
+    t, m, _, release = recording(seed=seed, pre=0.0)
+    r = fit_recording(RawRecording(t, m))
+    assert r.detection.baseline == pytest.approx(5.0, abs=0.3)
+    assert not r.detection.baseline_before and r.reliable
+    assert abs(_ten_rm(r.theta) / _ten_rm(TRUE_10RM_THETA) - 1) < 0.01
+    assert any("no baseline before the onset" in n for n in r.notes)
+    assert json.loads(json.dumps(r.as_dict()))["detection"]["baseline_before_onset"] is False
+    keep = t < release + 0.3
+    r = fit_recording(RawRecording(t[keep], m[keep]))
+    assert not r.reliable and any(w.startswith("no baseline:") for w in r.warnings)
+
+
+@pytest.mark.parametrize("pre", [2.0, 0.0])
+def test_a_slow_relaxation_after_the_release_is_no_baseline(pre):
+    """A relaxation with a 0.6 s time constant (still falling 1-2 s after
+    the release): not taken as a settled baseline (the line through it
+    moved the 10-RM by -3.7 %), a note says so; without a baseline before
+    the onset either, the prediction is unreliable."""
+    t, m, _, _ = recording(seed=1, pre=pre, post=2.0, release_tau=0.6)
+    r = fit_recording(RawRecording(t, m))
+    assert any("does not settle" in n for n in r.notes)
+    if pre:
+        assert r.reliable and r.detection.drift == 0.0
+        assert abs(_ten_rm(r.theta) / _ten_rm(TRUE_10RM_THETA) - 1) < 0.005
+    else:
+        assert not r.reliable and any(w.startswith("no baseline:") for w in r.warnings)
+
+
+def test_a_dropout_at_the_release_does_not_move_it():
+    """Three samples read as 0 at (or just before) the release of a 100 Hz
+    recording: the release within 35 ms (3.5 samples) of the truth at every
+    position and seed (the steepest drop's window started before the
+    dropout: 45-65 ms early), the 10-RM within 0.5 %."""
+    true = _ten_rm(TRUE_10RM_THETA)
+    for seed in range(4):
+        for at in (24.96, 24.98, 25.0, 25.01):
+            t, m, _, release = recording(rate=100, dropouts=[(at, 3)], seed=seed)
+            r = fit_recording(RawRecording(t, m))
+            assert abs(r.detection.release - release) < 0.035, (seed, at)
+            assert abs(_ten_rm(r.theta) / true - 1) < 0.005, (seed, at)
+
+
+def test_no_artefact_on_the_rise_or_edges_of_a_clipped_recording():
+    """A saturated sensor (clipped at 80, 100 or 105 N.m) at 100 Hz-1 kHz:
+    the noise of a window mostly at the clip level is that of its live
+    samples, so no sample of the rise or beside the plateau is an artefact
+    (56 of 150 recordings had some)."""
+    for rate in (100, 250, 1000):
+        for seed in range(5):
+            for clip in (80.0, 100.0, 105.0):
+                t, m, _, _ = recording(seed=seed, rate=rate, clip=clip)
+                r = fit_recording(RawRecording(t, m))
+                assert r.artefacts.clipped_high and not r.artefacts.spikes, (rate, seed, clip)
+
+
+def test_a_workbook_with_the_recording_on_its_second_sheet_names_its_sheets(tmp_path):
+    """The first sheet holds only notes: the message names the workbook's
+    sheets and --sheet (it spoke of delimiters); --sheet MVC reads it."""
+    from openpyxl import load_workbook
+    t, m, _, _ = recording(seed=8)
+    path = write(tmp_path / "rec.xlsx", t, m, "xlsx")
+    book = load_workbook(path)
+    book.move_sheet("Notes", offset=-1)
+    book.save(path)
+    with pytest.raises(ValueError) as e:
+        read_recording(path)
+    text = str(e.value)
+    assert "sheet 'Notes' holds no rows of numbers" in text and "'Notes', 'MVC'" in text
+    assert "--sheet NAME" in text and "delimiter" not in text
+    assert read_recording(path, sheet="MVC").time.size == t.size
+
+
+def test_batch_takes_the_choices_the_recording_messages_name(tmp_path, capsys):
+    """nrm batch --contraction K --sheet NAME --filter-hz HZ (the options the
+    recordings' messages suggest, which the batch lacked): two contractions
+    fit the K-th, an .xlsx is read from the named sheet, the filter is
+    noted; without --contraction the row's message names the option."""
+    import csv
+
+    from openpyxl import load_workbook
+
+    from nrm.frontends.cli import main
+    t, m, _, _ = recording(duration=20, second=(26.0, 20.0))
+    write(tmp_path / "two.csv", t, m)
+    t, m, _, _ = recording(seed=8, duration=20, second=(26.0, 20.0))
+    book_path = write(tmp_path / "rec.xlsx", t, m, "xlsx")
+    book = load_workbook(book_path)
+    book.move_sheet("Notes", offset=-1)
+    book.save(book_path)
+    cohort = tmp_path / "cohort.csv"
+    cohort.write_text("id,M_max,T_fat,fit_min,shoulder_height,body_mass,mvc_csv\n"
+                      "p1,,,,0.68,60,two.csv\np2,,,,0.68,60,rec.xlsx\n")
+
+    def rows(*options):
+        out = tmp_path / "out.csv"
+        code = main(["batch", str(cohort), "-o", str(out), "--workers", "0", "--method",
+                     "closed-form", "--force", *options])
+        assert code == 0, capsys.readouterr().err
+        with open(out) as f:
+            return {r["id"]: r for r in csv.DictReader(f)}
+    plain = rows()
+    assert plain["p1"]["status"] == "error" and "--contraction K" in plain["p1"]["message"]
+    assert plain["p2"]["status"] == "error" and "--sheet NAME" in plain["p2"]["message"]
+    chosen = rows("--contraction", "2", "--sheet", "MVC", "--filter-hz", "40")
+    for ident in ("p1", "p2"):
+        r = chosen[ident]
+        assert r["status"] == "ok" and r["reliable"].lower() == "true", r["message"]
+        assert float(r["M_max_fit"]) == pytest.approx(TRUTH["M_max"], rel=0.01)
+        assert "declared device filter: low-pass at 40 Hz" in r["notes"]
+    with pytest.raises(SystemExit):
+        main(["batch", "--help"])
+    text = capsys.readouterr().out
+    assert "--contraction K" in text and "of every mvc_csv recording" in text

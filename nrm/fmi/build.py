@@ -10,7 +10,7 @@ only; Windows users take the native FMUs, ``--native``), and adds a
 ``index.html`` rendered from them with the equations, a figure and the
 variable table (:mod:`nrm.fmi.docpage`).
 
-Use ``python build_fmu.py`` (or ``python -m nrm.fmi.build``); Python code
+Use ``python build_fmu.py`` (or ``python -m nrm.fmi.build_cli``); Python code
 should call :func:`build_in_subprocess`, which keeps the FMU's modules out
 of the calling process (a process that imported them would run those
 instead of the ones inside the FMU).
@@ -28,7 +28,6 @@ build leaves the destination as it was (no partial file, an existing FMU
 untouched).
 """
 
-import argparse
 from dataclasses import dataclass
 import hashlib
 import os
@@ -67,21 +66,25 @@ class FmuSpec:
 
 
 COMMON = "common/nrm_fmi_common.py"
+#: The pythonfmu slave every FMU wraps its model in.
+SLAVE = "common/nrm_fmi_slave.py"
 #: The table of allowed values: every FMU takes its variables' ranges from it.
 LIMITS = "common/nrm_limits.py"
 LUMBAR_PHYSICS = "lumbar_extensor/nrm_lumbar_physics.py"
 MODEL_IDENTIFIER = "LumbarExtensor"
 FMUS = {spec.name: spec for spec in (
     FmuSpec("LumbarExtensor", "lumbar_extensor", "nrm_lumbar_extensor.py",
-            (COMMON, LIMITS, "lumbar_extensor/nrm_lumbar_model.py", LUMBAR_PHYSICS),
+            (COMMON, SLAVE, LIMITS, "lumbar_extensor/nrm_lumbar_model.py",
+             "lumbar_extensor/nrm_lumbar_states.py", LUMBAR_PHYSICS),
             "nrm_lumbar_model"),
     FmuSpec("TrainerDevice", "trainer_device", "nrm_trainer_device.py",
-            (COMMON, LIMITS, "trainer_device/nrm_trainer_model.py",
+            (COMMON, SLAVE, LIMITS, "trainer_device/nrm_trainer_model.py",
              "trainer_device/nrm_trainer_physics.py"),
             "nrm_trainer_model"),
     FmuSpec("ActivationController", "activation_controller",
             "nrm_activation_controller.py",
-            (COMMON, LIMITS, "activation_controller/nrm_controller_model.py", LUMBAR_PHYSICS),
+            (COMMON, SLAVE, LIMITS, "activation_controller/nrm_controller_model.py",
+             LUMBAR_PHYSICS),
             "nrm_controller_model"),
 )}
 #: The native bridge's C sources, relative to SOURCE_DIR (the FMI functions;
@@ -123,7 +126,7 @@ def source_hash(name=MODEL_IDENTIFIER):
     return digest.hexdigest()[:16]
 
 
-def _compiler():
+def c_compiler():
     for candidate in (os.environ.get("CC"), "cc", "gcc", "clang"):
         if candidate and shutil.which(candidate):
             return shutil.which(candidate)
@@ -143,7 +146,7 @@ def _compile_bridge(out_path):
                       "pythonfmu's own binary and reports invalid input as "
                       "fmi2Discard", stacklevel=2)
         return False
-    cc = _compiler()
+    cc = c_compiler()
     if cc is None:
         warnings.warn("no C compiler found (set CC): the FMU is built with "
                       "pythonfmu's own Linux binary and reports invalid input as "
@@ -241,7 +244,7 @@ def _zip_info(name, date_time):
     return info
 
 
-def _write_archive(entries, output):
+def write_archive(entries, output):
     """Write ``entries`` as the zip ``output``, atomically.
 
     The archive goes to a temporary file beside ``output`` and replaces it
@@ -310,14 +313,14 @@ def build(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
                     dst.writestr(item, data)
             if libpython:
                 dst.writestr(LIBPYTHON_RECORD, libpython + "\n")
-        _write_archive(_archive_entries(partial), output)
+        write_archive(_archive_entries(partial), output)
     return output
 
 
 def build_in_subprocess(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
     """Build FMU ``name`` in a fresh Python process; return its path."""
     spec_of(name)
-    cmd = [sys.executable, "-m", "nrm.fmi.build", "--fmu", name, "--output", str(output)]
+    cmd = [sys.executable, "-m", "nrm.fmi.build_cli", "--fmu", name, "--output", str(output)]
     if pythonfmu_binary:
         cmd.append("--pythonfmu-binary")
     root = str(SOURCE_DIR.parent)
@@ -330,61 +333,3 @@ def build_in_subprocess(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
         lines = result.stderr.strip().splitlines() or ["(no message)"]
         raise RuntimeError(f"building the FMU failed: {lines[-1]}")
     return Path(output)
-
-
-def main(argv=None):
-    parser = argparse.ArgumentParser(
-        prog="build_fmu.py",
-        description="Build the project's FMI 2.0 co-simulation FMUs "
-                    f"({', '.join(FMUS)}) into dist/, or one of them with --fmu.")
-    parser.add_argument("--fmu", choices=list(FMUS), default=None,
-                        help="build only this FMU (default: all)")
-    parser.add_argument("--output", "-o", default=None,
-                        help="FMU file to write (with --fmu, or for LumbarExtensor "
-                             "alone; default: dist/NAME.fmu)")
-    parser.add_argument("--dist", default="dist",
-                        help="folder for the FMUs when building all (default: dist)")
-    parser.add_argument("--pythonfmu-binary", "--no-shim", action="store_true",
-                        dest="pythonfmu_binary",
-                        help="keep pythonfmu's own Linux binary instead of the "
-                             "native bridge (invalid input then gives "
-                             "fmi2Discard, not fmi2Error)")
-    parser.add_argument("--ssp", action="store_true",
-                        help="then build the SSP packages (LumbarTraining.ssp, "
-                             "LumbarInverse.ssp) from the FMUs in --dist with "
-                             "ssp/make_ssp.py (source checkout only)")
-    parser.add_argument("--native", action="store_true",
-                        help="build the native C FMUs (no Python inside; linux64 and "
-                             "win64) into DIST/native/ instead, and with --ssp their "
-                             "SSP packages (see nrm/fmi/native_build.py)")
-    args = parser.parse_args(argv)
-    if args.native:
-        from nrm.fmi.native_build import main_native
-        return main_native(Path(args.dist) / "native", args.fmu, args.ssp)
-    if args.output is not None or args.fmu is not None:
-        name = args.fmu or MODEL_IDENTIFIER
-        output = args.output or f"{args.dist}/{name}.fmu"
-        names = [(name, output)]
-    else:
-        names = [(name, f"{args.dist}/{name}.fmu") for name in FMUS]
-    for name, output in names:
-        path = build(output, pythonfmu_binary=args.pythonfmu_binary, name=name)
-        print(path)
-    if args.ssp:
-        return _build_ssp(args.dist)
-    return 0
-
-
-def _build_ssp(dist):
-    """Run ``ssp/make_ssp.py --dist DIST`` in a fresh process (this one has
-    imported the FMUs' modules, which would shadow those inside the FMUs)."""
-    script = SOURCE_DIR.parent / "ssp" / "make_ssp.py"
-    if not script.is_file():
-        print("build_fmu.py: error: --ssp needs the source tree (ssp/make_ssp.py)",
-              file=sys.stderr)
-        return 2
-    return subprocess.run([sys.executable, str(script), "--dist", str(dist)]).returncode
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -56,7 +56,7 @@ resume (:mod:`~nrm.frontends.batch_rows`), the work on a worker
 
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from nrm.frontends.batch_cohort import (  # the batch's API, re-exported
@@ -109,7 +109,7 @@ class BatchSummary:
 def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, output=None,
               resume=False, force=False, progress=False, fmu=None,
               scheduler_timeout=SCHEDULER_TIMEOUT, recording_reader=None, summary=None,
-              fmu_kind=None):
+              fmu_kind=None, recording_options=None):
     """Predict the N-RM of every subject of a cohort, on a dask cluster.
 
     Parameters
@@ -172,6 +172,12 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
         :func:`read_recording`).
     summary : list, optional
         If given, a :class:`BatchSummary` is appended to it.
+    recording_options : dict, optional
+        For every ``mvc_csv`` recording, as ``nrm mvc fit`` takes them:
+        ``sheet`` (of the .xlsx workbooks; read by the default reader),
+        ``contraction`` (the K-th of several) and ``filter_hz`` (the
+        device's declared low-pass cut-off [Hz]); see
+        :func:`nrm.experiments.recording.fit_recording`.
 
     Returns
     -------
@@ -215,6 +221,7 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
         raise ValueError(f"{len(items)} subjects x {len(reps)} values of N = "
                          f"{len(items) * len(reps)} rows; allowed: at most {MAX_ROWS}")
     columns = result_columns(has_fit)
+    reader, items = _recording_choices(recording_options, recording_reader, items)
     if output is not None:
         output = Path(output)
         existing, fresh = _earlier_rows(output, cohort, columns, resume, force, items, reps,
@@ -224,7 +231,7 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
     done, todo, bad = _pending(items, reps, existing)
     new_rows = []
     engine = _compute(todo, bad, new_rows, method, (fmu, fmu_kind), workers, scheduler,
-                      float(scheduler_timeout), progress, recording_reader or read_recording,
+                      float(scheduler_timeout), progress, reader,
                       (output, columns, fresh, force))
     ordered = _finish(output, columns, items, reps, existing, done, new_rows)
     if summary is not None:
@@ -235,6 +242,26 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
             chunk_rows=getattr(engine, "chunk", 0) if engine else 0,
             seconds=time.monotonic() - started))
     return ordered
+
+
+def _recording_choices(recording_options, recording_reader, items):
+    """``recording_options`` checked (ValueError naming an unknown key):
+    (the reader of the recordings, the items with their fit options)."""
+    options = dict(recording_options or {})
+    unknown = sorted(set(options) - {"sheet", "contraction", "filter_hz"})
+    if unknown:
+        raise ValueError(f"recording_options: unknown key(s) {', '.join(map(str, unknown))}; "
+                         "allowed: sheet, contraction, filter_hz")
+    reader = recording_reader or read_recording
+    if options.get("sheet") is not None and recording_reader is None:
+        def reader(path, sheet=options["sheet"]):      # of the workbooks only
+            from nrm.experiments.recording import read_recording as read
+            return read(path, sheet=sheet if str(path).lower().endswith(".xlsx") else None)
+    fit_options = tuple((k, options[k]) for k in ("contraction", "filter_hz")
+                        if options.get(k) is not None)
+    if fit_options:
+        items = [replace(it, fit_options=fit_options) if it.recording else it for it in items]
+    return reader, items
 
 
 def _checked(method, reps, workers, scheduler, scheduler_timeout, resume, force):

@@ -1,5 +1,5 @@
 """The options shared by several commands: the MVC recording options of
-every command that fits a recording, and the FMU kind (:func:`add_fmu_kind_option`).
+every command that fits a recording (the FMU kind is in :mod:`nrm.frontends.options`).
 
 ``nrm mvc fit FILE...`` and the commands taking ``--mvc FILE...``
 (``predict``, ``ssp export``, and any other through :func:`add_mvc_options`
@@ -8,6 +8,7 @@ units, the model, one file or several trials. SI units: time [s], moment [N.m].
 """
 
 from nrm.frontends.errors import CliError
+from nrm.frontends.options import limit_type
 
 #: The theta options that conflict with --mvc (dest -> option).
 THETA_OPTIONS = {"m_max": "--m-max", "t_fat": "--t-fat", "fit_min": "--fit-min",
@@ -15,21 +16,6 @@ THETA_OPTIONS = {"m_max": "--m-max", "t_fat": "--t-fat", "fit_min": "--fit-min",
 
 
 #: Help of --fmu-kind, the same for every command that runs the FMUs.
-FMU_KIND_HELP = (
-    "which LumbarExtensor FMU to run: native (C, needs only the C runtime; built on "
-    "first use with the system C compiler) or python (pythonfmu, the readable "
-    "reference); the same answers, the native one is several times faster. Default: "
-    "NRM_FMU_KIND, else native; beats NRM_FMU when that file is of the other kind")
-
-
-def add_fmu_kind_option(parser):
-    """Add ``--fmu-kind native|python`` (see :func:`nrm.fmi.cache.requested_kind`);
-    the CLI's main applies it with :func:`nrm.fmi.cache.select_kind`."""
-    from nrm.fmi.kinds import FMU_KINDS
-    parser.add_argument("--fmu-kind", choices=FMU_KINDS, default=None,
-                        help=FMU_KIND_HELP)
-
-
 def _unit_type(kind):
     """An argparse type: a unit spelling (any case) -> its canonical name."""
     import argparse
@@ -64,7 +50,8 @@ def add_recording_options(parser):
         "A text file with a header line naming the columns: comma, semicolon or tab "
         "delimiters; decimal commas (1,25) with semicolon or tab; a UTF-8 byte-order mark; "
         "device metadata lines before the header; any time origin and uneven sampling. "
-        "Rows with a blank, text or non-finite cell (up to 1 % of the rows) and summary "
+        "Rows with a blank, text, non-finite or absurd (beyond 1e9) cell (up to 1 % of "
+        "the rows) and summary "
         "lines after the data are dropped with a note. An .xlsx workbook is read like a "
         "CSV (its first sheet, or --sheet); export other formats (.xls, .ods) as CSV or "
         "xlsx. Spikes and dropouts are left out of the fit with a note; clipping in the "
@@ -82,20 +69,35 @@ def add_recording_options(parser):
                         "header)")
     g.add_argument("--model", choices=("eq13", "exact-lag"), default="eq13",
                    help=MODEL_HELP)
+    add_choice_options(g)
+    return g
+
+
+def add_choice_options(g, each=""):
+    """``--sheet``, ``--contraction``, ``--filter-hz`` (the choices a
+    recording's messages point to) on the parser or group ``g``; ``each``:
+    words saying which recordings they apply to (e.g. "of every mvc_csv
+    recording")."""
+    for_each = f" ({each})" if each else ""
     g.add_argument("--sheet", metavar="NAME", default=None,
                    help="of an .xlsx workbook: the sheet's name or 1-based number (default: "
-                        "the first sheet)")
-    from nrm.frontends.cli import _limit
-    g.add_argument("--contraction", metavar="K", type=_limit("recording_contraction"),
+                        f"the first sheet){for_each}")
+    g.add_argument("--contraction", metavar="K", type=limit_type("recording_contraction"),
                    default=None,
                    help="of several contractions in one recording, fit the K-th (1-based; "
-                        f"{_allowed('recording_contraction')}; default: several are an error)")
-    g.add_argument("--filter-hz", metavar="HZ", type=_limit("filter_hz"),
+                        f"{_allowed('recording_contraction')}; default: several are an "
+                        f"error){for_each}")
+    g.add_argument("--filter-hz", metavar="HZ", type=limit_type("filter_hz"),
                    default=None,
                    help="the device's low-pass filter cut-off [Hz], below half the sampling "
                         "rate: noted with the fit (correlated residuals are then expected; "
-                        "the AR(1) intervals cover them)")
+                        f"the AR(1) intervals cover them){for_each}")
     return g
+
+
+def choice_options(args):
+    """The ``sheet``, ``contraction`` and ``filter_hz`` of parsed ``args``."""
+    return {name: getattr(args, name, None) for name in ("sheet", "contraction", "filter_hz")}
 
 
 def _allowed(name):
@@ -125,9 +127,7 @@ def read_options(args):
     """The column and unit arguments of :func:`nrm.experiments.recording.read_recording`."""
     return {"time_column": args.time_column, "moment_column": args.moment_column,
             "time_unit": args.time_unit, "moment_unit": args.moment_unit,
-            "sheet": getattr(args, "sheet", None),
-            "contraction": getattr(args, "contraction", None),
-            "filter_hz": getattr(args, "filter_hz", None)}
+            **choice_options(args)}
 
 
 def fit_files(files, args):
@@ -183,7 +183,8 @@ def describe(result):
         release = "none (the recording ends in the contraction)" if d.release is None \
             else f"{d.release:.3f} s"
         if d.has_baseline:
-            base = (f"baseline {d.baseline:.3f} N.m (removed"
+            base = (f"baseline {d.baseline:.3f} N.m"
+                    f"{'' if d.baseline_before else ' after the release'} (removed"
                     f"{f', drift {d.drift:.3g} N.m/s' if d.drift else ''}), noise SD "
                     f"{d.noise:.3f} N.m")
         else:
@@ -233,13 +234,36 @@ def unreliable_line(mvc_warnings, warnings):
                 if any(x in w for x in words):
                     topic, tip = name, hint
                     break
-        topics[topic] = topics.get(topic, 0) + 1
+        topics.setdefault(topic, []).append(w)
         if tip and tip not in advice:
             advice.append(tip)
-    about = ", ".join(f"{n} on {topic}" for topic, n in topics.items())
+    about = "; ".join(f"on {topic}: {warning_names(ws)}" for topic, ws in topics.items())
     check = f"check {' and '.join(advice)} before using the load" if advice else \
         "read them before using the load"
-    return f"UNRELIABLE: {len(warnings)} warning(s) above ({about}); {check}"
+    return f"UNRELIABLE: {_count(len(warnings))} above, {about}; {check}"
+
+
+def _count(n):
+    return f"{n} warning{'s' if n != 1 else ''}"
+
+
+def warning_name(text, most=90):
+    """A warning's short name: its text up to the first colon (the rest is
+    the detail and the advice), at most ``most`` characters (cut at a word)."""
+    head = " ".join(str(text).split()).split(": ")[0].rstrip(" .;")
+    if len(head) <= most:
+        return head
+    return head[:most].rsplit(" ", 1)[0] + " ..."
+
+
+def warning_names(warnings):
+    """The short names of ``warnings`` (:func:`warning_name`) in quotes, joined."""
+    names = []
+    for w in warnings:
+        name = warning_name(w)
+        if name not in names:
+            names.append(name)
+    return "; ".join(f"'{n}'" for n in names)
 
 
 def note_lines(result):
