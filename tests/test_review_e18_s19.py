@@ -89,3 +89,41 @@ def test_eq17_stage_and_trunk_acceleration_keep_the_written_out_arithmetic():
                             text=True, cwd=ROOT)
     assert result.returncode == 0, result.stderr[-2000:]
     assert json.loads(result.stdout) == []
+
+
+def _private_attribute_uses(root=ROOT / "nrm"):
+    """(file, line, module, name) for ``alias._name`` where ``alias`` is an
+    imported nrm module: a private name used across modules that
+    ``from M import _name`` checks do not see."""
+    import ast
+
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+        aliases = {}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.name.startswith("nrm.") and a.asname:
+                        aliases[a.asname] = a.name
+            elif isinstance(node, ast.ImportFrom) and node.module and (
+                    node.module == "nrm" or node.module.startswith("nrm.")):
+                for a in node.names:
+                    target = f"{node.module}.{a.name}"
+                    if (root.parent / (target.replace(".", "/") + ".py")).exists():
+                        aliases[a.asname or a.name] = target
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
+                    and node.value.id in aliases and node.attr.startswith("_")
+                    and not node.attr.startswith("__")):
+                found.append((path.relative_to(root.parent).as_posix(), node.lineno,
+                              aliases[node.value.id], node.attr))
+    return found
+
+
+def test_no_private_name_is_used_through_an_imported_module():
+    """``_build._write_archive`` in nrm/fmi/native_build.py outlived the
+    rename to ``write_archive``: every native build fails with
+    AttributeError, and the layer test, which reads only ``from M import
+    _x``, let it through."""
+    assert _private_attribute_uses() == []
