@@ -127,3 +127,39 @@ def test_no_private_name_is_used_through_an_imported_module():
     AttributeError, and the layer test, which reads only ``from M import
     _x``, let it through."""
     assert _private_attribute_uses() == []
+
+
+# --- artefacts after the release (issue 18: artefacts never move the onset or
+# the release, and never split a contraction) -------------------------------
+
+@pytest.mark.parametrize("pre", [2.0, 0.0], ids=["baseline-before", "triggered"])
+@pytest.mark.parametrize("after", [0.3, 0.8], ids=["0.3s-after", "0.8s-after"])
+def test_a_spike_after_the_release_does_not_move_the_release(pre, after):
+    """A 3-sample spike (+200/+300/+150 N.m, the issue's artefact) in the
+    rest after the release is read as the end of the contraction: the
+    release moves to the spike (0.3-0.8 s late), with no note, and the
+    relaxation to rest is fitted as contraction."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from clinic_recordings import recording
+    from nrm.experiments.detection import detect_contraction
+    from nrm.experiments.recording_files import RawRecording
+
+    t, m, onset, release = recording(seed=3, pre=pre, post=3.0,
+                                     spikes=((25.0 + after, (200.0, 300.0, 150.0)),))
+    c = detect_contraction(RawRecording(t, m, "spike_after_release.csv"))
+    assert abs(c.release - release) < 0.05, (c.release, release)
+
+
+def test_a_spike_in_the_rest_after_the_release_does_not_make_two_contractions():
+    """1.5 s after the release the same spike gives '2 contractions found'
+    and the file is refused (the issue's 'a 3-sample spike in the baseline
+    gives 2 contractions found', in the baseline after the release)."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from clinic_recordings import recording
+    from nrm.experiments.detection import detect_contraction
+    from nrm.experiments.recording_files import RawRecording
+
+    t, m, onset, release = recording(seed=3, pre=2.0, post=3.0,
+                                     spikes=((26.5, (200.0, 300.0, 150.0)),))
+    c = detect_contraction(RawRecording(t, m, "spike_in_rest.csv"))
+    assert abs(c.release - release) < 0.05, (c.release, release)
