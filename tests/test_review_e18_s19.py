@@ -163,3 +163,46 @@ def test_a_spike_in_the_rest_after_the_release_does_not_make_two_contractions():
                                      spikes=((26.5, (200.0, 300.0, 150.0)),))
     c = detect_contraction(RawRecording(t, m, "spike_in_rest.csv"))
     assert abs(c.release - release) < 0.05, (c.release, release)
+
+
+# --- the batch's recording options (issue 18, point 5) ---------------------
+
+def _cohort_with_recordings(tmp_path):
+    sys.path.insert(0, str(ROOT / "tests"))
+    from clinic_recordings import recording, write
+
+    for name, kw in (("p1.csv", {}), ("p2.csv", {"second": (30.0, 10.0)})):
+        t, m, _, _ = recording(seed=1, **kw)
+        write(tmp_path / name, t, m)
+    cohort = tmp_path / "cohort.csv"
+    cohort.write_text("id,M_max,T_fat,fit_min,shoulder_height,body_mass,mvc_csv\n"
+                      "p1,,,,0.68,70,p1.csv\np2,,,,0.68,70,p2.csv\n")
+    return cohort
+
+
+@pytest.mark.parametrize("options, name", [({"contraction": 0}, "contraction"),
+                                           ({"filter_hz": -1.0}, "filter_hz"),
+                                           ({"contraction": "2"}, "contraction")])
+def test_run_batch_refuses_a_bad_recording_option_up_front(tmp_path, options, name):
+    """API rule: a ValueError naming the argument and its range. Today the
+    batch runs and every recording's row becomes the same error row."""
+    from nrm import run_batch
+
+    cohort = _cohort_with_recordings(tmp_path)
+    with pytest.raises(ValueError, match=name):
+        run_batch(str(cohort), reps=10, method="closed-form", workers=0,
+                  recording_options=options)
+
+
+def test_resume_with_other_recording_options_is_refused(tmp_path):
+    """'--resume: same cohort and options': rows fitted on contraction 1
+    must not be continued as if fitted on contraction 2."""
+    from nrm import run_batch
+
+    cohort = _cohort_with_recordings(tmp_path)
+    out = tmp_path / "results.csv"
+    run_batch(str(cohort), reps=10, method="closed-form", workers=0, output=str(out),
+              recording_options={"contraction": 1})
+    with pytest.raises(ValueError):
+        run_batch(str(cohort), reps=10, method="closed-form", workers=0, output=str(out),
+                  resume=True, recording_options={"contraction": 2})
