@@ -1,56 +1,205 @@
-"""Shared fixtures: the FMUs are built once per test session, in subprocesses,
-into one temporary folder (``NRM_FMU_DIR`` points there for the session)."""
+"""Shared fixtures: the FMUs are built once per test run, in subprocesses,
+into one temporary folder (``NRM_FMU_DIR`` points there for the run).
+
+The suite runs in parallel (pytest-xdist, see ``[tool.pytest.ini_options]``
+in pyproject.toml). What is expensive to make and only read afterwards (the
+built FMUs, and whatever a test module builds with :func:`built_once`) is
+made once for the whole run, by whichever worker asks first, under a file
+lock in a folder all workers share; the others wait and reuse it. Clusters
+and FMU instances stay per worker.
+"""
+
+import contextlib
+import os
+import signal
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
 from nrm.fmi.build import build_in_subprocess
 from nrm.fmi.session import FmuSession
 
+#: Fixtures whose tests share state in file order (a cluster whose workers
+#: a test stops, say), or that are too costly to make on every worker (a
+#: fresh venv with pip): their tests run on one worker, in that order, and
+#: the fixture is made once. ``(test file, fixture name)``.
+SHARED_IN_ORDER = {
+    ("test_batch.py", "client"),
+    ("test_batch_cluster.py", "cluster"),
+    ("test_partner_machine.py", "partner_python"),
+}
+
+#: Tests that race a signal or a deadline against real processes or a
+#: cluster: each runs alone, as on an otherwise idle machine (the other
+#: workers finish their current test and wait). ``(test file, function)``.
+RUN_ALONE = {
+    ("test_batch.py", "test_the_local_cluster_quiets_dasks_diagnostics_but_keeps_the_users_settings"),
+    ("test_batch.py", "test_a_signal_while_the_local_cluster_starts_is_one_clean_line"),
+    ("test_batch.py", "test_interrupted_batch_resumes_with_no_row_lost_or_duplicated"),
+    ("test_batch.py", "test_a_dead_scheduler_address_is_a_clear_error_within_the_timeout"),
+    ("test_batch.py", "test_a_silent_server_is_a_clear_error_within_the_timeout"),
+    ("test_batch.py", "test_scheduler_addresses_that_cannot_work_are_named"),
+    ("test_batch_robust.py", "test_a_signal_in_process_stops_the_batch_and_resume_completes"),
+    ("test_batch_robust.py", "test_a_killed_worker_stops_the_batch_and_resume_recomputes"),
+    ("test_batch_robust.py", "test_a_huge_reps_range_is_refused_at_once"),
+    ("test_batch_robust.py", "test_a_lost_scheduler_stops_the_batch_with_no_error_rows"),
+    ("test_atomic_outputs.py", "test_a_real_sigterm_while_writing"),
+}
+
+#: The FMUs every test run needs, built side by side.
+FMU_NAMES = ("LumbarExtensor", "TrainerDevice", "ActivationController")
+
+
+def shared_folder(tmp_path_factory):
+    """A folder that all workers of this test run share (the run's own
+    temporary base; under xdist each worker's base is one level below it)."""
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent
+    folder = base / "shared"
+    folder.mkdir(exist_ok=True)
+    return folder
+
+
+@contextlib.contextmanager
+def _locked(path, exclusive=True):
+    """A lock on file ``path`` across processes, exclusive or shared (POSIX
+    ``flock``; where that is missing no lock is taken: every maker writes
+    atomically, so parallel makers only repeat work)."""
+    try:
+        import fcntl
+    except ImportError:                 # pragma: no cover - not POSIX
+        yield
+        return
+    with open(path, "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def built_once(tmp_path_factory, key, make):
+    """The path ``key`` (relative) in the run's shared folder, made by
+    ``make(path)`` (a file or a folder) the first time any worker asks for
+    it. ``make`` must not depend on the worker; if it fails, the next caller
+    tries again."""
+    path = shared_folder(tmp_path_factory) / key
+    path.parent.mkdir(parents=True, exist_ok=True)
+    done = path.with_name(path.name + ".done")
+    with _locked(path.with_name(path.name + ".lock")):
+        if not done.exists():
+            make(path)
+            done.touch()
+    return path
+
 
 @pytest.fixture(scope="session")
-def fmu_path(tmp_path_factory):
+def build_once(tmp_path_factory):
+    """``build_once(key, make) -> path``: :func:`built_once` for a test
+    module's own costly, read-only product (a compiled host, a prepared
+    prefix), made once per run for all workers."""
+    return lambda key, make: built_once(tmp_path_factory, key, make)
+
+
+@pytest.hookimpl(tryfirst=True)     # before xdist reads the groups
+def pytest_collection_modifyitems(config, items):
+    """Put the tests of each fixture in ``SHARED_IN_ORDER`` in one xdist group."""
+    for item in items:
+        for fixture in item.fixturenames:
+            if (item.path.name, fixture) in SHARED_IN_ORDER:
+                item.add_marker(pytest.mark.xdist_group(f"{item.path.name}::{fixture}"))
+
+
+@pytest.fixture(autouse=True)
+def alone_if_timed(request, tmp_path_factory):
+    """Under xdist, a test of ``RUN_ALONE`` holds the run's lock exclusively
+    and every other test holds it shared."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        yield
+        return
+    alone = (request.node.path.name, request.node.originalname) in RUN_ALONE
+    with _locked(shared_folder(tmp_path_factory) / "alone.lock", exclusive=alone):
+        yield
+
+
+@pytest.fixture(scope="session", autouse=True)
+def ctrl_c_as_on_a_terminal():
+    """SIGINT at Python's usual handler for the run, and so at its default
+    disposition in every child the tests start (a handled signal is reset to
+    the default on exec). A test run started in the background from a
+    non-interactive shell inherits SIGINT ignored, and Python keeps an
+    inherited ignored SIGINT ignored: a Ctrl-C sent by a test would then be
+    lost and the tests would check the calling shell, not nrm."""
+    previous = signal.getsignal(signal.SIGINT)
+    if previous is not signal.SIG_IGN:
+        yield
+        return
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory):
+    """The three FMUs built from the working tree, once per test run, in
+    parallel subprocesses."""
+    def make(folder):
+        folder.mkdir(exist_ok=True)
+        with ThreadPoolExecutor(max_workers=len(FMU_NAMES)) as pool:
+            list(pool.map(lambda name: build_in_subprocess(folder / f"{name}.fmu", name=name),
+                          FMU_NAMES))
+    return built_once(tmp_path_factory, "fmu", make)
+
+
+@pytest.fixture(scope="session")
+def fmu_path(fmu_dir):
     """dist-like FMU built from the working tree into a temporary folder."""
-    return build_in_subprocess(tmp_path_factory.mktemp("fmu") / "LumbarExtensor.fmu")
+    return fmu_dir / "LumbarExtensor.fmu"
 
 
 @pytest.fixture(scope="session")
-def trainer_path(fmu_path):
+def trainer_path(fmu_dir):
     """TrainerDevice.fmu built from the working tree beside ``fmu_path``."""
-    return build_in_subprocess(fmu_path.parent / "TrainerDevice.fmu", name="TrainerDevice")
+    return fmu_dir / "TrainerDevice.fmu"
 
 
 @pytest.fixture(scope="session")
-def controller_path(fmu_path):
+def controller_path(fmu_dir):
     """ActivationController.fmu built from the working tree beside ``fmu_path``."""
-    return build_in_subprocess(fmu_path.parent / "ActivationController.fmu",
-                               name="ActivationController")
+    return fmu_dir / "ActivationController.fmu"
+
+
+def _native(tmp_path_factory, name, twin):
+    """The native (C) FMU ``name`` with the Python FMU ``twin``, built once
+    per run (``python build_fmu.py --native``); the three side by side in
+    ``native/`` beside the Python FMUs, as dist/ holds them."""
+    from nrm.fmi.native_build import build_native_in_subprocess
+    return built_once(tmp_path_factory, f"fmu/native/{name}.fmu",
+                      lambda path: build_native_in_subprocess(path, name, twin=twin))
 
 
 @pytest.fixture(scope="session")
-def native_fmu_path(fmu_path):
+def native_fmu_path(tmp_path_factory, fmu_path):
     """The native (C) LumbarExtensor.fmu built from the working tree, with
     ``fmu_path`` as its Python twin (``python build_fmu.py --native``)."""
-    from nrm.fmi.native_build import build_native_in_subprocess
-    return build_native_in_subprocess(fmu_path.parent / "native" / "LumbarExtensor.fmu",
-                                      "LumbarExtensor", twin=fmu_path)
+    return _native(tmp_path_factory, "LumbarExtensor", fmu_path)
 
 
 @pytest.fixture(scope="session")
-def native_trainer_path(native_fmu_path, trainer_path):
+def native_trainer_path(tmp_path_factory, native_fmu_path, trainer_path):
     """The native TrainerDevice.fmu beside ``native_fmu_path``, with
     ``trainer_path`` as its Python twin."""
-    from nrm.fmi.native_build import build_native_in_subprocess
-    return build_native_in_subprocess(native_fmu_path.parent / "TrainerDevice.fmu",
-                                      "TrainerDevice", twin=trainer_path)
+    return _native(tmp_path_factory, "TrainerDevice", trainer_path)
 
 
 @pytest.fixture(scope="session")
-def native_controller_path(native_fmu_path, controller_path):
+def native_controller_path(tmp_path_factory, native_fmu_path, controller_path):
     """The native ActivationController.fmu beside ``native_fmu_path``, with
     ``controller_path`` as its Python twin."""
-    from nrm.fmi.native_build import build_native_in_subprocess
-    return build_native_in_subprocess(native_fmu_path.parent / "ActivationController.fmu",
-                                      "ActivationController", twin=controller_path)
+    return _native(tmp_path_factory, "ActivationController", controller_path)
 
 
 @pytest.fixture(scope="session")
@@ -58,6 +207,18 @@ def native_dir(native_fmu_path, native_trainer_path, native_controller_path):
     """``native/`` beside ``fmu_path`` with the three native FMUs, laid out
     as ``build_fmu.py --native`` lays out dist/ (for NRM_FMU_DIR)."""
     return native_fmu_path.parent
+
+
+@pytest.fixture(scope="session")
+def native3_dir(tmp_path_factory, fmu_path, trainer_path, controller_path):
+    """The FMI 3.0 co-simulation and the Model Exchange (FMI 2.0 and 3.0)
+    native FMUs built from the working tree, once per run for all workers:
+    the folder holding ``fmi3/``, ``me/`` and ``fmi3/me/`` as
+    ``build_fmu.py --native`` writes them."""
+    from nrm.fmi.native_fmi3 import build_in_subprocess as build3
+    twins = {"LumbarExtensor": fmu_path, "TrainerDevice": trainer_path,
+             "ActivationController": controller_path}
+    return built_once(tmp_path_factory, "native3", lambda path: build3(path, twins=twins))
 
 
 @pytest.fixture(scope="session")
@@ -74,7 +235,6 @@ def use_test_fmu(fmu_path, trainer_path, controller_path):
     for every FMU) use the test builds: the Python FMUs, which the tests
     were written against (tests/test_fmu_kinds.py runs every command on
     both kinds, and the native FMUs are held equal to these)."""
-    import os
     new = {"NRM_FMU": str(fmu_path), "NRM_FMU_DIR": str(fmu_path.parent),
            "NRM_FMU_KIND": "python"}
     old = {name: os.environ.get(name) for name in new}
