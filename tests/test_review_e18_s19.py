@@ -206,3 +206,22 @@ def test_resume_with_other_recording_options_is_refused(tmp_path):
     with pytest.raises(ValueError):
         run_batch(str(cohort), reps=10, method="closed-form", workers=0, output=str(out),
                   resume=True, recording_options={"contraction": 2})
+
+
+def test_no_function_over_120_lines_and_no_file_over_900():
+    """The developers' guide's size rule, over nrm/ and fmu_src/ (run_batch
+    grew back to 136 lines when the recording options joined the split batch)."""
+    import ast
+
+    long_functions, long_files = [], []
+    for folder in ("nrm", "fmu_src"):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            text = path.read_text(encoding="utf-8")
+            if text.count("\n") > 900:
+                long_files.append((path.name, text.count("\n")))
+            for node in ast.walk(ast.parse(text)):
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    length = node.end_lineno - node.lineno + 1
+                    if length > 120:
+                        long_functions.append((path.name, node.name, length))
+    assert (long_functions, long_files) == ([], [])
