@@ -245,13 +245,18 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
 
 
 def _recording_choices(recording_options, recording_reader, items):
-    """``recording_options`` checked (ValueError naming an unknown key):
+    """``recording_options`` checked (ValueError naming an unknown key, or
+    ``contraction`` / ``filter_hz`` outside the table's ``recording_contraction``
+    / ``filter_hz``):
     (the reader of the recordings, the items with their fit options)."""
     options = dict(recording_options or {})
     unknown = sorted(set(options) - {"sheet", "contraction", "filter_hz"})
     if unknown:
         raise ValueError(f"recording_options: unknown key(s) {', '.join(map(str, unknown))}; "
                          "allowed: sheet, contraction, filter_hz")
+    for key, entry in (("contraction", "recording_contraction"), ("filter_hz", "filter_hz")):
+        if options.get(key) is not None:   # the table's entries, as fit_recording and the CLI
+            options[key] = limit(entry).check(options[key], key)
     reader = recording_reader or read_recording
     if options.get("sheet") is not None and recording_reader is None:
         def reader(path, sheet=options["sheet"]):      # of the workbooks only
