@@ -72,8 +72,8 @@ from nrm.frontends.batch_progress import Progress
 from nrm.frontends.batch_remote import SCHEDULER_TIMEOUT
 from nrm.frontends.batch_rows import (
     FAILED_PREFIX, FIT_COLUMNS, MAX_MESSAGE, RECORDING_COLUMNS, RESULT_COLUMNS, BatchRow,
-    ResultWriter, check_resume, error_rows, read_results, result_columns, rewrite_sorted,
-    same_file,
+    ResultWriter, check_resume, error_rows, options_note, read_results, result_columns,
+    rewrite_sorted, same_file, with_options_note,
 )
 from nrm.limits import limit
 
@@ -221,18 +221,18 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
         raise ValueError(f"{len(items)} subjects x {len(reps)} values of N = "
                          f"{len(items) * len(reps)} rows; allowed: at most {MAX_ROWS}")
     columns = result_columns(has_fit)
-    reader, items = _recording_choices(recording_options, recording_reader, items)
+    reader, items, noted = _recording_choices(recording_options, recording_reader, items)
     if output is not None:
         output = Path(output)
-        existing, fresh = _earlier_rows(output, cohort, columns, resume, force, items, reps,
-                                        method)
+        existing, fresh = _earlier_rows(output, cohort, columns, (resume, force), items, reps,
+                                        (method, noted))
     else:
         existing, fresh = [], True
     done, todo, bad = _pending(items, reps, existing)
     new_rows = []
     engine = _compute(todo, bad, new_rows, method, (fmu, fmu_kind), workers, scheduler,
                       float(scheduler_timeout), progress, reader,
-                      (output, columns, fresh, force))
+                      (output, columns, fresh, force), noted)
     ordered = _finish(output, columns, items, reps, existing, done, new_rows)
     if summary is not None:
         summary.append(BatchSummary(
@@ -247,8 +247,8 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
 def _recording_choices(recording_options, recording_reader, items):
     """``recording_options`` checked (ValueError naming an unknown key, or
     ``contraction`` / ``filter_hz`` outside the table's ``recording_contraction``
-    / ``filter_hz``):
-    (the reader of the recordings, the items with their fit options)."""
+    / ``filter_hz``): (the reader of the recordings, the items with their fit
+    options, the options' note that the rows of recordings carry, "" if none)."""
     options = dict(recording_options or {})
     unknown = sorted(set(options) - {"sheet", "contraction", "filter_hz"})
     if unknown:
@@ -266,7 +266,7 @@ def _recording_choices(recording_options, recording_reader, items):
                         if options.get(k) is not None)
     if fit_options:
         items = [replace(it, fit_options=fit_options) if it.recording else it for it in items]
-    return reader, items
+    return reader, items, options_note(options)
 
 
 def _checked(method, reps, workers, scheduler, scheduler_timeout, resume, force):
@@ -285,9 +285,11 @@ def _checked(method, reps, workers, scheduler, scheduler_timeout, resume, force)
     return reps, workers, scheduler_timeout
 
 
-def _earlier_rows(output, cohort, columns, resume, force, items, reps, method):
-    """``output`` checked: (the rows an earlier run left there, whether the
-    file is new or empty)."""
+def _earlier_rows(output, cohort, columns, flags, items, reps, asked):
+    """``output`` checked (``flags`` is (resume, force), ``asked`` (method,
+    recording options' note)): (the rows an earlier run left there, whether
+    the file is new or empty)."""
+    resume, force = flags
     if isinstance(cohort, (str, os.PathLike)) and same_file(output, cohort):
         raise ValueError(f"output = {str(output)!r} is the cohort file; give another file")
     if output.is_dir():
@@ -302,7 +304,7 @@ def _earlier_rows(output, cohort, columns, resume, force, items, reps, method):
                              "(--resume) or overwrite it with force (--force)")
         return [], True
     existing, length = read_results(output, columns)
-    check_resume(output, existing, items, reps, method)
+    check_resume(output, existing, items, reps, *asked)
     return existing, length == 0
 
 
@@ -358,10 +360,12 @@ def _engine(workers, scheduler, timeout, bar):
 
 
 def _compute(todo, bad, new_rows, method, fmu, workers, scheduler, timeout, progress, reader,
-             results):
+             results, noted=""):
     """Compute the pending rows into ``new_rows`` (and the results file, if
     any: ``results`` is (output, columns, fresh, force); ``fmu`` is (path or None,
-    kind or None)); returns the engine."""
+    kind or None)); the rows of recordings carry ``noted`` (the recording
+    options) first in their notes; returns the engine."""
+    recorded = {it.id for it, _ in todo + bad if it.recording} if noted else set()
     output, columns, fresh, force = results
     total = sum(len(m) for _, m in todo) + sum(len(m) for _, m in bad)
     writer = engine = None
@@ -376,6 +380,7 @@ def _compute(todo, bad, new_rows, method, fmu, workers, scheduler, timeout, prog
             writer = ResultWriter(output, columns, fresh, truncate=force)
 
         def on_rows(rows, computed=True):
+            rows = [with_options_note(r, noted) if r.id in recorded else r for r in rows]
             if writer is not None:
                 writer.append(rows)
             new_rows.extend(rows)

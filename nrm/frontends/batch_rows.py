@@ -16,7 +16,7 @@ N.m, s.
 import csv
 import io
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 RESULT_COLUMNS = ("id", "reps", "closed_form_kg", "simulated_kg", "status", "message")
@@ -257,12 +257,46 @@ def ranges(numbers):
     return ",".join(f"{a}-{b}" if b > a else f"{a}" for a, b in out)
 
 
-def check_resume(output, existing, items, reps, method):
+#: The notes of a row fitted from a recording start with this and the batch's
+#: recording options (``contraction=2, filter_hz=40, sheet=MVC``) when any were given.
+OPTIONS_NOTE = "recording options: "
+
+
+def options_note(options):
+    """The note of the recording options (a dict; None values are not given):
+    ``"recording options: contraction=2, filter_hz=40"``, "" if none."""
+    given = [f"{k}={options[k]}" for k in ("contraction", "filter_hz", "sheet")
+             if options.get(k) is not None]
+    return OPTIONS_NOTE + ", ".join(given) if given else ""
+
+
+def with_options_note(row, note):
+    """``row`` with ``note`` (see :func:`options_note`) first in its notes."""
+    if not note:
+        return row
+    return replace(row, notes=one_line("; ".join(filter(None, (note, row.notes)))))
+
+
+def recorded_options(row):
+    """The recording options a row's notes name ("" if none)."""
+    if not row.notes.startswith(OPTIONS_NOTE):
+        return ""
+    return row.notes.split(";", 1)[0].strip()
+
+
+def check_resume(output, existing, items, reps, method, noted=""):
     """Refuse to resume ``output`` if its rows come from another batch: ids not
-    in this cohort, N this batch does not ask for, or another method (seen in
-    the columns its ok rows fill). More N than before is fine: only they are
-    computed."""
+    in this cohort, N this batch does not ask for, another method (seen in
+    the columns its ok rows fill) or, for the subjects with a recording,
+    other recording options (``noted``, see :func:`options_note`, against
+    the rows' notes). More N than before is fine: only they are computed."""
     what = []
+    recorded = {recorded_options(r) for r in existing
+                if r.id in {it.id for it in items if it.recording}} - {noted}
+    if recorded:
+        shown = "; ".join(sorted(o or "none" for o in recorded))
+        what.append(f"its recordings were fitted with {shown}, this batch asks for "
+                    f"{noted or 'no recording options'}")
     ids = {it.id for it in items}
     strangers = sorted({r.id for r in existing} - ids)
     if strangers:
