@@ -42,6 +42,13 @@ the missing ones are computed. When every row of the batch is in the file,
 it is rewritten once (atomically, temporary file and rename) in cohort
 order.
 
+In a script
+-----------
+Call :func:`run_batch` under ``if __name__ == "__main__":``: the local
+cluster's worker processes import the script's main module again, and an
+unguarded call would start a cluster in each of them (it is refused with a
+RuntimeError saying so).
+
 Parts
 -----
 This module runs a batch; its parts live beside it: the cohort
@@ -148,8 +155,9 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
         Continue ``output`` from an earlier, interrupted run: compute only
         the rows missing there. Give the same cohort and options as then: a
         file with rows of ids not in the cohort, of N not asked for, or of
-        another method (seen in the columns its ok rows fill) is refused
-        (ValueError); more N than then is fine (only they are computed).
+        another method (seen in the columns its ok rows fill) or other
+        ``recording_options`` (the notes of its recordings' rows start with
+        them) is refused (ValueError); more N than then is fine.
     force : bool
         Overwrite an existing ``output`` (without it, and without
         ``resume``, an existing file is an error).
@@ -198,28 +206,14 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
     RuntimeError
         An external cluster without workers (or of another nrm version); a
         local cluster whose workers cannot start, e.g. when a script calls
-        this at its top level.
-
-    Notes
-    -----
-    In a script, call this under ``if __name__ == "__main__":``: the local
-    cluster's worker processes import the script's main module again, and
-    an unguarded call would start a cluster in each of them (it is refused
-    with a RuntimeError saying so).
+        this at its top level (see the module notes: in a script, call this
+        under ``if __name__ == "__main__":``).
     """
     started = time.monotonic()
     reps, workers, scheduler_timeout = _checked(method, reps, workers, scheduler,
                                                 scheduler_timeout, resume, force)
-    if fmu_kind is not None:
-        from nrm.fmi.kinds import check_kind
-        check_kind(fmu_kind)
-        if fmu is not None:
-            raise ValueError(f"fmu_kind = {fmu_kind!r}: the kind is the given fmu's; "
-                             "allowed: fmu_kind=None with fmu")
-    items, has_fit = load_cohort(cohort)
-    if len(items) * len(reps) > MAX_ROWS:
-        raise ValueError(f"{len(items)} subjects x {len(reps)} values of N = "
-                         f"{len(items) * len(reps)} rows; allowed: at most {MAX_ROWS}")
+    _check_fmu_kind(fmu_kind, fmu)
+    items, has_fit = _cohort_items(cohort, reps)
     columns = result_columns(has_fit)
     reader, items, noted = _recording_choices(recording_options, recording_reader, items)
     if output is not None:
@@ -235,13 +229,38 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
                       (output, columns, fresh, force), noted)
     ordered = _finish(output, columns, items, reps, existing, done, new_rows)
     if summary is not None:
-        summary.append(BatchSummary(
-            rows=len(ordered), computed=len(new_rows), resumed=len(ordered) - len(new_rows),
-            errors=sum(r.status == "error" for r in ordered),
-            workers=0 if engine is None or isinstance(engine, Serial) else engine.workers,
-            chunk_rows=getattr(engine, "chunk", 0) if engine else 0,
-            seconds=time.monotonic() - started))
+        summary.append(_summary(ordered, new_rows, engine, started))
     return ordered
+
+
+def _check_fmu_kind(fmu_kind, fmu):
+    """``fmu_kind`` checked (ValueError): a known kind, and not with ``fmu``."""
+    if fmu_kind is not None:
+        from nrm.fmi.kinds import check_kind
+        check_kind(fmu_kind)
+        if fmu is not None:
+            raise ValueError(f"fmu_kind = {fmu_kind!r}: the kind is the given fmu's; "
+                             "allowed: fmu_kind=None with fmu")
+
+
+def _cohort_items(cohort, reps):
+    """:func:`load_cohort`'s (items, has_fit), with at most :data:`MAX_ROWS` rows
+    for ``reps`` (ValueError)."""
+    items, has_fit = load_cohort(cohort)
+    if len(items) * len(reps) > MAX_ROWS:
+        raise ValueError(f"{len(items)} subjects x {len(reps)} values of N = "
+                         f"{len(items) * len(reps)} rows; allowed: at most {MAX_ROWS}")
+    return items, has_fit
+
+
+def _summary(ordered, new_rows, engine, started):
+    """The :class:`BatchSummary` of a batch that began at ``started`` (monotonic)."""
+    return BatchSummary(
+        rows=len(ordered), computed=len(new_rows), resumed=len(ordered) - len(new_rows),
+        errors=sum(r.status == "error" for r in ordered),
+        workers=0 if engine is None or isinstance(engine, Serial) else engine.workers,
+        chunk_rows=getattr(engine, "chunk", 0) if engine else 0,
+        seconds=time.monotonic() - started)
 
 
 def _recording_choices(recording_options, recording_reader, items):
