@@ -18,7 +18,7 @@
 #include <string.h>
 
 /* The serialized state's magic (as the Python FMUs'), and the native
-   format (the Python FMUs write format COMMON_STATE_FORMAT, JSON). */
+   format (the Python FMUs write format nrm_fmi_slave.STATE_FORMAT, JSON). */
 static const char STATE_MAGIC[] = "nrm-fmu-state\n";
 #define MAGIC_SIZE 14
 #define NATIVE_STATE_FORMAT 2
