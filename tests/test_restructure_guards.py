@@ -8,6 +8,11 @@ recording modules against what a move can silently break.
 * The arithmetic of the Python FMU's eq. (17) stage and the trunk's
   acceleration is checked against the formulas written out here (the
   native twin is compiled from the same formulas, bit for bit).
+* No private name is used through an imported module, and no function is
+  over 120 lines nor any file over 900 (the developers' guide).
+* Artefacts after the release (a 3-sample spike) move neither the release
+  nor split the contraction; the batch checks its recording options up
+  front and a resume refuses other recording options.
 """
 
 import json
