@@ -403,11 +403,45 @@ def _pre_baseline(t, m, i_half, peak, k, min_baseline):
     return base, end
 
 
+#: An excursion of the moment shorter than this [s] is an artefact (a spike,
+#: a dropout), not a contraction or a release: :func:`_without_brief_excursions`.
+MAX_ARTEFACT = 0.1
+#: An active stretch shorter than this [s] is not a contraction.
+MIN_ACTIVE = 0.2
+
+
+def _without_brief_excursions(t, y, sigma):
+    """``y`` with its brief excursions (runs of samples more than 5 ``sigma``
+    from the running median over 2 :data:`MAX_ARTEFACT`, lasting less than
+    :data:`MAX_ARTEFACT`) replaced by that median: a 3-sample spike in the
+    rest after the release moves neither the release nor makes a contraction.
+    A median keeps the steps of a release and a rise where they are."""
+    if t.size < 3:
+        return y
+    dt_med = float(np.median(np.diff(t)))
+    w = 2 * max(2, int(round(MAX_ARTEFACT / dt_med))) + 1
+    wide = moving_median(y, w)
+    off = np.abs(y - wide) > 5.0 * max(sigma, 1e-12)
+    if not off.any():
+        return y
+    out = y.copy()
+    edges = np.flatnonzero(np.diff(np.r_[0, off.astype(np.int8), 0]))
+    for a, b in zip(edges[::2], edges[1::2]):          # runs [a, b)
+        if t[b - 1] - t[a] < MAX_ARTEFACT:
+            out[a:b] = wide[a:b]
+    return out
+
+
 def _release(t, y, ip, onset, sigma):
     """(release [s] or None, its index, the first index after the drop) of
-    the baseline-free moment ``y``; ``ip``: the peak's index."""
+    the baseline-free moment ``y``; ``ip``: the peak's index. Brief
+    artefacts are left out first (:func:`_without_brief_excursions`)."""
     n = t.size
-    sy = moving_median(y)
+    clean = _without_brief_excursions(t, y, sigma)
+    sy = moving_median(clean)
+    if clean is not y:              # the peak may have been a spike
+        ip = int(np.argmax(sy))
+    y = clean
     release, i_rel, i_post = None, n - 1, n
     dt_med = float(np.median(np.diff(t)))
     h = max(1, int(round(0.05 / dt_med)))
@@ -525,9 +559,12 @@ def _check_single_contraction(source, t, y, onset, sigma, k):
     """ValueError when the baseline-free moment ``y`` holds several
     contractions after ``onset``: stretches above max(k sigma, 5 % of the
     peak) reaching a quarter of the peak, separated by returns below it
-    longer than MIN_REST s."""
+    longer than MIN_REST s. Brief artefacts are left out first
+    (:func:`_without_brief_excursions`) and a stretch shorter than
+    :data:`MIN_ACTIVE` is not a contraction."""
     after = t >= onset
-    tt, yy = t[after], moving_median(y[after])
+    tt = t[after]
+    yy = moving_median(_without_brief_excursions(tt, y[after], sigma))
     if tt.size < 3:
         return
     top = float(np.max(yy))
@@ -542,7 +579,7 @@ def _check_single_contraction(source, t, y, onset, sigma, k):
         else:
             segments[-1][1] = i
     spans = [(float(tt[a]), float(tt[b])) for a, b in segments
-             if np.max(yy[a:b + 1]) >= 0.25 * top]
+             if np.max(yy[a:b + 1]) >= 0.25 * top and tt[b] - tt[a] >= MIN_ACTIVE]
     if len(spans) > 1:
         raise SeveralContractionsError(
             f"{source}: {len(spans)} contractions found, at "
