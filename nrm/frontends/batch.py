@@ -42,6 +42,13 @@ the missing ones are computed. When every row of the batch is in the file,
 it is rewritten once (atomically, temporary file and rename) in cohort
 order.
 
+In a script
+-----------
+Call :func:`run_batch` under ``if __name__ == "__main__":``: the local
+cluster's worker processes import the script's main module again, and an
+unguarded call would start a cluster in each of them (it is refused with a
+RuntimeError saying so).
+
 Parts
 -----
 This module runs a batch; its parts live beside it: the cohort
@@ -72,8 +79,8 @@ from nrm.frontends.batch_progress import Progress
 from nrm.frontends.batch_remote import SCHEDULER_TIMEOUT
 from nrm.frontends.batch_rows import (
     FAILED_PREFIX, FIT_COLUMNS, MAX_MESSAGE, RECORDING_COLUMNS, RESULT_COLUMNS, BatchRow,
-    ResultWriter, check_resume, error_rows, read_results, result_columns, rewrite_sorted,
-    same_file,
+    ResultWriter, check_resume, error_rows, options_note, read_results, result_columns,
+    rewrite_sorted, same_file, with_options_note,
 )
 from nrm.limits import limit
 
@@ -148,8 +155,9 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
         Continue ``output`` from an earlier, interrupted run: compute only
         the rows missing there. Give the same cohort and options as then: a
         file with rows of ids not in the cohort, of N not asked for, or of
-        another method (seen in the columns its ok rows fill) is refused
-        (ValueError); more N than then is fine (only they are computed).
+        another method (seen in the columns its ok rows fill) or other
+        ``recording_options`` (the notes of its recordings' rows start with
+        them) is refused (ValueError); more N than then is fine.
     force : bool
         Overwrite an existing ``output`` (without it, and without
         ``resume``, an existing file is an error).
@@ -198,60 +206,76 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
     RuntimeError
         An external cluster without workers (or of another nrm version); a
         local cluster whose workers cannot start, e.g. when a script calls
-        this at its top level.
-
-    Notes
-    -----
-    In a script, call this under ``if __name__ == "__main__":``: the local
-    cluster's worker processes import the script's main module again, and
-    an unguarded call would start a cluster in each of them (it is refused
-    with a RuntimeError saying so).
+        this at its top level (see the module notes: in a script, call this
+        under ``if __name__ == "__main__":``).
     """
     started = time.monotonic()
     reps, workers, scheduler_timeout = _checked(method, reps, workers, scheduler,
                                                 scheduler_timeout, resume, force)
-    if fmu_kind is not None:
-        from nrm.fmi.kinds import check_kind
-        check_kind(fmu_kind)
-        if fmu is not None:
-            raise ValueError(f"fmu_kind = {fmu_kind!r}: the kind is the given fmu's; "
-                             "allowed: fmu_kind=None with fmu")
-    items, has_fit = load_cohort(cohort)
-    if len(items) * len(reps) > MAX_ROWS:
-        raise ValueError(f"{len(items)} subjects x {len(reps)} values of N = "
-                         f"{len(items) * len(reps)} rows; allowed: at most {MAX_ROWS}")
+    _check_fmu_kind(fmu_kind, fmu)
+    items, has_fit = _cohort_items(cohort, reps)
     columns = result_columns(has_fit)
-    reader, items = _recording_choices(recording_options, recording_reader, items)
+    reader, items, noted = _recording_choices(recording_options, recording_reader, items)
     if output is not None:
         output = Path(output)
-        existing, fresh = _earlier_rows(output, cohort, columns, resume, force, items, reps,
-                                        method)
+        existing, fresh = _earlier_rows(output, cohort, columns, (resume, force), items, reps,
+                                        (method, noted))
     else:
         existing, fresh = [], True
     done, todo, bad = _pending(items, reps, existing)
     new_rows = []
     engine = _compute(todo, bad, new_rows, method, (fmu, fmu_kind), workers, scheduler,
                       float(scheduler_timeout), progress, reader,
-                      (output, columns, fresh, force))
+                      (output, columns, fresh, force), noted)
     ordered = _finish(output, columns, items, reps, existing, done, new_rows)
     if summary is not None:
-        summary.append(BatchSummary(
-            rows=len(ordered), computed=len(new_rows), resumed=len(ordered) - len(new_rows),
-            errors=sum(r.status == "error" for r in ordered),
-            workers=0 if engine is None or isinstance(engine, Serial) else engine.workers,
-            chunk_rows=getattr(engine, "chunk", 0) if engine else 0,
-            seconds=time.monotonic() - started))
+        summary.append(_summary(ordered, new_rows, engine, started))
     return ordered
 
 
+def _check_fmu_kind(fmu_kind, fmu):
+    """``fmu_kind`` checked (ValueError): a known kind, and not with ``fmu``."""
+    if fmu_kind is not None:
+        from nrm.fmi.kinds import check_kind
+        check_kind(fmu_kind)
+        if fmu is not None:
+            raise ValueError(f"fmu_kind = {fmu_kind!r}: the kind is the given fmu's; "
+                             "allowed: fmu_kind=None with fmu")
+
+
+def _cohort_items(cohort, reps):
+    """:func:`load_cohort`'s (items, has_fit), with at most :data:`MAX_ROWS` rows
+    for ``reps`` (ValueError)."""
+    items, has_fit = load_cohort(cohort)
+    if len(items) * len(reps) > MAX_ROWS:
+        raise ValueError(f"{len(items)} subjects x {len(reps)} values of N = "
+                         f"{len(items) * len(reps)} rows; allowed: at most {MAX_ROWS}")
+    return items, has_fit
+
+
+def _summary(ordered, new_rows, engine, started):
+    """The :class:`BatchSummary` of a batch that began at ``started`` (monotonic)."""
+    return BatchSummary(
+        rows=len(ordered), computed=len(new_rows), resumed=len(ordered) - len(new_rows),
+        errors=sum(r.status == "error" for r in ordered),
+        workers=0 if engine is None or isinstance(engine, Serial) else engine.workers,
+        chunk_rows=getattr(engine, "chunk", 0) if engine else 0,
+        seconds=time.monotonic() - started)
+
+
 def _recording_choices(recording_options, recording_reader, items):
-    """``recording_options`` checked (ValueError naming an unknown key):
-    (the reader of the recordings, the items with their fit options)."""
+    """``recording_options`` checked (ValueError naming an unknown key, or
+    ``contraction`` / ``filter_hz`` outside the table's ``recording_contraction``
+    / ``filter_hz``): (the reader of the recordings, the items with their fit
+    options, the options' note that the rows of recordings carry, "" if none)."""
     options = dict(recording_options or {})
     unknown = sorted(set(options) - {"sheet", "contraction", "filter_hz"})
     if unknown:
         raise ValueError(f"recording_options: unknown key(s) {', '.join(map(str, unknown))}; "
                          "allowed: sheet, contraction, filter_hz")
+    for key, entry in (("contraction", "recording_contraction"), ("filter_hz", "filter_hz")):
+        if options.get(key) is not None:   # the table's entries, as fit_recording and the CLI
+            options[key] = limit(entry).check(options[key], key)
     reader = recording_reader or read_recording
     if options.get("sheet") is not None and recording_reader is None:
         def reader(path, sheet=options["sheet"]):      # of the workbooks only
@@ -261,7 +285,7 @@ def _recording_choices(recording_options, recording_reader, items):
                         if options.get(k) is not None)
     if fit_options:
         items = [replace(it, fit_options=fit_options) if it.recording else it for it in items]
-    return reader, items
+    return reader, items, options_note(options)
 
 
 def _checked(method, reps, workers, scheduler, scheduler_timeout, resume, force):
@@ -280,9 +304,11 @@ def _checked(method, reps, workers, scheduler, scheduler_timeout, resume, force)
     return reps, workers, scheduler_timeout
 
 
-def _earlier_rows(output, cohort, columns, resume, force, items, reps, method):
-    """``output`` checked: (the rows an earlier run left there, whether the
-    file is new or empty)."""
+def _earlier_rows(output, cohort, columns, flags, items, reps, asked):
+    """``output`` checked (``flags`` is (resume, force), ``asked`` (method,
+    recording options' note)): (the rows an earlier run left there, whether
+    the file is new or empty)."""
+    resume, force = flags
     if isinstance(cohort, (str, os.PathLike)) and same_file(output, cohort):
         raise ValueError(f"output = {str(output)!r} is the cohort file; give another file")
     if output.is_dir():
@@ -297,7 +323,7 @@ def _earlier_rows(output, cohort, columns, resume, force, items, reps, method):
                              "(--resume) or overwrite it with force (--force)")
         return [], True
     existing, length = read_results(output, columns)
-    check_resume(output, existing, items, reps, method)
+    check_resume(output, existing, items, reps, *asked)
     return existing, length == 0
 
 
@@ -353,10 +379,12 @@ def _engine(workers, scheduler, timeout, bar):
 
 
 def _compute(todo, bad, new_rows, method, fmu, workers, scheduler, timeout, progress, reader,
-             results):
+             results, noted=""):
     """Compute the pending rows into ``new_rows`` (and the results file, if
     any: ``results`` is (output, columns, fresh, force); ``fmu`` is (path or None,
-    kind or None)); returns the engine."""
+    kind or None)); the rows of recordings carry ``noted`` (the recording
+    options) first in their notes; returns the engine."""
+    recorded = {it.id for it, _ in todo + bad if it.recording} if noted else set()
     output, columns, fresh, force = results
     total = sum(len(m) for _, m in todo) + sum(len(m) for _, m in bad)
     writer = engine = None
@@ -371,6 +399,7 @@ def _compute(todo, bad, new_rows, method, fmu, workers, scheduler, timeout, prog
             writer = ResultWriter(output, columns, fresh, truncate=force)
 
         def on_rows(rows, computed=True):
+            rows = [with_options_note(r, noted) if r.id in recorded else r for r in rows]
             if writer is not None:
                 writer.append(rows)
             new_rows.extend(rows)
