@@ -194,7 +194,7 @@ def _libpython_record():
     return None
 
 
-def _documentation(folder, spec, readme_filter=None):
+def documentation(folder, spec, readme_filter=None):
     """Copy the FMU documentation and render its self-contained
     ``index.html`` (README with MathML equations, the reference result's
     figure, the variable table; see :mod:`nrm.fmi.docpage`).
@@ -305,7 +305,7 @@ def build(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
             if folder not in sys.path:
                 sys.path.insert(0, folder)
         sys.path.insert(0, str(spec.folder_path))
-        _documentation(docs, spec)
+        documentation(docs, spec)
         raw = FmuBuilder.build_FMU(
             spec.folder_path / spec.script, dest=tmp / f"{spec.name}.fmu",
             project_files=[SOURCE_DIR / f for f in spec.project_files],

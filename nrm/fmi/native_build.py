@@ -9,7 +9,7 @@ For every model with C sources in its ``fmu_src/<model>/`` folder
    variability, units, ranges, start values, dependencies, GUID); only the
    implementation attribute ``generationTool`` differs. Its README.md and
    index.html are rendered again from the same sources
-   (:func:`nrm.fmi.build._documentation`), with the README's Python-only
+   (:func:`nrm.fmi.build.documentation`), with the README's Python-only
    blocks replaced by the native text (:data:`NATIVE_DOC_BLOCKS`);
 2. generate ``nrm_limits.h`` and the model's ``nrm_vars.h`` / ``nrm_vars.c``
    from the Python tables (:mod:`nrm.fmi.native_gen`), so no bound or
@@ -271,7 +271,7 @@ def _native_docs(spec, folder, twin_docs):
     """The twin's documentation entries with README.md and index.html
     rendered for the native FMU (same sources, :func:`native_readme`)."""
     folder.mkdir()
-    _build._documentation(folder, _build.spec_of(spec.name),
+    _build.documentation(folder, _build.spec_of(spec.name),
                           readme_filter=lambda text: native_readme(spec.name, text))
     own = {f"documentation/{f.name}": f.read_bytes() for f in folder.iterdir()}
     names = sorted(set(n for n, _ in twin_docs) | set(own))
