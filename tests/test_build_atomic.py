@@ -52,7 +52,8 @@ DRIVER = textwrap.dedent("""
         FmuBuilder.build_FMU = staticmethod(failing)
     else:
         raise SystemExit(f"unknown failure {failure}")
-    sys.exit(b.main(["--output", str(output)]))
+    from nrm.fmi.build_cli import main
+    sys.exit(main(["--output", str(output)]))
 """)
 
 
