@@ -21,7 +21,6 @@ Python FMU.
 
 import argparse
 import ctypes
-import random
 import statistics
 import sys
 import time
@@ -33,23 +32,10 @@ from nrm.experiments.repetition_maximum import simulated_nrm  # noqa: E402
 from nrm.fmi.cache import fmu_path  # noqa: E402
 from nrm.fmi.session import FmuSession  # noqa: E402
 from nrm.frontends.paper import TABLE1, subject_for_row  # noqa: E402
-from nrm.subject import PERSON2, Subject  # noqa: E402
+from nrm.subject import PERSON2  # noqa: E402
+from bench_speed import fresh, random_subjects  # noqa: E402  (the same subjects)
 
 REPS = 10
-
-
-def _fresh(subject, i):
-    """The same person as a new subject (a new FMU initialization)."""
-    return subject.with_theta(subject.M_max * (1.0 + 1e-9 * i), subject.T_s,
-                              subject.fit_min, subject.T_fat)
-
-
-def random_subjects(n, seed=1):
-    """Random subjects over Table 1's parameter ranges."""
-    rng = random.Random(seed)
-    return [Subject(M_max=rng.uniform(42.69, 285.06), T_fat=rng.uniform(1.77, 37.40),
-                    fit_min=rng.uniform(0.05, 0.70), shoulder_height=rng.uniform(0.55, 0.75),
-                    body_mass=rng.uniform(50.0, 100.0)) for _ in range(n)]
 
 
 def bare_calls(session, subject, loads):
@@ -97,7 +83,7 @@ def compare(subjects, repeat, native, python):
     for _ in range(repeat):
         for subject in subjects:
             k += 1
-            s = _fresh(subject, k)
+            s = fresh(subject, k)
             t0 = time.perf_counter()
             a = simulated_nrm(s, REPS, session=native)
             t1 = time.perf_counter()
@@ -109,7 +95,7 @@ def compare(subjects, repeat, native, python):
             runs.append(a.evaluations)
             diff = max(diff, abs(a.load_kg - b.load_kg))
             loads = [a.load_kg * (1 + 0.01 * j) for j in range(a.evaluations)]
-            bare.append(bare_calls(native, _fresh(subject, -k), loads))
+            bare.append(bare_calls(native, fresh(subject, -k), loads))
     return (statistics.median(t_nat), statistics.median(t_py), statistics.median(ratios),
             diff, statistics.mean(runs), statistics.median(bare))
 

@@ -114,7 +114,7 @@ def previous_search(subject, reps, session, tolerance=0.01):
 
 # --- helpers ------------------------------------------------------------------------
 
-def _fresh(subject, i):
+def fresh(subject, i):
     """The same person as a new subject (a new FMU initialization)."""
     return subject.with_theta(subject.M_max * (1.0 + 1e-9 * i), subject.T_s,
                               subject.fit_min, subject.T_fat)
@@ -142,7 +142,7 @@ def compare_nrm(subjects, repeat, session):
     for _ in range(repeat):
         for subject in subjects:
             k += 2
-            a, b = _fresh(subject, k), _fresh(subject, k + 1)
+            a, b = fresh(subject, k), fresh(subject, k + 1)
             c0 = time.thread_time()
             t0 = time.perf_counter()
             ours = simulated_nrm(a, 10, session=session)
@@ -210,7 +210,7 @@ def main():
     for i, row in enumerate((TABLE1[1], TABLE1[3], TABLE1[6])):
         subject = subject_for_row(row)
         t0 = time.perf_counter()
-        ours = simulated_nrm(_fresh(subject, -1 - i), 10, session=session)
+        ours = simulated_nrm(fresh(subject, -1 - i), 10, session=session)
         t1 = time.perf_counter()
         ref = reference_iterative(subject, 10)
         t2 = time.perf_counter()
