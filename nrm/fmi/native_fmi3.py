@@ -45,7 +45,7 @@ FMI3_SOURCES = ("native/nrm_model_base.c", "native/fmi3_api.c", "native/fmi3_me.
 FMI2_ME_SOURCES = ("native/nrm_model_base.c", "native/nrm_me_base.c", "native/fmi2_me_api.c")
 FMI3_ME_SOURCES = ("native/nrm_model_base.c", "native/nrm_me_base.c", "native/fmi3_api.c",
                    "native/fmi3_me.c")
-HEADERS = ("native/nrm_model.h", "native/nrm_me.h", "native/nrm_me_base.h",
+HEADERS = (*_nb.SHARED_HEADERS, "native/nrm_me.h", "native/nrm_me_base.h",
            "native/fmi3_instance.h")
 GENERATION_TOOL = _nb.GENERATION_TOOL
 #: The binaries' folders: FMI 2.0 platform names, FMI 3.0 platform tuples.
