@@ -131,7 +131,7 @@ def fmu_problem(path):
     except (zipfile.BadZipFile, OSError, EOFError, ValueError) as e:
         return f"it is not a readable zip archive ({type(e).__name__}: {e})"
     except Exception as e:  # zlib.error and the like: a damaged archive
-        return f"it is a damaged zip archive ({type(e).__name__}: {e})"
+        return f"its zip archive is damaged ({type(e).__name__}: {e})"
     if b"<fmiModelDescription" not in text:
         return "its modelDescription.xml is not an FMI model description"
     return None

@@ -733,12 +733,24 @@ static int command(Context *x, int argc, char **argv) {
 
 #define MAX_WORDS 64
 
+/* The next word of *cursor (NULL at the end), cut off in place: strtok's
+   hidden state is shared by all threads, and the threads command runs
+   lines in several at once. */
+static char *next_word(char **cursor, const char *separators) {
+    char *start = *cursor + strspn(*cursor, separators), *end;
+    if (*start == '\0') return NULL;
+    end = start + strcspn(start, separators);
+    *cursor = *end ? end + 1 : end;
+    *end = '\0';
+    return start;
+}
+
 static int run_line(Context *x, const char *text) {
-    char line[4096], *words[MAX_WORDS], *p;
+    char line[4096], *words[MAX_WORDS], *p, *cursor = line;
     int n = 0;
     snprintf(line, sizeof line, "%s", text);
     if ((p = strchr(line, '#')) != NULL) *p = '\0';
-    for (p = strtok(line, " \t\r\n"); p && n < MAX_WORDS; p = strtok(NULL, " \t\r\n"))
+    while (n < MAX_WORDS && (p = next_word(&cursor, " \t\r\n")) != NULL)
         words[n++] = p;
     if (n == 0) return 0;
     {
@@ -844,7 +856,7 @@ static int run_threads(Api *api, int n, char **lines, int n_lines) {
 int main(int argc, char **argv) {
     Api api;
     Block main_block;
-    char *text, **lines = NULL, *p;
+    char *text, **lines = NULL, *p, *cursor;
     int n_lines = 0, i, result = 0;
     if (argc < 3) {
         fprintf(stderr, "usage: fmu_script FMU_DIR MODEL_IDENTIFIER [SCRIPT]\n");
@@ -870,7 +882,7 @@ int main(int argc, char **argv) {
         if (text) text[size] = '\0';
     }
     if (!text) { printf("no script\n"); return 1; }
-    for (p = strtok(text, "\n"); p; p = strtok(NULL, "\n")) {
+    for (cursor = text; (p = next_word(&cursor, "\n")) != NULL;) {
         lines = (char **)realloc(lines, (size_t)(n_lines + 1) * sizeof *lines);
         lines[n_lines++] = p;
     }
