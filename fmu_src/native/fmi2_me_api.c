@@ -10,134 +10,34 @@
  * (canGetAndSetFMUstate is false): the host's solver owns the states.
  */
 #include "fmi2Functions.h"
-#include "nrm_model.h"
+#include "fmi2_common.h"
+#include "nrm_fmi_base.h"
 #include "nrm_me_base.h"
 #include "nrm_limits.h"
 
 #include <math.h>
-#include <stdarg.h>
 #include <stdio.h>
-#include <stdlib.h>
 #include <string.h>
 
-#ifdef _WIN32
-#include <windows.h>
-static SRWLOCK registry_lock = SRWLOCK_INIT;
-#define LOCK() AcquireSRWLockExclusive(&registry_lock)
-#define UNLOCK() ReleaseSRWLockExclusive(&registry_lock)
-#else
-#include <pthread.h>
-static pthread_mutex_t registry_lock = PTHREAD_MUTEX_INITIALIZER;
-#define LOCK() pthread_mutex_lock(&registry_lock)
-#define UNLOCK() pthread_mutex_unlock(&registry_lock)
-#endif
+typedef nrm_fmu component;
 
-#define COMPONENT_MAGIC 0x6e726d4du /* "nrmM" */
-
-typedef struct {
-    unsigned magic;
-    char *name;
-    fmi2CallbackLogger logger;
-    fmi2ComponentEnvironment environment;
-    int logging_on;
-    nrm_instance *m;
-    nrm_me *me;
-    int status;
-} component;
-
-static component **registry = NULL;
-static size_t n_registry = 0, max_registry = 0;
-
-static int register_component(component *c) {
-    int ok = 1;
-    LOCK();
-    if (n_registry == max_registry) {
-        size_t max = max_registry ? 2 * max_registry : 16;
-        component **grown = (component **)realloc(registry, max * sizeof(component *));
-        if (grown) { registry = grown; max_registry = max; }
-        else ok = 0;
-    }
-    if (ok) registry[n_registry++] = c;
-    UNLOCK();
-    return ok;
+static void log_error(nrm_fmu *c, const char *message) {
+    ((fmi2CallbackLogger)c->logger)(c->environment, c->name, fmi2Error, "logStatusError", "%s",
+                                    message);
 }
 
-static int unregister_component(const void *p) {
-    size_t i;
-    int found = 0;
-    LOCK();
-    for (i = 0; i < n_registry; i++)
-        if ((const void *)registry[i] == p) {
-            registry[i] = registry[--n_registry];
-            found = 1;
-            break;
-        }
-    if (n_registry == 0) {
-        free(registry);
-        registry = NULL;
-        max_registry = 0;
-    }
-    UNLOCK();
-    return found;
-}
+static const nrm_fmi_api api = {
+    0x6e726d4du /* "nrmM" */, "fmi2", "FMUstate", "fmi2Reset", log_error, nrm_me_free
+};
 
-static component *live(const void *p) {
-    size_t i;
-    component *c = NULL;
-    if (!p) return NULL;
-    LOCK();
-    for (i = 0; i < n_registry; i++)
-        if ((const void *)registry[i] == p) { c = registry[i]; break; }
-    UNLOCK();
-    if (c && c->magic != COMPONENT_MAGIC) c = NULL;
-    return c;
-}
-
-static char *dup_string(const char *s) {
-    size_t n = strlen(s) + 1;
-    char *d = (char *)malloc(n);
-    if (d) memcpy(d, s, n);
-    return d;
-}
-
-static void log_error(component *c, const char *message) {
-    c->status = fmi2Error;
-    if (c->logger)
-        c->logger(c->environment, c->name, fmi2Error, "logStatusError", "%s", message);
-}
-
-static void fail(component *c, const char *format, ...) {
-    char message[NRM_MSG_SIZE + 256];
-    va_list args;
-    va_start(args, format);
-    vsnprintf(message, sizeof message, format, args);
-    va_end(args);
-    nrm_invalidate(c->m, message);
-    log_error(c, message);
-}
-
-static void refuse(component *c, const char *format, ...) {
-    char message[NRM_MSG_SIZE + 256];
-    va_list args;
-    va_start(args, format);
-    vsnprintf(message, sizeof message, format, args);
-    va_end(args);
-    log_error(c, message);
-}
+#define fail nrm_fmu_fail
+#define refuse nrm_fmu_refuse
+#define not_failed nrm_fmu_not_failed
+#define COMPONENT(p) component *c = nrm_fmu_enter(&api, p); if (!c) return fmi2Error
 
 static fmi2Status model_error(component *c, const char *what) {
-    fail(c, "%s: %s", what, c->m->msg);
-    return fmi2Error;
+    return (fmi2Status)nrm_fmu_model_error(c, what);
 }
-
-static int not_failed(component *c, const char *what) {
-    if (!c->m->failed) return 1;
-    fail(c, "%s: the FMU is in error state since an earlier call was rejected (%s); call "
-         "fmi2Reset", what, c->m->why);
-    return 0;
-}
-
-#define COMPONENT(p) component *c = live(p); if (!c) return fmi2Error; c->status = fmi2OK
 
 /* A Model Exchange call after initialization. */
 #define RUNNING(p, what)                                                             \
@@ -149,35 +49,21 @@ static int not_failed(component *c, const char *what) {
         return fmi2Error;                                                            \
     }
 
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-static void free_component(component *c) {
-    nrm_me_free(c->me);
-    nrm_free(c->m);
-    free(c->name);
-    free(c);
-}
-
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
                               fmi2String fmuGUID, fmi2String fmuResourceLocation,
                               const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn) {
     const nrm_model *model = &nrm_this_model;
-    component *c = (component *)calloc(1, sizeof(component));
+    component *c = nrm_fmu_new(&api, NRM_ME, instanceName);
     (void)visible;
     (void)fmuResourceLocation;
-    if (c && functions) {
-        c->logger = functions->logger;
-        c->environment = functions->componentEnvironment;
-    }
-    if (c) c->name = dup_string(instanceName ? instanceName : "");
-    if (!c || !c->name) {
-        if (functions && functions->logger)
-            functions->logger(functions->componentEnvironment, instanceName ? instanceName : "",
-                              fmi2Error, "logStatusError", "%s", "fmi2Instantiate: out of memory");
-        free(c);
+    if (!c) {
+        nrm_fmi2_out_of_memory(functions, instanceName);
         return NULL;
+    }
+    if (functions) {
+        c->logger = (void (*)(void))functions->logger;
+        c->environment = functions->componentEnvironment;
     }
     c->logging_on = loggingOn != fmi2False;
     if (fmuType != fmi2ModelExchange) {
@@ -188,32 +74,22 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
                "host read the modelDescription.xml of another build",
                fmuGUID ? fmuGUID : "(NULL)", model->guid);
     } else if (!(c->m = nrm_new(model)) || !(c->me = nrm_me_new(c->m, &nrm_this_me_model)) ||
-               !register_component(c)) {
+               !nrm_fmu_register(c)) {
         refuse(c, "fmi2Instantiate: out of memory");
     } else {
-        c->magic = COMPONENT_MAGIC;
         return c;
     }
-    free_component(c);
+    nrm_fmu_free(c);
     return NULL;
 }
 
-void fmi2FreeInstance(fmi2Component p) {
-    component *c = live(p);
-    if (!c || !unregister_component(c)) return;
-    c->magic = 0;
-    free_component(c);
-}
+void fmi2FreeInstance(fmi2Component p) { nrm_fmu_free_instance(&api, p); }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component p, fmi2Boolean loggingOn, size_t nCategories,
                                const fmi2String categories[]) {
     COMPONENT(p);
-    if (nCategories > 0 && !categories) {
-        fail(c, "fmi2SetDebugLogging: %lu categories but no array", (unsigned long)nCategories);
-        return fmi2Error;
-    }
-    c->logging_on = loggingOn != fmi2False;
-    return fmi2OK;
+    return (fmi2Status)nrm_fmu_set_debug_logging(c, loggingOn != fmi2False, nCategories,
+                                                 categories);
 }
 
 fmi2Status fmi2SetupExperiment(fmi2Component p, fmi2Boolean toleranceDefined,
@@ -221,14 +97,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component p, fmi2Boolean toleranceDefined,
                                fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
     COMPONENT(p);
     (void)toleranceDefined; (void)tolerance; (void)stopTimeDefined; (void)stopTime;
-    if (!not_failed(c, "fmi2SetupExperiment")) return fmi2Error;
-    if (!(isfinite(startTime) && startTime >= 0.0)) {
-        nrm_fail(c->m, "startTime = %r s is not allowed; allowed: %s", startTime,
-                 COMMON_START_TIMES);
-        return model_error(c, "fmi2SetupExperiment");
-    }
-    nrm_set_start(c->m, startTime);
-    return fmi2OK;
+    return (fmi2Status)nrm_fmu_setup(c, "fmi2SetupExperiment", startTime, 0, 0.0);
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component p) {
@@ -342,18 +211,8 @@ static fmi2Status set_values(fmi2Component p, int kind, const fmi2ValueReference
     return (fmi2Status)c->status;
 }
 
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                       fmi2Real value[]) {
-    return get_values(c, T_REAL, vr, nvr, value);
-}
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Integer value[]) {
-    return get_values(c, T_INTEGER, vr, nvr, value);
-}
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Boolean value[]) {
-    return get_values(c, T_BOOLEAN, vr, nvr, value);
-}
+NRM_FMI2_TYPED_VALUES(get_values, set_values)
+
 fmi2Status fmi2GetString(fmi2Component p, const fmi2ValueReference vr[], size_t nvr,
                          fmi2String value[]) {
     COMPONENT(p);
@@ -361,18 +220,6 @@ fmi2Status fmi2GetString(fmi2Component p, const fmi2ValueReference vr[], size_t 
     if (nvr == 0) return fmi2OK;
     fail(c, "fmi2GetString: this FMU has no String variables");
     return fmi2Error;
-}
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                       const fmi2Real value[]) {
-    return set_values(c, T_REAL, vr, nvr, value);
-}
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Integer value[]) {
-    return set_values(c, T_INTEGER, vr, nvr, value);
-}
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Boolean value[]) {
-    return set_values(c, T_BOOLEAN, vr, nvr, value);
 }
 fmi2Status fmi2SetString(fmi2Component p, const fmi2ValueReference vr[], size_t nvr,
                          const fmi2String value[]) {

@@ -20,164 +20,39 @@
 #include "nrm_limits.h"
 
 #include <math.h>
-#include <stdarg.h>
 #include <stdio.h>
-#include <stdlib.h>
 #include <string.h>
 
-/* The shared helpers under their short names. */
-#define live nrm3_live
-#define fail nrm3_fail
-#define refuse nrm3_refuse
-#define model_error nrm3_model_error
-#define not_failed nrm3_not_failed
+static void log_error(nrm_fmu *c, const char *message) {
+    ((fmi3LogMessageCallback)c->logger)(c->environment, fmi3Error, "logStatusError", message);
+}
 
-#ifdef _WIN32
-#include <windows.h>
-static SRWLOCK registry_lock = SRWLOCK_INIT;
-#define LOCK() AcquireSRWLockExclusive(&registry_lock)
-#define UNLOCK() ReleaseSRWLockExclusive(&registry_lock)
+const nrm_fmi_api nrm3_api = {
+    0x6e726d33u /* "nrm3" */, "fmi3", "FMUState",
+    "fmi3Reset or restore a state saved while valid", log_error,
+#ifdef NRM_WITH_ME
+    nrm_me_free
 #else
-#include <pthread.h>
-static pthread_mutex_t registry_lock = PTHREAD_MUTEX_INITIALIZER;
-#define LOCK() pthread_mutex_lock(&registry_lock)
-#define UNLOCK() pthread_mutex_unlock(&registry_lock)
+    NULL
 #endif
-
-/* --- registry of live instances ---------------------------------------- */
-
-static instance **registry = NULL;
-static size_t n_registry = 0, max_registry = 0;
-
-static int register_instance(instance *c) {
-    int ok = 1;
-    LOCK();
-    if (n_registry == max_registry) {
-        size_t max = max_registry ? 2 * max_registry : 16;
-        instance **grown = (instance **)realloc(registry, max * sizeof(instance *));
-        if (grown) { registry = grown; max_registry = max; }
-        else ok = 0;
-    }
-    if (ok) registry[n_registry++] = c;
-    UNLOCK();
-    return ok;
-}
-
-static int unregister_instance(const void *p) {
-    size_t i;
-    int found = 0;
-    LOCK();
-    for (i = 0; i < n_registry; i++)
-        if ((const void *)registry[i] == p) {
-            registry[i] = registry[--n_registry];
-            found = 1;
-            break;
-        }
-    if (n_registry == 0) {
-        free(registry);
-        registry = NULL;
-        max_registry = 0;
-    }
-    UNLOCK();
-    return found;
-}
-
-instance *nrm3_live(const void *p) {
-    size_t i;
-    instance *c = NULL;
-    if (!p) return NULL;
-    LOCK();
-    for (i = 0; i < n_registry; i++)
-        if ((const void *)registry[i] == p) { c = registry[i]; break; }
-    UNLOCK();
-    if (c && c->magic != INSTANCE_MAGIC) c = NULL;
-    return c;
-}
-
-/* --- messages ---------------------------------------------------------- */
-
-static char *dup_string(const char *s) {
-    size_t n = strlen(s) + 1;
-    char *d = (char *)malloc(n);
-    if (d) memcpy(d, s, n);
-    return d;
-}
-
-static void log_error(instance *c, const char *message) {
-    c->status = fmi3Error;
-    if (c->logger) c->logger(c->environment, fmi3Error, "logStatusError", message);
-}
-
-/* Log and make the instance invalid. */
-void nrm3_fail(instance *c, const char *format, ...) {
-    char message[NRM_MSG_SIZE + 256];
-    va_list args;
-    va_start(args, format);
-    vsnprintf(message, sizeof message, format, args);
-    va_end(args);
-    nrm_invalidate(c->m, message);
-    log_error(c, message);
-}
-
-/* The host's mistake: fmi3Error with a message, the instance unchanged. */
-void nrm3_refuse(instance *c, const char *format, ...) {
-    char message[NRM_MSG_SIZE + 256];
-    va_list args;
-    va_start(args, format);
-    vsnprintf(message, sizeof message, format, args);
-    va_end(args);
-    log_error(c, message);
-}
-
-fmi3Status nrm3_model_error(instance *c, const char *what) {
-    fail(c, "%s: %s", what, c->m->msg);
-    return fmi3Error;
-}
-
-int nrm3_not_failed(instance *c, const char *what) {
-    if (!c->m->failed) return 1;
-    fail(c, "%s: the FMU is in error state since an earlier call was rejected (%s); call "
-         "fmi3Reset or restore a state saved while valid", what, c->m->why);
-    return 0;
-}
-
+};
 
 /* --- creation ---------------------------------------------------------- */
 
 const char *fmi3GetVersion(void) { return fmi3Version; }
 
-static void free_instance(instance *c) {
-    saved *s, *next;
-    for (s = c->states; s; s = next) {
-        next = s->next;
-        nrm_state_free(s->state);
-        free(s);
-    }
-#ifdef NRM_WITH_ME
-    nrm_me_free(c->me);
-#endif
-    nrm_free(c->m);
-    free(c->name);
-    free(c);
-}
-
 static instance *instantiate(int type, fmi3String instanceName, fmi3String token,
                              fmi3Boolean loggingOn, fmi3InstanceEnvironment environment,
                              fmi3LogMessageCallback logMessage) {
     const nrm_model *model = &nrm_this_model;
-    instance *c = (instance *)calloc(1, sizeof(instance));
-    if (c) {
-        c->logger = logMessage;
-        c->environment = environment;
-        c->type = type;
-        c->name = dup_string(instanceName ? instanceName : "");
-    }
-    if (!c || !c->name) {
+    instance *c = nrm_fmu_new(&nrm3_api, type, instanceName);
+    if (!c) {
         if (logMessage)
             logMessage(environment, fmi3Error, "logStatusError", "fmi3Instantiate: out of memory");
-        if (c) free(c);
         return NULL;
     }
+    c->logger = (void (*)(void))logMessage;
+    c->environment = environment;
     c->logging_on = loggingOn;
     if (!token || !*token) {
         refuse(c, "fmi3Instantiate: instantiationToken is %s; pass the instantiationToken of "
@@ -191,13 +66,12 @@ static instance *instantiate(int type, fmi3String instanceName, fmi3String token
     } else if (type == ME && !(c->me = nrm_me_new(c->m, &nrm_this_me_model))) {
         refuse(c, "fmi3Instantiate: out of memory");
 #endif
-    } else if (!register_instance(c)) {
+    } else if (!nrm_fmu_register(c)) {
         refuse(c, "fmi3Instantiate: out of memory");
     } else {
-        c->magic = INSTANCE_MAGIC;
         return c;
     }
-    free_instance(c);
+    nrm_fmu_free(c);
     return NULL;
 }
 
@@ -272,22 +146,12 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName,
     return NULL;
 }
 
-void fmi3FreeInstance(fmi3Instance p) {
-    instance *c = live(p);
-    if (!c || !unregister_instance(c)) return;
-    c->magic = 0;
-    free_instance(c);
-}
+void fmi3FreeInstance(fmi3Instance p) { nrm_fmu_free_instance(&nrm3_api, p); }
 
 fmi3Status fmi3SetDebugLogging(fmi3Instance p, fmi3Boolean loggingOn, size_t nCategories,
                                const fmi3String categories[]) {
     INSTANCE(p);
-    if (nCategories > 0 && !categories) {
-        fail(c, "fmi3SetDebugLogging: %lu categories but no array", (unsigned long)nCategories);
-        return fmi3Error;
-    }
-    c->logging_on = loggingOn;
-    return fmi3OK;
+    return (fmi3Status)nrm_fmu_set_debug_logging(c, loggingOn, nCategories, categories);
 }
 
 /* --- the run ----------------------------------------------------------- */
@@ -295,22 +159,11 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance p, fmi3Boolean loggingOn, size_t nCa
 fmi3Status fmi3EnterInitializationMode(fmi3Instance p, fmi3Boolean toleranceDefined,
                                        fmi3Float64 tolerance, fmi3Float64 startTime,
                                        fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
-    char a[32], b[32];
     INSTANCE(p);
     (void)toleranceDefined; (void)tolerance;
-    if (!not_failed(c, "fmi3EnterInitializationMode")) return fmi3Error;
-    if (!(isfinite(startTime) && startTime >= 0.0)) {
-        nrm_fail(c->m, "startTime = %r s is not allowed; allowed: %s", startTime,
-                 COMMON_START_TIMES);
-        return model_error(c, "fmi3EnterInitializationMode");
-    }
-    if (stopTimeDefined && !(stopTime >= startTime)) {
-        fail(c, "fmi3EnterInitializationMode: stopTime = %s s is before startTime = %s s; "
-             "allowed: stopTime >= startTime (or stopTimeDefined = false)",
-             nrm_repr(stopTime, a), nrm_repr(startTime, b));
+    if (nrm_fmu_setup(c, "fmi3EnterInitializationMode", startTime, stopTimeDefined, stopTime)
+        != NRM_FMI_OK)
         return fmi3Error;
-    }
-    nrm_set_start(c->m, startTime);
     c->init_mode = 1;
     return fmi3OK;
 }
@@ -374,17 +227,8 @@ fmi3Status fmi3DoStep(fmi3Instance p, fmi3Float64 currentCommunicationPoint,
         fail(c, "%s: not a co-simulation instance", what);
         return fmi3Error;
     }
-    if (c->terminated) {
-        fail(c, "%s: the FMU was terminated (fmi3Terminate); call fmi3Reset to run again", what);
+    if (nrm_fmu_step(c, what, currentCommunicationPoint, communicationStepSize) != NRM_FMI_OK)
         return fmi3Error;
-    }
-    if (!c->m->initialized) {
-        fail(c, "%s: the FMU is not initialized (fmi3ExitInitializationMode failed or was "
-             "not called)", what);
-        return fmi3Error;
-    }
-    if (nrm_step(c->m, currentCommunicationPoint, communicationStepSize) != NRM_OK)
-        return model_error(c, what);
     if (lastSuccessfulTime) *lastSuccessfulTime = c->m->t;
     return fmi3OK;
 }
@@ -639,47 +483,6 @@ fmi3Status fmi3SetClock(fmi3Instance p, const fmi3ValueReference vr[], size_t nv
 
 /* --- FMU states (co-simulation) ---------------------------------------- */
 
-static saved *find_state(instance *c, const void *state, saved ***link) {
-    saved **q;
-    for (q = &c->states; *q; q = &(*q)->next)
-        if ((const void *)*q == state) {
-            if (link) *link = q;
-            return *q;
-        }
-    return NULL;
-}
-
-static fmi3Status store_state(instance *c, const char *what, fmi3FMUState *state,
-                              nrm_state *st, int lenient) {
-    saved *s = *state ? find_state(c, *state, NULL) : NULL;
-    if (*state && !s && !lenient) {
-        nrm_state_free(st);
-        refuse(c, "%s: *FMUState is not an FMU state of this instance (set it to NULL for a "
-               "new one)", what);
-        return fmi3Error;
-    }
-    if (!s) {
-        s = (saved *)calloc(1, sizeof(saved));
-        if (!s) {
-            nrm_state_free(st);
-            fail(c, "%s: out of memory", what);
-            return fmi3Error;
-        }
-        s->next = c->states;
-        c->states = s;
-    }
-    nrm_state_free(s->state);
-    s->state = st;
-    *state = (fmi3FMUState)s;
-    return fmi3OK;
-}
-
-static saved *known_state(instance *c, const char *what, fmi3FMUState state) {
-    saved *s = state ? find_state(c, state, NULL) : NULL;
-    if (!s) refuse(c, "%s: not an FMU state of this instance (the instance is unchanged)", what);
-    return s;
-}
-
 static int cs_only(instance *c, const char *what) {
     if (c->type == CS) return 1;
     refuse(c, "%s: FMU states are provided by the co-simulation FMU only "
@@ -688,94 +491,37 @@ static int cs_only(instance *c, const char *what) {
 }
 
 fmi3Status fmi3GetFMUState(fmi3Instance p, fmi3FMUState *state) {
-    nrm_state *st;
     INSTANCE(p);
     if (!cs_only(c, "fmi3GetFMUState")) return fmi3Error;
-    if (!state) {
-        refuse(c, "fmi3GetFMUState: FMUState is NULL");
-        return fmi3Error;
-    }
-    st = nrm_state_save(c->m, c->terminated);
-    if (!st) {
-        fail(c, "fmi3GetFMUState: out of memory");
-        return fmi3Error;
-    }
-    return store_state(c, "fmi3GetFMUState", state, st, 0);
+    return (fmi3Status)nrm_fmu_get_state(c, "fmi3GetFMUState", state);
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance p, fmi3FMUState state) {
-    saved *s;
-    int terminated = 0;
     INSTANCE(p);
     if (!cs_only(c, "fmi3SetFMUState")) return fmi3Error;
-    if (!(s = known_state(c, "fmi3SetFMUState", state))) return fmi3Error;
-    if (nrm_state_restore(c->m, s->state, &terminated) != NRM_OK) {
-        refuse(c, "fmi3SetFMUState: the state is refused, the instance is unchanged: %s",
-               c->m->msg);
-        return fmi3Error;
-    }
-    c->terminated = terminated;
-    return fmi3OK;
+    return (fmi3Status)nrm_fmu_set_state(c, "fmi3SetFMUState", state);
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance p, fmi3FMUState *state) {
-    saved *s, **link = NULL;
     INSTANCE(p);
-    if (!state || !*state) return fmi3OK;
-    s = find_state(c, *state, &link);
-    if (!s) {
-        refuse(c, "fmi3FreeFMUState: not an FMU state of this instance");
-        return fmi3Error;
-    }
-    *link = s->next;
-    *state = NULL;
-    nrm_state_free(s->state);
-    free(s);
-    return fmi3OK;
+    return (fmi3Status)nrm_fmu_free_state(c, "fmi3FreeFMUState", state);
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance p, fmi3FMUState state, size_t *size) {
-    saved *s;
     INSTANCE(p);
-    if (!(s = known_state(c, "fmi3SerializedFMUStateSize", state))) return fmi3Error;
-    if (!size) {
-        refuse(c, "fmi3SerializedFMUStateSize: size is NULL");
-        return fmi3Error;
-    }
-    *size = nrm_state_size(s->state);
-    return fmi3OK;
+    return (fmi3Status)nrm_fmu_state_size(c, "fmi3SerializedFMUStateSize", state, size);
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance p, fmi3FMUState state, fmi3Byte bytes[],
                                  size_t size) {
-    saved *s;
-    size_t n;
     INSTANCE(p);
-    if (!(s = known_state(c, "fmi3SerializeFMUState", state))) return fmi3Error;
-    n = nrm_state_size(s->state);
-    if (n > size || !bytes) {
-        refuse(c, "fmi3SerializeFMUState: the state needs %lu bytes, the buffer has %lu (ask "
-               "fmi3SerializedFMUStateSize); nothing written, the instance is unchanged",
-               (unsigned long)n, (unsigned long)(bytes ? size : 0));
-        return fmi3Error;
-    }
-    nrm_state_encode(s->state, (unsigned char *)bytes);
-    return fmi3OK;
+    return (fmi3Status)nrm_fmu_serialize(c, "fmi3SerializeFMUState", state, bytes, size);
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance p, const fmi3Byte serializedState[],
                                    size_t size, fmi3FMUState *state) {
-    nrm_state *st;
     INSTANCE(p);
     if (!cs_only(c, "fmi3DeserializeFMUState")) return fmi3Error;
-    if (!state || (size > 0 && !serializedState)) {
-        refuse(c, "fmi3DeserializeFMUState: NULL argument");
-        return fmi3Error;
-    }
-    st = nrm_state_decode(c->m, (const unsigned char *)serializedState, size);
-    if (!st) {
-        refuse(c, "fmi3DeserializeFMUState: %s", c->m->msg);
-        return fmi3Error;
-    }
-    return store_state(c, "fmi3DeserializeFMUState", state, st, 1);
+    return (fmi3Status)nrm_fmu_deserialize(c, "fmi3DeserializeFMUState", serializedState, size,
+                                           state);
 }

@@ -1,16 +1,11 @@
 /* fmi3_me.c -- the FMI 3.0 Model Exchange functions over an nrm model with
  * a Model Exchange side (nrm_me.h, built with -DNRM_WITH_ME; without it
  * they refuse), and the FMI 3.0 functions this FMU does not provide. The
- * instance and its messages are fmi3_api.c's (fmi3_instance.h). */
+ * instance and its messages are nrm_fmi_base.c's (fmi3_instance.h). */
 #include "fmi3_instance.h"
 
 #include <math.h>
 #include <string.h>
-
-#define fail nrm3_fail
-#define refuse nrm3_refuse
-#define model_error nrm3_model_error
-#define not_failed nrm3_not_failed
 
 /* --- not supported ----------------------------------------------------- */
 

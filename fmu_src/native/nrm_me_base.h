@@ -5,7 +5,7 @@
 
 #include "nrm_me.h"
 
-typedef struct {
+typedef struct nrm_me {
     nrm_instance *inst;
     const nrm_me_model *mm;
     double t;               /* host time set by the host [s] */

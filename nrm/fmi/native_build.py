@@ -43,9 +43,14 @@ from nrm.fmi import build as _build
 
 SOURCE_DIR = _build.SOURCE_DIR
 NATIVE_DIR = SOURCE_DIR / "native"
-#: The shared layer: the C mirror of ModelBase and the FMI 2.0 API file.
-SHARED_SOURCES = ("native/nrm_model_base.c", "native/fmi2_api.c")
-SHARED_HEADERS = ("native/nrm_model.h", "native/nrm_glibc_compat.h")
+#: The shared layer: the C mirror of ModelBase, the bookkeeping every API
+#: file shares (the registry of live instances; messages, the error state
+#: and FMU states of the native instance), what every FMI 2.0 binary writes
+#: alike, and the FMI 2.0 API file.
+BASE_SOURCES = ("native/nrm_model_base.c", "native/nrm_registry.c", "native/nrm_fmi_base.c")
+SHARED_SOURCES = (*BASE_SOURCES, "native/fmi2_common.c", "native/fmi2_api.c")
+SHARED_HEADERS = ("native/nrm_model.h", "native/nrm_glibc_compat.h", "native/nrm_registry.h",
+                  "native/nrm_fmi_base.h", "native/fmi2_common.h")
 #: Force-included in the linux64 build only: binds libm's renewed symbols
 #: to their old versions (the glibc floor is nrm.fmi.build.GLIBC_FLOOR).
 GLIBC_COMPAT_HEADER = "nrm_glibc_compat.h"
@@ -218,7 +223,8 @@ def native_readme(name, text):
 NOTE = """Native build of {name} (C99, no Python inside)
 
 This FMU holds the model compiled from fmu_src/{folder}/*.c and the shared
-layer fmu_src/native/ (nrm_model_base.c, fmi2_api.c) of the nrm project.
+layer fmu_src/native/ (nrm_model_base.c, nrm_fmi_base.c, fmi2_api.c) of the nrm
+project.
 Its behaviour: rejected values and calls give fmi2Error with a logged
 message, the instance is then invalid (Real outputs NaN) until fmi2Reset or
 the restore of a state saved while valid; FMU states are checked like input

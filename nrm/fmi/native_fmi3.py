@@ -41,9 +41,10 @@ from nrm.fmi import build as _build
 from nrm.fmi import native_build as _nb
 
 SOURCE_DIR = _build.SOURCE_DIR
-FMI3_SOURCES = ("native/nrm_model_base.c", "native/fmi3_api.c", "native/fmi3_me.c")
-FMI2_ME_SOURCES = ("native/nrm_model_base.c", "native/nrm_me_base.c", "native/fmi2_me_api.c")
-FMI3_ME_SOURCES = ("native/nrm_model_base.c", "native/nrm_me_base.c", "native/fmi3_api.c",
+FMI3_SOURCES = (*_nb.BASE_SOURCES, "native/fmi3_api.c", "native/fmi3_me.c")
+FMI2_ME_SOURCES = (*_nb.BASE_SOURCES, "native/nrm_me_base.c", "native/fmi2_common.c",
+                   "native/fmi2_me_api.c")
+FMI3_ME_SOURCES = (*_nb.BASE_SOURCES, "native/nrm_me_base.c", "native/fmi3_api.c",
                    "native/fmi3_me.c")
 HEADERS = (*_nb.SHARED_HEADERS, "native/nrm_me.h", "native/nrm_me_base.h",
            "native/fmi3_instance.h")
