@@ -89,8 +89,10 @@ FMUS = {spec.name: spec for spec in (
             "nrm_controller_model"),
 )}
 #: The native bridge's C sources, relative to SOURCE_DIR (the FMI functions;
-#: finding and starting libpython).
-BRIDGE_SOURCES = ("native/fmi2_python_bridge.c", "native/bridge_libpython.c")
+#: the Python call layer; finding and starting libpython; what every FMI 2.0
+#: binary of the project shares).
+BRIDGE_SOURCES = ("native/fmi2_python_bridge.c", "native/bridge_slave.c",
+                  "native/bridge_libpython.c", "native/fmi2_common.c", "native/nrm_registry.c")
 LIBPYTHON_RECORD = "resources/libpython.txt"     # read by the bridge
 #: Not shipped: pythonfmu's stock Windows binary imports python3.dll and the
 #: MSVC runtime and has never run here; Windows users take the native FMUs

@@ -1,0 +1,577 @@
+/* bridge_slave.c -- the Python call layer of the Python FMUs' bridge
+ * (bridge_slave.h): messages to the host's logger (held while a call holds
+ * the GIL), the Python helpers, the slave's log and its invalidation, and
+ * the private import of the slave module and the creation of the slave.
+ * The rules of fmi2_python_bridge.c hold here too. */
+#define _GNU_SOURCE /* no scanf/strtol used (glibc 2.38 versions them anew
+                        under _GNU_SOURCE) */
+
+#include <errno.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "bridge_slave.h"
+
+static const char *status_category(int status) {
+    switch (status) {
+    case fmi2Warning: return "logStatusWarning";
+    case fmi2Discard: return "logStatusDiscard";
+    case fmi2Error: return "logStatusError";
+    case fmi2Fatal: return "logStatusFatal";
+    default: return "logAll";
+    }
+}
+
+static int category_enabled(const Bridge *b, const char *category) {
+    size_t i;
+    if (!b->logging_on) return 0;
+    if (b->n_categories == 0) return 1;
+    for (i = 0; i < b->n_categories; i++)
+        if (strcmp(b->categories[i], category) == 0 || strcmp(b->categories[i], "logAll") == 0)
+            return 1;
+    return 0;
+}
+
+/* Keep a message for the logger until the GIL is released (copies). */
+static void hold_message(Bridge *b, int status, const char *category, const char *message) {
+    Pending *p;
+    if (b->n_pending == b->max_pending) {
+        size_t max = b->max_pending ? 2 * b->max_pending : 8;
+        Pending *grown = (Pending *)realloc(b->pending, max * sizeof(Pending));
+        if (!grown) { b->lost++; return; }
+        b->pending = grown;
+        b->max_pending = max;
+    }
+    p = &b->pending[b->n_pending];
+    p->status = status;
+    p->category = nrm_dup_string(category);
+    p->message = nrm_dup_string(message);
+    if (!p->category || !p->message) {
+        free(p->category);
+        free(p->message);
+        b->lost++;
+        return;
+    }
+    b->n_pending++;
+}
+
+/* Pass the held messages to the host's logger, in order; the GIL must not be
+   held (a logger may wait for a thread that is in another instance's call).
+   The list is detached first: the logger may call into this instance, or
+   free it (fmi2FreeInstance from inside the logger): the logger, its
+   environment and the name are copied, and after each call the instance is
+   looked up again; once it is gone the rest of its messages are dropped. */
+void flush_messages(Bridge *b) {
+    Pending *list = b->pending;
+    size_t i, n = b->n_pending, lost = b->lost;
+    fmi2CallbackLogger logger = b->logger;
+    fmi2ComponentEnvironment environment = b->environment;
+    char *name = (n || lost) && b->name ? nrm_dup_string(b->name) : NULL;
+    const char *who = name ? name : "";
+    int live = 1;
+    b->pending = NULL;
+    b->n_pending = b->max_pending = 0;
+    b->lost = 0;
+    for (i = 0; i < n; i++) {
+        if (logger && live) {
+            logger(environment, who, (fmi2Status)list[i].status, list[i].category, "%s",
+                   list[i].message);
+            live = live_bridge(b) == b;
+        }
+        free(list[i].category);
+        free(list[i].message);
+    }
+    free(list);
+    if (lost && logger && live)
+        logger(environment, who, fmi2Error, "logStatusError", "%s",
+               "out of memory: messages of this call were lost");
+    free(name);
+}
+
+/* Every message goes through here: it raises the call's status, and reaches
+   the host if it is an error or logging is on for its category; while the
+   call holds the GIL, only once it is released. */
+void emit(Bridge *b, int status, const char *category, const char *message) {
+    if (status < fmi2OK) status = fmi2OK;
+    if (status > fmi2Fatal) status = fmi2Fatal;
+    if (status > b->status) b->status = status;
+    if (!category) category = status_category(status);
+    if (!message) message = "";
+    if (!b->logger) return;
+    if (status < fmi2Error && !category_enabled(b, category)) return;
+    if (b->holding) hold_message(b, status, category, message);
+    else {
+        /* the name is copied: the logger may free the instance */
+        char *name = nrm_dup_string(b->name ? b->name : "");
+        b->logger(b->environment, name ? name : "", (fmi2Status)status, category, "%s",
+                  message);
+        free(name);
+    }
+}
+
+static void invalidate_slave(Bridge *b, const char *message);
+
+/* A message of the bridge's own (not the slave's): an error or worse also
+   makes the slave invalid (its _invalidate), as its own rejections do. */
+void emitf(Bridge *b, int status, const char *format, ...) {
+    char message[2048];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(message, sizeof message, format, args);
+    va_end(args);
+    emit(b, status, status_category(status), message);
+    /* a logger called from emit may have freed the instance */
+    if (status >= fmi2Error && live_bridge(b) == b) invalidate_slave(b, message);
+}
+
+/* The host's mistake, not the run's (a NULL argument, a state of another
+   instance, a freed one, a size no state has): fmi2Error with a message, the
+   instance stays valid and running. */
+void host_error(Bridge *b, const char *format, ...) {
+    char message[2048];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(message, sizeof message, format, args);
+    va_end(args);
+    emit(b, fmi2Error, NULL, message);
+}
+
+void out_of_memory(Bridge *b, const char *function) {
+    emitf(b, fmi2Error, "%s: out of memory", function);
+}
+
+/* --- Python helpers (GIL held) -------------------------------------------- */
+
+void decref(PyObject *o) {
+    if (o) py.DecRef(o);
+}
+
+PyObject *none(void) {
+    py.IncRef(py.None);
+    return py.None;
+}
+
+/* `o`, clearing the error if it is NULL (for optional lookups). */
+static PyObject *checked(PyObject *o) {
+    if (!o) py.ErrClear();
+    return o;
+}
+
+/* UTF-8 text of str(o) into buf; never fails (clears errors). */
+static void text_of(PyObject *o, char *buf, size_t size) {
+    PyObject *s = o ? py.Str(o) : NULL;
+    const char *u = s ? py.UnicodeAsUTF8AndSize(s, NULL) : NULL;
+    if (u) snprintf(buf, size, "%s", u);
+    else snprintf(buf, size, "?");
+    if (!u) py.ErrClear();
+    decref(s);
+}
+
+void type_name(PyObject *o, char *buf, size_t size) {
+    PyObject *t = o ? checked(py.Type(o)) : NULL;
+    PyObject *n = t ? checked(py.GetAttrString(t, "__name__")) : NULL;
+    text_of(n, buf, size);
+    decref(n);
+    decref(t);
+}
+
+/* The pending Python exception as "Type: message (file.py:line)"; clears it. */
+void exception_text(char *buf, size_t size) {
+    PyObject *type = NULL, *value = NULL, *tb = NULL;
+    char name[128], message[1536], where[256] = "";
+    py.ErrFetch(&type, &value, &tb);
+    if (!type) {
+        snprintf(buf, size, "unknown error");
+        return;
+    }
+    py.ErrNormalizeException(&type, &value, &tb);
+    {
+        PyObject *n = py.GetAttrString(type, "__name__");
+        text_of(n, name, sizeof name);
+        decref(n);
+        py.ErrClear();
+    }
+    if (value) text_of(value, message, sizeof message);
+    else message[0] = '\0';
+    if (tb) { /* innermost frame */
+        PyObject *cur = tb, *next, *line, *frame, *code, *file;
+        py.IncRef(cur);
+        while ((next = checked(py.GetAttrString(cur, "tb_next"))) != NULL &&
+               next != py.None) {
+            py.DecRef(cur);
+            cur = next;
+        }
+        decref(next);
+        line = checked(py.GetAttrString(cur, "tb_lineno"));
+        frame = checked(py.GetAttrString(cur, "tb_frame"));
+        code = frame ? checked(py.GetAttrString(frame, "f_code")) : NULL;
+        file = code ? checked(py.GetAttrString(code, "co_filename")) : NULL;
+        if (line && file) {
+            const char *f = py.UnicodeAsUTF8AndSize(file, NULL);
+            long l = py.LongAsLong(line);
+            if (f) {
+                const char *slash = strrchr(f, '/');
+                snprintf(where, sizeof where, " (%s:%ld)", slash ? slash + 1 : f, l);
+            }
+        }
+        decref(file); decref(code); decref(frame); decref(line); decref(cur);
+        py.ErrClear();
+    }
+    if (message[0]) snprintf(buf, size, "%s: %s%s", name, message, where);
+    else snprintf(buf, size, "%s%s", name, where);
+    decref(type); decref(value); decref(tb);
+}
+
+/* Tuple from `n` new references (stolen, also on failure); NULL if any is
+   NULL or on failure. */
+static PyObject *tuple_of(int n, PyObject *items[]) {
+    PyObject *t = NULL;
+    int i, ok = 1;
+    for (i = 0; i < n; i++) if (!items[i]) ok = 0;
+    if (ok) t = py.TupleNew(n);
+    if (!t) {
+        for (i = 0; i < n; i++) decref(items[i]);
+        return NULL;
+    }
+    for (i = 0; i < n; i++) py.TupleSetItem(t, i, items[i]);
+    return t;
+}
+
+PyObject *call_method(PyObject *obj, const char *name, int n, PyObject *items[]) {
+    PyObject *method, *args, *result;
+    args = tuple_of(n, items);
+    if (!args) return NULL;
+    method = py.GetAttrString(obj, name);
+    result = method ? py.CallObject(method, args) : NULL;
+    decref(method);
+    py.DecRef(args);
+    return result;
+}
+
+/* Pass the slave's queued messages to the host and clear the queue. */
+void drain_log(Bridge *b) {
+    PyObject *queue;
+    Py_ssize_t i, n;
+    if (!b->slave) return;
+    queue = call_method(b->slave, "_get_log_queue", 0, NULL);
+    if (!queue) {
+        char text[1800];
+        exception_text(text, sizeof text);
+        emitf(b, fmi2Error, "cannot read the slave's log queue: %s", text);
+        return;
+    }
+    n = py.SequenceSize(queue);
+    if (n < 0) {
+        py.ErrClear();
+        emitf(b, fmi2Error, "the slave's log queue is not a list");
+        py.DecRef(queue);
+        return;
+    }
+    for (i = 0; i < n; i++) {
+        PyObject *item = checked(py.SequenceGetItem(queue, i));
+        PyObject *st = item ? checked(py.GetAttrString(item, "status")) : NULL;
+        PyObject *cat = item ? checked(py.GetAttrString(item, "category")) : NULL;
+        PyObject *msg = item ? checked(py.GetAttrString(item, "msg")) : NULL;
+        PyObject *text = msg ? checked(py.Str(msg)) : NULL;
+        const char *message = text ? py.UnicodeAsUTF8AndSize(text, NULL) : NULL;
+        long status;
+        char category[128];
+        py.ErrClear();
+        status = st ? py.LongAsLong(st) : fmi2Error;
+        if (st && status == -1 && py.ErrOccurred()) status = fmi2Error;
+        py.ErrClear();
+        if (status < fmi2OK) status = fmi2OK;
+        if (status > fmi2Fatal) status = fmi2Fatal;
+        if (cat && cat != py.None) text_of(cat, category, sizeof category);
+        else snprintf(category, sizeof category, "%s", status_category((int)status));
+        py.ErrClear();
+        emit(b, (int)status, category, message ? message : "(a log message without text)");
+        decref(text); decref(msg); decref(cat); decref(st); decref(item);
+    }
+    if (n > 0) {
+        PyObject *clear = py.GetAttrString(queue, "clear");
+        PyObject *r = clear ? py.CallObject(clear, NULL) : NULL;
+        if (!r) py.ErrClear();
+        decref(r);
+        decref(clear);
+    }
+    py.DecRef(queue);
+}
+
+/* Tell the slave that the bridge rejected a call: slave._invalidate(message),
+   which keeps the instance invalid until fmi2Reset. A slave without the
+   method is left alone (AttributeError ignored); an exception from it is
+   logged. Takes the GIL if the call does not hold it yet; a pending Python
+   exception is kept. */
+static void invalidate_slave(Bridge *b, const char *message) {
+    PyObject *type = NULL, *value = NULL, *tb = NULL, *method, *args, *a[1], *r;
+    PyGILState_STATE gil = 0;
+    int own;
+    if (!b->slave || b->invalidating || !py.IsInitialized()) return;
+    own = !b->holding;
+    if (own) {
+        gil = py.GILStateEnsure();
+        b->holding = 1;
+    }
+    b->invalidating = 1;
+    py.ErrFetch(&type, &value, &tb);
+    method = py.GetAttrString(b->slave, "_invalidate");
+    if (!method) {
+        if (py.ErrExceptionMatches(*py.ExcAttributeError)) {
+            py.ErrClear();
+        } else {
+            char text[1800];
+            exception_text(text, sizeof text);
+            emitf(b, fmi2Error, "%s: the slave's _invalidate failed: %s", message, text);
+        }
+    } else {
+        a[0] = py.UnicodeFromString(message);
+        if (!a[0]) { /* not UTF-8: keep the bytes as surrogates */
+            py.ErrClear();
+            a[0] = py.UnicodeDecodeFSDefault(message);
+        }
+        args = tuple_of(1, a);
+        r = args ? py.CallObject(method, args) : NULL;
+        decref(args);
+        if (!r) {
+            char text[1800];
+            exception_text(text, sizeof text);
+            emitf(b, fmi2Error, "%s: the slave's _invalidate failed: %s", message, text);
+        }
+        decref(r);
+        py.DecRef(method);
+    }
+    if (own) drain_log(b); /* what _invalidate logged; else the call drains */
+    py.ErrRestore(type, value, tb);
+    b->invalidating = 0;
+    if (own) {
+        b->holding = 0;
+        py.GILStateRelease(gil);
+        flush_messages(b);
+    }
+}
+
+/* The pending exception becomes the call's fmi2Error message. */
+void report_exception(Bridge *b, const char *function) {
+    char text[2000];
+    exception_text(text, sizeof text);
+    drain_log(b); /* what the slave logged came first */
+    emitf(b, fmi2Error, "%s: %s", function, text);
+}
+
+
+/* Python code that imports the slave module privately (run by exec; see
+   import_slave_module). The FMU's own modules -- the .py files in its
+   resources folder and the packages there (pythonfmu) with all their
+   submodules -- are imported afresh with the folder first on sys.path, then
+   moved in sys.modules to names private to the build ("_nrm_fmu_<hash of
+   all those files>.<name>"), and whatever was under their plain names
+   before is put back: FMUs of different builds (and the host's own modules,
+   its pythonfmu too) each keep their own in one process. Instances of one
+   build share them. One process-wide lock (kept on sys, created atomically
+   by dict.setdefault under the GIL) serializes the loads: an import
+   releases the GIL, and two loads at once would swap each other's modules. */
+static const char loader_code[] =
+    "def load(resources, name):\n"
+    "    import sys, threading\n"
+    "    lock = sys.__dict__.setdefault('_nrm_fmu_load_lock', threading.RLock())\n"
+    "    with lock:\n"
+    "        return _load(resources, name)\n"
+    "\n"
+    "def _load(resources, name):\n"
+    "    import hashlib, importlib, os, sys\n"
+    "    entries = sorted(os.listdir(resources))\n"
+    "    own = [f[:-3] for f in entries if f.endswith('.py') and f[:-3].isidentifier()]\n"
+    "    packages = [f for f in entries if f.isidentifier()\n"
+    "                and os.path.isfile(os.path.join(resources, f, '__init__.py'))]\n"
+    "    digest = hashlib.sha256()\n"
+    "    files = [n + '.py' for n in own]\n"
+    "    for p in packages:\n"
+    "        for folder, dirs, names in os.walk(os.path.join(resources, p)):\n"
+    "            dirs[:] = sorted(d for d in dirs if d != '__pycache__')\n"
+    "            files += sorted(os.path.relpath(os.path.join(folder, n), resources)\n"
+    "                            for n in names if n.endswith('.py'))\n"
+    "    for f in files:\n"
+    "        with open(os.path.join(resources, f), 'rb') as h:\n"
+    "            digest.update(f.replace(os.sep, '/').encode() + b'\\0' + h.read() + b'\\0')\n"
+    "    prefix = '_nrm_fmu_' + digest.hexdigest()[:32] + '.'\n"
+    "    done = sys.modules.get(prefix + name)\n"
+    "    if done is not None:\n"
+    "        return done\n"
+    "    def ours(n):\n"
+    "        return n in own or n.split('.')[0] in packages\n"
+    "    saved = {n: sys.modules.pop(n) for n in list(sys.modules) if ours(n)}\n"
+    "    sys.path.insert(0, resources)\n"
+    "    importlib.invalidate_caches()\n"
+    "    try:\n"
+    "        return importlib.import_module(name)\n"
+    "    finally:\n"
+    "        for i, entry in enumerate(sys.path):\n"
+    "            if entry == resources:\n"
+    "                del sys.path[i]\n"
+    "                break\n"
+    "        for n in [n for n in list(sys.modules) if ours(n)]:\n"
+    "            sys.modules[prefix + n] = sys.modules.pop(n)\n"
+    "        sys.modules.update(saved)\n";
+
+/* The slave module (new reference), imported privately by loader_code's
+   load(resources, name); NULL with a Python exception set. */
+static PyObject *import_slave_module(const char *resources, const char *name) {
+    PyObject *builtins, *exec_ = NULL, *globals = NULL, *load = NULL, *module = NULL;
+    PyObject *a[2];
+    builtins = py.ImportModule("builtins");
+    exec_ = builtins ? py.GetAttrString(builtins, "exec") : NULL;
+    globals = exec_ ? py.DictNew() : NULL;
+    if (globals) {
+        PyObject *r;
+        a[0] = py.UnicodeFromString(loader_code);
+        py.IncRef(globals);
+        a[1] = globals;
+        r = call_method(builtins, "exec", 2, a);
+        if (r) {
+            py.DecRef(r);
+            a[0] = py.UnicodeFromString("load");
+            load = call_method(globals, "__getitem__", 1, a);
+        }
+    }
+    if (load) {
+        a[0] = py.UnicodeDecodeFSDefault(resources);
+        a[1] = py.UnicodeFromString(name);
+        module = call_method(load, "__call__", 2, a);
+    }
+    decref(load); decref(globals); decref(exec_); decref(builtins);
+    return module;
+}
+
+/* 1 if the class `cls` derives from a class named Fmi2Slave and is defined
+   in the module `module_name`; 0 otherwise (also for non-classes). */
+static int is_slave_class(PyObject *cls, const char *module_name) {
+    PyObject *mro = checked(py.GetAttrString(cls, "__mro__"));
+    PyObject *home = mro ? checked(py.GetAttrString(cls, "__module__")) : NULL;
+    const char *u = home ? py.UnicodeAsUTF8AndSize(home, NULL) : NULL;
+    int found = 0;
+    if (u && strcmp(u, module_name) == 0) {
+        Py_ssize_t i, n = py.SequenceSize(mro);
+        for (i = 1; i < n && !found; i++) { /* [0] is the class itself */
+            PyObject *base = checked(py.SequenceGetItem(mro, i));
+            PyObject *name = base ? checked(py.GetAttrString(base, "__name__")) : NULL;
+            const char *bn = name ? py.UnicodeAsUTF8AndSize(name, NULL) : NULL;
+            found = bn && strcmp(bn, "Fmi2Slave") == 0;
+            decref(name);
+            decref(base);
+        }
+    }
+    py.ErrClear();
+    decref(home);
+    decref(mro);
+    return found;
+}
+
+/* The slave class (new reference): the one the module's attribute
+   slave_class names (a str, or the class itself); without that attribute
+   the one class defined in the module that derives from Fmi2Slave, as
+   pythonfmu's own wrapper looks for it. NULL with a logged message. */
+static PyObject *find_slave_class(Bridge *b, PyObject *module, const char *module_name) {
+    PyObject *named = py.GetAttrString(module, "slave_class");
+    PyObject *dict, *values, *list = NULL, *found = NULL;
+    Py_ssize_t i, n;
+    int several = 0;
+    if (named) {
+        PyObject *cls;
+        if (py.UnicodeAsUTF8AndSize(named, NULL)) {
+            cls = py.GetAttr(module, named);
+            py.DecRef(named);
+        } else {
+            py.ErrClear();
+            cls = named;
+        }
+        if (!cls) {
+            char text[1800];
+            exception_text(text, sizeof text);
+            emitf(b, fmi2Error, "fmi2Instantiate: the slave_class of module %s: %s",
+                  module_name, text);
+        }
+        return cls;
+    }
+    py.ErrClear();
+    dict = py.GetAttrString(module, "__dict__");
+    values = dict ? call_method(dict, "values", 0, NULL) : NULL;
+    list = values ? py.SequenceList(values) : NULL;
+    n = list ? py.SequenceSize(list) : 0;
+    for (i = 0; i < n; i++) {
+        PyObject *v = py.SequenceGetItem(list, i);
+        if (v && is_slave_class(v, module_name)) {
+            if (found) several = 1;
+            else { found = v; continue; }
+        }
+        decref(v);
+    }
+    py.ErrClear();
+    decref(list); decref(values); decref(dict);
+    if (!found || several) {
+        emitf(b, fmi2Error, "fmi2Instantiate: module %s defines %s Fmi2Slave subclass; "
+              "name the slave class in its attribute slave_class", module_name,
+              found ? "more than one" : "no");
+        decref(found);
+        return NULL;
+    }
+    return found;
+}
+
+PyObject *create_slave(Bridge *b, const char *resources, const char *guid,
+                              fmi2Boolean visible, fmi2Boolean loggingOn) {
+    char *file, *module_name;
+    PyObject *module = NULL, *cls = NULL, *kwargs = NULL;
+    PyObject *args = NULL, *slave = NULL, *v;
+    int ok;
+
+    file = join_path(resources, "slavemodule.txt");
+    if (!file) { out_of_memory(b, "fmi2Instantiate"); return NULL; }
+    module_name = read_first_line(file);
+    free(file);
+    if (!module_name || !*module_name) {
+        if (module_name || errno != ENOMEM)
+            emitf(b, fmi2Error, "fmi2Instantiate: cannot read the slave module's name "
+                  "from resources/slavemodule.txt: %s",
+                  module_name ? "the file is empty" : strerror(errno));
+        else
+            out_of_memory(b, "fmi2Instantiate");
+        free(module_name);
+        return NULL;
+    }
+    module = import_slave_module(resources, module_name);
+    if (!module) {
+        char text[1800];
+        exception_text(text, sizeof text);
+        emitf(b, fmi2Error, "fmi2Instantiate: cannot import the slave module %s: %s",
+              module_name, text);
+        free(module_name);
+        return NULL;
+    }
+    cls = find_slave_class(b, module, module_name);
+    if (!cls) goto done;
+    kwargs = py.DictNew();
+    args = py.TupleNew(0);
+    ok = kwargs && args;
+#define KW(key, make) \
+    if (ok) { v = (make); ok = v && py.DictSetItemString(kwargs, key, v) == 0; decref(v); }
+    KW("instance_name", py.UnicodeFromString(b->name))
+    KW("resources", py.UnicodeDecodeFSDefault(resources))
+    KW("visible", py.BoolFromLong(visible != fmi2False))
+    KW("logging_on", py.BoolFromLong(loggingOn != fmi2False))
+    KW("guid", py.UnicodeFromString(guid ? guid : ""))
+#undef KW
+    if (ok) slave = py.Call(cls, args, kwargs);
+    if (!slave) {
+        char text[1800];
+        exception_text(text, sizeof text);
+        emitf(b, fmi2Error, "fmi2Instantiate: %s", text);
+    }
+done:
+    decref(args); decref(kwargs); decref(cls); decref(module);
+    free(module_name);
+    return slave;
+}
