@@ -19,7 +19,7 @@ from pathlib import Path
 import fmpy
 
 HERE = Path(__file__).parent
-SOURCE = HERE / "c_host" / "fmu_script.c"
+SOURCES = [str(HERE / "c_host" / f) for f in ("fmu_script.c", "fmu_script_base.c")]
 HEADERS = Path(fmpy.__file__).parent / "c-code"
 MINGW = "x86_64-w64-mingw32-gcc"
 WINE = "/usr/lib/wine/wine64"
@@ -35,7 +35,7 @@ def build_linux_host(folder):
         return None
     exe = Path(folder) / "fmu_script"
     subprocess.run([cc, "-std=c99", "-O1", "-g", "-Wall", "-Wextra", "-Werror", f"-I{HEADERS}",
-                    str(SOURCE), "-o", str(exe), "-ldl", "-pthread", "-lm"], check=True)
+                    *SOURCES, "-o", str(exe), "-ldl", "-pthread", "-lm"], check=True)
     return exe
 
 
@@ -47,7 +47,7 @@ def build_windows_host(folder):
         return None
     exe = Path(folder) / "fmu_script.exe"
     subprocess.run([cc, "-std=c99", "-O1", "-Wall", "-Wextra", "-Werror",
-                    "-D__USE_MINGW_ANSI_STDIO=1", f"-I{HEADERS}", str(SOURCE), "-o", str(exe),
+                    "-D__USE_MINGW_ANSI_STDIO=1", f"-I{HEADERS}", *SOURCES, "-o", str(exe),
                     "-static"], check=True)
     return exe
 
