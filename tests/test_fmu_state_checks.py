@@ -76,25 +76,37 @@ def assert_refused(session, data, match, names, step=1.0):
 LUMBAR_NAMES = ["fit", "a_req", "a_peak", "M_meas", "reps"]
 
 
-@pytest.fixture()
-def lumbar_bytes(session):
-    session.start({"mode": 3, "m": 30.0})
-    session.step(2.0)
-    state = session.get_state()
-    data = session.serialize_state(state)
-    session.free_state(state)
+def saved_bytes(fmu, h):
+    """The serialized state of ``fmu`` after a step of ``h`` s (the state
+    itself freed again)."""
+    fmu.step(h)
+    state = fmu.get_state()
+    data = fmu.serialize_state(state)
+    fmu.free_state(state)
     return data
 
 
+def assert_round_trip(fmu, data, t, h, names):
+    """``data``, saved at ``t`` s, restored: a step of ``h`` s from there
+    gives exactly the values ``names`` of the same step without the detour."""
+    fmu.step(h)
+    want = fmu.get(names)
+    state = fmu.deserialize_state(data)
+    fmu.set_state(state)
+    fmu.time = t
+    fmu.step(h)
+    assert fmu.get(names) == want
+    fmu.free_state(state)
+
+
+@pytest.fixture()
+def lumbar_bytes(session):
+    session.start({"mode": 3, "m": 30.0})
+    return saved_bytes(session, 2.0)
+
+
 def test_a_good_state_round_trips(session, lumbar_bytes):
-    session.step(3.0)
-    want = session.get(LUMBAR_NAMES)
-    state = session.deserialize_state(lumbar_bytes)
-    session.set_state(state)
-    session.time = 2.0
-    session.step(3.0)
-    assert session.get(LUMBAR_NAMES) == want
-    session.free_state(state)
+    assert_round_trip(session, lumbar_bytes, 2.0, 3.0, LUMBAR_NAMES)
 
 
 @pytest.mark.parametrize("make, match", [

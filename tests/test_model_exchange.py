@@ -203,6 +203,29 @@ class LowLevel:
         u = [self.vr[n] for n in unknowns]
         return list(self.fmu.getDirectionalDerivative(u, [self.vr[known]], [1.0]))
 
+    def central_difference(self, read, known, x0, inputs):
+        """d read() / d known by central differences (step 1e-6 max(1, |value|)),
+        the independent check of :meth:`directional`: ``known`` a state
+        (its value from ``x0``) or an input (from ``inputs``); after each
+        evaluation the states are ``x0`` and the inputs ``inputs`` again."""
+        base = x0[STATES.index(known)] if known in STATES else inputs[known]
+        h = 1e-6 * max(1.0, abs(base))
+
+        def evaluate(value):
+            if known in STATES:
+                x = list(x0)
+                x[STATES.index(known)] = value
+                self.states(x)
+            else:
+                self.set(known, value)
+            out = np.array(read())
+            self.states(x0)
+            for name, val in inputs.items():
+                self.set(name, val)
+            return out
+
+        return (evaluate(base + h) - evaluate(base - h)) / (2 * h)
+
     def close(self):
         self.fmu.terminate()
         self.fmu.freeInstance()
@@ -224,23 +247,8 @@ def test_directional_derivatives_central_differences(me_paths, version, tmp_path
         unknowns = [f"der({s})" for s in STATES] + list(DD_OUTPUTS)
         for known in DD_KNOWNS:
             analytic = fmu.directional(unknowns, known)
-            base = x0[STATES.index(known)] if known in STATES else inputs[known]
-            h = 1e-6 * max(1.0, abs(base))
-
-            def evaluate(value):
-                if known in STATES:
-                    x = list(x0)
-                    x[STATES.index(known)] = value
-                    fmu.states(x)
-                else:
-                    fmu.set(known, value)
-                out = fmu.derivatives() + list(fmu.get(list(DD_OUTPUTS)))
-                fmu.states(x0)
-                fmu.set("a", inputs["a"]); fmu.set("m", inputs["m"])
-                fmu.set("M_ext", inputs["M_ext"])
-                return np.array(out)
-
-            fd = (evaluate(base + h) - evaluate(base - h)) / (2 * h)
+            fd = fmu.central_difference(
+                lambda: fmu.derivatives() + list(fmu.get(list(DD_OUTPUTS))), known, x0, inputs)
             for name, a, f in zip(unknowns, analytic, fd):
                 assert abs(a - f) <= 1e-6 * max(1.0, abs(f)), (name, known, a, f)
         # the derivatives are not all trivial

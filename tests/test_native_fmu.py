@@ -39,6 +39,7 @@ import pytest
 
 from nrm.fmi.session import FmuError, FmuSession
 from fmu_src.common import nrm_limits
+from test_fmu_state_checks import assert_round_trip, saved_bytes
 
 NAME = "LumbarExtensor"
 #: Outputs agree to this fraction of their range over the run (see above).
@@ -479,22 +480,11 @@ def with_double(data, index, value):
 @pytest.fixture()
 def native_state(native_fmu):
     native_fmu.start({"mode": 3}, {"m": 30.0})
-    native_fmu.step(2.0)
-    state = native_fmu.get_state()
-    data = native_fmu.serialize_state(state)
-    native_fmu.free_state(state)
-    return data
+    return saved_bytes(native_fmu, 2.0)
 
 
 def test_state_round_trip(native_fmu, native_state):
-    native_fmu.step(3.0)
-    want = native_fmu.get(NAMES)
-    state = native_fmu.deserialize_state(native_state)
-    native_fmu.set_state(state)
-    native_fmu.time = 2.0
-    native_fmu.step(3.0)
-    assert native_fmu.get(NAMES) == want
-    native_fmu.free_state(state)
+    assert_round_trip(native_fmu, native_state, 2.0, 3.0, NAMES)
 
 
 def _slot(name):

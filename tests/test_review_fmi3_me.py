@@ -8,7 +8,6 @@
   ``a`` must not lower it.
 """
 
-import numpy as np
 import pytest
 from fmpy import read_model_description
 
@@ -41,23 +40,7 @@ def test_every_real_output_has_directional_derivatives(me_paths, version, tmp_pa
         assert {"M_load", "a_req", "a_peak", "t_exhausted"} <= set(outputs)
         for known in STATES + ("a", "m", "M_ext"):
             analytic = fmu.directional(outputs, known)
-            base = x0[STATES.index(known)] if known in STATES else inputs[known]
-            h = 1e-6 * max(1.0, abs(base))
-
-            def evaluate(value):
-                if known in STATES:
-                    x = list(x0)
-                    x[STATES.index(known)] = value
-                    fmu.states(x)
-                else:
-                    fmu.set(known, value)
-                out = np.array(fmu.get(outputs))
-                fmu.states(x0)
-                for name, val in inputs.items():
-                    fmu.set(name, val)
-                return out
-
-            fd = (evaluate(base + h) - evaluate(base - h)) / (2 * h)
+            fd = fmu.central_difference(lambda: fmu.get(outputs), known, x0, inputs)
             for name, a, f in zip(outputs, analytic, fd):
                 assert abs(a - f) <= 1e-6 * max(1.0, abs(f)), (name, known, a, f)
         # the load's moment does depend on the load
