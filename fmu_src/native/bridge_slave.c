@@ -1,7 +1,7 @@
 /* bridge_slave.c -- the Python call layer of the Python FMUs' bridge
  * (bridge_slave.h): messages to the host's logger (held while a call holds
  * the GIL), the Python helpers, the slave's log and its invalidation, and
- * the private import of the slave module and the creation of the slave.
+ * entering and leaving a call.
  * The rules of fmi2_python_bridge.c hold here too. */
 #define _GNU_SOURCE /* no scanf/strtol used (glibc 2.38 versions them anew
                         under _GNU_SOURCE) */
@@ -155,7 +155,7 @@ PyObject *none(void) {
 }
 
 /* `o`, clearing the error if it is NULL (for optional lookups). */
-static PyObject *checked(PyObject *o) {
+PyObject *checked(PyObject *o) {
     if (!o) py.ErrClear();
     return o;
 }
@@ -362,216 +362,51 @@ void report_exception(Bridge *b, const char *function) {
     emitf(b, fmi2Error, "%s: %s", function, text);
 }
 
+/* --- entering and leaving a call -------------------------------------------- */
 
-/* Python code that imports the slave module privately (run by exec; see
-   import_slave_module). The FMU's own modules -- the .py files in its
-   resources folder and the packages there (pythonfmu) with all their
-   submodules -- are imported afresh with the folder first on sys.path, then
-   moved in sys.modules to names private to the build ("_nrm_fmu_<hash of
-   all those files>.<name>"), and whatever was under their plain names
-   before is put back: FMUs of different builds (and the host's own modules,
-   its pythonfmu too) each keep their own in one process. Instances of one
-   build share them. One process-wide lock (kept on sys, created atomically
-   by dict.setdefault under the GIL) serializes the loads: an import
-   releases the GIL, and two loads at once would swap each other's modules. */
-static const char loader_code[] =
-    "def load(resources, name):\n"
-    "    import sys, threading\n"
-    "    lock = sys.__dict__.setdefault('_nrm_fmu_load_lock', threading.RLock())\n"
-    "    with lock:\n"
-    "        return _load(resources, name)\n"
-    "\n"
-    "def _load(resources, name):\n"
-    "    import hashlib, importlib, os, sys\n"
-    "    entries = sorted(os.listdir(resources))\n"
-    "    own = [f[:-3] for f in entries if f.endswith('.py') and f[:-3].isidentifier()]\n"
-    "    packages = [f for f in entries if f.isidentifier()\n"
-    "                and os.path.isfile(os.path.join(resources, f, '__init__.py'))]\n"
-    "    digest = hashlib.sha256()\n"
-    "    files = [n + '.py' for n in own]\n"
-    "    for p in packages:\n"
-    "        for folder, dirs, names in os.walk(os.path.join(resources, p)):\n"
-    "            dirs[:] = sorted(d for d in dirs if d != '__pycache__')\n"
-    "            files += sorted(os.path.relpath(os.path.join(folder, n), resources)\n"
-    "                            for n in names if n.endswith('.py'))\n"
-    "    for f in files:\n"
-    "        with open(os.path.join(resources, f), 'rb') as h:\n"
-    "            digest.update(f.replace(os.sep, '/').encode() + b'\\0' + h.read() + b'\\0')\n"
-    "    prefix = '_nrm_fmu_' + digest.hexdigest()[:32] + '.'\n"
-    "    done = sys.modules.get(prefix + name)\n"
-    "    if done is not None:\n"
-    "        return done\n"
-    "    def ours(n):\n"
-    "        return n in own or n.split('.')[0] in packages\n"
-    "    saved = {n: sys.modules.pop(n) for n in list(sys.modules) if ours(n)}\n"
-    "    sys.path.insert(0, resources)\n"
-    "    importlib.invalidate_caches()\n"
-    "    try:\n"
-    "        return importlib.import_module(name)\n"
-    "    finally:\n"
-    "        for i, entry in enumerate(sys.path):\n"
-    "            if entry == resources:\n"
-    "                del sys.path[i]\n"
-    "                break\n"
-    "        for n in [n for n in list(sys.modules) if ours(n)]:\n"
-    "            sys.modules[prefix + n] = sys.modules.pop(n)\n"
-    "        sys.modules.update(saved)\n";
-
-/* The slave module (new reference), imported privately by loader_code's
-   load(resources, name); NULL with a Python exception set. */
-static PyObject *import_slave_module(const char *resources, const char *name) {
-    PyObject *builtins, *exec_ = NULL, *globals = NULL, *load = NULL, *module = NULL;
-    PyObject *a[2];
-    builtins = py.ImportModule("builtins");
-    exec_ = builtins ? py.GetAttrString(builtins, "exec") : NULL;
-    globals = exec_ ? py.DictNew() : NULL;
-    if (globals) {
-        PyObject *r;
-        a[0] = py.UnicodeFromString(loader_code);
-        py.IncRef(globals);
-        a[1] = globals;
-        r = call_method(builtins, "exec", 2, a);
-        if (r) {
-            py.DecRef(r);
-            a[0] = py.UnicodeFromString("load");
-            load = call_method(globals, "__getitem__", 1, a);
-        }
+int enter(Bridge *b, const char *function) {
+    b->status = fmi2OK;
+    if (!b->slave || !py.IsInitialized()) {
+        emitf(b, fmi2Error, "%s: the Python interpreter is no longer running", function);
+        return 0;
     }
-    if (load) {
-        a[0] = py.UnicodeDecodeFSDefault(resources);
-        a[1] = py.UnicodeFromString(name);
-        module = call_method(load, "__call__", 2, a);
-    }
-    decref(load); decref(globals); decref(exec_); decref(builtins);
-    return module;
+    b->gil = py.GILStateEnsure();
+    b->holding = 1;
+    return 1;
 }
 
-/* 1 if the class `cls` derives from a class named Fmi2Slave and is defined
-   in the module `module_name`; 0 otherwise (also for non-classes). */
-static int is_slave_class(PyObject *cls, const char *module_name) {
-    PyObject *mro = checked(py.GetAttrString(cls, "__mro__"));
-    PyObject *home = mro ? checked(py.GetAttrString(cls, "__module__")) : NULL;
-    const char *u = home ? py.UnicodeAsUTF8AndSize(home, NULL) : NULL;
-    int found = 0;
-    if (u && strcmp(u, module_name) == 0) {
-        Py_ssize_t i, n = py.SequenceSize(mro);
-        for (i = 1; i < n && !found; i++) { /* [0] is the class itself */
-            PyObject *base = checked(py.SequenceGetItem(mro, i));
-            PyObject *name = base ? checked(py.GetAttrString(base, "__name__")) : NULL;
-            const char *bn = name ? py.UnicodeAsUTF8AndSize(name, NULL) : NULL;
-            found = bn && strcmp(bn, "Fmi2Slave") == 0;
-            decref(name);
-            decref(base);
-        }
-    }
-    py.ErrClear();
-    decref(home);
-    decref(mro);
-    return found;
+/* Drain the slave's log, release the GIL, then call the host's logger. */
+fmi2Status leave(Bridge *b) {
+    int status;
+    drain_log(b);
+    b->holding = 0;
+    py.GILStateRelease(b->gil);
+    /* The logger may call into this instance, which starts a status of its
+       own: this call returns the one it set. */
+    status = b->status;
+    flush_messages(b);
+    return (fmi2Status)status;
 }
 
-/* The slave class (new reference): the one the module's attribute
-   slave_class names (a str, or the class itself); without that attribute
-   the one class defined in the module that derives from Fmi2Slave, as
-   pythonfmu's own wrapper looks for it. NULL with a logged message. */
-static PyObject *find_slave_class(Bridge *b, PyObject *module, const char *module_name) {
-    PyObject *named = py.GetAttrString(module, "slave_class");
-    PyObject *dict, *values, *list = NULL, *found = NULL;
-    Py_ssize_t i, n;
-    int several = 0;
-    if (named) {
-        PyObject *cls;
-        if (py.UnicodeAsUTF8AndSize(named, NULL)) {
-            cls = py.GetAttr(module, named);
-            py.DecRef(named);
-        } else {
-            py.ErrClear();
-            cls = named;
-        }
-        if (!cls) {
-            char text[1800];
-            exception_text(text, sizeof text);
-            emitf(b, fmi2Error, "fmi2Instantiate: the slave_class of module %s: %s",
-                  module_name, text);
-        }
-        return cls;
-    }
-    py.ErrClear();
-    dict = py.GetAttrString(module, "__dict__");
-    values = dict ? call_method(dict, "values", 0, NULL) : NULL;
-    list = values ? py.SequenceList(values) : NULL;
-    n = list ? py.SequenceSize(list) : 0;
-    for (i = 0; i < n; i++) {
-        PyObject *v = py.SequenceGetItem(list, i);
-        if (v && is_slave_class(v, module_name)) {
-            if (found) several = 1;
-            else { found = v; continue; }
-        }
-        decref(v);
-    }
-    py.ErrClear();
-    decref(list); decref(values); decref(dict);
-    if (!found || several) {
-        emitf(b, fmi2Error, "fmi2Instantiate: module %s defines %s Fmi2Slave subclass; "
-              "name the slave class in its attribute slave_class", module_name,
-              found ? "more than one" : "no");
-        decref(found);
-        return NULL;
-    }
-    return found;
+/* A method whose result only matters as "no exception". */
+fmi2Status simple_call(Bridge *b, const char *function, const char *method,
+                              int n, PyObject *items[]) {
+    PyObject *r;
+    r = call_method(b->slave, method, n, items);
+    if (!r) report_exception(b, function);
+    decref(r);
+    return leave(b);
 }
 
-PyObject *create_slave(Bridge *b, const char *resources, const char *guid,
-                              fmi2Boolean visible, fmi2Boolean loggingOn) {
-    char *file, *module_name;
-    PyObject *module = NULL, *cls = NULL, *kwargs = NULL;
-    PyObject *args = NULL, *slave = NULL, *v;
-    int ok;
+/* ------------------------------------------------------------------------ */
+/* FMI 2.0 functions                                                        */
+/* ------------------------------------------------------------------------ */
 
-    file = join_path(resources, "slavemodule.txt");
-    if (!file) { out_of_memory(b, "fmi2Instantiate"); return NULL; }
-    module_name = read_first_line(file);
-    free(file);
-    if (!module_name || !*module_name) {
-        if (module_name || errno != ENOMEM)
-            emitf(b, fmi2Error, "fmi2Instantiate: cannot read the slave module's name "
-                  "from resources/slavemodule.txt: %s",
-                  module_name ? "the file is empty" : strerror(errno));
-        else
-            out_of_memory(b, "fmi2Instantiate");
-        free(module_name);
-        return NULL;
-    }
-    module = import_slave_module(resources, module_name);
-    if (!module) {
-        char text[1800];
-        exception_text(text, sizeof text);
-        emitf(b, fmi2Error, "fmi2Instantiate: cannot import the slave module %s: %s",
-              module_name, text);
-        free(module_name);
-        return NULL;
-    }
-    cls = find_slave_class(b, module, module_name);
-    if (!cls) goto done;
-    kwargs = py.DictNew();
-    args = py.TupleNew(0);
-    ok = kwargs && args;
-#define KW(key, make) \
-    if (ok) { v = (make); ok = v && py.DictSetItemString(kwargs, key, v) == 0; decref(v); }
-    KW("instance_name", py.UnicodeFromString(b->name))
-    KW("resources", py.UnicodeDecodeFSDefault(resources))
-    KW("visible", py.BoolFromLong(visible != fmi2False))
-    KW("logging_on", py.BoolFromLong(loggingOn != fmi2False))
-    KW("guid", py.UnicodeFromString(guid ? guid : ""))
-#undef KW
-    if (ok) slave = py.Call(cls, args, kwargs);
-    if (!slave) {
-        char text[1800];
-        exception_text(text, sizeof text);
-        emitf(b, fmi2Error, "fmi2Instantiate: %s", text);
-    }
-done:
-    decref(args); decref(kwargs); decref(cls); decref(module);
-    free(module_name);
-    return slave;
+/* The strings of the last fmi2GetString. */
+void free_strings(Bridge *b) {
+    size_t i;
+    for (i = 0; i < b->n_strings; i++) free(b->strings[i]);
+    free(b->strings);
+    b->strings = NULL;
+    b->n_strings = 0;
 }

@@ -1,8 +1,8 @@
 /* bridge_slave.h -- the instance of the Python FMUs' bridge and its
  * Python call layer (bridge_slave.c): messages to the host's logger, the
- * Python helpers, the slave's log, and loading the slave module and
- * creating the slave. The FMI 2.0 functions over it are in
- * fmi2_python_bridge.c. Private to the binary (-fvisibility=hidden).
+ * Python helpers, the slave's log, entering and leaving a call. The FMI
+ * 2.0 functions over it are in fmi2_python_bridge.c (the slave's creation
+ * and run) and fmi2_python_values.c. Private to the binary (-fvisibility=hidden).
  * Include after defining _GNU_SOURCE. */
 #ifndef BRIDGE_SLAVE_H
 #define BRIDGE_SLAVE_H
@@ -75,6 +75,8 @@ void flush_messages(Bridge *b);
 
 void decref(PyObject *o);
 PyObject *none(void);
+/* `o`, clearing the error if it is NULL (for optional lookups). */
+PyObject *checked(PyObject *o);
 /* The type name of o into buf. */
 void type_name(PyObject *o, char *buf, size_t size);
 /* The pending Python exception as text into buf (cleared). */
@@ -86,10 +88,21 @@ void drain_log(Bridge *b);
 /* The pending exception becomes the call's fmi2Error message. */
 void report_exception(Bridge *b, const char *function);
 
-/* --- the slave ---------------------------------------------------------- */
+/* --- entering and leaving a call -------------------------------------- */
 
-/* The slave object of the FMU in `resources` (new reference), or NULL with
-   a logged message. */
-PyObject *create_slave(Bridge *b, const char *resources, const char *guid, fmi2Boolean visible, fmi2Boolean loggingOn);
+#define BRIDGE(c) Bridge *b = live_bridge(c); if (!b) return fmi2Error
+#define ENTER(function) if (!enter(b, function)) return fmi2Error
+
+/* The call's status reset and the GIL taken; 0 (with a message) if the
+   interpreter is gone. */
+int enter(Bridge *b, const char *function);
+/* Drain the slave's log, release the GIL, then call the host's logger;
+   the call's status. */
+fmi2Status leave(Bridge *b);
+/* A method whose result only matters as "no exception"; leaves the call. */
+fmi2Status simple_call(Bridge *b, const char *function, const char *method, int n,
+                       PyObject *items[]);
+/* Free the strings of the last fmi2GetString. */
+void free_strings(Bridge *b);
 
 #endif

@@ -17,8 +17,8 @@
  * Build (see nrm/fmi/build.py):
  *   cc -shared -fPIC -O2 -std=c99 -fvisibility=hidden -D_FORTIFY_SOURCE=2
  *      -I<FMI 2.0 headers> [-DBRIDGE_MULTIARCH='"x86_64-linux-gnu"']
- *      fmi2_python_bridge.c bridge_slave.c bridge_libpython.c fmi2_common.c
- *      nrm_registry.c -o <modelIdentifier>.so
+ *      fmi2_python_bridge.c fmi2_python_values.c bridge_slave.c bridge_libpython.c
+ *      fmi2_common.c nrm_registry.c -o <modelIdentifier>.so
  *      -Wl,--no-as-needed -l:libdl.so.2     (or -ldl with a shared libdl)
  *
  * Rules kept throughout, so that the library can be dlclose'd at any time and
@@ -44,55 +44,217 @@
 #include "bridge_slave.h"
 #include "fmi2_common.h"
 
-/* --- entering and leaving a call -------------------------------------------- */
+/* Python code that imports the slave module privately (run by exec; see
+   import_slave_module). The FMU's own modules -- the .py files in its
+   resources folder and the packages there (pythonfmu) with all their
+   submodules -- are imported afresh with the folder first on sys.path, then
+   moved in sys.modules to names private to the build ("_nrm_fmu_<hash of
+   all those files>.<name>"), and whatever was under their plain names
+   before is put back: FMUs of different builds (and the host's own modules,
+   its pythonfmu too) each keep their own in one process. Instances of one
+   build share them. One process-wide lock (kept on sys, created atomically
+   by dict.setdefault under the GIL) serializes the loads: an import
+   releases the GIL, and two loads at once would swap each other's modules. */
+static const char loader_code[] =
+    "def load(resources, name):\n"
+    "    import sys, threading\n"
+    "    lock = sys.__dict__.setdefault('_nrm_fmu_load_lock', threading.RLock())\n"
+    "    with lock:\n"
+    "        return _load(resources, name)\n"
+    "\n"
+    "def _load(resources, name):\n"
+    "    import hashlib, importlib, os, sys\n"
+    "    entries = sorted(os.listdir(resources))\n"
+    "    own = [f[:-3] for f in entries if f.endswith('.py') and f[:-3].isidentifier()]\n"
+    "    packages = [f for f in entries if f.isidentifier()\n"
+    "                and os.path.isfile(os.path.join(resources, f, '__init__.py'))]\n"
+    "    digest = hashlib.sha256()\n"
+    "    files = [n + '.py' for n in own]\n"
+    "    for p in packages:\n"
+    "        for folder, dirs, names in os.walk(os.path.join(resources, p)):\n"
+    "            dirs[:] = sorted(d for d in dirs if d != '__pycache__')\n"
+    "            files += sorted(os.path.relpath(os.path.join(folder, n), resources)\n"
+    "                            for n in names if n.endswith('.py'))\n"
+    "    for f in files:\n"
+    "        with open(os.path.join(resources, f), 'rb') as h:\n"
+    "            digest.update(f.replace(os.sep, '/').encode() + b'\\0' + h.read() + b'\\0')\n"
+    "    prefix = '_nrm_fmu_' + digest.hexdigest()[:32] + '.'\n"
+    "    done = sys.modules.get(prefix + name)\n"
+    "    if done is not None:\n"
+    "        return done\n"
+    "    def ours(n):\n"
+    "        return n in own or n.split('.')[0] in packages\n"
+    "    saved = {n: sys.modules.pop(n) for n in list(sys.modules) if ours(n)}\n"
+    "    sys.path.insert(0, resources)\n"
+    "    importlib.invalidate_caches()\n"
+    "    try:\n"
+    "        return importlib.import_module(name)\n"
+    "    finally:\n"
+    "        for i, entry in enumerate(sys.path):\n"
+    "            if entry == resources:\n"
+    "                del sys.path[i]\n"
+    "                break\n"
+    "        for n in [n for n in list(sys.modules) if ours(n)]:\n"
+    "            sys.modules[prefix + n] = sys.modules.pop(n)\n"
+    "        sys.modules.update(saved)\n";
 
-#define BRIDGE(c) Bridge *b = live_bridge(c); if (!b) return fmi2Error
-#define ENTER(function) if (!enter(b, function)) return fmi2Error
-
-static int enter(Bridge *b, const char *function) {
-    b->status = fmi2OK;
-    if (!b->slave || !py.IsInitialized()) {
-        emitf(b, fmi2Error, "%s: the Python interpreter is no longer running", function);
-        return 0;
+/* The slave module (new reference), imported privately by loader_code's
+   load(resources, name); NULL with a Python exception set. */
+static PyObject *import_slave_module(const char *resources, const char *name) {
+    PyObject *builtins, *exec_ = NULL, *globals = NULL, *load = NULL, *module = NULL;
+    PyObject *a[2];
+    builtins = py.ImportModule("builtins");
+    exec_ = builtins ? py.GetAttrString(builtins, "exec") : NULL;
+    globals = exec_ ? py.DictNew() : NULL;
+    if (globals) {
+        PyObject *r;
+        a[0] = py.UnicodeFromString(loader_code);
+        py.IncRef(globals);
+        a[1] = globals;
+        r = call_method(builtins, "exec", 2, a);
+        if (r) {
+            py.DecRef(r);
+            a[0] = py.UnicodeFromString("load");
+            load = call_method(globals, "__getitem__", 1, a);
+        }
     }
-    b->gil = py.GILStateEnsure();
-    b->holding = 1;
-    return 1;
+    if (load) {
+        a[0] = py.UnicodeDecodeFSDefault(resources);
+        a[1] = py.UnicodeFromString(name);
+        module = call_method(load, "__call__", 2, a);
+    }
+    decref(load); decref(globals); decref(exec_); decref(builtins);
+    return module;
 }
 
-/* Drain the slave's log, release the GIL, then call the host's logger. */
-static fmi2Status leave(Bridge *b) {
-    int status;
-    drain_log(b);
-    b->holding = 0;
-    py.GILStateRelease(b->gil);
-    /* The logger may call into this instance, which starts a status of its
-       own: this call returns the one it set. */
-    status = b->status;
-    flush_messages(b);
-    return (fmi2Status)status;
+/* 1 if the class `cls` derives from a class named Fmi2Slave and is defined
+   in the module `module_name`; 0 otherwise (also for non-classes). */
+static int is_slave_class(PyObject *cls, const char *module_name) {
+    PyObject *mro = checked(py.GetAttrString(cls, "__mro__"));
+    PyObject *home = mro ? checked(py.GetAttrString(cls, "__module__")) : NULL;
+    const char *u = home ? py.UnicodeAsUTF8AndSize(home, NULL) : NULL;
+    int found = 0;
+    if (u && strcmp(u, module_name) == 0) {
+        Py_ssize_t i, n = py.SequenceSize(mro);
+        for (i = 1; i < n && !found; i++) { /* [0] is the class itself */
+            PyObject *base = checked(py.SequenceGetItem(mro, i));
+            PyObject *name = base ? checked(py.GetAttrString(base, "__name__")) : NULL;
+            const char *bn = name ? py.UnicodeAsUTF8AndSize(name, NULL) : NULL;
+            found = bn && strcmp(bn, "Fmi2Slave") == 0;
+            decref(name);
+            decref(base);
+        }
+    }
+    py.ErrClear();
+    decref(home);
+    decref(mro);
+    return found;
 }
 
-/* A method whose result only matters as "no exception". */
-static fmi2Status simple_call(Bridge *b, const char *function, const char *method,
-                              int n, PyObject *items[]) {
-    PyObject *r;
-    r = call_method(b->slave, method, n, items);
-    if (!r) report_exception(b, function);
-    decref(r);
-    return leave(b);
+/* The slave class (new reference): the one the module's attribute
+   slave_class names (a str, or the class itself); without that attribute
+   the one class defined in the module that derives from Fmi2Slave, as
+   pythonfmu's own wrapper looks for it. NULL with a logged message. */
+static PyObject *find_slave_class(Bridge *b, PyObject *module, const char *module_name) {
+    PyObject *named = py.GetAttrString(module, "slave_class");
+    PyObject *dict, *values, *list = NULL, *found = NULL;
+    Py_ssize_t i, n;
+    int several = 0;
+    if (named) {
+        PyObject *cls;
+        if (py.UnicodeAsUTF8AndSize(named, NULL)) {
+            cls = py.GetAttr(module, named);
+            py.DecRef(named);
+        } else {
+            py.ErrClear();
+            cls = named;
+        }
+        if (!cls) {
+            char text[1800];
+            exception_text(text, sizeof text);
+            emitf(b, fmi2Error, "fmi2Instantiate: the slave_class of module %s: %s",
+                  module_name, text);
+        }
+        return cls;
+    }
+    py.ErrClear();
+    dict = py.GetAttrString(module, "__dict__");
+    values = dict ? call_method(dict, "values", 0, NULL) : NULL;
+    list = values ? py.SequenceList(values) : NULL;
+    n = list ? py.SequenceSize(list) : 0;
+    for (i = 0; i < n; i++) {
+        PyObject *v = py.SequenceGetItem(list, i);
+        if (v && is_slave_class(v, module_name)) {
+            if (found) several = 1;
+            else { found = v; continue; }
+        }
+        decref(v);
+    }
+    py.ErrClear();
+    decref(list); decref(values); decref(dict);
+    if (!found || several) {
+        emitf(b, fmi2Error, "fmi2Instantiate: module %s defines %s Fmi2Slave subclass; "
+              "name the slave class in its attribute slave_class", module_name,
+              found ? "more than one" : "no");
+        decref(found);
+        return NULL;
+    }
+    return found;
 }
 
-/* ------------------------------------------------------------------------ */
-/* FMI 2.0 functions                                                        */
-/* ------------------------------------------------------------------------ */
+static PyObject *create_slave(Bridge *b, const char *resources, const char *guid,
+                              fmi2Boolean visible, fmi2Boolean loggingOn) {
+    char *file, *module_name;
+    PyObject *module = NULL, *cls = NULL, *kwargs = NULL;
+    PyObject *args = NULL, *slave = NULL, *v;
+    int ok;
 
-static void free_strings(Bridge *b) {
-    size_t i;
-    for (i = 0; i < b->n_strings; i++) free(b->strings[i]);
-    free(b->strings);
-    b->strings = NULL;
-    b->n_strings = 0;
+    file = join_path(resources, "slavemodule.txt");
+    if (!file) { out_of_memory(b, "fmi2Instantiate"); return NULL; }
+    module_name = read_first_line(file);
+    free(file);
+    if (!module_name || !*module_name) {
+        if (module_name || errno != ENOMEM)
+            emitf(b, fmi2Error, "fmi2Instantiate: cannot read the slave module's name "
+                  "from resources/slavemodule.txt: %s",
+                  module_name ? "the file is empty" : strerror(errno));
+        else
+            out_of_memory(b, "fmi2Instantiate");
+        free(module_name);
+        return NULL;
+    }
+    module = import_slave_module(resources, module_name);
+    if (!module) {
+        char text[1800];
+        exception_text(text, sizeof text);
+        emitf(b, fmi2Error, "fmi2Instantiate: cannot import the slave module %s: %s",
+              module_name, text);
+        free(module_name);
+        return NULL;
+    }
+    cls = find_slave_class(b, module, module_name);
+    if (!cls) goto done;
+    kwargs = py.DictNew();
+    args = py.TupleNew(0);
+    ok = kwargs && args;
+#define KW(key, make) \
+    if (ok) { v = (make); ok = v && py.DictSetItemString(kwargs, key, v) == 0; decref(v); }
+    KW("instance_name", py.UnicodeFromString(b->name))
+    KW("resources", py.UnicodeDecodeFSDefault(resources))
+    KW("visible", py.BoolFromLong(visible != fmi2False))
+    KW("logging_on", py.BoolFromLong(loggingOn != fmi2False))
+    KW("guid", py.UnicodeFromString(guid ? guid : ""))
+#undef KW
+    if (ok) slave = py.Call(cls, args, kwargs);
+    if (!slave) {
+        char text[1800];
+        exception_text(text, sizeof text);
+        emitf(b, fmi2Error, "fmi2Instantiate: %s", text);
+    }
+done:
+    decref(args); decref(kwargs); decref(cls); decref(module);
+    free(module_name);
+    return slave;
 }
 
 static void free_categories(Bridge *b) {
@@ -297,409 +459,6 @@ fmi2Status fmi2CancelStep(fmi2Component c) {
     b->status = fmi2OK;
     emitf(b, fmi2Error, "fmi2CancelStep: asynchronous stepping not supported");
     return fmi2Error;
-}
-
-/* --- values ------------------------------------------------------------------ */
-
-enum { REAL, INTEGER, BOOLEAN, STRING };
-static const char *const kind_name[] = {"Real", "Integer", "Boolean", "String"};
-static const char *const getter[] = {"get_real", "get_integer", "get_boolean", "get_string"};
-static const char *const setter[] = {"set_real", "set_integer", "set_boolean", "set_string"};
-
-static PyObject *vr_list(const fmi2ValueReference vr[], size_t nvr) {
-    size_t i;
-    PyObject *list = py.ListNew((Py_ssize_t)nvr);
-    if (!list) return NULL;
-    for (i = 0; i < nvr; i++) {
-        PyObject *v = py.LongFromUnsignedLong((unsigned long)vr[i]);
-        if (!v) { py.DecRef(list); return NULL; }
-        py.ListSetItem(list, (Py_ssize_t)i, v);
-    }
-    return list;
-}
-
-/* What a failed get leaves in the caller's array: NaN, 0, false, "". */
-static void fill_failed(int kind, void *values, size_t nvr) {
-    size_t i;
-    if (!values) return;
-    for (i = 0; i < nvr; i++) {
-        switch (kind) {
-        case REAL: ((fmi2Real *)values)[i] = (fmi2Real)NAN; break;
-        case INTEGER: ((fmi2Integer *)values)[i] = 0; break;
-        case BOOLEAN: ((fmi2Boolean *)values)[i] = fmi2False; break;
-        default: ((fmi2String *)values)[i] = ""; break; /* static: always valid */
-        }
-    }
-}
-
-static fmi2Status get_values(fmi2Component c, int kind, const fmi2ValueReference vr[],
-                             size_t nvr, void *values) {
-    char function[32];
-    PyObject *a[1], *r;
-    char **strings = NULL;
-    size_t i;
-    int failed = 0;
-    BRIDGE(c);
-    snprintf(function, sizeof function, "fmi2Get%s", kind_name[kind]);
-    if (nvr == 0) { b->status = fmi2OK; return fmi2OK; }
-    if (!vr || !values) {
-        b->status = fmi2OK;
-        fill_failed(kind, values, nvr);
-        emitf(b, fmi2Error, "%s: NULL array for %zu values", function, nvr);
-        return fmi2Error;
-    }
-    if (!enter(b, function)) {
-        fill_failed(kind, values, nvr);
-        return fmi2Error;
-    }
-    a[0] = vr_list(vr, nvr);
-    r = call_method(b->slave, getter[kind], 1, a);
-    if (!r) {
-        fill_failed(kind, values, nvr);
-        report_exception(b, function);
-        return leave(b);
-    }
-    if (!py.SequenceCheck(r) || py.SequenceSize(r) != (Py_ssize_t)nvr) {
-        char type[64];
-        Py_ssize_t n = py.SequenceCheck(r) ? py.SequenceSize(r) : -1;
-        py.ErrClear();
-        type_name(r, type, sizeof type);
-        if (n >= 0)
-            emitf(b, fmi2Error, "%s: %s returned %zd values for %zu value references",
-                  function, getter[kind], n, nvr);
-        else
-            emitf(b, fmi2Error, "%s: %s returned a %s, not a list of %zu values",
-                  function, getter[kind], type, nvr);
-        py.DecRef(r);
-        fill_failed(kind, values, nvr);
-        return leave(b);
-    }
-    if (kind == STRING) {
-        strings = (char **)calloc(nvr, sizeof(char *));
-        if (!strings) {
-            out_of_memory(b, function);
-            py.DecRef(r);
-            fill_failed(kind, values, nvr);
-            return leave(b);
-        }
-    }
-    for (i = 0; i < nvr; i++) {
-        PyObject *item = py.SequenceGetItem(r, (Py_ssize_t)i);
-        int bad = item == NULL;
-        if (!bad && kind == REAL) {
-            double x = py.FloatAsDouble(item);
-            bad = x == -1.0 && py.ErrOccurred();
-            if (!bad) ((fmi2Real *)values)[i] = x;
-        } else if (!bad && (kind == INTEGER || kind == BOOLEAN)) {
-            long x = py.LongAsLong(item);
-            bad = x == -1 && py.ErrOccurred();
-            if (!bad && kind == INTEGER && (x < -2147483647L - 1 || x > 2147483647L)) {
-                emitf(b, fmi2Error, "%s: value %ld for valueReference %u does not fit "
-                      "an fmi2Integer", function, x, (unsigned)vr[i]);
-                decref(item);
-                failed = 1;
-                break;
-            }
-            if (!bad && kind == INTEGER) ((fmi2Integer *)values)[i] = (fmi2Integer)x;
-            if (!bad && kind == BOOLEAN) ((fmi2Boolean *)values)[i] = x ? fmi2True : fmi2False;
-        } else if (!bad) {
-            Py_ssize_t len;
-            const char *u = py.UnicodeAsUTF8AndSize(item, &len);
-            bad = u == NULL;
-            if (!bad) {
-                strings[i] = (char *)malloc((size_t)len + 1);
-                if (!strings[i]) {
-                    out_of_memory(b, function);
-                    decref(item);
-                    failed = 1;
-                    break;
-                }
-                memcpy(strings[i], u, (size_t)len + 1);
-            }
-        }
-        if (bad) {
-            char type[64];
-            py.ErrClear();
-            type_name(item, type, sizeof type);
-            emitf(b, fmi2Error, "%s: %s returned a %s for valueReference %u, not a%s %s",
-                  function, getter[kind], type, (unsigned)vr[i],
-                  kind == INTEGER ? "n" : "", kind_name[kind]);
-            decref(item);
-            failed = 1;
-            break;
-        }
-        py.DecRef(item);
-    }
-    py.DecRef(r);
-    if (kind == STRING) {
-        if (!failed) {
-            free_strings(b);
-            b->strings = strings;
-            b->n_strings = nvr;
-            for (i = 0; i < nvr; i++) ((fmi2String *)values)[i] = strings[i];
-        } else {
-            size_t j;
-            for (j = 0; j < nvr; j++) free(strings[j]);
-            free(strings);
-        }
-    }
-    if (failed) fill_failed(kind, values, nvr);
-    return leave(b);
-}
-
-static fmi2Status set_values(fmi2Component c, int kind, const fmi2ValueReference vr[],
-                             size_t nvr, const void *values) {
-    char function[32];
-    PyObject *a[2], *list;
-    size_t i;
-    BRIDGE(c);
-    snprintf(function, sizeof function, "fmi2Set%s", kind_name[kind]);
-    if (nvr == 0) { b->status = fmi2OK; return fmi2OK; }
-    if (!vr || !values) {
-        b->status = fmi2OK;
-        emitf(b, fmi2Error, "%s: NULL array for %zu values", function, nvr);
-        return fmi2Error;
-    }
-    if (kind == STRING)
-        for (i = 0; i < nvr; i++)
-            if (!((const fmi2String *)values)[i]) {
-                b->status = fmi2OK;
-                emitf(b, fmi2Error, "%s: NULL string for valueReference %u", function,
-                      (unsigned)vr[i]);
-                return fmi2Error;
-            }
-    ENTER(function);
-    list = py.ListNew((Py_ssize_t)nvr);
-    for (i = 0; list && i < nvr; i++) {
-        PyObject *v;
-        switch (kind) {
-        case REAL: v = py.FloatFromDouble(((const fmi2Real *)values)[i]); break;
-        case INTEGER: v = py.LongFromLong(((const fmi2Integer *)values)[i]); break;
-        case BOOLEAN: v = py.BoolFromLong(((const fmi2Boolean *)values)[i] != fmi2False); break;
-        default: v = py.UnicodeFromString(((const fmi2String *)values)[i]); break;
-        }
-        if (!v) { py.DecRef(list); list = NULL; break; }
-        py.ListSetItem(list, (Py_ssize_t)i, v);
-    }
-    a[0] = vr_list(vr, nvr);
-    a[1] = list;
-    return simple_call(b, function, setter[kind], 2, a);
-}
-
-NRM_FMI2_TYPED_VALUES(get_values, set_values)
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         fmi2String value[]) {
-    return get_values(c, STRING, vr, nvr, (void *)value);
-}
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         const fmi2String value[]) {
-    return set_values(c, STRING, vr, nvr, (const void *)value);
-}
-
-/* --- FMU state ------------------------------------------------------------------ */
-
-static State *find_state(Bridge *b, fmi2FMUstate state, State ***link) {
-    State **p;
-    for (p = &b->states; *p; p = &(*p)->next)
-        if ((void *)*p == (void *)state) {
-            if (link) *link = p;
-            return *p;
-        }
-    return NULL;
-}
-
-/* Store `object` (a new reference, stolen) in *state: into the state it
-   already points to, or a new one. Unknown non-NULL *state: fmi2Error,
-   unless `lenient` (then a new state). */
-static void store_state(Bridge *b, const char *function, fmi2FMUstate *state,
-                        PyObject *object, int lenient) {
-    State *s = *state ? find_state(b, *state, NULL) : NULL;
-    if (*state && !s && !lenient) {
-        host_error(b, "%s: *FMUstate is not an FMU state of this instance "
-                   "(set it to NULL for a new one)", function);
-        py.DecRef(object);
-        return;
-    }
-    if (!s) {
-        s = (State *)calloc(1, sizeof(State));
-        if (!s) {
-            out_of_memory(b, function);
-            py.DecRef(object);
-            return;
-        }
-        s->next = b->states;
-        b->states = s;
-    }
-    decref(s->object);
-    decref(s->bytes);
-    s->object = object;
-    s->bytes = NULL;
-    *state = (fmi2FMUstate)s;
-}
-
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    PyObject *r;
-    BRIDGE(c);
-    if (!state) {
-        b->status = fmi2OK;
-        host_error(b, "fmi2GetFMUstate: FMUstate is NULL");
-        return fmi2Error;
-    }
-    ENTER("fmi2GetFMUstate");
-    r = call_method(b->slave, "_get_fmu_state", 0, NULL);
-    if (!r) report_exception(b, "fmi2GetFMUstate");
-    else store_state(b, "fmi2GetFMUstate", state, r, 0);
-    return leave(b);
-}
-
-static State *known_state(Bridge *b, const char *function, fmi2FMUstate state) {
-    State *s = state ? find_state(b, state, NULL) : NULL;
-    if (!s) host_error(b, "%s: not an FMU state of this instance (the instance is "
-                       "unchanged)", function);
-    return s;
-}
-
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
-    State *s;
-    PyObject *a[1];
-    BRIDGE(c);
-    b->status = fmi2OK;
-    if (!(s = known_state(b, "fmi2SetFMUstate", state))) return fmi2Error;
-    ENTER("fmi2SetFMUstate");
-    py.IncRef(s->object);
-    a[0] = s->object;
-    return simple_call(b, "fmi2SetFMUstate", "_set_fmu_state", 1, a);
-}
-
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    State *s, **link = NULL;
-    BRIDGE(c);
-    b->status = fmi2OK;
-    if (!state || !*state) return fmi2OK; /* nothing to free */
-    s = find_state(b, *state, &link);
-    if (!s) {
-        host_error(b, "fmi2FreeFMUstate: not an FMU state of this instance");
-        return fmi2Error;
-    }
-    *link = s->next;
-    *state = NULL;
-    if (py.IsInitialized()) {
-        PyGILState_STATE gil = py.GILStateEnsure();
-        decref(s->object);
-        decref(s->bytes);
-        py.GILStateRelease(gil);
-    }
-    free(s);
-    return fmi2OK;
-}
-
-/* s->bytes := _fmu_state_to_bytes(s->object); 0 with a message on failure. */
-static int state_bytes(Bridge *b, const char *function, State *s, int refresh) {
-    PyObject *a[1], *r;
-    char *data;
-    Py_ssize_t n;
-    if (s->bytes && !refresh) return 1;
-    py.IncRef(s->object);
-    a[0] = s->object;
-    r = call_method(b->slave, "_fmu_state_to_bytes", 1, a);
-    if (!r) { report_exception(b, function); return 0; }
-    if (py.BytesAsStringAndSize(r, &data, &n) != 0) {
-        char type[64];
-        py.ErrClear();
-        type_name(r, type, sizeof type);
-        emitf(b, fmi2Error, "%s: _fmu_state_to_bytes returned a %s, not bytes",
-              function, type);
-        py.DecRef(r);
-        return 0;
-    }
-    decref(s->bytes);
-    s->bytes = r;
-    return 1;
-}
-
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
-    State *s;
-    char *data;
-    Py_ssize_t n;
-    BRIDGE(c);
-    b->status = fmi2OK;
-    if (!(s = known_state(b, "fmi2SerializedFMUstateSize", state))) return fmi2Error;
-    if (!size) {
-        host_error(b, "fmi2SerializedFMUstateSize: size is NULL");
-        return fmi2Error;
-    }
-    ENTER("fmi2SerializedFMUstateSize");
-    if (state_bytes(b, "fmi2SerializedFMUstateSize", s, 1) &&
-        py.BytesAsStringAndSize(s->bytes, &data, &n) == 0)
-        *size = (size_t)n;
-    return leave(b);
-}
-
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[],
-                                 size_t size) {
-    State *s;
-    char *data;
-    Py_ssize_t n;
-    BRIDGE(c);
-    b->status = fmi2OK;
-    if (!(s = known_state(b, "fmi2SerializeFMUstate", state))) return fmi2Error;
-    ENTER("fmi2SerializeFMUstate");
-    if (state_bytes(b, "fmi2SerializeFMUstate", s, 0) &&
-        py.BytesAsStringAndSize(s->bytes, &data, &n) == 0) {
-        if ((size_t)n > size || (n > 0 && !bytes)) {
-            /* The host's mistake, not the run's: an error, the instance
-               stays valid (emit, not emitf). */
-            char message[200];
-            snprintf(message, sizeof message, "fmi2SerializeFMUstate: the state needs "
-                     "%zd bytes, the buffer has %zu (ask fmi2SerializedFMUstateSize); "
-                     "nothing written, the instance is unchanged", n,
-                     bytes ? size : (size_t)0);
-            emit(b, fmi2Error, NULL, message);
-        }
-        else if (n > 0)
-            memcpy(bytes, data, (size_t)n);
-    }
-    return leave(b);
-}
-
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
-                                   size_t size, fmi2FMUstate *state) {
-    PyObject *a[1], *r;
-    BRIDGE(c);
-    b->status = fmi2OK;
-    if (!state || (size > 0 && !serializedState)) {
-        host_error(b, "fmi2DeSerializeFMUstate: NULL argument");
-        return fmi2Error;
-    }
-    if (size > ((size_t)-1 >> 1)) {
-        /* (Py_ssize_t)size would be negative */
-        host_error(b, "fmi2DeSerializeFMUstate: size = %zu bytes is more than any "
-                   "buffer can hold; the instance is unchanged", size);
-        return fmi2Error;
-    }
-    ENTER("fmi2DeSerializeFMUstate");
-    a[0] = py.BytesFromStringAndSize(size ? serializedState : "", (Py_ssize_t)size);
-    r = a[0] ? call_method(b->slave, "_fmu_state_from_bytes", 1, a) : NULL;
-    if (!r) {
-        /* Refusing bytes never ends the run, even if the bridge's own
-           handling fails (out of memory): a message, no invalidation. */
-        char text[2000];
-        exception_text(text, sizeof text);
-        drain_log(b);
-        host_error(b, "fmi2DeSerializeFMUstate: %s; the instance is unchanged", text);
-    } else if (r == py.None) {
-        /* The slave refused the bytes (its message says why): no state,
-           *state untouched, the instance as it was. */
-        py.DecRef(r);
-        drain_log(b);
-        if (b->status < fmi2Error)
-            emit(b, fmi2Error, NULL, "fmi2DeSerializeFMUstate: the bytes are not a "
-                 "state of this FMU");
-    } else {
-        store_state(b, "fmi2DeSerializeFMUstate", state, r, 1);
-    }
-    return leave(b);
 }
 
 /* --- not supported (the functions: fmi2_common.c) ------------------------------ */

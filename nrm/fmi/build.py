@@ -88,10 +88,11 @@ FMUS = {spec.name: spec for spec in (
              LUMBAR_PHYSICS),
             "nrm_controller_model"),
 )}
-#: The native bridge's C sources, relative to SOURCE_DIR (the FMI functions;
-#: the Python call layer; finding and starting libpython; what every FMI 2.0
+#: The native bridge's C sources, relative to SOURCE_DIR (the FMI functions:
+#: the slave's creation and run, values and FMU states; the Python call layer; finding and starting libpython; what every FMI 2.0
 #: binary of the project shares).
-BRIDGE_SOURCES = ("native/fmi2_python_bridge.c", "native/bridge_slave.c",
+BRIDGE_SOURCES = ("native/fmi2_python_bridge.c", "native/fmi2_python_values.c",
+                  "native/bridge_slave.c",
                   "native/bridge_libpython.c", "native/fmi2_common.c", "native/nrm_registry.c")
 LIBPYTHON_RECORD = "resources/libpython.txt"     # read by the bridge
 #: Not shipped: pythonfmu's stock Windows binary imports python3.dll and the
