@@ -53,13 +53,16 @@ def _set(where, key, value):
     return edit
 
 
-def assert_refused(session, data, match, names, step=1.0):
-    """Deserializing ``data`` fails with ``match``; the run is unchanged."""
+def assert_refused(session, data, match, names, step=1.0, status=None):
+    """Deserializing ``data`` fails with ``match`` (and the FMI ``status``
+    where given); the run is unchanged."""
     t = session.time
     state = session.get_state()
     before = session.get(names)
-    with pytest.raises(FmuError, match=match):
+    with pytest.raises(FmuError, match=match) as err:
         session.deserialize_state(data)
+    if status is not None:
+        assert err.value.status == status
     assert session.get(names) == before
     assert session.get(["valid"])["valid"] is True
     session.step(step)                      # still running ...

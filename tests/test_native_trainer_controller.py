@@ -33,6 +33,7 @@ import pytest
 from fmpy.fmi2 import fmi2Error
 
 from fmu_archive import assert_fmpy_validates
+from test_fmu_state_checks import assert_refused
 from nrm.experiments.cosim import System
 from nrm.experiments.virtual_test import CONNECTIONS
 from nrm.fmi.session import FmuError, FmuSession, FmuValueError
@@ -522,23 +523,9 @@ def _encode(state):
 
 
 def _refused(session, data, match, names, step=0.1):
-    """Deserializing ``data`` fails with ``match``; the run goes on unchanged."""
-    t = session.time
-    state = session.get_state()
-    before = session.get(names)
-    with pytest.raises(FmuError, match=match) as err:
-        session.deserialize_state(data)
-    assert err.value.status == fmi2Error
-    assert session.get(names) == before and session.get(["valid"])["valid"] is True
-    session.step(step)
-    after = session.get(names)
-    session.set_state(state)
-    session.time = t
-    session.step(step)
-    assert session.get(names) == after
-    session.set_state(state)
-    session.time = t
-    session.free_state(state)
+    """Deserializing ``data`` fails with fmi2Error and ``match``; the run goes
+    on unchanged."""
+    assert_refused(session, data, match, names, step, status=fmi2Error)
 
 
 def _index(session, name):

@@ -211,9 +211,7 @@ static fmi2Status get_values(fmi2Component p, int kind, const fmi2ValueReference
     }
     for (i = 0; i < nvr; i++) {
         double x = nrm_value(c->m, (int)vr[i]);
-        if (kind == K_REAL) ((fmi2Real *)values)[i] = x;
-        else if (kind == K_INTEGER) ((fmi2Integer *)values)[i] = (fmi2Integer)x;
-        else ((fmi2Boolean *)values)[i] = x != 0.0 ? fmi2True : fmi2False;
+        nrm_fmu_put(kind, sizeof(fmi2Boolean), values, i, x);
     }
     return fmi2OK;
 }
@@ -240,16 +238,7 @@ static fmi2Status set_values(fmi2Component p, int kind, const fmi2ValueReference
             return fmi2Error;
         }
     }
-    /* As pythonfmu's setters: each value in turn; a rejected one is
-       logged and the rest are still set. */
-    for (i = 0; i < nvr; i++) {
-        double x;
-        if (kind == K_REAL) x = ((const fmi2Real *)values)[i];
-        else if (kind == K_INTEGER) x = ((const fmi2Integer *)values)[i];
-        else x = ((const fmi2Boolean *)values)[i] != fmi2False;
-        if (nrm_set(c->m, (int)vr[i], x) != NRM_OK) fail(c, "invalid value: %s", c->m->msg);
-    }
-    return (fmi2Status)c->status;
+    return (fmi2Status)nrm_fmu_set_each(c, kind, sizeof(fmi2Boolean), vr, nvr, values);
 }
 
 NRM_FMI2_TYPED_VALUES(get_values, set_values)

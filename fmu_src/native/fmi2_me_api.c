@@ -171,9 +171,7 @@ static fmi2Status get_values(fmi2Component p, int kind, const fmi2ValueReference
         } else {
             x = nrm_value(c->m, (int)vr[i]);
         }
-        if (kind == T_REAL) ((fmi2Real *)values)[i] = x;
-        else if (kind == T_INTEGER) ((fmi2Integer *)values)[i] = (fmi2Integer)x;
-        else ((fmi2Boolean *)values)[i] = x != 0.0 ? fmi2True : fmi2False;
+        nrm_fmu_put(kind, sizeof(fmi2Boolean), values, i, x);
     }
     return fmi2OK;
 }
@@ -200,13 +198,7 @@ static fmi2Status set_values(fmi2Component p, int kind, const fmi2ValueReference
             return fmi2Error;
         }
     }
-    for (i = 0; i < nvr; i++) {
-        double x;
-        if (kind == T_REAL) x = ((const fmi2Real *)values)[i];
-        else if (kind == T_INTEGER) x = ((const fmi2Integer *)values)[i];
-        else x = ((const fmi2Boolean *)values)[i] != fmi2False;
-        if (nrm_set(c->m, (int)vr[i], x) != NRM_OK) fail(c, "invalid value: %s", c->m->msg);
-    }
+    nrm_fmu_set_each(c, kind, sizeof(fmi2Boolean), vr, nvr, values);
     nrm_me_inputs_set(c->me);
     return (fmi2Status)c->status;
 }

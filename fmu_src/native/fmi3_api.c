@@ -354,9 +354,7 @@ static fmi3Status get_values(fmi3Instance p, int kind, const fmi3ValueReference 
         } else {
             x = nrm_value(c->m, (int)vr[i]);
         }
-        if (kind == T_FLOAT64) ((fmi3Float64 *)values)[i] = x;
-        else if (kind == T_INT32) ((fmi3Int32 *)values)[i] = (fmi3Int32)x;
-        else ((fmi3Boolean *)values)[i] = x != 0.0;
+        nrm_fmu_put(kind, sizeof(fmi3Boolean), values, i, x);
     }
     return fmi3OK;
 }
@@ -392,13 +390,7 @@ static fmi3Status set_values(fmi3Instance p, int kind, const fmi3ValueReference 
             return fmi3Error;
         }
     }
-    for (i = 0; i < nvr; i++) {
-        double x;
-        if (kind == T_FLOAT64) x = ((const fmi3Float64 *)values)[i];
-        else if (kind == T_INT32) x = ((const fmi3Int32 *)values)[i];
-        else x = ((const fmi3Boolean *)values)[i] ? 1.0 : 0.0;
-        if (nrm_set(c->m, (int)vr[i], x) != NRM_OK) fail(c, "invalid value: %s", c->m->msg);
-    }
+    nrm_fmu_set_each(c, kind, sizeof(fmi3Boolean), vr, nvr, values);
 #ifdef NRM_WITH_ME
     if (c->me) nrm_me_inputs_set(c->me);
 #endif

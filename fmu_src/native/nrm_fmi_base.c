@@ -61,28 +61,28 @@ void nrm_fmu_free_instance(const nrm_fmi_api *api, const void *p) {
 
 /* --- messages and the error state -------------------------------------- */
 
-static void log_error(nrm_fmu *f, const char *message) {
+/* Log an error; the call's status becomes NRM_FMI_ERROR; with `invalidate`
+   the instance becomes invalid too. */
+static void log_error(nrm_fmu *f, int invalidate, const char *format, va_list args) {
+    char message[NRM_MSG_SIZE + 256];
+    vsnprintf(message, sizeof message, format, args);
+    if (invalidate) nrm_invalidate(f->m, message);
     f->status = NRM_FMI_ERROR;
     if (f->logger) f->api->log_error(f, message);
 }
 
 void nrm_fmu_fail(nrm_fmu *f, const char *format, ...) {
-    char message[NRM_MSG_SIZE + 256];
     va_list args;
     va_start(args, format);
-    vsnprintf(message, sizeof message, format, args);
+    log_error(f, 1, format, args);
     va_end(args);
-    nrm_invalidate(f->m, message);
-    log_error(f, message);
 }
 
 void nrm_fmu_refuse(nrm_fmu *f, const char *format, ...) {
-    char message[NRM_MSG_SIZE + 256];
     va_list args;
     va_start(args, format);
-    vsnprintf(message, sizeof message, format, args);
+    log_error(f, 0, format, args);
     va_end(args);
-    log_error(f, message);
 }
 
 int nrm_fmu_model_error(nrm_fmu *f, const char *what) {
@@ -115,6 +115,32 @@ int nrm_fmu_set_debug_logging(nrm_fmu *f, int logging_on, size_t n,
     f->n_categories = n;
     f->logging_on = logging_on;
     return NRM_FMI_OK;
+}
+
+/* --- values ----------------------------------------------------------- */
+
+void nrm_fmu_put(int kind, size_t boolean_size, void *values, size_t i, double x) {
+    if (kind == NRM_FMI_REAL) ((double *)values)[i] = x;
+    else if (kind == NRM_FMI_INTEGER) ((int *)values)[i] = (int)x;
+    else if (boolean_size == sizeof(_Bool)) ((_Bool *)values)[i] = x != 0.0;
+    else ((int *)values)[i] = x != 0.0 ? 1 : 0;
+}
+
+/* The host's values[i] of `kind` as a double. */
+static double take(int kind, size_t boolean_size, const void *values, size_t i) {
+    if (kind == NRM_FMI_REAL) return ((const double *)values)[i];
+    if (kind == NRM_FMI_INTEGER) return ((const int *)values)[i];
+    if (boolean_size == sizeof(_Bool)) return ((const _Bool *)values)[i] ? 1.0 : 0.0;
+    return ((const int *)values)[i] != 0;
+}
+
+int nrm_fmu_set_each(nrm_fmu *f, int kind, size_t boolean_size, const unsigned vr[], size_t nvr,
+                     const void *values) {
+    size_t i;
+    for (i = 0; i < nvr; i++)
+        if (nrm_set(f->m, (int)vr[i], take(kind, boolean_size, values, i)) != NRM_OK)
+            nrm_fmu_fail(f, "invalid value: %s", f->m->msg);
+    return f->status;
 }
 
 /* --- the run ----------------------------------------------------------- */

@@ -99,4 +99,17 @@ int nrm_fmu_serialize(nrm_fmu *f, const char *what, void *state, unsigned char *
 int nrm_fmu_deserialize(nrm_fmu *f, const char *what, const unsigned char *bytes,
                         size_t size, void **state);
 
+/* Values: the kinds of both standards' getters and setters (those of
+   nrm_type), and the size of the API's Boolean (FMI 2.0 an int, FMI 3.0 a
+   bool). */
+enum { NRM_FMI_REAL = 0, NRM_FMI_INTEGER = 1, NRM_FMI_BOOLEAN = 2 };
+
+/* values[i] := x as the host's type of `kind`. */
+void nrm_fmu_put(int kind, size_t boolean_size, void *values, size_t i, double x);
+/* Set variable vr[i] to the host's values[i] for every i (each a parameter
+   or input, already checked); as pythonfmu's setters, a rejected value is
+   logged and the rest are still set. The call's status. */
+int nrm_fmu_set_each(nrm_fmu *f, int kind, size_t boolean_size, const unsigned vr[], size_t nvr,
+                     const void *values);
+
 #endif

@@ -7,8 +7,11 @@
  *
  *   nrm_model_base.c  the C mirror of ModelBase (values, validation, the
  *                     error state, initialize/step, state check/serialize);
- *   fmi2_api.c        the FMI 2.0 functions over any one model (an FMI 3.0
- *                     file can sit beside it over the same models);
+ *   nrm_fmi_base.c    the instance bookkeeping of every FMI API file
+ *                     (messages, error state, FMU states, values);
+ *   fmi2_api.c        the FMI 2.0 functions over any one model (fmi3_api.c
+ *                     and the Model Exchange files sit beside it over the
+ *                     same models);
  *   <model>.c         in fmu_src/<model>/: defines `nrm_this_model`.
  *
  * One model per binary: the model's C file defines
