@@ -5,8 +5,6 @@ unknown host, a server that is not a dask scheduler and one that does not
 answer are each told apart, within the scheduler timeout.
 """
 
-import contextlib
-import threading
 import time
 from pathlib import Path
 
@@ -60,125 +58,95 @@ def _scheduler_address(address):
     return address
 
 
-async def _probe(address, timeout):
-    """One dask handshake with the scheduler at ``address``, within ``timeout``
-    (distributed's own connect retries a refused port until its timeout and
-    waits for the handshake's answer without one)."""
+def _causes(e):
+    """``e`` and the exceptions it was raised from (dask wraps the socket's error)."""
+    while e is not None:
+        yield e
+        e = e.__cause__
+
+
+def _probe(address, timeout):
+    """One dask handshake with the scheduler at ``address`` (``tcp://``),
+    within ``timeout`` [s]: a refused port or an unknown host fails at once
+    (distributed's error), a server that never answers as TimeoutError and
+    one of another protocol as :class:`_NotDask`.
+
+    Not ``distributed.comm.connect`` (distributed 2026.11): it retries every
+    OSError, a refused port and a host name that does not resolve included,
+    with backoff until its timeout and then says only "Timed out" (no setting
+    stops it: ``distributed.comm.retry`` is for operations on a connection
+    already made); and it waits for the handshake's answer without a timeout
+    (a server that accepts and stays silent, such as a dashboard's port,
+    would hold the Client for good). So one attempt of dask's connector and
+    its handshake on that connection (one connection: a server may accept
+    only one), bounded in time; in a thread of its own, as ``asyncio.run``
+    needs one without a running loop (a notebook's has one)."""
     import asyncio
+    from concurrent.futures import ThreadPoolExecutor
 
     from distributed.comm.addressing import parse_address
     from distributed.comm.registry import get_backend
 
-    scheme, loc = parse_address(address)
-    connector = get_backend(scheme).get_connector()
+    scheme, location = parse_address(address)
+    accepted = []
+
+    async def handshake():
+        comm = await get_backend(scheme).get_connector().connect(location)
+        accepted.append(True)
+        try:
+            await comm.write(comm.handshake_info())
+            comm.handshake_configuration(comm.handshake_info(), await comm.read())
+        except Exception:
+            raise _NotDask() from None
+        finally:
+            comm.abort()
+
     try:
-        comm = await asyncio.wait_for(connector.connect(loc, deserialize=True), timeout)
+        with ThreadPoolExecutor(1, thread_name_prefix="nrm-batch-connect") as thread:
+            thread.submit(asyncio.run, asyncio.wait_for(handshake(), timeout)).result()
     except asyncio.TimeoutError:
-        raise TimeoutError(f"no answer in {timeout:g} s") from None
-    except OSError as e:
-        if "refused" in str(e).lower():
-            raise ConnectionRefusedError("connection refused") from None
-        raise
-    try:
-        await asyncio.wait_for(comm.write(comm.handshake_info()), timeout)
-        answer = await asyncio.wait_for(comm.read(), timeout)
-        if not isinstance(answer, dict):
-            raise ValueError(answer)
-    except asyncio.TimeoutError:
-        raise TimeoutError("a server accepts the connection but does not answer; is it "
-                           "the dashboard port or another service?") from None
-    except Exception:
-        raise _NotDask() from None
-    finally:
-        comm.abort()
+        raise TimeoutError("a server accepts the connection but does not answer; is it the "
+                           "dashboard port or another service?" if accepted else
+                           "nothing accepts the connection") from None
 
 
 class _NotDask(Exception):
     pass
 
 
-def _bounded(task, seconds):
-    """``task()`` in a daemon thread, waiting at most ``seconds``: returns its
-    result or raises its exception; ``None, True`` if it is still running
-    (its later result, a Client, is then closed)."""
-    box, lock = {}, threading.Lock()
-
-    def target():
-        try:
-            value, error = task(), None
-        except BaseException as e:            # noqa: BLE001 - handed to the caller
-            value, error = None, e
-        with lock:
-            if box.get("abandoned"):
-                if value is not None:
-                    with contextlib.suppress(Exception):
-                        value.close()
-                return
-            box["value"], box["error"] = value, error
-
-    thread = threading.Thread(target=target, name="nrm-batch-connect", daemon=True)
-    thread.start()
-    thread.join(seconds)
-    with lock:
-        if "error" not in box:
-            box["abandoned"] = True
-            return None, True
-    if box["error"] is not None:
-        raise box["error"]
-    return box["value"], False
-
-
 def connect(address, timeout, check):
     """A Client of the scheduler at ``address`` (URL or scheduler file), checked
-    by ``check(client, seconds_left)``; the whole connection takes at most
-    ``timeout`` (plus about a second) whatever the other side does."""
-    import asyncio
+    by ``check(client, seconds_left)``; the probe, the Client (its
+    ``timeout``) and the check share the ``timeout`` [s]."""
+    from dask.distributed import Client
 
     given = address
     address = _scheduler_address(address)
     deadline = time.monotonic() + timeout
-    stage = ["connect"]
-
-    def connect():
-        from dask.distributed import Client
-        if address.startswith("tcp://"):      # (TLS needs the user's security config)
-            asyncio.run(_probe(address, timeout))
-        stage[0] = "client"
-        client = Client(address, timeout=max(deadline - time.monotonic(), 0.5))
-        try:
-            stage[0] = "check"
-            check(client, max(deadline - time.monotonic(), 0.1))
-        except BaseException:
-            client.close()
-            raise
-        return client
-
     advice = "start one with 'dask scheduler', or leave out the scheduler for a local cluster"
     try:
-        client, late = _bounded(connect, timeout + 1.0)
-    except ConnectionRefusedError:
-        raise OSError(f"no dask scheduler at {given}: the connection is refused; "
-                      f"{advice}") from None
+        if address.startswith("tcp://"):     # (TLS needs the user's security config)
+            _probe(address, timeout)
+        client = Client(address, timeout=max(deadline - time.monotonic(), 0.5))
     except _NotDask:
         raise OSError(f"the server at {given} does not speak the dask protocol (is it "
                       "the dashboard port?); give the scheduler's address, "
                       "tcp://HOST:8786 by default") from None
-    except (OSError, TimeoutError) as e:
-        if unknown_host(e):
+    except OSError as e:
+        if any(isinstance(c, ConnectionRefusedError) for c in _causes(e)):
+            raise OSError(f"no dask scheduler at {given}: the connection is refused; "
+                          f"{advice}") from None
+        if any(unknown_host(c) for c in _causes(e)):
             raise OSError(f"the host of {given} could not be resolved ({one_line(e, 120)}); give "
                           "the scheduler's host name or IP address") from None
         raise OSError(f"no dask scheduler answers at {given} within {timeout:g} s "
                       f"({one_line(e, 120)}); {advice}") from None
-    except (RuntimeError, ValueError):
-        raise
     except Exception as e:
         raise ValueError(f"scheduler = {given!r} cannot be used: {describe(e)}; allowed: "
                          "tcp://HOST:PORT or a dask scheduler file") from None
-    if late:
-        if stage[0] == "check":
-            raise RuntimeError(f"the dask scheduler at {given} answers, but its workers "
-                               f"did not within {timeout:g} s")
-        raise OSError(f"no dask scheduler answers at {given} within {timeout:g} s (a "
-                      "server accepts the connection but does not answer; is it the "
-                      f"dashboard port or another service?); {advice}")
+    try:
+        check(client, max(deadline - time.monotonic(), 0.1))
+    except BaseException:
+        client.close()
+        raise
     return client
