@@ -140,7 +140,7 @@ def connect(address, timeout, check):
             raise OSError(f"the host of {given} could not be resolved ({one_line(e, 120)}); give "
                           "the scheduler's host name or IP address") from None
         raise OSError(f"no dask scheduler answers at {given} within {timeout:g} s "
-                      f"({one_line(e, 120)}); {advice}") from None
+                      f"({one_line(e, 120) or type(e).__name__}); {advice}") from None
     except Exception as e:
         raise ValueError(f"scheduler = {given!r} cannot be used: {describe(e)}; allowed: "
                          "tcp://HOST:PORT or a dask scheduler file") from None
