@@ -24,13 +24,19 @@ with dask's fine-grained diagnostics coarsened
 
 Chunks: the pending rows (one per subject and N) are cut into chunks of
 whole subjects of about ``ceil(rows / (8 * workers))`` rows, at least 20
-and at most 500, so that each worker gets about eight chunks (load
-balance, progress) and each chunk holds at least about 0.1 s of work
-against the few milliseconds dask spends per task. At most ``2 workers +
-2`` chunks are in flight, so a huge cohort's recordings are not all held
-in memory at once. A chunk whose worker dies is rerun elsewhere by dask;
-a chunk that fails otherwise (or whose workers keep dying) is rerun
-subject by subject, so that one poisonous subject costs only its own rows.
+and at most 500 for rows of the Python FMU's cost (six times as many for
+the native FMU's, :data:`~nrm.frontends.batch_engine.ROW_COST`), so that
+each worker gets about eight chunks (load balance, progress) and each chunk
+holds at least about 0.1 s of work against the few milliseconds dask spends
+per task. Each worker's first chunk is a quarter of that (the first rows
+come early), and the last ones shrink to the rows left over ``2 workers``
+(the workers end together). A chunk goes to its worker as one pickled blob
+and its rows come back as one (dask would otherwise walk every subject of
+the task's arguments). At most ``2 workers + 2`` chunks are in flight, so a
+huge cohort's recordings are not all held in memory at once. A chunk whose
+worker dies is rerun elsewhere by dask; a chunk that fails otherwise (or
+whose workers keep dying) is rerun subject by subject, so that one
+poisonous subject costs only its own rows.
 
 Nothing lost
 ------------
@@ -72,7 +78,7 @@ from nrm.frontends.batch_cohort import (  # the batch's API, re-exported
 )
 from nrm.frontends.batch_engine import (
     CHUNKS_PER_WORKER, MAX_CHUNK_ROWS, MIN_CHUNK_ROWS, Dask, Serial, chunk_rows, chunks_of,
-    default_workers,
+    default_workers, first_chunk_rows,
 )
 from nrm.frontends.batch_local import LOCAL_CLUSTER_CONFIG, MAX_LOCAL_WORKERS
 from nrm.frontends.batch_progress import Progress
@@ -393,7 +399,9 @@ def _compute(todo, bad, new_rows, method, fmu, workers, scheduler, timeout, prog
         if todo:          # first the FMU and the cluster: a failure leaves no file
             fmu = _fmu_bytes(method, *fmu)
             engine = _engine(workers, scheduler, timeout, bar)
-            engine.chunk = chunk_rows(total, engine.workers, _row_cost(method, fmu[1]))
+            cost = _row_cost(method, fmu[1])
+            engine.chunk = chunk_rows(total, engine.workers, cost)
+            engine.first_chunk = first_chunk_rows(engine.chunk, cost)
             bar.begin()
         if output is not None and (todo or bad or fresh):
             writer = ResultWriter(output, columns, fresh, truncate=force)
@@ -409,7 +417,8 @@ def _compute(todo, bad, new_rows, method, fmu, workers, scheduler, timeout, prog
             on_rows([r for it, m in bad for r in error_rows(it.id, m, it.error)],
                     computed=False)
         if todo:
-            engine.run(chunks_of(todo, engine.chunk), method, fmu, on_rows, reader)
+            engine.run(chunks_of(todo, engine.chunk, engine.workers, engine.first_chunk),
+                       method, fmu, on_rows, reader)
     finally:
         bar.close()
         try:

@@ -20,7 +20,8 @@ from nrm.frontends.batch_local import restore_dask_defaults, restore_main, start
 from nrm.frontends.batch_remote import connect
 from nrm.frontends.batch_rows import FAILED_PREFIX, error_rows, one_line
 from nrm.frontends.batch_work import (
-    compute_chunk, dask_teardown, describe, infrastructure, worker_version,
+    compute_chunk, compute_packed, dask_teardown, describe, infrastructure, pack_work,
+    unpack_rows, worker_version,
 )
 
 #: Chunk rule: about this many chunks per worker ...
@@ -32,6 +33,9 @@ MIN_CHUNK_ROWS = 20
 #: chunks (ROW_COST), so that a chunk's fixed cost (scheduling, transfer)
 #: stays small against its work.
 MAX_CHUNK_ROWS = 500
+#: Each worker's first chunk is this fraction of the others (1 / this), at
+#: least MIN_CHUNK_ROWS / cost rows (:func:`first_chunk_rows`).
+FIRST_CHUNK_SHARE = 4
 #: A row's compute time relative to a simulated row through the Python FMU,
 #: by the FMU kind simulating it ("closed-form": no FMU). Measured
 #: (benchmarks/bench_fmu_kinds.py): the native FMU's 10-RM takes about a
@@ -120,8 +124,9 @@ class Dask:
 
         def submit(work):
             count[0] += 1
-            future = self.client.submit(compute_chunk, work, method, *fmu, self.scratch,
-                                        pure=False, key=f"nrm-batch-{token}-{count[0]}")
+            future = self.client.submit(compute_packed, pack_work(work), method, *fmu,
+                                        self.scratch, pure=False,
+                                        key=f"nrm-batch-{token}-{count[0]}")
             pending[future] = work
             done.add(future)
 
@@ -137,7 +142,7 @@ class Dask:
             for future in done:
                 work = pending.pop(future)
                 try:
-                    rows = future.result()
+                    rows = unpack_rows(future.result())
                 except Exception as e:
                     # A lost connection or a cancelled task is nobody's subject; a
                     # chunk whose workers died may hold one that kills them.
@@ -231,19 +236,46 @@ def chunk_rows(rows, workers, cost=1.0):
     """The chunk size rule: about ``CHUNKS_PER_WORKER`` chunks per worker,
     each of ``MIN_CHUNK_ROWS / cost`` to ``MAX_CHUNK_ROWS / cost`` rows
     (subject x N), where ``cost`` is a row's compute time relative to the
-    Python FMU's (see :data:`ROW_COST`)."""
+    Python FMU's (see :data:`ROW_COST`). :func:`chunks_of` starts below it
+    and ends below it (:func:`first_chunk_rows`, the guided end)."""
     target = math.ceil(rows / (CHUNKS_PER_WORKER * max(1, workers)))
     return max(math.ceil(MIN_CHUNK_ROWS / cost), min(math.ceil(MAX_CHUNK_ROWS / cost), target))
 
 
-def chunks_of(todo, size):
-    """``todo`` ((item, reps) pairs) in chunks of whole subjects of about ``size`` rows."""
-    work, n = [], 0
+def first_chunk_rows(size, cost=1.0):
+    """The rows of each worker's first chunk for chunks of ``size`` rows: a
+    quarter of them, at least ``MIN_CHUNK_ROWS / cost`` (at most ``size``),
+    so that the first rows, and the progress bar's rate, come early."""
+    return min(size, max(math.ceil(MIN_CHUNK_ROWS / cost), math.ceil(size / FIRST_CHUNK_SHARE)))
+
+
+def chunks_of(todo, size, workers=1, first=None):
+    """``todo`` ((item, reps) pairs) in chunks of whole subjects, each cut when it
+    has reached its target of rows (subject x N):
+
+    * the first ``workers`` chunks: ``first`` rows (default ``size``), one
+      small chunk per worker, so that rows arrive early;
+    * then ``size`` rows;
+    * near the end (guided), the rows left divided by ``2 workers``, but not
+      below ``first``: the chunks shrink as the batch ends, so that the
+      workers finish at about the same time instead of one of them computing
+      a last whole chunk alone.
+
+    Every subject is in exactly one chunk, in order."""
+    first = size if first is None else max(1, min(first, size))
+    workers = max(1, workers)
+    left = sum(len(reps) for _, reps in todo)
+    work, n, count = [], 0, 0
+    target = first
     for item, reps in todo:
         work.append((item, reps))
         n += len(reps)
-        if n >= size:
+        if n >= target:
             yield work
+            left -= n
+            count += 1
             work, n = [], 0
+            target = first if count < workers else max(
+                first, min(size, math.ceil(left / (2 * workers))))
     if work:
         yield work

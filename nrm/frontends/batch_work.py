@@ -2,11 +2,18 @@
 
 Each worker process keeps one FMU session per FMU (by its bytes' sha256),
 created on first use and reused for every subject it computes, one subject
-at a time (:func:`compute_chunk`). The module is also the local cluster's
+at a time (:func:`compute_chunk`), for the worker's whole life. On a
+cluster a chunk travels as one pickled blob each way (:func:`pack_work`,
+:func:`compute_packed`, :func:`unpack_rows`): dask walks a task's
+arguments element by element looking for its own keys and futures, which
+cost the client about as much CPU per subject as the native FMU's 10-RM
+itself; a blob is one element. The module is also the local cluster's
 dask preload (:func:`dask_setup`, :func:`dask_teardown`).
 """
 
 import contextlib
+import dataclasses
+import pickle
 import shutil
 import tempfile
 import threading
@@ -134,6 +141,28 @@ def compute_chunk(work, method, sha, data, scratch=None):
                 rows.extend(_compute_item(item, reps, method, fmu, recording))
             _raise_if_interrupted()
     return rows
+
+
+#: A result row's fields, in the order :func:`compute_packed` sends them.
+_ROW_FIELDS = tuple(f.name for f in dataclasses.fields(BatchRow))
+
+
+def pack_work(work):
+    """A chunk (a list of (item, reps, recording)) as one blob for a worker."""
+    return pickle.dumps(work, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def compute_packed(blob, method, sha, data, scratch=None):
+    """Run on a worker: :func:`compute_chunk` of the chunk packed in ``blob``;
+    its rows come back as one blob of plain tuples (:func:`unpack_rows`)."""
+    rows = compute_chunk(pickle.loads(blob), method, sha, data, scratch)
+    return pickle.dumps([tuple(getattr(r, f) for f in _ROW_FIELDS) for r in rows],
+                        protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def unpack_rows(blob):
+    """The :class:`BatchRow` s that :func:`compute_packed` sent."""
+    return [BatchRow(*cells) for cells in pickle.loads(blob)]
 
 
 #: What the SIGINT/SIGTERM handlers raised while a chunk ran in the main thread.
