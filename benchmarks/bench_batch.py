@@ -1,33 +1,39 @@
 """Benchmark: batch throughput on a 2-worker local dask cluster against the
 single-process API loop, and the cluster's fixed start-up cost.
 
-Run: ``python benchmarks/bench_batch.py [--repeat 5] [--subjects 2000]
-[--fmu-kind native|python] [--dask-defaults]`` (the last: the local cluster
+Run: ``python benchmarks/bench_batch.py [--repeat 5] [--subjects N]
+[--small N] [--fmu-kind native|python] [--dask-defaults]`` (the last: the local cluster
 with dask's default settings, without ``LOCAL_CLUSTER_CONFIG``, to see what
 those settings gain). The FMU kind is nrm's default (native) unless given:
 with the native FMU a subject costs about a sixth of the Python FMU's, so
 the batch's fixed costs per chunk weigh more, and the chunks grow by the
 rows' cost (``ROW_COST`` in :mod:`nrm.frontends.batch_engine`).
 
-2000 random subjects, uniform in Table 1's parameter ranges (seeded,
-:func:`nrm.frontends.batch_cohort.random_cohort`), simulated 10-RM. Each round
-times, one after the other so they share the machine's state:
+Random subjects, uniform in Table 1's parameter ranges (seeded,
+:func:`nrm.frontends.batch_cohort.random_cohort`), simulated 10-RM: by
+default 2000 (and a small batch of 400) through the Python FMU, and six
+times as many (12 000 and 2400, the same compute time) through the native
+one, whose 10-RM costs a sixth: with 2000 native
+subjects the marginal work (1600 subjects, about 0.3 s on two workers) is
+smaller than the spread of the cluster's start, which the marginal figure
+subtracts. Each round times, one after the other so they share the
+machine's state:
 
 * the plain loop: :func:`~nrm.experiments.repetition_maximum.simulated_nrm`
-  over the 2000 subjects in this process (FMU session warmed up first),
+  over all the subjects in this process (FMU session warmed up first),
   once before and once after the batches (the round's loop rate is that
   of the two together, so that a drift of the machine's speed during the
   round does not favour either side); and, as the machine's own ceiling
   for 2 processes, the two halves of that loop in two fresh processes at
   once (timed from a common start, until the slower ends): on a shared
   virtual machine two busy cores are often slower each than one;
-* ``run_batch`` of the first 400 and of all 2000 subjects with
+* ``run_batch`` of the small batch and of all subjects with
   ``workers=2``, each in a fresh Python process (so each pays a cold
   cluster start, as ``nrm batch`` does), timed inside it around
   ``run_batch`` (the interpreter's own start and ``import nrm`` excluded).
 
-Marginal batch throughput = 1600 / (T_2000 - T_400) subjects/s; fixed
-start-up cost = T_400 - 400 / marginal rate (the intercept), and beside it
+Marginal batch throughput = (big - small) / (T_big - T_small) subjects/s;
+fixed start-up cost = T_small - small / marginal rate (the intercept), and beside it
 the time of a whole 2-subject batch (a direct upper bound). Prints the
 medians over the rounds and the ratio to the loop (median of the per-round
 ratios). Targets: marginal >= 1.6x the loop, start-up <= 3 s. On a shared
@@ -140,8 +146,10 @@ def loop(subjects):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeat", type=int, default=5, help="rounds (default 5)")
-    parser.add_argument("--subjects", type=int, default=2000, help="big batch (default 2000)")
-    parser.add_argument("--small", type=int, default=400, help="small batch (default 400)")
+    parser.add_argument("--subjects", type=int, default=None,
+                        help="big batch (default 2000 through the Python FMU, 12000 native)")
+    parser.add_argument("--small", type=int, default=None,
+                        help="small batch (default a fifth of the big one)")
     parser.add_argument("--fmu-kind", choices=("native", "python"), default=None,
                         help="the FMU kind of loop and batch (default: NRM_FMU_KIND, else "
                              "native); NRM_FMU, if set, is used as it is")
@@ -167,13 +175,15 @@ def main():
 
     # Built once, before timing; loop and batch (its processes inherit this) use it.
     os.environ.setdefault("NRM_FMU", str(fmu_path(kind=args.fmu_kind)))
-    big, small = args.subjects, args.small
+    from nrm.fmi.cache import fmu_kind_of
+    kind = fmu_kind_of(os.environ["NRM_FMU"])
+    big = args.subjects or (12000 if kind == "native" else 2000)
+    small = args.small or big // 5
     rows = random_cohort(big, seed=SEED)
     subjects = [Subject(**{k: v for k, v in r.items() if k != "id"}) for r in rows]
     simulated_nrm(subjects[0], REPS)                        # warm the FMU session
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    from nrm.fmi.cache import fmu_kind_of
-    print(f"{fmu_kind_of(os.environ['NRM_FMU'])} FMU {os.environ['NRM_FMU']}")
+    print(f"{kind} FMU {os.environ['NRM_FMU']}")
     print(f"{big} random subjects in Table 1's ranges (seed {SEED}), simulated {REPS}-RM, "
           f"2 local workers ({'dask defaults' if args.dask_defaults else 'LOCAL_CLUSTER_CONFIG'}); "
           f"{cpus} CPUs, load average {os.getloadavg()[0]:.1f}")
@@ -186,7 +196,7 @@ def main():
         cpu_ratios, marginals, tinies, ceilings = [], [], [], []
         cohort_tiny = Path(tmp) / "tiny-cohort.csv"
         write_cohort(rows[:2], cohort_tiny)
-        answers_equal = True
+        answers_equal, loads_seen = True, []
         for k in range(args.repeat):
             dt_before, cpu_before, loads = loop(subjects)
             plain = args.dask_defaults
@@ -212,6 +222,7 @@ def main():
             ratios.append(marginal / loop_rate)
             marginals.append(marginal)
             startups.append(startup)
+            loads_seen.append(os.getloadavg()[0])
             got = _read(Path(tmp) / "big.csv")
             answers_equal &= [got[r["id"]] for r in rows] == loads
             print(f"round {k + 1}: loop {dt_loop:.2f} s ({loop_rate:.0f} subjects/s), batch "
@@ -219,7 +230,7 @@ def main():
                   f"{marginal:.0f} subjects/s ({marginal / loop_rate:.2f}x), start-up "
                   f"{startup:.2f} s (2-subject batch {tinies[-1]:.2f} s); CPU per subject: loop {1000 * cpu_loop / big:.2f} ms, "
                   f"workers {1000 * cpu_marginal:.2f} ms; two plain loops at once "
-                  f"{ceilings[-1]:.2f}x; load {os.getloadavg()[0]:.1f}", flush=True)
+                  f"{ceilings[-1]:.2f}x; load {loads_seen[-1]:.1f}", flush=True)
 
     m_loop, m_small, m_big = (statistics.median(x) for x in (t_loop, t_small, t_big))
     m_marginal = statistics.median(marginals)
@@ -243,6 +254,8 @@ def main():
           f"{min(ceilings):.2f}-{max(ceilings):.2f}x); the batch reached "
           f"{statistics.median(r / c for r, c in zip(ratios, ceilings)):.0%} of it "
           "(median of per-round shares)")
+    print(f"load average at the end {os.getloadavg()[0]:.1f} (rounds: "
+          f"{', '.join(f'{x:.1f}' for x in loads_seen)})")
     print(f"answers: batch == loop for all {big} subjects in every round: "
           f"{'yes' if answers_equal else 'NO'}")
 
