@@ -193,7 +193,7 @@ def main():
         write_cohort(rows[:small], cohort_small)
         write_cohort(rows, cohort_big)
         t_loop, t_small, t_big, walls, ratios, startups = [], [], [], [], [], []
-        cpu_ratios, marginals, tinies, ceilings = [], [], [], []
+        cpu_ratios, marginals, tinies, ceilings, own_ratios = [], [], [], [], []
         cohort_tiny = Path(tmp) / "tiny-cohort.csv"
         write_cohort(rows[:2], cohort_tiny)
         answers_equal, loads_seen = True, []
@@ -212,6 +212,10 @@ def main():
             # CPU per subject in the workers (marginal) against the loop's.
             cpu_marginal = (big_run["workers_cpu"] - small_run["workers_cpu"]) / (big - small)
             cpu_ratios.append(cpu_marginal / (cpu_loop / big))
+            # ... and of the batch's own process (client, scheduler, writing the rows),
+            # which shares the same cores with the workers.
+            own_marginal = (big_run["own_cpu"] - small_run["own_cpu"]) / (big - small)
+            own_ratios.append(own_marginal / (cpu_loop / big))
             marginal = (big - small) / (dt_big - dt_small)
             loop_rate = big / dt_loop
             startup = dt_small - small / marginal
@@ -229,7 +233,8 @@ def main():
                   f"{small} {dt_small:.2f} s, {big} {dt_big:.2f} s -> marginal "
                   f"{marginal:.0f} subjects/s ({marginal / loop_rate:.2f}x), start-up "
                   f"{startup:.2f} s (2-subject batch {tinies[-1]:.2f} s); CPU per subject: loop {1000 * cpu_loop / big:.2f} ms, "
-                  f"workers {1000 * cpu_marginal:.2f} ms; two plain loops at once "
+                  f"workers {1000 * cpu_marginal:.2f} ms, batch process "
+                  f"{1000 * own_marginal:.2f} ms; two plain loops at once "
                   f"{ceilings[-1]:.2f}x; load {loads_seen[-1]:.1f}", flush=True)
 
     m_loop, m_small, m_big = (statistics.median(x) for x in (t_loop, t_small, t_big))
@@ -249,6 +254,10 @@ def main():
     print(f"CPU per subject, workers/loop {cpu_ratio:6.2f}  -> on 2 idle cores the marginal "
           f"throughput would be about {2 / cpu_ratio:.2f}x the loop (wall-clock figures "
           "above share the CPUs with whatever else runs)")
+    own_ratio = statistics.median(own_ratios)
+    print(f"CPU per subject, batch process (client, scheduler, rows written)/loop "
+          f"{own_ratio:.2f}; workers + batch process {cpu_ratio + own_ratio:.2f} -> on 2 idle "
+          f"cores at most {2 / (cpu_ratio + own_ratio):.2f}x the loop (all of it on 2 cores)")
     print(f"the machine's own ceiling: the plain loop halved into 2 processes at once "
           f"{statistics.median(ceilings):.2f}x the loop (median; rounds "
           f"{min(ceilings):.2f}-{max(ceilings):.2f}x); the batch reached "
