@@ -221,6 +221,32 @@ def native3_dir(tmp_path_factory, fmu_path, trainer_path, controller_path):
     return built_once(tmp_path_factory, "native3", lambda path: build3(path, twins=twins))
 
 
+def _packages(tmp_path_factory, key, fmus):
+    """``{name: path}`` of LumbarTraining.ssp and LumbarInverse.ssp over
+    ``fmus`` ({FMU name: path}), packed with ssp/make_ssp.py once per run."""
+    import ssp_packages as sp
+    folder = built_once(tmp_path_factory, key, lambda path: sp.build(path, fmus))
+    return {name: folder / f"{name}.ssp" for name in ("LumbarTraining", "LumbarInverse")}
+
+
+@pytest.fixture(scope="session")
+def python_ssp(tmp_path_factory, fmu_path, trainer_path, controller_path):
+    """The project's two SSP packages over the Python FMUs (``fmu_path`` and
+    its siblings), read-only."""
+    return _packages(tmp_path_factory, "ssp/python", {
+        "LumbarExtensor": fmu_path, "TrainerDevice": trainer_path,
+        "ActivationController": controller_path})
+
+
+@pytest.fixture(scope="session")
+def native_ssp(tmp_path_factory, native_fmu_path, native_trainer_path, native_controller_path):
+    """The same over the native FMUs, as ``build_fmu.py --native`` writes
+    dist/native/LumbarTraining.ssp and dist/native/LumbarInverse.ssp."""
+    return _packages(tmp_path_factory, "ssp/native", {
+        "LumbarExtensor": native_fmu_path, "TrainerDevice": native_trainer_path,
+        "ActivationController": native_controller_path})
+
+
 @pytest.fixture(scope="session")
 def session(fmu_path):
     """One extracted FMU and one instance for the whole test session."""
