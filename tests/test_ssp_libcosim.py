@@ -1,6 +1,11 @@
 """The SSP packages in libcosim (libcosimpy, PyPI) against ``nrm ssp run``,
 and how Ecos (ecospy) picks their parameter sets.
 
+The packages are the native ones (dist/native/, the product's default):
+tests/test_ssp_engines.py runs every set of them in each engine, and the
+Python-FMU LumbarTraining in each engine; here libcosim's and Ecos's ways
+with bindings, steps, selected and exported sets and transformations.
+
 Each engine runs in a subprocess with TMPDIR in the test's folder: libcosim
 calls std::terminate on an fmi2Error during initialisation (it would take
 pytest with it) and leaves its extracted FMUs in TMPDIR. A test is skipped,
@@ -72,9 +77,8 @@ def nrm_run(capsys, package, folder, *options):
 
 
 @pytest.fixture(scope="module")
-def packages(tmp_path_factory, fmu_path, trainer_path, controller_path):
-    return sp.build(tmp_path_factory.mktemp("ssp"), sp.fmus(fmu_path, trainer_path,
-                                                             controller_path))
+def packages(native_ssp):
+    return native_ssp
 
 
 def _same_inverse(theirs, ours):
@@ -137,15 +141,6 @@ def test_libcosim_runs_lumbar_training_like_nrm(libcosim, packages, tmp_path, ca
         assert theirs["trainer.M_load"] == pytest.approx(ours["trainer.M_load"], rel=1e-12)
 
 
-def test_libcosim_runs_lumbar_training_default_like_nrm(libcosim, packages, tmp_path, capsys):
-    package = packages["LumbarTraining"]
-    ours = nrm_run(capsys, package, tmp_path, "--stop-time", 48)
-    theirs = cosim(package, TRAINING_OUT, tmp_path / "libcosim", stop=48.0)
-    assert theirs["controller.reps"] == ours["controller.reps"] == 10
-    assert abs(theirs["controller.t_over"] - ours["controller.t_over"]) < 1e-3
-    assert abs(theirs["trunk.fit"] - ours["trunk.fit"]) < 1e-6
-
-
 def test_libcosim_runs_a_selected_and_an_exported_parameter_set(libcosim, packages, session,
                                                                 tmp_path, capsys):
     """libcosim applies the bound set only: ``nrm ssp select`` rebinds the
@@ -174,13 +169,15 @@ def test_libcosim_runs_a_selected_and_an_exported_parameter_set(libcosim, packag
         patient.read_bytes(), "patient.ssv").parameters["m_stack"].value
 
 
-def test_libcosim_applies_the_linear_transformation(libcosim, fmu_path, trainer_path,
-                                                    controller_path, tmp_path, capsys):
+def test_libcosim_applies_the_linear_transformation(libcosim, native_fmu_path,
+                                                    native_trainer_path,
+                                                    native_controller_path, tmp_path, capsys):
     lever = ssp.Layout("LumbarLever", "test: 5:4 lever", ssp.INVERSE.components,
                        (("trainer", "M_load", "trunk", "M_ext", 1.25, 0.0),)
                        + ssp.INVERSE.connections[1:], fixed=ssp.INVERSE.fixed)
     package = sp.make_ssp().build_package(
-        lever, sp.fmus(fmu_path, trainer_path, controller_path), tmp_path / "LumbarLever.ssp")
+        lever, sp.fmus(native_fmu_path, native_trainer_path, native_controller_path),
+        tmp_path / "LumbarLever.ssp")
     ours = nrm_run(capsys, package, tmp_path, "--stop-time", 45)
     theirs = cosim(package, INVERSE_OUT, tmp_path / "libcosim", stop=45.0)
     _same_inverse(theirs, ours)
