@@ -29,9 +29,10 @@ A1, OMEGA = 20 * DEG, math.pi / 2
 
 
 @pytest.fixture(scope="module")
-def packages(tmp_path_factory, fmu_path, trainer_path, controller_path):
-    return sp.build(tmp_path_factory.mktemp("ssp"), sp.fmus(fmu_path, trainer_path,
-                                                             controller_path))
+def packages(native_ssp):
+    """The native packages (the product's default; the Python-FMU packages
+    run in every engine in tests/test_ssp_engines.py)."""
+    return native_ssp
 
 
 # --- a third-party FMU that declares no units ------------------------------------------
@@ -259,8 +260,8 @@ def test_person8s_stack_gives_ten_repetitions_in_the_virtual_test(packages):
 def test_an_exported_set_follows_the_stack_rule(packages, tmp_path):
     """`nrm ssp export` for a new patient (Table 1 person 8) writes the stack
     the packaged set has (it wrote the bare simulated 10-RM, 12.92 kg: 9
-    repetitions), and the exported set lifts 10 in nrm's master and in the
-    virtual test."""
+    repetitions), and the exported set lifts 10 in nrm's master (that stack
+    lifts 10 in the virtual test too: the test above)."""
     subject = subject_for_row(next(r for r in TABLE1 if r[0] == 8))
     path = packages["LumbarTraining"]
     packaged = ssp.read_package(path).parameter_sets["person8"].parameters["m_stack"].value
@@ -269,4 +270,3 @@ def test_an_exported_set_follows_the_stack_rule(packages, tmp_path):
     assert m_stack == packaged == pset.parameters["m_stack"].value == 12.72
     final = ssp.run_package(path, parameter_set_file=out).final()
     assert final["controller.reps"] == 10 and final["controller.set_over"]
-    assert virtual_test(subject, m_stack).reps == 10
