@@ -92,11 +92,14 @@ ECOS = textwrap.dedent("""
 def engine_error(module, probe):
     """Why ``module`` cannot run here (None if it can); probed once per process."""
     if importlib.util.find_spec(module) is None:
-        return f"{module} is not installed (pip install {module})"
+        return f"{module} is not installed (pip install {module}; it is in the test extra)"
     run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                          timeout=120)
     if run.returncode != 0:
-        return f"{module} cannot load: {(run.stderr.strip().splitlines() or ['?'])[-1]}"
+        last = (run.stderr.strip().splitlines() or ["no message"])[-1]
+        if "libtbb" in last:
+            last += " (ecospy's binaries need the system's oneTBB: Debian's libtbb12)"
+        return f"{module} cannot load: {last}"
     return None
 
 

@@ -32,6 +32,8 @@ from pathlib import Path
 import pytest
 from fmpy import read_model_description, simulate_fmu
 
+import ssp_engines as engines
+
 pytestmark = pytest.mark.skipif(
     not sys.platform.startswith("linux"),
     reason="the FMU's Linux binary returns fmi2Error for rejected calls (its Windows binary "
@@ -51,32 +53,16 @@ MODE3_OUT = ["reps", "t_exhausted", "exhausted", "a_peak", "valid"]
 
 # --- engines ---------------------------------------------------------------------------
 
-def _engine_error(module):
-    """Why the engine cannot run here, or None."""
-    if importlib.util.find_spec(module) is None:
-        return f"{module} is not installed (pip install {module}; it is in the test extra)"
-    probe = {"libcosimpy": "from libcosimpy.CosimExecution import CosimExecution",
-             "ecospy": "import ecospy"}[module]
-    run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                         timeout=120)
-    if run.returncode != 0:
-        last = (run.stderr.strip().splitlines() or ["no message"])[-1]
-        if "libtbb" in last:
-            last += " (ecospy's binaries need the system's oneTBB: Debian's libtbb12)"
-        return f"{module} cannot load: {last}"
-    return None
-
-
 @pytest.fixture(scope="module")
 def libcosim():
-    error = _engine_error("libcosimpy")
+    error = engines.engine_error(*engines.PROBES["libcosim"])
     if error:
         pytest.skip(error)
 
 
 @pytest.fixture(scope="module")
 def ecos():
-    error = _engine_error("ecospy")
+    error = engines.engine_error(*engines.PROBES["ecos"])
     if error:
         pytest.skip(error)
 

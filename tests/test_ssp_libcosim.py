@@ -33,7 +33,7 @@ from nrm.frontends.cli import main
 from nrm.subject import PERSON2
 
 import ssp_packages as sp
-from ssp_engines import ECOS, LIBCOSIM
+from ssp_engines import ECOS, LIBCOSIM, PROBES
 from ssp_engines import engine_error as _engine_error
 from ssp_engines import run_driver as _run
 
@@ -50,14 +50,14 @@ TRAINING_OUT = {"trunk": ["reps", "fit", "phi", "valid"],
 
 @pytest.fixture(scope="module")
 def libcosim():
-    error = _engine_error("libcosimpy", "from libcosimpy.CosimExecution import CosimExecution")
+    error = _engine_error(*PROBES["libcosim"])
     if error:
         pytest.skip(error)
 
 
 @pytest.fixture(scope="module")
 def ecos():
-    error = _engine_error("ecospy", "import ecospy")
+    error = _engine_error(*PROBES["ecos"])
     if error:
         pytest.skip(error)
 
