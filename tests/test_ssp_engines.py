@@ -159,10 +159,10 @@ def _check_like_nrm(name, finals, ours):
     relative. LumbarTraining: the engines hand the outputs over after all
     FMUs stepped, our master in the order of the feedthrough; the controller
     takes the measured motion in fmi2DoStep only, so the set ends within a
-    tenth of a step (measured: 1e-9 s to 1e-4 s)."""
+    tenth of a step (see tests/test_ssp_libcosim.py)."""
     for stem, theirs in finals.items():
         for key, value in theirs.items():
-            if isinstance(value, bool) or isinstance(value, int):
+            if isinstance(value, (bool, int)):
                 assert value == ours[stem][key], (stem, key, value, ours[stem][key])
         if name == "LumbarInverse":
             assert theirs["trunk.t_exhausted"] == pytest.approx(
