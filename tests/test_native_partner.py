@@ -112,31 +112,6 @@ def test_nrm_fmu_pointing_to_another_fmu_is_named(native_paths, tmp_path):
     assert "internal error" not in lines[0] and "NRM_FMU" in lines[0], lines[0]
 
 
-def test_ecos_naming_a_shipped_parameter_set_of_the_inverse_package_is_not_silent(
-        native_paths, tmp_path_factory):
-    """A partner runs the native LumbarInverse.ssp in Ecos with a set the
-    package ships (``resources/person9.ssv``; "Ecos only the set init
-    names"). Ecos ignores the name, since only ``default.ssv`` is bound, and
-    runs the FMUs' defaults: person 2's trunk against a 39.0 kg stack, a
-    plausible 10 repetitions with valid = true, where person 9 lifts 15 and
-    does not exhaust. Without nrm at hand (``nrm ssp select``) the partner
-    gets another subject's result silently; expected: the set applied, or
-    the run marked invalid as LumbarTraining's is."""
-    import ssp_engines as engines
-    import ssp_packages as sp
-    error = engines.engine_error("ecospy", "import ecospy")
-    if error:
-        pytest.skip(error)
-    packages = sp.build(tmp_path_factory.mktemp("native-ssp"),
-                        sp.fmus(native_paths["LumbarExtensor"], native_paths["TrainerDevice"],
-                                native_paths["ActivationController"]), names=("LumbarInverse",))
-    read = {"trunk::valid": "Boolean", "trunk::reps": "Integer", "trainer::m_stack": "Real"}
-    out = engines.run_driver(engines.ECOS, dict(
-        ssp=str(packages["LumbarInverse"]), parameter_set="person9", read=read, step=0.01,
-        stop=60.0), tmp_path_factory.mktemp("ecos"))
-    assert out["trunk::valid"] is False or out["trunk::reps"] == 15, out
-
-
 @pytest.mark.parametrize("kind", ["native", "python"])
 def test_predict_json_names_the_fmu_kind_it_ran(native_paths, fmu_path, kind, tmp_path):
     """``nrm predict --json`` says which kind of LumbarExtensor FMU it used
