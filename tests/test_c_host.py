@@ -7,6 +7,7 @@ variables, no LD_PRELOAD): the FMU's native bridge finds libpython itself
 (see ``fmu_src/native/README.md``). Needs a C compiler.
 """
 
+import json
 import os
 import re
 import shutil
@@ -170,26 +171,53 @@ def test_a_logger_that_frees_the_instance(c_host):
     assert FREEING in out, out
 
 
-@pytest.mark.parametrize("scenario", ["run", "reject", "concurrent", "reenter", "hardening",
-                                      "freeing", "calls"])
-def test_c_host_under_valgrind_has_no_invalid_access(c_host, scenario):
+VALGRIND_SCENARIOS = ("run", "reject", "concurrent", "reenter", "hardening", "freeing",
+                      "calls")
+
+
+@pytest.fixture(scope="module")
+def valgrind_run(c_host, build_once):
+    """(exit code, {scenario: its part of the output}): every scenario of
+    VALGRIND_SCENARIOS in one host process under valgrind (the host loads,
+    runs and unloads the FMU once per scenario, so the embedded Python
+    starts under valgrind once, not seven times), made once per test run.
+    valgrind's reports go to the same pipe as the host's line-buffered
+    output, so each lands in the part of the scenario that caused it."""
+    valgrind = shutil.which("valgrind")
+    if valgrind is None:
+        pytest.skip("needs valgrind")
+
+    def make(path):
+        host, unzipped = c_host
+        run = subprocess.run([valgrind, "--error-exitcode=99", "--num-callers=30", str(host),
+                              str(unzipped), "-", ",".join(VALGRIND_SCENARIOS)],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                             env=_python_free_env(PYTHONMALLOC="malloc"), timeout=1200)
+        path.write_text(json.dumps({"code": run.returncode, "out": run.stdout}))
+
+    run = json.loads(build_once("c_host/valgrind.json", make).read_text())
+    parts = re.split(r"^SCENARIO (\w+)\n", run["out"], flags=re.M)
+    return run["code"], dict(zip(parts[1::2], parts[2::2])), parts[0]
+
+
+@pytest.mark.parametrize("scenario", VALGRIND_SCENARIOS)
+def test_c_host_under_valgrind_has_no_invalid_access(valgrind_run, scenario):
     """One short run (instantiate, one 48 s step, reset, a rejected value,
     free, unload; the bridge's own rejections; two instances from two
     threads; a logger that calls back; garbage pointers, short buffers and
     bad states) under valgrind with Python's allocator replaced by malloc.
+    The scenarios run one after the other in one valgrind process (see
+    ``valgrind_run``); each test checks its own scenario's part.
 
     CPython 3.11 itself reports uses of uninitialised values (int.from_bytes
     leaves a digit unset, gh-issues on maybe_small_long), so the exit code
     (99 on any error) is not the criterion: no invalid read, write or free
     anywhere, and no error raised in the FMU's binary itself.
     """
-    valgrind = shutil.which("valgrind")
-    if valgrind is None:
-        pytest.skip("needs valgrind")
-    code, out = _run(c_host, "-", scenario,
-                     wrapper=(valgrind, "--error-exitcode=99", "--num-callers=30"),
-                     PYTHONMALLOC="malloc", timeout=600)
-    assert code in (0, 99), out[-3000:]
+    code, parts, head = valgrind_run
+    assert code in (0, 99), (head + "".join(parts.values()))[-3000:]
+    assert scenario in parts, f"scenario {scenario} did not run: {sorted(parts)}"
+    out = (head if scenario == VALGRIND_SCENARIOS[0] else "") + parts[scenario]
     assert "UNLOADED mappings=0" in out, out[-3000:]
     expected = {"run": [RUN, BAD_MESSAGE], "reject": ["valid=0 step=3"],
                 "concurrent": ["logger=ok"], "reenter": ["REENTER set=3 exit=3 step=3"],
@@ -339,26 +367,29 @@ CHANGED_LINE = ('Var("h_S", P, "Real", _default("h_S"), "m",',
 
 
 @pytest.fixture(scope="module")
-def other_build(tmp_path_factory):
+def other_build(build_once):
     """LumbarExtensor.fmu built from a copy of the sources with one line
     changed (the default sitting shoulder height): another GUID, other
-    results."""
-    root = tmp_path_factory.mktemp("other_build")
-    here = HERE.parent
-    shutil.copytree(here / "fmu_src", root / "fmu_src",
-                    ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copytree(here / "nrm", root / "nrm", ignore=shutil.ignore_patterns("__pycache__"))
-    model = root / "fmu_src" / "lumbar_extensor" / "nrm_lumbar_model.py"
-    text = model.read_text()
-    assert text.count(CHANGED_LINE[0]) == 1
-    model.write_text(text.replace(*CHANGED_LINE))
-    fmu = root / "LumbarExtensor.fmu"
-    env = dict(os.environ, PYTHONPATH=str(root))
-    subprocess.run([sys.executable, "-m", "nrm.fmi.build_cli", "--fmu", "LumbarExtensor",
-                    "--output", str(fmu)], cwd=root, env=env, check=True,
-                   capture_output=True)
-    zipfile.ZipFile(fmu).extractall(root / "unzipped")
-    return fmu, root / "unzipped"
+    results. Built once per test run for all workers."""
+    def make(root):
+        root.mkdir(exist_ok=True)
+        here = HERE.parent
+        for part in ("fmu_src", "nrm"):
+            shutil.copytree(here / part, root / part, dirs_exist_ok=True,
+                            ignore=shutil.ignore_patterns("__pycache__"))
+        model = root / "fmu_src" / "lumbar_extensor" / "nrm_lumbar_model.py"
+        text = model.read_text()
+        assert text.count(CHANGED_LINE[0]) == 1
+        model.write_text(text.replace(*CHANGED_LINE))
+        fmu = root / "LumbarExtensor.fmu"
+        env = dict(os.environ, PYTHONPATH=str(root))
+        subprocess.run([sys.executable, "-m", "nrm.fmi.build_cli", "--fmu", "LumbarExtensor",
+                        "--output", str(fmu)], cwd=root, env=env, check=True,
+                       capture_output=True)
+        zipfile.ZipFile(fmu).extractall(root / "unzipped")
+
+    root = build_once("c_host/other_build", make)
+    return root / "LumbarExtensor.fmu", root / "unzipped"
 
 
 def _fit_after_20_s(path):

@@ -9,7 +9,9 @@
  * usage: host <extracted FMU dir> [GUID to pass instead of the model's, or -]
  *             [scenario]
  *
- * Scenarios (each prints lines the tests look for, then unloads):
+ * Scenarios (each prints lines the tests look for, then unloads; several,
+ * comma-separated, run one after the other in one process, each after a
+ * line "SCENARIO <name>"):
  *   run          (default) instantiate, a 48 s step, reset, a rejected value
  *   instantiate  instantiate only; exit status 0 whether it worked or not
  *   reject       calls the bridge itself refuses (NULL arrays, an unknown
@@ -202,9 +204,8 @@ static void *call_a(void *arg) {
     return NULL;
 }
 
-int main(int argc, char **argv) {
+static int run_scenario(int argc, char **argv, const char *scenario) {
     char lib_path[4096], resources[4096], guid[256] = "";
-    const char *scenario = argc > 3 ? argv[3] : "run";
     void *lib;
     fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
     fmi2Component c;
@@ -495,6 +496,26 @@ int main(int argc, char **argv) {
     if (dlclose(lib) != 0) { printf("dlclose failed: %s\n", dlerror()); return 1; }
     printf("UNLOADED mappings=%d\n", mappings_of("/binaries/linux64/LumbarExtensor.so"));
     return 0;
+}
+
+/* The scenario argument may name several, comma-separated ("run,reject"):
+ * each loads, runs and unloads the FMU in turn in this one process, after a
+ * line "SCENARIO <name>" (so a run under valgrind pays the embedded Python's
+ * start once); the first that fails ends the host with its status. */
+int main(int argc, char **argv) {
+    char list[1024], *name, *comma;
+    int status = 0, several;
+    if (argc < 2) return 2;
+    snprintf(list, sizeof list, "%s", argc > 3 ? argv[3] : "run");
+    several = strchr(list, ',') != NULL;
+    setvbuf(stdout, NULL, _IOLBF, 0);   /* in order with valgrind's stderr */
+    for (name = list; status == 0 && name; name = comma ? comma + 1 : NULL) {
+        comma = strchr(name, ',');
+        if (comma) *comma = '\0';
+        if (several) printf("SCENARIO %s\n", name);
+        status = run_scenario(argc, argv, name);
+    }
+    return status;
 }
 
 static int run_other(const char *dir, const char *id, fmi2CallbackFunctions *cb,
