@@ -1,9 +1,10 @@
 """Two builds of the same sources give the same FMU.
 
 Built twice (nrm.fmi.build.build_in_subprocess) into two temporary
-folders: the same modelDescription.xml byte for byte, the same entries in
-the same (sorted) order with fixed time stamps and permissions, every
-non-binary entry byte for byte the same, and the same results. The compiled
+folders (the test run's own build and one more): the same
+modelDescription.xml byte for byte, the same entries in the same (sorted)
+order with fixed time stamps and permissions, every non-binary entry byte
+for byte the same, and the same results. The compiled
 binaries, and so the whole archive, are the same as long as the C compiler
 is deterministic (test_whole_archive_is_byte_identical says so if not).
 """
@@ -24,9 +25,11 @@ BINARY_SUFFIXES = (".so", ".dll", ".dylib")
 
 
 @pytest.fixture(scope="module")
-def two_builds(tmp_path_factory):
-    return [build_in_subprocess(tmp_path_factory.mktemp(f"build{i}") / f"{MODEL_IDENTIFIER}.fmu")
-            for i in (1, 2)]
+def two_builds(fmu_path, tmp_path_factory):
+    """The test run's own build (conftest's ``fmu_path``, made the same way)
+    and a second one into a folder of its own."""
+    again = tmp_path_factory.mktemp("build2") / f"{MODEL_IDENTIFIER}.fmu"
+    return [fmu_path, build_in_subprocess(again)]
 
 
 def _entries(path):
