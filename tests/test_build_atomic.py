@@ -19,18 +19,28 @@ from nrm.fmi import build as fmu_build
 from nrm.fmi.build import MODEL_IDENTIFIER, build_in_subprocess
 
 # Runs the build's command line with one step made to fail. argv: failure,
-# output. "writing" fails after 5 entries have gone into the temporary file
-# in the destination folder, "interrupt" does the same with a
-# KeyboardInterrupt, "pythonfmu" fails before anything is written there.
+# output, the test run's built FMU. "writing" fails after 5 entries have
+# gone into the temporary file in the destination folder, "interrupt" does
+# the same with a KeyboardInterrupt, "pythonfmu" fails before anything is
+# written there. The two that fail while writing take the native bridge's
+# binary from the built FMU instead of compiling it again (the bridge is
+# not what they check; the build's other steps all run).
 DRIVER = textwrap.dedent("""
-    import os, sys
+    import os, sys, zipfile
     from pathlib import Path
     import nrm.fmi.build as b
 
-    failure, output = sys.argv[1], Path(sys.argv[2])
+    failure, output, built = sys.argv[1], Path(sys.argv[2]), sys.argv[3]
 
     if failure in ("writing", "interrupt"):
         real, count = b._zip_info, [0]
+
+        def bridge_of_the_built_fmu(out_path):
+            with zipfile.ZipFile(built) as z:
+                Path(out_path).write_bytes(z.read(b.spec_of(b.MODEL_IDENTIFIER).linux_binary))
+            return True
+
+        b._compile_bridge = bridge_of_the_built_fmu
 
         def failing(name, date_time):
             count[0] += 1
@@ -63,11 +73,11 @@ def _snapshot(folder):
             for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-def _failing_build(failure, output):
+def _failing_build(failure, output, built):
     env = dict(os.environ)
     root = str(fmu_build.SOURCE_DIR.parent)
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    return subprocess.run([sys.executable, "-c", DRIVER, failure, str(output)],
+    return subprocess.run([sys.executable, "-c", DRIVER, failure, str(output), str(built)],
                           capture_output=True, text=True, env=env, timeout=300)
 
 
@@ -82,7 +92,7 @@ def test_failed_build_leaves_dist_as_it_was(fmu_path, tmp_path, failure, before)
         shutil.copy2(fmu_path, output)
     expected = _snapshot(dist)
 
-    run = _failing_build(failure, output)
+    run = _failing_build(failure, output, fmu_path)
 
     assert run.returncode != 0, "the injected failure must fail the build"
     marker = {"writing": "injected failure while writing the FMU",

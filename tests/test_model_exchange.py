@@ -290,11 +290,18 @@ def python_bench(fmu_path, trainer_path, controller_path):
 
 
 @pytest.fixture(scope="module")
-def virtual_10rm(python_bench):
-    """``nrm virtual-test``'s 10-RM for Person 2 with the stack's inertia."""
+def virtual_10rm(python_bench, build_once):
+    """``nrm virtual-test``'s 10-RM (kg) for Person 2 with the stack's
+    inertia, computed once per test run for all workers (the tests that
+    compare with it may run on different ones)."""
     from nrm.experiments.virtual_test import virtual_nrm
     from nrm.subject import PERSON2
-    return virtual_nrm(PERSON2, 10, trainer=STACK, tolerance=0.01, bench=python_bench)
+
+    def make(path):
+        result = virtual_nrm(PERSON2, 10, trainer=STACK, tolerance=0.01, bench=python_bench)
+        path.write_text(repr(float(result.load_kg)))
+
+    return float(build_once("model_exchange/virtual_10rm_kg.txt", make).read_text())
 
 
 @pytest.mark.parametrize("law", ["written out", "controller ME FMU"])
@@ -308,18 +315,18 @@ def test_closed_loop_10rm_agrees_with_virtual_test(me_paths, native3_dir, virtua
     from me_closed_loop import closed_loop_nrm
     from nrm.experiments.virtual_test import virtual_nrm
     from nrm.subject import PERSON2
-    cs = virtual_10rm
+    cs_kg = virtual_10rm
     controller = (native3_dir / "me" / "ActivationController.fmu"
                   if law == "controller ME FMU" else None)
-    me = closed_loop_nrm(me_paths["2.0"], PERSON2, 10, 0.5 * cs.load_kg, 1.5 * cs.load_kg,
+    me = closed_loop_nrm(me_paths["2.0"], PERSON2, 10, 0.5 * cs_kg, 1.5 * cs_kg,
                          tmp_path, tolerance=0.01, controller_me=controller)
-    print(f"closed-loop ME 10-RM ({law}) {me:.4f} kg, virtual-test {cs.load_kg:.4f} kg")
-    assert abs(me - cs.load_kg) <= 0.01 * cs.load_kg
+    print(f"closed-loop ME 10-RM ({law}) {me:.4f} kg, virtual-test {cs_kg:.4f} kg")
+    assert abs(me - cs_kg) <= 0.01 * cs_kg
     if controller is not None:
         return
     # the stack's inertia matters at this precision: without it the 10-RM moves
     plain = virtual_nrm(PERSON2, 10, tolerance=0.01, bench=python_bench)
-    assert plain.load_kg - cs.load_kg > 0.005 * cs.load_kg
+    assert plain.load_kg - cs_kg > 0.005 * cs_kg
 
 
 def test_closed_loop_stable_where_cosimulation_at_200ms_is_not(me_paths, python_bench,

@@ -9,6 +9,7 @@ gcc-mingw-w64-x86-64) and wine (Debian wine64), valgrind its own; each
 part skips, saying what is missing.
 """
 
+import json
 import math
 import re
 import shutil
@@ -27,32 +28,54 @@ MODELS = ("LumbarExtensor", "TrainerDevice", "ActivationController")
 
 # --- fixtures -----------------------------------------------------------------------
 
+def _host_once(build_once, key, build):
+    """The host ``build(folder)`` makes (None without its compiler),
+    compiled once per test run for all workers."""
+    def make(folder):
+        folder.mkdir(exist_ok=True)
+        exe = build(folder)
+        (folder / "exe.txt").write_text(exe.name if exe else "")
+
+    folder = build_once(key, make)
+    name = (folder / "exe.txt").read_text()
+    return folder / name if name else None
+
+
 @pytest.fixture(scope="module")
-def linux_host(tmp_path_factory):
-    exe = fh.build_linux_host(tmp_path_factory.mktemp("host_linux64"))
+def linux_host(build_once):
+    exe = _host_once(build_once, "fmu_script/linux64", fh.build_linux_host)
     if exe is None:
         pytest.skip("needs a C compiler (cc)")
     return exe
 
 
 @pytest.fixture(scope="module")
-def windows_host(tmp_path_factory):
-    exe = fh.build_windows_host(tmp_path_factory.mktemp("host_win64"))
+def windows_host(build_once):
+    exe = _host_once(build_once, "fmu_script/win64", fh.build_windows_host)
     if exe is None:
         pytest.skip(f"needs {fh.MINGW} (Debian package gcc-mingw-w64-x86-64)")
     return exe
 
 
 @pytest.fixture(scope="module")
-def wine(tmp_path_factory, windows_host):
+def wine(build_once, windows_host):
+    """One wine prefix for the test run, initialised once (its first start
+    takes most of a wine run's time) and shared by all workers: wine runs
+    any number of processes in one prefix, and its server ends by itself
+    after the last one."""
     if not Path(fh.WINE).exists():
         pytest.skip(f"needs wine ({fh.WINE}, Debian package wine64)")
-    w = fh.Wine(tmp_path_factory.mktemp("wineprefix"))
-    first = w.run(windows_host)   # the first start initialises the prefix
-    if first.returncode != 2 or "usage: fmu_script" not in first.stderr:
-        pytest.skip(f"wine does not run the win64 host: {first.stderr[-500:]}")
-    yield w
-    w.close()
+
+    def make(folder):
+        folder.mkdir(exist_ok=True)
+        first = fh.Wine(folder / "prefix").run(windows_host)
+        (folder / "first.json").write_text(json.dumps([first.returncode, first.stderr]))
+
+    folder = build_once("wine", make)
+    code, stderr = json.loads((folder / "first.json").read_text())
+    if code != 2 or "usage: fmu_script" not in stderr:
+        pytest.skip(f"wine does not run the win64 host: {stderr[-500:]}")
+    return fh.Wine(folder / "prefix")
 
 
 @pytest.fixture(scope="module")
