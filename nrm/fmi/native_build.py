@@ -36,6 +36,7 @@ import subprocess
 import sys
 import tempfile
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -173,6 +174,17 @@ def compile_win64(folder, sources, out_name):
     return folder / out_name
 
 
+def compile_both(folder, sources, name, win64=True):
+    """``(linux64 .so, win64 .dll or None)`` of ``sources`` in ``folder``:
+    the two compilers run side by side (each its own process, its own
+    output file), so a build takes the longer of the two, not their sum.
+    A failure raises the linux64 one's error first, as when run in turn."""
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        so = pool.submit(compile_linux, folder, sources, f"{name}.so")
+        dll = pool.submit(compile_win64, folder, sources, f"{name}.dll") if win64 else None
+        return so.result(), dll.result() if dll is not None else None
+
+
 #: Which FMU suits whom: one sentence for the native FMU's documentation.
 WHICH_FMU = ("Which FMU for whom: this native FMU (C, no Python inside, linux64 and "
              "win64) for Simulink, Dymola, OpenModelica, dSPACE, real-time and "
@@ -253,10 +265,9 @@ def build_native(spec, output, twin=None, win64=True):
         src.mkdir()
         generate_sources(spec, guid_of(xml), src)
         sources = _copy_sources(spec, src)
-        so = compile_linux(src, sources, f"{spec.name}.so")
+        so, dll = compile_both(src, sources, spec.name, win64)
         binaries = [(f"binaries/linux64/{spec.name}.so", so.read_bytes())]
         if win64:
-            dll = compile_win64(src, sources, f"{spec.name}.dll")
             binaries.append((f"binaries/win64/{spec.name}.dll", dll.read_bytes()))
         docs = _native_docs(spec, tmp / "documentation", docs)
         note = NOTE.format(name=spec.name, folder=spec.folder,

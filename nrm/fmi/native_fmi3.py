@@ -413,8 +413,7 @@ def build_variant(spec, output, kind, twin=None):
                 api, shared = "fmi3_api.c", FMI3_ME_SOURCES
         _nb.generate_sources(spec, guid_c, src)
         sources = _copy(shared, spec.sources + extra, src)
-        so = _nb.compile_linux(src, defines + sources, f"{spec.name}.so")
-        dll = _nb.compile_win64(src, defines + sources, f"{spec.name}.dll")
+        so, dll = _nb.compile_both(src, defines + sources, spec.name)
         linux, windows = PLATFORMS[3 if kind in ("fmi3", "me3") else 2]
         note = NOTE.format(kind=kind, name=spec.name, folder=spec.folder, api=api,
                            linux=linux, windows=windows, what=_WHAT[kind]).encode("utf-8")
