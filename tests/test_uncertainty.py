@@ -32,8 +32,18 @@ NOISE = 2.0
 REPS = 10
 
 
-def _fitted(seed, session, model="exact-lag"):
-    fit = fit_mvc(emulate_mvc(PERSON2, noise=NOISE, seed=seed, session=session), model=model)
+def _noisy(clean, seed):
+    """``clean`` (a noise-free emulation of PERSON2) with the sensor noise
+    that ``emulate_mvc(PERSON2, noise=NOISE, seed=seed)`` adds: the same
+    recording without running the FMU again."""
+    noise = np.random.default_rng(seed).normal(0.0, NOISE, clean.moment.size)
+    return MvcRecording(clean.time, clean.moment + noise)
+
+
+def _fitted(seed, session, model="exact-lag", clean=None):
+    rec = (emulate_mvc(PERSON2, noise=NOISE, seed=seed, session=session) if clean is None
+           else _noisy(clean, seed))
+    fit = fit_mvc(rec, model=model)
     return PERSON2.with_theta(*fit.theta), fit
 
 
@@ -50,13 +60,18 @@ def test_coverage_over_seeds(session):
     searches per recording) over the first 150. Acceptance: the central
     99.9 % of Binomial(n, 0.95): 271..296 of 300 and 132..149 of 150. An
     interval of 90 % true coverage passes the first at most half the time,
-    one of 68 % (one SD instead of 1.96) never."""
+    one of 68 % (one SD instead of 1.96) never. The FMU emulates the
+    noise-free MVC once; each seed adds its noise as emulate_mvc does
+    (checked on seed 0)."""
+    clean = emulate_mvc(PERSON2, session=session)
+    np.testing.assert_array_equal(
+        _noisy(clean, 0).moment, emulate_mvc(PERSON2, noise=NOISE, seed=0, session=session).moment)
     true_cf = closed_form_nrm(PERSON2, REPS).load_kg
     true_sim = simulated_nrm(PERSON2, REPS, tolerance=1e-5, session=session).load_kg
     n_cf, n_sim = 300, 150
     hits_cf = hits_sim = 0
     for seed in range(n_cf):
-        subject, fit = _fitted(seed, session)
+        subject, fit = _fitted(seed, session, clean=clean)
         cf = monte_carlo_interval(subject, REPS, fit, "closed-form")
         hits_cf += cf.low_kg <= true_cf <= cf.high_kg
         if seed < n_sim:

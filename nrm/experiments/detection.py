@@ -784,7 +784,9 @@ def with_detection_uncertainty(fit, parts):
     from scipy.special import stdtrit
 
     from nrm.experiments.mvc import PARAMETERS
-    from nrm.formulas.analytic import mvc_moment, mvc_moment_exact_lag, mvc_moment_jacobian
+    from nrm.formulas.analytic import (
+        mvc_moment, mvc_moment_exact_lag, mvc_moment_exact_lag_jacobian, mvc_moment_jacobian,
+    )
     if not any(b or o for _, b, o in parts):
         return fit
     cov = np.array(fit.covariance, dtype=float)
@@ -793,16 +795,8 @@ def with_detection_uncertainty(fit, parts):
     theta = np.array(fit.theta)
     curve = mvc_moment if fit.model == "eq13" else mvc_moment_exact_lag
     t_all = np.concatenate([np.asarray(t, dtype=float) for t, _, _ in parts])
-    if fit.model == "eq13":
-        J = mvc_moment_jacobian(t_all, *theta)
-    else:
-        J = np.empty((t_all.size, 4))
-        for i in range(4):
-            step = 1e-6 * max(abs(theta[i]), 1e-3)
-            up, down = theta.copy(), theta.copy()
-            up[i] += step
-            down[i] -= step
-            J[:, i] = (curve(t_all, *up) - curve(t_all, *down)) / (2 * step)
+    J = (mvc_moment_jacobian if fit.model == "eq13" else mvc_moment_exact_lag_jacobian)(
+        t_all, *theta)
     try:
         A = np.linalg.inv(J.T @ J)
     except np.linalg.LinAlgError:

@@ -18,7 +18,9 @@ from scipy.optimize import least_squares
 from scipy.signal import lfilter
 from scipy.special import stdtrit
 
-from nrm.formulas.analytic import mvc_moment, mvc_moment_exact_lag, mvc_moment_jacobian
+from nrm.formulas.analytic import (
+    mvc_moment, mvc_moment_exact_lag, mvc_moment_exact_lag_jacobian, mvc_moment_jacobian,
+)
 from nrm.fmi.session import shared_session
 from nrm.limits import limit
 
@@ -388,7 +390,10 @@ def fit_samples(t, m, model="eq13", x0=None):
     lo, hi = (np.array(b, dtype=float) for b in zip(*BOUNDS.values()))
     x0 = initial_guess(t, m) if x0 is None else np.clip(np.asarray(x0, dtype=float), lo, hi)
     curve = mvc_moment if model == "eq13" else mvc_moment_exact_lag
-    jacobian = (lambda x: mvc_moment_jacobian(t, *x)) if model == "eq13" else "2-point"
+    model_jacobian = mvc_moment_jacobian if model == "eq13" else mvc_moment_exact_lag_jacobian
+
+    def jacobian(x):
+        return model_jacobian(t, *x)
 
     def solve(start):
         return least_squares(
@@ -426,7 +431,7 @@ def fit_samples(t, m, model="eq13", x0=None):
     n, p = t.size, 4
     resid = result.fun
     dof = max(n - p, 1)
-    jac = mvc_moment_jacobian(t, *x) if model == "eq13" else result.jac
+    jac = model_jacobian(t, *x)
     # Recordings stacked for a joint fit start where the time goes back.
     starts = [0] + [int(i) + 1 for i in np.nonzero(np.diff(t) <= 0)[0]]
     rho = 0.0

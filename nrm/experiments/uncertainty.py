@@ -61,7 +61,7 @@ from scipy.special import ndtri
 from nrm.experiments.mvc import BOUNDS, PARAMETERS
 from nrm.limits import is_number
 from nrm.experiments.repetition_maximum import simulated_nrm
-from nrm.formulas.analytic import check_reps, closed_form_nrm, eq21
+from nrm.formulas.analytic import check_reps, closed_form_nrm, eq21, eq21_array
 
 LEVEL = 0.95
 #: Monte Carlo draws for the closed form's interval, and their seed.
@@ -219,6 +219,10 @@ def _nrm_function(subject, reps, method, fit_tilde, session, tolerance):
 
         def f(theta):
             return eq21(reps, float(theta[0]), float(theta[3]), float(theta[2]), **const)[1]
+
+        def many(samples):      # eq. (21) on all draws at once (numpy), as eq21 per draw
+            return eq21_array(reps, samples[:, 0], samples[:, 3], samples[:, 2], **const)
+        f.many = many
     elif method == "closed-form":
         def f(theta):
             return closed_form_nrm(subject.with_theta(*theta), reps, fit_tilde=fit_tilde).load_kg
@@ -310,7 +314,8 @@ def monte_carlo_interval(subject, reps, fit, method="closed-form", draws=CLOSED_
     cov = covariance_of(fit)
     f = _nrm_function(subject, reps, method, fit_tilde, session, tolerance)
     samples, rejected = theta_draws(theta, cov, draws, seed)
-    values = np.array([f(row) for row in samples])
+    many = getattr(f, "many", None)
+    values = many(samples) if many else np.array([f(row) for row in samples])
     low, high = np.quantile(values, [(1.0 - level) / 2.0, (1.0 + level) / 2.0])
     warnings = []
     if rejected > MAX_REJECTED:

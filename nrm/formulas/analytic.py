@@ -69,6 +69,44 @@ def mvc_moment_exact_lag(t, M_max, T_s, fit_min, T_fat):
     return M_max * (fit_min * -np.expm1(-t / T_s) + (1.0 - fit_min) * transfer)
 
 
+#: Within this of T_s = T_fat, the exact-lag curve's partials are taken by
+#: central differences: the closed forms below cancel there, to about
+#: 1e-16 / (1 - T_s/T_fat)^2.
+EXACT_LAG_NEAR_EQUAL = 1e-4
+
+
+def mvc_moment_exact_lag_jacobian(t, M_max, T_s, fit_min, T_fat):
+    """Partial derivatives of :func:`mvc_moment_exact_lag` w.r.t. (M_max
+    [N.m], T_s [s], fit_min, T_fat [s]), shape ``(len(t), 4)`` [N.m per unit].
+
+    With L = 1 - e^(-t/T_s), D = e^(-t/T_fat) - e^(-t/T_s) and q = T_fat /
+    (T_fat - T_s) the curve is M_max (fit_min L + (1 - fit_min) D q); where
+    T_s and T_fat are within :data:`EXACT_LAG_NEAR_EQUAL` of each other,
+    central differences of the curve (relative step 1e-6).
+    """
+    t = np.asarray(t, dtype=float)
+    theta = np.array([M_max, T_s, fit_min, T_fat], dtype=float)
+    jac = np.empty((t.size, 4))
+    if abs(1.0 - T_s / T_fat) < EXACT_LAG_NEAR_EQUAL:
+        for i in range(4):
+            step = 1e-6 * max(abs(theta[i]), 1e-3)
+            up, down = theta.copy(), theta.copy()
+            up[i] += step
+            down[i] -= step
+            jac[:, i] = (mvc_moment_exact_lag(t, *up) - mvc_moment_exact_lag(t, *down)) / (
+                2 * step)
+        return jac
+    e_s, e_f = np.exp(-t / T_s), np.exp(-t / T_fat)
+    lag, d = -np.expm1(-t / T_s), e_f - e_s
+    q = T_fat / (T_fat - T_s)
+    d_ts = -t / T_s ** 2 * e_s                  # dL/dT_s = dD/dT_s
+    jac[:, 0] = fit_min * lag + (1.0 - fit_min) * d * q
+    jac[:, 1] = M_max * (fit_min * d_ts + (1.0 - fit_min) * (d_ts * q + d * q * q / T_fat))
+    jac[:, 2] = M_max * (lag - d * q)
+    jac[:, 3] = M_max * (1.0 - fit_min) * (t / T_fat ** 2 * e_f * q - d * q * q * T_s / T_fat ** 2)
+    return jac
+
+
 @dataclass(frozen=True)
 class ClosedFormNRM:
     """Result of eq. (21).
@@ -136,6 +174,18 @@ def eq21(reps, M_max, T_fat, fit_tilde, Theta, r_load, A1, Omega, fl, fv, g):
     lam = _eq21_lambda(t_m, T_fat, fit_tilde, eta, tau, math.log, math.log1p,
                        _lambertw_of_exp)
     return t_m, lam / per_kg, lam, eta
+
+
+def eq21_array(reps, M_max, T_fat, fit_tilde, Theta, r_load, A1, Omega, fl, fv, g):
+    """The N-RM [kg] of :func:`eq21` for arrays of M_max [N.m], T_fat [s] and
+    fit~ (numpy, broadcast; no range checks): a Monte Carlo's draws at once.
+    fit~ below :data:`FIT_TILDE_FLOOR` is evaluated there, as by eq21."""
+    fit_tilde = np.maximum(fit_tilde, FIT_TILDE_FLOOR)
+    t_m = reps * 2.0 * math.pi / Omega
+    per_kg, eta, tau = paper_groups(M_max, T_fat, fit_tilde, Theta, r_load, A1, Omega, fl, fv,
+                                    g)
+    return _eq21_lambda(t_m, T_fat, fit_tilde, eta, tau, np.log, np.log1p,
+                        _lambertw_of_exp_array) / per_kg
 
 
 def _lambertw_of_exp(log_z):
@@ -374,8 +424,4 @@ def closed_form_nrm_array(M_max, T_fat, fit_min, Theta, r_load, reps=10, A1=None
         if np.any(bad):
             value = x[bad].flat[0] if x.ndim else float(x)
             raise ValueError(f"{name} = {value!r} is out of range; allowed: {allowed}")
-    f = np.maximum(f, FIT_TILDE_FLOOR)           # as eq21: no overflow for subnormal f
-    t_m = reps * (2.0 * math.pi) / Omega
-    per_kg, eta, tau = paper_groups(M_max, T_fat, f, Theta, r_load, A1, Omega, fl_bar, fv_bar, g)
-    return _eq21_lambda(t_m, T_fat, f, eta, tau, np.log, np.log1p,
-                        _lambertw_of_exp_array) / per_kg
+    return eq21_array(reps, M_max, T_fat, f, Theta, r_load, A1, Omega, fl_bar, fv_bar, g)
