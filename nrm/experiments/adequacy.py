@@ -63,6 +63,11 @@ def moving_median(y, w=5):
     """The running median of ``y`` over ``w`` samples (``y`` itself if shorter)."""
     if y.size < w:
         return y.copy()
+    if w % 2:
+        # The same order statistic over the same windows (the ends padded
+        # with the nearest sample), in scipy's O(n log w) filter.
+        from scipy.ndimage import median_filter
+        return median_filter(np.asarray(y, dtype=float), size=w, mode="nearest")
     h = w // 2
     pad = np.r_[np.full(h, y[0]), y, np.full(h, y[-1])]
     windows = np.lib.stride_tricks.sliding_window_view(pad, w)
