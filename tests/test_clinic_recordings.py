@@ -305,12 +305,37 @@ def _nrm(*args, cwd):
                           text=True, cwd=cwd, timeout=600)
 
 
+def _nrm_in_process(*args, cwd):
+    """As :func:`_nrm`, through the CLI's main in this process (no interpreter
+    to start): ``returncode``, ``stdout``, ``stderr``; a RuntimeWarning fails
+    the test, as ``-W error::RuntimeWarning`` fails the process."""
+    import io
+    import types
+    import warnings
+    from contextlib import redirect_stderr, redirect_stdout
+
+    from nrm.frontends.cli import main
+    out, err = io.StringIO(), io.StringIO()
+    here = os.getcwd()
+    os.chdir(cwd)
+    try:
+        with warnings.catch_warnings(record=True) as caught, redirect_stdout(out), \
+                redirect_stderr(err):
+            warnings.simplefilter("always")
+            code = main([str(a) for a in args])
+    finally:
+        os.chdir(here)
+    assert not [w for w in caught if issubclass(w.category, RuntimeWarning)], caught
+    return types.SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
+
+
 def test_cli_end_to_end_with_the_fmu(tmp_path):
     """nrm prescribe --strict on a device export with a summary line and a
     spike (simulated N-RM through the real FMU): exit 0, the notes printed
     as notes, the starting load a multiple of --weight-step; clipping makes
     --strict exit 3; /dev/zero, .xls and --filter-hz above Nyquist are one
-    line and exit 2."""
+    line and exit 2. The good run and /dev/zero as processes, the others
+    through the CLI's main in this process."""
     t, m, _, _ = recording(seed=11, spikes=[(10.0, [250.0, 400.0, 200.0])])
     good = write(tmp_path / "good.csv", t, m, "device", summary=True)
     p = _nrm("prescribe", "--mvc", good, *BODY, "--strict", "--weight-step", "2.5", "--json",
@@ -324,13 +349,13 @@ def test_cli_end_to_end_with_the_fmu(tmp_path):
     assert start > 0 and math.isclose(start / 2.5, round(start / 2.5), abs_tol=1e-9)
     t, m, _, _ = recording(seed=12, clip=100.0)
     clipped = write(tmp_path / "clipped.csv", t, m)
-    p = _nrm("prescribe", "--mvc", clipped, *BODY, "--strict", "--method", "closed-form",
-             cwd=tmp_path)
+    p = _nrm_in_process("prescribe", "--mvc", clipped, *BODY, "--strict", "--method",
+                        "closed-form", cwd=tmp_path)
     assert p.returncode == 3 and "UNRELIABLE" in p.stdout and "clipped" in p.stdout
     (tmp_path / "old.xls").write_bytes(b"\xd0\xcf\x11\xe0" + bytes(10))
-    for args in (["--mvc", "/dev/zero"], ["--mvc", "old.xls"],
-                 ["--mvc", good, "--filter-hz", "5000"]):
-        p = _nrm("predict", *args, *BODY, "--method", "closed-form", cwd=tmp_path)
+    for run, args in ((_nrm, ["--mvc", "/dev/zero"]), (_nrm_in_process, ["--mvc", "old.xls"]),
+                      (_nrm_in_process, ["--mvc", good, "--filter-hz", "5000"])):
+        p = run("predict", *args, *BODY, "--method", "closed-form", cwd=tmp_path)
         assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
         assert "Traceback" not in p.stderr
 

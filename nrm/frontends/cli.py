@@ -8,6 +8,7 @@ each kind of bad input gives.
 """
 
 import sys
+import threading
 from pathlib import Path
 
 from nrm import __version__
@@ -570,10 +571,18 @@ def _add_ssp(sub):
     x.set_defaults(func=cmd_ssp_export)
 
 
+#: The parser of :func:`main`, built once per thread (building it, about 20
+#: ms, is most of a refused command's time when main is called in-process;
+#: parsing leaves it unchanged).
+_PARSERS = threading.local()
+
+
 def main(argv=None):
     import signal
     TERMINATED.clear()
-    parser = build_parser()
+    parser = getattr(_PARSERS, "parser", None)
+    if parser is None:
+        parser = _PARSERS.parser = build_parser()
     try:
         previous = signal.signal(signal.SIGTERM, on_sigterm)
     except ValueError:            # not the main thread: leave signals alone
