@@ -52,10 +52,17 @@ def test_exact_lag_model_recovers_theta(clean):
     assert fit.model == "exact-lag"
 
 
-def _coverage(session, model, sigma=2.0, seeds=20, truth=TRUE):
+def _noisy(clean, sigma=2.0, seeds=20):
+    """The recordings ``emulate_mvc(PERSON2, noise=sigma, seed=s)`` for s <
+    ``seeds``: the noise-free emulation ``clean`` with the noise emulate_mvc
+    adds (the FMU runs once)."""
+    return [MvcRecording(clean.time, clean.moment + np.random.default_rng(seed).normal(
+        0.0, sigma, clean.moment.size)) for seed in range(seeds)]
+
+
+def _coverage(fits, truth=TRUE):
     inside = np.zeros(4, dtype=int)
-    for seed in range(seeds):
-        fit = fit_mvc(emulate_mvc(PERSON2, noise=sigma, seed=seed, session=session), model=model)
+    for fit in fits:
         for i, name in enumerate(NAMES):
             lo, hi = fit.ci95[name]
             inside[i] += lo <= truth[i] <= hi
@@ -76,14 +83,20 @@ def test_confidence_intervals_cover_the_truth(session, clean):
     puts the true values outside; the intervals do cover the bias-shifted
     values (the noise-free eq. 13 fit), which shows that the intervals
     themselves are right and the bias is the model's.
+    The 20 recordings are made once (checked against emulate_mvc on the
+    first) and fitted once by each model.
     """
-    exact = _coverage(session, "exact-lag")
+    recordings = _noisy(clean)
+    np.testing.assert_array_equal(
+        recordings[0].moment, emulate_mvc(PERSON2, noise=2.0, seed=0, session=session).moment)
+    exact = _coverage([fit_mvc(r, model="exact-lag") for r in recordings])
     assert np.all(exact >= 17), exact
-    eq13 = _coverage(session, "eq13")
+    fits = [fit_mvc(r, model="eq13") for r in recordings]
+    eq13 = _coverage(fits)
     assert eq13[1] >= 17 and eq13[3] >= 17, eq13
     assert eq13[0] <= 5 and eq13[2] <= 10, eq13
     shifted = np.array(fit_mvc(clean).theta)
-    assert np.all(_coverage(session, "eq13", truth=shifted) >= 17)
+    assert np.all(_coverage(fits, truth=shifted) >= 17)
 
 
 def test_fit_at_a_bound_warns_about_linear_decline():
