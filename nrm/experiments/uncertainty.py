@@ -25,7 +25,7 @@ carry that uncertainty to an N-RM [kg]:
   both methods), and it costs 8 evaluations instead of thousands.
 
 :func:`nrm_intervals` is what :func:`nrm.prediction.predict` uses: Monte
-Carlo for the closed form (eq. 21 costs about 10 us per draw:
+Carlo for the closed form (eq. 21 on all draws at once, under 1 us per draw:
 :data:`CLOSED_FORM_DRAWS` draws with seed :data:`SEED`, reproducible), and
 the linearisation for the iterative simulation (each evaluation is a full
 N-RM search through the FMU, about 3 ms; 8 searches at a tolerance of
