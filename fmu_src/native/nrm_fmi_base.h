@@ -66,8 +66,13 @@ nrm_fmu *nrm_fmu_new(const nrm_fmi_api *api, int type, const char *name);
 int nrm_fmu_register(nrm_fmu *f);
 /* The live instance of `api` behind p, its call status reset; NULL: not one of ours. */
 nrm_fmu *nrm_fmu_enter(const nrm_fmi_api *api, const void *p);
-/* Free an instance (live or not): unregistered, its states, model and name. */
+/* Free an instance that is not in the registry (never made live, or
+   already removed): its states, categories, Model Exchange side, model
+   and name. It does not unregister: a live instance goes through
+   nrm_fmu_free_instance. */
 void nrm_fmu_free(nrm_fmu *f);
+/* <prefix>FreeInstance: the live instance of `api` behind p removed from
+   the registry and freed; any other pointer is left alone. */
 void nrm_fmu_free_instance(const nrm_fmi_api *api, const void *p);
 
 /* Log an error (the call's status becomes NRM_FMI_ERROR) and make the

@@ -14,10 +14,12 @@ For every model with C sources in its ``fmu_src/<model>/`` folder
 2. generate ``nrm_limits.h`` and the model's ``nrm_vars.h`` / ``nrm_vars.c``
    from the Python tables (:mod:`nrm.fmi.native_gen`), so no bound or
    constant is typed twice;
-3. compile ``fmu_src/native/nrm_model_base.c``, ``fmi2_api.c`` and the
-   model's C files for ``binaries/linux64`` (the system C compiler) and
-   ``binaries/win64`` (``x86_64-w64-mingw32-gcc``, libgcc linked
-   statically; the DLL imports KERNEL32 and msvcrt only);
+3. compile the shared layer of ``fmu_src/native/`` (:data:`SHARED_SOURCES`:
+   ``nrm_model_base.c``, ``nrm_registry.c``, ``nrm_fmi_base.c``,
+   ``fmi2_common.c``, ``fmi2_api.c``) and the model's C files for
+   ``binaries/linux64`` (the system C compiler) and ``binaries/win64``
+   (``x86_64-w64-mingw32-gcc``, libgcc linked statically; the DLL imports
+   KERNEL32 and msvcrt only);
 4. write ``<dist>/<model>.fmu`` like the Python FMUs (entries sorted, one
    time stamp, atomic), with no Python file inside.
 
