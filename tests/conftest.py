@@ -46,6 +46,16 @@ RUN_ALONE = {
     ("test_atomic_outputs.py", "test_a_real_sigterm_while_writing"),
 }
 
+#: Test files whose single tests are the longest of the run (``--durations``):
+#: they are collected first, in this order, so that under xdist they start
+#: at once and the run's tail is left to short tests. The other files follow
+#: in their usual order; each file's tests stay together and in file order.
+LONG_FIRST = (
+    "test_ssp_engines.py", "test_ssp_libcosim.py", "test_uncertainty.py",
+    "test_clinic_recordings.py", "test_properties.py", "test_fmi3.py",
+    "test_virtual_test.py", "test_ssp.py",
+)
+
 #: The FMUs every test run needs, built side by side.
 FMU_NAMES = ("LumbarExtensor", "TrainerDevice", "ActivationController")
 
@@ -104,11 +114,15 @@ def build_once(tmp_path_factory):
 
 @pytest.hookimpl(tryfirst=True)     # before xdist reads the groups
 def pytest_collection_modifyitems(config, items):
-    """Put the tests of each fixture in ``SHARED_IN_ORDER`` in one xdist group."""
+    """Put the tests of each fixture in ``SHARED_IN_ORDER`` in one xdist
+    group, and the files of ``LONG_FIRST`` first (a stable sort: the same
+    order on every worker)."""
     for item in items:
         for fixture in item.fixturenames:
             if (item.path.name, fixture) in SHARED_IN_ORDER:
                 item.add_marker(pytest.mark.xdist_group(f"{item.path.name}::{fixture}"))
+    rank = {name: i for i, name in enumerate(LONG_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(LONG_FIRST)))
 
 
 @pytest.fixture(autouse=True)
@@ -222,26 +236,57 @@ def native3_dir(tmp_path_factory, fmu_path, trainer_path, controller_path):
 
 
 @pytest.fixture(scope="session")
-def session(fmu_path):
-    """One extracted FMU and one instance for the whole test session."""
-    s = FmuSession(fmu_path, instance_name="tests")
+def session(native_fmu_path):
+    """One extracted FMU and one instance for the whole test session: the
+    native LumbarExtensor, nrm's default kind (held equal to the Python FMU
+    by tests/test_native_fmu.py). A test module about the Python FMU
+    itself overrides it with :func:`python_session`."""
+    s = FmuSession(native_fmu_path, instance_name="tests")
     yield s
     s.close()
 
 
-@pytest.fixture(scope="session", autouse=True)
-def use_test_fmu(fmu_path, trainer_path, controller_path):
-    """Make nrm's own FMU lookup (CLI, shared session, ``nrm.fmi.cache.fmu_path``
-    for every FMU) use the test builds: the Python FMUs, which the tests
-    were written against (tests/test_fmu_kinds.py runs every command on
-    both kinds, and the native FMUs are held equal to these)."""
-    new = {"NRM_FMU": str(fmu_path), "NRM_FMU_DIR": str(fmu_path.parent),
-           "NRM_FMU_KIND": "python"}
+@pytest.fixture(scope="session")
+def python_session(fmu_path):
+    """One extracted Python LumbarExtensor FMU and one instance for the
+    whole test session."""
+    s = FmuSession(fmu_path, instance_name="tests-python")
+    yield s
+    s.close()
+
+
+def _set_environment(new):
+    """Set the variables ``new`` (None: unset); return their old values."""
     old = {name: os.environ.get(name) for name in new}
-    os.environ.update(new)
-    yield
-    for name, value in old.items():
+    for name, value in new.items():
         if value is None:
             os.environ.pop(name, None)
         else:
             os.environ[name] = value
+    return old
+
+
+@pytest.fixture(scope="session", autouse=True)
+def use_test_fmu(fmu_dir, native_dir, native_fmu_path):
+    """Make nrm's own FMU lookup (CLI, shared session, ``nrm.fmi.cache.fmu_path``
+    for every FMU) use the test builds: the native FMUs, nrm's default kind
+    (held equal to the Python FMUs by tests/test_native_fmu.py and
+    tests/test_native_trainer_controller.py; tests/test_fmu_kinds.py runs
+    every command on both kinds). ``NRM_FMU_DIR`` holds both kinds, laid
+    out as dist/, so an explicit ``fmu_kind="python"`` finds the Python
+    build; tests about the Python FMU use :func:`python_fmu_kind`."""
+    old = _set_environment({"NRM_FMU": str(native_fmu_path), "NRM_FMU_DIR": str(fmu_dir),
+                            "NRM_FMU_KIND": "native"})
+    yield
+    _set_environment(old)
+
+
+@pytest.fixture()
+def python_fmu_kind(fmu_path):
+    """For one test: nrm's own FMU lookup gives the Python FMUs (the test
+    builds), as ``NRM_FMU_KIND=python`` does. For a module about the
+    Python FMU: ``pytestmark = pytest.mark.usefixtures("python_fmu_kind")``
+    with ``session`` overridden by ``python_session``."""
+    old = _set_environment({"NRM_FMU": str(fmu_path), "NRM_FMU_KIND": "python"})
+    yield
+    _set_environment(old)

@@ -28,10 +28,10 @@ PHI_MIN = -0.7
 TRAINER = ["--load", "47", "--friction", "15", "--viscous", "5", "--cam-slope", "0.3"]
 
 
-def run_example(fmu_path, tmp_path, *args):
+def run_example(native_fmu_path, tmp_path, *args):
     """Run the example; returns (summary dict, trajectory as a structured array)."""
     out = tmp_path / f"run{len(list(tmp_path.glob('run*.csv')))}.csv"
-    cmd = [sys.executable, str(EXAMPLE), "--fmu", str(fmu_path), "--json", "-o", str(out),
+    cmd = [sys.executable, str(EXAMPLE), "--fmu", str(native_fmu_path), "--json", "-o", str(out),
            *map(str, args)]
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert run.returncode == 0, f"{' '.join(cmd[1:])}\n{run.stderr[-3000:]}"
@@ -48,7 +48,7 @@ def at(traj, grid):
 # --- ideal trainer = the FMU's own load ------------------------------------------
 
 @pytest.mark.parametrize("load", [39.0, 47.0])
-def test_ideal_trainer_through_M_ext_equals_the_own_load(fmu_path, tmp_path, load):
+def test_ideal_trainer_through_M_ext_equals_the_own_load(native_fmu_path, tmp_path, load):
     """No friction, constant arm r0 = r_load_eff, no stack inertia: M_ext =
     r_load_eff m g, so the loop with the load in M_ext (FMU m = 0) and the
     loop with the load in the FMU's input m (M_ext = 0) must give the same
@@ -67,8 +67,8 @@ def test_ideal_trainer_through_M_ext_equals_the_own_load(fmu_path, tmp_path, loa
     the 5 ms sampling of the controller, tolerances 1e-3, 3e-4 rad, 2e-6.
     """
     common = ["--ideal", "--load", load, "--stop-time", 60]
-    via_mext, a = run_example(fmu_path, tmp_path, *common)
-    via_m, b = run_example(fmu_path, tmp_path, *common, "--load-via", "m")
+    via_mext, a = run_example(native_fmu_path, tmp_path, *common)
+    via_m, b = run_example(native_fmu_path, tmp_path, *common, "--load-via", "m")
     assert np.all(a["m"] == 0.0) and np.all(a["M_ext"] > 0.0)
     assert np.all(b["m"] == load) and np.all(b["M_ext"] == 0.0)
     np.testing.assert_allclose(a["M_ext"], R_LOAD * load * G, rtol=1e-12)
@@ -84,7 +84,7 @@ def test_ideal_trainer_through_M_ext_equals_the_own_load(fmu_path, tmp_path, loa
 
     # The paper's constant-load case: mode 3 of the same FMU, plain fmpy.
     from fmpy import simulate_fmu
-    inv = simulate_fmu(str(fmu_path), start_values={"mode": 3, "m": load}, stop_time=60.0,
+    inv = simulate_fmu(str(native_fmu_path), start_values={"mode": 3, "m": load}, stop_time=60.0,
                        output_interval=0.005, output=["a_req", "fit", "phi", "t_exhausted",
                                                       "reps"])
     t_exh = inv["t_exhausted"][-1]
@@ -104,7 +104,7 @@ STEPS_MS = (1, 5, 20, 50)
 
 @pytest.mark.parametrize("inertia, safe_ms, unsafe_ms", [("theta", 150, 200),
                                                           ("mext", 100, 150)])
-def test_coupling_step_study(fmu_path, tmp_path, inertia, safe_ms, unsafe_ms):
+def test_coupling_step_study(native_fmu_path, tmp_path, inertia, safe_ms, unsafe_ms):
     """The same closed loop (47 kg on a cam, k_cam = 0.3/rad, F_c = 15 N,
     c = 5 N.s/m; the trunk fails in the 5th repetition) at coupling steps
     of 1, 5, 20 and 50 ms over 24 s gives the same 4 repetitions and
@@ -147,7 +147,7 @@ def test_coupling_step_study(fmu_path, tmp_path, inertia, safe_ms, unsafe_ms):
     limit lies between 120 and 125 ms). The limit is the master's
     controller and coupling, not the FMU's integration.
     """
-    runs = {ms: run_example(fmu_path, tmp_path, *TRAINER, "--inertia", inertia,
+    runs = {ms: run_example(native_fmu_path, tmp_path, *TRAINER, "--inertia", inertia,
                             "--stop-time", 24, "--step", ms / 1000)
             for ms in STEPS_MS + (safe_ms, unsafe_ms)}
     ref_summary, ref = runs[1]
@@ -222,7 +222,7 @@ def _open_loop_reference(a, load, t_end=10.0):
 
 
 @pytest.mark.parametrize("a, t_expected", [(0.53, 2.552), (0.55, 4.365)])
-def test_open_loop_drifts_to_the_flexion_stop(fmu_path, tmp_path, a, t_expected):
+def test_open_loop_drifts_to_the_flexion_stop(native_fmu_path, tmp_path, a, t_expected):
     """Constant activation, 39 kg own load, from rest at phi = 0: the trunk
     reaches the flexion end stop (-0.7 rad) after 2.552 s at a = 0.53 and
     4.365 s at a = 0.55. The balance at the start is a = 0.5307; 0.55 first
@@ -235,7 +235,7 @@ def test_open_loop_drifts_to_the_flexion_stop(fmu_path, tmp_path, a, t_expected)
     t_ref = _open_loop_reference(a, 39.0)
     assert t_ref == pytest.approx(t_expected, abs=1e-3) and t_ref < 5.0
     h = 0.001
-    summary, traj = run_example(fmu_path, tmp_path, "--ideal", "--load-via", "m", "--load", 39,
+    summary, traj = run_example(native_fmu_path, tmp_path, "--ideal", "--load-via", "m", "--load", 39,
                                 "--open-loop", a, "--param", "omega0=0", "--stop-time", 6,
                                 "--step", h)
     assert traj["phi"][0] == 0.0 and traj["omega"][0] == 0.0 and np.all(traj["a"] == a)
@@ -257,10 +257,10 @@ def test_open_loop_drifts_to_the_flexion_stop(fmu_path, tmp_path, a, t_expected)
     (["--param", "fit_min=1.5"], "fit_min = 1.5 is out of range; allowed: (0, 1)"),
     (["--open-loop", "1.25"], "a = 1.25 is out of range; allowed: [0, 1]"),
 ])
-def test_example_stops_with_the_fmu_message(fmu_path, tmp_path, args, message):
+def test_example_stops_with_the_fmu_message(native_fmu_path, tmp_path, args, message):
     """A rejected set call (fmi2Error, fmpy raises) stops the master at that
     call with the FMU's message, before any step or output."""
-    run = subprocess.run([sys.executable, str(EXAMPLE), "--fmu", str(fmu_path), *args],
+    run = subprocess.run([sys.executable, str(EXAMPLE), "--fmu", str(native_fmu_path), *args],
                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert run.returncode == 1
     first = run.stderr.splitlines()[0]
@@ -269,7 +269,7 @@ def test_example_stops_with_the_fmu_message(fmu_path, tmp_path, args, message):
     assert run.stdout == ""
 
 
-def test_example_leaves_no_extraction_folder(fmu_path, tmp_path):
+def test_example_leaves_no_extraction_folder(native_fmu_path, tmp_path):
     """The pattern partners copy must clean up after itself, also on errors."""
     import os
     import subprocess
@@ -280,7 +280,7 @@ def test_example_leaves_no_extraction_folder(fmu_path, tmp_path):
         tmp = tmp_path / ("ok" if not extra else "bad")
         tmp.mkdir()
         env = dict(os.environ, TMPDIR=str(tmp))
-        subprocess.run([sys.executable, str(example), "--fmu", str(fmu_path),
+        subprocess.run([sys.executable, str(example), "--fmu", str(native_fmu_path),
                         "--stop-time", "2"] + extra, env=env, capture_output=True,
                        text=True, timeout=120)
         assert list(tmp.iterdir()) == [], (extra, list(tmp.iterdir()))

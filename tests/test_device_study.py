@@ -176,9 +176,9 @@ def test_bad_input_exits_2_with_one_line_and_no_file(capsys, tmp_path, monkeypat
     assert files(tmp_path) == []
 
 
-def test_grid_checks_without_the_cli(trainer_path, fmu_path, controller_path):
-    bench = VirtualBench({"trunk": fmu_path, "trainer": trainer_path,
-                          "controller": controller_path})
+def test_grid_checks_without_the_cli(native_trainer_path, native_fmu_path, native_controller_path):
+    bench = VirtualBench({"trunk": native_fmu_path, "trainer": native_trainer_path,
+                          "controller": native_controller_path})
     try:
         params = check_grid(bench, [parse_vary("c_visc=0:50:3"), parse_vary("r0 = 0.1:0.2:2")])
         assert [p.values for p in params] == [(0.0, 25.0, 50.0), (0.1, 0.2)]
@@ -271,10 +271,10 @@ def test_device_study_rows_show_their_status(tmp_path):
 
 
 @pytest.mark.parametrize("name", ["g", "v_eps", "phi_min", "phi_max", "phi_rest"])
-def test_vary_rejects_what_is_no_design_parameter(trainer_path, fmu_path, controller_path,
+def test_vary_rejects_what_is_no_design_parameter(native_trainer_path, native_fmu_path, native_controller_path,
                                                   name):
-    bench = VirtualBench({"trunk": fmu_path, "trainer": trainer_path,
-                          "controller": controller_path})
+    bench = VirtualBench({"trunk": native_fmu_path, "trainer": native_trainer_path,
+                          "controller": native_controller_path})
     try:
         with pytest.raises(ValueError) as err:
             check_grid(bench, [(name, (0.1, 0.2))])

@@ -19,6 +19,15 @@ from nrm.fmi.session import FmuError, FmuSession, FmuValueError
 
 INVERSE = dict(mode=3, m=39.5)
 
+#: This file is about the Python FMU: ``session`` and nrm's own lookup give it.
+pytestmark = pytest.mark.usefixtures("python_fmu_kind")
+
+
+@pytest.fixture(scope="module")
+def session(python_session):
+    """The Python LumbarExtensor FMU's shared instance."""
+    return python_session
+
 
 # --- model description --------------------------------------------------------
 

@@ -27,6 +27,15 @@ from nrm.fmi.session import FmuError, FmuSession
 MAGIC = b"nrm-fmu-state\n"
 HEAD = len(MAGIC) + 10 + 32
 
+#: This file is about the Python FMU: ``session`` and nrm's own lookup give it.
+pytestmark = pytest.mark.usefixtures("python_fmu_kind")
+
+
+@pytest.fixture(scope="module")
+def session(python_session):
+    """The Python LumbarExtensor FMU's shared instance."""
+    return python_session
+
 
 def decode(data):
     version, length = struct.unpack(">HQ", data[len(MAGIC):len(MAGIC) + 10])

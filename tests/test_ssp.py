@@ -33,8 +33,10 @@ INVERSE_LINKS = {("trainer.M_load", "trunk.M_ext"), ("trunk.phi", "trainer.phi")
 
 
 @pytest.fixture(scope="module")
-def fmu_map(fmu_path, trainer_path, controller_path):
-    return sp.fmus(fmu_path, trainer_path, controller_path)
+def fmu_map(native_fmu_path, native_trainer_path, native_controller_path):
+    """The packages hold the native FMUs, nrm's default kind (the packages
+    over the Python FMUs: tests/test_ssp_engines.py)."""
+    return sp.fmus(native_fmu_path, native_trainer_path, native_controller_path)
 
 
 @pytest.fixture(scope="module")

@@ -23,18 +23,20 @@ OUT = [(TRUNK, "phi"), (TRUNK, "omega"), (TRUNK, "fit"), (CONTROLLER, "a")]
 
 
 @pytest.fixture(scope="module")
-def bench(fmu_path, trainer_path, controller_path):
-    b = VirtualBench({"trunk": fmu_path, "trainer": trainer_path,
-                      "controller": controller_path})
+def bench(native_fmu_path, native_trainer_path, native_controller_path):
+    """The bench on the native FMUs, nrm's default kind (held equal to the
+    Python FMUs by tests/test_native_fmu.py and test_native_trainer_controller.py)."""
+    b = VirtualBench({"trunk": native_fmu_path, "trainer": native_trainer_path,
+                      "controller": native_controller_path})
     yield b
     b.close()
 
 
 @pytest.fixture(scope="module")
-def alone(fmu_path, controller_path):
+def alone(native_fmu_path, native_controller_path):
     """LumbarExtensor with its own load m and the same controller, whose
     M_resist is the trunk's own load moment M_load = r_load_eff m g."""
-    s = System({TRUNK: fmu_path, CONTROLLER: controller_path}, [
+    s = System({TRUNK: native_fmu_path, CONTROLLER: native_controller_path}, [
         Connection((TRUNK, "phi"), (CONTROLLER, "phi")),
         Connection((TRUNK, "omega"), (CONTROLLER, "omega")),
         Connection((TRUNK, "M_load"), (CONTROLLER, "M_resist")),
@@ -347,13 +349,16 @@ def test_bad_arguments_are_clear_errors(bench):
 
 def test_sigterm_cleans_up_and_says_so(fmu_path, trainer_path, controller_path, tmp_path):
     """A plain ``timeout`` (SIGTERM) mid-run: one line, exit 143, and no
-    extraction folder left in the temporary folder."""
+    extraction folder left in the temporary folder. On the Python FMUs,
+    whose set of 50 repetitions at 10 ms is sure to be still running when
+    the signal comes."""
     import os
     import signal
     import subprocess
     import sys
     import time
-    env = dict(os.environ, TMPDIR=str(tmp_path), NRM_FMU_DIR=str(fmu_path.parent))
+    env = dict(os.environ, TMPDIR=str(tmp_path), NRM_FMU_DIR=str(fmu_path.parent),
+               NRM_FMU=str(fmu_path), NRM_FMU_KIND="python")
     proc = subprocess.Popen(
         [sys.executable, "-m", "nrm.frontends.cli", "virtual-test", "--m-max", "119.82",
          "--t-fat", "6.99", "--fit-min", "0.58", "--shoulder-height", "0.68",
