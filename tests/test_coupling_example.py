@@ -3,7 +3,10 @@
 The example couples LumbarExtensor (mode 1, own load m = 0) through plain
 fmpy calls with a weight-stack trainer (M_ext) and a PD + feed-forward
 activation controller. Each test runs it as a subprocess against the FMU
-built from the working tree, as a partner would run it.
+built from the working tree, as a partner would run it: the native FMU,
+nrm's default kind (held equal to the Python FMU by tests/test_native_fmu.py),
+and the Python FMU as well where what is checked is the FMU's own behaviour
+(its messages, its extraction folder).
 """
 
 import json
@@ -23,6 +26,13 @@ H_S, M_P = 0.68, 60.0
 THETA, R_LOAD = 0.26 * M_P * H_S ** 2, 0.22 * H_S
 M_MAX, FIT_MIN, T_FAT, T_REC, FV, G = 119.82, 0.58, 6.99, 69.9, 0.9, 9.81
 PHI_MIN = -0.7
+
+
+@pytest.fixture(params=["native", "python"])
+def either_fmu(request):
+    """The LumbarExtensor FMU of each kind built from the working tree."""
+    return request.getfixturevalue("native_fmu_path" if request.param == "native"
+                                   else "fmu_path")
 
 # The trainer of the coupling-step study: 47 kg on a cam with friction.
 TRAINER = ["--load", "47", "--friction", "15", "--viscous", "5", "--cam-slope", "0.3"]
@@ -257,10 +267,10 @@ def test_open_loop_drifts_to_the_flexion_stop(native_fmu_path, tmp_path, a, t_ex
     (["--param", "fit_min=1.5"], "fit_min = 1.5 is out of range; allowed: (0, 1)"),
     (["--open-loop", "1.25"], "a = 1.25 is out of range; allowed: [0, 1]"),
 ])
-def test_example_stops_with_the_fmu_message(native_fmu_path, tmp_path, args, message):
+def test_example_stops_with_the_fmu_message(either_fmu, tmp_path, args, message):
     """A rejected set call (fmi2Error, fmpy raises) stops the master at that
     call with the FMU's message, before any step or output."""
-    run = subprocess.run([sys.executable, str(EXAMPLE), "--fmu", str(native_fmu_path), *args],
+    run = subprocess.run([sys.executable, str(EXAMPLE), "--fmu", str(either_fmu), *args],
                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert run.returncode == 1
     first = run.stderr.splitlines()[0]
@@ -269,7 +279,7 @@ def test_example_stops_with_the_fmu_message(native_fmu_path, tmp_path, args, mes
     assert run.stdout == ""
 
 
-def test_example_leaves_no_extraction_folder(native_fmu_path, tmp_path):
+def test_example_leaves_no_extraction_folder(either_fmu, tmp_path):
     """The pattern partners copy must clean up after itself, also on errors."""
     import os
     import subprocess
@@ -280,7 +290,7 @@ def test_example_leaves_no_extraction_folder(native_fmu_path, tmp_path):
         tmp = tmp_path / ("ok" if not extra else "bad")
         tmp.mkdir()
         env = dict(os.environ, TMPDIR=str(tmp))
-        subprocess.run([sys.executable, str(example), "--fmu", str(native_fmu_path),
+        subprocess.run([sys.executable, str(example), "--fmu", str(either_fmu),
                         "--stop-time", "2"] + extra, env=env, capture_output=True,
                        text=True, timeout=120)
         assert list(tmp.iterdir()) == [], (extra, list(tmp.iterdir()))

@@ -271,8 +271,8 @@ def test_device_study_rows_show_their_status(tmp_path):
 
 
 @pytest.mark.parametrize("name", ["g", "v_eps", "phi_min", "phi_max", "phi_rest"])
-def test_vary_rejects_what_is_no_design_parameter(native_trainer_path, native_fmu_path, native_controller_path,
-                                                  name):
+def test_vary_rejects_what_is_no_design_parameter(native_trainer_path, native_fmu_path,
+                                                  native_controller_path, name):
     bench = VirtualBench({"trunk": native_fmu_path, "trainer": native_trainer_path,
                           "controller": native_controller_path})
     try:

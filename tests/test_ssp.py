@@ -4,6 +4,8 @@ The packages are built from the session's FMU builds (conftest) into a
 temporary folder, as ``python ssp/make_ssp.py`` builds them into dist/.
 """
 
+import contextlib
+import io
 import json
 import math
 import re
@@ -52,6 +54,19 @@ def training(packages):
 @pytest.fixture(scope="module")
 def inverse(packages):
     return packages["LumbarInverse"]
+
+
+@pytest.fixture(scope="module")
+def training_48s(training, tmp_path_factory):
+    """``nrm ssp run`` of the training package to 48 s at the package's own
+    step (10 ms), ``--json``: ``(exit code, summary, stderr)``; the same run
+    two tests read."""
+    out, err = io.StringIO(), io.StringIO()
+    csv_path = tmp_path_factory.mktemp("training48") / "t.csv"
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(["ssp", "run", str(training), "--stop-time", "48", "-o", str(csv_path),
+                     "--json"])
+    return code, json.loads(out.getvalue()) if code == 0 else None, err.getvalue()
 
 
 def cli(capsys, *argv):
@@ -668,16 +683,16 @@ def test_export_errors(inverse, mvc_csv, tmp_path, capsys):
     assert list(out.iterdir()) == []
 
 
-def test_ssp_results_are_step_consistent(training, tmp_path, capsys):
-    """The closed loop at 10 ms and 20 ms coupling steps: same repetitions, the
-    end of the set within two steps."""
-    finals = []
-    for h in ("0.01", "0.02"):
-        code, out, err = cli(capsys, "ssp", "run", training, "--step", h, "--stop-time", "48",
-                             "-o", tmp_path / f"{h}.csv", "--json")
-        assert code == 0, err
-        finals.append(json.loads(out)["final"])
-    a, b = finals
+def test_ssp_results_are_step_consistent(training, training_48s, tmp_path, capsys):
+    """The closed loop at 10 ms (the package's step) and 20 ms coupling
+    steps: same repetitions, the end of the set within two steps."""
+    code, at_10ms, err = training_48s
+    assert code == 0, err
+    assert at_10ms["step_s"] == 0.01
+    code, out, err = cli(capsys, "ssp", "run", training, "--step", "0.02", "--stop-time", "48",
+                         "-o", tmp_path / "0.02.csv", "--json")
+    assert code == 0, err
+    a, b = at_10ms["final"], json.loads(out)["final"]
     assert a["controller.reps"] == b["controller.reps"] == 10
     assert abs(a["controller.t_over"] - b["controller.t_over"]) < 0.02
     assert np.isclose(a["trunk.fit"], b["trunk.fit"], atol=2e-3)
@@ -852,7 +867,7 @@ def test_export_stack_mass_respects_the_trainers_range(inverse, mvc_csv, tmp_pat
 
 
 def test_training_starts_on_the_reference_and_ends_as_the_virtual_test(training, fmu_map,
-                                                                     tmp_path, capsys):
+                                                                     training_48s):
     """The closed loop's sets start the trunk on the reference (phi0 = A0,
     omega0 = A1 Omega, as nrm.experiments.virtual_test), so nrm ssp run
     ends the set where the virtual test with the ideal trainer does (within
@@ -864,10 +879,8 @@ def test_training_starts_on_the_reference_and_ends_as_the_virtual_test(training,
         assert q["phi0"].value == q["A0"].value, stem
         assert q["omega0"].value == pytest.approx(q["A1"].value * q["Omega"].value,
                                                   rel=1e-15), stem
-    code, out, err = cli(capsys, "ssp", "run", training, "--stop-time", "48",
-                         "-o", tmp_path / "t.csv", "--json")
+    code, ours, err = training_48s
     assert code == 0, err
-    ours = json.loads(out)
     bench = VirtualBench({"trunk": fmu_map["LumbarExtensor"], "trainer": fmu_map["TrainerDevice"],
                           "controller": fmu_map["ActivationController"]})
     try:
