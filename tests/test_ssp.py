@@ -736,13 +736,25 @@ def _fmu_without(data, entry):
     return out.getvalue()
 
 
-@pytest.mark.parametrize("entry", ["binaries/linux64/TrainerDevice.so",
-                                   "resources/nrm_trainer_physics.py",
-                                   "resources/nrm_trainer_device.py"])
-def test_an_fmu_missing_a_file_it_needs_fails_the_check(entry, inverse, tmp_path, capsys):
+@pytest.fixture(scope="module")
+def python_inverse(tmp_path_factory, fmu_path, trainer_path, controller_path):
+    """The inverse package over the Python FMUs (whose model is in resources/)."""
+    return sp.build(tmp_path_factory.mktemp("ssp-python"),
+                    sp.fmus(fmu_path, trainer_path, controller_path),
+                    names=("LumbarInverse",))["LumbarInverse"]
+
+
+@pytest.mark.parametrize("kind, entry", [("native", "binaries/linux64/TrainerDevice.so"),
+                                         ("python", "binaries/linux64/TrainerDevice.so"),
+                                         ("python", "resources/nrm_trainer_physics.py"),
+                                         ("python", "resources/nrm_trainer_device.py")])
+def test_an_fmu_missing_a_file_it_needs_fails_the_check(kind, entry, request, tmp_path, capsys):
+    """A package whose FMU lacks its binary, or (the Python FMU) one of the
+    model's modules, fails the check, naming the component and the entry."""
     import sys
     if entry.startswith("binaries/") and sys.platform != "linux":
         pytest.skip("the linux64 binary is required on Linux only")
+    inverse = request.getfixturevalue("inverse" if kind == "native" else "python_inverse")
     fmu = _fmu_without(sp.entries(inverse)["resources/TrainerDevice.fmu"], entry)
     bad = sp.edited(inverse, tmp_path / "bad.ssp", add={"resources/TrainerDevice.fmu": fmu})
     code, _, err = cli(capsys, "ssp", "check", bad)
