@@ -217,10 +217,15 @@ def native_controller_path(tmp_path_factory, native_fmu_path, controller_path):
 
 
 @pytest.fixture(scope="session")
-def native_dir(native_fmu_path, native_trainer_path, native_controller_path):
+def native_dir(tmp_path_factory, fmu_path, trainer_path, controller_path):
     """``native/`` beside ``fmu_path`` with the three native FMUs, laid out
-    as ``build_fmu.py --native`` lays out dist/ (for NRM_FMU_DIR)."""
-    return native_fmu_path.parent
+    as ``build_fmu.py --native`` lays out dist/ (for NRM_FMU_DIR); the three
+    built side by side (each under its own lock)."""
+    twins = dict(zip(FMU_NAMES, (fmu_path, trainer_path, controller_path)))
+    with ThreadPoolExecutor(max_workers=len(FMU_NAMES)) as pool:
+        paths = list(pool.map(lambda name: _native(tmp_path_factory, name, twins[name]),
+                              FMU_NAMES))
+    return paths[0].parent
 
 
 @pytest.fixture(scope="session")
