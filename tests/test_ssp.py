@@ -42,8 +42,9 @@ def fmu_map(native_fmu_path, native_trainer_path, native_controller_path):
 
 
 @pytest.fixture(scope="module")
-def packages(tmp_path_factory, fmu_map):
-    return sp.build(tmp_path_factory.mktemp("ssp"), fmu_map)
+def packages(native_ssp):
+    """The two packages over ``fmu_map``, packed once per run (read-only)."""
+    return native_ssp
 
 
 @pytest.fixture(scope="module")
@@ -737,11 +738,9 @@ def _fmu_without(data, entry):
 
 
 @pytest.fixture(scope="module")
-def python_inverse(tmp_path_factory, fmu_path, trainer_path, controller_path):
+def python_inverse(python_ssp):
     """The inverse package over the Python FMUs (whose model is in resources/)."""
-    return sp.build(tmp_path_factory.mktemp("ssp-python"),
-                    sp.fmus(fmu_path, trainer_path, controller_path),
-                    names=("LumbarInverse",))["LumbarInverse"]
+    return python_ssp["LumbarInverse"]
 
 
 @pytest.mark.parametrize("kind, entry", [("native", "binaries/linux64/TrainerDevice.so"),
