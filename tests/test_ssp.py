@@ -4,6 +4,8 @@ The packages are built from the session's FMU builds (conftest) into a
 temporary folder, as ``python ssp/make_ssp.py`` builds them into dist/.
 """
 
+import contextlib
+import io
 import json
 import math
 import re
@@ -33,13 +35,16 @@ INVERSE_LINKS = {("trainer.M_load", "trunk.M_ext"), ("trunk.phi", "trainer.phi")
 
 
 @pytest.fixture(scope="module")
-def fmu_map(fmu_path, trainer_path, controller_path):
-    return sp.fmus(fmu_path, trainer_path, controller_path)
+def fmu_map(native_fmu_path, native_trainer_path, native_controller_path):
+    """The packages hold the native FMUs, nrm's default kind (the packages
+    over the Python FMUs: tests/test_ssp_engines.py)."""
+    return sp.fmus(native_fmu_path, native_trainer_path, native_controller_path)
 
 
 @pytest.fixture(scope="module")
-def packages(tmp_path_factory, fmu_map):
-    return sp.build(tmp_path_factory.mktemp("ssp"), fmu_map)
+def packages(native_ssp):
+    """The two packages over ``fmu_map``, packed once per run (read-only)."""
+    return native_ssp
 
 
 @pytest.fixture(scope="module")
@@ -50,6 +55,19 @@ def training(packages):
 @pytest.fixture(scope="module")
 def inverse(packages):
     return packages["LumbarInverse"]
+
+
+@pytest.fixture(scope="module")
+def training_48s(training, tmp_path_factory):
+    """``nrm ssp run`` of the training package to 48 s at the package's own
+    step (10 ms), ``--json``: ``(exit code, summary, stderr)``; the same run
+    two tests read."""
+    out, err = io.StringIO(), io.StringIO()
+    csv_path = tmp_path_factory.mktemp("training48") / "t.csv"
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(["ssp", "run", str(training), "--stop-time", "48", "-o", str(csv_path),
+                     "--json"])
+    return code, json.loads(out.getvalue()) if code == 0 else None, err.getvalue()
 
 
 def cli(capsys, *argv):
@@ -666,16 +684,16 @@ def test_export_errors(inverse, mvc_csv, tmp_path, capsys):
     assert list(out.iterdir()) == []
 
 
-def test_ssp_results_are_step_consistent(training, tmp_path, capsys):
-    """The closed loop at 10 ms and 20 ms coupling steps: same repetitions, the
-    end of the set within two steps."""
-    finals = []
-    for h in ("0.01", "0.02"):
-        code, out, err = cli(capsys, "ssp", "run", training, "--step", h, "--stop-time", "48",
-                             "-o", tmp_path / f"{h}.csv", "--json")
-        assert code == 0, err
-        finals.append(json.loads(out)["final"])
-    a, b = finals
+def test_ssp_results_are_step_consistent(training, training_48s, tmp_path, capsys):
+    """The closed loop at 10 ms (the package's step) and 20 ms coupling
+    steps: same repetitions, the end of the set within two steps."""
+    code, at_10ms, err = training_48s
+    assert code == 0, err
+    assert at_10ms["step_s"] == 0.01
+    code, out, err = cli(capsys, "ssp", "run", training, "--step", "0.02", "--stop-time", "48",
+                         "-o", tmp_path / "0.02.csv", "--json")
+    assert code == 0, err
+    a, b = at_10ms["final"], json.loads(out)["final"]
     assert a["controller.reps"] == b["controller.reps"] == 10
     assert abs(a["controller.t_over"] - b["controller.t_over"]) < 0.02
     assert np.isclose(a["trunk.fit"], b["trunk.fit"], atol=2e-3)
@@ -719,13 +737,23 @@ def _fmu_without(data, entry):
     return out.getvalue()
 
 
-@pytest.mark.parametrize("entry", ["binaries/linux64/TrainerDevice.so",
-                                   "resources/nrm_trainer_physics.py",
-                                   "resources/nrm_trainer_device.py"])
-def test_an_fmu_missing_a_file_it_needs_fails_the_check(entry, inverse, tmp_path, capsys):
+@pytest.fixture(scope="module")
+def python_inverse(python_ssp):
+    """The inverse package over the Python FMUs (whose model is in resources/)."""
+    return python_ssp["LumbarInverse"]
+
+
+@pytest.mark.parametrize("kind, entry", [("native", "binaries/linux64/TrainerDevice.so"),
+                                         ("python", "binaries/linux64/TrainerDevice.so"),
+                                         ("python", "resources/nrm_trainer_physics.py"),
+                                         ("python", "resources/nrm_trainer_device.py")])
+def test_an_fmu_missing_a_file_it_needs_fails_the_check(kind, entry, request, tmp_path, capsys):
+    """A package whose FMU lacks its binary, or (the Python FMU) one of the
+    model's modules, fails the check, naming the component and the entry."""
     import sys
     if entry.startswith("binaries/") and sys.platform != "linux":
         pytest.skip("the linux64 binary is required on Linux only")
+    inverse = request.getfixturevalue("inverse" if kind == "native" else "python_inverse")
     fmu = _fmu_without(sp.entries(inverse)["resources/TrainerDevice.fmu"], entry)
     bad = sp.edited(inverse, tmp_path / "bad.ssp", add={"resources/TrainerDevice.fmu": fmu})
     code, _, err = cli(capsys, "ssp", "check", bad)
@@ -850,7 +878,7 @@ def test_export_stack_mass_respects_the_trainers_range(inverse, mvc_csv, tmp_pat
 
 
 def test_training_starts_on_the_reference_and_ends_as_the_virtual_test(training, fmu_map,
-                                                                     tmp_path, capsys):
+                                                                     training_48s):
     """The closed loop's sets start the trunk on the reference (phi0 = A0,
     omega0 = A1 Omega, as nrm.experiments.virtual_test), so nrm ssp run
     ends the set where the virtual test with the ideal trainer does (within
@@ -862,10 +890,8 @@ def test_training_starts_on_the_reference_and_ends_as_the_virtual_test(training,
         assert q["phi0"].value == q["A0"].value, stem
         assert q["omega0"].value == pytest.approx(q["A1"].value * q["Omega"].value,
                                                   rel=1e-15), stem
-    code, out, err = cli(capsys, "ssp", "run", training, "--stop-time", "48",
-                         "-o", tmp_path / "t.csv", "--json")
+    code, ours, err = training_48s
     assert code == 0, err
-    ours = json.loads(out)
     bench = VirtualBench({"trunk": fmu_map["LumbarExtensor"], "trainer": fmu_map["TrainerDevice"],
                           "controller": fmu_map["ActivationController"]})
     try:
