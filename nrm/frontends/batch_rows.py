@@ -291,8 +291,9 @@ def check_resume(output, existing, items, reps, method, noted=""):
     other recording options (``noted``, see :func:`options_note`, against
     the rows' notes). More N than before is fine: only they are computed."""
     what = []
+    with_recording = {it.id for it in items if it.recording}
     recorded = {recorded_options(r) for r in existing
-                if r.id in {it.id for it in items if it.recording}} - {noted}
+                if r.id in with_recording} - {noted}
     if recorded:
         shown = "; ".join(sorted(o or "none" for o in recorded))
         what.append(f"its recordings were fitted with {shown}, this batch asks for "
