@@ -232,3 +232,63 @@ def test_no_workers_left_is_said_once_and_the_batch_waits_for_one(tmp_path):
                                                        for n in (1, 2, 3)}
     finally:
         _stop(procs[::-1])
+
+
+def test_a_killed_scheduler_is_one_whole_line_and_the_rows_are_kept(tmp_path):
+    """The scheduler of an existing cluster killed mid-batch: one line on
+    stderr (not distributed's logged tracebacks of the client's reconnection
+    attempts), not cut, exit 2; every row written is an ok row."""
+    sched, sched_file, address = _scheduler(tmp_path)
+    procs = [sched]
+    try:
+        procs.append(_worker(address, tmp_path))
+        rows = cohort(80, seed=25)
+        cohort_file = write(rows, tmp_path / "cohort.csv")
+        out = tmp_path / "results.csv"
+        proc = start(nrm_command("batch", cohort_file, "-o", out, "--reps", "1-5",
+                                 "--method", "simulate", "--scheduler", sched_file))
+        procs.append(proc)
+        wait_for_rows(out, 1, proc)
+        assert proc.poll() is None, "the batch ended before its scheduler could be killed"
+        sched.send_signal(signal.SIGKILL)
+        sched.wait(timeout=10)
+        _, stderr = proc.communicate(timeout=300)
+        text = stderr.decode()
+        assert proc.returncode == 2, text
+        assert text.count("\n") == 1 and text.endswith("\n"), text
+        assert text.startswith("error: nrm batch: "), text
+        assert text.endswith("the finished rows are kept: continue with --resume\n"), text
+        assert "..." not in text, text
+        written = read_results(out)[1]
+        assert 0 < len(written) < 400 and all(r["status"] == "ok" for r in written)
+    finally:
+        _stop(procs[::-1])
+
+
+def test_the_client_logs_are_quiet_only_during_the_batch(cluster, tmp_path):
+    """The batch silences distributed's client loggers while it runs and puts
+    their levels back after it; one the user set to DEBUG stays DEBUG."""
+    import logging
+
+    from nrm.frontends.batch import run_batch
+
+    _, address, _, _ = cluster
+    client_log, comm_log = logging.getLogger("distributed.client"), \
+        logging.getLogger("distributed.comm")
+    before = client_log.level
+    comm_log.setLevel(logging.DEBUG)
+    seen = []
+
+    def reader(path):                 # called on the client while the batch runs
+        seen.append((client_log.level, comm_log.level))
+        raise OSError("not read in this test")      # an error row; the batch goes on
+    try:
+        rows = [dict(r, mvc_csv="x.csv", M_max="", T_fat="", fit_min="", T_s="")
+                for r in cohort(2, seed=26)]
+        run_batch(rows, reps=1, method="closed-form", scheduler=address,
+                  output=tmp_path / "r.csv", recording_reader=reader)
+    finally:
+        after = client_log.level, comm_log.level
+        comm_log.setLevel(logging.NOTSET)
+    assert seen and set(seen) == {(logging.CRITICAL, logging.DEBUG)}
+    assert after == (before, logging.DEBUG)

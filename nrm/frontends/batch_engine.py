@@ -16,9 +16,11 @@ import tempfile
 import threading
 import time
 
-from nrm.frontends.batch_local import restore_dask_defaults, restore_main, start_local_cluster
+from nrm.frontends.batch_local import (
+    quiet_client_logs, restore_dask_defaults, restore_main, start_local_cluster,
+)
 from nrm.frontends.batch_remote import connect
-from nrm.frontends.batch_rows import FAILED_PREFIX, error_rows, one_line
+from nrm.frontends.batch_rows import FAILED_PREFIX, error_rows
 from nrm.frontends.batch_work import (
     compute_chunk, compute_packed, dask_teardown, describe, infrastructure, pack_work,
     unpack_rows, worker_version,
@@ -71,6 +73,7 @@ class Dask:
         import dask.distributed  # noqa: F401  (imported before the connection's clock starts)
 
         restore_dask_defaults()
+        self.restore_logs = quiet_client_logs()     # restored in close()
         self.cluster = None
         self.scratch = None
         self.own_client = True
@@ -156,8 +159,8 @@ class Dask:
                         which = f"subject {item.id!r}" + (" and others" if len(work) > 1 else "")
                         raise RuntimeError(
                             f"the dask cluster failed while computing {which} "
-                            f"({one_line(describe(e), 160)}); the finished rows are kept: "
-                            "continue with resume (--resume)") from None
+                            f"({' '.join(describe(e).split())}); the finished rows "
+                            "are kept: continue with --resume") from None
                     rows = error_rows(item.id, reps, f"{FAILED_PREFIX} {describe(e)}")
                 future.release()
                 on_rows(rows)
@@ -210,8 +213,13 @@ class Dask:
                 if self.cluster is not None:
                     self.cluster.close()
             finally:
-                if self.scratch is not None:
-                    shutil.rmtree(self.scratch, ignore_errors=True)
+                try:
+                    if self.scratch is not None:
+                        shutil.rmtree(self.scratch, ignore_errors=True)
+                finally:
+                    restore = getattr(self, "restore_logs", None)
+                    if restore is not None:
+                        restore()
 
 
 def with_recordings(work, reader):

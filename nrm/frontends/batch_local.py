@@ -208,6 +208,32 @@ def quiet_diagnostics():
         yield ours
 
 
+#: distributed's loggers that, when the scheduler goes away mid-batch, print
+#: tens of lines of tracebacks (reconnection attempts, cancelled futures)
+#: before the batch's own one-line message.
+CLIENT_LOGGERS = ("distributed.client", "distributed.comm", "distributed.core",
+                  "distributed.batched", "distributed.utils")
+
+
+def quiet_client_logs():
+    """Silence :data:`CLIENT_LOGGERS` below CRITICAL while the batch's client
+    runs; returns the function that puts their levels back. A logger the
+    user made more talkative than dask's defaults (INFO or DEBUG, to see
+    the client's messages) is left as the user set it."""
+    quieted = {}
+    for name in CLIENT_LOGGERS:
+        log = logging.getLogger(name)
+        if log.level == logging.NOTSET or log.level >= logging.WARNING:
+            quieted[log] = log.level
+            log.setLevel(logging.CRITICAL)
+
+    def restore():
+        for log, level in quieted.items():
+            if log.level == logging.CRITICAL:
+                log.setLevel(level)
+    return restore
+
+
 def _default_of(defaults, key):
     """The value of a dotted dask key in dask's own defaults (None if absent)."""
     import dask
