@@ -653,6 +653,23 @@ def test_a_dead_scheduler_address_is_a_clear_error_within_the_timeout(tmp_path):
     assert not out.exists()
 
 
+def test_an_unreachable_host_is_said_in_the_systems_words_at_once(tmp_path):
+    """A connection the system refuses at once for another reason than a closed
+    port (the broadcast address: no route, or not permitted) is said as the
+    system says it: no repr of dask's connector, no timeout that did not pass."""
+    cohort_file = write(cohort(2, seed=9), tmp_path / "c.csv")
+    proc = subprocess.run(nrm_command("batch", cohort_file, "-o", tmp_path / "r.csv",
+                                      "--scheduler", "tcp://255.255.255.255:8786",
+                                      "--scheduler-timeout", "30"),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1, proc.stderr
+    assert proc.stderr.startswith("error: nrm batch: cannot reach 255.255.255.255:8786: "), \
+        proc.stderr
+    assert "object at 0x" not in proc.stderr and "within" not in proc.stderr, proc.stderr
+    assert not (tmp_path / "r.csv").exists()
+
+
 def test_a_silent_server_is_a_clear_error_within_the_timeout(tmp_path):
     # A socket that accepts connections (the kernel's backlog) and never answers.
     with socket.socket() as silent:

@@ -5,6 +5,7 @@ unknown host, a server that is not a dask scheduler and one that does not
 answer are each told apart, within the scheduler timeout.
 """
 
+import re
 import time
 from pathlib import Path
 
@@ -110,6 +111,20 @@ def _probe(address, timeout):
                            "nothing accepts the connection") from None
 
 
+def _socket_reason(e):
+    """The operating system's words for why a connection failed ("No route to
+    host"), from ``e`` or what it was raised from; None if none says."""
+    for c in _causes(e):
+        if isinstance(c, OSError) and c.strerror:
+            return c.strerror
+    return None
+
+
+def _without_reprs(text):
+    """``text`` without the ``in <... object at 0x...>:`` distributed puts first."""
+    return re.sub(r"\bin <[^<>]* object at 0x[0-9a-fA-F]+>:\s*", "", text).strip()
+
+
 class _NotDask(Exception):
     pass
 
@@ -139,8 +154,14 @@ def connect(address, timeout, check):
         if any(unknown_host(c) for c in _causes(e)):
             raise OSError(f"the host of {given} could not be resolved ({one_line(e, 120)}); give "
                           "the scheduler's host name or IP address") from None
+        reason = _socket_reason(e)
+        if reason and not isinstance(e, TimeoutError):
+            named = "" if given == address else f" (the scheduler of {given})"
+            raise OSError(f"cannot reach {address.split('://', 1)[-1]}{named}: {reason}; "
+                          "check the scheduler's address and the network") from None
         raise OSError(f"no dask scheduler answers at {given} within {timeout:g} s "
-                      f"({one_line(e, 120) or type(e).__name__}); {advice}") from None
+                      f"({_without_reprs(one_line(e, 120)) or type(e).__name__}); "
+                      f"{advice}") from None
     except Exception as e:
         raise ValueError(f"scheduler = {given!r} cannot be used: {describe(e)}; allowed: "
                          "tcp://HOST:PORT or a dask scheduler file") from None
