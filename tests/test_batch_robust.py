@@ -420,3 +420,27 @@ def test_a_lost_scheduler_stops_the_batch_with_no_error_rows(tmp_path):
     assert "resume" in str(failure[0])
     _, written = read_results(out)
     assert 0 < len(written) < 400 and all(r["status"] == "ok" for r in written)
+
+
+def test_the_default_sheet_given_on_resume_is_the_same_recording_options(tmp_path):
+    """``sheet=1`` names the first sheet, the default: a resume with it of a
+    run without it is no change of options; another sheet is refused."""
+    from nrm.experiments.mvc import emulate_mvc
+    from nrm.subject import Subject
+
+    person = Subject(M_max=119.82, T_fat=6.99, fit_min=0.58, T_s=0.11,
+                     shoulder_height=0.68, body_mass=60.0)
+    emulate_mvc(person, noise=1.0, seed=4).to_csv(tmp_path / "p.csv")
+    rows = [dict(id="fitted", M_max="", T_fat="", fit_min="", shoulder_height=0.68,
+                 body_mass=60.0, mvc_csv="p.csv")]
+    path = write(rows, tmp_path / "cohort.csv",
+                 ["id", "M_max", "T_fat", "fit_min", "shoulder_height", "body_mass",
+                  "mvc_csv"])
+    out = tmp_path / "results.csv"
+    run_batch(path, reps="1", method="closed-form", workers=0, output=out)
+    again = run_batch(path, reps="1-2", method="closed-form", workers=0, output=out,
+                      resume=True, recording_options={"sheet": "1"})
+    assert [r.status for r in again] == ["ok", "ok"], again
+    with pytest.raises(ValueError, match="recording options: sheet=2"):
+        run_batch(path, reps="1-3", method="closed-form", workers=0, output=out,
+                  resume=True, recording_options={"sheet": "2"})

@@ -264,9 +264,12 @@ OPTIONS_NOTE = "recording options: "
 
 def options_note(options):
     """The note of the recording options (a dict; None values are not given):
-    ``"recording options: contraction=2, filter_hz=40"``, "" if none."""
+    ``"recording options: contraction=2, filter_hz=40"``, "" if none. The
+    default sheet given explicitly (``sheet=1``, the first) is no option: a
+    resume with it matches a run without it."""
     given = [f"{k}={options[k]}" for k in ("contraction", "filter_hz", "sheet")
-             if options.get(k) is not None]
+             if options.get(k) is not None
+             and not (k == "sheet" and str(options[k]).strip() == "1")]
     return OPTIONS_NOTE + ", ".join(given) if given else ""
 
 
