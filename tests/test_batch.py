@@ -126,6 +126,8 @@ def test_bad_rows_are_reported_and_the_rest_completes(client, tmp_path):
     assert "fit_min = 1.5 is out of range" in messages["range"]
     assert "shoulder_height = 4.0 m is out of range" in messages["tall"]
     assert "id 'dup' is not unique" in messages["dup"]
+    dup = 2 + 2 + [b["id"] for b in bad].index("dup")   # header, good[:2], then bad
+    assert f"cohort lines {dup}, {dup + 1} (the rows" in messages["dup"], messages["dup"]
     # Every row's own error names its line in the cohort file (header: line 1).
     lines = {r["id"]: n for n, r in enumerate(good[:2] + bad, start=2)}
     for ident, message in messages.items():
@@ -436,7 +438,7 @@ def test_ctrl_c_before_any_row_says_so(tmp_path, monkeypatch, capsys):
     assert main(["batch", str(cohort_file), "-o", str(out), "--workers", "0",
                  "--method", "closed-form"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "interrupted; no row was finished" in err, err
+    assert err == "nrm: interrupted; no row was finished\n", err
     assert "--resume" not in err
 
 
@@ -515,7 +517,7 @@ def test_a_signal_while_the_local_cluster_starts_is_one_clean_line(how, tmp_path
         assert err == "nrm: terminated; no row was finished\n", err
     else:
         assert proc.returncode == 2, err
-        assert err.count("\n") == 1 and "interrupted; no row was finished" in err, err
+        assert err == "nrm: interrupted; no row was finished\n", err
     assert "Traceback" not in err and "Exception ignored" not in err, err
     _, alive = psutil.wait_procs([server], timeout=20)
     assert all(p.status() == psutil.STATUS_ZOMBIE for p in alive if p.is_running())
@@ -596,7 +598,7 @@ def test_interrupted_batch_resumes_with_no_row_lost_or_duplicated(how, tmp_path)
     err = err.decode()
     if how == "Ctrl-C":
         assert proc.returncode == 2
-        assert err.count("\n") == 1 and err.strip().endswith("continue with --resume"), err
+        assert err == f"nrm: interrupted; the finished rows are in {out}; continue with --resume\n"
     elif how == "SIGTERM":
         assert proc.returncode == 143, err
         assert err == f"nrm: terminated; the finished rows are in {out}; continue with --resume\n"

@@ -52,7 +52,7 @@ def test_a_signal_in_process_stops_the_batch_and_resume_completes(how, tmp_path)
         assert err == f"nrm: terminated; the finished rows are in {out}; continue with --resume\n"
     else:
         assert proc.returncode == 2, err
-        assert err.count("\n") == 1 and err.strip().endswith("continue with --resume"), err
+        assert err == f"nrm: interrupted; the finished rows are in {out}; continue with --resume\n"
     assert took < 10, f"the batch went on for {took:.1f} s after the signal"
     partial = data_lines(out)
     assert 0 < partial < total

@@ -27,8 +27,8 @@ def cmd_batch(args):
                          force=args.force, progress=True,
                          scheduler_timeout=args.scheduler_timeout, summary=summary,
                          fmu_kind=args.fmu_kind, recording_options=choice_options(args))
-    except KeyboardInterrupt:
-        raise CliError(f"nrm batch: interrupted; {_what_is_kept(args.output)}") from None
+    except KeyboardInterrupt:   # exit 2, said as a SIGTERM is ("nrm: interrupted; ...")
+        raise KeyboardInterrupt(_what_is_kept(args.output)) from None
     except Terminated:         # SIGTERM: exit 143, saying the same
         raise Terminated(_what_is_kept(args.output)) from None
     except (ValueError, OSError, RuntimeError) as e:

@@ -616,8 +616,9 @@ def _main(parser, argv):
         text = " ".join(str(e).split()) or type(e).__name__
         print(f"nrm: error: {text}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("nrm: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as e:     # a command may say what was kept, as on SIGTERM
+        detail = " ".join(str(e).split())
+        print(f"nrm: interrupted{'; ' + detail if detail else ''}", file=sys.stderr)
         return 2
     except Exception as e:  # a bug, but still no traceback for the user
         check_terminated()
