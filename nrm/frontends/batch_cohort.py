@@ -160,10 +160,10 @@ def _item_of(order, row, base):
         if t_s is not None:
             kwargs["T_s"] = t_s
         subject = Subject(shoulder_height=h, body_mass=m, overrides=overrides, **kwargs)
-        return Item(order, ident, subject=subject)
+        return Item(order, ident, subject=subject, line=row.get("_line"))
     except ValueError as e:
         where = f"cohort line {row['_line']}: " if "_line" in row else ""
-        return Item(order, ident, error=one_line(f"{where}{e}"))
+        return Item(order, ident, error=one_line(f"{where}{e}"), line=row.get("_line"))
 
 
 def read_cohort_file(path):
@@ -210,8 +210,9 @@ def read_cohort_file(path):
             if not any(c.strip() for c in cells):
                 continue                  # blank line
             if len(cells) > len(header):
-                rows.append({"id": cells[0] if cells else "", "_error": f"cohort line "
-                             f"{reader.line_num}: {len(cells)} cells for {len(header)} columns"})
+                rows.append({"id": cells[0] if cells else "", "_line": reader.line_num,
+                             "_error": f"cohort line {reader.line_num}: {len(cells)} cells "
+                             f"for {len(header)} columns"})
                 continue
             rows.append(dict(zip(header, cells), _line=reader.line_num))
     except csv.Error as e:
@@ -258,7 +259,8 @@ def load_cohort(cohort):
         if "_subject" in row:
             items.append(Item(order, row["id"], subject=row["_subject"]))
         elif "_error" in row:
-            items.append(Item(order, str(row["id"]).strip(), error=row["_error"]))
+            items.append(Item(order, str(row["id"]).strip(), error=row["_error"],
+                              line=row.get("_line")))
         else:
             items.append(_item_of(order, row, base))
     # Duplicate ids: every occurrence is an error, reported once per (id, N).
@@ -270,10 +272,15 @@ def load_cohort(cohort):
         if len(group) == 1:
             out.append(group[0])
             continue
-        where = ", ".join(f"#{g.order + 1}" for g in group)
+        # Named as every other row error names its row: by the cohort file's
+        # line (an API cohort: its rows' 1-based numbers).
+        if all(g.line for g in group):
+            where = "cohort lines " + ", ".join(str(g.line) for g in group)
+        else:
+            where = "cohort rows " + ", ".join(f"#{g.order + 1}" for g in group)
         what = "id is missing" if ident == "" else f"id {ident!r} is not unique"
         out.append(Item(group[0].order, ident,
-                         error=f"{what}: cohort rows {where} (the rows are not computed)"))
+                         error=f"{what}: {where} (the rows are not computed)"))
     out.sort(key=lambda it: it.order)
     return out, has_mvc
 
