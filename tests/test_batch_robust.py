@@ -444,3 +444,23 @@ def test_the_default_sheet_given_on_resume_is_the_same_recording_options(tmp_pat
     with pytest.raises(ValueError, match="recording options: sheet=2"):
         run_batch(path, reps="1-3", method="closed-form", workers=0, output=out,
                   resume=True, recording_options={"sheet": "2"})
+
+
+def test_a_cohort_of_recordings_needs_no_theta_columns(tmp_path):
+    """With mvc_csv, M_max, T_fat and fit_min come from the recordings: the
+    cohort may leave their columns out; a row without a recording then says
+    that M_max is missing."""
+    from nrm.experiments.mvc import emulate_mvc
+    from nrm.subject import Subject
+
+    person = Subject(M_max=119.82, T_fat=6.99, fit_min=0.58, T_s=0.11,
+                     shoulder_height=0.68, body_mass=60.0)
+    emulate_mvc(person, noise=1.0, seed=4).to_csv(tmp_path / "p.csv")
+    rows = [dict(id="fitted", shoulder_height=0.68, body_mass=60.0, mvc_csv="p.csv"),
+            dict(id="none", shoulder_height=0.68, body_mass=60.0, mvc_csv="")]
+    path = write(rows, tmp_path / "cohort.csv",
+                 ["id", "shoulder_height", "body_mass", "mvc_csv"])
+    out = {r.id: r for r in run_batch(path, reps="1", method="closed-form", workers=0)}
+    assert out["fitted"].status == "ok" and out["fitted"].closed_form_kg > 0, out["fitted"]
+    assert out["none"].status == "error" and "M_max is missing" in out["none"].message, \
+        out["none"]

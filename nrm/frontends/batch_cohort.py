@@ -190,7 +190,10 @@ def read_cohort_file(path):
                          f"{','.join(COHORT_COLUMNS)}") from None
     except csv.Error as e:
         raise ValueError(f"cohort {path}: {e}") from None
-    missing = [c for c in COHORT_COLUMNS if c not in header]
+    # With mvc_csv, theta may come from the recordings only: its columns may
+    # be left out (a row without a recording then says "M_max is missing").
+    missing = [c for c in COHORT_COLUMNS if c not in header
+               and not ("mvc_csv" in header and c in THETA_COLUMNS)]
     unknown = [c for c in header if c not in COHORT_COLUMNS + OPTIONAL_COLUMNS]
     dup = sorted({c for c in header if header.count(c) > 1})
     if len(header) == 1 and (";" in header[0] or "\t" in header[0]):
