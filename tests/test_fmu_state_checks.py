@@ -22,6 +22,7 @@ import struct
 
 import pytest
 
+from fmu_state_helpers import assert_refused, assert_round_trip, saved_bytes
 from nrm.fmi.session import FmuError, FmuSession
 
 MAGIC = b"nrm-fmu-state\n"
@@ -53,53 +54,7 @@ def _set(where, key, value):
     return edit
 
 
-def assert_refused(session, data, match, names, step=1.0, status=None):
-    """Deserializing ``data`` fails with ``match`` (and the FMI ``status``
-    where given); the run is unchanged."""
-    t = session.time
-    state = session.get_state()
-    before = session.get(names)
-    with pytest.raises(FmuError, match=match) as err:
-        session.deserialize_state(data)
-    if status is not None:
-        assert err.value.status == status
-    assert session.get(names) == before
-    assert session.get(["valid"])["valid"] is True
-    session.step(step)                      # still running ...
-    after = session.get(names)
-    session.set_state(state)                # ... exactly as without the attempt
-    session.time = t
-    session.step(step)
-    assert session.get(names) == after
-    session.set_state(state)
-    session.time = t
-    session.free_state(state)
-
-
 LUMBAR_NAMES = ["fit", "a_req", "a_peak", "M_meas", "reps"]
-
-
-def saved_bytes(fmu, h):
-    """The serialized state of ``fmu`` after a step of ``h`` s (the state
-    itself freed again)."""
-    fmu.step(h)
-    state = fmu.get_state()
-    data = fmu.serialize_state(state)
-    fmu.free_state(state)
-    return data
-
-
-def assert_round_trip(fmu, data, t, h, names):
-    """``data``, saved at ``t`` s, restored: a step of ``h`` s from there
-    gives exactly the values ``names`` of the same step without the detour."""
-    fmu.step(h)
-    want = fmu.get(names)
-    state = fmu.deserialize_state(data)
-    fmu.set_state(state)
-    fmu.time = t
-    fmu.step(h)
-    assert fmu.get(names) == want
-    fmu.free_state(state)
 
 
 @pytest.fixture()

@@ -39,7 +39,7 @@ import pytest
 
 from nrm.fmi.session import FmuError, FmuSession
 from fmu_src.common import nrm_limits
-from test_fmu_state_checks import assert_round_trip, saved_bytes
+from fmu_state_helpers import assert_round_trip, saved_bytes
 
 NAME = "LumbarExtensor"
 #: Outputs agree to this fraction of their range over the run (see above).

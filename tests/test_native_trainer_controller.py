@@ -33,7 +33,7 @@ import pytest
 from fmpy.fmi2 import fmi2Error
 
 from fmu_archive import assert_fmpy_validates
-from test_fmu_state_checks import assert_refused
+from fmu_state_helpers import assert_refused
 from nrm.experiments.cosim import System
 from nrm.experiments.virtual_test import CONNECTIONS
 from nrm.fmi.session import FmuError, FmuSession, FmuValueError
