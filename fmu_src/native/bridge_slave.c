@@ -64,7 +64,7 @@ static void hold_message(Bridge *b, int status, const char *category, const char
    free it (fmi2FreeInstance from inside the logger): the logger, its
    environment and the name are copied, and after each call the instance is
    looked up again; once it is gone the rest of its messages are dropped. */
-void flush_messages(Bridge *b) {
+void bridge_flush_messages(Bridge *b) {
     Pending *list = b->pending;
     size_t i, n = b->n_pending, lost = b->lost;
     fmi2CallbackLogger logger = b->logger;
@@ -94,7 +94,7 @@ void flush_messages(Bridge *b) {
 /* Every message goes through here: it raises the call's status, and reaches
    the host if it is an error or logging is on for its category; while the
    call holds the GIL, only once it is released. */
-void emit(Bridge *b, int status, const char *category, const char *message) {
+void bridge_emit(Bridge *b, int status, const char *category, const char *message) {
     if (status < fmi2OK) status = fmi2OK;
     if (status > fmi2Fatal) status = fmi2Fatal;
     if (status > b->status) b->status = status;
@@ -116,46 +116,46 @@ static void invalidate_slave(Bridge *b, const char *message);
 
 /* A message of the bridge's own (not the slave's): an error or worse also
    makes the slave invalid (its _invalidate), as its own rejections do. */
-void emitf(Bridge *b, int status, const char *format, ...) {
+void bridge_emitf(Bridge *b, int status, const char *format, ...) {
     char message[2048];
     va_list args;
     va_start(args, format);
     vsnprintf(message, sizeof message, format, args);
     va_end(args);
-    emit(b, status, status_category(status), message);
-    /* a logger called from emit may have freed the instance */
+    bridge_emit(b, status, status_category(status), message);
+    /* a logger called from bridge_emit may have freed the instance */
     if (status >= fmi2Error && live_bridge(b) == b) invalidate_slave(b, message);
 }
 
 /* The host's mistake, not the run's (a NULL argument, a state of another
    instance, a freed one, a size no state has): fmi2Error with a message, the
    instance stays valid and running. */
-void host_error(Bridge *b, const char *format, ...) {
+void bridge_host_error(Bridge *b, const char *format, ...) {
     char message[2048];
     va_list args;
     va_start(args, format);
     vsnprintf(message, sizeof message, format, args);
     va_end(args);
-    emit(b, fmi2Error, NULL, message);
+    bridge_emit(b, fmi2Error, NULL, message);
 }
 
-void out_of_memory(Bridge *b, const char *function) {
-    emitf(b, fmi2Error, "%s: out of memory", function);
+void bridge_out_of_memory(Bridge *b, const char *function) {
+    bridge_emitf(b, fmi2Error, "%s: out of memory", function);
 }
 
 /* --- Python helpers (GIL held) -------------------------------------------- */
 
-void decref(PyObject *o) {
+void bridge_decref(PyObject *o) {
     if (o) py.DecRef(o);
 }
 
-PyObject *none(void) {
+PyObject *bridge_none(void) {
     py.IncRef(py.None);
     return py.None;
 }
 
 /* `o`, clearing the error if it is NULL (for optional lookups). */
-PyObject *checked(PyObject *o) {
+PyObject *bridge_checked(PyObject *o) {
     if (!o) py.ErrClear();
     return o;
 }
@@ -167,19 +167,19 @@ static void text_of(PyObject *o, char *buf, size_t size) {
     if (u) snprintf(buf, size, "%s", u);
     else snprintf(buf, size, "?");
     if (!u) py.ErrClear();
-    decref(s);
+    bridge_decref(s);
 }
 
-void type_name(PyObject *o, char *buf, size_t size) {
-    PyObject *t = o ? checked(py.Type(o)) : NULL;
-    PyObject *n = t ? checked(py.GetAttrString(t, "__name__")) : NULL;
+void bridge_type_name(PyObject *o, char *buf, size_t size) {
+    PyObject *t = o ? bridge_checked(py.Type(o)) : NULL;
+    PyObject *n = t ? bridge_checked(py.GetAttrString(t, "__name__")) : NULL;
     text_of(n, buf, size);
-    decref(n);
-    decref(t);
+    bridge_decref(n);
+    bridge_decref(t);
 }
 
 /* The pending Python exception as "Type: message (file.py:line)"; clears it. */
-void exception_text(char *buf, size_t size) {
+void bridge_exception_text(char *buf, size_t size) {
     PyObject *type = NULL, *value = NULL, *tb = NULL;
     char name[128], message[1536], where[256] = "";
     py.ErrFetch(&type, &value, &tb);
@@ -191,7 +191,7 @@ void exception_text(char *buf, size_t size) {
     {
         PyObject *n = py.GetAttrString(type, "__name__");
         text_of(n, name, sizeof name);
-        decref(n);
+        bridge_decref(n);
         py.ErrClear();
     }
     if (value) text_of(value, message, sizeof message);
@@ -199,16 +199,16 @@ void exception_text(char *buf, size_t size) {
     if (tb) { /* innermost frame */
         PyObject *cur = tb, *next, *line, *frame, *code, *file;
         py.IncRef(cur);
-        while ((next = checked(py.GetAttrString(cur, "tb_next"))) != NULL &&
+        while ((next = bridge_checked(py.GetAttrString(cur, "tb_next"))) != NULL &&
                next != py.None) {
             py.DecRef(cur);
             cur = next;
         }
-        decref(next);
-        line = checked(py.GetAttrString(cur, "tb_lineno"));
-        frame = checked(py.GetAttrString(cur, "tb_frame"));
-        code = frame ? checked(py.GetAttrString(frame, "f_code")) : NULL;
-        file = code ? checked(py.GetAttrString(code, "co_filename")) : NULL;
+        bridge_decref(next);
+        line = bridge_checked(py.GetAttrString(cur, "tb_lineno"));
+        frame = bridge_checked(py.GetAttrString(cur, "tb_frame"));
+        code = frame ? bridge_checked(py.GetAttrString(frame, "f_code")) : NULL;
+        file = code ? bridge_checked(py.GetAttrString(code, "co_filename")) : NULL;
         if (line && file) {
             const char *f = py.UnicodeAsUTF8AndSize(file, NULL);
             long l = py.LongAsLong(line);
@@ -217,12 +217,13 @@ void exception_text(char *buf, size_t size) {
                 snprintf(where, sizeof where, " (%s:%ld)", slash ? slash + 1 : f, l);
             }
         }
-        decref(file); decref(code); decref(frame); decref(line); decref(cur);
+        bridge_decref(file); bridge_decref(code); bridge_decref(frame);
+        bridge_decref(line); bridge_decref(cur);
         py.ErrClear();
     }
     if (message[0]) snprintf(buf, size, "%s: %s%s", name, message, where);
     else snprintf(buf, size, "%s%s", name, where);
-    decref(type); decref(value); decref(tb);
+    bridge_decref(type); bridge_decref(value); bridge_decref(tb);
 }
 
 /* Tuple from `n` new references (stolen, also on failure); NULL if any is
@@ -233,49 +234,49 @@ static PyObject *tuple_of(int n, PyObject *items[]) {
     for (i = 0; i < n; i++) if (!items[i]) ok = 0;
     if (ok) t = py.TupleNew(n);
     if (!t) {
-        for (i = 0; i < n; i++) decref(items[i]);
+        for (i = 0; i < n; i++) bridge_decref(items[i]);
         return NULL;
     }
     for (i = 0; i < n; i++) py.TupleSetItem(t, i, items[i]);
     return t;
 }
 
-PyObject *call_method(PyObject *obj, const char *name, int n, PyObject *items[]) {
+PyObject *bridge_call_method(PyObject *obj, const char *name, int n, PyObject *items[]) {
     PyObject *method, *args, *result;
     args = tuple_of(n, items);
     if (!args) return NULL;
     method = py.GetAttrString(obj, name);
     result = method ? py.CallObject(method, args) : NULL;
-    decref(method);
+    bridge_decref(method);
     py.DecRef(args);
     return result;
 }
 
 /* Pass the slave's queued messages to the host and clear the queue. */
-void drain_log(Bridge *b) {
+void bridge_drain_log(Bridge *b) {
     PyObject *queue;
     Py_ssize_t i, n;
     if (!b->slave) return;
-    queue = call_method(b->slave, "_get_log_queue", 0, NULL);
+    queue = bridge_call_method(b->slave, "_get_log_queue", 0, NULL);
     if (!queue) {
         char text[1800];
-        exception_text(text, sizeof text);
-        emitf(b, fmi2Error, "cannot read the slave's log queue: %s", text);
+        bridge_exception_text(text, sizeof text);
+        bridge_emitf(b, fmi2Error, "cannot read the slave's log queue: %s", text);
         return;
     }
     n = py.SequenceSize(queue);
     if (n < 0) {
         py.ErrClear();
-        emitf(b, fmi2Error, "the slave's log queue is not a list");
+        bridge_emitf(b, fmi2Error, "the slave's log queue is not a list");
         py.DecRef(queue);
         return;
     }
     for (i = 0; i < n; i++) {
-        PyObject *item = checked(py.SequenceGetItem(queue, i));
-        PyObject *st = item ? checked(py.GetAttrString(item, "status")) : NULL;
-        PyObject *cat = item ? checked(py.GetAttrString(item, "category")) : NULL;
-        PyObject *msg = item ? checked(py.GetAttrString(item, "msg")) : NULL;
-        PyObject *text = msg ? checked(py.Str(msg)) : NULL;
+        PyObject *item = bridge_checked(py.SequenceGetItem(queue, i));
+        PyObject *st = item ? bridge_checked(py.GetAttrString(item, "status")) : NULL;
+        PyObject *cat = item ? bridge_checked(py.GetAttrString(item, "category")) : NULL;
+        PyObject *msg = item ? bridge_checked(py.GetAttrString(item, "msg")) : NULL;
+        PyObject *text = msg ? bridge_checked(py.Str(msg)) : NULL;
         const char *message = text ? py.UnicodeAsUTF8AndSize(text, NULL) : NULL;
         long status;
         char category[128];
@@ -288,15 +289,16 @@ void drain_log(Bridge *b) {
         if (cat && cat != py.None) text_of(cat, category, sizeof category);
         else snprintf(category, sizeof category, "%s", status_category((int)status));
         py.ErrClear();
-        emit(b, (int)status, category, message ? message : "(a log message without text)");
-        decref(text); decref(msg); decref(cat); decref(st); decref(item);
+        bridge_emit(b, (int)status, category, message ? message : "(a log message without text)");
+        bridge_decref(text); bridge_decref(msg); bridge_decref(cat);
+        bridge_decref(st); bridge_decref(item);
     }
     if (n > 0) {
         PyObject *clear = py.GetAttrString(queue, "clear");
         PyObject *r = clear ? py.CallObject(clear, NULL) : NULL;
         if (!r) py.ErrClear();
-        decref(r);
-        decref(clear);
+        bridge_decref(r);
+        bridge_decref(clear);
     }
     py.DecRef(queue);
 }
@@ -324,8 +326,8 @@ static void invalidate_slave(Bridge *b, const char *message) {
             py.ErrClear();
         } else {
             char text[1800];
-            exception_text(text, sizeof text);
-            emitf(b, fmi2Error, "%s: the slave's _invalidate failed: %s", message, text);
+            bridge_exception_text(text, sizeof text);
+            bridge_emitf(b, fmi2Error, "%s: the slave's _invalidate failed: %s", message, text);
         }
     } else {
         a[0] = py.UnicodeFromString(message);
@@ -335,39 +337,39 @@ static void invalidate_slave(Bridge *b, const char *message) {
         }
         args = tuple_of(1, a);
         r = args ? py.CallObject(method, args) : NULL;
-        decref(args);
+        bridge_decref(args);
         if (!r) {
             char text[1800];
-            exception_text(text, sizeof text);
-            emitf(b, fmi2Error, "%s: the slave's _invalidate failed: %s", message, text);
+            bridge_exception_text(text, sizeof text);
+            bridge_emitf(b, fmi2Error, "%s: the slave's _invalidate failed: %s", message, text);
         }
-        decref(r);
+        bridge_decref(r);
         py.DecRef(method);
     }
-    if (own) drain_log(b); /* what _invalidate logged; else the call drains */
+    if (own) bridge_drain_log(b); /* what _invalidate logged; else the call drains */
     py.ErrRestore(type, value, tb);
     b->invalidating = 0;
     if (own) {
         b->holding = 0;
         py.GILStateRelease(gil);
-        flush_messages(b);
+        bridge_flush_messages(b);
     }
 }
 
 /* The pending exception becomes the call's fmi2Error message. */
-void report_exception(Bridge *b, const char *function) {
+void bridge_report_exception(Bridge *b, const char *function) {
     char text[2000];
-    exception_text(text, sizeof text);
-    drain_log(b); /* what the slave logged came first */
-    emitf(b, fmi2Error, "%s: %s", function, text);
+    bridge_exception_text(text, sizeof text);
+    bridge_drain_log(b); /* what the slave logged came first */
+    bridge_emitf(b, fmi2Error, "%s: %s", function, text);
 }
 
 /* --- entering and leaving a call -------------------------------------------- */
 
-int enter(Bridge *b, const char *function) {
+int bridge_enter(Bridge *b, const char *function) {
     b->status = fmi2OK;
     if (!b->slave || !py.IsInitialized()) {
-        emitf(b, fmi2Error, "%s: the Python interpreter is no longer running", function);
+        bridge_emitf(b, fmi2Error, "%s: the Python interpreter is no longer running", function);
         return 0;
     }
     b->gil = py.GILStateEnsure();
@@ -376,26 +378,26 @@ int enter(Bridge *b, const char *function) {
 }
 
 /* Drain the slave's log, release the GIL, then call the host's logger. */
-fmi2Status leave(Bridge *b) {
+fmi2Status bridge_leave(Bridge *b) {
     int status;
-    drain_log(b);
+    bridge_drain_log(b);
     b->holding = 0;
     py.GILStateRelease(b->gil);
     /* The logger may call into this instance, which starts a status of its
        own: this call returns the one it set. */
     status = b->status;
-    flush_messages(b);
+    bridge_flush_messages(b);
     return (fmi2Status)status;
 }
 
 /* A method whose result only matters as "no exception". */
-fmi2Status simple_call(Bridge *b, const char *function, const char *method,
+fmi2Status bridge_simple_call(Bridge *b, const char *function, const char *method,
                               int n, PyObject *items[]) {
     PyObject *r;
-    r = call_method(b->slave, method, n, items);
-    if (!r) report_exception(b, function);
-    decref(r);
-    return leave(b);
+    r = bridge_call_method(b->slave, method, n, items);
+    if (!r) bridge_report_exception(b, function);
+    bridge_decref(r);
+    return bridge_leave(b);
 }
 
 /* ------------------------------------------------------------------------ */
@@ -403,7 +405,7 @@ fmi2Status simple_call(Bridge *b, const char *function, const char *method,
 /* ------------------------------------------------------------------------ */
 
 /* The strings of the last fmi2GetString. */
-void free_strings(Bridge *b) {
+void bridge_free_strings(Bridge *b) {
     size_t i;
     for (i = 0; i < b->n_strings; i++) free(b->strings[i]);
     free(b->strings);

@@ -57,52 +57,52 @@ typedef struct {
 
 /* --- messages ----------------------------------------------------------- */
 
-/* Every message goes through emit: it raises the call's status, and
+/* Every message goes through bridge_emit: it raises the call's status, and
    reaches the host if it is an error or logging is on for its category;
    while the call holds the GIL, only once it is released. */
-void emit(Bridge *b, int status, const char *category, const char *message);
+void bridge_emit(Bridge *b, int status, const char *category, const char *message);
 /* A message of the bridge's own (not the slave's): an error or worse also
    makes the slave invalid (its _invalidate), as its own rejections do. */
-void emitf(Bridge *b, int status, const char *format, ...);
+void bridge_emitf(Bridge *b, int status, const char *format, ...);
 /* The host's mistake, not the run's: fmi2Error with a message, the instance
    stays valid and running. */
-void host_error(Bridge *b, const char *format, ...);
-void out_of_memory(Bridge *b, const char *function);
+void bridge_host_error(Bridge *b, const char *format, ...);
+void bridge_out_of_memory(Bridge *b, const char *function);
 /* Pass the held messages to the host's logger (the GIL not held). */
-void flush_messages(Bridge *b);
+void bridge_flush_messages(Bridge *b);
 
 /* --- Python helpers (GIL held) ----------------------------------------- */
 
-void decref(PyObject *o);
-PyObject *none(void);
+void bridge_decref(PyObject *o);
+PyObject *bridge_none(void);
 /* `o`, clearing the error if it is NULL (for optional lookups). */
-PyObject *checked(PyObject *o);
+PyObject *bridge_checked(PyObject *o);
 /* The type name of o into buf. */
-void type_name(PyObject *o, char *buf, size_t size);
+void bridge_type_name(PyObject *o, char *buf, size_t size);
 /* The pending Python exception as text into buf (cleared). */
-void exception_text(char *buf, size_t size);
+void bridge_exception_text(char *buf, size_t size);
 /* obj.name(*items) (the items are stolen; NULL with an exception set). */
-PyObject *call_method(PyObject *obj, const char *name, int n, PyObject *items[]);
+PyObject *bridge_call_method(PyObject *obj, const char *name, int n, PyObject *items[]);
 /* Pass the slave's queued messages to the host and clear the queue. */
-void drain_log(Bridge *b);
+void bridge_drain_log(Bridge *b);
 /* The pending exception becomes the call's fmi2Error message. */
-void report_exception(Bridge *b, const char *function);
+void bridge_report_exception(Bridge *b, const char *function);
 
 /* --- entering and leaving a call -------------------------------------- */
 
 #define BRIDGE(c) Bridge *b = live_bridge(c); if (!b) return fmi2Error
-#define ENTER(function) if (!enter(b, function)) return fmi2Error
+#define ENTER(function) if (!bridge_enter(b, function)) return fmi2Error
 
 /* The call's status reset and the GIL taken; 0 (with a message) if the
    interpreter is gone. */
-int enter(Bridge *b, const char *function);
+int bridge_enter(Bridge *b, const char *function);
 /* Drain the slave's log, release the GIL, then call the host's logger;
    the call's status. */
-fmi2Status leave(Bridge *b);
+fmi2Status bridge_leave(Bridge *b);
 /* A method whose result only matters as "no exception"; leaves the call. */
-fmi2Status simple_call(Bridge *b, const char *function, const char *method, int n,
-                       PyObject *items[]);
+fmi2Status bridge_simple_call(Bridge *b, const char *function, const char *method, int n,
+                              PyObject *items[]);
 /* Free the strings of the last fmi2GetString. */
-void free_strings(Bridge *b);
+void bridge_free_strings(Bridge *b);
 
 #endif

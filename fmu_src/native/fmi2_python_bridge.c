@@ -111,43 +111,43 @@ static PyObject *import_slave_module(const char *resources, const char *name) {
         a[0] = py.UnicodeFromString(loader_code);
         py.IncRef(globals);
         a[1] = globals;
-        r = call_method(builtins, "exec", 2, a);
+        r = bridge_call_method(builtins, "exec", 2, a);
         if (r) {
             py.DecRef(r);
             a[0] = py.UnicodeFromString("load");
-            load = call_method(globals, "__getitem__", 1, a);
+            load = bridge_call_method(globals, "__getitem__", 1, a);
         }
     }
     if (load) {
         a[0] = py.UnicodeDecodeFSDefault(resources);
         a[1] = py.UnicodeFromString(name);
-        module = call_method(load, "__call__", 2, a);
+        module = bridge_call_method(load, "__call__", 2, a);
     }
-    decref(load); decref(globals); decref(exec_); decref(builtins);
+    bridge_decref(load); bridge_decref(globals); bridge_decref(exec_); bridge_decref(builtins);
     return module;
 }
 
 /* 1 if the class `cls` derives from a class named Fmi2Slave and is defined
    in the module `module_name`; 0 otherwise (also for non-classes). */
 static int is_slave_class(PyObject *cls, const char *module_name) {
-    PyObject *mro = checked(py.GetAttrString(cls, "__mro__"));
-    PyObject *home = mro ? checked(py.GetAttrString(cls, "__module__")) : NULL;
+    PyObject *mro = bridge_checked(py.GetAttrString(cls, "__mro__"));
+    PyObject *home = mro ? bridge_checked(py.GetAttrString(cls, "__module__")) : NULL;
     const char *u = home ? py.UnicodeAsUTF8AndSize(home, NULL) : NULL;
     int found = 0;
     if (u && strcmp(u, module_name) == 0) {
         Py_ssize_t i, n = py.SequenceSize(mro);
         for (i = 1; i < n && !found; i++) { /* [0] is the class itself */
-            PyObject *base = checked(py.SequenceGetItem(mro, i));
-            PyObject *name = base ? checked(py.GetAttrString(base, "__name__")) : NULL;
+            PyObject *base = bridge_checked(py.SequenceGetItem(mro, i));
+            PyObject *name = base ? bridge_checked(py.GetAttrString(base, "__name__")) : NULL;
             const char *bn = name ? py.UnicodeAsUTF8AndSize(name, NULL) : NULL;
             found = bn && strcmp(bn, "Fmi2Slave") == 0;
-            decref(name);
-            decref(base);
+            bridge_decref(name);
+            bridge_decref(base);
         }
     }
     py.ErrClear();
-    decref(home);
-    decref(mro);
+    bridge_decref(home);
+    bridge_decref(mro);
     return found;
 }
 
@@ -171,15 +171,15 @@ static PyObject *find_slave_class(Bridge *b, PyObject *module, const char *modul
         }
         if (!cls) {
             char text[1800];
-            exception_text(text, sizeof text);
-            emitf(b, fmi2Error, "fmi2Instantiate: the slave_class of module %s: %s",
-                  module_name, text);
+            bridge_exception_text(text, sizeof text);
+            bridge_emitf(b, fmi2Error, "fmi2Instantiate: the slave_class of module %s: %s",
+                         module_name, text);
         }
         return cls;
     }
     py.ErrClear();
     dict = py.GetAttrString(module, "__dict__");
-    values = dict ? call_method(dict, "values", 0, NULL) : NULL;
+    values = dict ? bridge_call_method(dict, "values", 0, NULL) : NULL;
     list = values ? py.SequenceList(values) : NULL;
     n = list ? py.SequenceSize(list) : 0;
     for (i = 0; i < n; i++) {
@@ -188,15 +188,15 @@ static PyObject *find_slave_class(Bridge *b, PyObject *module, const char *modul
             if (found) several = 1;
             else { found = v; continue; }
         }
-        decref(v);
+        bridge_decref(v);
     }
     py.ErrClear();
-    decref(list); decref(values); decref(dict);
+    bridge_decref(list); bridge_decref(values); bridge_decref(dict);
     if (!found || several) {
-        emitf(b, fmi2Error, "fmi2Instantiate: module %s defines %s Fmi2Slave subclass; "
-              "name the slave class in its attribute slave_class", module_name,
-              found ? "more than one" : "no");
-        decref(found);
+        bridge_emitf(b, fmi2Error, "fmi2Instantiate: module %s defines %s Fmi2Slave subclass; "
+                     "name the slave class in its attribute slave_class", module_name,
+                     found ? "more than one" : "no");
+        bridge_decref(found);
         return NULL;
     }
     return found;
@@ -210,25 +210,25 @@ static PyObject *create_slave(Bridge *b, const char *resources, const char *guid
     int ok;
 
     file = join_path(resources, "slavemodule.txt");
-    if (!file) { out_of_memory(b, "fmi2Instantiate"); return NULL; }
+    if (!file) { bridge_out_of_memory(b, "fmi2Instantiate"); return NULL; }
     module_name = read_first_line(file);
     free(file);
     if (!module_name || !*module_name) {
         if (module_name || errno != ENOMEM)
-            emitf(b, fmi2Error, "fmi2Instantiate: cannot read the slave module's name "
-                  "from resources/slavemodule.txt: %s",
-                  module_name ? "the file is empty" : strerror(errno));
+            bridge_emitf(b, fmi2Error, "fmi2Instantiate: cannot read the slave module's name "
+                         "from resources/slavemodule.txt: %s",
+                         module_name ? "the file is empty" : strerror(errno));
         else
-            out_of_memory(b, "fmi2Instantiate");
+            bridge_out_of_memory(b, "fmi2Instantiate");
         free(module_name);
         return NULL;
     }
     module = import_slave_module(resources, module_name);
     if (!module) {
         char text[1800];
-        exception_text(text, sizeof text);
-        emitf(b, fmi2Error, "fmi2Instantiate: cannot import the slave module %s: %s",
-              module_name, text);
+        bridge_exception_text(text, sizeof text);
+        bridge_emitf(b, fmi2Error, "fmi2Instantiate: cannot import the slave module %s: %s",
+                     module_name, text);
         free(module_name);
         return NULL;
     }
@@ -238,7 +238,7 @@ static PyObject *create_slave(Bridge *b, const char *resources, const char *guid
     args = py.TupleNew(0);
     ok = kwargs && args;
 #define KW(key, make) \
-    if (ok) { v = (make); ok = v && py.DictSetItemString(kwargs, key, v) == 0; decref(v); }
+    if (ok) { v = (make); ok = v && py.DictSetItemString(kwargs, key, v) == 0; bridge_decref(v); }
     KW("instance_name", py.UnicodeFromString(b->name))
     KW("resources", py.UnicodeDecodeFSDefault(resources))
     KW("visible", py.BoolFromLong(visible != fmi2False))
@@ -248,11 +248,11 @@ static PyObject *create_slave(Bridge *b, const char *resources, const char *guid
     if (ok) slave = py.Call(cls, args, kwargs);
     if (!slave) {
         char text[1800];
-        exception_text(text, sizeof text);
-        emitf(b, fmi2Error, "fmi2Instantiate: %s", text);
+        bridge_exception_text(text, sizeof text);
+        bridge_emitf(b, fmi2Error, "fmi2Instantiate: %s", text);
     }
 done:
-    decref(args); decref(kwargs); decref(cls); decref(module);
+    bridge_decref(args); bridge_decref(kwargs); bridge_decref(cls); bridge_decref(module);
     free(module_name);
     return slave;
 }
@@ -271,8 +271,8 @@ static void free_bridge(Bridge *b) {
         free(s);
         s = next;
     }
-    flush_messages(b); /* none are left, unless a path forgot to */
-    free_strings(b);
+    bridge_flush_messages(b); /* none are left, unless a path forgot to */
+    bridge_free_strings(b);
     free_categories(b);
     free(b->name);
     free(b);
@@ -301,27 +301,27 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
     b->name = nrm_dup_string(instanceName ? instanceName : "");
     if (!b->name) {
         b->name = (char *)"";
-        out_of_memory(b, "fmi2Instantiate");
+        bridge_out_of_memory(b, "fmi2Instantiate");
         free(b);
         return NULL;
     }
     b->logging_on = loggingOn != fmi2False;
     if (fmuType != fmi2CoSimulation) {
-        emitf(b, fmi2Error, "fmi2Instantiate: this FMU supports co-simulation only");
+        bridge_emitf(b, fmi2Error, "fmi2Instantiate: this FMU supports co-simulation only");
         free_bridge(b);
         return NULL;
     }
     resources = resource_folder(fmuResourceLocation, &oom);
     if (!resources) {
-        if (oom) out_of_memory(b, "fmi2Instantiate");
-        else emitf(b, fmi2Error, "fmi2Instantiate: fmuResourceLocation \"%s\" is not a "
-                   "local file URI or path", fmuResourceLocation ? fmuResourceLocation : "");
+        if (oom) bridge_out_of_memory(b, "fmi2Instantiate");
+        else bridge_emitf(b, fmi2Error, "fmi2Instantiate: fmuResourceLocation \"%s\" is not a "
+                          "local file URI or path", fmuResourceLocation ? fmuResourceLocation : "");
         free_bridge(b);
         return NULL;
     }
     if (!check_location(fmuResourceLocation, resources, fmuGUID, why, sizeof why) ||
         !load_python(resources, why, sizeof why)) {
-        emitf(b, fmi2Error, "fmi2Instantiate: %s", why);
+        bridge_emitf(b, fmi2Error, "fmi2Instantiate: %s", why);
         free(resources);
         free_bridge(b);
         return NULL;
@@ -330,7 +330,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
     b->holding = 1;
     b->slave = create_slave(b, resources, fmuGUID, visible, loggingOn);
     if (b->slave) {
-        drain_log(b);
+        bridge_drain_log(b);
         if (b->status >= fmi2Error) { /* the constructor logged an error */
             py.DecRef(b->slave);
             b->slave = NULL;
@@ -338,7 +338,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
     }
     b->holding = 0;
     py.GILStateRelease(gil);
-    flush_messages(b);
+    bridge_flush_messages(b);
     free(resources);
     if (b->slave) {
         b->magic = BRIDGE_MAGIC;
@@ -347,7 +347,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
             py.DecRef(b->slave);
             py.GILStateRelease(gil);
             b->slave = NULL;
-            out_of_memory(b, "fmi2Instantiate");
+            bridge_out_of_memory(b, "fmi2Instantiate");
         }
     }
     if (!b->slave) {
@@ -364,8 +364,8 @@ void fmi2FreeInstance(fmi2Component c) {
     if (b->slave && py.IsInitialized()) {
         PyGILState_STATE gil = py.GILStateEnsure();
         for (s = b->states; s; s = s->next) {
-            decref(s->object);
-            decref(s->bytes);
+            bridge_decref(s->object);
+            bridge_decref(s->bytes);
         }
         py.DecRef(b->slave);
         py.GILStateRelease(gil);
@@ -379,11 +379,11 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn,
     BRIDGE(c);
     b->status = fmi2OK;
     if (nCategories > 0 && !categories) {
-        emitf(b, fmi2Error, "fmi2SetDebugLogging: %zu categories but no array", nCategories);
+        bridge_emitf(b, fmi2Error, "fmi2SetDebugLogging: %zu categories but no array", nCategories);
         return fmi2Error;
     }
     if (!nrm_copy_strings(categories, nCategories, &copy)) {
-        out_of_memory(b, "fmi2SetDebugLogging");
+        bridge_out_of_memory(b, "fmi2SetDebugLogging");
         return fmi2Error;
     }
     free_categories(b);
@@ -400,21 +400,22 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
     BRIDGE(c);
     ENTER("fmi2SetupExperiment");
     a[0] = py.FloatFromDouble(startTime);
-    a[1] = stopTimeDefined ? py.FloatFromDouble(stopTime) : none();
-    a[2] = toleranceDefined ? py.FloatFromDouble(tolerance) : none();
-    return simple_call(b, "fmi2SetupExperiment", "setup_experiment", 3, a);
+    a[1] = stopTimeDefined ? py.FloatFromDouble(stopTime) : bridge_none();
+    a[2] = toleranceDefined ? py.FloatFromDouble(tolerance) : bridge_none();
+    return bridge_simple_call(b, "fmi2SetupExperiment", "setup_experiment", 3, a);
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     BRIDGE(c);
     ENTER("fmi2EnterInitializationMode");
-    return simple_call(b, "fmi2EnterInitializationMode", "enter_initialization_mode", 0, NULL);
+    return bridge_simple_call(b, "fmi2EnterInitializationMode", "enter_initialization_mode", 0,
+                              NULL);
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     BRIDGE(c);
     ENTER("fmi2ExitInitializationMode");
-    return simple_call(b, "fmi2ExitInitializationMode", "exit_initialization_mode", 0, NULL);
+    return bridge_simple_call(b, "fmi2ExitInitializationMode", "exit_initialization_mode", 0, NULL);
 }
 
 fmi2Status fmi2Terminate(fmi2Component c) {
@@ -424,13 +425,13 @@ fmi2Status fmi2Terminate(fmi2Component c) {
        nothing left to terminate: not an error. */
     if (!b->slave || !py.IsInitialized()) return fmi2OK;
     ENTER("fmi2Terminate");
-    return simple_call(b, "fmi2Terminate", "terminate", 0, NULL);
+    return bridge_simple_call(b, "fmi2Terminate", "terminate", 0, NULL);
 }
 
 fmi2Status fmi2Reset(fmi2Component c) {
     BRIDGE(c);
     ENTER("fmi2Reset");
-    return simple_call(b, "fmi2Reset", "reset", 0, NULL);
+    return bridge_simple_call(b, "fmi2Reset", "reset", 0, NULL);
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
@@ -442,22 +443,22 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     a[0] = py.FloatFromDouble(currentCommunicationPoint);
     a[1] = py.FloatFromDouble(communicationStepSize);
     a[2] = py.BoolFromLong(noSetFMUStatePriorToCurrentPoint != fmi2False);
-    r = call_method(b->slave, "do_step", 3, a);
+    r = bridge_call_method(b->slave, "do_step", 3, a);
     if (!r) {
-        report_exception(b, "fmi2DoStep");
+        bridge_report_exception(b, "fmi2DoStep");
     } else {
         int done = py.IsTrue(r);
-        if (done < 0) report_exception(b, "fmi2DoStep");
+        if (done < 0) bridge_report_exception(b, "fmi2DoStep");
         else if (!done && b->status < fmi2Discard) b->status = fmi2Discard;
         py.DecRef(r);
     }
-    return leave(b);
+    return bridge_leave(b);
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c) {
     BRIDGE(c);
     b->status = fmi2OK;
-    emitf(b, fmi2Error, "fmi2CancelStep: asynchronous stepping not supported");
+    bridge_emitf(b, fmi2Error, "fmi2CancelStep: asynchronous stepping not supported");
     return fmi2Error;
 }
 
@@ -466,6 +467,6 @@ fmi2Status fmi2CancelStep(fmi2Component c) {
 fmi2Status nrm_fmi2_not_supported(fmi2Component c, const char *function) {
     BRIDGE(c);
     b->status = fmi2OK;
-    emitf(b, fmi2Error, "%s: not supported by this FMU", function);
+    bridge_emitf(b, fmi2Error, "%s: not supported by this FMU", function);
     return fmi2Error;
 }

@@ -61,42 +61,42 @@ static fmi2Status get_values(fmi2Component c, int kind, const fmi2ValueReference
     if (!vr || !values) {
         b->status = fmi2OK;
         fill_failed(kind, values, nvr);
-        emitf(b, fmi2Error, "%s: NULL array for %zu values", function, nvr);
+        bridge_emitf(b, fmi2Error, "%s: NULL array for %zu values", function, nvr);
         return fmi2Error;
     }
-    if (!enter(b, function)) {
+    if (!bridge_enter(b, function)) {
         fill_failed(kind, values, nvr);
         return fmi2Error;
     }
     a[0] = vr_list(vr, nvr);
-    r = call_method(b->slave, getter[kind], 1, a);
+    r = bridge_call_method(b->slave, getter[kind], 1, a);
     if (!r) {
         fill_failed(kind, values, nvr);
-        report_exception(b, function);
-        return leave(b);
+        bridge_report_exception(b, function);
+        return bridge_leave(b);
     }
     if (!py.SequenceCheck(r) || py.SequenceSize(r) != (Py_ssize_t)nvr) {
         char type[64];
         Py_ssize_t n = py.SequenceCheck(r) ? py.SequenceSize(r) : -1;
         py.ErrClear();
-        type_name(r, type, sizeof type);
+        bridge_type_name(r, type, sizeof type);
         if (n >= 0)
-            emitf(b, fmi2Error, "%s: %s returned %zd values for %zu value references",
-                  function, getter[kind], n, nvr);
+            bridge_emitf(b, fmi2Error, "%s: %s returned %zd values for %zu value references",
+                         function, getter[kind], n, nvr);
         else
-            emitf(b, fmi2Error, "%s: %s returned a %s, not a list of %zu values",
-                  function, getter[kind], type, nvr);
+            bridge_emitf(b, fmi2Error, "%s: %s returned a %s, not a list of %zu values",
+                         function, getter[kind], type, nvr);
         py.DecRef(r);
         fill_failed(kind, values, nvr);
-        return leave(b);
+        return bridge_leave(b);
     }
     if (kind == STRING) {
         strings = (char **)calloc(nvr, sizeof(char *));
         if (!strings) {
-            out_of_memory(b, function);
+            bridge_out_of_memory(b, function);
             py.DecRef(r);
             fill_failed(kind, values, nvr);
-            return leave(b);
+            return bridge_leave(b);
         }
     }
     for (i = 0; i < nvr; i++) {
@@ -110,9 +110,9 @@ static fmi2Status get_values(fmi2Component c, int kind, const fmi2ValueReference
             long x = py.LongAsLong(item);
             bad = x == -1 && py.ErrOccurred();
             if (!bad && kind == INTEGER && (x < -2147483647L - 1 || x > 2147483647L)) {
-                emitf(b, fmi2Error, "%s: value %ld for valueReference %u does not fit "
-                      "an fmi2Integer", function, x, (unsigned)vr[i]);
-                decref(item);
+                bridge_emitf(b, fmi2Error, "%s: value %ld for valueReference %u does not fit "
+                             "an fmi2Integer", function, x, (unsigned)vr[i]);
+                bridge_decref(item);
                 failed = 1;
                 break;
             }
@@ -125,8 +125,8 @@ static fmi2Status get_values(fmi2Component c, int kind, const fmi2ValueReference
             if (!bad) {
                 strings[i] = (char *)malloc((size_t)len + 1);
                 if (!strings[i]) {
-                    out_of_memory(b, function);
-                    decref(item);
+                    bridge_out_of_memory(b, function);
+                    bridge_decref(item);
                     failed = 1;
                     break;
                 }
@@ -136,11 +136,11 @@ static fmi2Status get_values(fmi2Component c, int kind, const fmi2ValueReference
         if (bad) {
             char type[64];
             py.ErrClear();
-            type_name(item, type, sizeof type);
-            emitf(b, fmi2Error, "%s: %s returned a %s for valueReference %u, not a%s %s",
-                  function, getter[kind], type, (unsigned)vr[i],
-                  kind == INTEGER ? "n" : "", kind_name[kind]);
-            decref(item);
+            bridge_type_name(item, type, sizeof type);
+            bridge_emitf(b, fmi2Error, "%s: %s returned a %s for valueReference %u, not a%s %s",
+                         function, getter[kind], type, (unsigned)vr[i],
+                         kind == INTEGER ? "n" : "", kind_name[kind]);
+            bridge_decref(item);
             failed = 1;
             break;
         }
@@ -149,7 +149,7 @@ static fmi2Status get_values(fmi2Component c, int kind, const fmi2ValueReference
     py.DecRef(r);
     if (kind == STRING) {
         if (!failed) {
-            free_strings(b);
+            bridge_free_strings(b);
             b->strings = strings;
             b->n_strings = nvr;
             for (i = 0; i < nvr; i++) ((fmi2String *)values)[i] = strings[i];
@@ -160,7 +160,7 @@ static fmi2Status get_values(fmi2Component c, int kind, const fmi2ValueReference
         }
     }
     if (failed) fill_failed(kind, values, nvr);
-    return leave(b);
+    return bridge_leave(b);
 }
 
 static fmi2Status set_values(fmi2Component c, int kind, const fmi2ValueReference vr[],
@@ -173,15 +173,15 @@ static fmi2Status set_values(fmi2Component c, int kind, const fmi2ValueReference
     if (nvr == 0) { b->status = fmi2OK; return fmi2OK; }
     if (!vr || !values) {
         b->status = fmi2OK;
-        emitf(b, fmi2Error, "%s: NULL array for %zu values", function, nvr);
+        bridge_emitf(b, fmi2Error, "%s: NULL array for %zu values", function, nvr);
         return fmi2Error;
     }
     if (kind == STRING)
         for (i = 0; i < nvr; i++)
             if (!((const fmi2String *)values)[i]) {
                 b->status = fmi2OK;
-                emitf(b, fmi2Error, "%s: NULL string for valueReference %u", function,
-                      (unsigned)vr[i]);
+                bridge_emitf(b, fmi2Error, "%s: NULL string for valueReference %u", function,
+                             (unsigned)vr[i]);
                 return fmi2Error;
             }
     ENTER(function);
@@ -199,7 +199,7 @@ static fmi2Status set_values(fmi2Component c, int kind, const fmi2ValueReference
     }
     a[0] = vr_list(vr, nvr);
     a[1] = list;
-    return simple_call(b, function, setter[kind], 2, a);
+    return bridge_simple_call(b, function, setter[kind], 2, a);
 }
 
 NRM_FMI2_TYPED_VALUES(get_values, set_values)
@@ -232,23 +232,23 @@ static void store_state(Bridge *b, const char *function, fmi2FMUstate *state,
                         PyObject *object, int lenient) {
     State *s = *state ? find_state(b, *state, NULL) : NULL;
     if (*state && !s && !lenient) {
-        host_error(b, "%s: *FMUstate is not an FMU state of this instance "
-                   "(set it to NULL for a new one)", function);
+        bridge_host_error(b, "%s: *FMUstate is not an FMU state of this instance "
+                          "(set it to NULL for a new one)", function);
         py.DecRef(object);
         return;
     }
     if (!s) {
         s = (State *)calloc(1, sizeof(State));
         if (!s) {
-            out_of_memory(b, function);
+            bridge_out_of_memory(b, function);
             py.DecRef(object);
             return;
         }
         s->next = b->states;
         b->states = s;
     }
-    decref(s->object);
-    decref(s->bytes);
+    bridge_decref(s->object);
+    bridge_decref(s->bytes);
     s->object = object;
     s->bytes = NULL;
     *state = (fmi2FMUstate)s;
@@ -259,20 +259,20 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
     BRIDGE(c);
     if (!state) {
         b->status = fmi2OK;
-        host_error(b, "fmi2GetFMUstate: FMUstate is NULL");
+        bridge_host_error(b, "fmi2GetFMUstate: FMUstate is NULL");
         return fmi2Error;
     }
     ENTER("fmi2GetFMUstate");
-    r = call_method(b->slave, "_get_fmu_state", 0, NULL);
-    if (!r) report_exception(b, "fmi2GetFMUstate");
+    r = bridge_call_method(b->slave, "_get_fmu_state", 0, NULL);
+    if (!r) bridge_report_exception(b, "fmi2GetFMUstate");
     else store_state(b, "fmi2GetFMUstate", state, r, 0);
-    return leave(b);
+    return bridge_leave(b);
 }
 
 static State *known_state(Bridge *b, const char *function, fmi2FMUstate state) {
     State *s = state ? find_state(b, state, NULL) : NULL;
-    if (!s) host_error(b, "%s: not an FMU state of this instance (the instance is "
-                       "unchanged)", function);
+    if (!s) bridge_host_error(b, "%s: not an FMU state of this instance (the instance is "
+                              "unchanged)", function);
     return s;
 }
 
@@ -285,7 +285,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
     ENTER("fmi2SetFMUstate");
     py.IncRef(s->object);
     a[0] = s->object;
-    return simple_call(b, "fmi2SetFMUstate", "_set_fmu_state", 1, a);
+    return bridge_simple_call(b, "fmi2SetFMUstate", "_set_fmu_state", 1, a);
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
@@ -295,15 +295,15 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     if (!state || !*state) return fmi2OK; /* nothing to free */
     s = find_state(b, *state, &link);
     if (!s) {
-        host_error(b, "fmi2FreeFMUstate: not an FMU state of this instance");
+        bridge_host_error(b, "fmi2FreeFMUstate: not an FMU state of this instance");
         return fmi2Error;
     }
     *link = s->next;
     *state = NULL;
     if (py.IsInitialized()) {
         PyGILState_STATE gil = py.GILStateEnsure();
-        decref(s->object);
-        decref(s->bytes);
+        bridge_decref(s->object);
+        bridge_decref(s->bytes);
         py.GILStateRelease(gil);
     }
     free(s);
@@ -318,18 +318,18 @@ static int state_bytes(Bridge *b, const char *function, State *s, int refresh) {
     if (s->bytes && !refresh) return 1;
     py.IncRef(s->object);
     a[0] = s->object;
-    r = call_method(b->slave, "_fmu_state_to_bytes", 1, a);
-    if (!r) { report_exception(b, function); return 0; }
+    r = bridge_call_method(b->slave, "_fmu_state_to_bytes", 1, a);
+    if (!r) { bridge_report_exception(b, function); return 0; }
     if (py.BytesAsStringAndSize(r, &data, &n) != 0) {
         char type[64];
         py.ErrClear();
-        type_name(r, type, sizeof type);
-        emitf(b, fmi2Error, "%s: _fmu_state_to_bytes returned a %s, not bytes",
-              function, type);
+        bridge_type_name(r, type, sizeof type);
+        bridge_emitf(b, fmi2Error, "%s: _fmu_state_to_bytes returned a %s, not bytes",
+                     function, type);
         py.DecRef(r);
         return 0;
     }
-    decref(s->bytes);
+    bridge_decref(s->bytes);
     s->bytes = r;
     return 1;
 }
@@ -342,14 +342,14 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_
     b->status = fmi2OK;
     if (!(s = known_state(b, "fmi2SerializedFMUstateSize", state))) return fmi2Error;
     if (!size) {
-        host_error(b, "fmi2SerializedFMUstateSize: size is NULL");
+        bridge_host_error(b, "fmi2SerializedFMUstateSize: size is NULL");
         return fmi2Error;
     }
     ENTER("fmi2SerializedFMUstateSize");
     if (state_bytes(b, "fmi2SerializedFMUstateSize", s, 1) &&
         py.BytesAsStringAndSize(s->bytes, &data, &n) == 0)
         *size = (size_t)n;
-    return leave(b);
+    return bridge_leave(b);
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[],
@@ -365,18 +365,18 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte b
         py.BytesAsStringAndSize(s->bytes, &data, &n) == 0) {
         if ((size_t)n > size || (n > 0 && !bytes)) {
             /* The host's mistake, not the run's: an error, the instance
-               stays valid (emit, not emitf). */
+               stays valid (bridge_emit, not bridge_emitf). */
             char message[200];
             snprintf(message, sizeof message, "fmi2SerializeFMUstate: the state needs "
                      "%zd bytes, the buffer has %zu (ask fmi2SerializedFMUstateSize); "
                      "nothing written, the instance is unchanged", n,
                      bytes ? size : (size_t)0);
-            emit(b, fmi2Error, NULL, message);
+            bridge_emit(b, fmi2Error, NULL, message);
         }
         else if (n > 0)
             memcpy(bytes, data, (size_t)n);
     }
-    return leave(b);
+    return bridge_leave(b);
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
@@ -385,35 +385,35 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     BRIDGE(c);
     b->status = fmi2OK;
     if (!state || (size > 0 && !serializedState)) {
-        host_error(b, "fmi2DeSerializeFMUstate: NULL argument");
+        bridge_host_error(b, "fmi2DeSerializeFMUstate: NULL argument");
         return fmi2Error;
     }
     if (size > ((size_t)-1 >> 1)) {
         /* (Py_ssize_t)size would be negative */
-        host_error(b, "fmi2DeSerializeFMUstate: size = %zu bytes is more than any "
-                   "buffer can hold; the instance is unchanged", size);
+        bridge_host_error(b, "fmi2DeSerializeFMUstate: size = %zu bytes is more than any "
+                          "buffer can hold; the instance is unchanged", size);
         return fmi2Error;
     }
     ENTER("fmi2DeSerializeFMUstate");
     a[0] = py.BytesFromStringAndSize(size ? serializedState : "", (Py_ssize_t)size);
-    r = a[0] ? call_method(b->slave, "_fmu_state_from_bytes", 1, a) : NULL;
+    r = a[0] ? bridge_call_method(b->slave, "_fmu_state_from_bytes", 1, a) : NULL;
     if (!r) {
         /* Refusing bytes never ends the run, even if the bridge's own
            handling fails (out of memory): a message, no invalidation. */
         char text[2000];
-        exception_text(text, sizeof text);
-        drain_log(b);
-        host_error(b, "fmi2DeSerializeFMUstate: %s; the instance is unchanged", text);
+        bridge_exception_text(text, sizeof text);
+        bridge_drain_log(b);
+        bridge_host_error(b, "fmi2DeSerializeFMUstate: %s; the instance is unchanged", text);
     } else if (r == py.None) {
         /* The slave refused the bytes (its message says why): no state,
            *state untouched, the instance as it was. */
         py.DecRef(r);
-        drain_log(b);
+        bridge_drain_log(b);
         if (b->status < fmi2Error)
-            emit(b, fmi2Error, NULL, "fmi2DeSerializeFMUstate: the bytes are not a "
-                 "state of this FMU");
+            bridge_emit(b, fmi2Error, NULL, "fmi2DeSerializeFMUstate: the bytes are not a "
+                        "state of this FMU");
     } else {
         store_state(b, "fmi2DeSerializeFMUstate", state, r, 1);
     }
-    return leave(b);
+    return bridge_leave(b);
 }
