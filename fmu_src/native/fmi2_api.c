@@ -28,8 +28,12 @@ static void log_error(nrm_fmu *c, const char *message) {
                                     message);
 }
 
+#define MAGIC 0x6e726d43u /* "nrmC" */
+
+const unsigned nrm_fmi2_magic = MAGIC; /* for fmi2_common.c */
+
 static const nrm_fmi_api api = {
-    0x6e726d43u /* "nrmC" */, "fmi2", "FMUstate",
+    MAGIC, "fmi2", "FMUstate",
     "fmi2Reset or restore a state saved while valid", log_error, NULL
 };
 

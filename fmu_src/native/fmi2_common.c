@@ -40,9 +40,16 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
     return nrm_fmi2_not_supported(c, "fmi2GetRealOutputDerivatives");
 }
 
+/* `c` a live instance of this binary: registered and its magic set, as the
+   API file's own functions check (not yet or no longer live, of another
+   API, or any other pointer: 0). */
+static int live(fmi2Component c) {
+    return nrm_registry_live(c, nrm_fmi2_magic) != NULL;
+}
+
 /* A live instance has no asynchronous step to report on. */
 static fmi2Status no_status(fmi2Component c) {
-    return nrm_registry_find(c) ? fmi2Discard : fmi2Error;
+    return live(c) ? fmi2Discard : fmi2Error;
 }
 
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
@@ -61,7 +68,7 @@ fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Int
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    if (!nrm_registry_find(c)) return fmi2Error;
+    if (!live(c)) return fmi2Error;
     if (s == fmi2Terminated && value) {
         *value = fmi2False; /* the FMU never asks to end the simulation */
         return fmi2OK;

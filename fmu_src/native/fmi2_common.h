@@ -16,6 +16,12 @@ void nrm_fmi2_out_of_memory(const fmi2CallbackFunctions *functions, fmi2String i
    defined by the API file. */
 fmi2Status nrm_fmi2_not_supported(fmi2Component c, const char *what);
 
+/* Co-simulation only (the status functions of fmi2_common.c without
+   NRM_WITH_ME check with it): the magic of the binary's live instances,
+   defined by the API file, so that the status functions tell a live
+   instance from any other pointer as all the others do. */
+extern const unsigned nrm_fmi2_magic;
+
 /* fmi2Get/SetReal, Integer and Boolean over the API file's
    get(c, kind, vr, nvr, values) and set(...), kinds 0, 1, 2. */
 #define NRM_FMI2_TYPED_VALUES(get, set)                                                     \

@@ -462,7 +462,9 @@ fmi2Status fmi2CancelStep(fmi2Component c) {
     return fmi2Error;
 }
 
-/* --- not supported (the functions: fmi2_common.c) ------------------------------ */
+/* --- not supported and the status (the functions: fmi2_common.c) --------------- */
+
+const unsigned nrm_fmi2_magic = BRIDGE_MAGIC;
 
 fmi2Status nrm_fmi2_not_supported(fmi2Component c, const char *function) {
     BRIDGE(c);
