@@ -573,7 +573,9 @@ def _add_ssp(sub):
 
 #: The parser of :func:`main`, built once per thread (building it, about 20
 #: ms, is most of a refused command's time when main is called in-process;
-#: parsing leaves it unchanged).
+#: parsing leaves it unchanged). A parse that stops inside a command's
+#: first build (Ctrl-C while its modules import) drops it: that command's
+#: options may be half added.
 _PARSERS = threading.local()
 
 
@@ -601,7 +603,13 @@ def main(argv=None):
 def _main(parser, argv):
     selected = False
     try:
-        args = parser.parse_args(argv)
+        try:
+            args = parser.parse_args(argv)
+        except (CliError, SystemExit):      # a usage error, --help: the parser is whole
+            raise
+        except BaseException:
+            _PARSERS.__dict__.pop("parser", None)
+            raise
         if getattr(args, "fmu_kind", None) is not None:
             from nrm.fmi.cache import select_kind
             select_kind(args.fmu_kind)      # for this command only (see finally)
