@@ -72,6 +72,7 @@ def test_a_signal_in_process_stops_the_batch_and_resume_completes(how, tmp_path)
 
 
 @pytest.mark.parametrize("how", ["SIGTERM", "Ctrl-C"])
+@pytest.mark.usefixtures("python_fmu_kind")     # it patches the Python slave's doStep
 def test_a_signal_landing_inside_an_fmu_call_is_no_error_row(how, tmp_path, capsys,
                                                               monkeypatch):
     # Deterministic: the signal is sent from inside the FMU's own doStep (the
@@ -164,6 +165,7 @@ def test_resume_still_drops_our_own_partial_line(tmp_path):
 
 # --- 3. the cluster's failures are not the subject's -----------------------------------
 
+@pytest.mark.usefixtures("python_fmu_kind")     # a chunk lasts long enough to be killed in
 def test_a_killed_worker_stops_the_batch_and_resume_recomputes(tmp_path, monkeypatch):
     import dask
     from dask.distributed import Client, LocalCluster
