@@ -52,7 +52,7 @@ def test_a_signal_in_process_stops_the_batch_and_resume_completes(how, tmp_path)
         assert err == f"nrm: terminated; the finished rows are in {out}; continue with --resume\n"
     else:
         assert proc.returncode == 2, err
-        assert err.count("\n") == 1 and err.strip().endswith("continue with --resume"), err
+        assert err == f"nrm: interrupted; the finished rows are in {out}; continue with --resume\n"
     assert took < 10, f"the batch went on for {took:.1f} s after the signal"
     partial = data_lines(out)
     assert 0 < partial < total
@@ -422,3 +422,47 @@ def test_a_lost_scheduler_stops_the_batch_with_no_error_rows(tmp_path):
     assert "resume" in str(failure[0])
     _, written = read_results(out)
     assert 0 < len(written) < 400 and all(r["status"] == "ok" for r in written)
+
+
+def test_the_default_sheet_given_on_resume_is_the_same_recording_options(tmp_path):
+    """``sheet=1`` names the first sheet, the default: a resume with it of a
+    run without it is no change of options; another sheet is refused."""
+    from nrm.experiments.mvc import emulate_mvc
+    from nrm.subject import Subject
+
+    person = Subject(M_max=119.82, T_fat=6.99, fit_min=0.58, T_s=0.11,
+                     shoulder_height=0.68, body_mass=60.0)
+    emulate_mvc(person, noise=1.0, seed=4).to_csv(tmp_path / "p.csv")
+    rows = [dict(id="fitted", M_max="", T_fat="", fit_min="", shoulder_height=0.68,
+                 body_mass=60.0, mvc_csv="p.csv")]
+    path = write(rows, tmp_path / "cohort.csv",
+                 ["id", "M_max", "T_fat", "fit_min", "shoulder_height", "body_mass",
+                  "mvc_csv"])
+    out = tmp_path / "results.csv"
+    run_batch(path, reps="1", method="closed-form", workers=0, output=out)
+    again = run_batch(path, reps="1-2", method="closed-form", workers=0, output=out,
+                      resume=True, recording_options={"sheet": "1"})
+    assert [r.status for r in again] == ["ok", "ok"], again
+    with pytest.raises(ValueError, match="recording options: sheet=2"):
+        run_batch(path, reps="1-3", method="closed-form", workers=0, output=out,
+                  resume=True, recording_options={"sheet": "2"})
+
+
+def test_a_cohort_of_recordings_needs_no_theta_columns(tmp_path):
+    """With mvc_csv, M_max, T_fat and fit_min come from the recordings: the
+    cohort may leave their columns out; a row without a recording then says
+    that M_max is missing."""
+    from nrm.experiments.mvc import emulate_mvc
+    from nrm.subject import Subject
+
+    person = Subject(M_max=119.82, T_fat=6.99, fit_min=0.58, T_s=0.11,
+                     shoulder_height=0.68, body_mass=60.0)
+    emulate_mvc(person, noise=1.0, seed=4).to_csv(tmp_path / "p.csv")
+    rows = [dict(id="fitted", shoulder_height=0.68, body_mass=60.0, mvc_csv="p.csv"),
+            dict(id="none", shoulder_height=0.68, body_mass=60.0, mvc_csv="")]
+    path = write(rows, tmp_path / "cohort.csv",
+                 ["id", "shoulder_height", "body_mass", "mvc_csv"])
+    out = {r.id: r for r in run_batch(path, reps="1", method="closed-form", workers=0)}
+    assert out["fitted"].status == "ok" and out["fitted"].closed_form_kg > 0, out["fitted"]
+    assert out["none"].status == "error" and "M_max is missing" in out["none"].message, \
+        out["none"]

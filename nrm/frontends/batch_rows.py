@@ -264,9 +264,12 @@ OPTIONS_NOTE = "recording options: "
 
 def options_note(options):
     """The note of the recording options (a dict; None values are not given):
-    ``"recording options: contraction=2, filter_hz=40"``, "" if none."""
+    ``"recording options: contraction=2, filter_hz=40"``, "" if none. The
+    default sheet given explicitly (``sheet=1``, the first) is no option: a
+    resume with it matches a run without it."""
     given = [f"{k}={options[k]}" for k in ("contraction", "filter_hz", "sheet")
-             if options.get(k) is not None]
+             if options.get(k) is not None
+             and not (k == "sheet" and str(options[k]).strip() == "1")]
     return OPTIONS_NOTE + ", ".join(given) if given else ""
 
 
@@ -291,8 +294,9 @@ def check_resume(output, existing, items, reps, method, noted=""):
     other recording options (``noted``, see :func:`options_note`, against
     the rows' notes). More N than before is fine: only they are computed."""
     what = []
+    with_recording = {it.id for it in items if it.recording}
     recorded = {recorded_options(r) for r in existing
-                if r.id in {it.id for it in items if it.recording}} - {noted}
+                if r.id in with_recording} - {noted}
     if recorded:
         shown = "; ".join(sorted(o or "none" for o in recorded))
         what.append(f"its recordings were fitted with {shown}, this batch asks for "
