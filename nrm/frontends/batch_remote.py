@@ -83,7 +83,8 @@ def _probe(address, timeout):
     only one), bounded in time; in a thread of its own, as ``asyncio.run``
     needs one without a running loop (a notebook's has one)."""
     import asyncio
-    from concurrent.futures import ThreadPoolExecutor
+    import socket
+    import threading
 
     from distributed.comm.addressing import parse_address
     from distributed.comm.registry import get_backend
@@ -102,13 +103,34 @@ def _probe(address, timeout):
         finally:
             comm.abort()
 
-    try:
-        with ThreadPoolExecutor(1, thread_name_prefix="nrm-batch-connect") as thread:
-            thread.submit(asyncio.run, asyncio.wait_for(handshake(), timeout)).result()
-    except asyncio.TimeoutError:
+    outcome = []
+
+    def attempt():
+        try:
+            host, _, port = location.rpartition(":")
+            socket.getaddrinfo(host.strip("[]"), int(port), type=socket.SOCK_STREAM)
+            asyncio.run(asyncio.wait_for(handshake(), timeout))
+            outcome.append(None)
+        except BaseException as e:       # handed to the caller's thread
+            outcome.append(e)
+
+    # The host name is looked up first in this daemon thread, joined for the
+    # timeout (plus a second): distributed looks it up in asyncio's default
+    # executor, whose threads asyncio.run and the interpreter's exit wait
+    # for without a limit, so a hanging lookup there would hold the caller
+    # (and its exit) well past the timeout. Left behind, this thread holds
+    # no Client and does not delay the exit.
+    thread = threading.Thread(target=attempt, name="nrm-batch-connect", daemon=True)
+    thread.start()
+    thread.join(timeout + 1.0)
+    error = outcome[0] if outcome else asyncio.TimeoutError()
+    if isinstance(error, asyncio.TimeoutError):
         raise TimeoutError("a server accepts the connection but does not answer; is it the "
                            "dashboard port or another service?" if accepted else
-                           "nothing accepts the connection") from None
+                           "nothing accepts the connection" if outcome else
+                           "the host name lookup or the connection did not finish") from None
+    if error is not None:
+        raise error
 
 
 def _socket_reason(e):
