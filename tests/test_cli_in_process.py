@@ -69,3 +69,18 @@ def test_help_and_version_keep_the_parser(argv):
     with pytest.raises(SystemExit), contextlib.redirect_stdout(io.StringIO()):
         cli.main(argv)
     assert cli._PARSERS.parser is parser
+
+
+def test_a_formula_after_an_fmu_command_in_one_process_says_it_ran_no_fmu():
+    """``fmu_kind`` is the kind of FMU this command ran: null for the closed
+    form even when an earlier command in the process left the shared
+    session open (it said "native" then)."""
+    import json
+    simulated = ["predict", *THETA, *BODY, "--reps", "10", "--json"]
+    closed = ["predict", *THETA, *BODY, "--reps", "10", "--method", "closed-form", "--json"]
+    code, out, _ = _in_process(simulated)
+    assert code == 0 and json.loads(out)["fmu_kind"] in ("native", "python")
+    code, out, _ = _in_process(closed)
+    assert code == 0 and json.loads(out)["fmu_kind"] is None, out
+    code, out, _ = _in_process(simulated)
+    assert code == 0 and json.loads(out)["fmu_kind"] is not None, out

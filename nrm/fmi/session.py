@@ -510,9 +510,23 @@ def _default_key(kind=None):
     return ("default", kind) + kind_key()
 
 
-def default_fmu_used():
+#: How often each thread asked :func:`shared_session` for the default FMU.
+_asked = threading.local()
+
+
+def default_fmu_asks():
+    """How many times this thread has asked for the default FMU's shared
+    session (a command compares the count before and after it ran)."""
+    return getattr(_asked, "count", 0)
+
+
+def default_fmu_used(since=None):
     """The path of the default LumbarExtensor FMU if this process has a
-    shared session on it (for the current environment), else None."""
+    shared session on it (for the current environment), else None; with
+    ``since`` (a :func:`default_fmu_asks` count), None also when this thread
+    has not asked for it since then (an earlier command opened it)."""
+    if since is not None and default_fmu_asks() == since:
+        return None
     session = _shared.get(_default_key())
     return None if session is None or session._closed else session.path
 
@@ -529,6 +543,7 @@ def shared_session(fmu_path=None, kind=None):
     """
     alias = None
     if fmu_path is None:
+        _asked.count = default_fmu_asks() + 1
         alias = _default_key(kind)
         session = _shared.get(alias)
         if session is not None and not session._closed:

@@ -41,7 +41,7 @@ def _fmu_kind_used():
     command ran, or None if it ran none (a formula alone)."""
     from nrm.fmi.cache import fmu_kind_of
     from nrm.fmi.session import default_fmu_used
-    path = default_fmu_used()
+    path = default_fmu_used(since=getattr(_PARSERS, "fmu_asks", None))
     return None if path is None else fmu_kind_of(path)
 
 
@@ -610,6 +610,8 @@ def _main(parser, argv):
         except BaseException:
             _PARSERS.__dict__.pop("parser", None)
             raise
+        session = sys.modules.get("nrm.fmi.session")      # (not imported for a formula)
+        _PARSERS.fmu_asks = session.default_fmu_asks() if session else 0
         if getattr(args, "fmu_kind", None) is not None:
             from nrm.fmi.cache import select_kind
             select_kind(args.fmu_kind)      # for this command only (see finally)
