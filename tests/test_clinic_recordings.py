@@ -308,7 +308,8 @@ def _nrm(*args, cwd):
 def _nrm_in_process(*args, cwd):
     """As :func:`_nrm`, through the CLI's main in this process (no interpreter
     to start): ``returncode``, ``stdout``, ``stderr``; a RuntimeWarning fails
-    the test, as ``-W error::RuntimeWarning`` fails the process."""
+    the test, as ``-W error::RuntimeWarning`` fails the process, and any
+    other warning the process would print is added to ``stderr``."""
     import io
     import types
     import warnings
@@ -326,7 +327,13 @@ def _nrm_in_process(*args, cwd):
     finally:
         os.chdir(here)
     assert not [w for w in caught if issubclass(w.category, RuntimeWarning)], caught
-    return types.SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
+    # Other warnings a process would print (not the deprecations it hides)
+    # join stderr, so a check of its one line sees them.
+    shown = "".join(warnings.formatwarning(w.message, w.category, w.filename, w.lineno)
+                    for w in caught if not issubclass(
+                        w.category, (DeprecationWarning, PendingDeprecationWarning)))
+    return types.SimpleNamespace(returncode=code, stdout=out.getvalue(),
+                                 stderr=err.getvalue() + shown)
 
 
 def test_cli_end_to_end_with_the_fmu(tmp_path):
