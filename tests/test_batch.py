@@ -569,6 +569,7 @@ def test_a_dask_config_block_around_the_first_batch_does_not_break_the_next(tmp_
 
 
 @pytest.mark.parametrize("how", ["Ctrl-C", "SIGTERM", "SIGKILL"])
+@pytest.mark.usefixtures("python_fmu_kind")     # long enough a batch to interrupt it
 def test_interrupted_batch_resumes_with_no_row_lost_or_duplicated(how, tmp_path):
     rows = cohort(80, seed=8)
     cohort_file = write(rows, tmp_path / "cohort.csv")
