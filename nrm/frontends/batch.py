@@ -80,9 +80,7 @@ from nrm.frontends.batch_engine import (
     CHUNKS_PER_WORKER, MAX_CHUNK_ROWS, MIN_CHUNK_ROWS, Dask, Serial, chunk_rows, chunks_of,
     default_workers, first_chunk_rows,
 )
-from nrm.frontends.batch_local import (
-    LOCAL_CLUSTER_CONFIG, MAX_LOCAL_WORKERS, start_fork_server_early,
-)
+from nrm.frontends.batch_local import LOCAL_CLUSTER_CONFIG, MAX_LOCAL_WORKERS
 from nrm.frontends.batch_progress import Progress
 from nrm.frontends.batch_remote import SCHEDULER_TIMEOUT
 from nrm.frontends.batch_rows import (
@@ -221,8 +219,6 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
     reps, workers, scheduler_timeout = _checked(method, reps, workers, scheduler,
                                                 scheduler_timeout, resume, force)
     _check_fmu_kind(fmu_kind, fmu)
-    if scheduler is None and workers != 0 and not resume:
-        start_fork_server_early()    # its imports overlap the reading of the cohort
     items, has_fit = _cohort_items(cohort, reps)
     columns = result_columns(has_fit)
     reader, items, noted = _recording_choices(recording_options, recording_reader, items)

@@ -99,37 +99,6 @@ def fast_worker_start():
         yield
 
 
-def start_fork_server_early():
-    """Start the local cluster's fork server now, before the cohort is read
-    (as :func:`fast_worker_start` would as the cluster starts): its imports
-    (dask, numpy, scipy, fmpy, nrm: about a second of CPU in its own process)
-    then overlap this process's reading of the cohort and its own import of
-    dask.distributed. Without dask.distributed imported, the start method is
-    the user's dask setting if there is one, else dask's default (spawn),
-    which the fork server replaces. Does nothing in a worker process
-    re-importing the caller's main module, where there is no fork server,
-    or when one already runs; a failure is left for the cluster's start to
-    meet and report."""
-    import multiprocessing
-
-    if importing_main() or "forkserver" not in multiprocessing.get_all_start_methods():
-        return
-    try:
-        import dask
-        if dask.config.get("distributed.worker.multiprocessing-method", "spawn") != "spawn":
-            return
-        hidden = hide_fileless_main()      # the fork server takes the main module's path
-        try:
-            quiet_resource_tracker()       # before the fork server, which inherits it
-            multiprocessing.get_context("forkserver").set_forkserver_preload(
-                list(WORKER_PRELOAD))
-            _start_fork_server()
-        finally:
-            restore_main(hidden)
-    except Exception:                      # noqa: BLE001 - the cluster's start says it
-        pass
-
-
 def _start_fork_server():
     """Start the fork server now, with SIGINT ignored, which it inherits: it is
     in the terminal's process group, and a Ctrl-C while it imports its
