@@ -260,3 +260,46 @@ def test_rebuild_is_byte_identical(native3_dir, fmu_path, tmp_path):
     for path in again:
         rel = path.relative_to(tmp_path)
         assert path.read_bytes() == (native3_dir / rel).read_bytes(), rel
+
+
+def test_getters_and_setters_refuse_bad_arrays_with_one_message(fmi3_paths, tmp_path):
+    """The array checks FMI 3.0 getters and setters share: a count that is
+    not one value per reference (the getter's values set to NaN first), a
+    NULL array, a type the FMU has none of; each fmi3Error with its message."""
+    from fmpy import extract
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi3 import FMU3Slave, fmi3Float64, fmi3Int64, fmi3ValueReference
+    md = read_model_description(str(fmi3_paths["LumbarExtensor"]))
+    unzip = extract(str(fmi3_paths["LumbarExtensor"]), unzipdir=str(tmp_path / "x"))
+    fmu = FMU3Slave(guid=md.instantiationToken, unzipDirectory=unzip,
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="t")
+    said = []
+    fmu.instantiate(logMessage=lambda env, status, category, message: said.append(
+        message.decode()))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    refs = (fmi3ValueReference * 2)(vr["fit"], vr["a_req"])
+    values = (fmi3Float64 * 2)(7.0, 7.0)
+    try:
+        cases = [
+            (lambda: fmu.fmi3GetFloat64(fmu.component, refs, 2, values, 1),
+             "fmi3GetFloat64: 1 values for 2 value references (every variable is a scalar)"),
+            (lambda: fmu.fmi3SetFloat64(fmu.component, refs, 2, values, 3),
+             "fmi3SetFloat64: 3 values for 2 value references (every variable is a scalar)"),
+            (lambda: fmu.fmi3GetFloat64(fmu.component, None, 2, values, 2),
+             "fmi3GetFloat64: NULL array for 2 values"),
+            (lambda: fmu.fmi3SetFloat64(fmu.component, refs, 2, None, 2),
+             "fmi3SetFloat64: NULL array for 2 values"),
+            (lambda: fmu.fmi3GetInt64(fmu.component, refs, 2, (fmi3Int64 * 2)(), 2),
+             "fmi3GetInt64: this FMU has no variables of that type"),
+        ]
+        for call, message in cases:
+            said.clear()
+            with pytest.raises(FMICallException):
+                call()
+            assert any(message in m for m in said), (message, said)
+        values[0] = values[1] = 7.0
+        with pytest.raises(FMICallException):
+            fmu.fmi3GetFloat64(fmu.component, refs, 2, values, 1)
+        assert math.isnan(values[0]) and values[1] == 7.0    # as many as both counts allow
+    finally:
+        fmu.freeInstance()

@@ -302,6 +302,30 @@ static void fill_failed(int kind, void *values, size_t n) {
     }
 }
 
+/* The checks a getter and a setter make of their arrays before any value:
+ * a type this FMU has none of, a NULL array, a count that is not one value
+ * per reference (every variable is a scalar). Nonzero when refused, logged;
+ * a getter passes its values as ``fill`` to have them set to the failed
+ * value first (as many as both counts allow). */
+static int arrays_refused(instance *c, const char *what, int kind, const void *vr,
+                          const void *values, size_t nvr, size_t nValues, void *fill) {
+    if (kind == T_OTHER) {
+        fail(c, "%s: this FMU has no variables of that type", what);
+        return 1;
+    }
+    if (!vr || !values) {
+        fail(c, "%s: NULL array for %lu values", what, (unsigned long)nvr);
+        return 1;
+    }
+    if (nValues != nvr) {
+        if (fill) fill_failed(kind, fill, nValues < nvr ? nValues : nvr);
+        fail(c, "%s: %lu values for %lu value references (every variable is a scalar)",
+             what, (unsigned long)nValues, (unsigned long)nvr);
+        return 1;
+    }
+    return 0;
+}
+
 static fmi3Status get_values(fmi3Instance p, int kind, const fmi3ValueReference vr[],
                              size_t nvr, void *values, size_t nValues) {
     char what[32];
@@ -309,20 +333,7 @@ static fmi3Status get_values(fmi3Instance p, int kind, const fmi3ValueReference 
     INSTANCE(p);
     snprintf(what, sizeof what, "fmi3Get%s", type_name[kind]);
     if (nvr == 0) return fmi3OK;
-    if (kind == T_OTHER) {
-        fail(c, "%s: this FMU has no variables of that type", what);
-        return fmi3Error;
-    }
-    if (!vr || !values) {
-        fail(c, "%s: NULL array for %lu values", what, (unsigned long)nvr);
-        return fmi3Error;
-    }
-    if (nValues != nvr) {
-        fill_failed(kind, values, nValues < nvr ? nValues : nvr);
-        fail(c, "%s: %lu values for %lu value references (every variable is a scalar)",
-             what, (unsigned long)nValues, (unsigned long)nvr);
-        return fmi3Error;
-    }
+    if (arrays_refused(c, what, kind, vr, values, nvr, nValues, values)) return fmi3Error;
     if (kind == T_OTHER || !check_types(c, what, kind, vr, nvr)) {
         fill_failed(kind, values, nvr);
         return fmi3Error;
@@ -368,19 +379,7 @@ static fmi3Status set_values(fmi3Instance p, int kind, const fmi3ValueReference 
     m = c->m->model;
     snprintf(what, sizeof what, "fmi3Set%s", type_name[kind]);
     if (nvr == 0) return fmi3OK;
-    if (kind == T_OTHER) {
-        fail(c, "%s: this FMU has no variables of that type", what);
-        return fmi3Error;
-    }
-    if (!vr || !values) {
-        fail(c, "%s: NULL array for %lu values", what, (unsigned long)nvr);
-        return fmi3Error;
-    }
-    if (nValues != nvr) {
-        fail(c, "%s: %lu values for %lu value references (every variable is a scalar)",
-             what, (unsigned long)nValues, (unsigned long)nvr);
-        return fmi3Error;
-    }
+    if (arrays_refused(c, what, kind, vr, values, nvr, nValues, NULL)) return fmi3Error;
     if (!not_failed(c, what) || kind == T_OTHER || !check_types(c, what, kind, vr, nvr))
         return fmi3Error;
     for (i = 0; i < nvr; i++) {
