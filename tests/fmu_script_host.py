@@ -8,6 +8,7 @@ that call (``LOG status=S category=C instance=I: text``), then the result
 Reals are printed with %.17g, so equal text is equal bits.
 """
 
+import contextlib
 import os
 import re
 import shutil
@@ -76,6 +77,29 @@ class Wine:
     def run(self, exe, *args, timeout=900):
         return subprocess.run([WINE, str(exe), *args], capture_output=True, text=True,
                               env=self.env, timeout=timeout)
+
+    @contextlib.contextmanager
+    def server_kept_up(self):
+        """Keep the prefix's wineserver and its services running while in
+        the block, by one idle wine process (``cmd.exe`` waiting on its
+        input). Without a client the server ends 3 s after the last
+        process, and every wine start after that starts it again with
+        wineboot, services, explorer and plugplay (most of a short run's
+        time). The idle process ends when its input closes; the server then
+        ends by itself, as before, also when other test processes use the
+        prefix."""
+        keeper = subprocess.Popen([WINE, "cmd.exe"], stdin=subprocess.PIPE,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                  env=self.env)
+        try:
+            yield self
+        finally:
+            keeper.stdin.close()
+            try:
+                keeper.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                keeper.kill()
+                keeper.wait()
 
     def close(self):
         if Path(WINESERVER).exists():

@@ -62,7 +62,8 @@ def wine(build_once, windows_host):
     """One wine prefix for the test run, initialised once (its first start
     takes most of a wine run's time) and shared by all workers: wine runs
     any number of processes in one prefix, and its server ends by itself
-    after the last one."""
+    after the last one. Its server is kept up while this module's tests
+    run (each case still runs its own wine process)."""
     if not Path(fh.WINE).exists():
         pytest.skip(f"needs wine ({fh.WINE}, Debian package wine64)")
 
@@ -75,7 +76,8 @@ def wine(build_once, windows_host):
     code, stderr = json.loads((folder / "first.json").read_text())
     if code != 2 or "usage: fmu_script" not in stderr:
         pytest.skip(f"wine does not run the win64 host: {stderr[-500:]}")
-    return fh.Wine(folder / "prefix")
+    with fh.Wine(folder / "prefix").server_kept_up() as kept:
+        yield kept
 
 
 @pytest.fixture(scope="module")
