@@ -21,12 +21,17 @@ from nrm.fmi.session import FmuSession
 
 #: Fixtures whose tests share state in file order (a cluster whose workers
 #: a test stops, say), or that are too costly to make on every worker (a
-#: fresh venv with pip): their tests run on one worker, in that order, and
-#: the fixture is made once. ``(test file, fixture name)``.
+#: fresh venv with pip), or made once by :func:`built_once` in a single
+#: long process that a second worker would only wait for, idle (the
+#: valgrind run, the wine prefix's first start): their tests run on one
+#: worker, in that order, and the fixture is made once.
+#: ``(test file, fixture name)``.
 SHARED_IN_ORDER = {
     ("test_batch.py", "client"),
     ("test_batch_cluster.py", "cluster"),
     ("test_partner_machine.py", "partner_python"),
+    ("test_c_host.py", "valgrind_run"),
+    ("test_native_host.py", "wine"),
 }
 
 #: Tests that race a signal or a deadline against real processes or a
