@@ -373,6 +373,25 @@ def test_serial_covariance_against_the_dense_sandwich():
     assert np.allclose(cov, s2 * A @ jac.T @ R @ jac @ A, rtol=1e-9, atol=0.0)
 
 
+@pytest.mark.parametrize("n", [1, 7, 16, 17, 256, 1000, 4097])
+def test_the_ar1_filter_is_the_sample_by_sample_recursion(n):
+    """nrm.experiments.mvc.ar1_filter (blocks, and blocks of blocks) against
+    y[i] = x[i] + rho y[i-1] written out, for rho over the range that
+    residual_autocorrelation gives (0..0.999), four slowly varying columns
+    as a Jacobian has."""
+    from nrm.experiments.mvc import ar1_filter
+    rng = np.random.default_rng(n)
+    x = rng.normal(size=(n, 4)).cumsum(axis=0)
+    for rho in (0.0, 0.3, 0.95, 0.999):
+        want = x.copy()
+        for i in range(1, n):
+            want[i] += rho * want[i - 1]
+        got = ar1_filter(x, rho)
+        assert got.shape == x.shape
+        scale = np.maximum(np.abs(want), np.abs(want).max(axis=0))
+        assert np.all(np.abs(got - want) <= 1e-12 * scale), (rho, np.max(np.abs(got - want) / scale))
+
+
 def test_independent_noise_keeps_the_plain_covariance(session):
     """White noise: the residuals' correlation is near 0, no warning, and the
     standard errors stay within 10 % of sqrt(s2 (J'J)^-1) computed here from

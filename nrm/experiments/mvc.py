@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.signal import lfilter
 from scipy.special import stdtrit
 
 from nrm.formulas.analytic import (
@@ -55,6 +54,42 @@ def residual_autocorrelation(resid, starts=(0,)):
     edges = list(starts) + [r.size]
     num = sum(float(r[a + 1:b] @ r[a:b - 1]) for a, b in zip(edges[:-1], edges[1:]) if b - a > 1)
     return float(min(max(num / den, 0.0), 0.999))
+
+
+#: Samples per block of :func:`ar1_filter`.
+AR1_BLOCK = 16
+
+
+def ar1_filter(x, rho, block=AR1_BLOCK):
+    """``y[0] = x[0]``, ``y[i] = x[i] + rho y[i-1]`` along the first axis of
+    ``x`` (shape (n, p)), the first-order recursive filter 1 / (1 - rho z^-1),
+    for ``|rho| <= 1``.
+
+    In blocks of ``block`` samples: within each block a lower-triangular
+    matrix of powers of rho (one product for all blocks), then what each
+    block carries into the next, ``rho^(i+1)`` times the previous block's
+    last output; those last outputs are the same filter with rho^block
+    over the blocks' own last values, solved the same way. O(n block p) in
+    numpy, no loop over the samples (scipy.signal.lfilter does the same in
+    C, but importing scipy.signal, which imports scipy.stats, takes about
+    half a second of every command that fits a recording). Agrees with the
+    sample-by-sample recursion to rounding (tests/test_uncertainty.py).
+    """
+    x = np.asarray(x, dtype=float)
+    n = x.shape[0]
+    size = min(n, block)
+    i = np.arange(size)
+    lag = i[:, None] - i[None, :]
+    powers = np.where(lag >= 0, rho ** np.maximum(lag, 0), 0.0)
+    if n <= block:
+        return powers @ x
+    count = -(-n // block)
+    padded = np.zeros((count * block,) + x.shape[1:])
+    padded[:n] = x
+    local = np.matmul(powers, padded.reshape((count, block) + x.shape[1:]))
+    carried = ar1_filter(local[:, -1], rho ** block, block)
+    local[1:] += (rho ** np.arange(1, block + 1))[None, :, None] * carried[:-1, None, :]
+    return local.reshape((count * block,) + x.shape[1:])[:n]
 
 
 def serial_covariance(jac, resid, dof, starts=(0,)):
@@ -103,8 +138,8 @@ def serial_covariance(jac, resid, dof, starts=(0,)):
     rj = np.empty_like(jac)
     for a, b in zip(edges[:-1], edges[1:]):
         seg = jac[a:b]
-        fwd = lfilter([1.0], [1.0, -rho], seg, axis=0)
-        bwd = lfilter([1.0], [1.0, -rho], seg[::-1], axis=0)[::-1]
+        fwd = ar1_filter(seg, rho)
+        bwd = ar1_filter(seg[::-1], rho)[::-1]
         rj[a:b] = fwd + bwd - seg
     middle = jac.T @ rj
     cov = s2 * (A @ middle @ A)
