@@ -48,7 +48,6 @@ RUN_ALONE = {
     ("test_batch_robust.py", "test_a_killed_worker_stops_the_batch_and_resume_recomputes"),
     ("test_batch_robust.py", "test_a_huge_reps_range_is_refused_at_once"),
     ("test_batch_robust.py", "test_a_lost_scheduler_stops_the_batch_with_no_error_rows"),
-    ("test_atomic_outputs.py", "test_a_real_sigterm_while_writing"),
 }
 
 #: Test files whose single tests are the longest of the run (``--durations``):
