@@ -373,7 +373,7 @@ def test_serial_covariance_against_the_dense_sandwich():
     assert np.allclose(cov, s2 * A @ jac.T @ R @ jac @ A, rtol=1e-9, atol=0.0)
 
 
-@pytest.mark.parametrize("n", [1, 7, 16, 17, 256, 1000, 4097])
+@pytest.mark.parametrize("n", [1, 7, 32, 33, 1000, 1025, 4097])
 def test_the_ar1_filter_is_the_sample_by_sample_recursion(n):
     """nrm.experiments.mvc.ar1_filter (blocks, and blocks of blocks) against
     y[i] = x[i] + rho y[i-1] written out, for rho over the range that

@@ -57,7 +57,7 @@ def residual_autocorrelation(resid, starts=(0,)):
 
 
 #: Samples per block of :func:`ar1_filter`.
-AR1_BLOCK = 16
+AR1_BLOCK = 32
 
 
 def ar1_filter(x, rho, block=AR1_BLOCK):
