@@ -290,6 +290,29 @@ def python_session(fmu_path):
     s.close()
 
 
+@pytest.fixture(scope="session")
+def comma_locale(tmp_path_factory):
+    """LOCPATH of a de_DE.UTF-8 locale (decimal comma) compiled by localedef
+    once per test run for all workers; skips where it cannot be compiled
+    (no localedef, or no glibc locale sources: Debian package locales)."""
+    import shutil
+    import subprocess
+
+    def make(folder):
+        folder.mkdir(exist_ok=True)
+        localedef = shutil.which("localedef")
+        done = localedef is not None and subprocess.run(
+            [localedef, "-i", "de_DE", "-f", "UTF-8", str(folder / "de_DE.UTF-8")],
+            capture_output=True).returncode == 0
+        (folder / "compiled.txt").write_text("yes" if done else "no")
+
+    folder = built_once(tmp_path_factory, "locale", make)
+    if (folder / "compiled.txt").read_text() != "yes":
+        pytest.skip("needs localedef and the de_DE locale source (glibc's locales data, "
+                    "Debian package locales)")
+    return folder
+
+
 def _set_environment(new):
     """Set the variables ``new`` (None: unset); return their old values."""
     old = {name: os.environ.get(name) for name in new}

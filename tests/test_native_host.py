@@ -424,21 +424,9 @@ def test_win64_messages_keep_the_decimal_point_in_a_german_locale(
     assert not mismatches, "\n".join(mismatches[:20])
 
 
-@pytest.fixture(scope="module")
-def german_locale(tmp_path_factory):
-    """LOCPATH of a de_DE.UTF-8 locale compiled here (localedef), if it can be."""
-    localedef = shutil.which("localedef")
-    folder = tmp_path_factory.mktemp("locales")
-    if localedef is None or subprocess.run(
-            [localedef, "-i", "de_DE", "-f", "UTF-8", str(folder / "de_DE.UTF-8")],
-            capture_output=True).returncode != 0:
-        pytest.skip("needs localedef and the de_DE locale source (glibc's locales data)")
-    return folder
-
-
 @pytest.mark.parametrize("model", MODELS)
 def test_linux64_messages_keep_the_decimal_point_in_a_german_locale(
-        model, linux_host, native_fmus, german_locale, tmp_path):
+        model, linux_host, native_fmus, comma_locale, tmp_path):
     """The same on linux64: setlocale(LC_ALL, "de_DE.UTF-8") in the host
     changes nothing in the FMU's messages and values."""
     folder = _native(native_fmus, model)
@@ -447,7 +435,7 @@ def test_linux64_messages_keep_the_decimal_point_in_a_german_locale(
     code, plain = fh.run_script(linux_host, folder, model, script, tmp_path, name="plain")
     assert code == 0 and "DONE ok" in plain, plain[-3000:]
     code, german = fh.run_script(linux_host, folder, model, "locale de_DE.UTF-8\n" + script,
-                                 tmp_path, name="german", env={"LOCPATH": str(german_locale)})
+                                 tmp_path, name="german", env={"LOCPATH": str(comma_locale)})
     assert code == 0 and "DONE ok" in german, german[-3000:]
     lines = fh.protocol_lines(german)
     assert lines[:2] == ["CALL locale de_DE.UTF-8", "-> ok decimal_point=,"], lines[:2]

@@ -15,10 +15,8 @@ import json
 import math
 import os
 import random
-import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -270,17 +268,6 @@ def _messages(path, env, locale_name):
                         json.dumps(CASES)], capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout)
-
-
-@pytest.fixture(scope="module")
-def comma_locale(tmp_path_factory):
-    """A compiled de_DE.UTF-8 locale (decimal comma) in a private LOCPATH."""
-    if not shutil.which("localedef") or not Path("/usr/share/i18n/locales/de_DE").exists():
-        pytest.skip("needs localedef and the glibc locale sources (Debian package locales)")
-    folder = tmp_path_factory.mktemp("locale")
-    subprocess.run(["localedef", "-i", "de_DE", "-f", "UTF-8", str(folder / LOCALE)],
-                   check=True, capture_output=True)
-    return folder
 
 
 def test_messages_do_not_follow_the_hosts_decimal_comma(fmu_path, native_fmu_path,
