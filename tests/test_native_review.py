@@ -259,7 +259,8 @@ for parameters, values, call in json.loads(sys.argv[3]):
     except FmuError as e:
         out.append(str(e))
 s.close()
-print(json.dumps({"numeric": locale.setlocale(locale.LC_NUMERIC), "messages": out}))
+print(json.dumps({"numeric": locale.setlocale(locale.LC_NUMERIC),
+                  "decimal_point": locale.localeconv()["decimal_point"], "messages": out}))
 """
 
 
@@ -278,5 +279,6 @@ def test_messages_do_not_follow_the_hosts_decimal_comma(fmu_path, native_fmu_pat
     want = _messages(fmu_path, env, "")["messages"]
     assert all(want) and any("." in m for m in want)
     got = _messages(native_fmu_path, env, LOCALE)
-    assert got["numeric"] == LOCALE          # the host's locale is in force
+    assert got["numeric"] == LOCALE          # the host's locale is in force,
+    assert got["decimal_point"] == ","       # with its decimal comma
     assert got["messages"] == want
