@@ -1,15 +1,16 @@
 """A partner's machine: the FMU in a fresh virtual environment with only fmpy.
 
-No nrm, no scipy, no pythonfmu installed: ``python -m venv`` and ``pip
-install fmpy`` (from the package index, once per test session), the FMU
-copied there and run with plain ``fmpy.simulate_fmu`` in a subprocess of that
-environment's Python, isolated (``-I``: no PYTHONPATH, no user site, not
-the current folder). The subprocess reports its ``sys.modules`` after the
-run and where each module was loaded from: no nrm or scipy, and the only
-pythonfmu (like the model's modules) is the one shipped in the FMU's
-resources, under the folder fmpy extracted the FMU to (its TMPDIR).
-
-Skipped, saying why, only if pip cannot reach the package index.
+No nrm, no scipy, no pythonfmu installed: ``python -m venv`` (without pip)
+holding fmpy and the distributions it requires, nothing else -- the very
+ones of this test environment, linked into the new venv's site-packages
+(once per test session; the partner's ``pip install fmpy`` resolves to the
+same releases, and no index is needed) -- and the FMU copied there and run
+with plain ``fmpy.simulate_fmu`` in a subprocess of that environment's
+Python, isolated (``-I``: no PYTHONPATH, no user site, not the current
+folder). The subprocess reports its ``sys.modules`` after the run and where
+each module was loaded from: no nrm or scipy, and the only pythonfmu (like
+the model's modules) is the one shipped in the FMU's resources, under the
+folder fmpy extracted the FMU to (its TMPDIR).
 """
 
 import json
@@ -25,10 +26,6 @@ import pytest
 
 from reference import inverse_reference
 
-NO_NETWORK = ("NewConnectionError", "Temporary failure in name resolution",
-              "Name or service not known", "Network is unreachable", "Connection refused",
-              "Max retries exceeded", "No matching distribution found",
-              "Could not find a version that satisfies")
 FORBIDDEN = ("nrm", "scipy", "pythonfmu", "fmu_src")
 
 
@@ -40,24 +37,45 @@ def _clean_env(**extra):
     return env
 
 
+def _requirements(name):
+    """The distributions ``name`` needs on this machine (itself included,
+    extras left out), as installed here: ``{normalised name: Distribution}``."""
+    from importlib.metadata import distribution
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+    found, todo = {}, [name]
+    while todo:
+        dist = distribution(todo.pop())
+        key = canonicalize_name(dist.metadata["Name"])
+        if key in found:
+            continue
+        found[key] = dist
+        for text in dist.requires or []:
+            req = Requirement(text)
+            if req.marker is None or req.marker.evaluate({"extra": ""}):
+                todo.append(req.name)
+    return found
+
+
 @pytest.fixture(scope="session")
 def partner_python(tmp_path_factory):
     """Python of a fresh venv with fmpy (and its own dependencies) only."""
     folder = tmp_path_factory.mktemp("partner")
     venv = folder / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True,
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True,
                    capture_output=True, env=_clean_env(), timeout=300)
     python = venv / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
-    try:
-        pip = subprocess.run([str(python), "-m", "pip", "install", "--quiet", "fmpy"],
-                             capture_output=True, text=True, env=_clean_env(), timeout=900)
-    except subprocess.TimeoutExpired:
-        pytest.skip("pip install fmpy did not finish in 15 min (no network?)")
-    if pip.returncode != 0:
-        if any(s in pip.stderr for s in NO_NETWORK):
-            pytest.skip("pip cannot install fmpy from the package index (no network?): "
-                        + pip.stderr.strip().splitlines()[-1])
-        raise AssertionError(f"pip install fmpy failed:\n{pip.stderr[-3000:]}")
+    site = Path(subprocess.run(
+        [str(python), "-I", "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+        check=True, capture_output=True, text=True, env=_clean_env()).stdout.strip())
+    dists = _requirements("fmpy")
+    assert not set(dists) & set(FORBIDDEN), sorted(dists)
+    for dist in dists.values():
+        # each top-level package, module and .dist-info folder of the distribution
+        tops = {f.parts[0] for f in dist.files} - {"..", "__pycache__"}
+        for top in sorted(tops):
+            if not (site / top).exists():
+                (site / top).symlink_to(Path(dist.locate_file(top)).resolve())
     return python
 
 
