@@ -70,9 +70,10 @@ def main_native(dist, fmu=None, ssp=False):
     """``build_fmu.py --native``: exit code 0, or 2 with one line on stderr."""
     try:
         native_build.mingw()
-        built, skipped = native_build.build_all(dist, [fmu] if fmu else None)
-        # FMI 3.0 and Model Exchange beside them
-        built += native_fmi3.build_all(dist, [fmu] if fmu else None)
+        with native_build.shared_objects():     # one compile of each object for all
+            built, skipped = native_build.build_all(dist, [fmu] if fmu else None)
+            # FMI 3.0 and Model Exchange beside them
+            built += native_fmi3.build_all(dist, [fmu] if fmu else None)
     except native_build.BuildError as e:
         print(f"build_fmu.py: error: {str(e).splitlines()[0]}", file=sys.stderr)
         detail = str(e).splitlines()[1:]

@@ -19,7 +19,11 @@ For every model with C sources in its ``fmu_src/<model>/`` folder
    ``fmi2_common.c``, ``fmi2_api.c``) and the model's C files for
    ``binaries/linux64`` (the system C compiler) and ``binaries/win64``
    (``x86_64-w64-mingw32-gcc``, libgcc linked statically; the DLL imports
-   KERNEL32 and msvcrt only);
+   KERNEL32 and msvcrt only). Each C file becomes an object once per
+   compiler, defines and inputs (:class:`ObjectStore`), linked into every
+   binary built from it: ``build_fmu.py --native`` compiles the shared
+   layer once for all models and for their FMI 2.0, FMI 3.0 and Model
+   Exchange binaries;
 4. write ``<dist>/<model>.fmu`` like the Python FMUs (entries sorted, one
    time stamp, atomic), with no Python file inside.
 
@@ -31,12 +35,15 @@ arithmetic (``-ffp-contract=off``: no fused multiply-add), as Python does,
 and call libm's ``pow`` where Python's ``**`` does (``-fno-builtin-pow``).
 """
 
+import contextlib
+import hashlib
 import os
 import re
 import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -163,32 +170,138 @@ def _run(cmd, cwd, what):
         raise BuildError(f"compiling {what} failed:\n{result.stderr.strip()}")
 
 
-def compile_linux(folder, sources, out_name):
+@dataclass(frozen=True)
+class Toolchain:
+    """One platform's compiler commands: ``compile`` + defines + ``-c SRC -o
+    OBJ`` makes an object of a C file in the build folder, ``link`` +
+    objects + ``-o OUT`` + ``libs`` the binary; ``forced``: the headers
+    every C file includes (``-include``)."""
+
+    platform: str
+    compile: tuple
+    link: tuple
+    libs: tuple
+    forced: tuple = ()
+
+
+def linux_toolchain():
     cc = _build.c_compiler()
     if cc is None:
         raise BuildError("no C compiler found for the native Linux binaries (set CC)")
-    cmd = [cc, "-shared", "-fPIC", "-fvisibility=hidden", *COMMON_FLAGS,
-           f"-I{fmi_headers()}", "-I.", "-include", GLIBC_COMPAT_HEADER, *sources, "-o", out_name, "-lm"]
-    _run(cmd, folder, f"{out_name} (linux64)")
-    return folder / out_name
+    flags = ("-shared", "-fPIC", "-fvisibility=hidden", *COMMON_FLAGS)
+    return Toolchain("linux64", (cc, *flags, f"-I{fmi_headers()}", "-I.",
+                                 "-include", GLIBC_COMPAT_HEADER),
+                     (cc, *flags), ("-lm",), (GLIBC_COMPAT_HEADER,))
 
 
-def compile_win64(folder, sources, out_name):
-    cmd = [mingw(), "-shared", *COMMON_FLAGS, "-D__USE_MINGW_ANSI_STDIO=1",
-           f"-I{fmi_headers()}", "-I.", *sources, "-o", out_name,
-           "-static-libgcc", "-Wl,--no-insert-timestamp", "-lm"]
-    _run(cmd, folder, f"{out_name} (win64)")
-    return folder / out_name
+def win64_toolchain():
+    cc = mingw()
+    flags = ("-shared", *COMMON_FLAGS, "-D__USE_MINGW_ANSI_STDIO=1")
+    return Toolchain("win64", (cc, *flags, f"-I{fmi_headers()}", "-I."), (cc, *flags),
+                     ("-static-libgcc", "-Wl,--no-insert-timestamp", "-lm"))
 
 
-def compile_both(folder, sources, name, win64=True):
-    """``(linux64 .so, win64 .dll or None)`` of ``sources`` in ``folder``:
-    the two compilers run side by side (each its own process, its own
-    output file), so a build takes the longer of the two, not their sum.
-    A failure raises the linux64 one's error first, as when run in turn."""
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        so = pool.submit(compile_linux, folder, sources, f"{name}.so")
-        dll = pool.submit(compile_win64, folder, sources, f"{name}.dll") if win64 else None
+#: An ``#include`` line: the header's name (either form of quotes).
+_INCLUDE = re.compile(rb'^[ \t]*#[ \t]*include[ \t]*[<"]([^>"]+)[>"]', re.M)
+
+
+def _local_inputs(folder, name, forced=()):
+    """``name`` and every header of the build folder it includes, directly or
+    through another (all ``#include`` lines, whatever the conditions around
+    them), sorted."""
+    seen, todo = set(), [name, *forced]
+    while todo:
+        item = todo.pop()
+        if item in seen or not (folder / item).is_file():
+            continue                    # a system or FMI header: the same for every build
+        seen.add(item)
+        todo += [m.decode() for m in _INCLUDE.findall((folder / item).read_bytes())]
+    return sorted(seen)
+
+
+class ObjectStore:
+    """Objects compiled once each and linked into every binary built from
+    them: one per toolchain, defines, C file name and the bytes of that file
+    and of the build folder's headers it includes. A C file compiles from
+    its relative name in its build folder, as in a one-command build, so
+    the object (and every binary) has the same bytes as one compiled there
+    on its own."""
+
+    def __init__(self):
+        self._tmp = tempfile.TemporaryDirectory(prefix="nrm_objects_")
+        self.folder = Path(self._tmp.name)
+        self._lock = threading.Lock()
+        self._keys = {}
+        self.compiled = 0               # how many objects were compiled
+
+    def close(self):
+        self._tmp.cleanup()
+
+    def object(self, tool, folder, source, defines):
+        """The object of ``source`` (a C file in ``folder``), compiled if new."""
+        digest = hashlib.sha256(repr((tool, tuple(defines), source)).encode())
+        for name in _local_inputs(folder, source, tool.forced):
+            digest.update(name.encode() + b"\0" + (folder / name).read_bytes() + b"\0")
+        path = self.folder / f"{digest.hexdigest()[:24]}.{tool.platform}.o"
+        with self._lock:
+            lock = self._keys.setdefault(path.name, threading.Lock())
+        with lock:
+            if not path.is_file():
+                _run([*tool.compile, *defines, "-c", source, "-o", str(path)], folder,
+                     f"{source} ({tool.platform})")
+                with self._lock:
+                    self.compiled += 1
+        return path
+
+    def binary(self, tool, folder, sources, out_name, defines=()):
+        """Link ``out_name`` in ``folder`` from the objects of ``sources``
+        (in their order); return its path."""
+        objects = [str(self.object(tool, folder, s, defines)) for s in sources]
+        _run([*tool.link, *objects, "-o", out_name, *tool.libs], folder,
+             f"{out_name} ({tool.platform})")
+        return folder / out_name
+
+
+_STORE = [None]
+
+
+@contextlib.contextmanager
+def shared_objects():
+    """Within this block the native builds of this process share one
+    :class:`ObjectStore` (the FMI 2.0, FMI 3.0 and Model Exchange binaries
+    of the models have most of their objects in common); nested blocks
+    use the outer one."""
+    if _STORE[0] is not None:
+        yield _STORE[0]
+        return
+    _STORE[0] = store = ObjectStore()
+    try:
+        yield store
+    finally:
+        _STORE[0] = None
+        store.close()
+
+
+def compile_linux(folder, sources, out_name, defines=()):
+    with shared_objects() as store:
+        return store.binary(linux_toolchain(), folder, sources, out_name, defines)
+
+
+def compile_win64(folder, sources, out_name, defines=()):
+    with shared_objects() as store:
+        return store.binary(win64_toolchain(), folder, sources, out_name, defines)
+
+
+def compile_both(folder, sources, name, win64=True, defines=()):
+    """``(linux64 .so, win64 .dll or None)`` of ``sources`` in ``folder``
+    (compiled with ``defines``): the two compilers run side by side (each
+    its own processes, its own output files), so a build takes the longer
+    of the two, not their sum. A failure raises the linux64 one's error
+    first, as when run in turn."""
+    with shared_objects(), ThreadPoolExecutor(max_workers=2) as pool:
+        so = pool.submit(compile_linux, folder, sources, f"{name}.so", defines)
+        dll = (pool.submit(compile_win64, folder, sources, f"{name}.dll", defines)
+               if win64 else None)
         return so.result(), dll.result() if dll is not None else None
 
 
@@ -303,14 +416,15 @@ def build_all(dist, names=None, twins=None):
     into ``dist``; returns ``(built paths, skipped names)``."""
     dist = Path(dist)
     built, skipped = [], []
-    for name, spec in NATIVE_MODELS.items():
-        if names and name not in names:
-            continue
-        if not spec.available:
-            skipped.append(name)
-            continue
-        twin = (twins or {}).get(name)
-        built.append(build_native(spec, dist / f"{name}.fmu", twin=twin))
+    with shared_objects():
+        for name, spec in NATIVE_MODELS.items():
+            if names and name not in names:
+                continue
+            if not spec.available:
+                skipped.append(name)
+                continue
+            twin = (twins or {}).get(name)
+            built.append(build_native(spec, dist / f"{name}.fmu", twin=twin))
     return built, skipped
 
 

@@ -414,7 +414,7 @@ def build_variant(spec, output, kind, twin=None):
                 api, shared = "fmi3_api.c", FMI3_ME_SOURCES
         _nb.generate_sources(spec, guid_c, src)
         sources = _copy(shared, spec.sources + extra, src)
-        so, dll = _nb.compile_both(src, defines + sources, spec.name)
+        so, dll = _nb.compile_both(src, sources, spec.name, defines=defines)
         linux, windows = PLATFORMS[3 if kind in ("fmi3", "me3") else 2]
         note = NOTE.format(kind=kind, name=spec.name, folder=spec.folder, api=api,
                            linux=linux, windows=windows, what=_WHAT[kind]).encode("utf-8")
@@ -432,7 +432,7 @@ def build_all(dist, names=None, twins=None):
     returns the paths built."""
     dist = Path(dist)
     built = []
-    with tempfile.TemporaryDirectory(prefix="nrm_twins_") as tmp:
+    with tempfile.TemporaryDirectory(prefix="nrm_twins_") as tmp, _nb.shared_objects():
         for name, spec in _nb.NATIVE_MODELS.items():
             if (names and name not in names) or not spec.available:
                 continue
