@@ -186,46 +186,38 @@ def controller_path(fmu_dir):
     return fmu_dir / "ActivationController.fmu"
 
 
-def _native(tmp_path_factory, name, twin):
-    """The native (C) FMU ``name`` with the Python FMU ``twin``, built once
-    per run (``python build_fmu.py --native``); the three side by side in
-    ``native/`` beside the Python FMUs, as dist/ holds them."""
-    from nrm.fmi.native_build import build_native_in_subprocess
-    return built_once(tmp_path_factory, f"fmu/native/{name}.fmu",
-                      lambda path: build_native_in_subprocess(path, name, twin=twin))
-
-
-@pytest.fixture(scope="session")
-def native_fmu_path(tmp_path_factory, fmu_path):
-    """The native (C) LumbarExtensor.fmu built from the working tree, with
-    ``fmu_path`` as its Python twin (``python build_fmu.py --native``)."""
-    return _native(tmp_path_factory, "LumbarExtensor", fmu_path)
-
-
-@pytest.fixture(scope="session")
-def native_trainer_path(tmp_path_factory, native_fmu_path, trainer_path):
-    """The native TrainerDevice.fmu beside ``native_fmu_path``, with
-    ``trainer_path`` as its Python twin."""
-    return _native(tmp_path_factory, "TrainerDevice", trainer_path)
-
-
-@pytest.fixture(scope="session")
-def native_controller_path(tmp_path_factory, native_fmu_path, controller_path):
-    """The native ActivationController.fmu beside ``native_fmu_path``, with
-    ``controller_path`` as its Python twin."""
-    return _native(tmp_path_factory, "ActivationController", controller_path)
-
-
 @pytest.fixture(scope="session")
 def native_dir(tmp_path_factory, fmu_path, trainer_path, controller_path):
-    """``native/`` beside ``fmu_path`` with the three native FMUs, laid out
-    as ``build_fmu.py --native`` lays out dist/ (for NRM_FMU_DIR); the three
-    built side by side (each under its own lock)."""
+    """``native/`` beside ``fmu_path`` with the three native (C) FMUs built
+    from the working tree with the Python FMUs as their twins, once per run
+    for all workers, laid out as ``build_fmu.py --native`` lays out dist/
+    (for NRM_FMU_DIR); the three built in one process, which compiles their
+    common objects once."""
+    from nrm.fmi.native_build import build_all_in_subprocess
     twins = dict(zip(FMU_NAMES, (fmu_path, trainer_path, controller_path)))
-    with ThreadPoolExecutor(max_workers=len(FMU_NAMES)) as pool:
-        paths = list(pool.map(lambda name: _native(tmp_path_factory, name, twins[name]),
-                              FMU_NAMES))
-    return paths[0].parent
+    return built_once(tmp_path_factory, "fmu/native",
+                      lambda path: build_all_in_subprocess(path, twins=twins))
+
+
+@pytest.fixture(scope="session")
+def native_fmu_path(native_dir):
+    """The native (C) LumbarExtensor.fmu built from the working tree, with
+    ``fmu_path`` as its Python twin (``python build_fmu.py --native``)."""
+    return native_dir / "LumbarExtensor.fmu"
+
+
+@pytest.fixture(scope="session")
+def native_trainer_path(native_dir):
+    """The native TrainerDevice.fmu beside ``native_fmu_path``, with
+    ``trainer_path`` as its Python twin."""
+    return native_dir / "TrainerDevice.fmu"
+
+
+@pytest.fixture(scope="session")
+def native_controller_path(native_dir):
+    """The native ActivationController.fmu beside ``native_fmu_path``, with
+    ``controller_path`` as its Python twin."""
+    return native_dir / "ActivationController.fmu"
 
 
 @pytest.fixture(scope="session")

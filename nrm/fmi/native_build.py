@@ -428,6 +428,34 @@ def build_all(dist, names=None, twins=None):
     return built, skipped
 
 
+def _in_subprocess(code, args, what):
+    """Run the build ``code`` with ``args`` in a fresh Python process from
+    the sources' folder; its stdout, or RuntimeError with its last line."""
+    root = str(SOURCE_DIR.parent)
+    env = dict(os.environ)
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    result = subprocess.run([sys.executable, "-c", code, *args], capture_output=True,
+                            text=True, env=env, cwd=root)
+    if result.returncode != 0:
+        lines = result.stderr.strip().splitlines() or ["(no message)"]
+        raise RuntimeError(f"building {what} failed: {lines[-1]}")
+    return result.stdout
+
+
+def build_all_in_subprocess(dist, names=None, twins=None):
+    """:func:`build_all` in a fresh Python process (one process for all, so
+    the models share their common objects); ``twins``: ``{name: Python
+    FMU}`` already built. Returns the paths built."""
+    code = ("import sys; from pathlib import Path; from nrm.fmi.native_build import build_all; "
+            "names = sys.argv[2].split(',') if sys.argv[2] else None; "
+            "twins = {k: Path(v) for k, v in (a.split('=', 1) for a in sys.argv[3:])}; "
+            "print('\\n'.join(str(p) for p in build_all(sys.argv[1], names, twins)[0]))")
+    out = _in_subprocess(code, [str(dist), ",".join(names or []),
+                                *(f"{k}={v}" for k, v in (twins or {}).items())],
+                         "the native FMUs")
+    return [Path(p) for p in out.split()]
+
+
 def build_native_in_subprocess(output, name="LumbarExtensor", twin=None, win64=True):
     """Build native FMU ``name`` in a fresh Python process (the generator
     imports the FMU's Python modules); return its path. ``win64`` as for
@@ -437,13 +465,6 @@ def build_native_in_subprocess(output, name="LumbarExtensor", twin=None, win64=T
             "twin = Path(sys.argv[3]) if sys.argv[3] else None; "
             "build_native(NATIVE_MODELS[sys.argv[1]], sys.argv[2], twin=twin, "
             "win64=sys.argv[4] == '1')")
-    root = str(SOURCE_DIR.parent)
-    env = dict(os.environ)
-    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    result = subprocess.run([sys.executable, "-c", code, name, str(output),
-                             str(twin) if twin else "", "1" if win64 else "0"],
-                            capture_output=True, text=True, env=env, cwd=root)
-    if result.returncode != 0:
-        lines = result.stderr.strip().splitlines() or ["(no message)"]
-        raise RuntimeError(f"building the native FMU failed: {lines[-1]}")
+    _in_subprocess(code, [name, str(output), str(twin) if twin else "", "1" if win64 else "0"],
+                   "the native FMU")
     return Path(output)
