@@ -232,6 +232,24 @@ def native3_dir(tmp_path_factory, fmu_path, trainer_path, controller_path):
     return built_once(tmp_path_factory, "native3", lambda path: build3(path, twins=twins))
 
 
+@pytest.fixture(scope="session")
+def native_rebuild(tmp_path_factory, fmu_path, trainer_path, controller_path):
+    """The native FMUs built a second time, from the same sources and twins,
+    once per run for all workers: what the byte-identity tests compare with
+    ``native_dir`` and ``native3_dir``. The three FMI 2.0 ones are made as
+    ``native_dir`` makes them and LumbarExtensor's FMI 3.0 and Model
+    Exchange ones as ``native3_dir`` does, each in a fresh process (no
+    object of the first builds is reused); laid out as dist/native/."""
+    from nrm.fmi import native_build, native_fmi3
+    twins = dict(zip(FMU_NAMES, (fmu_path, trainer_path, controller_path)))
+
+    def make(folder):
+        native_build.build_all_in_subprocess(folder, twins=twins)
+        native_fmi3.build_in_subprocess(folder, names=["LumbarExtensor"],
+                                        twins={"LumbarExtensor": fmu_path})
+    return built_once(tmp_path_factory, "rebuild/native", make)
+
+
 def _packages(tmp_path_factory, key, fmus):
     """``{name: path}`` of LumbarTraining.ssp and LumbarInverse.ssp over
     ``fmus`` ({FMU name: path}), packed with ssp/make_ssp.py once per run."""

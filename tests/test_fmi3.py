@@ -252,14 +252,14 @@ def test_binaries_need_only_the_c_runtime(native3_dir, tmp_path):
                 assert dlls and dlls <= {"kernel32.dll", "msvcrt.dll"}, (path, dlls)
 
 
-def test_rebuild_is_byte_identical(native3_dir, fmu_path, tmp_path):
-    from nrm.fmi.native_fmi3 import build_in_subprocess
-    again = build_in_subprocess(tmp_path, names=["LumbarExtensor"],
-                                twins={"LumbarExtensor": fmu_path})
-    assert len(again) == 3
-    for path in again:
-        rel = path.relative_to(tmp_path)
-        assert path.read_bytes() == (native3_dir / rel).read_bytes(), rel
+def test_rebuild_is_byte_identical(native3_dir, native_rebuild):
+    """LumbarExtensor's FMI 3.0 co-simulation and Model Exchange (FMI 2.0 and
+    3.0) FMUs built again give the same bytes."""
+    again = sorted(p.relative_to(native_rebuild) for p in native_rebuild.glob("*/**/*.fmu"))
+    assert [str(p) for p in again] == ["fmi3/LumbarExtensor.fmu", "fmi3/me/LumbarExtensor.fmu",
+                                       "me/LumbarExtensor.fmu"]
+    for rel in again:
+        assert (native_rebuild / rel).read_bytes() == (native3_dir / rel).read_bytes(), rel
 
 
 def test_getters_and_setters_refuse_bad_arrays_with_one_message(fmi3_paths, tmp_path):

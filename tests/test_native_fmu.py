@@ -549,9 +549,8 @@ def test_a_state_saved_while_valid_recovers_from_an_error(native_fmu):
 
 # --- the build ---------------------------------------------------------------------
 
-def test_rebuild_is_byte_identical(fmu_path, native_fmu_path, tmp_path):
-    from nrm.fmi.native_build import build_native_in_subprocess
-    again = build_native_in_subprocess(tmp_path / f"{NAME}.fmu", NAME, twin=fmu_path)
+def test_rebuild_is_byte_identical(native_fmu_path, native_rebuild):
+    again = native_rebuild / f"{NAME}.fmu"
     assert again.read_bytes() == native_fmu_path.read_bytes()
 
 

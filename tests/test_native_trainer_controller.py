@@ -129,9 +129,8 @@ def test_no_python_inside_and_only_the_c_runtime(paths, name, tmp_path):
 
 
 @pytest.mark.parametrize("name", ["TrainerDevice", "ActivationController"])
-def test_rebuild_is_byte_identical(paths, name, tmp_path):
-    from nrm.fmi.native_build import build_native_in_subprocess
-    again = build_native_in_subprocess(tmp_path / f"{name}.fmu", name, twin=paths[name][0])
+def test_rebuild_is_byte_identical(paths, name, native_rebuild):
+    again = native_rebuild / f"{name}.fmu"
     assert again.read_bytes() == paths[name][1].read_bytes()
 
 
