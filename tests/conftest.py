@@ -250,6 +250,20 @@ def native_rebuild(tmp_path_factory, fmu_path, trainer_path, controller_path):
     return built_once(tmp_path_factory, "rebuild/native", make)
 
 
+@pytest.fixture(scope="session")
+def python_rebuild(tmp_path_factory):
+    """LumbarExtensor.fmu built a second time from the working tree (a fresh
+    build process, as ``fmu_path``'s) into the folder ``new/sub/``, which did
+    not exist, once per run for all workers: tests/test_build_atomic.py
+    checks what that folder holds, tests/test_build_reproducible.py compares
+    the FMU with ``fmu_path``."""
+    from nrm.fmi.build import MODEL_IDENTIFIER
+    rel = f"new/sub/{MODEL_IDENTIFIER}.fmu"
+    folder = built_once(tmp_path_factory, "rebuild/python",
+                        lambda path: build_in_subprocess(path / rel))
+    return folder / rel
+
+
 def _packages(tmp_path_factory, key, fmus):
     """``{name: path}`` of LumbarTraining.ssp and LumbarInverse.ssp over
     ``fmus`` ({FMU name: path}), packed with ssp/make_ssp.py once per run."""

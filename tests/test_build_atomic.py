@@ -126,7 +126,10 @@ def test_successful_build_replaces_the_fmu_and_leaves_nothing_else(tmp_path):
     assert output.stat().st_mode & 0o777 == 0o666 & ~umask
 
 
-def test_build_into_a_new_folder(tmp_path):
-    output = tmp_path / "new" / "sub" / f"{MODEL_IDENTIFIER}.fmu"
-    build_in_subprocess(output)
+def test_build_into_a_new_folder(python_rebuild):
+    """The build made ``new/sub/`` for its FMU (conftest's ``python_rebuild``,
+    which tests/test_build_reproducible.py compares with the first build)
+    and left nothing else there."""
+    output = python_rebuild
+    assert output.parent.parent.name == "new" and output.parent.name == "sub"
     assert sorted(p.name for p in output.parent.iterdir()) == [output.name]

@@ -1,7 +1,8 @@
 """Two builds of the same sources give the same FMU.
 
 Built twice (nrm.fmi.build.build_in_subprocess) into two temporary
-folders (the test run's own build and one more): the same
+folders (the test run's own build and conftest's ``python_rebuild``, made
+into a new folder of its own by a second build process): the same
 modelDescription.xml byte for byte, the same entries in the same (sorted)
 order with fixed time stamps and permissions, every non-binary entry byte
 for byte the same, and the same results. The compiled
@@ -25,11 +26,10 @@ BINARY_SUFFIXES = (".so", ".dll", ".dylib")
 
 
 @pytest.fixture(scope="module")
-def two_builds(fmu_path, tmp_path_factory):
+def two_builds(fmu_path, python_rebuild):
     """The test run's own build (conftest's ``fmu_path``, made the same way)
-    and a second one into a folder of its own."""
-    again = tmp_path_factory.mktemp("build2") / f"{MODEL_IDENTIFIER}.fmu"
-    return [fmu_path, build_in_subprocess(again)]
+    and a second one into a folder of its own (conftest's ``python_rebuild``)."""
+    return [fmu_path, python_rebuild]
 
 
 def _entries(path):
