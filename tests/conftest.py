@@ -20,13 +20,12 @@ from nrm.fmi.build import build_in_subprocess
 from nrm.fmi.session import FmuSession
 
 #: Fixtures whose tests share state in file order (a cluster whose workers
-#: a test stops, say), or that are too costly to make on every worker (a
-#: fresh venv with pip): their tests run on one worker, in that order, and
-#: the fixture is made once. ``(test file, fixture name)``.
+#: a test stops, say), or that are too costly to make on every worker:
+#: their tests run on one worker, in that order, and the fixture is made
+#: once. ``(test file, fixture name)``.
 SHARED_IN_ORDER = {
     ("test_batch.py", "client"),
     ("test_batch_cluster.py", "cluster"),
-    ("test_partner_machine.py", "partner_python"),
 }
 
 #: Tests that race a signal or a deadline against real processes or a
