@@ -7,10 +7,11 @@ import it."""
 import argparse
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 from nrm.fmi import native_build, native_fmi3
-from nrm.fmi.build import FMUS, MODEL_IDENTIFIER, SOURCE_DIR, build
+from nrm.fmi.build import FMUS, MODEL_IDENTIFIER, SOURCE_DIR, build, build_in_subprocess
 
 
 def main(argv=None):
@@ -70,10 +71,16 @@ def main_native(dist, fmu=None, ssp=False):
     """``build_fmu.py --native``: exit code 0, or 2 with one line on stderr."""
     try:
         native_build.mingw()
-        with native_build.shared_objects():     # one compile of each object for all
-            built, skipped = native_build.build_all(dist, [fmu] if fmu else None)
+        names = [fmu] if fmu else None
+        # The Python twins once for both builds, one compile of each object for all.
+        with tempfile.TemporaryDirectory(prefix="nrm_twins_") as tmp, \
+                native_build.shared_objects():
+            twins = {name: build_in_subprocess(Path(tmp) / f"{name}.fmu", name=name)
+                     for name, spec in native_build.NATIVE_MODELS.items()
+                     if (not names or name in names) and spec.available}
+            built, skipped = native_build.build_all(dist, names, twins)
             # FMI 3.0 and Model Exchange beside them
-            built += native_fmi3.build_all(dist, [fmu] if fmu else None)
+            built += native_fmi3.build_all(dist, names, twins)
     except native_build.BuildError as e:
         print(f"build_fmu.py: error: {str(e).splitlines()[0]}", file=sys.stderr)
         detail = str(e).splitlines()[1:]
