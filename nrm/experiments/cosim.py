@@ -14,6 +14,7 @@ the same step (all inputs held over it). Time in s, values in the FMUs'
 own (SI) units.
 """
 
+import contextlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -89,6 +90,7 @@ class System:
                                      f"{v.causality}, not {causality[0]}")
         self.order = self._propagation_order()
         self.stages = self._stages()
+        self._exchange_calls = None
 
     # --- structure -------------------------------------------------------
 
@@ -159,15 +161,44 @@ class System:
 
     # --- running ---------------------------------------------------------
 
-    def _propagate(self):
+    def _exchange(self):
+        """``exchange()``: the propagation of :attr:`stages` through the
+        sessions' prepared calls (:meth:`FmuSession.getter`,
+        :meth:`FmuSession.setter`), made once per system: per stage the same
+        FMI calls in the same order, and the same values, as reading each
+        source with :meth:`FmuSession.get`, computing ``factor * x +
+        offset`` and writing each destination with :meth:`FmuSession.set`
+        (a master's per-step Python is most of a run over native FMUs)."""
+        if self._exchange_calls is not None:
+            return self._exchange_calls
+        plan = []
         for reads, stage in self.stages:
-            got = {comp: self.sessions[comp].get(names) for comp, names in reads.items()}
+            getters, where = [], {}
+            for comp, names in reads.items():
+                for position, var in enumerate(names):
+                    where[(comp, var)] = (len(getters), position)
+                getters.append(self.sessions[comp].getter(names))
             writes = {}
             for c in stage:
-                writes.setdefault(c.dst[0], {})[c.dst[1]] = \
-                    c.factor * got[c.src[0]][c.src[1]] + c.offset
-            for comp, values in writes.items():
-                self.sessions[comp].set(values)
+                writes.setdefault(c.dst[0], {})[c.dst[1]] = c
+            setters = [(self.sessions[comp].setter(list(into)),
+                        [(*where[c.src], c.factor, c.offset) for c in into.values()])
+                       for comp, into in writes.items()]
+            plan.append((getters, setters))
+
+        def exchange():
+            for getters, setters in plan:
+                got = [get() for get in getters]
+                for set_values, sources in setters:
+                    set_values([factor * got[g][p] + offset for g, p, factor, offset in sources])
+        self._exchange_calls = exchange
+        return exchange
+
+    def _propagate(self):
+        with contextlib.ExitStack() as held:
+            for session in self.sessions.values():
+                held.enter_context(session.lock)
+            self._exchange()()
 
     def start(self, start_time=0.0):
         """Initialize every component: the connected values are exchanged in
@@ -211,27 +242,45 @@ class System:
             if comp not in self.sessions:
                 raise ValueError(f"output {comp}.{var}: unknown component")
             by_comp.setdefault(comp, []).append(var)
+        with contextlib.ExitStack() as held:
+            for session in self.sessions.values():
+                held.enter_context(session.lock)
+            return self._run(n, step, by_comp, start_time, stop_when)
+
+    def _run(self, n, step, by_comp, start_time, stop_when):
+        """:meth:`run`'s steps, its sessions' locks held: every step through
+        prepared calls (:meth:`_exchange`, :meth:`FmuSession.getter`,
+        :meth:`FmuSession.stepper`), the FMI calls and values of
+        :meth:`step` and :meth:`FmuSession.get`."""
         self.start(start_time)
-        columns = {o: np.empty(n + 1) for o in outputs}
+        columns = {(comp, var): np.empty(n + 1) for comp, names in by_comp.items()
+                   for var in names}
         times = start_time + np.arange(n + 1) * step
+        samplers = [(self.sessions[comp].getter(names),
+                     [columns[(comp, var)] for var in names], [(comp, var) for var in names])
+                    for comp, names in by_comp.items()]
+        steppers = [(session, session.stepper()) for session in self.sessions.values()]
+        exchange = self._exchange()
 
         def sample(i):
-            row = {}
-            for comp, names in by_comp.items():
-                got = self.sessions[comp].get(names)
-                for var in names:
-                    row[(comp, var)] = got[var]
-                    columns[(comp, var)][i] = got[var]
+            row = {} if stop_when is not None else None
+            for get, targets, keys in samplers:
+                got = get()
+                for column, x in zip(targets, got):
+                    column[i] = x
+                if row is not None:
+                    row.update(zip(keys, got))
             return row
 
-        row = sample(0)
+        sample(0)
         stopped = False
         last = n
         for i in range(n):
-            for session in self.sessions.values():
-                session._call("fmi2DoStep", session._fmu.doStep, times[i], step)
-                session.time = times[i + 1]
-            self._propagate()
+            t, t_next = times[i], times[i + 1]
+            for session, do_step in steppers:
+                do_step(t, step)
+                session.time = t_next
+            exchange()
             row = sample(i + 1)
             if stop_when is not None and stop_when(row):
                 stopped, last = True, i + 1

@@ -154,12 +154,14 @@ def run_package(path, parameter_set=None, parameter_set_file=None, stop_time=Non
                   np.asarray(result.time), columns)
 
 
-def _format(t, x):
+def _formatted(t, values):
+    """The CSV text of each of ``values`` (a float array, a column of type
+    ``t``): a Real as ``repr``, an Integer or Boolean as a whole number,
+    ``nan`` where not finite; a column at a time."""
+    values = values.tolist()
     if t == "Real":
-        return repr(float(x))
-    if not math.isfinite(x):
-        return "nan"
-    return str(int(round(x)))
+        return list(map(repr, values))
+    return [str(int(round(x))) if math.isfinite(x) else "nan" for x in values]
 
 
 def csv_header(run):
@@ -168,12 +170,10 @@ def csv_header(run):
 
 def csv_bytes(run):
     """``run`` as CSV bytes (``name [unit]`` header; Booleans as 0/1)."""
+    columns = [_formatted("Real", np.asarray(run.time, dtype=float))]
+    columns += [_formatted(t, np.asarray(values, dtype=float)) for _, _, t, _, values in run.columns]
     lines = [",".join(csv_header(run))]
-    types = [t for _, _, t, _, _ in run.columns]
-    data = [values for _, _, _, _, values in run.columns]
-    for i, t in enumerate(run.time):
-        lines.append(",".join([repr(float(t))] + [_format(ty, col[i])
-                                                   for ty, col in zip(types, data)]))
+    lines += map(",".join, zip(*columns))
     return ("\n".join(lines) + "\n").encode()
 
 def write_atomic(output, data):

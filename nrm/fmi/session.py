@@ -227,6 +227,80 @@ class FmuSession:
                 out[v.name] = bool(x) if vtype == "Boolean" else x
         return {n: out[n] for n in names}
 
+    _KINDS = {"Real": ("fmi2GetReal", "fmi2SetReal", ctypes.c_double, float),
+              "Integer": ("fmi2GetInteger", "fmi2SetInteger", ctypes.c_int, int),
+              "Boolean": ("fmi2GetBoolean", "fmi2SetBoolean", ctypes.c_int, bool)}
+
+    def _prepared(self, names, setting):
+        """``[(FMI function, value references, count, array type, positions
+        in names, converter)]``: the calls :meth:`get` or :meth:`set` makes
+        for ``names``, one per type in the order of :meth:`_by_type`."""
+        groups = {}
+        for position, name in enumerate(names):
+            var = self.variables.get(name)
+            if var is None:
+                raise KeyError(f"the FMU has no variable {name!r}")
+            groups.setdefault(var.type, []).append((position, var.valueReference))
+        calls = []
+        for vtype, members in groups.items():
+            get_name, set_name, ctype, convert = self._KINDS[vtype]
+            vrs = [vr for _, vr in members]
+            calls.append((self._fmu._functions[set_name if setting else get_name],
+                          (ctypes.c_uint * len(vrs))(*vrs), len(vrs), ctype * len(vrs),
+                          [p for p, _ in members], convert))
+        return calls
+
+    def getter(self, names):
+        """``get() -> [value, ...]``: :meth:`get` of ``names`` as a list in
+        their order, through value-reference arrays prepared here (the same
+        FMI calls and values: float, int, bool). For a master's every step;
+        the caller holds :attr:`lock` around its run."""
+        calls = [(function, vrs, n, array(), positions, convert is bool)
+                 for function, vrs, n, array, positions, convert in self._prepared(names, False)]
+        component, out = self._fmu.component, [None] * len(names)
+
+        def get():
+            for function, vrs, n, buffer, positions, boolean in calls:
+                first = len(self.messages)
+                code = function(component, vrs, n, buffer)
+                if code > 1:
+                    self._check("get", code, first)
+                if boolean:
+                    for p, x in zip(positions, buffer):
+                        out[p] = bool(x)
+                else:
+                    for p, x in zip(positions, buffer):
+                        out[p] = x
+            return out
+        return get
+
+    def setter(self, names):
+        """``set(values)``: :meth:`set` of ``names`` to ``values`` (a
+        sequence in their order), as :meth:`getter` prepares its calls."""
+        calls = self._prepared(names, True)
+        component = self._fmu.component
+
+        def set_values(values):
+            for function, vrs, n, array, positions, convert in calls:
+                data = array(*[convert(values[p]) for p in positions])
+                first = len(self.messages)
+                code = function(component, vrs, n, data)
+                if code > 1:
+                    self._check("set", code, first, value_error=True)
+        return set_values
+
+    def stepper(self):
+        """``step(t, h)``: fmi2DoStep from ``t`` by ``h`` [s], as
+        :meth:`step` calls it (the caller keeps :attr:`time`)."""
+        function, component = self._fmu._functions["fmi2DoStep"], self._fmu.component
+
+        def do_step(t, h):
+            first = len(self.messages)
+            code = function(component, t, h, 1)
+            if code > 1:
+                self._check("fmi2DoStep", code, first)
+        return do_step
+
     # --- runs ------------------------------------------------------------
 
     @_locked
