@@ -103,19 +103,38 @@ def engine_error(module, probe):
     return None
 
 
-def run_driver(driver, spec, folder, timeout=600):
-    """The last ``RESULT`` line of ``driver`` run on ``spec`` in ``folder``."""
+def start_driver(driver, spec, folder, timeout=600):
+    """Start ``driver`` on ``spec`` in ``folder`` (its own process, output to
+    files there); ``result()`` waits for it and returns its last ``RESULT``
+    line. Several can run at once, and beside work in this process."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     script = folder / "driver.py"
     script.write_text(driver)
     env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
     env["TMPDIR"] = str(folder)
-    run = subprocess.run([sys.executable, str(script), json.dumps(spec)], capture_output=True,
-                         text=True, timeout=timeout, env=env, cwd=folder)
-    results = [line[7:] for line in run.stdout.splitlines() if line.startswith("RESULT ")]
-    assert run.returncode == 0 and results, run.stdout + run.stderr
-    return json.loads(results[-1])
+    out, err = folder / "driver.stdout", folder / "driver.stderr"
+    with open(out, "w") as stdout, open(err, "w") as stderr:
+        proc = subprocess.Popen([sys.executable, str(script), json.dumps(spec)], stdout=stdout,
+                                stderr=stderr, text=True, env=env, cwd=folder)
+
+    def result():
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            raise
+        text = out.read_text()
+        results = [line[7:] for line in text.splitlines() if line.startswith("RESULT ")]
+        assert proc.returncode == 0 and results, text + err.read_text()
+        return json.loads(results[-1])
+    return result
+
+
+def run_driver(driver, spec, folder, timeout=600):
+    """The last ``RESULT`` line of ``driver`` run on ``spec`` in ``folder``."""
+    return start_driver(driver, spec, folder, timeout)()
 
 
 #: What the table reads, per package: (component, variable, type): the
@@ -137,6 +156,11 @@ def libcosim_sets(package, stems, folder, stop, step):
     """``{set: {"component.variable": value}}`` of libcosim running each set
     of ``stems`` (the package rebound to it with ``nrm ssp select``), all in
     one process."""
+    return start_libcosim_sets(package, stems, folder, stop, step)()
+
+
+def start_libcosim_sets(package, stems, folder, stop, step):
+    """:func:`libcosim_sets` started: ``finals()`` waits for its result."""
     from nrm.experiments import ssp
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -148,26 +172,38 @@ def libcosim_sets(package, stems, folder, stop, step):
         rebound = folder / f"{stem}.ssp"
         ssp.retarget(package, rebound, name=stem)
         runs.append(dict(ssp=str(rebound), read=read, stop=stop, step=step))
-    results = run_driver(LIBCOSIM, dict(runs=runs), folder / "libcosim")
-    finals = {}
-    for stem, result in zip(stems, results):
-        assert result["ok"] and abs(result["time"] - stop) < 1e-9, (stem, result)
-        finals[stem] = {f"{c}.{v}": x for c, vs in result["values"].items()
-                        for v, x in vs.items()}
+    pending = start_driver(LIBCOSIM, dict(runs=runs), folder / "libcosim")
+
+    def finals():
+        results = pending()
+        out = {}
+        for stem, result in zip(stems, results):
+            assert result["ok"] and abs(result["time"] - stop) < 1e-9, (stem, result)
+            out[stem] = {f"{c}.{v}": x for c, vs in result["values"].items()
+                         for v, x in vs.items()}
+        return out
     return finals
 
 
 def ecos_sets(package, stems, folder, stop, step):
     """The same from Ecos, on the package as shipped: ``init(parameter_set=...)``
     names the set (every set of the project's packages is bound)."""
+    return start_ecos_sets(package, stems, folder, stop, step)()
+
+
+def start_ecos_sets(package, stems, folder, stop, step):
+    """:func:`ecos_sets` started: ``finals()`` waits for its result."""
     from nrm.experiments import ssp
     pkg = ssp.read_package(package)
     read = {f"{c}::{v}": t for c, v, t in SET_OUTPUTS[pkg.name]}
     runs = [dict(ssp=str(package), parameter_set=pkg.parameter_sets[stem].name, read=read,
                  step=step, stop=stop) for stem in stems]
-    results = run_driver(ECOS, dict(runs=runs), Path(folder) / "ecos")
-    return {stem: {k.replace("::", "."): x for k, x in values.items()}
-            for stem, values in zip(stems, results)}
+    pending = start_driver(ECOS, dict(runs=runs), Path(folder) / "ecos")
+
+    def finals():
+        return {stem: {k.replace("::", "."): x for k, x in values.items()}
+                for stem, values in zip(stems, pending())}
+    return finals
 
 
 def nrm_sets(package, stems, folder, stop, step):
@@ -188,6 +224,8 @@ def nrm_sets(package, stems, folder, stop, step):
 
 #: ``engine: runner(package, stems, folder, stop [s], step [s]) -> {set: final}``.
 RUNNERS = {"nrm": nrm_sets, "libcosim": libcosim_sets, "ecos": ecos_sets}
+#: The subprocess engines started: ``start(...)() -> {set: final}``.
+STARTERS = {"libcosim": start_libcosim_sets, "ecos": start_ecos_sets}
 #: How to tell that an engine can run here: (module, probe code).
 PROBES = {"libcosim": ("libcosimpy", "from libcosimpy.CosimExecution import CosimExecution"),
           "ecos": ("ecospy", "import ecospy")}

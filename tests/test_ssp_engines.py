@@ -114,6 +114,13 @@ def test_the_stacks_keep_a_margin_on_both_sides_of_the_knife_edge(native_ssp, nr
 def _engine_finals(request, kind, name, engine, stems, folder):
     """``({set: final values}, step [s])`` of ``engine`` on the ``kind``
     package ``name``, every set in one run of the engine."""
+    finals, step = _start_engine(request, kind, name, engine, stems, folder)
+    return finals(), step
+
+
+def _start_engine(request, kind, name, engine, stems, folder):
+    """:func:`_engine_finals` with ``finals()`` to wait for: libcosim and
+    Ecos run in their own process meanwhile (``nrm ssp run`` here, at once)."""
     if engine in engines.PROBES:
         error = engines.engine_error(*engines.PROBES[engine])
         if error:
@@ -123,9 +130,9 @@ def _engine_finals(request, kind, name, engine, stems, folder):
     if engine == "nrm":
         finals = {stem: request.getfixturevalue("nrm_runs")(kind, name, stem)[0]
                   for stem in stems}
-    else:
-        finals = engines.RUNNERS[engine](path, stems, folder, package.stop_time, package.step)
-    return finals, package.step
+        return (lambda: finals), package.step
+    return (engines.STARTERS[engine](path, stems, folder, package.stop_time, package.step),
+            package.step)
 
 
 def _check_labels(name, engine, finals, step):
@@ -183,10 +190,12 @@ def test_every_set_gives_its_label_in_every_engine(request, name, engine, tmp_pa
     """The native packages, every set, in one process per engine: the label,
     and libcosim's and Ecos's runs equal to ``nrm ssp run``'s."""
     stems = sorted(labels())
-    finals, step = _engine_finals(request, "native", name, engine, stems, tmp_path)
+    pending, step = _start_engine(request, "native", name, engine, stems, tmp_path)
+    if engine != "nrm":    # our reference made while the engine runs
+        ours = _engine_finals(request, "native", name, "nrm", stems, tmp_path)[0]
+    finals = pending()
     _check_labels(name, engine, finals, step)
     if engine != "nrm":
-        ours = _engine_finals(request, "native", name, "nrm", stems, tmp_path)[0]
         _check_like_nrm(name, finals, ours)
 
 
@@ -194,10 +203,12 @@ def test_every_set_gives_its_label_in_every_engine(request, name, engine, tmp_pa
 def test_the_python_fmus_give_the_default_sets_label_in_every_engine(request, engine, tmp_path):
     """LumbarTraining over the three Python FMUs, its default set: the label
     in every engine, and libcosim and Ecos as ``nrm ssp run`` on it."""
-    finals, step = _engine_finals(request, "python", "LumbarTraining", engine, ["default"],
+    pending, step = _start_engine(request, "python", "LumbarTraining", engine, ["default"],
                                   tmp_path)
-    _check_labels("LumbarTraining", engine, finals, step)
-    if engine != "nrm":
+    if engine != "nrm":    # our reference made while the engine runs
         ours = _engine_finals(request, "python", "LumbarTraining", "nrm", ["default"],
                               tmp_path)[0]
+    finals = pending()
+    _check_labels("LumbarTraining", engine, finals, step)
+    if engine != "nrm":
         _check_like_nrm("LumbarTraining", finals, ours)

@@ -36,6 +36,7 @@ import ssp_packages as sp
 from ssp_engines import ECOS, LIBCOSIM, PROBES
 from ssp_engines import engine_error as _engine_error
 from ssp_engines import run_driver as _run
+from ssp_engines import start_driver as _start
 
 pytestmark = pytest.mark.skipif(
     not sys.platform.startswith("linux"),
@@ -62,10 +63,17 @@ def ecos():
         pytest.skip(error)
 
 
-def cosim(package, read, folder, stop=60.0, step=STEP):
-    result = _run(LIBCOSIM, dict(ssp=str(package), read=read, stop=stop, step=step), folder)
-    assert result["ok"] and result["time"] == pytest.approx(stop), result
-    return {f"{c}.{v}": x for c, vs in result["values"].items() for v, x in vs.items()}
+def start_cosim(package, read, folder, stop=60.0, step=STEP):
+    """libcosim's values of ``read`` at ``stop`` [s], run in its own
+    process: ``values()`` waits for them (``nrm ssp run`` can run here
+    meanwhile)."""
+    pending = _start(LIBCOSIM, dict(ssp=str(package), read=read, stop=stop, step=step), folder)
+
+    def values():
+        result = pending()
+        assert result["ok"] and result["time"] == pytest.approx(stop), result
+        return {f"{c}.{v}": x for c, vs in result["values"].items() for v, x in vs.items()}
+    return values
 
 
 def nrm_run(capsys, package, folder, *options):
@@ -93,8 +101,9 @@ def _same_inverse(theirs, ours):
 
 def test_libcosim_runs_lumbar_inverse_like_nrm(libcosim, packages, tmp_path, capsys):
     package = packages["LumbarInverse"]
+    pending = start_cosim(package, INVERSE_OUT, tmp_path / "libcosim")
     ours = nrm_run(capsys, package, tmp_path)
-    theirs = cosim(package, INVERSE_OUT, tmp_path / "libcosim")
+    theirs = pending()
     _same_inverse(theirs, ours)
     # libcosim applied the bound default.ssv (its stack, not the FMU's default 39 kg).
     m_stack = ssp.read_package(package).default_set.parameters["m_stack"].value
@@ -105,9 +114,9 @@ def test_libcosim_takes_the_step_from_the_packages_annotation(libcosim, packages
                                                               capsys):
     """No step given: libcosim uses the DefaultExperiment's fixed-step annotation."""
     package = packages["LumbarInverse"]
+    pending = start_cosim(package, INVERSE_OUT, tmp_path / "libcosim", stop=48.0, step=None)
     ours = nrm_run(capsys, package, tmp_path, "--stop-time", "48")
-    theirs = cosim(package, INVERSE_OUT, tmp_path / "libcosim", stop=48.0, step=None)
-    _same_inverse(theirs, ours)
+    _same_inverse(pending(), ours)
 
 
 def test_libcosim_runs_lumbar_training_like_nrm(libcosim, packages, tmp_path, capsys):
@@ -121,11 +130,13 @@ def test_libcosim_runs_lumbar_training_like_nrm(libcosim, packages, tmp_path, ca
                  "-o", str(package)]) == 0
     capsys.readouterr()
     gaps = []
+    # Both libcosim runs in their own processes at once, ours here meanwhile.
+    pending = {step: start_cosim(package, TRAINING_OUT, tmp_path / f"libcosim{step}",
+                                 stop=48.0, step=step) for step in (STEP, STEP / 2)}
     for step in (STEP, STEP / 2):
         ours = nrm_run(capsys, packages["LumbarTraining"], tmp_path, "--parameter-set",
                        "person2", "--step", step, "--stop-time", 48)
-        theirs = cosim(package, TRAINING_OUT, tmp_path / f"libcosim{step}", stop=48.0,
-                       step=step)
+        theirs = pending[step]()
         assert theirs["trunk.valid"] and theirs["controller.valid"]
         assert theirs["controller.set_over"] is True
         assert theirs["controller.stop_cause"] == ours["controller.stop_cause"] == 1
@@ -150,8 +161,7 @@ def test_libcosim_runs_a_selected_and_an_exported_parameter_set(libcosim, packag
     p5 = tmp_path / "person5.ssp"
     assert main(["ssp", "select", str(package), "--parameter-set", "person5", "-o", str(p5)]) == 0
     capsys.readouterr()
-    ours = nrm_run(capsys, package, tmp_path, "--parameter-set", "person5", "--stop-time", 45)
-    _same_inverse(cosim(p5, INVERSE_OUT, tmp_path / "p5", stop=45.0), ours)
+    pending_p5 = start_cosim(p5, INVERSE_OUT, tmp_path / "p5", stop=45.0)
     mvc = tmp_path / "mvc.csv"
     emulate_mvc(PERSON2.with_theta(130.0, 0.1, 0.5, 8.0), noise=1.0, seed=3,
                 session=session).to_csv(mvc)
@@ -162,8 +172,11 @@ def test_libcosim_runs_a_selected_and_an_exported_parameter_set(libcosim, packag
     assert main(["ssp", "select", str(package), "--parameter-set-file", str(patient),
                  "-o", str(rebound)]) == 0
     capsys.readouterr()
+    pending = start_cosim(rebound, INVERSE_OUT, tmp_path / "patient", stop=45.0)
+    ours = nrm_run(capsys, package, tmp_path, "--parameter-set", "person5", "--stop-time", 45)
+    _same_inverse(pending_p5(), ours)
     ours = nrm_run(capsys, package, tmp_path, "--parameter-set-file", patient, "--stop-time", 45)
-    theirs = cosim(rebound, INVERSE_OUT, tmp_path / "patient", stop=45.0)
+    theirs = pending()
     _same_inverse(theirs, ours)
     assert theirs["trainer.m_stack"] == ssp.read_parameter_set(
         patient.read_bytes(), "patient.ssv").parameters["m_stack"].value
@@ -178,8 +191,9 @@ def test_libcosim_applies_the_linear_transformation(libcosim, native_fmu_path,
     package = sp.make_ssp().build_package(
         lever, sp.fmus(native_fmu_path, native_trainer_path, native_controller_path),
         tmp_path / "LumbarLever.ssp")
+    pending = start_cosim(package, INVERSE_OUT, tmp_path / "libcosim", stop=45.0)
     ours = nrm_run(capsys, package, tmp_path, "--stop-time", 45)
-    theirs = cosim(package, INVERSE_OUT, tmp_path / "libcosim", stop=45.0)
+    theirs = pending()
     _same_inverse(theirs, ours)
     assert ours["trunk.reps"] < 10 and ours["trunk.exhausted"]   # a heavier load in both
 
@@ -197,29 +211,34 @@ def test_ecos_applies_a_parameter_set_only_by_its_name(ecos, packages, tmp_path,
     applies by its name; no name or an unknown one silently gives the FMUs'
     defaults."""
     package = packages["LumbarInverse"]
-    ours = nrm_run(capsys, package, tmp_path, "--stop-time", 45)
-
-    def ecos_run(name, folder, pkg=package):
-        return _run(ECOS, dict(ssp=str(pkg), parameter_set=name, step=STEP, stop=45.0,
-                               read=ECOS_READ), tmp_path / folder)
-
-    named = ecos_run("default", "named")
-    assert named["trainer::m_stack"] == ssp.read_package(package).default_set.parameters[
-        "m_stack"].value
-    assert named["trunk::t_exhausted"] == pytest.approx(ours["trunk.t_exhausted"], rel=1e-9)
-    assert named["trunk::reps"] == ours["trunk.reps"]
-    for name, folder in ((None, "unnamed"), ("nobody", "unknown")):
-        fmu_defaults = ecos_run(name, folder)
-        assert fmu_defaults["trainer::m_stack"] == 39.0          # the FMU's own default
-    p5_ours = nrm_run(capsys, package, tmp_path, "--parameter-set", "person5", "--stop-time", 45)
-    p5 = ecos_run("person5", "person5")
-    assert p5["trainer::m_stack"] == ssp.read_package(package).parameter_sets[
-        "person5"].parameters["m_stack"].value
-    assert p5["trunk::t_exhausted"] == pytest.approx(p5_ours["trunk.t_exhausted"], rel=1e-9)
     rebound_pkg = tmp_path / "person5.ssp"
     assert main(["ssp", "select", str(package), "--parameter-set", "person5",
                  "-o", str(rebound_pkg)]) == 0
     capsys.readouterr()
-    rebound = ecos_run("person5", "rebound", rebound_pkg)
+
+    def ecos_run(name, folder, pkg=package):
+        """Started in its own process (all at once); ``()`` waits for it."""
+        return _start(ECOS, dict(ssp=str(pkg), parameter_set=name, step=STEP, stop=45.0,
+                                 read=ECOS_READ), tmp_path / folder)
+
+    pending = {folder: ecos_run(name, folder, pkg) for name, folder, pkg in (
+        ("default", "named", package), (None, "unnamed", package),
+        ("nobody", "unknown", package), ("person5", "person5", package),
+        ("person5", "rebound", rebound_pkg))}
+    ours = nrm_run(capsys, package, tmp_path, "--stop-time", 45)
+    p5_ours = nrm_run(capsys, package, tmp_path, "--parameter-set", "person5", "--stop-time", 45)
+    named = pending["named"]()
+    assert named["trainer::m_stack"] == ssp.read_package(package).default_set.parameters[
+        "m_stack"].value
+    assert named["trunk::t_exhausted"] == pytest.approx(ours["trunk.t_exhausted"], rel=1e-9)
+    assert named["trunk::reps"] == ours["trunk.reps"]
+    for folder in ("unnamed", "unknown"):
+        fmu_defaults = pending[folder]()
+        assert fmu_defaults["trainer::m_stack"] == 39.0          # the FMU's own default
+    p5 = pending["person5"]()
+    assert p5["trainer::m_stack"] == ssp.read_package(package).parameter_sets[
+        "person5"].parameters["m_stack"].value
+    assert p5["trunk::t_exhausted"] == pytest.approx(p5_ours["trunk.t_exhausted"], rel=1e-9)
+    rebound = pending["rebound"]()
     assert rebound["trunk::t_exhausted"] == pytest.approx(p5_ours["trunk.t_exhausted"],
                                                           rel=1e-9)
