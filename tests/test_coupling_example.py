@@ -40,12 +40,37 @@ TRAINER = ["--load", "47", "--friction", "15", "--viscous", "5", "--cam-slope", 
 
 def run_example(native_fmu_path, tmp_path, *args):
     """Run the example; returns (summary dict, trajectory as a structured array)."""
-    out = tmp_path / f"run{len(list(tmp_path.glob('run*.csv')))}.csv"
-    cmd = [sys.executable, str(EXAMPLE), "--fmu", str(native_fmu_path), "--json", "-o", str(out),
-           *map(str, args)]
-    run = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=tmp_path)
-    assert run.returncode == 0, f"{' '.join(cmd[1:])}\n{run.stderr[-3000:]}"
-    return json.loads(run.stdout), np.genfromtxt(out, delimiter=",", names=True)
+    return run_examples(native_fmu_path, tmp_path, args)[0]
+
+
+def run_examples(native_fmu_path, tmp_path, *arg_lists):
+    """Run the example once per list of arguments, each in its own process
+    and all at once; returns their (summary, trajectory) in that order."""
+    return start_examples(native_fmu_path, tmp_path, *arg_lists)()
+
+
+def start_examples(native_fmu_path, tmp_path, *arg_lists):
+    """:func:`run_examples` started: ``results()`` waits for them."""
+    first = len(list(tmp_path.glob("run*.csv")))
+    runs = []
+    for i, args in enumerate(arg_lists):
+        out = tmp_path / f"run{first + i}.csv"
+        cmd = [sys.executable, str(EXAMPLE), "--fmu", str(native_fmu_path), "--json", "-o",
+               str(out), *map(str, args)]
+        stdout, stderr = (tmp_path / f"run{first + i}.{s}" for s in ("stdout", "stderr"))
+        with open(stdout, "w") as o, open(stderr, "w") as e:   # files: no pipe to fill
+            runs.append((cmd, out, stdout, stderr,
+                         subprocess.Popen(cmd, stdout=o, stderr=e, text=True, cwd=tmp_path)))
+
+    def results():
+        done = []
+        for cmd, out, stdout, stderr, proc in runs:
+            proc.wait(timeout=600)
+            assert proc.returncode == 0, f"{' '.join(cmd[1:])}\n{stderr.read_text()[-3000:]}"
+            done.append((json.loads(stdout.read_text()),
+                         np.genfromtxt(out, delimiter=",", names=True)))
+        return done
+    return results
 
 
 def at(traj, grid):
@@ -77,8 +102,15 @@ def test_ideal_trainer_through_M_ext_equals_the_own_load(native_fmu_path, tmp_pa
     the 5 ms sampling of the controller, tolerances 1e-3, 3e-4 rad, 2e-6.
     """
     common = ["--ideal", "--load", load, "--stop-time", 60]
-    via_mext, a = run_example(native_fmu_path, tmp_path, *common)
-    via_m, b = run_example(native_fmu_path, tmp_path, *common, "--load-via", "m")
+    pending = start_examples(native_fmu_path, tmp_path, common, [*common, "--load-via", "m"])
+    if load == 39.0:
+        # The paper's constant-load case: mode 3 of the same FMU, plain
+        # fmpy (here while the example runs).
+        from fmpy import simulate_fmu
+        inv = simulate_fmu(str(native_fmu_path), start_values={"mode": 3, "m": load},
+                           stop_time=60.0, output_interval=0.005,
+                           output=["a_req", "fit", "phi", "t_exhausted", "reps"])
+    (via_mext, a), (via_m, b) = pending()
     assert np.all(a["m"] == 0.0) and np.all(a["M_ext"] > 0.0)
     assert np.all(b["m"] == load) and np.all(b["M_ext"] == 0.0)
     np.testing.assert_allclose(a["M_ext"], R_LOAD * load * G, rtol=1e-12)
@@ -92,11 +124,6 @@ def test_ideal_trainer_through_M_ext_equals_the_own_load(native_fmu_path, tmp_pa
         assert via_mext["exhausted"] and via_mext["reps"] == 3
         return
 
-    # The paper's constant-load case: mode 3 of the same FMU, plain fmpy.
-    from fmpy import simulate_fmu
-    inv = simulate_fmu(str(native_fmu_path), start_values={"mode": 3, "m": load}, stop_time=60.0,
-                       output_interval=0.005, output=["a_req", "fit", "phi", "t_exhausted",
-                                                      "reps"])
     t_exh = inv["t_exhausted"][-1]
     assert t_exh == pytest.approx(42.983, abs=1e-3) and inv["reps"][-1] == 10
     before = a["time"] < t_exh
@@ -157,9 +184,10 @@ def test_coupling_step_study(native_fmu_path, tmp_path, inertia, safe_ms, unsafe
     limit lies between 120 and 125 ms). The limit is the master's
     controller and coupling, not the FMU's integration.
     """
-    runs = {ms: run_example(native_fmu_path, tmp_path, *TRAINER, "--inertia", inertia,
-                            "--stop-time", 24, "--step", ms / 1000)
-            for ms in STEPS_MS + (safe_ms, unsafe_ms)}
+    steps = STEPS_MS + (safe_ms, unsafe_ms)
+    runs = dict(zip(steps, run_examples(native_fmu_path, tmp_path, *(
+        [*TRAINER, "--inertia", inertia, "--stop-time", 24, "--step", ms / 1000]
+        for ms in steps))))
     ref_summary, ref = runs[1]
     assert ref_summary["reps"] == 4 and ref_summary["exhausted"]
 
