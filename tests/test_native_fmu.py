@@ -582,15 +582,39 @@ def test_ssp_packages_over_the_native_fmus(native_fmu_path, native_trainer_path,
     env = dict(os.environ, PYTHONPATH=str(SOURCE_DIR.parent))
     python_dir = tmp_path / "python"
     python_dir.mkdir()
+
+    def started(args, name):
+        """``args`` run as its own process (several at once), output in files."""
+        with open(tmp_path / f"{name}.out", "w") as o, open(tmp_path / f"{name}.err", "w") as e:
+            return subprocess.Popen(args, stdout=o, stderr=e, text=True, env=env), name
+
+    def finished(run):
+        proc, name = run
+        assert proc.wait(timeout=600) == 0, (tmp_path / f"{name}.err").read_text()
+
+    makers = []
     for folder, paths in ((tmp_path, (native_fmu_path, native_trainer_path,
                                       native_controller_path)),
                           (python_dir, (fmu_path, trainer_path, controller_path))):
         for path in paths:
             shutil.copyfile(path, folder / path.name)
-        r = subprocess.run([sys.executable, str(SOURCE_DIR.parent / "ssp" / "make_ssp.py"),
-                            "--dist", str(folder)], capture_output=True, text=True, env=env)
-        assert r.returncode == 0, r.stderr
+        makers.append(started([sys.executable, str(SOURCE_DIR.parent / "ssp" / "make_ssp.py"),
+                               "--dist", str(folder)], f"make_ssp_{folder.name}"))
+    for run in makers:
+        finished(run)
     from nrm.experiments import ssp
+    cli = [sys.executable, "-c",
+           "import sys; from nrm.frontends.cli import main; sys.exit(main(sys.argv[1:]))"]
+    commands = {}
+    for package in ("LumbarTraining", "LumbarInverse"):
+        path = tmp_path / f"{package}.ssp"
+        # nrm ssp check and both runs at once, in their own processes.
+        commands[package] = [
+            started(cli + ["ssp", "check", str(path)], f"check_{package}"),
+            started(cli + ["ssp", "run", str(path), "--stop-time", "4",
+                           "-o", str(tmp_path / f"{package}.csv")], f"run_{package}"),
+            started(cli + ["ssp", "run", str(python_dir / f"{package}.ssp"), "--stop-time", "4",
+                           "-o", str(python_dir / f"{package}.csv")], f"twin_{package}")]
     for package in ("LumbarTraining", "LumbarInverse"):
         path = tmp_path / f"{package}.ssp"
         ssp.read_package(path)              # the reader's checks, FMU files included
@@ -602,20 +626,9 @@ def test_ssp_packages_over_the_native_fmus(native_fmu_path, native_trainer_path,
                 assert not [e for e in inner.namelist() if e.endswith(".py")], n
                 assert 'generationTool="nrm native C build' in \
                     inner.read("modelDescription.xml").decode()
-        cli = [sys.executable, "-c",
-               "import sys; from nrm.frontends.cli import main; sys.exit(main(sys.argv[1:]))"]
-        out = subprocess.run(cli + ["ssp", "check", str(path)], capture_output=True,
-                             text=True, env=env)
-        assert out.returncode == 0, out.stderr
-        csv = tmp_path / f"{package}.csv"
-        out = subprocess.run(cli + ["ssp", "run", str(path), "--stop-time", "4",
-                                    "-o", str(csv)], capture_output=True, text=True, env=env)
-        assert out.returncode == 0, out.stderr
-        twin_csv = python_dir / f"{package}.csv"
-        out = subprocess.run(cli + ["ssp", "run", str(python_dir / f"{package}.ssp"),
-                                    "--stop-time", "4", "-o", str(twin_csv)],
-                             capture_output=True, text=True, env=env)
-        assert out.returncode == 0, out.stderr
+        for run in commands[package]:
+            finished(run)
+        csv, twin_csv = tmp_path / f"{package}.csv", python_dir / f"{package}.csv"
         native, python = (_csv_columns(p) for p in (csv, twin_csv))
         assert native.keys() == python.keys() and len(native["time [s]"]) > 100
         for name, xs in python.items():
