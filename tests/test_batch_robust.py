@@ -29,10 +29,12 @@ from batch_support import (
 
 @pytest.mark.parametrize("how", ["SIGTERM", "Ctrl-C"])
 def test_a_signal_in_process_stops_the_batch_and_resume_completes(how, tmp_path):
-    rows = cohort(150, seed=21)
+    # 50 subjects x 20 N: after the first chunk (120 rows) some 880 rows of
+    # simulations are left for the signal to land in.
+    rows = cohort(50, seed=21)
     cohort_file = write(rows, tmp_path / "cohort.csv")
     out = tmp_path / "results.csv"
-    total = 150 * 20
+    total = 50 * 20
     args = ("batch", cohort_file, "-o", out, "--reps", "1-20", "--workers", "0",
             "--method", "simulate")
     proc = start(nrm_command(*args))
@@ -66,7 +68,7 @@ def test_a_signal_in_process_stops_the_batch_and_resume_completes(how, tmp_path)
     pairs = as_pairs(after)                       # asserts no duplicates
     assert set(pairs) == {(r["id"], n) for r in rows for n in range(1, 21)}
     assert all(r["status"] == "ok" for r in after)
-    sample = rows[::50]
+    sample = rows[::17]                           # three subjects
     assert {k: v for k, v in pairs.items() if k[0] in {r["id"] for r in sample}} == \
         serial(sample, range(1, 21), method="simulate")
 
@@ -170,7 +172,10 @@ def test_a_killed_worker_stops_the_batch_and_resume_recomputes(tmp_path, monkeyp
     import dask
     from dask.distributed import Client, LocalCluster
 
-    rows = cohort(60, seed=24)
+    # 15 subjects of one chunk each: after the first, 14 chunks of the Python
+    # FMU's simulations are left for the kill to land in, and few to resume.
+    rows = cohort(15, seed=24)
+    total = 15 * 20
     out = tmp_path / "results.csv"
     monkeypatch.setattr(batch_engine, "MAX_CHUNK_ROWS", 20)    # one subject (20 rows) a chunk
     # No retries: the first death of a worker fails its task with KilledWorker.
@@ -206,14 +211,14 @@ def test_a_killed_worker_stops_the_batch_and_resume_recomputes(tmp_path, monkeyp
     text = str(failure[0])
     assert "KilledWorker" in text and "resume" in text
     partial = data_lines(out)
-    assert 0 < partial < 60 * 20
+    assert 0 < partial < total
     _, written = read_results(out)
     assert all(r["status"] == "ok" for r in written)
     summary = []
     result = run_batch(rows, reps="1-20", method="simulate", workers=0, output=out,
                        resume=True, summary=summary)
-    assert summary[0].computed == 60 * 20 - partial
-    assert len(result) == 60 * 20 and all(r.status == "ok" for r in result)
+    assert summary[0].computed == total - partial
+    assert len(result) == total and all(r.status == "ok" for r in result)
 
 
 def test_resume_recomputes_rows_an_older_run_marked_as_failed(tmp_path):
