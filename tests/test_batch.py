@@ -289,7 +289,9 @@ def test_the_local_cluster_quiets_dasks_diagnostics_but_keeps_the_users_settings
         settings = engine.client.run(_worker_settings)
         stealing = engine.client.run_on_scheduler(
             lambda dask_scheduler: "stealing" in dask_scheduler.extensions)
-        engine.client.restart()             # new worker processes, from the nannies
+        # New worker processes, from the nannies; a generous timeout: this is
+        # no test of the restart's speed, and a busy machine is slow at it.
+        engine.client.restart(timeout=120)
         restarted = engine.client.run(_worker_settings)
     finally:
         engine.close()
@@ -542,30 +544,42 @@ def _script_output(tmp_path, body):
     return proc.stdout.strip()
 
 
-def test_processes_of_the_fork_server_after_a_batch_take_ctrl_c_as_usual(tmp_path):
-    """The fork server is the process's, not only the batch's: after a batch,
-    a process another library (or the user) forks from it has Python's
-    default SIGINT handler, not the ignored one the fork server started
-    with."""
-    out = _script_output(tmp_path, (
-        "    assert run_batch(ROWS, reps=10, method='closed-form', workers=1)[0].status == 'ok'\n"
-        "    with multiprocessing.get_context('forkserver').Pool(1) as pool:\n"
-        "        print('default handler', pool.apply(handler))\n"))
-    assert out == "default handler True", out
-
-
-def test_a_dask_config_block_around_the_first_batch_does_not_break_the_next(tmp_path):
-    """dask drops the settings of a module first imported inside a
-    ``with dask.config.set(...)`` block as the block ends; the batch imports
-    dask.distributed on first use, and the second batch of such a script
-    failed with KeyError: 'distributed'."""
-    out = _script_output(tmp_path, (
+@pytest.fixture(scope="module")
+def two_batches_in_a_script(tmp_path_factory):
+    """One fresh interpreter for the two tests below (its start and its
+    local cluster's are the cost of each): a first batch inside a
+    ``dask.config.set`` block (dask.distributed first imported there), a
+    second batch after it, then a process of the fork server. Its stdout's
+    lines: ``same <kg>``, ``default handler <bool>``."""
+    out = _script_output(tmp_path_factory.mktemp("script"), (
         "    with dask.config.set({'distributed.admin.tick.interval': '50ms'}):\n"
         "        first = run_batch(ROWS, reps=10, method='closed-form', workers=1)\n"
         "    second = run_batch(ROWS, reps=10, method='closed-form', workers=1)\n"
         "    assert first == second and first[0].status == 'ok', (first, second)\n"
-        "    print('same', first[0].closed_form_kg)\n"))
-    assert out.startswith("same 38.73"), out
+        "    print('same', first[0].closed_form_kg)\n"
+        "    with multiprocessing.get_context('forkserver').Pool(1) as pool:\n"
+        "        print('default handler', pool.apply(handler))\n"))
+    return out.splitlines()
+
+
+def test_processes_of_the_fork_server_after_a_batch_take_ctrl_c_as_usual(
+        two_batches_in_a_script):
+    """The fork server is the process's, not only the batch's: after a batch,
+    a process another library (or the user) forks from it has Python's
+    default SIGINT handler, not the ignored one the fork server started
+    with."""
+    out = two_batches_in_a_script
+    assert len(out) == 2 and out[1] == "default handler True", out
+
+
+def test_a_dask_config_block_around_the_first_batch_does_not_break_the_next(
+        two_batches_in_a_script):
+    """dask drops the settings of a module first imported inside a
+    ``with dask.config.set(...)`` block as the block ends; the batch imports
+    dask.distributed on first use, and the second batch of such a script
+    failed with KeyError: 'distributed'."""
+    out = two_batches_in_a_script
+    assert len(out) == 2 and out[0].startswith("same 38.73"), out
 
 
 @pytest.mark.parametrize("how", ["Ctrl-C", "SIGTERM", "SIGKILL"])
@@ -681,15 +695,16 @@ def test_a_silent_server_is_a_clear_error_within_the_timeout(tmp_path):
         address = f"tcp://127.0.0.1:{silent.getsockname()[1]}"
         cohort_file = write(cohort(2, seed=9), tmp_path / "c.csv")
         t0 = time.monotonic()
+        # A timeout of 1 s: the wait is idle time of a test that runs alone.
         proc = subprocess.run(nrm_command("batch", cohort_file, "-o", tmp_path / "r.csv",
-                                          "--scheduler", address, "--scheduler-timeout", "3"),
+                                          "--scheduler", address, "--scheduler-timeout", "1"),
                               capture_output=True, text=True, timeout=60)
         elapsed = time.monotonic() - t0
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1, proc.stderr
-    assert f"no dask scheduler answers at {address} within 3 s" in proc.stderr
+    assert f"no dask scheduler answers at {address} within 1 s" in proc.stderr
     assert "does not answer" in proc.stderr and "dashboard port" in proc.stderr
-    assert elapsed < 3 + 5, elapsed
+    assert elapsed < 1 + 5, elapsed
     assert not (tmp_path / "r.csv").exists()
 
 
