@@ -33,7 +33,6 @@ SHARED_IN_ORDER = {
 #: cluster: each runs alone, as on an otherwise idle machine (the other
 #: workers finish their current test and wait). ``(test file, function)``.
 RUN_ALONE = {
-    ("test_batch.py", "test_the_local_cluster_quiets_dasks_diagnostics_but_keeps_the_users_settings"),
     ("test_batch.py", "test_a_signal_while_the_local_cluster_starts_is_one_clean_line"),
     ("test_batch.py", "test_interrupted_batch_resumes_with_no_row_lost_or_duplicated"),
     ("test_batch.py", "test_a_dead_scheduler_address_is_a_clear_error_within_the_timeout"),
