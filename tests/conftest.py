@@ -31,7 +31,10 @@ SHARED_IN_ORDER = {
 
 #: Tests that race a signal or a deadline against real processes or a
 #: cluster: each runs alone, as on an otherwise idle machine (the other
-#: workers finish their current test and wait). ``(test file, function)``.
+#: workers finish their current test and wait). They are one xdist group,
+#: run one after the other on one worker, which keeps the lock from one to
+#: the next: the others wait for it once, not once per test.
+#: ``(test file, function)``.
 RUN_ALONE = {
     ("test_batch.py", "test_a_signal_while_the_local_cluster_starts_is_one_clean_line"),
     ("test_batch.py", "test_interrupted_batch_resumes_with_no_row_lost_or_duplicated"),
@@ -111,29 +114,63 @@ def build_once(tmp_path_factory):
     return lambda key, make: built_once(tmp_path_factory, key, make)
 
 
+def _alone(item):
+    return item is not None and (item.path.name, item.originalname) in RUN_ALONE
+
+
 @pytest.hookimpl(tryfirst=True)     # before xdist reads the groups
 def pytest_collection_modifyitems(config, items):
     """Put the tests of each fixture in ``SHARED_IN_ORDER`` in one xdist
-    group, and the files of ``LONG_FIRST`` first (a stable sort: the same
-    order on every worker)."""
+    group, those of ``RUN_ALONE`` in another, and the files of
+    ``LONG_FIRST`` first (a stable sort: the same order on every worker)."""
     for item in items:
         for fixture in item.fixturenames:
             if (item.path.name, fixture) in SHARED_IN_ORDER:
                 item.add_marker(pytest.mark.xdist_group(f"{item.path.name}::{fixture}"))
+        if _alone(item) and item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group("run-alone"))
     rank = {name: i for i, name in enumerate(LONG_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(LONG_FIRST)))
+
+
+#: The exclusive lock this worker holds while a run of ``RUN_ALONE`` tests
+#: lasts (the entered ``_locked`` context; empty: none held).
+_held = []
+
+
+def _release_alone():
+    while _held:
+        _held.pop().__exit__(None, None, None)
 
 
 @pytest.fixture(autouse=True)
 def alone_if_timed(request, tmp_path_factory):
     """Under xdist, a test of ``RUN_ALONE`` holds the run's lock exclusively
+    (until the next test is no such test: :func:`pytest_runtest_teardown`)
     and every other test holds it shared."""
     if not os.environ.get("PYTEST_XDIST_WORKER"):
         yield
         return
-    alone = (request.node.path.name, request.node.originalname) in RUN_ALONE
-    with _locked(shared_folder(tmp_path_factory) / "alone.lock", exclusive=alone):
+    lock = shared_folder(tmp_path_factory) / "alone.lock"
+    if _alone(request.node):
+        if not _held:
+            held = _locked(lock)
+            held.__enter__()
+            _held.append(held)
         yield
+        return
+    _release_alone()
+    with _locked(lock, exclusive=False):
+        yield
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_teardown(item, nextitem):
+    """After a test's teardown: give the exclusive lock back unless the next
+    test on this worker also runs alone."""
+    yield
+    if not _alone(nextitem):
+        _release_alone()
 
 
 @pytest.fixture(scope="session", autouse=True)
