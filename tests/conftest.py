@@ -26,6 +26,7 @@ from nrm.fmi.session import FmuSession
 SHARED_IN_ORDER = {
     ("test_batch.py", "client"),
     ("test_batch_cluster.py", "cluster"),
+    ("test_batch_cluster.py", "lone_scheduler"),
     ("test_partner_machine.py", "partner_python"),
 }
 

@@ -149,15 +149,25 @@ def test_both_fmu_kinds_on_the_cluster(cluster, kind, tmp_path, request):
         assert got[key][1] == pytest.approx(simulated, abs=1e-6)
 
 
-def test_a_scheduler_without_workers_is_a_clear_error(tmp_path):
-    sched, _, address = _scheduler(tmp_path)
+@pytest.fixture(scope="module")
+def lone_scheduler(tmp_path_factory):
+    """A scheduler started without workers, for the three tests below, in
+    file order (conftest.SHARED_IN_ORDER): the first needs it without
+    workers, the second starts and stops its own, the last kills it.
+    Yields (process, scheduler file, address)."""
+    sched, sched_file, address = _scheduler(tmp_path_factory.mktemp("lone"))
     try:
-        cohort_file = write(cohort(2, seed=22), tmp_path / "c.csv")
-        done = subprocess.run(nrm_command("batch", cohort_file, "-o", tmp_path / "r.csv",
-                                          "--scheduler", address, "--scheduler-timeout", "1"),
-                              capture_output=True, text=True, timeout=120)
+        yield sched, sched_file, address
     finally:
         _stop([sched])
+
+
+def test_a_scheduler_without_workers_is_a_clear_error(lone_scheduler, tmp_path):
+    _, _, address = lone_scheduler
+    cohort_file = write(cohort(2, seed=22), tmp_path / "c.csv")
+    done = subprocess.run(nrm_command("batch", cohort_file, "-o", tmp_path / "r.csv",
+                                      "--scheduler", address, "--scheduler-timeout", "1"),
+                          capture_output=True, text=True, timeout=120)
     assert done.returncode == 2
     assert done.stderr.count("\n") == 1
     assert f"the dask scheduler at {address} has no workers after 1 s" in done.stderr
@@ -202,9 +212,9 @@ def _worker(address, cwd):
                             cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
-def test_no_workers_left_is_said_once_and_the_batch_waits_for_one(tmp_path):
-    sched, _, address = _scheduler(tmp_path)
-    procs = [sched]
+def test_no_workers_left_is_said_once_and_the_batch_waits_for_one(lone_scheduler, tmp_path):
+    _, _, address = lone_scheduler
+    procs = []
     try:
         procs.append(_worker(address, tmp_path))
         rows = cohort(60, seed=24)
@@ -215,8 +225,8 @@ def test_no_workers_left_is_said_once_and_the_batch_waits_for_one(tmp_path):
         procs.append(proc)
         wait_for_rows(out, 1, proc)
         assert proc.poll() is None, "the batch ended before its worker could be killed"
-        procs[1].kill()
-        procs[1].wait(timeout=10)
+        procs[0].kill()
+        procs[0].wait(timeout=10)
         ready, _, _ = select.select([proc.stderr], [], [], 60)
         assert ready, "nothing said about the missing workers"
         line = proc.stderr.readline().decode()
@@ -234,12 +244,13 @@ def test_no_workers_left_is_said_once_and_the_batch_waits_for_one(tmp_path):
         _stop(procs[::-1])
 
 
-def test_a_killed_scheduler_is_one_whole_line_and_the_rows_are_kept(tmp_path):
+def test_a_killed_scheduler_is_one_whole_line_and_the_rows_are_kept(lone_scheduler, tmp_path):
     """The scheduler of an existing cluster killed mid-batch: one line on
     stderr (not distributed's logged tracebacks of the client's reconnection
-    attempts), not cut, exit 2; every row written is an ok row."""
-    sched, sched_file, address = _scheduler(tmp_path)
-    procs = [sched]
+    attempts), not cut, exit 2; every row written is an ok row. Last of
+    the lone scheduler's tests: it kills it."""
+    sched, sched_file, address = lone_scheduler
+    procs = []
     try:
         procs.append(_worker(address, tmp_path))
         rows = cohort(80, seed=25)
