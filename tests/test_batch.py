@@ -724,17 +724,31 @@ def test_a_silent_server_is_a_clear_error_within_the_timeout(tmp_path):
         silent.listen()
         address = f"tcp://127.0.0.1:{silent.getsockname()[1]}"
         cohort_file = write(cohort(2, seed=9), tmp_path / "c.csv")
-        t0 = time.monotonic()
         # A timeout of 1 s: the wait is idle time of a test that runs alone.
-        proc = subprocess.run(nrm_command("batch", cohort_file, "-o", tmp_path / "r.csv",
-                                          "--scheduler", address, "--scheduler-timeout", "1"),
-                              capture_output=True, text=True, timeout=60)
-        elapsed = time.monotonic() - t0
+        # It counts from the connection (seen in the listening socket's
+        # backlog), not from the interpreter's start, which took 9 s on a
+        # loaded machine.
+        proc = subprocess.Popen(nrm_command("batch", cohort_file, "-o", tmp_path / "r.csv",
+                                            "--scheduler", address, "--scheduler-timeout", "1"),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            connected = None
+            while connected is None and proc.poll() is None:
+                if select.select([silent], [], [], 0.005)[0]:
+                    connected = time.monotonic()
+            _, stderr = proc.communicate(timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        assert connected is not None, f"the command never connected: {stderr}"
+        elapsed = time.monotonic() - connected
     assert proc.returncode == 2
-    assert proc.stderr.count("\n") == 1, proc.stderr
-    assert f"no dask scheduler answers at {address} within 1 s" in proc.stderr
-    assert "does not answer" in proc.stderr and "dashboard port" in proc.stderr
-    assert elapsed < 1 + 5, elapsed
+    assert stderr.count("\n") == 1, stderr
+    assert f"no dask scheduler answers at {address} within 1 s" in stderr
+    assert "does not answer" in stderr and "dashboard port" in stderr
+    # It waited the timeout (less the few ms between its clock's start and
+    # the connection), and not much longer.
+    assert 1 - 0.1 <= elapsed < 1 + 5, elapsed
     assert not (tmp_path / "r.csv").exists()
 
 
