@@ -173,6 +173,7 @@ def test_a_scheduler_without_workers_is_a_clear_error(lone_scheduler, tmp_path):
     assert f"the dask scheduler at {address} has no workers after 1 s" in done.stderr
 
 
+@pytest.mark.usefixtures("python_fmu_kind")     # chunks long enough to be killed in
 def test_a_killed_worker_has_its_chunk_rerun_and_no_row_is_lost(cluster, tmp_path):
     # Last in this file: it leaves the cluster with one worker.
     _, address, client, workers = cluster
@@ -212,11 +213,19 @@ def _worker(address, cwd):
                             cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
+def _registered(address, count=1):
+    """Wait until the scheduler at ``address`` has ``count`` workers (a
+    worker's start on a busy machine can outlast a batch's 1 s timeout)."""
+    with dask_distributed.Client(address, timeout=30) as client:
+        client.wait_for_workers(count, timeout=60)
+
+
 def test_no_workers_left_is_said_once_and_the_batch_waits_for_one(lone_scheduler, tmp_path):
     _, _, address = lone_scheduler
     procs = []
     try:
         procs.append(_worker(address, tmp_path))
+        _registered(address)
         rows = cohort(60, seed=24)
         cohort_file = write(rows, tmp_path / "cohort.csv")
         out = tmp_path / "results.csv"
