@@ -20,14 +20,17 @@ from nrm.fmi.build import build_in_subprocess
 from nrm.fmi.session import FmuSession
 
 #: Fixtures whose tests share state in file order (a cluster whose workers
-#: a test stops, say), or that are too costly to make on every worker (a
-#: fresh venv with pip): their tests run on one worker, in that order, and
-#: the fixture is made once. ``(test file, fixture name)``.
+#: a test stops, say), or made once by :func:`built_once` in a single
+#: long process that a second worker would only wait for, idle (the
+#: valgrind run, the wine prefix's first start): their tests run on one
+#: worker, in that order, and the fixture is made once.
+#: ``(test file, fixture name)``.
 SHARED_IN_ORDER = {
     ("test_batch.py", "client"),
     ("test_batch_cluster.py", "cluster"),
     ("test_batch_cluster.py", "lone_scheduler"),
-    ("test_partner_machine.py", "partner_python"),
+    ("test_c_host.py", "valgrind_run"),
+    ("test_native_host.py", "wine"),
 }
 
 #: Tests that race a signal or a deadline against real processes or a
@@ -46,7 +49,6 @@ RUN_ALONE = {
     ("test_batch_robust.py", "test_a_killed_worker_stops_the_batch_and_resume_recomputes"),
     ("test_batch_robust.py", "test_a_huge_reps_range_is_refused_at_once"),
     ("test_batch_robust.py", "test_a_lost_scheduler_stops_the_batch_with_no_error_rows"),
-    ("test_atomic_outputs.py", "test_a_real_sigterm_while_writing"),
 }
 
 #: Test files whose single tests are the longest of the run (``--durations``):
@@ -223,46 +225,38 @@ def controller_path(fmu_dir):
     return fmu_dir / "ActivationController.fmu"
 
 
-def _native(tmp_path_factory, name, twin):
-    """The native (C) FMU ``name`` with the Python FMU ``twin``, built once
-    per run (``python build_fmu.py --native``); the three side by side in
-    ``native/`` beside the Python FMUs, as dist/ holds them."""
-    from nrm.fmi.native_build import build_native_in_subprocess
-    return built_once(tmp_path_factory, f"fmu/native/{name}.fmu",
-                      lambda path: build_native_in_subprocess(path, name, twin=twin))
-
-
-@pytest.fixture(scope="session")
-def native_fmu_path(tmp_path_factory, fmu_path):
-    """The native (C) LumbarExtensor.fmu built from the working tree, with
-    ``fmu_path`` as its Python twin (``python build_fmu.py --native``)."""
-    return _native(tmp_path_factory, "LumbarExtensor", fmu_path)
-
-
-@pytest.fixture(scope="session")
-def native_trainer_path(tmp_path_factory, native_fmu_path, trainer_path):
-    """The native TrainerDevice.fmu beside ``native_fmu_path``, with
-    ``trainer_path`` as its Python twin."""
-    return _native(tmp_path_factory, "TrainerDevice", trainer_path)
-
-
-@pytest.fixture(scope="session")
-def native_controller_path(tmp_path_factory, native_fmu_path, controller_path):
-    """The native ActivationController.fmu beside ``native_fmu_path``, with
-    ``controller_path`` as its Python twin."""
-    return _native(tmp_path_factory, "ActivationController", controller_path)
-
-
 @pytest.fixture(scope="session")
 def native_dir(tmp_path_factory, fmu_path, trainer_path, controller_path):
-    """``native/`` beside ``fmu_path`` with the three native FMUs, laid out
-    as ``build_fmu.py --native`` lays out dist/ (for NRM_FMU_DIR); the three
-    built side by side (each under its own lock)."""
+    """``native/`` beside ``fmu_path`` with the three native (C) FMUs built
+    from the working tree with the Python FMUs as their twins, once per run
+    for all workers, laid out as ``build_fmu.py --native`` lays out dist/
+    (for NRM_FMU_DIR); the three built in one process, which compiles their
+    common objects once."""
+    from nrm.fmi.native_build import build_all_in_subprocess
     twins = dict(zip(FMU_NAMES, (fmu_path, trainer_path, controller_path)))
-    with ThreadPoolExecutor(max_workers=len(FMU_NAMES)) as pool:
-        paths = list(pool.map(lambda name: _native(tmp_path_factory, name, twins[name]),
-                              FMU_NAMES))
-    return paths[0].parent
+    return built_once(tmp_path_factory, "fmu/native",
+                      lambda path: build_all_in_subprocess(path, twins=twins))
+
+
+@pytest.fixture(scope="session")
+def native_fmu_path(native_dir):
+    """The native (C) LumbarExtensor.fmu built from the working tree, with
+    ``fmu_path`` as its Python twin (``python build_fmu.py --native``)."""
+    return native_dir / "LumbarExtensor.fmu"
+
+
+@pytest.fixture(scope="session")
+def native_trainer_path(native_dir):
+    """The native TrainerDevice.fmu beside ``native_fmu_path``, with
+    ``trainer_path`` as its Python twin."""
+    return native_dir / "TrainerDevice.fmu"
+
+
+@pytest.fixture(scope="session")
+def native_controller_path(native_dir):
+    """The native ActivationController.fmu beside ``native_fmu_path``, with
+    ``controller_path`` as its Python twin."""
+    return native_dir / "ActivationController.fmu"
 
 
 @pytest.fixture(scope="session")
@@ -275,6 +269,38 @@ def native3_dir(tmp_path_factory, fmu_path, trainer_path, controller_path):
     twins = {"LumbarExtensor": fmu_path, "TrainerDevice": trainer_path,
              "ActivationController": controller_path}
     return built_once(tmp_path_factory, "native3", lambda path: build3(path, twins=twins))
+
+
+@pytest.fixture(scope="session")
+def native_rebuild(tmp_path_factory, fmu_path, trainer_path, controller_path):
+    """The native FMUs built a second time, from the same sources and twins,
+    once per run for all workers: what the byte-identity tests compare with
+    ``native_dir`` and ``native3_dir``. The three FMI 2.0 ones are made as
+    ``native_dir`` makes them and LumbarExtensor's FMI 3.0 and Model
+    Exchange ones as ``native3_dir`` does, each in a fresh process (no
+    object of the first builds is reused); laid out as dist/native/."""
+    from nrm.fmi import native_build, native_fmi3
+    twins = dict(zip(FMU_NAMES, (fmu_path, trainer_path, controller_path)))
+
+    def make(folder):
+        native_build.build_all_in_subprocess(folder, twins=twins)
+        native_fmi3.build_in_subprocess(folder, names=["LumbarExtensor"],
+                                        twins={"LumbarExtensor": fmu_path})
+    return built_once(tmp_path_factory, "rebuild/native", make)
+
+
+@pytest.fixture(scope="session")
+def python_rebuild(tmp_path_factory):
+    """LumbarExtensor.fmu built a second time from the working tree (a fresh
+    build process, as ``fmu_path``'s) into the folder ``new/sub/``, which did
+    not exist, once per run for all workers: tests/test_build_atomic.py
+    checks what that folder holds, tests/test_build_reproducible.py compares
+    the FMU with ``fmu_path``."""
+    from nrm.fmi.build import MODEL_IDENTIFIER
+    rel = f"new/sub/{MODEL_IDENTIFIER}.fmu"
+    folder = built_once(tmp_path_factory, "rebuild/python",
+                        lambda path: build_in_subprocess(path / rel))
+    return folder / rel
 
 
 def _packages(tmp_path_factory, key, fmus):
@@ -321,6 +347,29 @@ def python_session(fmu_path):
     s = FmuSession(fmu_path, instance_name="tests-python")
     yield s
     s.close()
+
+
+@pytest.fixture(scope="session")
+def comma_locale(tmp_path_factory):
+    """LOCPATH of a de_DE.UTF-8 locale (decimal comma) compiled by localedef
+    once per test run for all workers; skips where it cannot be compiled
+    (no localedef, or no glibc locale sources: Debian package locales)."""
+    import shutil
+    import subprocess
+
+    def make(folder):
+        folder.mkdir(exist_ok=True)
+        localedef = shutil.which("localedef")
+        done = localedef is not None and subprocess.run(
+            [localedef, "-i", "de_DE", "-f", "UTF-8", str(folder / "de_DE.UTF-8")],
+            capture_output=True).returncode == 0
+        (folder / "compiled.txt").write_text("yes" if done else "no")
+
+    folder = built_once(tmp_path_factory, "locale", make)
+    if (folder / "compiled.txt").read_text() != "yes":
+        pytest.skip("needs localedef and the de_DE locale source (glibc's locales data, "
+                    "Debian package locales)")
+    return folder
 
 
 def _set_environment(new):

@@ -15,10 +15,8 @@ import json
 import math
 import os
 import random
-import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -261,7 +259,8 @@ for parameters, values, call in json.loads(sys.argv[3]):
     except FmuError as e:
         out.append(str(e))
 s.close()
-print(json.dumps({"numeric": locale.setlocale(locale.LC_NUMERIC), "messages": out}))
+print(json.dumps({"numeric": locale.setlocale(locale.LC_NUMERIC),
+                  "decimal_point": locale.localeconv()["decimal_point"], "messages": out}))
 """
 
 
@@ -272,17 +271,6 @@ def _messages(path, env, locale_name):
     return json.loads(r.stdout)
 
 
-@pytest.fixture(scope="module")
-def comma_locale(tmp_path_factory):
-    """A compiled de_DE.UTF-8 locale (decimal comma) in a private LOCPATH."""
-    if not shutil.which("localedef") or not Path("/usr/share/i18n/locales/de_DE").exists():
-        pytest.skip("needs localedef and the glibc locale sources (Debian package locales)")
-    folder = tmp_path_factory.mktemp("locale")
-    subprocess.run(["localedef", "-i", "de_DE", "-f", "UTF-8", str(folder / LOCALE)],
-                   check=True, capture_output=True)
-    return folder
-
-
 def test_messages_do_not_follow_the_hosts_decimal_comma(fmu_path, native_fmu_path,
                                                          comma_locale):
     from nrm.fmi.native_gen import SOURCE_DIR
@@ -291,5 +279,6 @@ def test_messages_do_not_follow_the_hosts_decimal_comma(fmu_path, native_fmu_pat
     want = _messages(fmu_path, env, "")["messages"]
     assert all(want) and any("." in m for m in want)
     got = _messages(native_fmu_path, env, LOCALE)
-    assert got["numeric"] == LOCALE          # the host's locale is in force
+    assert got["numeric"] == LOCALE          # the host's locale is in force,
+    assert got["decimal_point"] == ","       # with its decimal comma
     assert got["messages"] == want
