@@ -220,6 +220,7 @@ def _registered(address, count=1):
         client.wait_for_workers(count, timeout=60)
 
 
+@pytest.mark.usefixtures("python_fmu_kind")     # chunks long enough to kill the worker in
 def test_no_workers_left_is_said_once_and_the_batch_waits_for_one(lone_scheduler, tmp_path):
     _, _, address = lone_scheduler
     procs = []
