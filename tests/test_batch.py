@@ -19,7 +19,6 @@ import sys
 import tempfile
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import psutil
 import pytest
@@ -583,18 +582,9 @@ def test_a_dask_config_block_around_the_first_batch_does_not_break_the_next(
     assert len(out) == 2 and out[0].startswith("same 38.73"), out
 
 
-INTERRUPTIONS = ("Ctrl-C", "SIGTERM", "SIGKILL")
-#: {how: (its exception or None, :func:`_interrupt_and_resume`'s result)},
-#: all three run at once by the first of the three tests that runs (they
-#: run alone, in one xdist group, on one worker).
-_interrupted = {}
-
-
-def _interrupt_and_resume(how, tmp_path):
-    """A batch of 80 subjects x 3 N through the Python FMU (long enough to
-    interrupt) on two local workers, stopped by ``how`` once it has written
-    a row, then resumed: (rows, the results file's pairs after the resume)."""
-    tmp_path.mkdir()
+@pytest.mark.parametrize("how", ["Ctrl-C", "SIGTERM", "SIGKILL"])
+@pytest.mark.usefixtures("python_fmu_kind")     # long enough a batch to interrupt it
+def test_interrupted_batch_resumes_with_no_row_lost_or_duplicated(how, tmp_path):
     rows = cohort(80, seed=8)
     cohort_file = write(rows, tmp_path / "cohort.csv")
     out = tmp_path / "results.csv"
@@ -651,31 +641,11 @@ def _interrupt_and_resume(how, tmp_path):
     after = as_pairs(read_results(out)[1])          # asserts no duplicates
     assert set(after) == {(r["id"], n) for r in rows for n in (1, 2, 3)}
     assert all(after[k] == v for k, v in before.items())
-    shutil.rmtree(scratch, ignore_errors=True)
-    return rows, after
-
-
-@pytest.mark.parametrize("how", INTERRUPTIONS)
-@pytest.mark.usefixtures("python_fmu_kind")     # long enough a batch to interrupt it
-def test_interrupted_batch_resumes_with_no_row_lost_or_duplicated(how, tmp_path_factory):
-    """Each way of stopping a batch, with its resume: the three at once (each
-    its own command, process group and files), which is mostly waiting for
-    processes to start and stop."""
-    if not _interrupted:
-        folder = tmp_path_factory.mktemp("interrupted")
-        with ThreadPoolExecutor(len(INTERRUPTIONS)) as pool:
-            futures = {h: pool.submit(_interrupt_and_resume, h, folder / h.replace("-", ""))
-                       for h in INTERRUPTIONS}
-        _interrupted.update({h: (f.exception(), f.result() if f.exception() is None else None)
-                             for h, f in futures.items()})
-    failure, result = _interrupted[how]
-    if failure is not None:
-        raise failure
-    rows, after = result
     # Spot check against the plain API loop.
     sample = rows[::23]
     assert {k: v for k, v in after.items() if k[0] in {r["id"] for r in sample}} == \
         serial(sample, (1, 2, 3))
+    shutil.rmtree(scratch, ignore_errors=True)
 
 
 # --- errors and the terminal ---------------------------------------------------------------
