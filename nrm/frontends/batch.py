@@ -41,10 +41,10 @@ poisonous subject costs only its own rows.
 Nothing lost
 ------------
 With ``output``, finished rows are appended as each chunk arrives: one
-``write`` of the chunk's complete lines, then ``fsync``. An interrupted
-batch (Ctrl-C, SIGTERM, SIGKILL) is continued with ``resume=True``: a
-trailing partial line is dropped, rows are keyed by ``(id, reps)`` and only
-the missing ones are computed. When every row of the batch is in the file,
+``write`` of the chunk's complete lines (made on the worker), then
+``fsync``. An interrupted batch (Ctrl-C, SIGTERM, SIGKILL) is continued
+with ``resume=True``: a trailing partial line is dropped, rows are keyed
+by ``(id, reps)`` and only the missing ones are computed. When every row of the batch is in the file,
 it is rewritten once (atomically, temporary file and rename) in cohort
 order.
 
@@ -86,8 +86,9 @@ from nrm.frontends.batch_remote import SCHEDULER_TIMEOUT
 from nrm.frontends.batch_rows import (
     FAILED_PREFIX, FIT_COLUMNS, MAX_MESSAGE, RECORDING_COLUMNS, RESULT_COLUMNS, BatchRow,
     ResultWriter, check_resume, error_rows, options_note, read_results, result_columns,
-    rewrite_sorted, same_file, with_options_note,
+    rewrite_sorted, same_file,
 )
+from nrm.frontends.batch_work import noted_rows
 from nrm.limits import limit
 
 __all__ = [
@@ -390,7 +391,6 @@ def _compute(todo, bad, new_rows, method, fmu, workers, scheduler, timeout, prog
     any: ``results`` is (output, columns, fresh, force); ``fmu`` is (path or None,
     kind or None)); the rows of recordings carry ``noted`` (the recording
     options) first in their notes; returns the engine."""
-    recorded = {it.id for it, _ in todo + bad if it.recording} if noted else set()
     output, columns, fresh, force = results
     total = sum(len(m) for _, m in todo) + sum(len(m) for _, m in bad)
     writer = engine = None
@@ -406,19 +406,18 @@ def _compute(todo, bad, new_rows, method, fmu, workers, scheduler, timeout, prog
         if output is not None and (todo or bad or fresh):
             writer = ResultWriter(output, columns, fresh, truncate=force)
 
-        def on_rows(rows, computed=True):
-            rows = [with_options_note(r, noted) if r.id in recorded else r for r in rows]
+        def on_rows(rows, text=None, computed=True):
             if writer is not None:
-                writer.append(rows)
+                writer.append(rows, text)
             new_rows.extend(rows)
             bar.update(len(rows), computed=computed)
 
         if bad:
-            on_rows([r for it, m in bad for r in error_rows(it.id, m, it.error)],
-                    computed=False)
+            on_rows([r for it, m in bad for r in noted_rows(error_rows(it.id, m, it.error),
+                                                            it, noted)], computed=False)
         if todo:
             engine.run(chunks_of(todo, engine.chunk, engine.workers, engine.first_chunk),
-                       method, fmu, on_rows, reader)
+                       method, fmu, on_rows, reader, noted, columns)
     finally:
         bar.close()
         try:

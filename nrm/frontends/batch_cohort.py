@@ -4,7 +4,10 @@
 :class:`~nrm.subject.Subject`) into :class:`Item` s, one per subject, each
 either ready to compute or carrying its row-level error (a cell out of the
 table of allowed values, a duplicate id); a bad file (header, encoding) is
-a ValueError at once. :func:`parse_reps` reads N. Units: M_max [N.m],
+a ValueError at once. The numbers of a row that gives theta are checked
+where the row is computed (:func:`checked`, on the batch's worker): checking
+a cell costs about a tenth of a native 10-RM, and in the client it would be
+serial work before any worker starts. :func:`parse_reps` reads N. Units: M_max [N.m],
 T_fat, T_s, T_rec [s], shoulder height [m], body mass [kg].
 """
 
@@ -44,6 +47,16 @@ class Item:
     fit_options: tuple = ()       # (name, value) pairs for fit_recording
     error: str | None = None
     line: int | None = None       # the cohort file's line (None: an API cohort)
+    cells: tuple = ()             # the row's (column, cell) pairs, not yet checked
+
+
+def checked(item):
+    """``item`` with its cells checked (:func:`load_cohort` leaves a row that
+    gives theta unchecked): the Item ready to compute, or with its row-level
+    error; never raises."""
+    if not item.cells:
+        return item
+    return _item_of(item.order, dict(item.cells), None)
 
 
 def read_recording(path):
@@ -166,6 +179,18 @@ def _item_of(order, row, base):
         return Item(order, ident, error=one_line(f"{where}{e}"), line=row.get("_line"))
 
 
+def _unchecked_item(order, row, base):
+    """A cohort row -> an Item: one with a recording (or without an id) checked
+    now (:func:`_item_of`: the client reads the recording), one that gives
+    theta with its cells for :func:`checked`."""
+    ident = row.get("id")
+    ident = "" if ident is None else str(ident).strip()
+    mvc = row.get("mvc_csv")
+    if ident == "" or ("" if mvc is None else str(mvc).strip()):
+        return _item_of(order, row, base)
+    return Item(order, ident, line=row.get("_line"), cells=tuple(row.items()))
+
+
 def read_cohort_file(path):
     """A cohort CSV -> (rows as dicts of cells with their ``_line``, the file's
     folder, whether it has the ``mvc_csv`` column); ValueError for a file that
@@ -265,7 +290,7 @@ def load_cohort(cohort):
             items.append(Item(order, str(row["id"]).strip(), error=row["_error"],
                               line=row.get("_line")))
         else:
-            items.append(_item_of(order, row, base))
+            items.append(_unchecked_item(order, row, base))
     # Duplicate ids: every occurrence is an error, reported once per (id, N).
     seen = {}
     for item in items:

@@ -22,8 +22,8 @@ from nrm.frontends.batch_local import (
 from nrm.frontends.batch_remote import connect
 from nrm.frontends.batch_rows import FAILED_PREFIX, error_rows
 from nrm.frontends.batch_work import (
-    compute_chunk, compute_packed, dask_teardown, describe, infrastructure, pack_work,
-    unpack_rows, worker_version,
+    compute_chunk, compute_packed, dask_teardown, describe, infrastructure, noted_rows,
+    pack_work, unpack_rows, worker_version,
 )
 
 #: Chunk rule: about this many chunks per worker ...
@@ -58,9 +58,9 @@ class Serial:
 
     workers = 1
 
-    def run(self, chunks, method, fmu, on_rows, reader):
+    def run(self, chunks, method, fmu, on_rows, reader, noted="", columns=None):
         for work in chunks:
-            on_rows(compute_chunk(with_recordings(work, reader), method, *fmu))
+            on_rows(compute_chunk(with_recordings(work, reader), method, *fmu, None, noted))
 
     def close(self):
         pass
@@ -116,7 +116,7 @@ class Dask:
             raise RuntimeError(f"the workers of {where} have nrm {', '.join(other)}, this "
                                f"is nrm {nrm.__version__}; install the same version")
 
-    def run(self, chunks, method, fmu, on_rows, reader):
+    def run(self, chunks, method, fmu, on_rows, reader, noted="", columns=None):
         from dask.distributed import as_completed
 
         window = 2 * self.workers + 2
@@ -128,7 +128,7 @@ class Dask:
         def submit(work):
             count[0] += 1
             future = self.client.submit(compute_packed, pack_work(work), method, *fmu,
-                                        self.scratch, pure=False,
+                                        self.scratch, noted, columns, pure=False,
                                         key=f"nrm-batch-{token}-{count[0]}")
             pending[future] = work
             done.add(future)
@@ -145,7 +145,7 @@ class Dask:
             for future in done:
                 work = pending.pop(future)
                 try:
-                    rows = unpack_rows(future.result())
+                    rows, text = unpack_rows(future.result())
                 except Exception as e:
                     # A lost connection or a cancelled task is nobody's subject; a
                     # chunk whose workers died may hold one that kills them.
@@ -161,9 +161,11 @@ class Dask:
                             f"the dask cluster failed while computing {which} "
                             f"({' '.join(describe(e).split())}); the finished rows "
                             "are kept: continue with --resume") from None
-                    rows = error_rows(item.id, reps, f"{FAILED_PREFIX} {describe(e)}")
+                    rows = noted_rows(error_rows(item.id, reps, f"{FAILED_PREFIX} {describe(e)}"),
+                                      item, noted)
+                    text = None
                 future.release()
-                on_rows(rows)
+                on_rows(rows, text)
                 for work in source:
                     submit(with_recordings(work, reader))
                     break

@@ -118,7 +118,9 @@ def cell_text(value):
     return str(value)
 
 
-def _lines(rows, columns):
+def lines_of(rows, columns):
+    """The results file's lines of ``rows`` (with their line ends), in the
+    order of ``columns``."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     for row in rows:
@@ -207,9 +209,11 @@ class ResultWriter:
             view = view[n:]
         os.fsync(self.fd)
 
-    def append(self, rows):
+    def append(self, rows, text=None):
+        """Append ``rows``: ``text`` when given (their lines, as
+        :func:`lines_of` makes them for these columns, e.g. on a worker)."""
         if rows:
-            self._write(_lines(rows, self.columns))
+            self._write(lines_of(rows, self.columns) if text is None else text)
 
     def close(self):
         if self.fd is not None:
@@ -237,7 +241,7 @@ def rewrite_sorted(path, columns, rows):
         with atomic_outputs([path]) as (tmp,):
             with open(tmp, "x", newline="", encoding="utf-8") as f:
                 f.write(",".join(columns) + "\n")
-                f.write(_lines(rows, columns))
+                f.write(lines_of(rows, columns))
             if mode is not None:
                 os.chmod(tmp, mode)
     except CliError as e:             # a full disk, a quota: the rows are in the old file

@@ -19,7 +19,10 @@ import tempfile
 import threading
 from pathlib import Path
 
-from nrm.frontends.batch_rows import FIT_COLUMNS, BatchRow, error_rows, one_line
+from nrm.frontends.batch_cohort import checked
+from nrm.frontends.batch_rows import (
+    FIT_COLUMNS, BatchRow, error_rows, lines_of, one_line, with_options_note,
+)
 from nrm.frontends.termination import check_terminated
 
 _subject_lock = threading.Lock()
@@ -72,6 +75,7 @@ def _compute_item(item, reps, method, fmu, recording):
     from nrm.prediction import predict
     from nrm.subject import Subject
 
+    item = checked(item)
     if item.error:
         return error_rows(item.id, reps, item.error)
     subject, fit, mvc_duration, notes = item.subject, (), 20.0, []
@@ -127,8 +131,10 @@ def _compute_item(item, reps, method, fmu, recording):
     return rows
 
 
-def compute_chunk(work, method, sha, data, scratch=None):
-    """Run on a worker: ``work`` is a list of (item, reps, recording).
+def compute_chunk(work, method, sha, data, scratch=None, noted=""):
+    """Run on a worker: ``work`` is a list of (item, reps, recording); the rows
+    of a subject with a recording carry ``noted`` (the recording options,
+    :func:`~nrm.frontends.batch_rows.options_note`) first in their notes.
 
     In the main thread (``workers=0``) a Ctrl-C or SIGTERM is watched: one
     that lands inside an FMU call comes back as that call's ``FmuError``,
@@ -138,8 +144,17 @@ def compute_chunk(work, method, sha, data, scratch=None):
     with _watch_signals():
         for item, reps, recording in work:
             with _subject_lock:         # one subject at a time per process
-                rows.extend(_compute_item(item, reps, method, fmu, recording))
+                rows.extend(noted_rows(_compute_item(item, reps, method, fmu, recording),
+                                   item, noted))
             _raise_if_interrupted()
+    return rows
+
+
+def noted_rows(rows, item, noted):
+    """``rows`` of ``item``, with ``noted`` (the recording options) first in
+    their notes when the item has a recording."""
+    if noted and item.recording:
+        return [with_options_note(r, noted) for r in rows]
     return rows
 
 
@@ -152,17 +167,21 @@ def pack_work(work):
     return pickle.dumps(work, protocol=pickle.HIGHEST_PROTOCOL)
 
 
-def compute_packed(blob, method, sha, data, scratch=None):
-    """Run on a worker: :func:`compute_chunk` of the chunk packed in ``blob``;
-    its rows come back as one blob of plain tuples (:func:`unpack_rows`)."""
-    rows = compute_chunk(pickle.loads(blob), method, sha, data, scratch)
-    return pickle.dumps([tuple(getattr(r, f) for f in _ROW_FIELDS) for r in rows],
+def compute_packed(blob, method, sha, data, scratch=None, noted="", columns=None):
+    """Run on a worker: :func:`compute_chunk` of the chunk packed in ``blob``.
+    Its rows come back as one blob (:func:`unpack_rows`) of plain tuples and,
+    with ``columns``, their lines of the results file, made here so that
+    the client only writes them."""
+    rows = compute_chunk(pickle.loads(blob), method, sha, data, scratch, noted)
+    text = lines_of(rows, columns) if columns is not None else None
+    return pickle.dumps(([tuple(getattr(r, f) for f in _ROW_FIELDS) for r in rows], text),
                         protocol=pickle.HIGHEST_PROTOCOL)
 
 
 def unpack_rows(blob):
-    """The :class:`BatchRow` s that :func:`compute_packed` sent."""
-    return [BatchRow(*cells) for cells in pickle.loads(blob)]
+    """(the :class:`BatchRow` s, their lines or None) that :func:`compute_packed` sent."""
+    cells, text = pickle.loads(blob)
+    return [BatchRow(*c) for c in cells], text
 
 
 #: What the SIGINT/SIGTERM handlers raised while a chunk ran in the main thread.
