@@ -44,9 +44,10 @@ With ``output``, finished rows are appended as each chunk arrives: one
 ``write`` of the chunk's complete lines (made on the worker), then
 ``fsync``. An interrupted batch (Ctrl-C, SIGTERM, SIGKILL) is continued
 with ``resume=True``: a trailing partial line is dropped, rows are keyed
-by ``(id, reps)`` and only the missing ones are computed. When every row of the batch is in the file,
-it is rewritten once (atomically, temporary file and rename) in cohort
-order.
+by ``(id, reps)`` and only the missing ones are computed. When every row
+of the batch is in the file, it is rewritten once (atomically, temporary
+file and rename) in cohort order, from the lines already written where
+they are in that order chunk by chunk.
 
 In a script
 -----------
@@ -67,6 +68,7 @@ resume (:mod:`~nrm.frontends.batch_rows`), the work on a worker
 (:mod:`~nrm.frontends.batch_progress`).
 """
 
+import operator
 import os
 import time
 from dataclasses import dataclass, replace
@@ -85,7 +87,7 @@ from nrm.frontends.batch_progress import Progress
 from nrm.frontends.batch_remote import SCHEDULER_TIMEOUT
 from nrm.frontends.batch_rows import (
     FAILED_PREFIX, FIT_COLUMNS, MAX_MESSAGE, RECORDING_COLUMNS, RESULT_COLUMNS, BatchRow,
-    ResultWriter, check_resume, error_rows, options_note, read_results, result_columns,
+    ResultWriter, check_resume, error_rows, lines_of, options_note, read_results, result_columns,
     rewrite_sorted, same_file,
 )
 from nrm.frontends.batch_work import noted_rows
@@ -230,11 +232,11 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
     else:
         existing, fresh = [], True
     done, todo, bad = _pending(items, reps, existing)
-    new_rows = []
-    engine = _compute(todo, bad, new_rows, method, (fmu, fmu_kind), workers, scheduler,
+    new_rows, blocks = [], []
+    engine = _compute(todo, bad, (new_rows, blocks), method, (fmu, fmu_kind), workers, scheduler,
                       float(scheduler_timeout), progress, reader,
                       (output, columns, fresh, force), noted)
-    ordered = _finish(output, columns, items, reps, existing, done, new_rows)
+    ordered = _finish(output, columns, items, reps, existing, done, (new_rows, blocks))
     if summary is not None:
         summary.append(_summary(ordered, new_rows, engine, started))
     return ordered
@@ -385,12 +387,15 @@ def _engine(workers, scheduler, timeout, bar):
     return Dask(count, scheduler, timeout)
 
 
-def _compute(todo, bad, new_rows, method, fmu, workers, scheduler, timeout, progress, reader,
+def _compute(todo, bad, into, method, fmu, workers, scheduler, timeout, progress, reader,
              results, noted=""):
-    """Compute the pending rows into ``new_rows`` (and the results file, if
-    any: ``results`` is (output, columns, fresh, force); ``fmu`` is (path or None,
-    kind or None)); the rows of recordings carry ``noted`` (the recording
-    options) first in their notes; returns the engine."""
+    """Compute the pending rows into ``into`` = (the new rows, the blocks): the
+    rows as they arrive, and with a results file each arrival's (rows, their
+    lines) as it was appended there (``results`` is (output, columns,
+    fresh, force); ``fmu`` is (path or None, kind or None)); the rows of
+    recordings carry ``noted`` (the recording options) first in their
+    notes; returns the engine."""
+    new_rows, blocks = into
     output, columns, fresh, force = results
     total = sum(len(m) for _, m in todo) + sum(len(m) for _, m in bad)
     writer = engine = None
@@ -407,8 +412,10 @@ def _compute(todo, bad, new_rows, method, fmu, workers, scheduler, timeout, prog
             writer = ResultWriter(output, columns, fresh, truncate=force)
 
         def on_rows(rows, text=None, computed=True):
-            if writer is not None:
+            if writer is not None and rows:
+                text = lines_of(rows, columns) if text is None else text
                 writer.append(rows, text)
+                blocks.append((rows, text))
             new_rows.extend(rows)
             bar.update(len(rows), computed=computed)
 
@@ -429,18 +436,38 @@ def _compute(todo, bad, new_rows, method, fmu, workers, scheduler, timeout, prog
     return engine
 
 
-def _finish(output, columns, items, reps, existing, done, new_rows):
+def _finish(output, columns, items, reps, existing, done, computed):
     """All rows of the batch in cohort order, then N; the results file
     rewritten so when rows were added, or when a resume finds every row
-    there but not in that order (or with duplicates, partial lines)."""
+    there but not in that order (or with duplicates, partial lines).
+    ``computed``: (the new rows, the blocks :func:`_compute` appended)."""
+    new_rows, blocks = computed
     for row in new_rows:
         done[(row.id, row.reps)] = row
     ordered = [done[(it.id, n)] for it in items for n in reps if (it.id, n) in done]
     keys = {(it.id, n) for it in items for n in reps}
     others = [r for r in existing if (r.id, r.reps) not in keys]
     if output is not None and (new_rows or existing != ordered + others):
-        rewrite_sorted(output, columns, ordered + others)
+        rewrite_sorted(output, columns, ordered + others,
+                       None if existing else _sorted_text(blocks, items, ordered))
     return ordered
+
+
+def _sorted_text(blocks, items, ordered):
+    """The lines of ``ordered`` from the lines the blocks were appended with,
+    when the blocks, in the cohort order of their first rows, hold exactly
+    those rows in that order (a chunk's rows are whole subjects in cohort
+    order, then N): no row formatted twice. None when they do not (say, a
+    block of row-level errors spread over the cohort): then the rows are
+    formatted again."""
+    if not blocks:
+        return None
+    order = {it.id: it.order for it in items}
+    blocks = sorted(blocks, key=lambda block: order[block[0][0].id])
+    joined = [row for rows, _ in blocks for row in rows]
+    if len(joined) != len(ordered) or not all(map(operator.is_, joined, ordered)):
+        return None
+    return "".join(text for _, text in blocks)
 
 
 class _Quiet:

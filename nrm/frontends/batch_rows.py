@@ -221,8 +221,9 @@ class ResultWriter:
             self.fd = None
 
 
-def rewrite_sorted(path, columns, rows):
-    """All rows in cohort order, atomically (:func:`nrm.frontends.output.atomic_outputs`:
+def rewrite_sorted(path, columns, rows, text=None):
+    """All rows in cohort order (``text``: their lines, when already made by
+    :func:`lines_of`), atomically (:func:`nrm.frontends.output.atomic_outputs`:
     a temporary file with a random name in the same folder, fsync, rename,
     fsync of the folder, SIGINT/SIGTERM held during the rename). A symbolic
     link stays a link (its target is rewritten) and the file keeps its mode.
@@ -241,7 +242,7 @@ def rewrite_sorted(path, columns, rows):
         with atomic_outputs([path]) as (tmp,):
             with open(tmp, "x", newline="", encoding="utf-8") as f:
                 f.write(",".join(columns) + "\n")
-                f.write(lines_of(rows, columns))
+                f.write(lines_of(rows, columns) if text is None else text)
             if mode is not None:
                 os.chmod(tmp, mode)
     except CliError as e:             # a full disk, a quota: the rows are in the old file
