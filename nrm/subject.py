@@ -15,6 +15,8 @@ from nrm.limits import LIMITS, SUBJECT_FIELDS, is_number, limit, table2_paramete
 #: LumbarExtensor entries except the Subject's own fields (theta, h_S, m_P)
 #: and the FMU's inputs, plus the two Boolean curve switches.
 OVERRIDE_BOOLEANS = ("fl_curve", "fv_curve")
+#: (Subject field, its entry of the table), as ``__post_init__`` checks them.
+_FIELD_LIMITS = tuple((attr, limit(key)) for attr, key in SUBJECT_FIELDS.items())
 _NOT_OVERRIDES = set(SUBJECT_FIELDS.values()) | {"a", "m", "M_ext"}
 OVERRIDE_KEYS = tuple(sorted(
     [name for name, e in LIMITS.items() if e.group == "lumbar" and name not in _NOT_OVERRIDES]
@@ -124,9 +126,15 @@ class Subject:
     overrides: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        for attr, key in SUBJECT_FIELDS.items():
-            object.__setattr__(self, attr, limit(key).check(getattr(self, attr), attr))
-        object.__setattr__(self, "overrides", check_overrides(self.overrides))
+        for attr, entry in _FIELD_LIMITS:
+            value = getattr(self, attr)
+            # A float inside the range is what check() returns as it is: the
+            # common case (a cohort's subjects) skips its type dispatch.
+            if entry.integer or type(value) is not float or not entry.contains(value):
+                object.__setattr__(self, attr, entry.check(value, attr))
+        overrides = self.overrides     # a new dict, checked (an empty one needs nothing)
+        object.__setattr__(self, "overrides", check_overrides(overrides)
+                           if overrides or type(overrides) is not dict else {})
 
     def warnings(self):
         """Warnings for allowed but implausible values (see
