@@ -134,7 +134,7 @@ class Subject:
                 object.__setattr__(self, attr, entry.check(value, attr))
         overrides = self.overrides     # a new dict, checked (an empty one needs nothing)
         object.__setattr__(self, "overrides", check_overrides(overrides)
-                           if overrides or type(overrides) is not dict else {})
+                           if type(overrides) is not dict or overrides else {})
 
     def warnings(self):
         """Warnings for allowed but implausible values (see

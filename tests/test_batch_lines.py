@@ -63,7 +63,7 @@ def test_the_chunks_lines_are_put_in_cohort_order_or_not_used(tmp_path):
     path, _ = _cohort_with_errors(tmp_path, duplicate=False)
     rows = run_batch(path, reps=(1, 2), workers=0)
     columns = result_columns(False)
-    items = [batch.load_cohort(path)[0][k] for k in range(60)]
+    items = batch.load_cohort(path)[0]
     chunks = [rows[i:i + 14] for i in range(0, len(rows), 14)]    # 7 subjects each
     blocks = [(chunk, lines_of(chunk, columns)) for chunk in chunks]
     random.Random(5).shuffle(blocks)                              # as they arrived
@@ -81,3 +81,105 @@ def test_the_chunks_lines_are_put_in_cohort_order_or_not_used(tmp_path):
     # The lines parse back to the rows' cells.
     parsed = list(csv.reader(io.StringIO(lines_of(rows, columns))))
     assert [(c[0], int(c[1])) for c in parsed] == [(r.id, r.reps) for r in rows]
+
+
+def test_a_dropped_block_or_a_partial_join_is_not_used(tmp_path):
+    from nrm.frontends import batch
+
+    path, _ = _cohort_with_errors(tmp_path, duplicate=False)
+    rows = run_batch(path, reps=(1,), method="closed-form", workers=0)
+    columns = result_columns(False)
+    items = batch.load_cohort(path)[0]
+    blocks = [(rows[i:i + 9], lines_of(rows[i:i + 9], columns)) for i in range(0, 60, 9)]
+    assert batch._sorted_text(blocks, items, rows) == lines_of(rows, columns)
+    assert batch._sorted_text(blocks[:-1], items, rows) is None      # the last one missing
+    assert batch._sorted_text(blocks, items, rows[:-1]) is None      # a row more than asked
+
+
+@pytest.mark.parametrize("workers", [0, 2])
+def test_the_recording_options_note_is_on_every_row_of_a_recording(tmp_path, workers):
+    """The note naming the recording options leads the notes of every row of a
+    subject with a recording (fitted, unreadable, or failing), and of no
+    other row, in-process and on the workers alike."""
+    from nrm.experiments.mvc import emulate_mvc
+    from nrm.subject import Subject
+
+    person = Subject(M_max=119.82, T_fat=6.99, fit_min=0.58, T_s=0.11,
+                     shoulder_height=0.68, body_mass=60.0)
+    emulate_mvc(person, noise=1.0, seed=4).to_csv(tmp_path / "p.csv")
+    (tmp_path / "flat.csv").write_text("time_s,moment_Nm\n0,1\n0.01,1\n0.02,1\n")
+    rows = [dict(id="fitted", mvc_csv="p.csv"), dict(id="gone", mvc_csv="missing.csv"),
+            dict(id="flat", mvc_csv="flat.csv"),
+            dict(id="plain", M_max=120.0, T_fat=7.0, fit_min=0.58, T_s=0.11)]
+    for r in rows:
+        r.update(shoulder_height=0.68, body_mass=60.0)
+    path = write(rows, tmp_path / "cohort.csv",
+                 ["id", "M_max", "T_fat", "fit_min", "T_s", "shoulder_height", "body_mass",
+                  "mvc_csv"])
+    out = run_batch(path, reps=(1, 2), method="closed-form", workers=workers,
+                    output=tmp_path / "results.csv", recording_options={"contraction": 1})
+    by_id = {}
+    for r in out:
+        by_id.setdefault(r.id, []).append(r)
+    assert [r.status for r in by_id["fitted"]] == ["ok", "ok"]
+    assert [r.status for r in by_id["gone"] + by_id["flat"]] == ["error"] * 4
+    for ident in ("fitted", "gone", "flat"):
+        assert all(r.notes.startswith("recording options: contraction=1")
+                   for r in by_id[ident]), by_id[ident]
+    assert all("recording options" not in r.notes for r in by_id["plain"])
+    assert (tmp_path / "results.csv").read_text().count("recording options: contraction=1") \
+        == 6
+
+
+def test_a_cohort_of_bad_rows_needs_no_fmu_and_no_worker(tmp_path):
+    """When no row can be computed the rows are checked at once: their error
+    rows, with no FMU read and no cluster started."""
+    rows = cohort(3, seed=32)
+    for r, cells in zip(rows, BAD):
+        r.update(cells[0])
+    path = write(rows, tmp_path / "cohort.csv")
+    summary = []
+    out = run_batch(path, reps=10, workers=2, fmu=tmp_path / "no-such.fmu", summary=summary,
+                    output=tmp_path / "results.csv")
+    assert [r.status for r in out] == ["error"] * 3
+    assert [said in r.message for r, (_, said) in zip(out, BAD)] == [True] * 3
+    assert summary[0].workers == 0
+    assert (tmp_path / "results.csv").read_text().count("\n") == 4
+
+
+PRELOAD = """
+import nrm.frontends.batch_work as work
+
+def dask_setup(worker):
+    {patch}
+"""
+
+
+@pytest.mark.parametrize("patch, shown", [
+    ("work.worker_version = lambda: __import__('nrm').__version__", "batch protocol 1"),
+    ("work.PROTOCOL = work.PROTOCOL + 1", "batch protocol 3")],
+    ids=["an-older-build", "another-protocol"])
+def test_workers_of_another_batch_protocol_are_refused_before_any_chunk(tmp_path, patch,
+                                                                         shown):
+    """A worker whose nrm has the same version but sends or reads a chunk in
+    another form would fail every row: the batch refuses its cluster at once."""
+    from dask.distributed import Client, LocalCluster
+
+    import nrm
+    from nrm.frontends.batch_work import PROTOCOL
+
+    assert PROTOCOL == 2
+    preload = tmp_path / "older_worker.py"
+    preload.write_text(PRELOAD.format(patch=patch))
+    path = write(cohort(4, seed=33), tmp_path / "cohort.csv")
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=None, preload=[str(preload)]) as cluster, \
+            Client(cluster) as client:
+        with pytest.raises(RuntimeError) as caught:
+            run_batch(path, reps=1, method="closed-form", scheduler=client,
+                      output=tmp_path / "results.csv")
+    said = str(caught.value)
+    assert f"have nrm {nrm.__version__} ({shown})" in said, said
+    assert f"this is nrm {nrm.__version__} (batch protocol 2); install the same version" \
+        in said, said
+    assert not (tmp_path / "results.csv").exists()

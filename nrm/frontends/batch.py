@@ -76,7 +76,7 @@ from pathlib import Path
 
 from nrm.frontends.batch_cohort import (  # the batch's API, re-exported
     COHORT_COLUMNS, MAX_REPS, MAX_SUBJECTS, OPTIONAL_COLUMNS, TABLE1_RANGES, THETA_COLUMNS,
-    UNITS, load_cohort, parse_reps, random_cohort, read_recording, write_cohort,
+    UNITS, checked, load_cohort, parse_reps, random_cohort, read_recording, write_cohort,
 )
 from nrm.frontends.batch_engine import (
     CHUNKS_PER_WORKER, MAX_CHUNK_ROWS, MIN_CHUNK_ROWS, Dask, Serial, chunk_rows, chunks_of,
@@ -338,7 +338,11 @@ def _earlier_rows(output, cohort, columns, flags, items, reps, asked):
 
 def _pending(items, reps, existing):
     """(the rows kept by key, the subjects to compute with their missing N,
-    the subjects whose row-level error needs no worker)."""
+    the subjects whose row-level error needs no worker). A cohort file's
+    rows still to be checked (:func:`~nrm.frontends.batch_cohort.checked`)
+    go to the workers, which check them, unless none of the subjects can
+    be computed: then they are checked here, and the batch needs neither
+    the FMU nor a worker."""
     # Rows whose computation failed for a reason not the subject's (an older
     # run's infrastructure failure) are computed again.
     done = {(r.id, r.reps): r for r in existing
@@ -348,6 +352,8 @@ def _pending(items, reps, existing):
         missing = tuple(n for n in reps if (item.id, n) not in done)
         if missing:
             todo.append((item, missing))
+    if not any(not it.error and not (it.cells and checked(it).error) for it, _ in todo):
+        todo = [(checked(it), m) for it, m in todo]
     bad = [(it, m) for it, m in todo if it.error]
     return done, [(it, m) for it, m in todo if not it.error], bad
 
@@ -424,7 +430,8 @@ def _compute(todo, bad, into, method, fmu, workers, scheduler, timeout, progress
                                                             it, noted)], computed=False)
         if todo:
             engine.run(chunks_of(todo, engine.chunk, engine.workers, engine.first_chunk),
-                       method, fmu, on_rows, reader, noted, columns)
+                       method, fmu, on_rows, reader, noted,
+                       columns if output is not None else None)
     finally:
         bar.close()
         try:

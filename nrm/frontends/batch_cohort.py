@@ -2,12 +2,13 @@
 
 :func:`load_cohort` turns a cohort (a CSV path, or a list of dicts or
 :class:`~nrm.subject.Subject`) into :class:`Item` s, one per subject, each
-either ready to compute or carrying its row-level error (a cell out of the
+ready to compute, carrying its row-level error, or still to be checked (a cell out of the
 table of allowed values, a duplicate id); a bad file (header, encoding) is
-a ValueError at once. The numbers of a row that gives theta are checked
-where the row is computed (:func:`checked`, on the batch's worker): checking
-a cell costs about a tenth of a native 10-RM, and in the client it would be
-serial work before any worker starts. :func:`parse_reps` reads N. Units: M_max [N.m],
+a ValueError at once. The cells of a cohort file's row that gives theta
+are checked where the row is computed (:func:`checked`, on the batch's
+worker): checking a row costs about a twentieth of a native 10-RM, and in
+the client it would be serial work before any worker starts; such an Item
+carries its cells until then. :func:`parse_reps` reads N. Units: M_max [N.m],
 T_fat, T_s, T_rec [s], shoulder height [m], body mass [kg].
 """
 
@@ -37,7 +38,8 @@ UNITS = {"M_max": "N.m", "T_fat": "s", "fit_min": "", "T_s": "s", "shoulder_heig
 
 @dataclass(frozen=True)
 class Item:
-    """A subject ready to compute (or its row-level error)."""
+    """A subject ready to compute, its row-level error, or (``cells``) a cohort
+    file's row still to be checked (:func:`checked`)."""
 
     order: int
     id: str
@@ -180,13 +182,15 @@ def _item_of(order, row, base):
 
 
 def _unchecked_item(order, row, base):
-    """A cohort row -> an Item: one with a recording (or without an id) checked
-    now (:func:`_item_of`: the client reads the recording), one that gives
-    theta with its cells for :func:`checked`."""
+    """A cohort row -> an Item: a row of the cohort file that gives theta with
+    its cells (text) for :func:`checked`; any other checked now
+    (:func:`_item_of`): one with a recording (the client reads it), one
+    without an id, and an API cohort's dict, whose values may be objects
+    that only this process can pickle or import."""
     ident = row.get("id")
     ident = "" if ident is None else str(ident).strip()
     mvc = row.get("mvc_csv")
-    if ident == "" or ("" if mvc is None else str(mvc).strip()):
+    if "_line" not in row or ident == "" or ("" if mvc is None else str(mvc).strip()):
         return _item_of(order, row, base)
     return Item(order, ident, line=row.get("_line"), cells=tuple(row.items()))
 

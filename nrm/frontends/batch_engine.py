@@ -23,7 +23,7 @@ from nrm.frontends.batch_remote import connect
 from nrm.frontends.batch_rows import FAILED_PREFIX, error_rows
 from nrm.frontends.batch_work import (
     compute_chunk, compute_packed, dask_teardown, describe, infrastructure, noted_rows,
-    pack_work, unpack_rows, worker_version,
+    PROTOCOL, pack_work, unpack_rows, worker_version,
 )
 
 #: Chunk rule: about this many chunks per worker ...
@@ -111,10 +111,11 @@ class Dask:
         except Exception as e:
             raise RuntimeError(f"the workers of {where} cannot run nrm (install nrm "
                                f"{nrm.__version__} there): {describe(e)}") from None
-        other = sorted({v for v in versions.values() if v != nrm.__version__})
+        ours = (nrm.__version__, PROTOCOL)
+        other = sorted({_shown(v) for v in versions.values() if tuple(_listed(v)) != ours})
         if other:
             raise RuntimeError(f"the workers of {where} have nrm {', '.join(other)}, this "
-                               f"is nrm {nrm.__version__}; install the same version")
+                               f"is nrm {_shown(ours)}; install the same version")
 
     def run(self, chunks, method, fmu, on_rows, reader, noted="", columns=None):
         from dask.distributed import as_completed
@@ -222,6 +223,18 @@ class Dask:
                     restore = getattr(self, "restore_logs", None)
                     if restore is not None:
                         restore()
+
+
+def _listed(version):
+    """A worker's :func:`worker_version` answer as a list (an older worker's: the
+    version text alone)."""
+    return [version] if isinstance(version, str) else list(version)
+
+
+def _shown(version):
+    """A worker's :func:`worker_version` answer as text, e.g. ``0.1.0 (batch protocol 2)``."""
+    parts = _listed(version)
+    return f"{parts[0]} (batch protocol {parts[1] if len(parts) > 1 else 1})"
 
 
 def with_recordings(work, reader):

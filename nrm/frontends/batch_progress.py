@@ -4,7 +4,9 @@ The bar itself is tqdm's (drawing, terminal width, refresh); what is the
 batch's own is the rate it shows (:meth:`Progress.rate`): counted from the
 first chunk that arrives, so that the workers' start and their first FMU
 load do not drag the estimate down, and without the rows that needed no
-computing (a cohort row's error).
+worker (the row-level errors the client finds itself: a duplicate or
+missing id, a line of too many cells, a recording that cannot be read;
+a cell out of range is found by the worker that checks the row).
 """
 
 import sys
@@ -33,7 +35,7 @@ class Progress:
         self.interval = interval
         self.start = time.monotonic()
         self.first = None           # (time, rows) when the first chunk arrived
-        self.skipped = 0            # rows that needed no computing (cohort errors)
+        self.skipped = 0            # rows that needed no worker (errors the client found)
         self._last = -float("inf")
         self._bar = tqdm(total=total, file=self.stream, desc="nrm batch", unit="rows",
                          bar_format=BAR_FORMAT, disable=not self.enabled, mininterval=0.0,
@@ -68,7 +70,8 @@ class Progress:
 
     def update(self, n, now=None, computed=True):
         """``n`` more rows done; ``computed=False`` for rows that needed no
-        computing (a cohort row's error): counted, but not in the rate."""
+        worker (a row-level error the client found): counted, but not in
+        the rate."""
         now = time.monotonic() if now is None else now
         self.done += n
         if not computed:

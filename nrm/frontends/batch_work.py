@@ -250,7 +250,14 @@ def dask_teardown(worker):
         _subject_lock.release()
 
 
+#: The form of a chunk's task and result (:func:`compute_packed`): a client
+#: sends chunks only to workers of the same nrm version and protocol. Raise
+#: it whenever the task's arguments or the result blob change.
+PROTOCOL = 2
+
+
 def worker_version():
-    """This worker's nrm version (checked against the client's)."""
+    """This worker's (nrm version, :data:`PROTOCOL`), checked against the client's
+    (a worker of an older build of this version returns the version alone)."""
     import nrm
-    return nrm.__version__
+    return nrm.__version__, PROTOCOL
