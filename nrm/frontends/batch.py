@@ -41,12 +41,13 @@ poisonous subject costs only its own rows.
 Nothing lost
 ------------
 With ``output``, finished rows are appended as each chunk arrives: one
-``write`` of the chunk's complete lines, then ``fsync``. An interrupted
-batch (Ctrl-C, SIGTERM, SIGKILL) is continued with ``resume=True``: a
-trailing partial line is dropped, rows are keyed by ``(id, reps)`` and only
-the missing ones are computed. When every row of the batch is in the file,
-it is rewritten once (atomically, temporary file and rename) in cohort
-order.
+``write`` of the chunk's complete lines (made on the worker), then
+``fsync``. An interrupted batch (Ctrl-C, SIGTERM, SIGKILL) is continued
+with ``resume=True``: a trailing partial line is dropped, rows are keyed
+by ``(id, reps)`` and only the missing ones are computed. When every row
+of the batch is in the file, it is rewritten once (atomically, temporary
+file and rename) in cohort order, from the lines already written where
+they are in that order chunk by chunk.
 
 In a script
 -----------
@@ -67,6 +68,7 @@ resume (:mod:`~nrm.frontends.batch_rows`), the work on a worker
 (:mod:`~nrm.frontends.batch_progress`).
 """
 
+import operator
 import os
 import time
 from dataclasses import dataclass, replace
@@ -74,7 +76,7 @@ from pathlib import Path
 
 from nrm.frontends.batch_cohort import (  # the batch's API, re-exported
     COHORT_COLUMNS, MAX_REPS, MAX_SUBJECTS, OPTIONAL_COLUMNS, TABLE1_RANGES, THETA_COLUMNS,
-    UNITS, load_cohort, parse_reps, random_cohort, read_recording, write_cohort,
+    UNITS, checked, load_cohort, parse_reps, random_cohort, read_recording, write_cohort,
 )
 from nrm.frontends.batch_engine import (
     CHUNKS_PER_WORKER, MAX_CHUNK_ROWS, MIN_CHUNK_ROWS, Dask, Serial, chunk_rows, chunks_of,
@@ -85,9 +87,10 @@ from nrm.frontends.batch_progress import Progress
 from nrm.frontends.batch_remote import SCHEDULER_TIMEOUT
 from nrm.frontends.batch_rows import (
     FAILED_PREFIX, FIT_COLUMNS, MAX_MESSAGE, RECORDING_COLUMNS, RESULT_COLUMNS, BatchRow,
-    ResultWriter, check_resume, error_rows, options_note, read_results, result_columns,
-    rewrite_sorted, same_file, with_options_note,
+    ResultWriter, check_resume, error_rows, lines_of, options_note, read_results, result_columns,
+    rewrite_sorted, same_file,
 )
+from nrm.frontends.batch_work import noted_rows
 from nrm.limits import limit
 
 __all__ = [
@@ -229,11 +232,11 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
     else:
         existing, fresh = [], True
     done, todo, bad = _pending(items, reps, existing)
-    new_rows = []
-    engine = _compute(todo, bad, new_rows, method, (fmu, fmu_kind), workers, scheduler,
+    new_rows, blocks = [], []
+    engine = _compute(todo, bad, (new_rows, blocks), method, (fmu, fmu_kind), workers, scheduler,
                       float(scheduler_timeout), progress, reader,
                       (output, columns, fresh, force), noted)
-    ordered = _finish(output, columns, items, reps, existing, done, new_rows)
+    ordered = _finish(output, columns, items, reps, existing, done, (new_rows, blocks))
     if summary is not None:
         summary.append(_summary(ordered, new_rows, engine, started))
     return ordered
@@ -335,7 +338,11 @@ def _earlier_rows(output, cohort, columns, flags, items, reps, asked):
 
 def _pending(items, reps, existing):
     """(the rows kept by key, the subjects to compute with their missing N,
-    the subjects whose row-level error needs no worker)."""
+    the subjects whose row-level error needs no worker). A cohort file's
+    rows still to be checked (:func:`~nrm.frontends.batch_cohort.checked`)
+    go to the workers, which check them, unless none of the subjects can
+    be computed: then they are checked here, and the batch needs neither
+    the FMU nor a worker."""
     # Rows whose computation failed for a reason not the subject's (an older
     # run's infrastructure failure) are computed again.
     done = {(r.id, r.reps): r for r in existing
@@ -345,6 +352,8 @@ def _pending(items, reps, existing):
         missing = tuple(n for n in reps if (item.id, n) not in done)
         if missing:
             todo.append((item, missing))
+    if not any(not it.error and not (it.cells and checked(it).error) for it, _ in todo):
+        todo = [(checked(it), m) for it, m in todo]
     bad = [(it, m) for it, m in todo if it.error]
     return done, [(it, m) for it, m in todo if not it.error], bad
 
@@ -384,13 +393,15 @@ def _engine(workers, scheduler, timeout, bar):
     return Dask(count, scheduler, timeout)
 
 
-def _compute(todo, bad, new_rows, method, fmu, workers, scheduler, timeout, progress, reader,
+def _compute(todo, bad, into, method, fmu, workers, scheduler, timeout, progress, reader,
              results, noted=""):
-    """Compute the pending rows into ``new_rows`` (and the results file, if
-    any: ``results`` is (output, columns, fresh, force); ``fmu`` is (path or None,
-    kind or None)); the rows of recordings carry ``noted`` (the recording
-    options) first in their notes; returns the engine."""
-    recorded = {it.id for it, _ in todo + bad if it.recording} if noted else set()
+    """Compute the pending rows into ``into`` = (the new rows, the blocks): the
+    rows as they arrive, and with a results file each arrival's (rows, their
+    lines) as it was appended there (``results`` is (output, columns,
+    fresh, force); ``fmu`` is (path or None, kind or None)); the rows of
+    recordings carry ``noted`` (the recording options) first in their
+    notes; returns the engine."""
+    new_rows, blocks = into
     output, columns, fresh, force = results
     total = sum(len(m) for _, m in todo) + sum(len(m) for _, m in bad)
     writer = engine = None
@@ -406,19 +417,21 @@ def _compute(todo, bad, new_rows, method, fmu, workers, scheduler, timeout, prog
         if output is not None and (todo or bad or fresh):
             writer = ResultWriter(output, columns, fresh, truncate=force)
 
-        def on_rows(rows, computed=True):
-            rows = [with_options_note(r, noted) if r.id in recorded else r for r in rows]
-            if writer is not None:
-                writer.append(rows)
+        def on_rows(rows, text=None, computed=True):
+            if writer is not None and rows:
+                text = lines_of(rows, columns) if text is None else text
+                writer.append(rows, text)
+                blocks.append((rows, text))
             new_rows.extend(rows)
             bar.update(len(rows), computed=computed)
 
         if bad:
-            on_rows([r for it, m in bad for r in error_rows(it.id, m, it.error)],
-                    computed=False)
+            on_rows([r for it, m in bad for r in noted_rows(error_rows(it.id, m, it.error),
+                                                            it, noted)], computed=False)
         if todo:
             engine.run(chunks_of(todo, engine.chunk, engine.workers, engine.first_chunk),
-                       method, fmu, on_rows, reader)
+                       method, fmu, on_rows, reader, noted,
+                       columns if output is not None else None)
     finally:
         bar.close()
         try:
@@ -430,18 +443,38 @@ def _compute(todo, bad, new_rows, method, fmu, workers, scheduler, timeout, prog
     return engine
 
 
-def _finish(output, columns, items, reps, existing, done, new_rows):
+def _finish(output, columns, items, reps, existing, done, computed):
     """All rows of the batch in cohort order, then N; the results file
     rewritten so when rows were added, or when a resume finds every row
-    there but not in that order (or with duplicates, partial lines)."""
+    there but not in that order (or with duplicates, partial lines).
+    ``computed``: (the new rows, the blocks :func:`_compute` appended)."""
+    new_rows, blocks = computed
     for row in new_rows:
         done[(row.id, row.reps)] = row
     ordered = [done[(it.id, n)] for it in items for n in reps if (it.id, n) in done]
     keys = {(it.id, n) for it in items for n in reps}
     others = [r for r in existing if (r.id, r.reps) not in keys]
     if output is not None and (new_rows or existing != ordered + others):
-        rewrite_sorted(output, columns, ordered + others)
+        rewrite_sorted(output, columns, ordered + others,
+                       None if existing else _sorted_text(blocks, items, ordered))
     return ordered
+
+
+def _sorted_text(blocks, items, ordered):
+    """The lines of ``ordered`` from the lines the blocks were appended with,
+    when the blocks, in the cohort order of their first rows, hold exactly
+    those rows in that order (a chunk's rows are whole subjects in cohort
+    order, then N): no row formatted twice. None when they do not (say, a
+    block of row-level errors spread over the cohort): then the rows are
+    formatted again."""
+    if not blocks:
+        return None
+    order = {it.id: it.order for it in items}
+    blocks = sorted(blocks, key=lambda block: order[block[0][0].id])
+    joined = [row for rows, _ in blocks for row in rows]
+    if len(joined) != len(ordered) or not all(map(operator.is_, joined, ordered)):
+        return None
+    return "".join(text for _, text in blocks)
 
 
 class _Quiet:

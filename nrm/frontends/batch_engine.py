@@ -22,8 +22,8 @@ from nrm.frontends.batch_local import (
 from nrm.frontends.batch_remote import connect
 from nrm.frontends.batch_rows import FAILED_PREFIX, error_rows
 from nrm.frontends.batch_work import (
-    compute_chunk, compute_packed, dask_teardown, describe, infrastructure, pack_work,
-    unpack_rows, worker_version,
+    compute_chunk, compute_packed, dask_teardown, describe, infrastructure, noted_rows,
+    PROTOCOL, pack_work, unpack_rows, worker_version,
 )
 
 #: Chunk rule: about this many chunks per worker ...
@@ -58,9 +58,9 @@ class Serial:
 
     workers = 1
 
-    def run(self, chunks, method, fmu, on_rows, reader):
+    def run(self, chunks, method, fmu, on_rows, reader, noted="", columns=None):
         for work in chunks:
-            on_rows(compute_chunk(with_recordings(work, reader), method, *fmu))
+            on_rows(compute_chunk(with_recordings(work, reader), method, *fmu, None, noted))
 
     def close(self):
         pass
@@ -111,12 +111,13 @@ class Dask:
         except Exception as e:
             raise RuntimeError(f"the workers of {where} cannot run nrm (install nrm "
                                f"{nrm.__version__} there): {describe(e)}") from None
-        other = sorted({v for v in versions.values() if v != nrm.__version__})
+        ours = (nrm.__version__, PROTOCOL)
+        other = sorted({_shown(v) for v in versions.values() if tuple(_listed(v)) != ours})
         if other:
             raise RuntimeError(f"the workers of {where} have nrm {', '.join(other)}, this "
-                               f"is nrm {nrm.__version__}; install the same version")
+                               f"is nrm {_shown(ours)}; install the same version")
 
-    def run(self, chunks, method, fmu, on_rows, reader):
+    def run(self, chunks, method, fmu, on_rows, reader, noted="", columns=None):
         from dask.distributed import as_completed
 
         window = 2 * self.workers + 2
@@ -128,7 +129,7 @@ class Dask:
         def submit(work):
             count[0] += 1
             future = self.client.submit(compute_packed, pack_work(work), method, *fmu,
-                                        self.scratch, pure=False,
+                                        self.scratch, noted, columns, pure=False,
                                         key=f"nrm-batch-{token}-{count[0]}")
             pending[future] = work
             done.add(future)
@@ -145,7 +146,7 @@ class Dask:
             for future in done:
                 work = pending.pop(future)
                 try:
-                    rows = unpack_rows(future.result())
+                    rows, text = unpack_rows(future.result())
                 except Exception as e:
                     # A lost connection or a cancelled task is nobody's subject; a
                     # chunk whose workers died may hold one that kills them.
@@ -161,9 +162,11 @@ class Dask:
                             f"the dask cluster failed while computing {which} "
                             f"({' '.join(describe(e).split())}); the finished rows "
                             "are kept: continue with --resume") from None
-                    rows = error_rows(item.id, reps, f"{FAILED_PREFIX} {describe(e)}")
+                    rows = noted_rows(error_rows(item.id, reps, f"{FAILED_PREFIX} {describe(e)}"),
+                                      item, noted)
+                    text = None
                 future.release()
-                on_rows(rows)
+                on_rows(rows, text)
                 for work in source:
                     submit(with_recordings(work, reader))
                     break
@@ -220,6 +223,18 @@ class Dask:
                     restore = getattr(self, "restore_logs", None)
                     if restore is not None:
                         restore()
+
+
+def _listed(version):
+    """A worker's :func:`worker_version` answer as a list (an older worker's: the
+    version text alone)."""
+    return [version] if isinstance(version, str) else list(version)
+
+
+def _shown(version):
+    """A worker's :func:`worker_version` answer as text, e.g. ``0.1.0 (batch protocol 2)``."""
+    parts = _listed(version)
+    return f"{parts[0]} (batch protocol {parts[1] if len(parts) > 1 else 1})"
 
 
 def with_recordings(work, reader):

@@ -118,7 +118,9 @@ def cell_text(value):
     return str(value)
 
 
-def _lines(rows, columns):
+def lines_of(rows, columns):
+    """The results file's lines of ``rows`` (with their line ends), in the
+    order of ``columns``."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     for row in rows:
@@ -207,9 +209,11 @@ class ResultWriter:
             view = view[n:]
         os.fsync(self.fd)
 
-    def append(self, rows):
+    def append(self, rows, text=None):
+        """Append ``rows``: ``text`` when given (their lines, as
+        :func:`lines_of` makes them for these columns, e.g. on a worker)."""
         if rows:
-            self._write(_lines(rows, self.columns))
+            self._write(lines_of(rows, self.columns) if text is None else text)
 
     def close(self):
         if self.fd is not None:
@@ -217,8 +221,9 @@ class ResultWriter:
             self.fd = None
 
 
-def rewrite_sorted(path, columns, rows):
-    """All rows in cohort order, atomically (:func:`nrm.frontends.output.atomic_outputs`:
+def rewrite_sorted(path, columns, rows, text=None):
+    """All rows in cohort order (``text``: their lines, when already made by
+    :func:`lines_of`), atomically (:func:`nrm.frontends.output.atomic_outputs`:
     a temporary file with a random name in the same folder, fsync, rename,
     fsync of the folder, SIGINT/SIGTERM held during the rename). A symbolic
     link stays a link (its target is rewritten) and the file keeps its mode.
@@ -237,7 +242,7 @@ def rewrite_sorted(path, columns, rows):
         with atomic_outputs([path]) as (tmp,):
             with open(tmp, "x", newline="", encoding="utf-8") as f:
                 f.write(",".join(columns) + "\n")
-                f.write(_lines(rows, columns))
+                f.write(lines_of(rows, columns) if text is None else text)
             if mode is not None:
                 os.chmod(tmp, mode)
     except CliError as e:             # a full disk, a quota: the rows are in the old file
