@@ -166,15 +166,19 @@ def test_workers_of_another_batch_protocol_are_refused_before_any_chunk(tmp_path
     from dask.distributed import Client, LocalCluster
 
     import nrm
+    from nrm.frontends import batch_local
     from nrm.frontends.batch_work import PROTOCOL
 
     assert PROTOCOL == 2
     preload = tmp_path / "older_worker.py"
     preload.write_text(PRELOAD.format(patch=patch))
     path = write(cohort(4, seed=33), tmp_path / "cohort.csv")
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
-                      dashboard_address=None, preload=[str(preload)]) as cluster, \
-            Client(cluster) as client:
+    with batch_local.fast_worker_start():
+        cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=50,
+                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                               preload=[str(preload)])
+    with cluster, Client(cluster) as client:
         with pytest.raises(RuntimeError) as caught:
             run_batch(path, reps=1, method="closed-form", scheduler=client,
                       output=tmp_path / "results.csv")
