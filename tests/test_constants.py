@@ -54,13 +54,15 @@ def test_the_fmus_defaults_take_table2():
     finally:
         for _ in range(3):
             sys.path.pop(0)
-    h, m = limit("h_S").default, limit("m_P").default
+    h, m, t_fat = limit("h_S").default, limit("m_P").default, limit("T_fat").default
+    assert limit("T_rec").default == 0.0       # 0: Table 2's 10 T_fat
     for model, expected in (
             (lumbar, {"Theta_total": 0.26 * m * h ** 2, "r_load_eff": 0.22 * h, "r_L": 0.065,
                       "A1": 20 * math.pi / 180, "Omega": math.pi / 2, "fl_bar": 1.0,
-                      "fv_bar": 0.9}),
+                      "fv_bar": 0.9, "T_rec_eff": 10 * t_fat}),
             (controller, {"Theta": 0.26 * m * h ** 2, "A1": 20 * math.pi / 180,
-                          "Omega": math.pi / 2, "fl_bar": 1.0, "fv_bar": 0.9})):
+                          "Omega": math.pi / 2, "fl_bar": 1.0, "fv_bar": 0.9,
+                          "T_rec_eff": 10 * t_fat})):
         starts = {v.name: v.default for v in model.VARIABLES}
         for name, value in expected.items():
             assert starts[name] == pytest.approx(value, rel=1e-15), (model.__name__, name)

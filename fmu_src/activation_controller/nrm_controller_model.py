@@ -37,7 +37,7 @@ the LumbarExtensor's :mod:`nrm_lumbar_physics`, shipped with this FMU.
 
 import math
 
-from nrm_limits import T_REC_PER_T_FAT, effective_T_rec, table2_theta
+from nrm_limits import effective_T_rec, table2_theta
 from nrm_limits import default as _default, fmu_range as _range, limit as _limit
 from nrm_fmi_common import ModelBase, ModelError, Var, check_range
 from nrm_lumbar_physics import (
@@ -139,7 +139,8 @@ VARIABLES = [
         "false from any rejected call until fmi2Reset; the Real outputs are "
         "then NaN, reps and stop_cause -1 [1]"),
     # Last, so that the value references of the variables before stay as they were.
-    Var("T_rec_eff", "calculated", "Real", T_REC_PER_T_FAT * 6.99, "s",
+    Var("T_rec_eff", "calculated", "Real",
+        effective_T_rec(_default("T_fat"), _default("T_rec")), "s",
         "Nominal recovery time constant used: T_rec, or 10 T_fat (Table 2)"),
 ]
 

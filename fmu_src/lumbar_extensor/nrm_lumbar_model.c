@@ -73,8 +73,8 @@ static double pmax(double a, double b) { return b > a ? b : a; }   /* Python's m
 static void derived_parameters(double *v, double *theta_total, double *r_load_eff) {
     double theta, r_load;
     v[V_T_rec_eff] = v[V_T_rec] > 0.0 ? v[V_T_rec] : NRM_T_REC_PER_T_FAT * v[V_T_fat];
-    theta = v[V_Theta] > 0.0 ? v[V_Theta] : 0.26 * v[V_m_P] * pow(v[V_h_S], 2.0);
-    r_load = v[V_r_load] > 0.0 ? v[V_r_load] : 0.22 * v[V_h_S];
+    theta = v[V_Theta] > 0.0 ? v[V_Theta] : NRM_THETA_PER_M_P_H_S2 * v[V_m_P] * pow(v[V_h_S], 2.0);
+    r_load = v[V_r_load] > 0.0 ? v[V_r_load] : NRM_R_LOAD_PER_H_S * v[V_h_S];
     *theta_total = theta + v[V_Theta_device];
     *r_load_eff = r_load;
 }

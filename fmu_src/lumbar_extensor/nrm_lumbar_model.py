@@ -27,7 +27,7 @@ the reference motion, repetitions and the mode 3 grid count from there, and
 
 import math
 
-from nrm_limits import T_REC_PER_T_FAT, effective_T_rec, table2_r_load, table2_theta
+from nrm_limits import effective_T_rec, table2_r_load, table2_theta
 from nrm_limits import default as _default, fmu_range as _range, limit as _limit
 from nrm_fmi_common import ModelBase, ModelError, Var, fmt_bound as _fmt
 from nrm_lumbar_states import DYNAMIC, INVERSE, ISOMETRIC, MIN_SUBSTEP, LumbarStateChecks
@@ -220,7 +220,8 @@ VARIABLES = [
         "false from any rejected call until fmi2Reset; the Real outputs are "
         "then NaN and reps -1 [1]"),
     # Last, so that the value references of the variables before stay as they were.
-    Var("T_rec_eff", C, "Real", T_REC_PER_T_FAT * 6.99, "s",
+    Var("T_rec_eff", C, "Real", effective_T_rec(_default("T_fat"), _default("T_rec")),
+        "s",
         "Recovery time constant used by the model: T_rec, or 10 T_fat (Table 2)"),
 ]
 
