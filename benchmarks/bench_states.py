@@ -36,7 +36,7 @@ def main(argv=None):
         print(f"{'mode':>4} {'SetFMUstate us':>15} {'DeSerialize us':>15} "
               f"{'start us':>9} {'set/start':>10} {'deser/start':>12}")
         for mode in (3, 1):
-            values = {"mode": mode, "m": 30.0, "a": 0.3}
+            values = {"mode": mode, "m": 30.0, **({"a": 0.3} if mode == 1 else {})}
             session.start(values)
             session.step(1.0)
             state = session.get_state()
