@@ -272,20 +272,24 @@ def native3_dir(tmp_path_factory, fmu_path, trainer_path, controller_path):
 
 
 @pytest.fixture(scope="session")
-def native_rebuild(tmp_path_factory, fmu_path, trainer_path, controller_path):
-    """The native FMUs built a second time, from the same sources and twins,
-    once per run for all workers: what the byte-identity tests compare with
-    ``native_dir`` and ``native3_dir``. The three FMI 2.0 ones are made as
-    ``native_dir`` makes them and LumbarExtensor's FMI 3.0 and Model
-    Exchange ones as ``native3_dir`` does, each in a fresh process (no
-    object of the first builds is reused); laid out as dist/native/."""
-    from nrm.fmi import native_build, native_fmi3
-    twins = dict(zip(FMU_NAMES, (fmu_path, trainer_path, controller_path)))
+def native_rebuild(tmp_path_factory):
+    """The native FMUs built a second time by ``build_fmu.py --native`` (its
+    own Python twins, one object store shared by every variant), once per
+    run for all workers: what the byte-identity tests compare with
+    ``native_dir`` and ``native3_dir``, which are built model by model in
+    other processes; laid out as dist/native/."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
 
     def make(folder):
-        native_build.build_all_in_subprocess(folder, twins=twins)
-        native_fmi3.build_in_subprocess(folder, names=["LumbarExtensor"],
-                                        twins={"LumbarExtensor": fmu_path})
+        dist = folder.parent / (folder.name + "-dist")
+        run = subprocess.run([sys.executable, str(root / "build_fmu.py"), "--native",
+                              "--dist", str(dist)], capture_output=True, text=True, cwd=root)
+        assert run.returncode == 0, run.stderr
+        (dist / "native").rename(folder)
     return built_once(tmp_path_factory, "rebuild/native", make)
 
 
@@ -360,15 +364,21 @@ def comma_locale(tmp_path_factory):
     def make(folder):
         folder.mkdir(exist_ok=True)
         localedef = shutil.which("localedef")
-        done = localedef is not None and subprocess.run(
-            [localedef, "-i", "de_DE", "-f", "UTF-8", str(folder / "de_DE.UTF-8")],
-            capture_output=True).returncode == 0
-        (folder / "compiled.txt").write_text("yes" if done else "no")
+        if localedef is None or not os.path.exists("/usr/share/i18n/locales/de_DE"):
+            (folder / "compiled.txt").write_text("no")
+            return
+        run = subprocess.run([localedef, "-i", "de_DE", "-f", "UTF-8",
+                              str(folder / "de_DE.UTF-8")], capture_output=True, text=True)
+        # localedef with its sources must work: its failure is the test's.
+        (folder / "compiled.txt").write_text("yes" if run.returncode == 0 else
+                                             f"failed: {run.stderr.strip()}")
 
     folder = built_once(tmp_path_factory, "locale", make)
-    if (folder / "compiled.txt").read_text() != "yes":
+    said = (folder / "compiled.txt").read_text()
+    if said == "no":
         pytest.skip("needs localedef and the de_DE locale source (glibc's locales data, "
                     "Debian package locales)")
+    assert said == "yes", f"localedef de_DE.UTF-8 {said}"
     return folder
 
 

@@ -184,6 +184,7 @@ def test_workers_of_another_batch_protocol_are_refused_before_any_chunk(tmp_path
                       output=tmp_path / "results.csv")
     said = str(caught.value)
     assert f"have nrm {nrm.__version__} ({shown})" in said, said
-    assert f"this is nrm {nrm.__version__} (batch protocol 2); install the same version" \
-        in said, said
+    assert f"this is nrm {nrm.__version__} (batch protocol 2); another build of the same " \
+        "version, whose batch tasks differ: install this nrm there" in said, said
+    assert said.startswith("the workers tcp://127.0.0.1:"), said
     assert not (tmp_path / "results.csv").exists()

@@ -29,12 +29,13 @@ from batch_support import (
 
 @pytest.mark.parametrize("how", ["SIGTERM", "Ctrl-C"])
 def test_a_signal_in_process_stops_the_batch_and_resume_completes(how, tmp_path):
-    # 50 subjects x 20 N: after the first chunk (120 rows) some 880 rows of
-    # simulations are left for the signal to land in.
-    rows = cohort(50, seed=21)
+    # 150 subjects x 20 N: after the first chunk some 0.8 s of simulations
+    # are left for the signal to land in (50 left about 0.2 s: too little
+    # margin on a busy machine).
+    rows = cohort(150, seed=21)
     cohort_file = write(rows, tmp_path / "cohort.csv")
     out = tmp_path / "results.csv"
-    total = 50 * 20
+    total = 150 * 20
     args = ("batch", cohort_file, "-o", out, "--reps", "1-20", "--workers", "0",
             "--method", "simulate")
     proc = start(nrm_command(*args))
@@ -68,7 +69,7 @@ def test_a_signal_in_process_stops_the_batch_and_resume_completes(how, tmp_path)
     pairs = as_pairs(after)                       # asserts no duplicates
     assert set(pairs) == {(r["id"], n) for r in rows for n in range(1, 21)}
     assert all(r["status"] == "ok" for r in after)
-    sample = rows[::17]                           # three subjects
+    sample = rows[::50]                           # three subjects
     assert {k: v for k, v in pairs.items() if k[0] in {r["id"] for r in sample}} == \
         serial(sample, range(1, 21), method="simulate")
 

@@ -253,11 +253,12 @@ def test_binaries_need_only_the_c_runtime(native3_dir, tmp_path):
 
 
 def test_rebuild_is_byte_identical(native3_dir, native_rebuild):
-    """LumbarExtensor's FMI 3.0 co-simulation and Model Exchange (FMI 2.0 and
-    3.0) FMUs built again give the same bytes."""
+    """The FMI 3.0 co-simulation and Model Exchange (FMI 2.0 and 3.0) FMUs of
+    every model built again by ``build_fmu.py --native`` (objects shared by
+    all variants) give the same bytes as built model by model."""
     again = sorted(p.relative_to(native_rebuild) for p in native_rebuild.glob("*/**/*.fmu"))
-    assert [str(p) for p in again] == ["fmi3/LumbarExtensor.fmu", "fmi3/me/LumbarExtensor.fmu",
-                                       "me/LumbarExtensor.fmu"]
+    first = sorted(p.relative_to(native3_dir) for p in native3_dir.glob("*/**/*.fmu"))
+    assert again == first and len(again) == 9, (again, first)
     for rel in again:
         assert (native_rebuild / rel).read_bytes() == (native3_dir / rel).read_bytes(), rel
 

@@ -74,8 +74,12 @@ def ar1_filter(x, rho, block=AR1_BLOCK):
     C, but importing scipy.signal, which imports scipy.stats, takes about
     half a second of every command that fits a recording). Agrees with the
     sample-by-sample recursion to rounding (tests/test_uncertainty.py).
+    A NaN or inf spreads over its whole block (forwards and backwards),
+    where the recursion spreads it forwards only: finite input only.
     """
     x = np.asarray(x, dtype=float)
+    if x.ndim != 2:
+        raise ValueError(f"x has shape {x.shape}; allowed: (n, p), samples along the first axis")
     n = x.shape[0]
     size = min(n, block)
     i = np.arange(size)

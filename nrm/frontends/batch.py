@@ -340,9 +340,10 @@ def _pending(items, reps, existing):
     """(the rows kept by key, the subjects to compute with their missing N,
     the subjects whose row-level error needs no worker). A cohort file's
     rows still to be checked (:func:`~nrm.frontends.batch_cohort.checked`)
-    go to the workers, which check them, unless none of the subjects can
-    be computed: then they are checked here, and the batch needs neither
-    the FMU nor a worker."""
+    go to the workers, which check them, unless every subject has an error
+    the cohort shows (a recording is read only as its chunk goes out):
+    then they are checked here, and the batch needs neither the FMU nor a
+    worker."""
     # Rows whose computation failed for a reason not the subject's (an older
     # run's infrastructure failure) are computed again.
     done = {(r.id, r.reps): r for r in existing

@@ -112,10 +112,16 @@ class Dask:
             raise RuntimeError(f"the workers of {where} cannot run nrm (install nrm "
                                f"{nrm.__version__} there): {describe(e)}") from None
         ours = (nrm.__version__, PROTOCOL)
-        other = sorted({_shown(v) for v in versions.values() if tuple(_listed(v)) != ours})
-        if other:
-            raise RuntimeError(f"the workers of {where} have nrm {', '.join(other)}, this "
-                               f"is nrm {_shown(ours)}; install the same version")
+        odd = {w: v for w, v in versions.items() if tuple(_listed(v)) != ours}
+        if odd:
+            named = ", ".join(sorted(odd)[:3]) + (" and others" if len(odd) > 3 else "")
+            other = sorted({_shown(v) for v in odd.values()})
+            same = all(_listed(v)[0] == nrm.__version__ for v in odd.values())
+            raise RuntimeError(
+                f"the workers {named} of {where} have nrm {', '.join(other)}, this is nrm "
+                f"{_shown(ours)}; " + ("another build of the same version, whose batch tasks "
+                                      "differ: install this nrm there" if same else
+                                      "install the same version"))
 
     def run(self, chunks, method, fmu, on_rows, reader, noted="", columns=None):
         from dask.distributed import as_completed
