@@ -147,6 +147,16 @@ def _release_alone():
 
 
 @pytest.fixture(autouse=True)
+def reap_spawned():
+    """After each test, the processes it started at once (tests/spawned.py)
+    and left running, because an assertion failed before their turn, are
+    killed and reaped: none outlives its test."""
+    yield
+    from spawned import reap
+    reap()
+
+
+@pytest.fixture(autouse=True)
 def alone_if_timed(request, tmp_path_factory):
     """Under xdist, a test of ``RUN_ALONE`` holds the run's lock exclusively
     (until the next test is no such test: :func:`pytest_runtest_teardown`)

@@ -25,6 +25,8 @@ import tempfile
 import textwrap
 from pathlib import Path
 
+from spawned import spawned
+
 LIBCOSIM = textwrap.dedent("""
     import gc, json, sys
     from libcosimpy.CosimExecution import CosimExecution
@@ -115,8 +117,9 @@ def start_driver(driver, spec, folder, timeout=600):
     env["TMPDIR"] = str(folder)
     out, err = folder / "driver.stdout", folder / "driver.stderr"
     with open(out, "w") as stdout, open(err, "w") as stderr:
-        proc = subprocess.Popen([sys.executable, str(script), json.dumps(spec)], stdout=stdout,
-                                stderr=stderr, text=True, env=env, cwd=folder)
+        proc = spawned(subprocess.Popen([sys.executable, str(script), json.dumps(spec)],
+                                        stdout=stdout, stderr=stderr, text=True, env=env,
+                                        cwd=folder))
 
     def result():
         try:

@@ -18,6 +18,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from spawned import spawned
+
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "couple_trainer_fmpy.py"
 
 # Person 2 of the paper with h_S = 0.68 m, m_P = 60 kg and Table 2, written
@@ -51,7 +53,7 @@ def run_examples(native_fmu_path, tmp_path, *arg_lists):
 
 def start_examples(native_fmu_path, tmp_path, *arg_lists):
     """:func:`run_examples` started: ``results()`` waits for them."""
-    first = len(list(tmp_path.glob("run*.csv")))
+    first = len(list(tmp_path.glob("run*.stdout")))     # made at once, unlike the CSVs
     runs = []
     for i, args in enumerate(arg_lists):
         out = tmp_path / f"run{first + i}.csv"
@@ -60,7 +62,8 @@ def start_examples(native_fmu_path, tmp_path, *arg_lists):
         stdout, stderr = (tmp_path / f"run{first + i}.{s}" for s in ("stdout", "stderr"))
         with open(stdout, "w") as o, open(stderr, "w") as e:   # files: no pipe to fill
             runs.append((cmd, out, stdout, stderr,
-                         subprocess.Popen(cmd, stdout=o, stderr=e, text=True, cwd=tmp_path)))
+                         spawned(subprocess.Popen(cmd, stdout=o, stderr=e, text=True,
+                                                  cwd=tmp_path))))
 
     def results():
         done = []

@@ -40,6 +40,7 @@ import pytest
 from nrm.fmi.session import FmuError, FmuSession
 from fmu_src.common import nrm_limits
 from fmu_state_helpers import assert_round_trip, saved_bytes
+from spawned import spawned
 
 NAME = "LumbarExtensor"
 #: Outputs agree to this fraction of their range over the run (see above).
@@ -585,7 +586,7 @@ def test_ssp_packages_over_the_native_fmus(native_fmu_path, native_trainer_path,
     def started(args, name):
         """``args`` run as its own process (several at once), output in files."""
         with open(tmp_path / f"{name}.out", "w") as o, open(tmp_path / f"{name}.err", "w") as e:
-            return subprocess.Popen(args, stdout=o, stderr=e, text=True, env=env), name
+            return spawned(subprocess.Popen(args, stdout=o, stderr=e, text=True, env=env)), name
 
     def finished(run):
         proc, name = run
