@@ -157,7 +157,7 @@ def dask_setup(worker):
 
 @pytest.mark.parametrize("patch, shown", [
     ("work.worker_version = lambda: __import__('nrm').__version__", "batch protocol 1"),
-    ("work.PROTOCOL = work.PROTOCOL + 1", "batch protocol 3")],
+    ("work.PROTOCOL = work.PROTOCOL + 1", "batch protocol 4")],
     ids=["an-older-build", "another-protocol"])
 def test_workers_of_another_batch_protocol_are_refused_before_any_chunk(tmp_path, patch,
                                                                          shown):
@@ -169,7 +169,7 @@ def test_workers_of_another_batch_protocol_are_refused_before_any_chunk(tmp_path
     from nrm.frontends import batch_local
     from nrm.frontends.batch_work import PROTOCOL
 
-    assert PROTOCOL == 2
+    assert PROTOCOL == 3
     preload = tmp_path / "older_worker.py"
     preload.write_text(PRELOAD.format(patch=patch))
     path = write(cohort(4, seed=33), tmp_path / "cohort.csv")
@@ -184,7 +184,51 @@ def test_workers_of_another_batch_protocol_are_refused_before_any_chunk(tmp_path
                       output=tmp_path / "results.csv")
     said = str(caught.value)
     assert f"have nrm {nrm.__version__} ({shown})" in said, said
-    assert f"this is nrm {nrm.__version__} (batch protocol 2); another build of the same " \
+    assert f"this is nrm {nrm.__version__} (batch protocol 3); another build of the same " \
         "version, whose batch tasks differ: install this nrm there" in said, said
     assert said.startswith("the workers tcp://127.0.0.1:"), said
     assert not (tmp_path / "results.csv").exists()
+
+
+OLDER_TASKS = """
+import nrm.frontends.batch_work as work
+
+
+def compute_packed(blob, method, sha, data, scratch=None):     # an older build's form
+    raise AssertionError("not reached: the arguments do not fit")
+
+
+def dask_setup(worker):
+    work.compute_packed = compute_packed
+"""
+
+
+@pytest.mark.parametrize("form", ["older", "newer"])
+def test_a_worker_of_another_build_during_the_batch_stops_it_rows_kept(tmp_path, form):
+    """A worker that joined after the check (here: one that answers the check
+    as this build but takes its tasks in another form) fails no subject: the
+    batch stops with one message, and nothing is written as a row's error."""
+    from dask.distributed import Client, LocalCluster
+
+    from nrm.frontends import batch_local
+
+    preload = tmp_path / "other_build.py"
+    preload.write_text(OLDER_TASKS if form == "older" else
+                       PRELOAD.format(patch="work.PROTOCOL = work.PROTOCOL + 1; "
+                                      "work.worker_version = lambda: (__import__('nrm')"
+                                      ".__version__, work.PROTOCOL - 1)"))
+    path = write(cohort(6, seed=34), tmp_path / "cohort.csv")
+    out = tmp_path / "results.csv"
+    with batch_local.fast_worker_start():
+        cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=50,
+                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                               preload=[str(preload)])
+    with cluster, Client(cluster) as client:
+        with pytest.raises(RuntimeError) as caught:
+            run_batch(path, reps=1, method="closed-form", scheduler=client, output=out)
+    said = str(caught.value)
+    assert said.startswith("a worker of another build of nrm joined the dask cluster "
+                           "during the batch ("), said
+    assert "continue with --resume" in said and "\n" not in said
+    assert out.read_text().count("\n") == 1           # the header; no row became an error

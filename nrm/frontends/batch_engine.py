@@ -23,6 +23,7 @@ from nrm.frontends.batch_remote import connect
 from nrm.frontends.batch_rows import FAILED_PREFIX, error_rows
 from nrm.frontends.batch_work import (
     compute_chunk, compute_packed, dask_teardown, describe, infrastructure, noted_rows,
+    other_build,
     PROTOCOL, pack_work, unpack_rows, worker_version,
 )
 
@@ -135,7 +136,8 @@ class Dask:
         def submit(work):
             count[0] += 1
             future = self.client.submit(compute_packed, pack_work(work), method, *fmu,
-                                        self.scratch, noted, columns, pure=False,
+                                        self.scratch, noted, columns, protocol=PROTOCOL,
+                                        pure=False,
                                         key=f"nrm-batch-{token}-{count[0]}")
             pending[future] = work
             done.add(future)
@@ -164,6 +166,12 @@ class Dask:
                     item, reps, _ = work[0]
                     if infrastructure(e):   # not the subject's fault: stop, resume later
                         which = f"subject {item.id!r}" + (" and others" if len(work) > 1 else "")
+                        if other_build(e):
+                            raise RuntimeError(
+                                "a worker of another build of nrm joined the dask cluster "
+                                f"during the batch ({' '.join(describe(e).split())}); stop "
+                                "it or install this nrm there; the finished rows are kept: "
+                                "continue with --resume") from None
                         raise RuntimeError(
                             f"the dask cluster failed while computing {which} "
                             f"({' '.join(describe(e).split())}); the finished rows "

@@ -56,11 +56,27 @@ def _session_of(sha, data, scratch=None):
 def infrastructure(e):
     """Whether a chunk's exception is the cluster's failure, not the subject's:
     a worker killed (dask's KilledWorker), a cancelled task, a lost
-    connection or scheduler (OSError: CommClosedError, TimeoutError), no memory."""
+    connection or scheduler (OSError: CommClosedError, TimeoutError), no
+    memory, or a worker of another build (:func:`other_build`)."""
     from concurrent.futures import CancelledError
-    return (isinstance(e, (CancelledError, OSError, MemoryError))
+    return (isinstance(e, (CancelledError, OSError, MemoryError)) or other_build(e)
             or type(e).__name__ in ("KilledWorker", "FutureCancelledError",
                                     "FuturesCancelledError", "CommClosedError"))
+
+
+class OtherBuild(RuntimeError):
+    """A chunk's task asked for another :data:`PROTOCOL` than this worker's."""
+
+
+def other_build(e):
+    """Whether a chunk's exception says that its worker runs another build of
+    nrm: this build's :class:`OtherBuild`, or an older build's
+    ``compute_packed`` refusing the task's arguments (Python's own
+    ``compute_packed() takes ...`` / ``got an unexpected keyword``), which
+    no subject can cause. Such a worker joined after the check of the
+    workers (:func:`worker_version`)."""
+    return (type(e).__name__ == "OtherBuild"
+            or (isinstance(e, TypeError) and str(e).startswith("compute_packed()")))
 
 
 def describe(e):
@@ -167,11 +183,16 @@ def pack_work(work):
     return pickle.dumps(work, protocol=pickle.HIGHEST_PROTOCOL)
 
 
-def compute_packed(blob, method, sha, data, scratch=None, noted="", columns=None):
+def compute_packed(blob, method, sha, data, scratch=None, noted="", columns=None, *,
+                   protocol=None):
     """Run on a worker: :func:`compute_chunk` of the chunk packed in ``blob``.
     Its rows come back as one blob (:func:`unpack_rows`) of plain tuples and,
     with ``columns``, their lines of the results file, made here so that
-    the client only writes them."""
+    the client only writes them. ``protocol``: the client's
+    :data:`PROTOCOL`; another one is :class:`OtherBuild`."""
+    if protocol != PROTOCOL:
+        raise OtherBuild(f"this worker's nrm batch protocol is {PROTOCOL}, the task's "
+                         f"{protocol}")
     rows = compute_chunk(pickle.loads(blob), method, sha, data, scratch, noted)
     text = lines_of(rows, columns) if columns is not None else None
     return pickle.dumps(([tuple(getattr(r, f) for f in _ROW_FIELDS) for r in rows], text),
@@ -253,7 +274,7 @@ def dask_teardown(worker):
 #: The form of a chunk's task and result (:func:`compute_packed`): a client
 #: sends chunks only to workers of the same nrm version and protocol. Raise
 #: it whenever the task's arguments or the result blob change.
-PROTOCOL = 2
+PROTOCOL = 3
 
 
 def worker_version():
