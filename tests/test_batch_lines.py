@@ -232,3 +232,64 @@ def test_a_worker_of_another_build_during_the_batch_stops_it_rows_kept(tmp_path,
                            "during the batch ("), said
     assert "continue with --resume" in said and "\n" not in said
     assert out.read_text().count("\n") == 1           # the header; no row became an error
+
+
+SWALLOWED = """
+import gc, os, signal, sys
+from nrm.frontends import batch_rows
+from nrm.frontends.batch import run_batch
+
+armed = []
+
+
+def swallow(phase, info):        # as dask's GC diagnosis: its exceptions are ignored
+    if phase == "start" and armed:
+        armed.clear()
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(1000):    # the handler runs here, its KeyboardInterrupt is lost
+            pass
+
+
+append = batch_rows.ResultWriter.append
+
+
+def first_then_collect(self, rows, text=None):
+    append(self, rows, text)
+    if not hasattr(first_then_collect, "done"):
+        first_then_collect.done = True
+        armed.append(1)
+        gc.collect()             # in the main thread, like a collection there
+        print("swallowed", not armed, flush=True)
+
+
+if __name__ == "__main__":
+    gc.callbacks.append(swallow)
+    batch_rows.ResultWriter.append = first_then_collect
+    try:
+        run_batch(sys.argv[1], reps=(1, 2, 3), method="simulate", workers=2,
+                  output=sys.argv[2])
+    except KeyboardInterrupt:
+        print("interrupted", flush=True)
+        sys.exit(3)
+    print("completed", flush=True)
+"""
+
+
+def test_a_ctrl_c_whose_exception_was_swallowed_still_stops_the_batch(tmp_path):
+    """A Ctrl-C landing in code that ignores exceptions (a local scheduler's
+    garbage-collection callback in the command's main thread) stops the
+    batch at the next chunk, instead of being lost."""
+    import subprocess
+    import sys
+
+    from batch_support import REPO, data_lines
+
+    script = tmp_path / "swallowed.py"
+    script.write_text(SWALLOWED)
+    path = write(cohort(300, seed=35), tmp_path / "cohort.csv")
+    out = tmp_path / "results.csv"
+    run = subprocess.run([sys.executable, str(script), str(path), str(out)], cwd=REPO,
+                         capture_output=True, text=True, timeout=300)
+    assert "swallowed True" in run.stdout, run.stdout + run.stderr
+    assert run.returncode == 3 and "interrupted" in run.stdout, run.stdout + run.stderr
+    assert 0 < data_lines(out) < 900

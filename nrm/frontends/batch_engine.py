@@ -23,7 +23,7 @@ from nrm.frontends.batch_remote import connect
 from nrm.frontends.batch_rows import FAILED_PREFIX, error_rows
 from nrm.frontends.batch_work import (
     compute_chunk, compute_packed, dask_teardown, describe, infrastructure, noted_rows,
-    other_build,
+    other_build, raise_if_interrupted, watch_signals,
     PROTOCOL, pack_work, unpack_rows, worker_version,
 )
 
@@ -150,47 +150,34 @@ class Dask:
         stop = threading.Event()
         threading.Thread(target=self._watch, args=(stop,), name="nrm-batch-watch",
                          daemon=True).start()
-        try:
-            for future in done:
-                work = pending.pop(future)
-                try:
-                    rows, text = unpack_rows(future.result())
-                except Exception as e:
-                    # A lost connection or a cancelled task is nobody's subject; a
-                    # chunk whose workers died may hold one that kills them.
-                    lost = infrastructure(e) and type(e).__name__ != "KilledWorker"
-                    if len(work) > 1 and not lost:      # rerun subject by subject
-                        for single in work:
-                            submit([single])
-                        continue
-                    item, reps, _ = work[0]
-                    if infrastructure(e):   # not the subject's fault: stop, resume later
-                        which = f"subject {item.id!r}" + (" and others" if len(work) > 1 else "")
-                        if other_build(e):
-                            raise RuntimeError(
-                                "a worker of another build of nrm joined the dask cluster "
-                                f"during the batch ({' '.join(describe(e).split())}); stop "
-                                "it or install this nrm there; the finished rows are kept: "
-                                "continue with --resume") from None
-                        raise RuntimeError(
-                            f"the dask cluster failed while computing {which} "
-                            f"({' '.join(describe(e).split())}); the finished rows "
-                            "are kept: continue with --resume") from None
-                    rows = noted_rows(error_rows(item.id, reps, f"{FAILED_PREFIX} {describe(e)}"),
-                                      item, noted)
-                    text = None
-                future.release()
-                on_rows(rows, text)
-                for work in source:
-                    submit(with_recordings(work, reader))
-                    break
-        finally:
-            stop.set()
-            for future in pending:
-                try:
-                    future.cancel()
-                except Exception:      # the client is gone with its scheduler
-                    break
+        # A Ctrl-C or SIGTERM whose exception was swallowed where it landed (a
+        # local scheduler's garbage-collection callback runs in this thread and
+        # ignores exceptions) is raised again as the next chunk arrives.
+        with watch_signals():
+            try:
+                for future in done:
+                    raise_if_interrupted()
+                    work = pending.pop(future)
+                    try:
+                        rows, text = unpack_rows(future.result())
+                    except Exception as e:
+                        rows, text = _failed(e, work, noted), None
+                        if rows is None:                    # rerun subject by subject
+                            for single in work:
+                                submit([single])
+                            continue
+                    future.release()
+                    on_rows(rows, text)
+                    for work in source:
+                        submit(with_recordings(work, reader))
+                        break
+            finally:
+                stop.set()
+                for future in pending:
+                    try:
+                        future.cancel()
+                    except Exception:      # the client is gone with its scheduler
+                        break
 
     def _watch(self, stop, poll=1.0):
         """While the batch runs: when the cluster has had no worker for the
@@ -237,6 +224,29 @@ class Dask:
                     restore = getattr(self, "restore_logs", None)
                     if restore is not None:
                         restore()
+
+
+def _failed(e, work, noted):
+    """The rows of a chunk ``work`` whose task raised ``e``: None when the
+    chunk is to be rerun subject by subject (a chunk of several whose
+    failure may be one subject's: a chunk whose workers died may hold one
+    that kills them), else the one subject's error rows; RuntimeError when
+    the failure is the cluster's (a lost connection, a cancelled task, a
+    worker of another build): the batch stops, the finished rows kept."""
+    lost = infrastructure(e) and type(e).__name__ != "KilledWorker"
+    if len(work) > 1 and not lost:
+        return None
+    item, reps, _ = work[0]
+    said = " ".join(describe(e).split())
+    if other_build(e):
+        raise RuntimeError(f"a worker of another build of nrm joined the dask cluster during "
+                           f"the batch ({said}); stop it or install this nrm there; the "
+                           "finished rows are kept: continue with --resume") from None
+    if infrastructure(e):   # not the subject's fault: stop, resume later
+        which = f"subject {item.id!r}" + (" and others" if len(work) > 1 else "")
+        raise RuntimeError(f"the dask cluster failed while computing {which} ({said}); the "
+                           "finished rows are kept: continue with --resume") from None
+    return noted_rows(error_rows(item.id, reps, f"{FAILED_PREFIX} {describe(e)}"), item, noted)
 
 
 def _listed(version):

@@ -103,7 +103,7 @@ def _compute_item(item, reps, method, fmu, recording):
         try:
             fitted = fit_recording(recording, **dict(item.fit_options))   # detection, fit
         except Exception as e:
-            _raise_if_interrupted()
+            raise_if_interrupted()
             return error_rows(item.id, reps, f"{where}MVC fit of {item.recording} failed: "
                                f"{describe(e)}")
         result = fitted.fit
@@ -122,7 +122,7 @@ def _compute_item(item, reps, method, fmu, recording):
         try:
             session = _session_of(*fmu)
         except Exception as e:
-            _raise_if_interrupted()
+            raise_if_interrupted()
             return error_rows(item.id, reps, f"the FMU could not be loaded: {describe(e)}",
                                fit)
     fitted_cells = dict(zip(FIT_COLUMNS, fit)) if fit else {}
@@ -132,7 +132,7 @@ def _compute_item(item, reps, method, fmu, recording):
             p = predict(subject, n, method=method, mvc_duration=mvc_duration, session=session,
                         fit=result if fit else None)
         except Exception as e:
-            _raise_if_interrupted()      # a Ctrl-C/SIGTERM inside the FMU is no row
+            raise_if_interrupted()      # a Ctrl-C/SIGTERM inside the FMU is no row
             rows.append(BatchRow(item.id, n, None, None, "error", one_line(describe(e)),
                                  **fitted_cells))
             continue
@@ -157,12 +157,12 @@ def compute_chunk(work, method, sha, data, scratch=None, noted=""):
     which must stop the batch, not become the subject's error row."""
     fmu = (sha, data, scratch)
     rows = []
-    with _watch_signals():
+    with watch_signals():
         for item, reps, recording in work:
             with _subject_lock:         # one subject at a time per process
                 rows.extend(noted_rows(_compute_item(item, reps, method, fmu, recording),
                                    item, noted))
-            _raise_if_interrupted()
+            raise_if_interrupted()
     return rows
 
 
@@ -210,7 +210,7 @@ _interrupts = []
 
 
 @contextlib.contextmanager
-def _watch_signals():
+def watch_signals():
     """Wrap the Python handlers of SIGINT and SIGTERM (the CLI's raises its
     ``Terminated``) so that a signal is remembered even when the exception
     its handler raised was swallowed by an FMU call. Main thread only."""
@@ -240,7 +240,7 @@ def _watch_signals():
         _interrupts.clear()
 
 
-def _raise_if_interrupted():
+def raise_if_interrupted():
     """Raise the exception of a signal caught meanwhile (KeyboardInterrupt,
     the CLI's termination) instead of going on."""
     check_terminated()
