@@ -147,6 +147,27 @@ def test_a_cohort_of_bad_rows_needs_no_fmu_and_no_worker(tmp_path):
     assert (tmp_path / "results.csv").read_text().count("\n") == 4
 
 
+def _refused_on_one_worker(preload, cohort_path, folder):
+    """The RuntimeError's text of a batch (``results.csv`` in ``folder``) on a
+    cluster of one worker started with the dask preload text ``preload``."""
+    from dask.distributed import Client, LocalCluster
+
+    from nrm.frontends import batch_local
+
+    script = folder / "worker_preload.py"
+    script.write_text(preload)
+    with batch_local.fast_worker_start():
+        cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=50,
+                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                               preload=[str(script)])
+    with cluster, Client(cluster) as client:
+        with pytest.raises(RuntimeError) as caught:
+            run_batch(cohort_path, reps=1, method="closed-form", scheduler=client,
+                      output=folder / "results.csv")
+    return str(caught.value)
+
+
 PRELOAD = """
 import nrm.frontends.batch_work as work
 
@@ -163,26 +184,12 @@ def test_workers_of_another_batch_protocol_are_refused_before_any_chunk(tmp_path
                                                                          shown):
     """A worker whose nrm has the same version but sends or reads a chunk in
     another form would fail every row: the batch refuses its cluster at once."""
-    from dask.distributed import Client, LocalCluster
-
     import nrm
-    from nrm.frontends import batch_local
     from nrm.frontends.batch_work import PROTOCOL
 
     assert PROTOCOL == 3
-    preload = tmp_path / "older_worker.py"
-    preload.write_text(PRELOAD.format(patch=patch))
     path = write(cohort(4, seed=33), tmp_path / "cohort.csv")
-    with batch_local.fast_worker_start():
-        cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=50,
-                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-                               preload=[str(preload)])
-    with cluster, Client(cluster) as client:
-        with pytest.raises(RuntimeError) as caught:
-            run_batch(path, reps=1, method="closed-form", scheduler=client,
-                      output=tmp_path / "results.csv")
-    said = str(caught.value)
+    said = _refused_on_one_worker(PRELOAD.format(patch=patch), path, tmp_path)
     assert f"have nrm {nrm.__version__} ({shown})" in said, said
     assert f"this is nrm {nrm.__version__} (batch protocol 3); another build of the same " \
         "version, whose batch tasks differ: install this nrm there" in said, said
@@ -208,26 +215,13 @@ def test_a_worker_of_another_build_during_the_batch_stops_it_rows_kept(tmp_path,
     """A worker that joined after the check (here: one that answers the check
     as this build but takes its tasks in another form) fails no subject: the
     batch stops with one message, and nothing is written as a row's error."""
-    from dask.distributed import Client, LocalCluster
-
-    from nrm.frontends import batch_local
-
-    preload = tmp_path / "other_build.py"
-    preload.write_text(OLDER_TASKS if form == "older" else
-                       PRELOAD.format(patch="work.PROTOCOL = work.PROTOCOL + 1; "
-                                      "work.worker_version = lambda: (__import__('nrm')"
-                                      ".__version__, work.PROTOCOL - 1)"))
     path = write(cohort(6, seed=34), tmp_path / "cohort.csv")
+    said = _refused_on_one_worker(
+        OLDER_TASKS if form == "older" else
+        PRELOAD.format(patch="work.PROTOCOL = work.PROTOCOL + 1; work.worker_version = "
+                       "lambda: (__import__('nrm').__version__, work.PROTOCOL - 1)"),
+        path, tmp_path)
     out = tmp_path / "results.csv"
-    with batch_local.fast_worker_start():
-        cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=50,
-                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-                               preload=[str(preload)])
-    with cluster, Client(cluster) as client:
-        with pytest.raises(RuntimeError) as caught:
-            run_batch(path, reps=1, method="closed-form", scheduler=client, output=out)
-    said = str(caught.value)
     assert said.startswith("a worker of another build of nrm joined the dask cluster "
                            "during the batch ("), said
     assert "continue with --resume" in said and "\n" not in said
