@@ -65,6 +65,23 @@ LONG_FIRST = (
 FMU_NAMES = ("LumbarExtensor", "TrainerDevice", "ActivationController")
 
 
+def pytest_xdist_auto_num_workers(config):
+    """``-n logical`` (pyproject.toml's addopts): one worker more than the
+    logical CPUs this process may use. Much of the suite waits on other
+    processes (FMU builds, wine, valgrind, clusters, engines started at
+    once), and the extra worker fills those waits: on 2 cores 3 workers
+    took 3:41 against about 4:00 for 2. The tests that race a signal or a
+    deadline still run alone (``RUN_ALONE``). ``PYTEST_XDIST_AUTO_NUM_WORKERS``
+    overrides the count."""
+    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS") or config.option.numprocesses != "logical":
+        return None
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:
+        cpus = os.cpu_count() or 1
+    return cpus + 1
+
+
 def shared_folder(tmp_path_factory):
     """A folder that all workers of this test run share (the run's own
     temporary base; under xdist each worker's base is one level below it)."""
