@@ -33,24 +33,6 @@ SHARED_IN_ORDER = {
     ("test_native_host.py", "wine"),
 }
 
-#: Tests that race a signal or a deadline against real processes or a
-#: cluster: each runs alone, as on an otherwise idle machine (the other
-#: workers finish their current test and wait). They are one xdist group,
-#: run one after the other on one worker, which keeps the lock from one to
-#: the next: the others wait for it once, not once per test.
-#: ``(test file, function)``.
-RUN_ALONE = {
-    ("test_batch.py", "test_a_signal_while_the_local_cluster_starts_is_one_clean_line"),
-    ("test_batch.py", "test_interrupted_batch_resumes_with_no_row_lost_or_duplicated"),
-    ("test_batch.py", "test_a_dead_scheduler_address_is_a_clear_error_within_the_timeout"),
-    ("test_batch.py", "test_a_silent_server_is_a_clear_error_within_the_timeout"),
-    ("test_batch.py", "test_scheduler_addresses_that_cannot_work_are_named"),
-    ("test_batch_robust.py", "test_a_signal_in_process_stops_the_batch_and_resume_completes"),
-    ("test_batch_robust.py", "test_a_killed_worker_stops_the_batch_and_resume_recomputes"),
-    ("test_batch_robust.py", "test_a_huge_reps_range_is_refused_at_once"),
-    ("test_batch_robust.py", "test_a_lost_scheduler_stops_the_batch_with_no_error_rows"),
-}
-
 #: Test files whose single tests are the longest of the run (``--durations``):
 #: they are collected first, in this order, so that under xdist they start
 #: at once and the run's tail is left to short tests. The other files follow
@@ -70,8 +52,7 @@ def pytest_xdist_auto_num_workers(config):
     logical CPUs this process may use. Much of the suite waits on other
     processes (FMU builds, wine, valgrind, clusters, engines started at
     once), and the extra worker fills those waits: on 2 cores 3 workers
-    took 3:41 against about 4:00 for 2. The tests that race a signal or a
-    deadline still run alone (``RUN_ALONE``). ``PYTEST_XDIST_AUTO_NUM_WORKERS``
+    took 3:41 against about 4:00 for 2. ``PYTEST_XDIST_AUTO_NUM_WORKERS``
     overrides the count."""
     if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS") or config.option.numprocesses != "logical":
         return None
@@ -94,17 +75,17 @@ def shared_folder(tmp_path_factory):
 
 
 @contextlib.contextmanager
-def _locked(path, exclusive=True):
-    """A lock on file ``path`` across processes, exclusive or shared (POSIX
-    ``flock``; where that is missing no lock is taken: every maker writes
-    atomically, so parallel makers only repeat work)."""
+def _locked(path):
+    """An exclusive lock on file ``path`` across processes (POSIX ``flock``;
+    where that is missing no lock is taken: every maker writes atomically,
+    so parallel makers only repeat work)."""
     try:
         import fcntl
     except ImportError:                 # pragma: no cover - not POSIX
         yield
         return
     with open(path, "a") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        fcntl.flock(handle, fcntl.LOCK_EX)
         try:
             yield
         finally:
@@ -134,33 +115,17 @@ def build_once(tmp_path_factory):
     return lambda key, make: built_once(tmp_path_factory, key, make)
 
 
-def _alone(item):
-    return item is not None and (item.path.name, item.originalname) in RUN_ALONE
-
-
 @pytest.hookimpl(tryfirst=True)     # before xdist reads the groups
 def pytest_collection_modifyitems(config, items):
     """Put the tests of each fixture in ``SHARED_IN_ORDER`` in one xdist
-    group, those of ``RUN_ALONE`` in another, and the files of
-    ``LONG_FIRST`` first (a stable sort: the same order on every worker)."""
+    group, and the files of ``LONG_FIRST`` first (a stable sort: the same
+    order on every worker)."""
     for item in items:
         for fixture in item.fixturenames:
             if (item.path.name, fixture) in SHARED_IN_ORDER:
                 item.add_marker(pytest.mark.xdist_group(f"{item.path.name}::{fixture}"))
-        if _alone(item) and item.get_closest_marker("xdist_group") is None:
-            item.add_marker(pytest.mark.xdist_group("run-alone"))
     rank = {name: i for i, name in enumerate(LONG_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(LONG_FIRST)))
-
-
-#: The exclusive lock this worker holds while a run of ``RUN_ALONE`` tests
-#: lasts (the entered ``_locked`` context; empty: none held).
-_held = []
-
-
-def _release_alone():
-    while _held:
-        _held.pop().__exit__(None, None, None)
 
 
 @pytest.fixture(autouse=True)
@@ -171,36 +136,6 @@ def reap_spawned():
     yield
     from spawned import reap
     reap()
-
-
-@pytest.fixture(autouse=True)
-def alone_if_timed(request, tmp_path_factory):
-    """Under xdist, a test of ``RUN_ALONE`` holds the run's lock exclusively
-    (until the next test is no such test: :func:`pytest_runtest_teardown`)
-    and every other test holds it shared."""
-    if not os.environ.get("PYTEST_XDIST_WORKER"):
-        yield
-        return
-    lock = shared_folder(tmp_path_factory) / "alone.lock"
-    if _alone(request.node):
-        if not _held:
-            held = _locked(lock)
-            held.__enter__()
-            _held.append(held)
-        yield
-        return
-    _release_alone()
-    with _locked(lock, exclusive=False):
-        yield
-
-
-@pytest.hookimpl(hookwrapper=True)
-def pytest_runtest_teardown(item, nextitem):
-    """After a test's teardown: give the exclusive lock back unless the next
-    test on this worker also runs alone."""
-    yield
-    if not _alone(nextitem):
-        _release_alone()
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -641,8 +641,7 @@ def test_a_silent_server_is_a_clear_error_within_the_timeout(tmp_path):
         silent.listen()
         address = f"tcp://127.0.0.1:{silent.getsockname()[1]}"
         cohort_file = write(cohort(2, seed=9), tmp_path / "c.csv")
-        # A timeout of 1 s: the wait is idle time of a test that runs alone.
-        # It counts from the connection (seen in the listening socket's
+        # A timeout of 1 s. It counts from the connection (seen in the listening socket's
         # backlog), not from the interpreter's start, which took 9 s on a
         # loaded machine.
         proc = subprocess.Popen(nrm_command("batch", cohort_file, "-o", tmp_path / "r.csv",
