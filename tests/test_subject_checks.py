@@ -48,3 +48,40 @@ def test_overrides_are_a_new_checked_dict():
     s = Subject(**BASE, overrides=given)
     assert s.overrides == {"T_rec": 50.0} and s.overrides is not given
     assert type(s.overrides["T_rec"]) is float
+
+
+# --- a cohort file's row: the batch's fast path and its full check ----------------------
+
+_CELLS = ["", " ", "1", "0.58", " 0.58 ", "120", "7", "0.11", "0.68", "60", "-1", "0", "1e309",
+          "nan", "inf", "1_0", "abc", "1,5", "0x10", "1e-3", "300", "2.5", "9999"]
+
+
+def _row(rng, columns):
+    row = {c: str(rng.choice(_CELLS)) for c in columns if rng.random() < 0.97}
+    if rng.random() < 0.6:          # mostly valid rows, some cells changed
+        base = dict(M_max="120", T_fat="7", fit_min="0.58", shoulder_height="0.68",
+                    body_mass="60", T_s="0.11", T_rec="")
+        base.update({k: v for k, v in row.items() if rng.random() < 0.2})
+        row = {k: v for k, v in base.items() if k in columns}
+    return row
+
+
+@pytest.mark.parametrize("columns", [
+    ("M_max", "T_fat", "fit_min", "shoulder_height", "body_mass"),
+    ("M_max", "T_fat", "fit_min", "shoulder_height", "body_mass", "T_s"),
+    ("M_max", "T_fat", "fit_min", "shoulder_height", "body_mass", "T_s", "T_rec")])
+def test_a_cohort_rows_fast_check_gives_the_full_checks_item(columns):
+    """``checked`` takes a row of plain allowed numbers by one float() per cell
+    and Subject's range checks; every row (valid or not) must give the very
+    Item of the full check, messages included."""
+    from nrm.frontends.batch_cohort import Item, _item_of, checked
+
+    rng = np.random.default_rng(7)
+    fast = 0
+    for k in range(3000):
+        row = dict(_row(rng, columns), id=f"s{k}", _line=k + 2)
+        item = Item(k, f"s{k}", line=k + 2, cells=tuple(row.items()))
+        got, want = checked(item), _item_of(k, row, None)
+        assert got == want, row
+        fast += want.error is None
+    assert fast > 300           # the fast path was taken often enough to matter

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from nrm.frontends.batch_rows import cell_text, one_line
-from nrm.limits import is_number, limit
+from nrm.limits import SUBJECT_FIELDS, is_number, limit
 
 #: Largest cohort one batch takes [subjects] (the table's ``batch_subjects``).
 MAX_SUBJECTS = limit("batch_subjects").hi
@@ -58,7 +58,42 @@ def checked(item):
     error; never raises."""
     if not item.cells:
         return item
-    return _item_of(item.order, dict(item.cells), None)
+    row = dict(item.cells)
+    subject = _plain_subject(row)
+    if subject is not None:
+        return Item(item.order, item.id, subject=subject, line=item.line)
+    return _item_of(item.order, row, None)
+
+
+#: The cohort columns every row without a recording needs, in the order of
+#: Subject's fields of the same names (M_max, T_fat, fit_min, h_S, m_P).
+_REQUIRED = tuple(c for c in SUBJECT_FIELDS if c != "T_s")
+
+
+def _plain_subject(row):
+    """The Subject of a cohort file's row (text cells, no ``mvc_csv``) whose
+    numbers are all plain and allowed, as :func:`_item_of` makes it, or
+    None: then :func:`_item_of` checks the row again and words its error.
+    The common case, once per subject on a worker: one ``float()`` per cell
+    and Subject's own range checks, instead of each cell's checks and
+    messages made ready (a row with ``T_rec`` takes the full path)."""
+    if row.get("T_rec", "").strip():
+        return None
+    subject = _subject_class()
+    try:
+        m, t, f, h, b = map(float, map(row.__getitem__, _REQUIRED))
+        t_s = row.get("T_s", "")
+        if t_s.strip():
+            return subject(m, t, f, float(t_s), shoulder_height=h, body_mass=b)
+        return subject(m, t, f, shoulder_height=h, body_mass=b)
+    except (KeyError, ValueError):
+        return None
+
+
+@functools.lru_cache(maxsize=None)
+def _subject_class():
+    from nrm.subject import Subject        # numpy-free, but not needed to read a cohort
+    return Subject
 
 
 def read_recording(path):
