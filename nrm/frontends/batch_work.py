@@ -13,6 +13,7 @@ dask preload (:func:`dask_setup`, :func:`dask_teardown`).
 
 import contextlib
 import dataclasses
+import functools
 import pickle
 import shutil
 import tempfile
@@ -88,9 +89,7 @@ def describe(e):
 
 def _compute_item(item, reps, method, fmu, recording):
     """The rows of one subject for the given N (never raises)."""
-    from nrm.prediction import predict
-    from nrm.subject import Subject
-
+    predict, Subject = _api()
     item = checked(item)
     if item.error:
         return error_rows(item.id, reps, item.error)
@@ -145,6 +144,16 @@ def _compute_item(item, reps, method, fmu, recording):
                              one_line("; ".join(notes + list(p.warnings))), **fitted_cells,
                              **extra))
     return rows
+
+
+@functools.lru_cache(maxsize=None)
+def _api():
+    """(predict, Subject), imported on a worker's first subject (not by the
+    client, which imports this module without numpy), then looked up once
+    per subject instead of imported again."""
+    from nrm.prediction import predict
+    from nrm.subject import Subject
+    return predict, Subject
 
 
 def compute_chunk(work, method, sha, data, scratch=None, noted=""):
