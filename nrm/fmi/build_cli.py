@@ -78,9 +78,8 @@ def main_native(dist, fmu=None, ssp=False):
             twins = {name: build_in_subprocess(Path(tmp) / f"{name}.fmu", name=name)
                      for name, spec in native_build.NATIVE_MODELS.items()
                      if (not names or name in names) and spec.available}
-            built, skipped = native_build.build_all(dist, names, twins)
-            # FMI 3.0 and Model Exchange beside them
-            built += native_fmi3.build_all(dist, names, twins)
+            # FMI 2.0 co-simulation, and FMI 3.0 and Model Exchange beside them
+            built, skipped = native_fmi3.build_every_kind(dist, names, twins)
     except native_build.BuildError as e:
         print(f"build_fmu.py: error: {str(e).splitlines()[0]}", file=sys.stderr)
         detail = str(e).splitlines()[1:]

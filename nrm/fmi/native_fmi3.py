@@ -447,23 +447,40 @@ def build_all(dist, names=None, twins=None):
     return built
 
 
-def build_in_subprocess(dist, names=None, twins=None):
+def build_every_kind(dist, names=None, twins=None):
+    """What ``build_fmu.py --native`` builds into ``dist``: the FMI 2.0
+    co-simulation FMUs (:func:`nrm.fmi.native_build.build_all`) and beside
+    them the FMI 3.0 and Model Exchange ones (:func:`build_all`), all from
+    one object store (each common object compiled once). Returns
+    ``(built paths, skipped names)``."""
+    with _nb.shared_objects():
+        built, skipped = _nb.build_all(dist, names, twins)
+        built += build_all(dist, names, twins)
+    return built, skipped
+
+
+def build_in_subprocess(dist, names=None, twins=None, every_kind=False):
     """:func:`build_all` in a fresh Python process (the generator imports the
-    FMUs' Python modules); ``twins``: ``{name: Python FMU}`` already built.
-    Returns the paths built."""
-    code = ("import sys; from pathlib import Path; from nrm.fmi.native_fmi3 import build_all; "
+    FMUs' Python modules); ``twins``: ``{name: Python FMU}`` already built;
+    ``every_kind``: :func:`build_every_kind` instead (the FMI 2.0
+    co-simulation FMUs too). Returns the paths built."""
+    code = ("import sys; from pathlib import Path; from nrm.fmi import native_fmi3; "
             "names = sys.argv[2].split(',') if sys.argv[2] else None; "
-            "twins = dict(a.split('=', 1) for a in sys.argv[3:]); "
+            "twins = dict(a.split('=', 1) for a in sys.argv[4:]); "
             "twins = {k: Path(v) for k, v in twins.items()}; "
-            "print('\\n'.join(str(p) for p in build_all(sys.argv[1], names, twins)))")
+            "built = (native_fmi3.build_every_kind(sys.argv[1], names, twins)[0] "
+            "if sys.argv[3] == '1' else native_fmi3.build_all(sys.argv[1], names, twins)); "
+            "print('\\n'.join(str(p) for p in built))")
     root = str(SOURCE_DIR.parent)
     env = dict(os.environ)
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     args = [f"{k}={v}" for k, v in (twins or {}).items()]
     result = subprocess.run([sys.executable, "-c", code, str(dist), ",".join(names or []),
-                             *args], capture_output=True, text=True, env=env, cwd=root)
+                             "1" if every_kind else "0", *args],
+                            capture_output=True, text=True, env=env, cwd=root)
     if result.returncode != 0:
         lines = result.stderr.strip().splitlines() or ["(no message)"]
-        raise RuntimeError(f"building the FMI 3.0 / Model Exchange FMUs failed: {lines[-1]}\n"
+        what = "native" if every_kind else "FMI 3.0 / Model Exchange"
+        raise RuntimeError(f"building the {what} FMUs failed: {lines[-1]}\n"
                            + result.stderr[-3000:])
     return [Path(p) for p in result.stdout.split()]
