@@ -254,15 +254,17 @@ def controller_path(fmu_dir):
 
 @pytest.fixture(scope="session")
 def native_dir(tmp_path_factory, fmu_path, trainer_path, controller_path):
-    """``native/`` beside ``fmu_path`` with the three native (C) FMUs built
-    from the working tree with the Python FMUs as their twins, once per run
-    for all workers, laid out as ``build_fmu.py --native`` lays out dist/
-    (for NRM_FMU_DIR); the three built in one process, which compiles their
-    common objects once."""
-    from nrm.fmi.native_build import build_all_in_subprocess
+    """``native/`` beside ``fmu_path`` with every native (C) FMU built from
+    the working tree with the Python FMUs as their twins, once per run for
+    all workers, laid out as ``build_fmu.py --native`` lays out dist/native/
+    (for NRM_FMU_DIR): the FMI 2.0 co-simulation FMUs, and ``fmi3/``,
+    ``me/`` and ``fmi3/me/`` (``native3_dir``); all built in one process,
+    which compiles their common objects once, as ``build_fmu.py --native``
+    does."""
+    from nrm.fmi.native_fmi3 import build_in_subprocess as build_native
     twins = dict(zip(FMU_NAMES, (fmu_path, trainer_path, controller_path)))
     return built_once(tmp_path_factory, "fmu/native",
-                      lambda path: build_all_in_subprocess(path, twins=twins))
+                      lambda path: build_native(path, twins=twins, every_kind=True))
 
 
 @pytest.fixture(scope="session")
@@ -287,24 +289,22 @@ def native_controller_path(native_dir):
 
 
 @pytest.fixture(scope="session")
-def native3_dir(tmp_path_factory, fmu_path, trainer_path, controller_path):
-    """The FMI 3.0 co-simulation and the Model Exchange (FMI 2.0 and 3.0)
-    native FMUs built from the working tree, once per run for all workers:
-    the folder holding ``fmi3/``, ``me/`` and ``fmi3/me/`` as
-    ``build_fmu.py --native`` writes them."""
-    from nrm.fmi.native_fmi3 import build_in_subprocess as build3
-    twins = {"LumbarExtensor": fmu_path, "TrainerDevice": trainer_path,
-             "ActivationController": controller_path}
-    return built_once(tmp_path_factory, "native3", lambda path: build3(path, twins=twins))
+def native3_dir(native_dir):
+    """The folder holding the FMI 3.0 co-simulation and the Model Exchange
+    (FMI 2.0 and 3.0) native FMUs built from the working tree in ``fmi3/``,
+    ``me/`` and ``fmi3/me/`` as ``build_fmu.py --native`` writes them: the
+    one build of ``native_dir``, which holds them beside the FMI 2.0
+    co-simulation FMUs."""
+    return native_dir
 
 
 @pytest.fixture(scope="session")
 def native_rebuild(tmp_path_factory):
     """The native FMUs built a second time by ``build_fmu.py --native`` (its
-    own Python twins, one object store shared by every variant), once per
-    run for all workers: what the byte-identity tests compare with
-    ``native_dir`` and ``native3_dir``, which are built model by model in
-    other processes; laid out as dist/native/."""
+    own Python twins) into a folder of their own, in a fresh process, once
+    per run for all workers: what the byte-identity tests compare with
+    ``native_dir`` (built from the test run's Python FMUs); laid out as
+    dist/native/."""
     import subprocess
     import sys
     from pathlib import Path

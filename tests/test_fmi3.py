@@ -224,7 +224,9 @@ def test_ecos_runs_fmi3(fmi3_paths, tmp_path):
 
 
 def _all_variants(native3_dir):
-    return sorted(native3_dir.rglob("*.fmu"))
+    """The FMI 3.0 and Model Exchange FMUs (in the subfolders; the FMI 2.0
+    co-simulation ones lie beside them)."""
+    return sorted(native3_dir.glob("*/**/*.fmu"))
 
 
 def test_binaries_need_only_the_c_runtime(native3_dir, tmp_path):
