@@ -22,9 +22,12 @@ from nrm.fmi.build import MODEL_IDENTIFIER, build_in_subprocess
 # output, the test run's built FMU. "writing" fails after 5 entries have
 # gone into the temporary file in the destination folder, "interrupt" does
 # the same with a KeyboardInterrupt, "pythonfmu" fails before anything is
-# written there. The two that fail while writing take the native bridge's
-# binary from the built FMU instead of compiling it again (the bridge is
-# not what they check; the build's other steps all run).
+# written there. All three take the documentation folder (README, the
+# rendered index.html with its figure) from the built FMU instead of
+# rendering it again, and the two that fail while writing also the native
+# bridge's binary instead of compiling it again: neither is what they
+# check (both are made in the build's temporary folder, never in the
+# destination); the build's other steps all run.
 DRIVER = textwrap.dedent("""
     import os, sys, zipfile
     from pathlib import Path
@@ -32,6 +35,13 @@ DRIVER = textwrap.dedent("""
 
     failure, output, built = sys.argv[1], Path(sys.argv[2]), sys.argv[3]
 
+    def documentation_of_the_built_fmu(folder, spec, readme_filter=None):
+        with zipfile.ZipFile(built) as z:
+            for name in z.namelist():
+                if name.startswith("documentation/") and not name.endswith("/"):
+                    (Path(folder) / name.split("/", 1)[1]).write_bytes(z.read(name))
+
+    b.documentation = documentation_of_the_built_fmu
     if failure in ("writing", "interrupt"):
         real, count = b._zip_info, [0]
 
