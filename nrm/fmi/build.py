@@ -184,6 +184,35 @@ def _compile_bridge(out_path):
     return True
 
 
+#: The native bridge's bytes compiled in this process, by
+#: :func:`_bridge_inputs`: one compile for all the FMUs a process builds
+#: (the binary does not depend on the model).
+_BRIDGES = {}
+
+
+def _bridge_inputs():
+    """A digest of what the bridge's bytes depend on in this process: the
+    compiler and every C file and header of ``fmu_src/native`` (fmpy's FMI
+    headers stay as imported)."""
+    digest = hashlib.sha256(repr((c_compiler(), sys.platform)).encode())
+    for f in sorted((SOURCE_DIR / "native").glob("*.[ch]")):
+        digest.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
+def _bridge(out_path):
+    """:func:`_compile_bridge` into ``out_path``, compiled once per process
+    for every FMU it builds (the same bytes as a compile of its own)."""
+    key = _bridge_inputs()
+    if key in _BRIDGES:
+        Path(out_path).write_bytes(_BRIDGES[key])
+        return True
+    made = _compile_bridge(out_path)
+    if made:
+        _BRIDGES[key] = Path(out_path).read_bytes()
+    return made
+
+
 def _libpython_record():
     """Absolute path of this interpreter's shared libpython, or None."""
     import sysconfig
@@ -316,7 +345,7 @@ def build(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
             needsExecutionTool=False, canGetAndSetFMUstate=True,
             canSerializeFMUstate=True)
         bridge_path = tmp / "bridge.so"
-        with_bridge = not pythonfmu_binary and _compile_bridge(bridge_path)
+        with_bridge = not pythonfmu_binary and _bridge(bridge_path)
         libpython = _libpython_record() if with_bridge else None
         partial = tmp / "out.fmu"
         with zipfile.ZipFile(raw) as src, zipfile.ZipFile(
@@ -335,12 +364,20 @@ def build(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
     return output
 
 
-def build_in_subprocess(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
-    """Build FMU ``name`` in a fresh Python process; return its path."""
-    spec_of(name)
-    cmd = [sys.executable, "-m", "nrm.fmi.build_cli", "--fmu", name, "--output", str(output)]
-    if pythonfmu_binary:
-        cmd.append("--pythonfmu-binary")
+def build_several_in_subprocess(outputs):
+    """Build the FMUs ``{name: output file}`` one after the other in one
+    fresh Python process, as ``python build_fmu.py`` builds all of them
+    (the native bridge compiled once for all); return their paths."""
+    for name in outputs:
+        spec_of(name)
+    code = ("import sys; from nrm.fmi.build import build; "
+            "[build(o, name=n) for n, o in zip(sys.argv[1::2], sys.argv[2::2])]")
+    args = [str(x) for name, output in outputs.items() for x in (name, output)]
+    _run_build([sys.executable, "-c", code, *args], "the FMUs")
+    return {name: Path(output) for name, output in outputs.items()}
+
+
+def _run_build(cmd, what):
     root = str(SOURCE_DIR.parent)
     env = dict(os.environ)
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
@@ -349,5 +386,14 @@ def build_in_subprocess(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
     result = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=root)
     if result.returncode != 0:
         lines = result.stderr.strip().splitlines() or ["(no message)"]
-        raise RuntimeError(f"building the FMU failed: {lines[-1]}")
+        raise RuntimeError(f"building {what} failed: {lines[-1]}")
+
+
+def build_in_subprocess(output, pythonfmu_binary=False, name=MODEL_IDENTIFIER):
+    """Build FMU ``name`` in a fresh Python process; return its path."""
+    spec_of(name)
+    cmd = [sys.executable, "-m", "nrm.fmi.build_cli", "--fmu", name, "--output", str(output)]
+    if pythonfmu_binary:
+        cmd.append("--pythonfmu-binary")
+    _run_build(cmd, "the FMU")
     return Path(output)

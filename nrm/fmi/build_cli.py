@@ -11,7 +11,7 @@ import tempfile
 from pathlib import Path
 
 from nrm.fmi import native_build, native_fmi3
-from nrm.fmi.build import FMUS, MODEL_IDENTIFIER, SOURCE_DIR, build, build_in_subprocess
+from nrm.fmi.build import FMUS, MODEL_IDENTIFIER, SOURCE_DIR, build, build_several_in_subprocess
 
 
 def main(argv=None):
@@ -72,12 +72,14 @@ def main_native(dist, fmu=None, ssp=False):
     try:
         native_build.mingw()
         names = [fmu] if fmu else None
-        # The Python twins once for both builds, one compile of each object for all.
+        # The Python twins once for both builds, in one process (one compile of
+        # the bridge); one compile of each native object for all.
         with tempfile.TemporaryDirectory(prefix="nrm_twins_") as tmp, \
                 native_build.shared_objects():
-            twins = {name: build_in_subprocess(Path(tmp) / f"{name}.fmu", name=name)
-                     for name, spec in native_build.NATIVE_MODELS.items()
-                     if (not names or name in names) and spec.available}
+            twins = build_several_in_subprocess({
+                name: Path(tmp) / f"{name}.fmu"
+                for name, spec in native_build.NATIVE_MODELS.items()
+                if (not names or name in names) and spec.available})
             # FMI 2.0 co-simulation, and FMI 3.0 and Model Exchange beside them
             built, skipped = native_fmi3.build_every_kind(dist, names, twins)
     except native_build.BuildError as e:
