@@ -12,11 +12,10 @@ and FMU instances stay per worker.
 import contextlib
 import os
 import signal
-from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from nrm.fmi.build import build_in_subprocess
+from nrm.fmi.build import build_in_subprocess, build_several_in_subprocess
 from nrm.fmi.session import FmuSession
 
 #: Fixtures whose tests share state in file order (a cluster whose workers
@@ -225,12 +224,11 @@ def ctrl_c_as_on_a_terminal():
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory):
     """The three FMUs built from the working tree, once per test run, in
-    parallel subprocesses."""
+    one subprocess, as ``python build_fmu.py`` builds them (the native
+    bridge compiled once for the three)."""
     def make(folder):
         folder.mkdir(exist_ok=True)
-        with ThreadPoolExecutor(max_workers=len(FMU_NAMES)) as pool:
-            list(pool.map(lambda name: build_in_subprocess(folder / f"{name}.fmu", name=name),
-                          FMU_NAMES))
+        build_several_in_subprocess({name: folder / f"{name}.fmu" for name in FMU_NAMES})
     return built_once(tmp_path_factory, "fmu", make)
 
 

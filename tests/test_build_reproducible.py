@@ -107,6 +107,22 @@ def test_whole_archive_is_byte_identical(two_builds):
         pytest.fail(f"the two FMUs differ; entries that differ: {differ}")
 
 
+def test_every_fmu_carries_the_bridge_of_a_build_of_its_own(fmu_path, trainer_path,
+                                                           controller_path, python_rebuild):
+    """The test run builds the three FMUs in one process, as ``build_fmu.py``
+    does, which compiles the native bridge once (for the first) and ships
+    those bytes in the others: each carries byte for byte the bridge of
+    ``python_rebuild``, a build of its own in another process."""
+    def bridge(path):
+        with zipfile.ZipFile(path) as z:
+            return z.read(fmu_build.spec_of(path.stem).linux_binary)
+    alone = bridge(python_rebuild)
+    if bridge(fmu_path) != alone:       # both compiled: the compiler's doing
+        pytest.skip("two compiles of the bridge differ (non-deterministic compiler?)")
+    for path in (trainer_path, controller_path):
+        assert bridge(path) == alone, path.name
+
+
 # One 48 s step of mode 3 (m = 39 kg, person 2) through nrm.fmi.session.FmuSession,
 # in a process of its own per FMU (two identical builds would share their
 # private modules in one process).
