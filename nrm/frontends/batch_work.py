@@ -14,6 +14,7 @@ dask preload (:func:`dask_setup`, :func:`dask_teardown`).
 import contextlib
 import dataclasses
 import functools
+import operator
 import pickle
 import shutil
 import tempfile
@@ -183,8 +184,8 @@ def noted_rows(rows, item, noted):
     return rows
 
 
-#: A result row's fields, in the order :func:`compute_packed` sends them.
-_ROW_FIELDS = tuple(f.name for f in dataclasses.fields(BatchRow))
+#: A result row's fields as a tuple, in the order :func:`compute_packed` sends them.
+_row_cells = operator.attrgetter(*(f.name for f in dataclasses.fields(BatchRow)))
 
 
 def pack_work(work):
@@ -204,7 +205,7 @@ def compute_packed(blob, method, sha, data, scratch=None, noted="", columns=None
                          f"{protocol}")
     rows = compute_chunk(pickle.loads(blob), method, sha, data, scratch, noted)
     text = lines_of(rows, columns) if columns is not None else None
-    return pickle.dumps(([tuple(getattr(r, f) for f in _ROW_FIELDS) for r in rows], text),
+    return pickle.dumps(([_row_cells(r) for r in rows], text),
                         protocol=pickle.HIGHEST_PROTOCOL)
 
 
