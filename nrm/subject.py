@@ -61,8 +61,8 @@ def plausibility_warnings(subject):
     Returns a list of one-line strings (empty if all is plausible).
     """
     out = []
-    for attr, key in SUBJECT_FIELDS.items():
-        w = limit(key).warning(getattr(subject, attr), attr)
+    for attr, entry in _FIELD_LIMITS:
+        w = entry.warning(getattr(subject, attr), attr)
         if w:
             out.append(w)
     for key, value in subject.overrides.items():
