@@ -627,12 +627,10 @@ def _check_single_contraction(source, t, y, onset, sigma, k):
     idx = np.nonzero(active)[0]
     if idx.size == 0:
         return
-    segments = [[idx[0], idx[0]]]
-    for i in idx[1:]:
-        if tt[i] - tt[segments[-1][1]] > MIN_REST:
-            segments.append([i, i])
-        else:
-            segments[-1][1] = i
+    # A new stretch starts where the gap to the previous active sample is
+    # longer than MIN_REST.
+    split = np.nonzero(np.diff(tt[idx]) > MIN_REST)[0]
+    segments = zip(idx[np.r_[0, split + 1]], idx[np.r_[split, idx.size - 1]])
     spans = [(float(tt[a]), float(tt[b])) for a, b in segments
              if np.max(yy[a:b + 1]) >= 0.25 * top and tt[b] - tt[a] >= MIN_ACTIVE]
     if len(spans) > 1:
