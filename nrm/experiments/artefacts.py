@@ -158,7 +158,17 @@ def local_noise(m, resid, dt):
     # the plateau or just off it outliers.
     held = np.r_[False, m[1:] == m[:-1]] | np.r_[m[:-1] == m[1:], False]
     level = np.full(blocks, np.nan)
-    for k, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
+    sizes = np.diff(edges)
+    partly_held = np.add.reduceat(held.astype(np.intp), edges[:-1]) > 0
+    # Windows with no held sample, those of one length at a time: the same
+    # medians as one window at a time.
+    for size in np.unique(sizes[~partly_held]):
+        which = ~partly_held & (sizes == size)
+        rows = edges[:-1][which][:, None] + np.arange(size)
+        level[which] = 1.4826 * np.maximum(np.median(r[rows], axis=1),
+                                           np.median(d[rows], axis=1))
+    for k in np.nonzero(partly_held)[0]:
+        lo, hi = edges[k], edges[k + 1]
         live = ~held[lo:hi]
         if np.count_nonzero(live) >= 10:
             level[k] = 1.4826 * max(float(np.median(r[lo:hi][live])),
