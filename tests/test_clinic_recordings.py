@@ -719,13 +719,17 @@ def test_no_artefact_on_the_rise_or_edges_of_a_clipped_recording():
     """A saturated sensor (clipped at 80, 100 or 105 N.m) at 100 Hz-1 kHz:
     the noise of a window mostly at the clip level is that of its live
     samples, so no sample of the rise or beside the plateau is an artefact
-    (56 of 150 recordings had some)."""
+    (56 of 150 recordings had some). The detector as fit_recording runs it
+    (on the recording as read, before the detection and the fit, which are
+    not looked at here: the rate table fits clipped recordings)."""
+    from nrm.experiments.artefacts import find_artefacts
     for rate in (100, 250, 1000):
         for seed in range(5):
             for clip in (80.0, 100.0, 105.0):
                 t, m, _, _ = recording(seed=seed, rate=rate, clip=clip)
-                r = fit_recording(RawRecording(t, m))
-                assert r.artefacts.clipped_high and not r.artefacts.spikes, (rate, seed, clip)
+                raw = RawRecording(t, m)
+                found = find_artefacts(raw.time, raw.moment)
+                assert found.clipped_high and not found.spikes, (rate, seed, clip)
 
 
 def test_a_workbook_with_the_recording_on_its_second_sheet_names_its_sheets(tmp_path):
