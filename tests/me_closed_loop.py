@@ -193,7 +193,8 @@ def closed_loop_nrm(me_path, subject, reps, lo, hi, unzipdir, tolerance=0.02,
                                   controller_me=controller_me)
         return r >= reps
 
-    assert reaches(lo) and not reaches(hi)
+    assert reaches(lo), f"the set does not reach {reps} repetitions at {lo} kg"
+    assert not reaches(hi), f"the set reaches {reps} repetitions at {hi} kg"
     while hi - lo > tolerance:
         mid = 0.5 * (lo + hi)
         if reaches(mid):

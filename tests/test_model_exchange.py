@@ -319,14 +319,16 @@ def test_closed_loop_10rm_agrees_with_virtual_test(me_paths, native3_dir, virtua
     the test writes it, or the ActivationController's own Model Exchange
     FMU), one solver: its 10-RM is that of ``nrm virtual-test``
     (co-simulation at 10 ms with the stack's inertia in the trainer) within
-    1 %."""
+    1 %: the set reaches 10 repetitions at 0.99 of it and not at 1.01 of it
+    (the search's bracket, which it asserts), and the bisection inside it
+    lands within 1 %."""
     from me_closed_loop import closed_loop_nrm
     from nrm.experiments.virtual_test import virtual_nrm
     from nrm.subject import PERSON2
     cs_kg = virtual_10rm
     controller = (native3_dir / "me" / "ActivationController.fmu"
                   if law == "controller ME FMU" else None)
-    me = closed_loop_nrm(me_paths["2.0"], PERSON2, 10, 0.5 * cs_kg, 1.5 * cs_kg,
+    me = closed_loop_nrm(me_paths["2.0"], PERSON2, 10, 0.99 * cs_kg, 1.01 * cs_kg,
                          tmp_path, tolerance=0.01, controller_me=controller)
     print(f"closed-loop ME 10-RM ({law}) {me:.4f} kg, virtual-test {cs_kg:.4f} kg")
     assert abs(me - cs_kg) <= 0.01 * cs_kg
