@@ -279,7 +279,8 @@ def _exponential_rss(t, y, tau0):
         out = []
         step = max(1, 4_000_000 // max(s.size, 1))
         for k in range(0, len(log_taus), step):
-            x = np.exp(-s[:, None] / np.exp(np.asarray(log_taus[k:k + step]))[None, :])
+            x = -s[:, None] / np.exp(np.asarray(log_taus[k:k + step]))[None, :]
+            np.exp(x, out=x)
             x -= x.mean(axis=0)
             sxx = np.einsum("ij,ij->j", x, x)
             sxy = yc @ x
