@@ -221,6 +221,7 @@ class Fmu:
     def __init__(self, path, instance_name="trunk"):
         self.md = read_model_description(path)
         self.vars = {v.name: v for v in self.md.modelVariables}
+        self._groups = {}              # names -> their value references by type (_by_type)
         self.unzip_dir = extract(path)
         self.messages = []
         self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir,
@@ -243,21 +244,24 @@ class Fmu:
             raise
 
     def call(self, what, function, *args):
-        """Run one FMI call; on fmi2Discard/Error/Fatal stop with the FMU's message."""
+        """Run one FMI call; on fmi2Discard/Error/Fatal stop with the FMU's message
+        (``what`` names the call: a string, or a function giving it, so that a
+        call made every step builds its message only when it fails)."""
         first = len(self.messages)
         try:
             return function(*args)
         except FMICallException as e:
             logged = "; ".join(self.messages[first:]) or "no message"
+            what = what() if callable(what) else what
             raise SystemExit(f"error: {what} failed with status {e.status}: {logged}")
 
     def set(self, **values):
         """Set parameters or inputs by name, one FMI call per type."""
-        for vtype, items in self._by_type(values).items():
+        for vtype, items in self._by_type(tuple(values)).items():
             setter = {"Real": self.slave.setReal, "Integer": self.slave.setInteger,
                       "Boolean": self.slave.setBoolean}[vtype]
-            what = "setting " + ", ".join(f"{n} = {values[n]!r}" for n, _ in items)
-            self.call(what, setter, [vr for _, vr in items], [values[n] for n, _ in items])
+            self.call(lambda: "setting " + ", ".join(f"{n} = {values[n]!r}" for n, _ in items),
+                      setter, [vr for _, vr in items], [values[n] for n, _ in items])
 
     def get(self, *names):
         """Values of the named variables, in order, one FMI call per type."""
@@ -265,13 +269,20 @@ class Fmu:
         for vtype, items in self._by_type(names).items():
             getter = {"Real": self.slave.getReal, "Integer": self.slave.getInteger,
                       "Boolean": self.slave.getBoolean}[vtype]
-            values = self.call("getting " + ", ".join(n for n, _ in items), getter,
+            values = self.call(lambda: "getting " + ", ".join(n for n, _ in items), getter,
                                [vr for _, vr in items])
             for (name, _), value in zip(items, values):
                 out[name] = bool(value) if vtype == "Boolean" else value
         return [out[name] for name in names]
 
     def _by_type(self, names):
+        """{type: [(name, value reference)]} of ``names`` (a tuple), looked up
+        once per tuple (the master asks for the same names every step)."""
+        if names not in self._groups:
+            self._groups[names] = self._group(names)
+        return self._groups[names]
+
+    def _group(self, names):
         groups = {}
         for name in names:
             var = self.vars.get(name)
