@@ -477,11 +477,11 @@ def main(argv=None):
     summary, rows = run(args)
     if args.output:
         with open(args.output, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=COLUMNS)
-            writer.writeheader()
+            writer = csv.writer(f)
+            writer.writerow(COLUMNS)
             for row in rows:
-                writer.writerow({k: (int(row[k]) if k in ("reps", "exhausted") else row[k])
-                                 for k in COLUMNS})
+                writer.writerow([int(row[k]) if k in ("reps", "exhausted") else row[k]
+                                 for k in COLUMNS])
     if args.json:
         print(json.dumps(summary))
     else:
