@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings, strategies as st
 
-from nrm.experiments.mvc import emulate_mvc, fit_mvc
+from nrm.experiments.mvc import MvcRecording, emulate_mvc, fit_mvc
 from nrm.experiments.repetition_maximum import simulated_nrm
 from nrm.formulas.analytic import closed_form_nrm
 from nrm.frontends.cli import main
@@ -230,12 +230,21 @@ def test_noisy_mvc_round_trip_lands_in_the_95_percent_interval(session, subject)
     95 % interval holds the truth in at least 7 of 10 (Binomial(10, 0.95)
     gives 6 or fewer with probability 0.1 %; a slowly fatiguing subject's
     T_fat and fit_min, poorly determined by a 20 s recording, are where the
-    linearised intervals are weakest), and at least 34 of the 40."""
+    linearised intervals are weakest), and at least 34 of the 40. The FMU
+    emulates the noise-free MVC once; each seed adds its noise as
+    emulate_mvc does (the same recording as emulate_mvc's, checked on seed 0)."""
     truth = (subject.M_max, subject.T_s, subject.fit_min, subject.T_fat)
+    noise = 0.01 * subject.M_max
+    clean = emulate_mvc(subject, session=session)
     inside = np.zeros(4, dtype=int)
     for seed in range(10):
-        fit = fit_mvc(emulate_mvc(subject, noise=0.01 * subject.M_max, seed=seed,
-                                  session=session), model="exact-lag")
+        recording = MvcRecording(clean.time, clean.moment + np.random.default_rng(seed).normal(
+            0.0, noise, clean.moment.size))
+        if seed == 0:
+            emulated = emulate_mvc(subject, noise=noise, seed=seed, session=session)
+            np.testing.assert_array_equal(recording.time, emulated.time)
+            np.testing.assert_array_equal(recording.moment, emulated.moment)
+        fit = fit_mvc(recording, model="exact-lag")
         for i, name in enumerate(THETA_NAMES):
             lo, hi = fit.ci95[name]
             inside[i] += lo <= truth[i] <= hi
