@@ -2,8 +2,8 @@
 
 Run: ``python benchmarks/bench_recording_parts.py [--repeat N]``. On a 25 s
 contraction of person 2 (exact sensor lag, SD 1 N.m noise, 1 s of rest
-either side) at 1 kHz, and the same curve clipped at 100 N.m, timed
-alternately in the same run:
+either side) at 250 Hz and 1 kHz, each also clipped at 100 N.m, timed
+alternately in the same run (medians over the four recordings):
 
 * the artefact detector's noise per window
   (:func:`nrm.experiments.artefacts.local_noise`: the windows without a held
@@ -116,7 +116,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=7)
     args = ap.parse_args(argv)
-    cases = {"plain": recording(), "clipped": recording(clip=100.0)}
+    cases = {"250 Hz": recording(250.0), "250 Hz clipped": recording(250.0, clip=100.0),
+             "1 kHz": recording(), "1 kHz clipped": recording(clip=100.0)}
     prepared = {}
     for name, (t, m) in cases.items():
         dt = float(np.median(np.diff(t)))
