@@ -605,15 +605,17 @@ def test_a_dead_scheduler_address_is_a_clear_error_within_the_timeout(tmp_path):
     out = tmp_path / "r.csv"
     t0 = time.monotonic()
     proc = subprocess.run(nrm_command("batch", cohort_file, "-o", out, "--scheduler",
-                                      f"tcp://127.0.0.1:{port}", "--scheduler-timeout", "2"),
-                          capture_output=True, text=True, timeout=60)
+                                      f"tcp://127.0.0.1:{port}", "--scheduler-timeout", "30"),
+                          capture_output=True, text=True, timeout=90)
     elapsed = time.monotonic() - t0
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1, proc.stderr
-    # Nothing listens: the connection is refused, which is said at once.
+    # Nothing listens: the connection is refused, which is said at once, not
+    # after the 30 s timeout. The command's start counts too: it took up to
+    # 9 s on a loaded machine.
     assert f"no dask scheduler at tcp://127.0.0.1:{port}: the connection is refused" \
         in proc.stderr
-    assert elapsed < 2 + 8, elapsed          # the timeout plus the command's start
+    assert elapsed < 30 - 10, elapsed
     assert not out.exists()
 
 
