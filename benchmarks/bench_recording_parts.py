@@ -8,13 +8,15 @@ alternately in the same run (medians over the four recordings):
 * the artefact detector's noise per window
   (:func:`nrm.experiments.artefacts.local_noise`: the windows without a held
   sample in one median per window length) against two medians per window;
-* the linearity check's exponential RSS
-  (:func:`nrm.experiments.adequacy._exponential_rss`: exp taken in place of
-  the tau grid's array) against exp into a second fresh array (a few MB per
-  recording, whose page faults cost more than the exp);
+* the linearity check's exponential RSS over the tau grid
+  (:func:`nrm.experiments.adequacy._line_in_exp_rss`, which
+  ``_exponential_rss`` runs: exp taken in place of the tau grid's array)
+  against exp into a second fresh array (a few MB per recording, whose page
+  faults cost more than the exp);
 * the several-contractions check's stretches of active samples
-  (:func:`nrm.experiments.detection._check_single_contraction`: split with
-  one numpy diff) against a loop over the samples.
+  (:func:`nrm.experiments.detection._stretches`, which
+  ``_check_single_contraction`` runs: split with one numpy diff) against a
+  loop over the samples.
 
 Prints the medians and ratios; the answers must be identical (checked).
 """
@@ -60,7 +62,10 @@ def local_noise_plain(m, resid, dt):
         if np.count_nonzero(live) >= 10:
             level[k] = 1.4826 * max(float(np.median(r[lo:hi][live])),
                                     float(np.median(d[lo:hi][live])))
-    if np.isnan(level).any():
+    if np.isnan(level).all():
+        level = np.array([1.4826 * max(float(np.median(r[lo:hi])), float(np.median(d[lo:hi])))
+                          for lo, hi in zip(edges[:-1], edges[1:])])
+    elif np.isnan(level).any():
         good = np.nonzero(~np.isnan(level))[0]
         nearest = good[np.abs(np.arange(blocks)[:, None] - good[None, :]).argmin(axis=1)]
         level = level[nearest]
@@ -80,13 +85,8 @@ def rss_grid_plain(s, yc, log_taus):
 
 
 def rss_grid(s, yc, log_taus):
-    """The same with exp in place, as _exponential_rss takes it."""
-    x = -s[:, None] / np.exp(np.asarray(log_taus))[None, :]
-    np.exp(x, out=x)
-    x -= x.mean(axis=0)
-    sxx = np.einsum("ij,ij->j", x, x)
-    sxy = yc @ x
-    return np.where(sxx > 1e-300, float(yc @ yc) - sxy * sxy / sxx, float(yc @ yc))
+    """The same with exp in place: what _exponential_rss runs."""
+    return adequacy._line_in_exp_rss(s, yc, float(yc @ yc), log_taus)
 
 
 def stretches_plain(tt, idx):
@@ -101,9 +101,8 @@ def stretches_plain(tt, idx):
 
 
 def stretches(tt, idx):
-    """The same split with numpy, as _check_single_contraction makes it."""
-    split = np.nonzero(np.diff(tt[idx]) > detection.MIN_REST)[0]
-    return [list(p) for p in zip(idx[np.r_[0, split + 1]], idx[np.r_[split, idx.size - 1]])]
+    """The same split with numpy: what _check_single_contraction runs."""
+    return [list(p) for p in detection._stretches(tt, idx)]
 
 
 def timed(fn):
@@ -130,29 +129,32 @@ def main(argv=None):
         prepared[name] = (t, m, dt, m - med, s, yc, grid)
     times = {k: [] for k in ("noise", "noise_plain", "rss", "rss_plain", "split", "split_plain")}
     # One part at a time (the grid's arrays of several MB would otherwise
-    # leave the others' allocations to fresh pages).
-    for _ in range(args.repeat):
+    # leave the others' allocations to fresh pages), the form and its plain
+    # reference in turn first (the first of a pair finds the pages the
+    # other freed).
+
+    def pair(key, i, fast, plain):
+        calls = [(key, fast), (key + "_plain", plain)][::1 if i % 2 else -1]
+        out = {}
+        for k, fn in calls:
+            d, out[k] = timed(fn)
+            times[k].append(d)
+        return out[key], out[key + "_plain"]
+    for i in range(args.repeat):
         for name, (t, m, dt, resid, s, yc, grid) in prepared.items():
-            d1, a = timed(lambda: artefacts.local_noise(m, resid, dt))
-            d2, b = timed(lambda: local_noise_plain(m, resid, dt))
+            a, b = pair("noise", i, lambda: artefacts.local_noise(m, resid, dt),
+                        lambda: local_noise_plain(m, resid, dt))
             assert np.array_equal(a, b), name
-            times["noise"].append(d1)
-            times["noise_plain"].append(d2)
-    for _ in range(args.repeat):
+    for i in range(args.repeat):
         for name, (t, m, dt, resid, s, yc, grid) in prepared.items():
-            d1, a = timed(lambda: rss_grid(s, yc, grid))
-            d2, b = timed(lambda: rss_grid_plain(s, yc, grid))
+            a, b = pair("rss", i, lambda: rss_grid(s, yc, grid),
+                        lambda: rss_grid_plain(s, yc, grid))
             assert np.array_equal(a, b), name
-            times["rss"].append(d1)
-            times["rss_plain"].append(d2)
-    for _ in range(args.repeat):
+    for i in range(args.repeat):
         for name, (t, m, dt, resid, s, yc, grid) in prepared.items():
             idx = np.nonzero(m > 0.05 * float(np.max(m)))[0]
-            d1, a = timed(lambda: stretches(t, idx))
-            d2, b = timed(lambda: stretches_plain(t, idx))
+            a, b = pair("split", i, lambda: stretches(t, idx), lambda: stretches_plain(t, idx))
             assert a == b, name
-            times["split"].append(d1)
-            times["split_plain"].append(d2)
     med = {k: statistics.median(v) for k, v in times.items()}
     print(f"noise per window           median {1e3 * med['noise']:7.2f} ms  "
           f"(x{med['noise_plain'] / med['noise']:.1f} faster than two medians per window, "

@@ -264,6 +264,24 @@ def linearity_check(recording, fit):
     return LinearityCheck(float(start), rss_exp, rss_line, float(f), crit, bool(f < crit))
 
 
+def _line_in_exp_rss(s, yc, syy, log_taus):
+    """RSS of the best line c + b x in x = exp(-s / tau) for each log tau
+    (s [s] from the first sample, yc the centred moment [N.m], syy its sum
+    of squares): syy - sxy^2 / sxx (centred sums), in closed form, for a
+    few taus at a time; unclipped (may be slightly negative)."""
+    out = []
+    step = max(1, 4_000_000 // max(s.size, 1))
+    for k in range(0, len(log_taus), step):
+        x = -s[:, None] / np.exp(np.asarray(log_taus[k:k + step]))[None, :]
+        np.exp(x, out=x)
+        x -= x.mean(axis=0)
+        sxx = np.einsum("ij,ij->j", x, x)
+        sxy = yc @ x
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out.append(np.where(sxx > 1e-300, syy - sxy * sxy / sxx, syy))
+    return np.concatenate(out)
+
+
 def _exponential_rss(t, y, tau0):
     """Least RSS of c + b exp(-(t - t[0])/tau) over tau [s] (c, b linear)."""
     from scipy.optimize import minimize_scalar
@@ -274,19 +292,7 @@ def _exponential_rss(t, y, tau0):
     syy = float(yc @ yc)
 
     def rss_many(log_taus):
-        # c + b x is a line in x = exp(-s / tau): its RSS in closed form,
-        # syy - sxy^2 / sxx (centred sums), for a few taus at a time.
-        out = []
-        step = max(1, 4_000_000 // max(s.size, 1))
-        for k in range(0, len(log_taus), step):
-            x = -s[:, None] / np.exp(np.asarray(log_taus[k:k + step]))[None, :]
-            np.exp(x, out=x)
-            x -= x.mean(axis=0)
-            sxx = np.einsum("ij,ij->j", x, x)
-            sxy = yc @ x
-            with np.errstate(divide="ignore", invalid="ignore"):
-                out.append(np.where(sxx > 1e-300, syy - sxy * sxy / sxx, syy))
-        return np.maximum(np.concatenate(out), 0.0)
+        return np.maximum(_line_in_exp_rss(s, yc, syy, log_taus), 0.0)
 
     def rss(log_tau):
         return float(rss_many([log_tau])[0])

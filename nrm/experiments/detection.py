@@ -627,11 +627,7 @@ def _check_single_contraction(source, t, y, onset, sigma, k):
     idx = np.nonzero(active)[0]
     if idx.size == 0:
         return
-    # A new stretch starts where the gap to the previous active sample is
-    # longer than MIN_REST.
-    split = np.nonzero(np.diff(tt[idx]) > MIN_REST)[0]
-    segments = zip(idx[np.r_[0, split + 1]], idx[np.r_[split, idx.size - 1]])
-    spans = [(float(tt[a]), float(tt[b])) for a, b in segments
+    spans = [(float(tt[a]), float(tt[b])) for a, b in _stretches(tt, idx)
              if np.max(yy[a:b + 1]) >= 0.25 * top and tt[b] - tt[a] >= MIN_ACTIVE]
     if len(spans) > 1:
         raise SeveralContractionsError(
@@ -639,6 +635,15 @@ def _check_single_contraction(source, t, y, onset, sigma, k):
             f"{', '.join(f'{x:.1f}' for x, _ in spans)} s (returns to the baseline for more "
             f"than {MIN_REST:g} s between them): pick one with contraction=K (--contraction K, "
             f"1-{len(spans)}), split the file or give them as separate trials", spans)
+
+
+def _stretches(tt, idx):
+    """(first, last) of each stretch of the active samples ``idx`` (indices
+    into the times ``tt`` [s], ascending, at least one): a new stretch
+    starts where the gap to the previous active sample is longer than
+    :data:`MIN_REST`."""
+    split = np.nonzero(np.diff(tt[idx]) > MIN_REST)[0]
+    return zip(idx[np.r_[0, split + 1]], idx[np.r_[split, idx.size - 1]])
 
 
 class SeveralContractionsError(ValueError):
