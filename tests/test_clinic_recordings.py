@@ -721,9 +721,9 @@ def test_no_artefact_on_the_rise_or_edges_of_a_clipped_recording():
     samples, so no sample of the rise or beside the plateau is an artefact
     (56 of 150 recordings had some). The detector as fit_recording runs it
     (on the recording as read, before the detection and the fit, which are
-    not looked at here: the rate table fits clipped recordings); at 100 Hz,
-    where a fit is cheap, fit_recording itself, whose artefacts must be the
-    detector's."""
+    not looked at here); for seed 0 at every rate and clip, fit_recording
+    itself, which must fit the clipped recording and whose artefacts must
+    be the detector's."""
     from nrm.experiments.artefacts import find_artefacts
     for rate in (100, 250, 1000):
         for seed in range(5):
@@ -732,7 +732,7 @@ def test_no_artefact_on_the_rise_or_edges_of_a_clipped_recording():
                 raw = RawRecording(t, m)
                 found = find_artefacts(raw.time, raw.moment)
                 assert found.clipped_high and not found.spikes, (rate, seed, clip)
-                if rate == 100 and seed == 0:
+                if seed == 0:
                     fitted = fit_recording(raw).artefacts
                     assert repr(fitted) == repr(found), (rate, seed, clip)
 
