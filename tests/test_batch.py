@@ -605,15 +605,17 @@ def test_a_dead_scheduler_address_is_a_clear_error_within_the_timeout(tmp_path):
     out = tmp_path / "r.csv"
     t0 = time.monotonic()
     proc = subprocess.run(nrm_command("batch", cohort_file, "-o", out, "--scheduler",
-                                      f"tcp://127.0.0.1:{port}", "--scheduler-timeout", "2"),
-                          capture_output=True, text=True, timeout=60)
+                                      f"tcp://127.0.0.1:{port}", "--scheduler-timeout", "40"),
+                          capture_output=True, text=True, timeout=90)
     elapsed = time.monotonic() - t0
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1, proc.stderr
-    # Nothing listens: the connection is refused, which is said at once.
+    # Nothing listens: the connection is refused, which is said at once, not
+    # after the 40 s timeout. The clock counts the command's start too, which
+    # took 6-9 s beside 6 busy processes on 2 cores (under 1 s idle).
     assert f"no dask scheduler at tcp://127.0.0.1:{port}: the connection is refused" \
         in proc.stderr
-    assert elapsed < 2 + 8, elapsed          # the timeout plus the command's start
+    assert elapsed < 40, elapsed
     assert not out.exists()
 
 
@@ -689,7 +691,7 @@ def test_scheduler_addresses_that_cannot_work_are_named(tmp_path, capsys):
         port = s.getsockname()[1]        # nothing listens there once closed
     t0 = time.monotonic()
     assert "the connection is refused" in error(f"tcp://127.0.0.1:{port}")
-    assert time.monotonic() - t0 < 10
+    assert time.monotonic() - t0 < 25       # (dask's import included, slow on a busy machine)
     # A server that answers in another protocol (HTTP, as a dashboard does).
     http = socket.socket()
     http.bind(("127.0.0.1", 0))
