@@ -256,13 +256,31 @@ def test_binaries_need_only_the_c_runtime(native3_dir, tmp_path):
 
 def test_rebuild_is_byte_identical(native3_dir, native_rebuild):
     """The FMI 3.0 co-simulation and Model Exchange (FMI 2.0 and 3.0) FMUs of
-    every model built again by ``build_fmu.py --native`` (objects shared by
-    all variants) give the same bytes as built model by model."""
+    every model built again by ``build_fmu.py --native`` (its own Python
+    twins, in a process of its own) give the same bytes as the test run's
+    build; both share one object store among every kind (FMI 2.0 first)."""
     again = sorted(p.relative_to(native_rebuild) for p in native_rebuild.glob("*/**/*.fmu"))
     first = sorted(p.relative_to(native3_dir) for p in native3_dir.glob("*/**/*.fmu"))
     assert again == first and len(again) == 9, (again, first)
     for rel in again:
         assert (native_rebuild / rel).read_bytes() == (native3_dir / rel).read_bytes(), rel
+
+
+def test_variants_from_a_store_of_their_own_are_the_same_bytes(native3_dir, trainer_path,
+                                                              tmp_path):
+    """One model's FMI 3.0 and Model Exchange FMUs built in a fresh process
+    whose object store holds only their objects (none of the FMI 2.0 FMUs',
+    none of the other models') give the bytes of the test run's build, in
+    which they take objects compiled for the FMI 2.0 FMUs and the other
+    models: sharing an object never changes a binary."""
+    from nrm.fmi.native_fmi3 import build_in_subprocess as build_variants
+    name = "TrainerDevice"
+    own = build_variants(tmp_path, names=[name], twins={name: trainer_path})
+    rels = sorted(p.relative_to(tmp_path) for p in own)
+    assert [str(r) for r in rels] == [f"fmi3/{name}.fmu", f"fmi3/me/{name}.fmu",
+                                      f"me/{name}.fmu"], rels
+    for rel in rels:
+        assert (tmp_path / rel).read_bytes() == (native3_dir / rel).read_bytes(), rel
 
 
 def test_getters_and_setters_refuse_bad_arrays_with_one_message(fmi3_paths, tmp_path):
