@@ -442,20 +442,6 @@ def _in_subprocess(code, args, what):
     return result.stdout
 
 
-def build_all_in_subprocess(dist, names=None, twins=None):
-    """:func:`build_all` in a fresh Python process (one process for all, so
-    the models share their common objects); ``twins``: ``{name: Python
-    FMU}`` already built. Returns the paths built."""
-    code = ("import sys; from pathlib import Path; from nrm.fmi.native_build import build_all; "
-            "names = sys.argv[2].split(',') if sys.argv[2] else None; "
-            "twins = {k: Path(v) for k, v in (a.split('=', 1) for a in sys.argv[3:])}; "
-            "print('\\n'.join(str(p) for p in build_all(sys.argv[1], names, twins)[0]))")
-    out = _in_subprocess(code, [str(dist), ",".join(names or []),
-                                *(f"{k}={v}" for k, v in (twins or {}).items())],
-                         "the native FMUs")
-    return [Path(p) for p in out.split()]
-
-
 def build_native_in_subprocess(output, name="LumbarExtensor", twin=None, win64=True):
     """Build native FMU ``name`` in a fresh Python process (the generator
     imports the FMU's Python modules); return its path. ``win64`` as for
