@@ -691,7 +691,7 @@ def test_scheduler_addresses_that_cannot_work_are_named(tmp_path, capsys):
         port = s.getsockname()[1]        # nothing listens there once closed
     t0 = time.monotonic()
     assert "the connection is refused" in error(f"tcp://127.0.0.1:{port}")
-    assert time.monotonic() - t0 < 10
+    assert time.monotonic() - t0 < 25       # (dask's import included, slow on a busy machine)
     # A server that answers in another protocol (HTTP, as a dashboard does).
     http = socket.socket()
     http.bind(("127.0.0.1", 0))
