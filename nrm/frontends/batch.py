@@ -256,8 +256,10 @@ def frozen_heap():
     that outlive the collector's young generations; each of its full
     collections then also walked the 90 000 objects that numpy, scipy
     and dask leave behind, which doubled the client's time per row
-    (17 -> 9 us). Cycles made during the batch are still collected;
-    those among the frozen objects are collected after it."""
+    (17 -> 9 us, ``benchmarks/bench_batch_rows.py``). Cycles made during
+    the batch are still collected; those among the frozen objects are
+    collected after it. Objects another thread freezes while the batch
+    runs are given back with the batch's."""
     if gc.get_freeze_count():
         yield
         return
