@@ -248,3 +248,24 @@ def test_other_line_ends_read_as_newlines(tmp_path, end):
     quoted.write_bytes(lf.read_bytes().replace(b"good,", b'"go\rod",'))
     ids = [r.id for r in run_batch(quoted, method="closed-form", workers=0)]
     assert ids == ["go\rod", "second"]
+
+
+@pytest.mark.parametrize("line, cells", [
+    ("b,120,7,0,58,0.68,60", 7), ("b,120,7,0.58,0.68,60,x,y", 8),
+    ('"b,c",120,7,0.58,0.68,60', 6)], ids=["decimal-comma", "extra-cells", "quoted-comma"])
+def test_a_row_of_too_many_cells_says_so_and_names_the_decimal_comma(tmp_path, line, cells):
+    """An unquoted decimal comma splits a number into two cells: the row's
+    error says how many cells it has and what a decimal comma does; a
+    quoted comma is part of its cell."""
+    path = tmp_path / "c.csv"
+    path.write_text("id,M_max,T_fat,fit_min,shoulder_height,body_mass\n"
+                    "a,120,7,0.58,0.68,60\n" + line + "\n")
+    rows = run_batch(path, reps=1, method="closed-form", workers=0)
+    assert rows[0].status == "ok"
+    if cells == 6:
+        assert rows[1].status == "ok" and rows[1].id == "b,c"
+        return
+    assert rows[1].status == "error"
+    assert rows[1].message == (f"cohort line 3: {cells} cells for 6 columns; a decimal comma "
+                               "(0,68) splits a number into two cells: write 0.68, and quote a "
+                               "cell that holds a comma"), rows[1].message

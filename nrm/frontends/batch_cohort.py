@@ -279,12 +279,17 @@ def read_cohort_file(path):
             if len(cells) > len(header):
                 rows.append({"id": cells[0] if cells else "", "_line": reader.line_num,
                              "_error": f"cohort line {reader.line_num}: {len(cells)} cells "
-                             f"for {len(header)} columns"})
+                             f"for {len(header)} columns{_TOO_MANY_CELLS}"})
                 continue
             rows.append(dict(zip(header, cells), _line=reader.line_num))
     except csv.Error as e:
         raise ValueError(f"cohort {path}, line {reader.line_num}: {e}") from None
     return rows, path.parent, "mvc_csv" in header
+
+
+#: Said of a cohort row with more cells than the header has columns.
+_TOO_MANY_CELLS = ("; a decimal comma (0,68) splits a number into two cells: write 0.68, "
+                   "and quote a cell that holds a comma")
 
 
 def load_cohort(cohort):
