@@ -18,15 +18,14 @@ Needs the C compiler and x86_64-w64-mingw32-gcc.
 """
 
 import argparse
-import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
-from resource import RUSAGE_CHILDREN, getrusage
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from build_rounds import children_cpu, compare  # noqa: E402  (this folder)
 from nrm.fmi import native_build, native_fmi3  # noqa: E402
 from nrm.fmi.build import build_in_subprocess  # noqa: E402
 
@@ -34,14 +33,9 @@ NAMES = tuple(native_fmi3.ME_MODELS)
 KINDS = (("fmi3", "fmi3"), ("me2", "me"), ("me3", "fmi3/me"))
 
 
-def _cpu():
-    r = getrusage(RUSAGE_CHILDREN)
-    return r.ru_utime + r.ru_stime
-
-
 def _build(folder, twins, shared):
     """The nine variants into ``folder``: ``(CPU s, wall s, {path: bytes})``."""
-    cpu, wall = _cpu(), time.perf_counter()
+    cpu, wall = children_cpu(), time.perf_counter()
     if shared:
         native_fmi3.build_all(folder, list(NAMES), twins)
     else:
@@ -51,7 +45,7 @@ def _build(folder, twins, shared):
                                           folder / sub / f"{name}.fmu", kind, twins[name])
     out = {f"{sub}/{name}": (folder / sub / f"{name}.fmu").read_bytes()
            for name in NAMES for _, sub in KINDS}
-    return _cpu() - cpu, time.perf_counter() - wall, out
+    return children_cpu() - cpu, time.perf_counter() - wall, out
 
 
 def main(argv=None):
@@ -63,19 +57,8 @@ def main(argv=None):
         tmp = Path(tmp)
         twins = {name: build_in_subprocess(tmp / f"{name}.python.fmu", name=name)
                  for name in NAMES}
-        rows = {True: [], False: []}
-        for i in range(args.repeats):
-            for shared in (True, False):
-                rows[shared].append(_build(tmp / f"{i}-{shared}", twins, shared))
-        assert all(r[2] == rows[True][0][2] for r in rows[True] + rows[False]), \
-            "the two builds differ"
-    for shared, label in ((True, "objects shared (the build)"),
-                          (False, "one store per variant (reference)")):
-        cpu = statistics.median(r[0] for r in rows[shared])
-        wall = statistics.median(r[1] for r in rows[shared])
-        print(f"{label:36s} median {cpu:6.2f} CPU-s  {wall:6.2f} s wall")
-    ratio = statistics.median(b[0] / a[0] for a, b in zip(rows[True], rows[False]))
-    print(f"speed-up (CPU, median of per-round ratios): {ratio:.2f}x")
+        compare(args.repeats, lambda i, shared: _build(tmp / f"{i}-{shared}", twins, shared),
+                ("objects shared (the build)", "one store per variant (reference)"))
     return 0
 
 

@@ -14,26 +14,20 @@ Needs a C compiler (the bridge).
 """
 
 import argparse
-import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
-from resource import RUSAGE_CHILDREN, getrusage
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from build_rounds import children_cpu, compare  # noqa: E402  (this folder)
 from nrm.fmi.build import FMUS, build_in_subprocess, build_several_in_subprocess  # noqa: E402
-
-
-def _cpu():
-    r = getrusage(RUSAGE_CHILDREN)
-    return r.ru_utime + r.ru_stime
 
 
 def _build(folder, together):
     """The three FMUs into ``folder``: ``(CPU s, wall s, {name: bytes})``."""
-    cpu, wall = _cpu(), time.perf_counter()
+    cpu, wall = children_cpu(), time.perf_counter()
     outputs = {name: folder / f"{name}.fmu" for name in FMUS}
     if together:
         build_several_in_subprocess(outputs)
@@ -41,7 +35,7 @@ def _build(folder, together):
         for name, output in outputs.items():
             build_in_subprocess(output, name=name)
     out = {name: path.read_bytes() for name, path in outputs.items()}
-    return _cpu() - cpu, time.perf_counter() - wall, out
+    return children_cpu() - cpu, time.perf_counter() - wall, out
 
 
 def main(argv=None):
@@ -50,19 +44,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="nrm_bench_python_build_") as tmp:
         tmp = Path(tmp)
-        rows = {True: [], False: []}
-        for i in range(args.repeats):
-            for together in (True, False):
-                rows[together].append(_build(tmp / f"{i}-{together}", together))
-        assert all(r[2] == rows[True][0][2] for r in rows[True] + rows[False]), \
-            "the two builds differ"
-    for together, label in ((True, "one process (the build)"),
-                            (False, "a process per FMU (reference)")):
-        cpu = statistics.median(r[0] for r in rows[together])
-        wall = statistics.median(r[1] for r in rows[together])
-        print(f"{label:32s} median {cpu:6.2f} CPU-s  {wall:6.2f} s wall")
-    ratio = statistics.median(b[0] / a[0] for a, b in zip(rows[True], rows[False]))
-    print(f"speed-up (CPU, median of per-round ratios): {ratio:.2f}x")
+        compare(args.repeats, lambda i, together: _build(tmp / f"{i}-{together}", together),
+                ("one process (the build)", "a process per FMU (reference)"))
     return 0
 
 

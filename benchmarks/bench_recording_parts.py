@@ -62,17 +62,7 @@ def local_noise_plain(m, resid, dt):
         if np.count_nonzero(live) >= 10:
             level[k] = 1.4826 * max(float(np.median(r[lo:hi][live])),
                                     float(np.median(d[lo:hi][live])))
-    if np.isnan(level).all():
-        level = np.array([1.4826 * max(float(np.median(r[lo:hi])), float(np.median(d[lo:hi])))
-                          for lo, hi in zip(edges[:-1], edges[1:])])
-    elif np.isnan(level).any():
-        good = np.nonzero(~np.isnan(level))[0]
-        nearest = good[np.abs(np.arange(blocks)[:, None] - good[None, :]).argmin(axis=1)]
-        level = level[nearest]
-    if blocks > 2:
-        level = np.maximum(level, np.minimum(np.r_[level[1:], level[-1]],
-                                             np.r_[level[0], level[:-1]]))
-    return np.repeat(level, np.diff(edges))
+    return artefacts.noise_per_sample(level, r, d, edges)      # the same completion
 
 
 def rss_grid_plain(s, yc, log_taus):

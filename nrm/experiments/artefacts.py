@@ -173,6 +173,17 @@ def local_noise(m, resid, dt):
         if np.count_nonzero(live) >= 10:
             level[k] = 1.4826 * max(float(np.median(r[lo:hi][live])),
                                     float(np.median(d[lo:hi][live])))
+    return noise_per_sample(level, r, d, edges)
+
+
+def noise_per_sample(level, r, d, edges):
+    """:func:`local_noise` from each window's level (NaN: the window is held
+    throughout): every window held, the levels of all samples; one held,
+    the nearest other window's; then each window the largest of itself and
+    the smaller of its neighbours, repeated over its samples. ``r`` and
+    ``d``: the moving-median residual and the scaled second differences,
+    ``edges``: the windows' bounds (indices)."""
+    blocks = level.size
     if np.isnan(level).all():
         level = np.array([1.4826 * max(float(np.median(r[lo:hi])), float(np.median(d[lo:hi])))
                           for lo, hi in zip(edges[:-1], edges[1:])])
