@@ -88,7 +88,10 @@ def cluster(tmp_path_factory):
     finally:
         if client is not None:
             client.close()
-        _stop(workers + [sched])
+        # The workers first, while their scheduler can still take their goodbye:
+        # stopped together, a worker waited out its reconnection (10 s).
+        _stop(workers)
+        _stop([sched])
 
 
 def test_external_scheduler_and_workers_give_the_serial_results(cluster, tmp_path):
