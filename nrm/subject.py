@@ -9,7 +9,7 @@ paper's Table 2 as defaults.
 import math
 from dataclasses import asdict, dataclass, field, replace
 
-from nrm.limits import LIMITS, SUBJECT_FIELDS, is_number, limit, table2_parameters
+from nrm.limits import LIMITS, SUBJECT_FIELDS, is_number, limit, shown, table2_parameters
 
 #: LumbarExtensor parameters that ``overrides`` may set: the table's
 #: LumbarExtensor entries except the Subject's own fields (theta, h_S, m_P)
@@ -40,14 +40,14 @@ def check_overrides(overrides):
                              f"overridden{hint}; allowed keys: {', '.join(OVERRIDE_KEYS)}")
         if key in OVERRIDE_BOOLEANS:
             if not isinstance(value, bool) and type(value).__name__ not in ("bool_", "bool"):
-                raise ValueError(f"overrides[{key!r}] = {value!r} is not allowed; "
+                raise ValueError(f"overrides[{key!r}] = {shown(value)} is not allowed; "
                                  "allowed: True or False")
             out[key] = bool(value)
             continue
         entry = limit(key)
         name = f"overrides[{key!r}]"
         if entry.zero_ok and is_number(value) and value == 0:
-            raise ValueError(f"{name} = {value!r} is out of range; allowed: "
+            raise ValueError(f"{name} = {shown(value)} is out of range; allowed: "
                              f"{entry.allowed().removeprefix('0 or ')} (0, the FMU's "
                              "derived default, is not available through a Subject)")
         out[key] = entry.check(value, name)

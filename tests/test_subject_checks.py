@@ -85,3 +85,22 @@ def test_a_cohort_rows_fast_check_gives_the_full_checks_item(columns):
         assert got == want, row
         fast += want.error is None
     assert fast > 300           # the fast path was taken often enough to matter
+
+
+@pytest.mark.parametrize("value, text", [
+    (np.float64("nan"), "nan"), (np.float32("inf"), "inf"), (np.float64(-1.5), "-1.5"),
+    (np.float32(-0.25), "-0.25"), (np.True_, "True"), (np.int64(-3), "-3")])
+def test_a_numpy_value_is_shown_as_its_number_in_the_message(value, text):
+    """numpy 2 writes np.float64(nan); a message shows the number, as it
+    shows a float (the table's check, a Subject, a batch row, an override)."""
+    with pytest.raises(ValueError) as caught:
+        Subject(**dict(BASE, fit_min=value))
+    assert str(caught.value).startswith(f"fit_min = {text} "), caught.value
+    assert "np." not in str(caught.value)
+    from nrm.frontends.batch import run_batch
+    [row] = run_batch([dict(BASE, id="a", fit_min=value)], reps=1, method="closed-form",
+                      workers=0)
+    assert row.status == "error" and row.message.startswith(f"fit_min = {text} "), row.message
+    with pytest.raises(ValueError) as caught:
+        Subject(**BASE, overrides={"T_rec": value})
+    assert "np." not in str(caught.value), caught.value

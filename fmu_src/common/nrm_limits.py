@@ -70,12 +70,16 @@ def _fmt(x):
     return f"{x:.6g}"
 
 
-def _show(value):
-    """``repr(value)``, but a whole number of more than 15 digits as its
+def shown(value):
+    """A value as a message shows it: ``repr(value)``, but a numpy scalar as
+    its number (``nan``, ``0.25``, ``True``: numpy 2 writes
+    ``np.float64(nan)``) and a whole number of more than 15 digits as its
     digit count (Python refuses to print ints of more than 4300 digits)."""
     if isinstance(value, numbers.Integral) and abs(value) >= 10 ** 15:
         digits = int(math.log10(abs(value))) + 1
         return f"{'-' if value < 0 else ''}<whole number of {digits} digits>"
+    if type(value).__module__ == "numpy" and not getattr(value, "shape", ()):
+        return str(value)
     return repr(value)
 
 
@@ -161,11 +165,11 @@ class Limit:
         given = value
         if self.integer:
             if not is_whole(value):
-                raise ValueError(f"{name} = {value!r} is not a whole number; "
+                raise ValueError(f"{name} = {shown(value)} is not a whole number; "
                                  f"allowed: {self.allowed()}")
             value = int(value)
         elif not is_number(value):
-            raise ValueError(f"{name} = {value!r} is not a number; "
+            raise ValueError(f"{name} = {shown(value)} is not a number; "
                              f"allowed: {self.allowed()}")
         else:
             try:
@@ -173,7 +177,7 @@ class Limit:
             except OverflowError:   # an int beyond the largest float
                 value = math.inf if value > 0 else -math.inf
         if not self.contains(value):
-            raise ValueError(f"{name} = {_show(given)}{self.unit_text()} is out of range; "
+            raise ValueError(f"{name} = {shown(given)}{self.unit_text()} is out of range; "
                              f"allowed: {self.allowed()}")
         return value
 

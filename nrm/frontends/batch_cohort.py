@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from nrm.frontends.batch_rows import cell_text, one_line
-from nrm.limits import SUBJECT_FIELDS, is_number, limit
+from nrm.limits import SUBJECT_FIELDS, is_number, limit, shown
 
 #: Largest cohort one batch takes [subjects] (the table's ``batch_subjects``).
 MAX_SUBJECTS = limit("batch_subjects").hi
@@ -165,7 +165,7 @@ def _number(row, name, required=True):
                              f"range; allowed: {allowed}")
         return number
     if not is_number(value):
-        raise ValueError(f"{name} = {one_line(repr(value), 40)} is not a number; "
+        raise ValueError(f"{name} = {one_line(shown(value), 40)} is not a number; "
                          f"allowed: {allowed}")
     return value
 
@@ -186,7 +186,7 @@ def _item_of(order, row, base):
         if t_rec is not None:
             contains, allowed = _column_range("T_rec")
             if not contains(t_rec):     # a number from an API cohort
-                raise ValueError(f"T_rec = {one_line(repr(t_rec), 40)} s is out of range; "
+                raise ValueError(f"T_rec = {one_line(shown(t_rec), 40)} s is out of range; "
                                  f"allowed: {allowed}")
             overrides["T_rec"] = float(t_rec)
         mvc = row.get("mvc_csv")
