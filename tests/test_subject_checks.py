@@ -104,3 +104,17 @@ def test_a_numpy_value_is_shown_as_its_number_in_the_message(value, text):
     with pytest.raises(ValueError) as caught:
         Subject(**BASE, overrides={"T_rec": value})
     assert "np." not in str(caught.value), caught.value
+
+
+@pytest.mark.parametrize("value, text", [
+    (np.str_("0.5"), "'0.5'"), (np.str_("a\nb"), "'a\\nb'"), (np.array("a\nb"), "'a\\nb'")])
+def test_a_numpy_text_is_shown_quoted_on_one_line(value, text):
+    """Only numpy's numbers are shown bare: a numpy text keeps its quotes
+    (fit_min = 0.5 is not a number would contradict itself) and its newline
+    escaped (a message is one line)."""
+    for make in (lambda: Subject(**dict(BASE, fit_min=value)),
+                 lambda: Subject(**BASE, overrides={"T_rec": value})):
+        with pytest.raises(ValueError) as caught:
+            make()
+        message = str(caught.value)
+        assert "\n" not in message and f"{text}" in message, message

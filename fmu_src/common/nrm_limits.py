@@ -71,15 +71,20 @@ def _fmt(x):
 
 
 def shown(value):
-    """A value as a message shows it: ``repr(value)``, but a numpy scalar as
+    """A value as a message shows it: ``repr(value)``, but a numpy number as
     its number (``nan``, ``0.25``, ``True``: numpy 2 writes
-    ``np.float64(nan)``) and a whole number of more than 15 digits as its
-    digit count (Python refuses to print ints of more than 4300 digits)."""
+    ``np.float64(nan)``), a numpy text as its text's repr (``'0.5'``, one
+    line) and a whole number of more than 15 digits as its digit count
+    (Python refuses to print ints of more than 4300 digits)."""
     if isinstance(value, numbers.Integral) and abs(value) >= 10 ** 15:
         digits = int(math.log10(abs(value))) + 1
         return f"{'-' if value < 0 else ''}<whole number of {digits} digits>"
     if type(value).__module__ == "numpy" and not getattr(value, "shape", ()):
-        return str(value)
+        kind = getattr(getattr(value, "dtype", None), "kind", "")
+        if kind and kind in "biufc":        # a number or a bool: as Python shows one
+            return str(value)
+        if kind and kind in "SU":           # a text: quoted, its newlines escaped
+            return repr(value.item())
     return repr(value)
 
 
