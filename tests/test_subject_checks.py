@@ -118,3 +118,16 @@ def test_a_numpy_text_is_shown_quoted_on_one_line(value, text):
             make()
         message = str(caught.value)
         assert "\n" not in message and f"{text}" in message, message
+
+
+@pytest.mark.parametrize("column, value, text", [
+    ("T_rec", np.float64(-1.0), "T_rec = -1.0 s is out of range; allowed: "),
+    ("body_mass", np.complex128(60), "body_mass = (60+0j) is not a number; allowed: ")])
+def test_a_cohort_rows_numpy_value_is_shown_as_its_number(column, value, text):
+    """The cohort's own checks (T_rec's range, a cell that is no real
+    number) show a numpy value as its number too, on one line."""
+    from nrm.frontends.batch import run_batch
+    [row] = run_batch([dict(BASE, id="a", **{column: value})], reps=1,
+                      method="closed-form", workers=0)
+    assert row.status == "error" and row.message.startswith(text), row.message
+    assert "\n" not in row.message
