@@ -255,8 +255,9 @@ def frozen_heap():
     A batch keeps a cohort's items and rows, some 100 000 small objects
     that outlive the collector's young generations; each of its full
     collections then also walked the 90 000 objects that numpy, scipy
-    and dask leave behind, which doubled the client's time per row
-    (17 -> 9 us, ``benchmarks/bench_batch_rows.py``). Cycles made during
+    and dask leave behind, which made the client's time per row about
+    1.5 times as long (``benchmarks/bench_batch_rows.py``: 16.4 against
+    10.9 us per row; 1.40x in a run on a loaded machine). Cycles made during
     the batch are still collected; those among the frozen objects are
     collected after it. Objects another thread freezes while the batch
     runs are given back with the batch's."""
