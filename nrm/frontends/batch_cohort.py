@@ -22,6 +22,7 @@ from pathlib import Path
 
 from nrm.frontends.batch_rows import cell_text, one_line
 from nrm.limits import SUBJECT_FIELDS, is_number, limit, shown
+from nrm.subject import Subject
 
 #: Largest cohort one batch takes [subjects] (the table's ``batch_subjects``).
 MAX_SUBJECTS = limit("batch_subjects").hi
@@ -79,21 +80,14 @@ def _plain_subject(row):
     messages made ready (a row with ``T_rec`` takes the full path)."""
     if row.get("T_rec", "").strip():
         return None
-    subject = _subject_class()
     try:
         m, t, f, h, b = map(float, map(row.__getitem__, _REQUIRED))
         t_s = row.get("T_s", "")
         if t_s.strip():
-            return subject(m, t, f, float(t_s), shoulder_height=h, body_mass=b)
-        return subject(m, t, f, shoulder_height=h, body_mass=b)
+            return Subject(m, t, f, float(t_s), shoulder_height=h, body_mass=b)
+        return Subject(m, t, f, shoulder_height=h, body_mass=b)
     except (KeyError, ValueError):
         return None
-
-
-@functools.lru_cache(maxsize=None)
-def _subject_class():
-    from nrm.subject import Subject        # numpy-free, but not needed to read a cohort
-    return Subject
 
 
 def read_recording(path):
@@ -172,8 +166,6 @@ def _number(row, name, required=True):
 
 def _item_of(order, row, base):
     """A cohort row (a dict of cells) -> an Item, never raising."""
-    from nrm.subject import Subject
-
     ident = row.get("id")
     ident = "" if ident is None else str(ident).strip()
     try:
@@ -295,8 +287,6 @@ _TOO_MANY_CELLS = ("; a decimal comma (0,68) splits a number into two cells: wri
 def load_cohort(cohort):
     """Cohort (CSV path, or list of dicts or Subjects) -> (items in cohort order,
     whether any subject has a recording)."""
-    from nrm.subject import Subject
-
     if isinstance(cohort, (str, os.PathLike)):
         rows, base, has_mvc = read_cohort_file(cohort)
     else:
