@@ -178,7 +178,7 @@ def dask_setup(worker):
 
 @pytest.mark.parametrize("patch, shown", [
     ("work.worker_version = lambda: __import__('nrm').__version__", "batch protocol 1"),
-    ("work.PROTOCOL = work.PROTOCOL + 1", "batch protocol 4")],
+    ("work.PROTOCOL = work.PROTOCOL + 1", "batch protocol 5")],
     ids=["an-older-build", "another-protocol"])
 def test_workers_of_another_batch_protocol_are_refused_before_any_chunk(tmp_path, patch,
                                                                          shown):
@@ -187,11 +187,11 @@ def test_workers_of_another_batch_protocol_are_refused_before_any_chunk(tmp_path
     import nrm
     from nrm.frontends.batch_work import PROTOCOL
 
-    assert PROTOCOL == 3
+    assert PROTOCOL == 4
     path = write(cohort(4, seed=33), tmp_path / "cohort.csv")
     said = _refused_on_one_worker(PRELOAD.format(patch=patch), path, tmp_path)
     assert f"have nrm {nrm.__version__} ({shown})" in said, said
-    assert f"this is nrm {nrm.__version__} (batch protocol 3); another build of the same " \
+    assert f"this is nrm {nrm.__version__} (batch protocol 4); another build of the same " \
         "version, whose batch tasks differ: install this nrm there" in said, said
     assert said.startswith("the workers tcp://127.0.0.1:"), said
     assert not (tmp_path / "results.csv").exists()

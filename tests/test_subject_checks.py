@@ -79,10 +79,10 @@ def test_a_cohort_rows_fast_check_gives_the_full_checks_item(columns):
     rng = np.random.default_rng(7)
     fast = 0
     for k in range(3000):
-        row = dict(_row(rng, columns), id=f"s{k}", _line=k + 2)
-        item = Item(k, f"s{k}", line=k + 2, cells=tuple(row.items()))
-        got, want = checked(item), _item_of(k, row, None)
-        assert got == want, row
+        cells = dict(_row(rng, columns), id=f"s{k}")
+        item = Item(k, f"s{k}", line=k + 2, cells=tuple(cells.values()), columns=tuple(cells))
+        got, want = checked(item), _item_of(k, dict(cells, _line=k + 2), None)
+        assert got == want, cells
         fast += want.error is None
     assert fast > 300           # the fast path was taken often enough to matter
 

@@ -64,15 +64,15 @@ def _check_outputs(args):
     a cohort that cannot is reported by the batch itself)."""
     from pathlib import Path
 
-    from nrm.frontends.batch_cohort import read_cohort_file
+    from nrm.frontends.batch_cohort import cohort_file
     from nrm.frontends.output import check_output
     inputs = [("the cohort file", args.cohort)]
     try:
-        rows, base, has_mvc = read_cohort_file(args.cohort)
+        header, rows, base = cohort_file(args.cohort)
     except (ValueError, OSError):
-        rows, has_mvc = [], False
-    if has_mvc:
-        for row in rows:
+        header, rows = (), []
+    if "mvc_csv" in header:
+        for row in (dict(zip(header, cells)) for _, cells in rows):
             mvc = str(row.get("mvc_csv") or "").strip()
             if mvc:
                 path = Path(mvc)

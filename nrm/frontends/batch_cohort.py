@@ -17,7 +17,7 @@ import functools
 import io
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 from nrm.frontends.batch_rows import cell_text, one_line
@@ -50,7 +50,29 @@ class Item:
     fit_options: tuple = ()       # (name, value) pairs for fit_recording
     error: str | None = None
     line: int | None = None       # the cohort file's line (None: an API cohort)
-    cells: tuple = ()             # the row's (column, cell) pairs, not yet checked
+    cells: tuple = ()             # the row's cells (text), not yet checked ...
+    columns: tuple = ()           # ... under these columns (the file's header, one
+    #                               tuple for all its rows: pickled once per chunk)
+
+
+_ITEM_FIELDS = tuple(f.name for f in fields(Item))
+
+
+def _item(*values):
+    """The Item of its fields' values in order: as ``Item(*values)``, which
+    has nothing to check, without the frozen ``__init__``'s one
+    ``object.__setattr__`` per field (0.7 against 1.2 us; one per row of
+    a cohort file of up to 100 000)."""
+    item = object.__new__(Item)
+    item.__dict__.update(zip(_ITEM_FIELDS, values))
+    return item
+
+
+def plain_subject(item):
+    """The Subject of ``item`` when it is a cohort file's row still to be
+    checked whose numbers are all plain and allowed (the common case, which
+    :func:`checked` makes into a new Item), else None."""
+    return _plain_subject(dict(zip(item.columns, item.cells))) if item.cells else None
 
 
 def checked(item):
@@ -59,10 +81,11 @@ def checked(item):
     error; never raises."""
     if not item.cells:
         return item
-    row = dict(item.cells)
+    row = dict(zip(item.columns, item.cells))
     subject = _plain_subject(row)
     if subject is not None:
         return Item(item.order, item.id, subject=subject, line=item.line)
+    row["_line"] = item.line
     return _item_of(item.order, row, None)
 
 
@@ -208,24 +231,10 @@ def _item_of(order, row, base):
         return Item(order, ident, error=one_line(f"{where}{e}"), line=row.get("_line"))
 
 
-def _unchecked_item(order, row, base):
-    """A cohort row -> an Item: a row of the cohort file that gives theta with
-    its cells (text) for :func:`checked`; any other checked now
-    (:func:`_item_of`): one with a recording (the client reads it), one
-    without an id, and an API cohort's dict, whose values may be objects
-    that only this process can pickle or import."""
-    ident = row.get("id")
-    ident = "" if ident is None else str(ident).strip()
-    mvc = row.get("mvc_csv")
-    if "_line" not in row or ident == "" or ("" if mvc is None else str(mvc).strip()):
-        return _item_of(order, row, base)
-    return Item(order, ident, line=row.get("_line"), cells=tuple(row.items()))
-
-
-def read_cohort_file(path):
-    """A cohort CSV -> (rows as dicts of cells with their ``_line``, the file's
-    folder, whether it has the ``mvc_csv`` column); ValueError for a file that
-    is no cohort (header, encoding, separator)."""
+def cohort_file(path):
+    """A cohort CSV -> (its header, its rows that are not blank as (line,
+    cells), the file's folder); ValueError for a file that is no cohort
+    (header, encoding, separator)."""
     path = Path(path)
     if path.suffix.lower() in (".xlsx", ".xls", ".xlsm", ".ods"):
         raise ValueError(f"cohort {path} is a spreadsheet workbook; save the cohort as CSV "
@@ -266,17 +275,38 @@ def read_cohort_file(path):
     rows = []
     try:
         for cells in reader:
-            if not any(c.strip() for c in cells):
-                continue                  # blank line
-            if len(cells) > len(header):
-                rows.append({"id": cells[0] if cells else "", "_line": reader.line_num,
-                             "_error": f"cohort line {reader.line_num}: {len(cells)} cells "
-                             f"for {len(header)} columns{_TOO_MANY_CELLS}"})
-                continue
-            rows.append(dict(zip(header, cells), _line=reader.line_num))
+            if any(c.strip() for c in cells):       # not a blank line
+                rows.append((reader.line_num, cells))
     except csv.Error as e:
         raise ValueError(f"cohort {path}, line {reader.line_num}: {e}") from None
-    return rows, path.parent, "mvc_csv" in header
+    return tuple(header), rows, path.parent
+
+
+def _too_many_cells(line, cells, header):
+    return (f"cohort line {line}: {len(cells)} cells for {len(header)} "
+            f"columns{_TOO_MANY_CELLS}")
+
+
+def _file_items(header, rows, base):
+    """A cohort file's rows ((line, cells) under ``header``) -> Items: a row
+    that gives theta with its cells, for :func:`checked` where it is
+    computed; any other checked now (:func:`_item_of`): one with a
+    recording (the client reads it) or without an id."""
+    at_id, width = header.index("id"), len(header)
+    at_mvc = header.index("mvc_csv") if "mvc_csv" in header else width
+    items = []
+    for order, (line, cells) in enumerate(rows):
+        if len(cells) > width:
+            items.append(Item(order, cells[0].strip(), line=line,
+                              error=_too_many_cells(line, cells, header)))
+            continue
+        ident = cells[at_id].strip() if at_id < len(cells) else ""
+        if ident == "" or (at_mvc < len(cells) and cells[at_mvc].strip()):
+            items.append(_item_of(order, dict(zip(header, cells), _line=line), base))
+        else:        # Item(order, ident, line=line, cells=..., columns=header)
+            items.append(_item(order, ident, None, None, (), (), None, line, tuple(cells),
+                               header))
+    return items
 
 
 #: Said of a cohort row with more cells than the header has columns.
@@ -288,44 +318,61 @@ def load_cohort(cohort):
     """Cohort (CSV path, or list of dicts or Subjects) -> (items in cohort order,
     whether any subject has a recording)."""
     if isinstance(cohort, (str, os.PathLike)):
-        rows, base, has_mvc = read_cohort_file(cohort)
+        header, rows, base = cohort_file(cohort)
+        has_mvc = "mvc_csv" in header
     else:
-        try:
-            entries = list(cohort)
-        except TypeError:
-            raise ValueError("cohort must be a CSV path or a list of dicts or Subjects") from None
-        rows, base, has_mvc = [], Path.cwd(), False
-        for i, entry in enumerate(entries):
-            if isinstance(entry, Subject):
-                rows.append({"id": str(i + 1), "_subject": entry})
-            elif isinstance(entry, dict):
-                row = dict(entry)
-                row.setdefault("id", str(i + 1))
-                unknown = [k for k in row if k not in COHORT_COLUMNS + OPTIONAL_COLUMNS]
-                if unknown:
-                    raise ValueError(f"cohort[{i}]: unknown key(s) {', '.join(map(str, unknown))}; "
-                                     f"keys: {','.join(COHORT_COLUMNS + OPTIONAL_COLUMNS)}")
-                has_mvc = has_mvc or bool(str(row.get("mvc_csv") or "").strip())
-                rows.append(row)
-            else:
-                raise ValueError(f"cohort[{i}] is a {type(entry).__name__}; allowed: a dict "
-                                 "of cohort columns or a Subject")
+        rows, base, has_mvc = _api_rows(cohort)
     if len(rows) > MAX_SUBJECTS:
         raise ValueError(f"the cohort has {len(rows)} subjects; allowed: at most {MAX_SUBJECTS}")
     if not rows:
         where = f"cohort {cohort}" if isinstance(cohort, (str, os.PathLike)) else "the cohort"
         raise ValueError(f"{where} has no subjects; allowed: 1 to {MAX_SUBJECTS} rows "
                          "under the header")
-    items = []
-    for order, row in enumerate(rows):
-        if "_subject" in row:
-            items.append(Item(order, row["id"], subject=row["_subject"]))
-        elif "_error" in row:
-            items.append(Item(order, str(row["id"]).strip(), error=row["_error"],
-                              line=row.get("_line")))
+    if isinstance(cohort, (str, os.PathLike)):
+        items = _file_items(header, rows, base)
+    else:
+        items = [Item(order, row["id"], subject=row["_subject"]) if "_subject" in row
+                 else _item_of(order, row, base) for order, row in enumerate(rows)]
+    return _unique_ids(items), has_mvc
+
+
+def _api_rows(cohort):
+    """An API cohort (a list of dicts or Subjects) -> (its rows as dicts,
+    ``{"id", "_subject"}`` for a Subject; the current folder; whether a row
+    has a recording); ValueError for an entry of another type or key."""
+    try:
+        entries = list(cohort)
+    except TypeError:
+        raise ValueError("cohort must be a CSV path or a list of dicts or Subjects") from None
+    rows, has_mvc = [], False
+    for i, entry in enumerate(entries):
+        if isinstance(entry, Subject):
+            rows.append({"id": str(i + 1), "_subject": entry})
+        elif isinstance(entry, dict):
+            row = dict(entry)
+            row.setdefault("id", str(i + 1))
+            unknown = [k for k in row if k not in COHORT_COLUMNS + OPTIONAL_COLUMNS]
+            if unknown:
+                raise ValueError(f"cohort[{i}]: unknown key(s) {', '.join(map(str, unknown))}; "
+                                 f"keys: {','.join(COHORT_COLUMNS + OPTIONAL_COLUMNS)}")
+            has_mvc = has_mvc or bool(str(row.get("mvc_csv") or "").strip())
+            rows.append(row)
         else:
-            items.append(_unchecked_item(order, row, base))
-    # Duplicate ids: every occurrence is an error, reported once per (id, N).
+            raise ValueError(f"cohort[{i}] is a {type(entry).__name__}; allowed: a dict "
+                             "of cohort columns or a Subject")
+    return rows, Path.cwd(), has_mvc
+
+
+def _unique_ids(items):
+    """``items`` (in cohort order), each group of rows with the same id (or
+    without one) replaced by one error Item at the first of them: every
+    occurrence is an error, reported once per (id, N)."""
+    first = {}
+    for item in items:
+        if first.setdefault(item.id, item) is not item:
+            break
+    else:                   # no id twice: the common case, one look-up per row
+        return items
     seen = {}
     for item in items:
         seen.setdefault(item.id, []).append(item)
@@ -344,7 +391,7 @@ def load_cohort(cohort):
         out.append(Item(group[0].order, ident,
                          error=f"{what}: {where} (the rows are not computed)"))
     out.sort(key=lambda it: it.order)
-    return out, has_mvc
+    return out
 
 
 def parse_reps(reps):

@@ -15,8 +15,9 @@ N.m, s.
 
 import csv
 import io
+import operator
 import os
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 RESULT_COLUMNS = ("id", "reps", "closed_form_kg", "simulated_kg", "status", "message")
@@ -79,6 +80,24 @@ class BatchRow:
         return asdict(self)
 
 
+#: BatchRow's fields, in order.
+ROW_FIELDS = tuple(f.name for f in fields(BatchRow))
+#: The fields after ``message`` of a row without a fit (their defaults).
+NO_FIT = tuple(f.default for f in fields(BatchRow)[6:])
+
+
+def row_of(values):
+    """The :class:`BatchRow` of all its fields' values in order: as
+    ``BatchRow(*values)``, which has nothing to check, without the frozen
+    ``__init__``'s one ``object.__setattr__`` per field (a batch makes its
+    rows by the hundred thousand, on the workers and again in the client)."""
+    if len(values) != len(ROW_FIELDS):
+        raise ValueError(f"a row has {len(ROW_FIELDS)} fields, not {len(values)}")
+    row = object.__new__(BatchRow)
+    row.__dict__.update(zip(ROW_FIELDS, values))
+    return row
+
+
 #: A message cell is cut to this many characters.
 MAX_MESSAGE = 400
 
@@ -122,9 +141,12 @@ def lines_of(rows, columns):
     """The results file's lines of ``rows`` (with their line ends), in the
     order of ``columns``."""
     buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    for row in rows:
-        writer.writerow([cell_text(getattr(row, c)) for c in columns])
+    cells = operator.attrgetter(*columns)
+    if len(columns) == 1:                   # attrgetter of one name gives no tuple
+        cells = lambda row, one=cells: (one(row),)          # noqa: E731
+    csv.writer(buf, lineterminator="\n").writerows(
+        ["" if v is None else repr(v) if isinstance(v, float) else str(v)
+         for v in cells(row)] for row in rows)        # cell_text of each cell, inline
     return buf.getvalue()
 
 

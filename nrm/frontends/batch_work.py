@@ -12,7 +12,6 @@ dask preload (:func:`dask_setup`, :func:`dask_teardown`).
 """
 
 import contextlib
-import dataclasses
 import functools
 import operator
 import pickle
@@ -21,9 +20,10 @@ import tempfile
 import threading
 from pathlib import Path
 
-from nrm.frontends.batch_cohort import checked
+from nrm.frontends.batch_cohort import checked, plain_subject
 from nrm.frontends.batch_rows import (
-    FIT_COLUMNS, BatchRow, error_rows, lines_of, one_line, with_options_note,
+    FIT_COLUMNS, NO_FIT, ROW_FIELDS, BatchRow, error_rows, lines_of, one_line, row_of,
+    with_options_note,
 )
 from nrm.frontends.termination import check_terminated
 
@@ -91,10 +91,13 @@ def describe(e):
 def _compute_item(item, reps, method, fmu, recording):
     """The rows of one subject for the given N (never raises)."""
     predict, Subject = _api()
-    item = checked(item)
-    if item.error:
-        return error_rows(item.id, reps, item.error)
-    subject, fit, mvc_duration, notes = item.subject, (), 20.0, []
+    subject = plain_subject(item)       # a file row of allowed numbers: no new Item
+    if subject is None:
+        item = checked(item)
+        if item.error:
+            return error_rows(item.id, reps, item.error)
+        subject = item.subject
+    fit, mvc_duration, notes = (), 20.0, []
     if recording is not None:
         where = f"cohort line {item.line}: " if item.line else ""
         if isinstance(recording, str):          # the recording could not be read
@@ -136,14 +139,18 @@ def _compute_item(item, reps, method, fmu, recording):
             rows.append(BatchRow(item.id, n, None, None, "error", one_line(describe(e)),
                                  **fitted_cells))
             continue
-        extra = {} if not fit else dict(
+        message = one_line("; ".join(notes + list(p.warnings))) if notes or p.warnings else ""
+        if not fit:
+            rows.append(row_of((item.id, n, p.closed_form_kg, p.simulated_kg, "ok", message)
+                               + NO_FIT))
+            continue
+        extra = dict(
             reliable=not (notes or p.warnings), notes=one_line("; ".join(fitted.notes)),
             **{f"{k}_{end}_kg": None if ci is None else ci[i] for k, ci in (
                 ("closed_form", p.closed_form_kg_ci), ("simulated", p.simulated_kg_ci))
                for i, end in enumerate(("lo", "hi"))})
-        rows.append(BatchRow(item.id, n, p.closed_form_kg, p.simulated_kg, "ok",
-                             one_line("; ".join(notes + list(p.warnings))), **fitted_cells,
-                             **extra))
+        rows.append(BatchRow(item.id, n, p.closed_form_kg, p.simulated_kg, "ok", message,
+                             **fitted_cells, **extra))
     return rows
 
 
@@ -185,7 +192,7 @@ def noted_rows(rows, item, noted):
 
 
 #: A result row's fields as a tuple, in the order :func:`compute_packed` sends them.
-_row_cells = operator.attrgetter(*(f.name for f in dataclasses.fields(BatchRow)))
+_row_cells = operator.attrgetter(*ROW_FIELDS)
 
 
 def pack_work(work):
@@ -212,7 +219,7 @@ def compute_packed(blob, method, sha, data, scratch=None, noted="", columns=None
 def unpack_rows(blob):
     """(the :class:`BatchRow` s, their lines or None) that :func:`compute_packed` sent."""
     cells, text = pickle.loads(blob)
-    return [BatchRow(*c) for c in cells], text
+    return list(map(row_of, cells)), text
 
 
 #: What the SIGINT/SIGTERM handlers raised while a chunk ran in the main thread.
@@ -262,9 +269,19 @@ def dask_setup(worker):
     """dask's preload hook, run as each worker of the local cluster starts: the
     worker ignores SIGINT. A Ctrl-C in the terminal reaches the whole process
     group; the command then stops the cluster itself, instead of every worker
-    printing its own KeyboardInterrupt."""
+    printing its own KeyboardInterrupt.
+
+    The objects the worker has made by then (some 88 000: dask's, numpy's,
+    scipy's, fmpy's, nrm's) are left out of the cyclic garbage collector's
+    walks (``gc.freeze``), as the client leaves its own out while a batch
+    runs (:func:`nrm.frontends.batch.frozen_heap`): each full collection
+    walked them all, about 65 ms once per 12 000 native subjects, some
+    5 us per subject. The worker lives for one batch; what is frozen
+    stays until it exits."""
+    import gc
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    gc.freeze()
 
 
 def dask_teardown(worker):
@@ -284,7 +301,7 @@ def dask_teardown(worker):
 #: The form of a chunk's task and result (:func:`compute_packed`): a client
 #: sends chunks only to workers of the same nrm version and protocol. Raise
 #: it whenever the task's arguments or the result blob change.
-PROTOCOL = 3
+PROTOCOL = 4
 
 
 def worker_version():
