@@ -216,17 +216,21 @@ def test_limits_are_named_and_enforced(monkeypatch):
 
 
 def _worker_settings():
+    import gc
+
     import dask
     return (dask.config.get("distributed.worker.profile.enabled"),
             dask.config.get("distributed.admin.tick.interval"),
-            dask.config.get("distributed.worker.memory.monitor-interval"))
+            dask.config.get("distributed.worker.memory.monitor-interval"),
+            gc.get_freeze_count() > 10_000)     # the worker's start-up objects frozen
 
 
 def test_the_local_cluster_quiets_dasks_diagnostics_but_keeps_the_users_settings():
     """The local cluster's workers run without the 10 ms sampling profiler and
     the 20 ms tick (with them the batch's marginal throughput was about 18 %
-    lower), also a worker restarted by its nanny; its scheduler runs without
-    work stealing. A setting the user made is kept."""
+    lower), also a worker restarted by its nanny, and with the objects of
+    their start left out of the cyclic garbage collector's walks; its
+    scheduler runs without work stealing. A setting the user made is kept."""
     import dask
     import distributed  # noqa: F401  (dask's distributed settings)
 
@@ -243,8 +247,8 @@ def test_the_local_cluster_quiets_dasks_diagnostics_but_keeps_the_users_settings
     finally:
         engine.close()
     assert len(settings) == 2 and len(restarted) == 2
-    assert set(settings.values()) == {(False, "1s", "1s")}
-    assert set(restarted.values()) == {(False, "1s", "1s")}
+    assert set(settings.values()) == {(False, "1s", "1s", True)}
+    assert set(restarted.values()) == {(False, "1s", "1s", True)}
     assert stealing is False
     # Outside the cluster's start, this process's settings are untouched.
     assert dask.config.get("distributed.admin.tick.interval") == before
@@ -255,7 +259,7 @@ def test_the_local_cluster_quiets_dasks_diagnostics_but_keeps_the_users_settings
             settings = engine.client.run(_worker_settings)
         finally:
             engine.close()
-    assert set(settings.values()) == {(False, "50ms", "1s")}
+    assert set(settings.values()) == {(False, "50ms", "1s", True)}
 
 
 # --- nothing lost -----------------------------------------------------------------------

@@ -59,3 +59,57 @@ def test_objects_the_process_froze_itself_stay_frozen(tmp_path, frozen_while_wri
         assert frozen_while_writing and gc.get_freeze_count() > mine // 2
     finally:
         gc.unfreeze()
+
+
+def test_the_cohorts_items_and_the_rows_that_arrived_are_not_walked_again(tmp_path,
+                                                                          monkeypatch):
+    """The cohort's items, once read, and each chunk's rows, once kept, are
+    frozen too: at each append to the results file the collector tracks no
+    Item and no row but those of the chunk being appended."""
+    from nrm.frontends.batch_cohort import Item
+    from nrm.frontends.batch_rows import BatchRow
+
+    seen = []
+    append = batch_rows.ResultWriter.append
+
+    def spy(self, rows, text=None):
+        young = [o for o in gc.get_objects() if type(o) in (Item, BatchRow)]
+        seen.append((len(rows), sum(type(o) is Item for o in young),
+                     sum(type(o) is BatchRow for o in young)))
+        return append(self, rows, text)
+
+    monkeypatch.setattr(batch_rows.ResultWriter, "append", spy)
+    path = write(cohort(400, seed=8), tmp_path / "c.csv")
+    rows = run_batch(path, reps=1, method="simulate", workers=0, output=tmp_path / "r.csv")
+    assert len(rows) == 400 and all(r.status == "ok" for r in rows)
+    assert len(seen) >= 3, seen                   # several chunks
+    for chunk, items, young_rows in seen:
+        assert items == 0 and young_rows <= chunk, seen
+    assert gc.get_freeze_count() == 0
+
+
+def test_the_collector_is_paused_while_the_cohort_is_read_and_resumed_after(tmp_path,
+                                                                             monkeypatch):
+    from nrm.frontends import batch
+
+    seen = []
+    load = batch.load_cohort
+
+    def spy(cohort):
+        seen.append(gc.isenabled())
+        return load(cohort)
+
+    monkeypatch.setattr(batch, "load_cohort", spy)
+    path = write(cohort(5, seed=3), tmp_path / "c.csv")
+    run_batch(path, reps=1, method="closed-form", workers=0)
+    assert seen == [False] and gc.isenabled()
+    (tmp_path / "bad.csv").write_text("id;M_max\n")
+    with pytest.raises(ValueError, match="separated"):
+        run_batch(tmp_path / "bad.csv", reps=1, workers=0)
+    assert seen == [False, False] and gc.isenabled()
+    gc.disable()                   # a caller that paused it itself keeps it paused
+    try:
+        run_batch(path, reps=1, method="closed-form", workers=0)
+        assert seen == [False] * 3 and not gc.isenabled()
+    finally:
+        gc.enable()

@@ -221,11 +221,12 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
         under ``if __name__ == "__main__":``).
     """
     started = time.monotonic()
-    with frozen_heap():       # the objects so far are not the cyclic GC's to walk
+    with frozen_heap() as keep:   # the objects so far are not the cyclic GC's to walk
         reps, workers, scheduler_timeout = _checked(method, reps, workers, scheduler,
                                                     scheduler_timeout, resume, force)
         _check_fmu_kind(fmu_kind, fmu)
-        items, has_fit = _cohort_items(cohort, reps)
+        with collector_paused():      # the items are made to stay, not to be walked
+            items, has_fit = _cohort_items(cohort, reps)
         columns = result_columns(has_fit)
         reader, items, noted = _recording_choices(recording_options, recording_reader, items)
         if output is not None:
@@ -238,7 +239,7 @@ def run_batch(cohort, reps=10, method="both", workers=None, scheduler=None, outp
         new_rows, blocks = [], []
         engine = _compute(todo, bad, (new_rows, blocks), method, (fmu, fmu_kind), workers,
                           scheduler, float(scheduler_timeout), progress, reader,
-                          (output, columns, fresh, force), noted)
+                          (output, columns, fresh, force), noted, keep)
         ordered = _finish(output, columns, items, reps, existing, done, (new_rows, blocks))
         if summary is not None:
             summary.append(_summary(ordered, new_rows, engine, started))
@@ -260,15 +261,39 @@ def frozen_heap():
     10.9 us per row; 1.40x in a run on a loaded machine). Cycles made during
     the batch are still collected; those among the frozen objects are
     collected after it. Objects another thread freezes while the batch
-    runs are given back with the batch's."""
+    runs are given back with the batch's.
+
+    Yields ``keep()``, which leaves the objects made since out too: the
+    cohort's items and what the cluster's start made (dask's modules,
+    imported then), once the cluster is up, and each chunk's rows as they
+    arrive. Without it the collector's walks of a 36 000-subject batch on
+    2 workers took 0.47 s of the client's time, with it 0.09-0.14 s.
+    Nothing when this did not freeze. A cycle made meanwhile and
+    unreachable by then is collected after the batch (the chunks' rows and
+    lines hold none)."""
     if gc.get_freeze_count():
-        yield
+        yield lambda: None
         return
     gc.freeze()
     try:
-        yield
+        yield gc.freeze
     finally:
         gc.unfreeze()
+
+
+@contextlib.contextmanager
+def collector_paused():
+    """No cyclic garbage collection while a cohort's items are made: they all
+    stay, so each collection started meanwhile (three full ones in a cohort
+    of 36 000 rows) would only walk them again; collected as before
+    afterwards (a caller that disabled the collector keeps it disabled)."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
 
 def _check_fmu_kind(fmu_kind, fmu):
@@ -377,11 +402,14 @@ def _pending(items, reps, existing):
     # run's infrastructure failure) are computed again.
     done = {(r.id, r.reps): r for r in existing
             if not (r.status == "error" and r.message.startswith(FAILED_PREFIX))}
-    todo = []
-    for item in items:
-        missing = tuple(n for n in reps if (item.id, n) not in done)
-        if missing:
-            todo.append((item, missing))
+    if not done:            # a new batch: every subject, every N
+        todo = [(item, reps) for item in items]
+    else:
+        todo = []
+        for item in items:
+            missing = tuple(n for n in reps if (item.id, n) not in done)
+            if missing:
+                todo.append((item, missing))
     if not any(not it.error and not (it.cells and checked(it).error) for it, _ in todo):
         todo = [(checked(it), m) for it, m in todo]
     bad = [(it, m) for it, m in todo if it.error]
@@ -424,13 +452,14 @@ def _engine(workers, scheduler, timeout, bar):
 
 
 def _compute(todo, bad, into, method, fmu, workers, scheduler, timeout, progress, reader,
-             results, noted=""):
+             results, noted="", keep=lambda: None):
     """Compute the pending rows into ``into`` = (the new rows, the blocks): the
     rows as they arrive, and with a results file each arrival's (rows, their
     lines) as it was appended there (``results`` is (output, columns,
     fresh, force); ``fmu`` is (path or None, kind or None)); the rows of
     recordings carry ``noted`` (the recording options) first in their
-    notes; returns the engine."""
+    notes; ``keep()`` after each arrival (:func:`frozen_heap`: the rows
+    kept are not walked again); returns the engine."""
     new_rows, blocks = into
     output, columns, fresh, force = results
     total = sum(len(m) for _, m in todo) + sum(len(m) for _, m in bad)
@@ -440,6 +469,7 @@ def _compute(todo, bad, into, method, fmu, workers, scheduler, timeout, progress
         if todo:          # first the FMU and the cluster: a failure leaves no file
             fmu = _fmu_bytes(method, *fmu)
             engine = _engine(workers, scheduler, timeout, bar)
+            keep()        # the cohort's items, what the cluster's start made (dask's modules)
             cost = _row_cost(method, fmu[1])
             engine.chunk = chunk_rows(total, engine.workers, cost)
             engine.first_chunk = first_chunk_rows(engine.chunk, cost)
@@ -453,6 +483,7 @@ def _compute(todo, bad, into, method, fmu, workers, scheduler, timeout, progress
                 writer.append(rows, text)
                 blocks.append((rows, text))
             new_rows.extend(rows)
+            keep()
             bar.update(len(rows), computed=computed)
 
         if bad:
