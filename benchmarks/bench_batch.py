@@ -21,9 +21,14 @@ machine's state:
 
 * the plain loop: :func:`~nrm.experiments.repetition_maximum.simulated_nrm`
   over all the subjects in this process (FMU session warmed up first),
-  once before and once after the batches (the round's loop rate is that
-  of the two together, so that a drift of the machine's speed during the
-  round does not favour either side); and, as the machine's own ceiling
+  each subject's ``Subject`` made from its row inside the loop, as a
+  loop over a cohort makes it (and the batch does), once before and once
+  after the batches (the round's loop rate is that of the two together,
+  so that a drift of the machine's speed during the round does not
+  favour either side); beside it, once per round, the loop over Subject
+  objects made before it, which earlier passes have given their cached
+  FMU parameters (the reference of earlier versions of this script,
+  some 5 % faster than any single pass over a cohort); and, as the machine's own ceiling
   for 2 processes, the two halves of that loop in two fresh processes at
   once (timed from a common start, until the slower ends): on a shared
   virtual machine two busy cores are often slower each than one;
@@ -73,13 +78,18 @@ def child(cohort, output):
     seen, stop = {}, threading.Event()
 
     def sample():                 # last CPU time seen of every descendant
+        known, scanned = {}, 0.0
         while not stop.is_set():
-            for p in me.children(recursive=True):
+            if time.monotonic() - scanned >= 1.0:   # a scan of all processes: 1.5 ms
+                scanned = time.monotonic()
+                for p in me.children(recursive=True):
+                    known.setdefault(p.pid, p)
+            for pid, p in list(known.items()):       # 20 us each
                 try:
                     t = p.cpu_times()
-                    seen[p.pid] = t.user + t.system
+                    seen[pid] = t.user + t.system
                 except psutil.Error:
-                    pass
+                    known.pop(pid)
             stop.wait(0.05)
     watcher = threading.Thread(target=sample, daemon=True)
     watcher.start()
@@ -109,13 +119,13 @@ def half(k, n):
     from nrm.experiments.repetition_maximum import simulated_nrm
     from nrm.subject import Subject
     rows = random_cohort(n, seed=SEED)[k::2]
-    subjects = [Subject(**{c: v for c, v in r.items() if c != "id"}) for r in rows]
-    simulated_nrm(subjects[0], REPS)                        # warm the FMU session
+    params = [{c: v for c, v in r.items() if c != "id"} for r in rows]
+    simulated_nrm(Subject(**params[0]), REPS)               # warm the FMU session
     print("ready", flush=True)
     sys.stdin.readline()
     t0 = time.perf_counter()
-    for s in subjects:
-        simulated_nrm(s, REPS)
+    for p in params:
+        simulated_nrm(Subject(**p), REPS)
     print(json.dumps({"seconds": time.perf_counter() - t0}), flush=True)
 
 
@@ -137,9 +147,15 @@ def halves_at_once(n):
 
 
 def loop(subjects):
+    """The plain API loop over ``subjects``: Subject objects, or the cohort's
+    rows as keyword dicts, each made into a new Subject inside the timed loop
+    (as a loop over a cohort does, and the batch); (wall [s], CPU [s], the
+    10-RMs [kg])."""
     from nrm.experiments.repetition_maximum import simulated_nrm
+    from nrm.subject import Subject
     t0, c0 = time.perf_counter(), time.process_time()
-    out = [simulated_nrm(s, REPS).load_kg for s in subjects]
+    out = [simulated_nrm(Subject(**s) if isinstance(s, dict) else s, REPS).load_kg
+           for s in subjects]
     return time.perf_counter() - t0, time.process_time() - c0, out
 
 
@@ -180,7 +196,8 @@ def main():
     big = args.subjects or (12000 if kind == "native" else 2000)
     small = args.small or big // 5
     rows = random_cohort(big, seed=SEED)
-    subjects = [Subject(**{k: v for k, v in r.items() if k != "id"}) for r in rows]
+    params = [{k: v for k, v in r.items() if k != "id"} for r in rows]
+    subjects = [Subject(**p) for p in params]
     simulated_nrm(subjects[0], REPS)                        # warm the FMU session
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     print(f"{kind} FMU {os.environ['NRM_FMU']}")
@@ -194,19 +211,21 @@ def main():
         write_cohort(rows, cohort_big)
         t_loop, t_small, t_big, walls, ratios, startups = [], [], [], [], [], []
         cpu_ratios, marginals, tinies, ceilings, own_ratios = [], [], [], [], []
+        built_ratios = []
         cohort_tiny = Path(tmp) / "tiny-cohort.csv"
         write_cohort(rows[:2], cohort_tiny)
         answers_equal, loads_seen = True, []
         for k in range(args.repeat):
-            dt_before, cpu_before, loads = loop(subjects)
+            dt_before, cpu_before, loads = loop(params)
             plain = args.dask_defaults
             small_run, _ = batch_in_subprocess(cohort_small, Path(tmp) / "small.csv", plain)
             big_run, wall = batch_in_subprocess(cohort_big, Path(tmp) / "big.csv", plain)
             tinies.append(batch_in_subprocess(cohort_tiny, Path(tmp) / "tiny.csv",
                                               plain)[0]["seconds"])
-            dt_after, cpu_after, again = loop(subjects)
+            dt_after, cpu_after, again = loop(params)
             ceilings.append((dt_before + dt_after) / 2 / halves_at_once(big))
-            answers_equal &= again == loads
+            dt_built, _, built_loads = loop(subjects)
+            answers_equal &= again == loads == built_loads
             dt_loop, cpu_loop = (dt_before + dt_after) / 2, (cpu_before + cpu_after) / 2
             dt_small, dt_big = small_run["seconds"], big_run["seconds"]
             # CPU per subject in the workers (marginal) against the loop's.
@@ -224,6 +243,7 @@ def main():
             t_big.append(dt_big)
             walls.append(wall)
             ratios.append(marginal / loop_rate)
+            built_ratios.append(marginal * dt_built / big)
             marginals.append(marginal)
             startups.append(startup)
             loads_seen.append(os.getloadavg()[0])
@@ -235,7 +255,9 @@ def main():
                   f"{startup:.2f} s (2-subject batch {tinies[-1]:.2f} s); CPU per subject: loop {1000 * cpu_loop / big:.2f} ms, "
                   f"workers {1000 * cpu_marginal:.2f} ms, batch process "
                   f"{1000 * own_marginal:.2f} ms; two plain loops at once "
-                  f"{ceilings[-1]:.2f}x; load {loads_seen[-1]:.1f}", flush=True)
+                  f"{ceilings[-1]:.2f}x; loop over Subjects built before "
+                  f"{dt_built:.2f} s ({built_ratios[-1]:.2f}x); load {loads_seen[-1]:.1f}",
+                  flush=True)
 
     m_loop, m_small, m_big = (statistics.median(x) for x in (t_loop, t_small, t_big))
     m_marginal = statistics.median(marginals)
@@ -248,6 +270,8 @@ def main():
     print(f"marginal batch throughput    {m_marginal:6.0f} subjects/s  = "
           f"{statistics.median(ratios):.2f}x the loop (median of per-round ratios; "
           "target >= 1.6x)")
+    print(f"  against the loop over Subject objects built before it, which earlier passes "
+          f"have given their FMU parameters: {statistics.median(built_ratios):.2f}x")
     print(f"fixed start-up cost          {statistics.median(startups):7.2f} s  (target <= 3 s; "
           f"a whole 2-subject batch: {statistics.median(tinies):.2f} s)")
     cpu_ratio = statistics.median(cpu_ratios)

@@ -18,7 +18,9 @@ the machine's speed favours neither side:
   and the keys the end of a batch sorts them by, in a process that has
   imported numpy, scipy and dask, inside
   :func:`~nrm.frontends.batch.frozen_heap` (as ``run_batch`` does) against
-  the same work with the garbage collector walking every object.
+  the same work with the garbage collector walking every object;
+* **a result row** made by :func:`~nrm.frontends.batch_rows.row_of` (on
+  the workers and in the client) against ``BatchRow(*values)``.
 
 Prints each median in microseconds per row and the ratio of the plain form
 to the batch's.
@@ -41,7 +43,7 @@ from nrm.frontends.batch import frozen_heap  # noqa: E402
 from nrm.frontends.batch_cohort import (  # noqa: E402
     _item_of, checked, load_cohort, random_cohort, write_cohort,
 )
-from nrm.frontends.batch_rows import BatchRow  # noqa: E402
+from nrm.frontends.batch_rows import NO_FIT, BatchRow, row_of  # noqa: E402
 
 
 def cpu_us_per_row(work, rows):
@@ -65,7 +67,8 @@ def main():
             return [checked(it) for it in items]
 
         def full():
-            return [_item_of(it.order, dict(it.cells), None) for it in items]
+            return [_item_of(it.order, dict(zip(it.columns, it.cells), _line=it.line), None)
+                    for it in items]
 
         assert fast() == full(), "the two checks give other items"
 
@@ -79,8 +82,19 @@ def main():
             with frozen_heap():
                 client_rows()
 
+        values = [(it.id, 10, 31.0, 30.0 + 1e-3 * k, "ok", "") + NO_FIT
+                  for k, it in enumerate(items)]
+
+        def rows_made():
+            return [row_of(v) for v in values]
+
+        def rows_initialised():
+            return [BatchRow(*v) for v in values]
+
+        assert rows_made() == rows_initialised()
+
         times = {"check": [], "full check": [], "client, frozen heap": [],
-                 "client, every object walked": []}
+                 "client, every object walked": [], "row_of": [], "BatchRow()": []}
         for _ in range(args.repeat):
             times["check"].append(cpu_us_per_row(fast, n))
             times["full check"].append(cpu_us_per_row(full, n))
@@ -88,6 +102,10 @@ def main():
             times["client, frozen heap"].append(cpu_us_per_row(frozen, n))
             gc.collect()
             times["client, every object walked"].append(cpu_us_per_row(client_rows, n))
+            gc.collect()
+            times["row_of"].append(cpu_us_per_row(rows_made, n))
+            gc.collect()
+            times["BatchRow()"].append(cpu_us_per_row(rows_initialised, n))
     med = {k: statistics.median(v) for k, v in times.items()}
     print(f"{n} random cohort rows, {args.repeat} rounds, CPU time per row (median)")
     print(f"row check on a worker      {med['check']:6.2f} us; the full check "
@@ -95,6 +113,8 @@ def main():
     print(f"client's rows, frozen heap {med['client, frozen heap']:6.2f} us; every object "
           f"walked {med['client, every object walked']:6.2f} us: "
           f"{med['client, every object walked'] / med['client, frozen heap']:.2f}x")
+    print(f"a result row by row_of   {med['row_of']:6.2f} us; by BatchRow() "
+          f"{med['BatchRow()']:6.2f} us: {med['BatchRow()'] / med['row_of']:.2f}x")
 
 
 if __name__ == "__main__":
