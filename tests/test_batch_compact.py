@@ -129,3 +129,22 @@ def test_lines_of_writes_each_cell_as_cell_text(columns):
     rows = [BatchRow(*_values(rng)) for _ in range(3000)]
     assert lines_of(rows, columns) == _plain_lines(rows, columns)
     assert lines_of([], columns) == ""
+
+
+def test_a_row_with_too_many_cells_is_named_by_its_id_cell(tmp_path):
+    """A row with more cells than columns keeps the cell of the header's id
+    column as its id, not its first cell: with the id column second, two
+    such rows whose first cells are equal are still two rows, each with its
+    own message, not one "not unique" error that hides the decimal comma
+    (the extra cells are after the id, where its cell is still the id)."""
+    path = tmp_path / "c.csv"
+    path.write_text("M_max,id,T_fat,fit_min,T_s,shoulder_height,body_mass\n"
+                    "120,a,7,0.5,0.11,0,68,60\n"
+                    "120,b,7,0.5,0.11,0.68,60\n"
+                    "120,c,7,0.5,0.11,0,68,60\n")
+    items, _ = load_cohort(path)
+    assert [(it.id, it.line) for it in items] == [("a", 2), ("b", 3), ("c", 4)]
+    for it in (items[0], items[2]):
+        assert it.error.startswith(f"cohort line {it.line}: 8 cells for 7 columns; "
+                                   "a decimal comma (0,68)"), it
+    assert items[1].error is None and checked(items[1]).subject.M_max == 120.0

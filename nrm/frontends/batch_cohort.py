@@ -296,11 +296,11 @@ def _file_items(header, rows, base):
     at_mvc = header.index("mvc_csv") if "mvc_csv" in header else width
     items = []
     for order, (line, cells) in enumerate(rows):
-        if len(cells) > width:
-            items.append(Item(order, cells[0].strip(), line=line,
+        ident = cells[at_id].strip() if at_id < len(cells) else ""
+        if len(cells) > width:      # named by its id column's cell, as any other row
+            items.append(Item(order, ident, line=line,
                               error=_too_many_cells(line, cells, header)))
             continue
-        ident = cells[at_id].strip() if at_id < len(cells) else ""
         if ident == "" or (at_mvc < len(cells) and cells[at_mvc].strip()):
             items.append(_item_of(order, dict(zip(header, cells), _line=line), base))
         else:        # Item(order, ident, line=line, cells=..., columns=header)
