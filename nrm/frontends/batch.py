@@ -259,7 +259,7 @@ def frozen_heap():
     and dask leave behind, which made the client's time per row about
     1.5 times as long (``benchmarks/bench_batch_rows.py``: 16.4 against
     10.9 us per row; 1.40x in a run on a loaded machine). Cycles made during
-    the batch are still collected; those among the frozen objects are
+    the batch are still collected (but see ``keep()``); those among the frozen objects are
     collected after it. Objects another thread freezes while the batch
     runs are given back with the batch's.
 
@@ -268,9 +268,18 @@ def frozen_heap():
     imported then), once the cluster is up, and each chunk's rows as they
     arrive. Without it the collector's walks of a 36 000-subject batch on
     2 workers took 0.47 s of the client's time, with it 0.09-0.14 s.
-    Nothing when this did not freeze. A cycle made meanwhile and
-    unreachable by then is collected after the batch (the chunks' rows and
-    lines hold none)."""
+    Nothing when this did not freeze. Its cost: ``gc.freeze`` takes every
+    object alive at that moment, also the dask client's in other threads
+    (its futures, the frames and tracebacks of its coroutines, a chunk's
+    result bytes), and one of them that becomes cyclic garbage afterwards
+    is held until the batch ends. Measured after a batch of 300 chunks of
+    300 rows on 2 workers: 20 000 such objects of some 14 MB (every
+    chunk's result bytes among them), against 1 400 of 3 MB without
+    ``keep()`` per chunk (whose collector's walks took 0.49 s there, with
+    it 0.14 s): some 60 objects and 37 kB more per chunk; a batch of
+    1 000 000 rows in chunks of 500 (2 000 chunks) would hold of the order
+    of 120 000 objects and 75 MB until it ends. The rows and lines
+    themselves hold no cycle."""
     if gc.get_freeze_count():
         yield lambda: None
         return
@@ -284,9 +293,13 @@ def frozen_heap():
 @contextlib.contextmanager
 def collector_paused():
     """No cyclic garbage collection while a cohort's items are made: they all
-    stay, so each collection started meanwhile (three full ones in a cohort
-    of 36 000 rows) would only walk them again; collected as before
-    afterwards (a caller that disabled the collector keeps it disabled)."""
+    stay, so each collection started meanwhile (in a cohort of 36 000
+    rows, inside :func:`frozen_heap`: one full one and some 20 of the
+    middle generation, about 14 ms of the 0.14 s its items take) would
+    only walk them again; collected as before afterwards (a caller that
+    disabled the collector keeps it disabled). The collector's switch is
+    the process's: another thread that turns it off meanwhile finds it on
+    again after."""
     enabled = gc.isenabled()
     gc.disable()
     try:
