@@ -14,6 +14,7 @@ import math
 import pickle
 import random
 
+import numpy as np
 import pytest
 
 from batch_support import cohort, write
@@ -83,7 +84,8 @@ def _values(rng):
     """One row's fields: each of the kinds a BatchRow's cells hold."""
     def number():
         return rng.choice([None, 0.0, -0.0, 1e-300, 12.345678901234567, math.inf, math.nan,
-                           rng.uniform(-1e3, 1e3), 3])
+                           rng.uniform(-1e3, 1e3), 3, np.float64(rng.uniform(0, 99)),
+                           np.float32(0.1), np.int64(7), np.float64("nan")])
     text = rng.choice(["", "ok", 'a "quoted", comma', "line\nbreak", "\u00b5s, \u00e9", " x "])
     return (rng.choice(["s1", "id,with,commas", '"q"', ""]), rng.randint(1, 60), number(),
             number(), rng.choice(["ok", "error"]), text, number(), number(), number(),
