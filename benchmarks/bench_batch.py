@@ -198,6 +198,7 @@ def main():
     rows = random_cohort(big, seed=SEED)
     params = [{k: v for k, v in r.items() if k != "id"} for r in rows]
     subjects = [Subject(**p) for p in params]
+    [s.fmu_parameters() for s in subjects]    # cached from round 1 on, as said above
     simulated_nrm(subjects[0], REPS)                        # warm the FMU session
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     print(f"{kind} FMU {os.environ['NRM_FMU']}")
