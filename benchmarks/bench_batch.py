@@ -26,8 +26,8 @@ machine's state:
   after the batches (the round's loop rate is that of the two together,
   so that a drift of the machine's speed during the round does not
   favour either side); beside it, once per round, the loop over Subject
-  objects made before it, which earlier passes have given their cached
-  FMU parameters (the reference of earlier versions of this script,
+  objects made before it, their FMU parameters computed
+  before the rounds (the reference of earlier versions of this script,
   some 5 % faster than any single pass over a cohort); and, as the machine's own ceiling
   for 2 processes, the two halves of that loop in two fresh processes at
   once (timed from a common start, until the slower ends): on a shared
@@ -271,8 +271,8 @@ def main():
     print(f"marginal batch throughput    {m_marginal:6.0f} subjects/s  = "
           f"{statistics.median(ratios):.2f}x the loop (median of per-round ratios; "
           "target >= 1.6x)")
-    print(f"  against the loop over Subject objects built before it, which earlier passes "
-          f"have given their FMU parameters: {statistics.median(built_ratios):.2f}x")
+    print(f"  against the loop over Subject objects built before it, whose FMU parameters "
+          f"are cached before the rounds: {statistics.median(built_ratios):.2f}x")
     print(f"fixed start-up cost          {statistics.median(startups):7.2f} s  (target <= 3 s; "
           f"a whole 2-subject batch: {statistics.median(tinies):.2f} s)")
     cpu_ratio = statistics.median(cpu_ratios)
