@@ -26,8 +26,8 @@ machine's state:
   after the batches (the round's loop rate is that of the two together,
   so that a drift of the machine's speed during the round does not
   favour either side); beside it, once per round, the loop over Subject
-  objects made before it, which earlier passes have given their cached
-  FMU parameters (the reference of earlier versions of this script,
+  objects made before it, their FMU parameters computed
+  before the rounds (the reference of earlier versions of this script,
   some 5 % faster than any single pass over a cohort); and, as the machine's own ceiling
   for 2 processes, the two halves of that loop in two fresh processes at
   once (timed from a common start, until the slower ends): on a shared
@@ -198,6 +198,7 @@ def main():
     rows = random_cohort(big, seed=SEED)
     params = [{k: v for k, v in r.items() if k != "id"} for r in rows]
     subjects = [Subject(**p) for p in params]
+    [s.fmu_parameters() for s in subjects]    # cached from round 1 on, as said above
     simulated_nrm(subjects[0], REPS)                        # warm the FMU session
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     print(f"{kind} FMU {os.environ['NRM_FMU']}")
@@ -270,8 +271,8 @@ def main():
     print(f"marginal batch throughput    {m_marginal:6.0f} subjects/s  = "
           f"{statistics.median(ratios):.2f}x the loop (median of per-round ratios; "
           "target >= 1.6x)")
-    print(f"  against the loop over Subject objects built before it, which earlier passes "
-          f"have given their FMU parameters: {statistics.median(built_ratios):.2f}x")
+    print(f"  against the loop over Subject objects built before it, whose FMU parameters "
+          f"are cached before the rounds: {statistics.median(built_ratios):.2f}x")
     print(f"fixed start-up cost          {statistics.median(startups):7.2f} s  (target <= 3 s; "
           f"a whole 2-subject batch: {statistics.median(tinies):.2f} s)")
     cpu_ratio = statistics.median(cpu_ratios)

@@ -14,6 +14,7 @@ import math
 import pickle
 import random
 
+import numpy as np
 import pytest
 
 from batch_support import cohort, write
@@ -83,7 +84,8 @@ def _values(rng):
     """One row's fields: each of the kinds a BatchRow's cells hold."""
     def number():
         return rng.choice([None, 0.0, -0.0, 1e-300, 12.345678901234567, math.inf, math.nan,
-                           rng.uniform(-1e3, 1e3), 3])
+                           rng.uniform(-1e3, 1e3), 3, np.float64(rng.uniform(0, 99)),
+                           np.float32(0.1), np.int64(7), np.float64("nan")])
     text = rng.choice(["", "ok", 'a "quoted", comma', "line\nbreak", "\u00b5s, \u00e9", " x "])
     return (rng.choice(["s1", "id,with,commas", '"q"', ""]), rng.randint(1, 60), number(),
             number(), rng.choice(["ok", "error"]), text, number(), number(), number(),
@@ -129,3 +131,22 @@ def test_lines_of_writes_each_cell_as_cell_text(columns):
     rows = [BatchRow(*_values(rng)) for _ in range(3000)]
     assert lines_of(rows, columns) == _plain_lines(rows, columns)
     assert lines_of([], columns) == ""
+
+
+def test_a_row_with_too_many_cells_is_named_by_its_id_cell(tmp_path):
+    """A row with more cells than columns keeps the cell of the header's id
+    column as its id, not its first cell: with the id column second, two
+    such rows whose first cells are equal are still two rows, each with its
+    own message, not one "not unique" error that hides the decimal comma
+    (the extra cells are after the id, where its cell is still the id)."""
+    path = tmp_path / "c.csv"
+    path.write_text("M_max,id,T_fat,fit_min,T_s,shoulder_height,body_mass\n"
+                    "120,a,7,0.5,0.11,0,68,60\n"
+                    "120,b,7,0.5,0.11,0.68,60\n"
+                    "120,c,7,0.5,0.11,0,68,60\n")
+    items, _ = load_cohort(path)
+    assert [(it.id, it.line) for it in items] == [("a", 2), ("b", 3), ("c", 4)]
+    for it in (items[0], items[2]):
+        assert it.error.startswith(f"cohort line {it.line}: 8 cells for 7 columns; "
+                                   "a decimal comma (0,68)"), it
+    assert items[1].error is None and checked(items[1]).subject.M_max == 120.0
