@@ -260,36 +260,46 @@ def main():
                   f"{dt_built:.2f} s ({built_ratios[-1]:.2f}x); load {loads_seen[-1]:.1f}",
                   flush=True)
 
-    m_loop, m_small, m_big = (statistics.median(x) for x in (t_loop, t_small, t_big))
-    m_marginal = statistics.median(marginals)
+    summary(big, small, answers_equal, t_loop=t_loop, t_small=t_small, t_big=t_big, walls=walls,
+            ratios=ratios, built_ratios=built_ratios, marginals=marginals, startups=startups,
+            tinies=tinies, cpu_ratios=cpu_ratios, own_ratios=own_ratios, ceilings=ceilings, loads_seen=loads_seen)
+
+
+def summary(big, small, answers_equal, **rounds):
+    """Print the medians over the rounds (``rounds``: each figure's list,
+    one value per round), their ratios and the targets."""
+    from types import SimpleNamespace
+    r = SimpleNamespace(**rounds)
+    m_loop, m_small, m_big = (statistics.median(x) for x in (r.t_loop, r.t_small, r.t_big))
+    m_marginal = statistics.median(r.marginals)
     print()
     print(f"median single-process loop   {m_loop:7.2f} s  {big / m_loop:6.0f} subjects/s  "
           f"({1000 * m_loop / big:.2f} ms per 10-RM)")
     print(f"median batch of {small:<5}        {m_small:7.2f} s")
     print(f"median batch of {big:<5}        {m_big:7.2f} s  (fresh process wall "
-          f"{statistics.median(walls):.2f} s)")
+          f"{statistics.median(r.walls):.2f} s)")
     print(f"marginal batch throughput    {m_marginal:6.0f} subjects/s  = "
-          f"{statistics.median(ratios):.2f}x the loop (median of per-round ratios; "
+          f"{statistics.median(r.ratios):.2f}x the loop (median of per-round ratios; "
           "target >= 1.6x)")
     print(f"  against the loop over Subject objects built before it, whose FMU parameters "
-          f"are cached before the rounds: {statistics.median(built_ratios):.2f}x")
-    print(f"fixed start-up cost          {statistics.median(startups):7.2f} s  (target <= 3 s; "
-          f"a whole 2-subject batch: {statistics.median(tinies):.2f} s)")
-    cpu_ratio = statistics.median(cpu_ratios)
+          f"are cached before the rounds: {statistics.median(r.built_ratios):.2f}x")
+    print(f"fixed start-up cost          {statistics.median(r.startups):7.2f} s  (target <= 3 s; "
+          f"a whole 2-subject batch: {statistics.median(r.tinies):.2f} s)")
+    cpu_ratio = statistics.median(r.cpu_ratios)
     print(f"CPU per subject, workers/loop {cpu_ratio:6.2f}  -> on 2 idle cores the marginal "
           f"throughput would be about {2 / cpu_ratio:.2f}x the loop (wall-clock figures "
           "above share the CPUs with whatever else runs)")
-    own_ratio = statistics.median(own_ratios)
+    own_ratio = statistics.median(r.own_ratios)
     print(f"CPU per subject, batch process (client, scheduler, rows written)/loop "
           f"{own_ratio:.2f}; workers + batch process {cpu_ratio + own_ratio:.2f} -> on 2 idle "
           f"cores at most {2 / (cpu_ratio + own_ratio):.2f}x the loop (all of it on 2 cores)")
     print(f"the machine's own ceiling: the plain loop halved into 2 processes at once "
-          f"{statistics.median(ceilings):.2f}x the loop (median; rounds "
-          f"{min(ceilings):.2f}-{max(ceilings):.2f}x); the batch reached "
-          f"{statistics.median(r / c for r, c in zip(ratios, ceilings)):.0%} of it "
+          f"{statistics.median(r.ceilings):.2f}x the loop (median; rounds "
+          f"{min(r.ceilings):.2f}-{max(r.ceilings):.2f}x); the batch reached "
+          f"{statistics.median(r / c for r, c in zip(r.ratios, r.ceilings)):.0%} of it "
           "(median of per-round shares)")
     print(f"load average at the end {os.getloadavg()[0]:.1f} (rounds: "
-          f"{', '.join(f'{x:.1f}' for x in loads_seen)})")
+          f"{', '.join(f'{x:.1f}' for x in r.loads_seen)})")
     print(f"answers: batch == loop for all {big} subjects in every round: "
           f"{'yes' if answers_equal else 'NO'}")
 

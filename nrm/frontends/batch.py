@@ -256,12 +256,13 @@ def frozen_heap():
     A batch keeps a cohort's items and rows, some 100 000 small objects
     that outlive the collector's young generations; each of its full
     collections then also walked the 90 000 objects that numpy, scipy
-    and dask leave behind, which made the client's time per row about
-    1.5 times as long (``benchmarks/bench_batch_rows.py``: 16.4 against
-    10.9 us per row; 1.40x in a run on a loaded machine). Cycles made during
-    the batch are still collected (but see ``keep()``); those among the frozen objects are
-    collected after it. Objects another thread freezes while the batch
-    runs are given back with the batch's.
+    and dask leave behind. With a dict per cohort row that made the
+    client's time per row about 1.5 times as long (16.4 against 10.9 us);
+    with a row's cells in one tuple, 1.00-1.27 times
+    (``benchmarks/bench_batch_rows.py``, 12 000 and 36 000 rows). Cycles
+    made during the batch are still collected (but see ``keep()``); those
+    among the frozen objects are collected after it. Objects another
+    thread freezes while the batch runs are given back with the batch's.
 
     Yields ``keep()``, which leaves the objects made since out too: the
     cohort's items and what the cluster's start made (dask's modules,
