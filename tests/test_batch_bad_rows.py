@@ -269,3 +269,19 @@ def test_a_row_of_too_many_cells_says_so_and_names_the_decimal_comma(tmp_path, l
     assert rows[1].message == (f"cohort line 3: {cells} cells for 6 columns; a decimal comma "
                                "(0,68) splits a number into two cells: write 0.68, and quote a "
                                "cell that holds a comma"), rows[1].message
+
+
+def test_a_row_of_too_many_cells_is_named_by_its_id_column_not_its_first_cell(tmp_path):
+    """The id column need not be first: a row of too many cells (the decimal
+    comma after the id) is reported under its own id, so two such rows with
+    the same first cell are not taken for a repeated id."""
+    path = tmp_path / "c.csv"
+    path.write_text("T_fat,id,M_max,fit_min,shoulder_height,body_mass\n"
+                    "7,a,120,0.58,0.68,60\n"
+                    "7,b,120,0,58,0.68,60\n"
+                    "7,c,120,0.58,0,68,60\n")
+    rows = run_batch(path, reps=1, method="closed-form", workers=0)
+    assert [r.id for r in rows] == ["a", "b", "c"], [(r.id, r.message) for r in rows]
+    assert rows[0].status == "ok"
+    assert [r.message[:36] for r in rows[1:]] == [
+        "cohort line 3: 7 cells for 6 columns", "cohort line 4: 7 cells for 6 columns"]

@@ -297,7 +297,7 @@ def _file_items(header, rows, base):
     items = []
     for order, (line, cells) in enumerate(rows):
         if len(cells) > width:
-            items.append(Item(order, cells[0].strip(), line=line,
+            items.append(Item(order, cells[at_id].strip(), line=line,
                               error=_too_many_cells(line, cells, header)))
             continue
         ident = cells[at_id].strip() if at_id < len(cells) else ""
