@@ -311,6 +311,22 @@ def test_output_equal_to_an_input_is_refused_before_any_work(tmp_path, capsys):
     assert rec.read_text() == "time_s,moment_Nm\n0,0\n"
 
 
+
+def test_a_row_of_too_many_cells_names_no_recording_for_the_output_check(tmp_path, capsys,
+                                                                       monkeypatch):
+    """A row of too many cells is an error row, its recording never read: the
+    cell that falls under mvc_csv (here a decimal comma before it) is no
+    input, so -o may have its name."""
+    (tmp_path / "c.csv").write_text("id,shoulder_height,body_mass,mvc_csv,M_max,T_fat,fit_min\n"
+                                    "x,0,65,r.csv,,,,\n" "y,0.65,70,,120,7,0.58\n")
+    monkeypatch.chdir(tmp_path)
+    assert main(["batch", "c.csv", "-o", "r.csv", "--workers", "0", "--reps", "1",
+                 "--method", "closed-form"]) == 0, capsys.readouterr().err
+    lines = (tmp_path / "r.csv").read_text().splitlines()
+    assert [line.split(",")[:5] for line in lines[1:]] == [
+        ["x", "1", "", "", "error"], ["y", "1", lines[2].split(",")[2], "", "ok"]]
+    assert "8 cells for 7 columns" in lines[1]
+
 def test_an_output_that_is_no_regular_file_is_refused_before_any_work(tmp_path):
     # A named pipe: without the check the batch would block opening it (no
     # reader), then replace it by a regular file.

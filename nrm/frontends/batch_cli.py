@@ -72,7 +72,9 @@ def _check_outputs(args):
     except (ValueError, OSError):
         header, rows = (), []
     if "mvc_csv" in header:
-        for row in (dict(zip(header, cells)) for _, cells in rows):
+        # (not a row of too many cells: an error row, its recording never read)
+        for row in (dict(zip(header, cells)) for _, cells in rows
+                    if len(cells) <= len(header)):
             mvc = str(row.get("mvc_csv") or "").strip()
             if mvc:
                 path = Path(mvc)
