@@ -90,7 +90,10 @@ def row_of(values):
     """The :class:`BatchRow` of all its fields' values in order: as
     ``BatchRow(*values)``, which has nothing to check, without the frozen
     ``__init__``'s one ``object.__setattr__`` per field (a batch makes its
-    rows by the hundred thousand, on the workers and again in the client)."""
+    rows by the hundred thousand, on the workers and again in the client):
+    0.8 against 1.6 us. Such a row keeps its fields in a dict of its own,
+    not one sharing its keys with the other rows: 288 bytes against 224,
+    some 60 MiB more for the 1 000 000 rows a batch may have."""
     if len(values) != len(ROW_FIELDS):
         raise ValueError(f"a row has {len(ROW_FIELDS)} fields, not {len(values)}")
     row = object.__new__(BatchRow)
