@@ -245,9 +245,7 @@ def linearity_check(recording, fit):
     -------
     LinearityCheck
     """
-    from nrm.formulas.analytic import mvc_moment, mvc_moment_exact_lag
     t, m = recording.time, recording.moment
-    curve = mvc_moment if fit.model == "eq13" else mvc_moment_exact_lag
     start = max(5 * fit.T_s, float(t[int(np.argmax(moving_median(m)))]))
     phase = t >= start
     n = int(np.count_nonzero(phase))
